@@ -1,0 +1,171 @@
+"""The ``qpucm`` command line: scenarios, run, compare, bench.
+
+Errors print one line on stderr and exit with status 2 (1 for a run that stopped short,
+130 after Ctrl-C); no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from typing import Any, NoReturn
+
+from qpucm.exceptions import QpucmError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        print(f"qpucm: error: {message} (see 'qpucm --help')", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="qpucm", description=__doc__.splitlines()[0] if __doc__ else "")
+    from qpucm import __version__
+
+    p.add_argument("--version", action="version", version=f"qpucm {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub.add_parser("scenarios", help="list the built-in scenarios")
+    _add_run(sub.add_parser("run", help="run one scenario and print its summary"))
+    _add_compare(sub.add_parser("compare", help="compare controllers on the built-in scenarios"))
+    _add_bench(sub.add_parser("bench", help="benchmark controller steps and QP solvers"))
+    return p
+
+
+def _add_run(r: argparse.ArgumentParser) -> None:
+    r.add_argument("scenario", help="a built-in scenario name or a YAML file")
+    r.add_argument("--controller", help="paper or qp (default: the scenario's)")
+    r.add_argument("--solver", help="QP backend for --controller qp (see 'qpucm bench')")
+    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario field, e.g. gains.lambda=10 (repeatable)")  # fmt: skip
+    r.add_argument("--json", metavar="FILE|-", help="write the metrics as JSON ('-': stdout)")
+    r.add_argument("--save", metavar="FILE.npz", help="save the whole run record")
+    r.add_argument("--plot", metavar="DIR", help="write PNG plots of the run into DIR")
+    r.add_argument("--html", metavar="FILE", help="write a self-contained replay HTML file")
+    r.add_argument("--quiet", action="store_true", help="no progress bar, no summary table")
+
+
+def _add_compare(c: argparse.ArgumentParser) -> None:
+    c.add_argument("--out", default="qpucm-report", metavar="DIR", help="report folder")
+    c.add_argument("--quick", action="store_true", help="a short subset (under 2 minutes)")
+    c.add_argument("--scenario", action="append", default=[], metavar="PATTERN",
+                   help="only scenarios whose name contains PATTERN (repeatable)")  # fmt: skip
+    c.add_argument("--jobs", type=int, default=0, help="worker processes (default: all cores)")
+
+
+def _add_bench(b: argparse.ArgumentParser) -> None:
+    b.add_argument("--json", metavar="FILE|-", help="also write the results as JSON")
+    b.add_argument("--quick", action="store_true", help="fewer repetitions")
+    b.add_argument("--out", metavar="FILE.md", help="write the markdown table to a file")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(_dispatch(args))
+    except QpucmError as err:
+        print(f"qpucm: error: {_one_line(err)}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        print(
+            f"qpucm: error: {err.strerror or err}: {err.filename or ''}".rstrip(), file=sys.stderr
+        )
+        return 2
+    except KeyboardInterrupt:
+        print("qpucm: interrupted", file=sys.stderr)
+        return 130
+
+
+def _one_line(err: Exception) -> str:
+    return " ".join(str(err).split())
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    if args.command == "scenarios":
+        return _scenarios()
+    if args.command == "run":
+        return _run(args)
+    if args.command == "compare":
+        from qpucm.report.compare import compare_main
+
+        return compare_main(args)
+    from qpucm.report.bench import bench_main
+
+    return bench_main(args)
+
+
+def _scenarios() -> int:
+    from qpucm.scenarios import builtin_names, load_scenario
+
+    for name in builtin_names():
+        sc = load_scenario(name)
+        first = sc.description.strip().splitlines()[0] if sc.description.strip() else ""
+        print(f"{name:26s} {sc.robot:9s} {sc.incision.mode:4s} {first}")
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    from qpucm.scenarios import load_scenario
+    from qpucm.scenarios.runner import prepare, run_prepared
+
+    sc = load_scenario(args.scenario, args.set)
+    ctrl, drive = prepare(sc, args.controller, args.solver)  # every check before the bar
+    progress = None if args.quiet or args.json == "-" else _progress_bar(sc.max_time / sc.dt)
+    try:
+        record = run_prepared(sc, ctrl, drive, progress=progress)
+    finally:
+        if progress is not None:
+            progress.close()  # type: ignore[attr-defined]
+    metrics = record.metrics()
+    _write_outputs(args, record, metrics, sc)
+    if not args.quiet and args.json != "-":
+        from qpucm.report.tables import run_summary
+
+        print(run_summary(metrics))
+    if record.reason.startswith("interrupted"):
+        return 130
+    return 0 if record.completed else 1
+
+
+def _write_outputs(args: argparse.Namespace, record: Any, metrics: dict, sc: Any) -> None:
+    from qpucm.io import atomic_write_text
+
+    if args.json == "-":
+        print(json.dumps(metrics, indent=2))
+    elif args.json:
+        atomic_write_text(args.json, json.dumps(metrics, indent=2) + "\n")
+    if args.save:
+        record.save(args.save)
+    if args.plot:
+        from qpucm.viz.plots import plot_run
+
+        plot_run(record, args.plot, path=sc.path)
+    if args.html:
+        from qpucm.viz.replay import write_replay_html
+
+        write_replay_html(record, sc, args.html)
+
+
+class _Bar:
+    """A tqdm progress bar on stderr driven by the simulator's progress callback."""
+
+    def __init__(self, total: float) -> None:
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=int(total), unit="step", file=sys.stderr, leave=False)
+
+    def __call__(self, k: int, n: int) -> None:
+        self.bar.update(k - self.bar.n)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def _progress_bar(total: float) -> _Bar:
+    return _Bar(total)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

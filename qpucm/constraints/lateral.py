@@ -1,0 +1,129 @@
+"""RCM, UCM and alignment constraints on the lateral vector d_rcm (see qpucm.tasks.lateral)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from qpucm.constraints.base import Rows
+from qpucm.exceptions import ConfigError
+from qpucm.geometry.se3 import Array
+from qpucm.tasks.alignment import AlignmentTask
+from qpucm.tasks.geometry import Snapshot
+from qpucm.tasks.lateral import LateralTask
+
+MM = 1e3  # rows in millimetres
+UCM_FORMS = ("polyhedral", "damper", "soc")
+
+_LATERAL = LateralTask()
+
+
+def _plane_rows(snap: Snapshot, J: Array) -> tuple[Array, Array]:
+    """(B d (2,), B L_d J (2, nv)): d_rcm and its rate in the plane orthogonal to the tool."""
+    B = LateralTask.plane_basis(snap)
+    return B @ snap.d, B @ (_LATERAL.jacobian(snap) @ J)
+
+
+class RCMEquality:
+    """RCM: ``B (d + Te dd/dt) = (1 - lambda Te) B d`` — the two in-plane rows of d_rcm decay
+    at the rate lambda (the QP counterpart of eq. 40, on the true lateral vector)."""
+
+    name = "rcm"
+
+    def __init__(self, lam: float) -> None:
+        self.lam = lam
+
+    def rows(self, snap: Snapshot, J: Array, dt: float) -> Rows:
+        d2, M2 = _plane_rows(snap, J)
+        return Rows("eq", MM * dt * M2, -MM * self.lam * dt * d2, name=self.name)
+
+
+class UCMPolyhedral:
+    """UCM (a): ``n_i . (d + Te dd/dt) <= rho`` for the m facets of the polygon inscribed
+    in the circle of radius ``d_max - margin`` in the plane orthogonal to the tool."""
+
+    name = "ucm-polyhedral"
+
+    def __init__(self, d_max: float, facets: int = 16, margin: float = 0.0) -> None:
+        if facets < 3:
+            raise ConfigError("qp.facets", f"must be >= 3, got {facets}")
+        self.rho = (d_max - margin) * math.cos(math.pi / facets)
+        th = 2.0 * math.pi * np.arange(facets) / facets
+        self.normals = np.column_stack([np.cos(th), np.sin(th)])  # (m, 2) in plane coordinates
+
+    def rows(self, snap: Snapshot, J: Array, dt: float) -> Rows:
+        d2, M2 = _plane_rows(snap, J)
+        N = self.normals
+        return Rows("ineq", MM * dt * (N @ M2), MM * (self.rho - N @ d2), name=self.name)
+
+
+class UCMDamper:
+    """UCM (b), a velocity damper / discrete barrier on ``||d||``:
+    ``d||d||/dt <= xi (d_max - margin - ||d||) / Te`` once ``||d||`` passes ``influence``."""
+
+    name = "ucm-damper"
+
+    def __init__(self, d_max: float, influence: float, xi: float = 0.5, margin: float = 0.0):
+        if not 0.0 < xi <= 1.0:
+            raise ConfigError("qp.damper_xi", f"must be in (0, 1], got {xi}")
+        self.bound = d_max - margin
+        self.influence = influence
+        self.xi = xi
+
+    def rows(self, snap: Snapshot, J: Array, dt: float) -> Rows:
+        if snap.lateral <= self.influence:
+            # Inactive, but kept as an always-true row: the QP's size never changes, so
+            # solvers keep their warm start.
+            return Rows("ineq", np.zeros((1, J.shape[1])), np.array([1.0]), name=self.name)
+        g = LateralTask.norm_rate_row(snap) @ J
+        h = self.xi * (self.bound - snap.lateral)
+        return Rows("ineq", MM * dt * g[None, :], np.array([MM * h]), name=self.name)
+
+
+class UCMCone:
+    """UCM (c), the exact second-order cone ``||B (d + Te dd/dt)|| <= d_max - margin``."""
+
+    name = "ucm-soc"
+
+    def __init__(self, d_max: float, margin: float = 0.0) -> None:
+        self.radius = d_max - margin
+
+    def rows(self, snap: Snapshot, J: Array, dt: float) -> Rows:
+        d2, M2 = _plane_rows(snap, J)
+        return Rows("cone", MM * dt * M2, MM * d2, radius=MM * self.radius, name=self.name)
+
+
+def make_ucm_constraint(
+    form: str, d_max: float, d_min: float, facets: int, xi: float, margin: float
+) -> UCMPolyhedral | UCMDamper | UCMCone:
+    """The UCM constraint of the chosen form (``polyhedral``, ``damper`` or ``soc``)."""
+    if form == "polyhedral":
+        return UCMPolyhedral(d_max, facets, margin)
+    if form == "damper":
+        return UCMDamper(d_max, d_min, xi, margin)
+    if form == "soc":
+        return UCMCone(d_max, margin)
+    raise ConfigError("qp.ucm_form", f"{form!r}; allowed: {', '.join(UCM_FORMS)}")
+
+
+class AlignmentEquality:
+    """Outside phase: the two rows of e_rcm orthogonal to the chord decay at the rate lambda
+    (the QP counterpart of the primary task of eq. 46), in milliradians per period."""
+
+    name = "alignment"
+
+    def __init__(self, lam: float) -> None:
+        self.lam = lam
+        self.task = AlignmentTask()
+
+    def rows(self, snap: Snapshot, J: Array, dt: float) -> Rows:
+        e = self.task.error(snap)
+        c = snap.closest.point
+        u = c / np.linalg.norm(c)
+        a = np.array([1.0, 0.0, 0.0]) if abs(u[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
+        b1 = a - (a @ u) * u
+        b1 /= np.linalg.norm(b1)
+        B = np.vstack([b1, np.cross(u, b1)])
+        M = B @ (self.task.jacobian(snap) @ J)
+        return Rows("eq", MM * dt * M, -MM * self.lam * dt * (B @ e), name=self.name)

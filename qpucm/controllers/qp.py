@@ -1,0 +1,364 @@
+"""The QP controller: one small QP over joint velocities per control step.
+
+Decision variable: the joint velocity ``x = qdot`` (nv,): the 6 actuator rates of the
+hexapod, the n joint rates of an arm, the body twist for the ideal robot. Tasks are written
+in R_e and mapped through the robot's body Jacobian J (6, nv).
+
+* **Objective** (weighted mode): ``||L_pf J x - v_t||^2`` in (mm/s)^2, the paper's
+  path-following target (eqs. 1-5, optionally with a curvature feed-forward), plus the
+  regulariser ``eps_twist ||D J x||^2 + eps_joint ||x||^2`` with
+  ``D = diag(1, 1, 1, l, l, l)`` in mm/s, ``l`` the tool length: a rotation rate is priced as
+  the speed it gives a point at the tool's length, so the free roll about a straight
+  shaft stays bounded.
+* **Hard constraints**: RCM as an equality on the two in-plane rows of d_rcm; UCM as an
+  inequality ``||d_rcm|| <= d_max - margin`` in one of three forms (polyhedral facets,
+  velocity damper, exact second-order cone); joint strokes and speeds as bounds. Outside
+  the hole, alignment is the constraint and the approach the objective (eq. 46's QP form).
+* **Lexicographic mode**: level 1 the hard constraints, level 2 path following, level 3
+  regularisation, as a sequence of QPs: level 3 keeps level 2's optimal tip velocity.
+* **Infeasibility is never silent**: with ``on_infeasible="stop"`` (default) an infeasible
+  QP or a solver failure stops the robot with the solver's status; with ``"slack"`` the
+  lateral rows get slack variables priced at ``slack_weight`` and the slack's size is
+  recorded every step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from time import perf_counter
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from qpucm.constraints import (
+    UCM_FORMS,
+    AlignmentEquality,
+    RCMEquality,
+    Rows,
+    joint_velocity_bounds,
+    make_ucm_constraint,
+)
+from qpucm.controllers.base import Controller, Gains, Phase, StepRecord
+from qpucm.exceptions import ConfigError, GeometryError
+from qpucm.geometry.incision import Incision
+from qpucm.geometry.se3 import Array
+from qpucm.geometry.tools import Tool
+from qpucm.robots.base import Robot
+from qpucm.scenarios.schema import MM, Fields
+from qpucm.solvers import QPProblem, QPSolution, SecondOrderCone, make_solver
+from qpucm.tasks.geometry import Snapshot
+from qpucm.tasks.path_following import PathFollowingTask
+
+if TYPE_CHECKING:
+    from qpucm.geometry.paths import Path
+
+TO_MM = 1e3
+HIERARCHIES = ("weighted", "lexicographic")
+
+
+@dataclass(frozen=True)
+class QPOptions:
+    """Options of the QP controller (SI units; the scenario's ``qp:`` section is in mm).
+
+    Attributes:
+        solver: backend name (see ``qpucm.solvers.available_solvers``); default ``daqp``,
+            ``clarabel`` for the cone form.
+        ucm_form: ``polyhedral``, ``damper`` or ``soc``.
+        facets: number of facets m of the polyhedral form.
+        damper_xi: the damper's gain xi in (0, 1] (fraction of the remaining margin per step).
+        margin: safety margin under d_max, m (for sensing noise).
+        hierarchy: ``weighted`` or ``lexicographic``.
+        feedforward: add the path's curvature to the tip target (aim along the secant).
+        eps_twist, eps_joint: regularisation weights (dimensionless, relative to the
+            path-following cost in (mm/s)^2).
+        joint_limits: enforce strokes and speeds as bounds.
+        stroke_margin: keep this far inside the strokes, m (or rad).
+        on_infeasible: ``stop`` or ``slack``.
+        slack_weight: price of slack, per mm^2.
+        residual_tolerance: a solution violating a hard row by more than this (mm) is
+            treated as a failure.
+    """
+
+    solver: str = ""
+    ucm_form: str = "polyhedral"
+    facets: int = 16
+    damper_xi: float = 0.5
+    margin: float = 0.0
+    hierarchy: str = "weighted"
+    feedforward: bool = False
+    eps_twist: float = 1e-4
+    eps_joint: float = 1e-9
+    joint_limits: bool = True
+    stroke_margin: float = 0.0
+    on_infeasible: str = "stop"
+    slack_weight: float = 1e6
+    residual_tolerance: float = 1e-6
+
+    def __post_init__(self) -> None:
+        if self.ucm_form not in UCM_FORMS:
+            raise ConfigError("qp.ucm_form", f"{self.ucm_form!r}; allowed: {', '.join(UCM_FORMS)}")
+        if self.hierarchy not in HIERARCHIES:
+            raise ConfigError(
+                "qp.hierarchy", f"{self.hierarchy!r}; allowed: weighted, lexicographic"
+            )
+        if self.on_infeasible not in ("stop", "slack"):
+            raise ConfigError("qp.on_infeasible", f"{self.on_infeasible!r}; allowed: stop, slack")
+        if self.on_infeasible == "slack" and self.ucm_form == "soc":
+            raise ConfigError("qp.on_infeasible", "slack is not available with ucm_form soc")
+        if not self.solver:
+            object.__setattr__(self, "solver", "clarabel" if self.ucm_form == "soc" else "daqp")
+
+    @staticmethod
+    def from_spec(spec: dict[str, Any], solver: str | None = None) -> QPOptions:
+        """Options from a scenario's ``qp:`` section (mm at the edge); ``solver`` overrides."""
+        f = Fields(spec, "qp")
+        d = QPOptions()
+        opts = QPOptions(
+            solver=solver or f.string("solver", ""),
+            ucm_form=f.string("ucm_form", d.ucm_form, UCM_FORMS),
+            facets=f.integer("facets", d.facets, minimum=3),
+            damper_xi=f.number("damper_xi", d.damper_xi, positive=True),
+            margin=f.number("margin_mm", 0.0, minimum=0.0) * MM,
+            hierarchy=f.string("hierarchy", d.hierarchy, HIERARCHIES),
+            feedforward=f.boolean("feedforward", d.feedforward),
+            eps_twist=f.number("eps_twist", d.eps_twist, positive=True),
+            eps_joint=f.number("eps_joint", d.eps_joint, positive=True),
+            joint_limits=f.boolean("joint_limits", d.joint_limits),
+            stroke_margin=f.number("stroke_margin_mm", 0.0, minimum=0.0) * MM,
+            on_infeasible=f.string("on_infeasible", d.on_infeasible, ("stop", "slack")),
+            slack_weight=f.number("slack_weight", d.slack_weight, positive=True),
+            residual_tolerance=f.number("residual_tolerance_mm", 1e-6, positive=True),
+        )
+        f.done()
+        return opts
+
+
+@dataclass
+class _Problem:
+    """The pieces of one step's QP before they are stacked (x = qdot, nv)."""
+
+    A_task: Array  # (3, nv) task rows of the objective, mm/s per unit of x
+    b_task: Array  # (3,) target, mm/s
+    R_reg: Array  # (6 + nv, nv) regularisation rows (weights folded in)
+    rows: list[Rows]
+    lb: Array | None
+    ub: Array | None
+
+
+class QPController(Controller):
+    """Per-step QP over joint velocities; same interface as the paper's controller.
+
+    Args:
+        robot, tool, incision, path, gains, phase: see :class:`Controller`.
+        options: :class:`QPOptions`.
+        dt: the control period Te, s, over which the constraints are linearised.
+    """
+
+    name = "qp"
+
+    def __init__(
+        self,
+        robot: Robot,
+        tool: Tool,
+        incision: Incision,
+        path: Path | None,
+        gains: Gains,
+        phase: Phase = "outside",
+        options: QPOptions | None = None,
+        dt: float = 0.01,
+    ) -> None:
+        super().__init__(robot, tool, incision, path, gains, phase)
+        self.options = options or QPOptions()
+        o = self.options
+        self.solver_name = o.solver
+        self._solvers = [make_solver(o.solver) for _ in range(3)]
+        self.rcm = RCMEquality(gains.lam)
+        self.align = AlignmentEquality(gains.lam)
+        self.ucm = (
+            make_ucm_constraint(
+                o.ucm_form, incision.d_max, incision.d_min, o.facets, o.damper_xi, o.margin
+            )  # fmt: skip
+            if incision.mode == "ucm"
+            else None
+        )
+        lever = tool.length * TO_MM
+        self._D = np.diag([TO_MM, TO_MM, TO_MM, lever, lever, lever])
+        self.dt = float(dt)  # Te, s: the constraints linearise over one period
+
+    def options_summary(self) -> dict[str, Any]:
+        return asdict(self.options)
+
+    def reset(self) -> None:
+        super().reset()
+        for s in self._solvers:
+            s.reset()
+
+    def _step(self, q: Array, snap: Snapshot, t0: float) -> StepRecord:
+        try:
+            done = self._advance_phase(snap)
+            J = self.robot.jacobian(q)
+            t_geo = perf_counter()
+            prob, inside_done = self._build(q, snap, J)
+            done = done or inside_done
+            x, sol, slack, t_build = self._solve(prob, J.shape[1])
+        except GeometryError as err:
+            return self._stopped(str(err), "geometry")
+        t_end = perf_counter()
+        if x is None:
+            return self._stopped(
+                f"QP {sol.status} (solver {self.options.solver}); robot stopped", sol.status,
+                sol, t_geo - t0,
+            )  # fmt: skip
+        return StepRecord(
+            x, J @ x, self.phase, done=done, lateral=snap.lateral,
+            region=self._region(snap), geometry_s=t_geo - t0, build_s=t_build,
+            solve_s=t_end - t_geo - t_build, solver_status=sol.status,
+            iterations=sol.iterations, residual=sol.residual, slack=slack,
+        )  # fmt: skip
+
+    def _stopped(
+        self, reason: str, status: str, sol: QPSolution | None = None, geo: float = 0.0
+    ) -> StepRecord:
+        zero = np.zeros(self.robot.nv)
+        return StepRecord(
+            zero, np.zeros(6), self.phase, stop=True, reason=reason, solver_status=status,
+            iterations=sol.iterations if sol else 0, residual=sol.residual if sol else math.inf,
+            geometry_s=geo,
+        )  # fmt: skip
+
+    def _region(self, snap: Snapshot) -> str:
+        if self.phase == "outside":
+            return "outside"
+        return "rcm" if self.incision.mode == "rcm" else self.ucm_region(snap.lateral)
+
+    # -- building ---------------------------------------------------------------------------
+
+    def _build(self, q: Array, snap: Snapshot, J: Array) -> tuple[_Problem, bool]:
+        dt, o = self.dt, self.options
+        done = False
+        if self.phase == "outside":
+            A = TO_MM * (self.approach.jacobian(snap) @ J)
+            b = -TO_MM * self.gains.gamma * self.approach.error(snap)
+            rows = [self.align.rows(snap, J, dt)]
+        else:
+            target = self._path_target(snap)
+            done = target.projection.at_end
+            v_t = target.v_t
+            if o.feedforward:
+                kap = snap.pose.R.T @ target.projection.curvature
+                v_t = v_t + 0.5 * target.alpha**2 * dt * kap
+            A = TO_MM * (PathFollowingTask.jacobian(snap) @ J)
+            b = TO_MM * v_t
+            rows = self._lateral_rows(snap, J)
+        R_reg = np.vstack([math.sqrt(o.eps_twist) * (self._D @ J),
+                           math.sqrt(o.eps_joint) * TO_MM * np.eye(J.shape[1])])  # fmt: skip
+        lb = ub = None
+        limits = self.robot.limits
+        if o.joint_limits and limits is not None:
+            lb, ub = joint_velocity_bounds(q, limits, dt, o.stroke_margin)
+        return _Problem(A, b, R_reg, rows, lb, ub), done
+
+    def _lateral_rows(self, snap: Snapshot, J: Array) -> list[Rows]:
+        if self.incision.mode == "rcm":
+            return [self.rcm.rows(snap, J, self.dt)]
+        if self.ucm is None:  # pragma: no cover - set in __init__ for ucm mode
+            raise ConfigError("incision.mode", "ucm without a UCM constraint")
+        return [self.ucm.rows(snap, J, self.dt)]
+
+    # -- solving ----------------------------------------------------------------------------
+
+    def _solve(self, prob: _Problem, nv: int) -> tuple[Array | None, QPSolution, float, float]:
+        """(x or None, last solution, slack size in mm, build time s)."""
+        if self.options.hierarchy == "lexicographic":
+            return self._solve_lexicographic(prob, nv)
+        t = perf_counter()
+        P = prob.A_task.T @ prob.A_task + prob.R_reg.T @ prob.R_reg
+        c = -prob.A_task.T @ prob.b_task
+        qp, n_slack = self._assemble(P, c, prob, nv)
+        t_build = perf_counter() - t
+        sol = self._solvers[0].solve(qp)
+        return self._accept(sol, nv, n_slack) + (t_build,)
+
+    def _solve_lexicographic(
+        self, prob: _Problem, nv: int
+    ) -> tuple[Array | None, QPSolution, float, float]:
+        t = perf_counter()
+        tiny = 1e-12 * np.eye(nv)
+        P2 = prob.A_task.T @ prob.A_task + tiny
+        c2 = -prob.A_task.T @ prob.b_task
+        qp2, n_slack = self._assemble(P2, c2, prob, nv)
+        t_build = perf_counter() - t
+        sol2 = self._solvers[1].solve(qp2)
+        x2, sol2, slack = self._accept(sol2, nv, n_slack)
+        if x2 is None:
+            return None, sol2, slack, t_build
+        t = perf_counter()
+        keep = Rows("eq", prob.A_task, prob.A_task @ x2, name="level-2")
+        level3 = _Problem(
+            prob.A_task, prob.b_task, prob.R_reg, prob.rows + [keep], prob.lb, prob.ub
+        )
+        P3 = prob.R_reg.T @ prob.R_reg
+        qp3, n_slack3 = self._assemble(P3, np.zeros(nv), level3, nv)
+        t_build += perf_counter() - t
+        sol3 = self._solvers[2].solve(qp3)
+        x3, sol3, slack3 = self._accept(sol3, nv, n_slack3)
+        if x3 is None:  # level 3 only regularises: level 2's answer is safe to use
+            return x2, sol2, slack, t_build
+        return x3, sol3, max(slack, slack3), t_build
+
+    def _assemble(self, P: Array, c: Array, prob: _Problem, nv: int) -> tuple[QPProblem, int]:
+        """Stack the rows into a QPProblem; with slack, append one slack per lateral row."""
+        eq = [r for r in prob.rows if r.kind == "eq"]
+        ineq = [r for r in prob.rows if r.kind == "ineq"]
+        cones = [SecondOrderCone(r.M, r.v, r.radius) for r in prob.rows if r.kind == "cone"]
+        slack = self.options.on_infeasible == "slack"
+        n_eq = sum(len(r.v) for r in eq if r.name != "level-2") if slack else 0
+        n_in = sum(len(r.v) for r in ineq) if slack else 0
+        ns = n_eq + n_in
+        A = _stack([r.M for r in eq], nv)
+        b = np.concatenate([r.v for r in eq]) if eq else None
+        G = _stack([r.M for r in ineq], nv)
+        h = np.concatenate([r.v for r in ineq]) if ineq else None
+        lb, ub = prob.lb, prob.ub
+        if ns:
+            P, c, A, G, lb, ub = self._with_slack(P, c, A, G, lb, ub, nv, n_eq, n_in)
+            cones = [SecondOrderCone(np.hstack([k.F, np.zeros((len(k.g), ns))]), k.g, k.radius)
+                     for k in cones]  # fmt: skip
+        return QPProblem(P, c, G, h, A, b, lb, ub, cones), ns
+
+    def _with_slack(
+        self, P: Array, c: Array, A: Array | None, G: Array | None,
+        lb: Array | None, ub: Array | None, nv: int, n_eq: int, n_in: int,
+    ) -> tuple[Array, Array, Array | None, Array | None, Array | None, Array | None]:  # fmt: skip
+        ns = n_eq + n_in
+        w = self.options.slack_weight
+        P = np.block([[P, np.zeros((nv, ns))], [np.zeros((ns, nv)), w * np.eye(ns)]])
+        c = np.concatenate([c, np.zeros(ns)])
+        if A is not None:
+            S = np.zeros((A.shape[0], ns))
+            S[:n_eq, :n_eq] = -np.eye(n_eq)
+            A = np.hstack([A, S])
+        if G is not None:
+            S = np.zeros((G.shape[0], ns))
+            S[:, n_eq:] = -np.eye(n_in)
+            G = np.hstack([G, S])
+        lo = np.concatenate([np.full(n_eq, -np.inf), np.zeros(n_in)])
+        lb = np.concatenate([np.full(nv, -np.inf) if lb is None else lb, lo])
+        ub = np.concatenate([np.full(nv, np.inf) if ub is None else ub, np.full(ns, np.inf)])
+        return P, c, A, G, lb, ub
+
+    def _accept(
+        self, sol: QPSolution, nv: int, n_slack: int
+    ) -> tuple[Array | None, QPSolution, float]:
+        if not sol.found or sol.x is None:
+            return None, sol, 0.0
+        if sol.residual > self.options.residual_tolerance:
+            sol.status = f"{sol.status} but residual {sol.residual:.3g} mm"
+            return None, sol, 0.0
+        slack = float(np.linalg.norm(sol.x[nv:])) if n_slack else 0.0
+        return sol.x[:nv].copy(), sol, slack
+
+
+def _stack(blocks: list[Array], nv: int) -> Array | None:
+    return np.vstack(blocks) if blocks else None

@@ -1,0 +1,78 @@
+"""The one exception tree of qpucm.
+
+Every error qpucm raises on purpose derives from :class:`QpucmError`. Errors caused by bad
+input also derive from :class:`ValueError` (or :class:`LookupError`), so that a caller's
+``except ValueError`` keeps working, as in python-control.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+class QpucmError(Exception):
+    """Base class of every error raised by qpucm."""
+
+
+class ConfigError(QpucmError, ValueError):
+    """A scenario, a parameter or an option is invalid.
+
+    Attributes:
+        field: dotted name of the offending field (e.g. ``"incision.d_max_mm"``), or ``""``.
+    """
+
+    def __init__(self, field: str, message: str) -> None:
+        self.field = field
+        super().__init__(f"{field}: {message}" if field else message)
+
+
+class GeometryError(QpucmError, ValueError):
+    """A geometric configuration is impossible or singular (e.g. the incision point at the
+    centre of curvature of the tool, notes item 7)."""
+
+
+class UnknownNameError(QpucmError, LookupError):
+    """A name (scenario, controller, solver, robot, frame) is unknown.
+
+    The message lists the valid names.
+    """
+
+    def __init__(self, kind: str, name: str, valid: list[str] | tuple[str, ...]) -> None:
+        self.kind = kind
+        self.name = name
+        self.valid = list(valid)
+        super().__init__(f"unknown {kind} {name!r}; valid: {', '.join(self.valid) or '(none)'}")
+
+    def __str__(self) -> str:  # LookupError would otherwise quote the whole message
+        return str(self.args[0])
+
+
+class SolverNotFound(UnknownNameError):
+    """A QP solver is not installed; the message says which extra installs it."""
+
+    def __init__(self, name: str, valid: list[str] | tuple[str, ...], hint: str = "") -> None:
+        super().__init__("solver", name, valid)
+        if hint:
+            self.args = (f"{self.args[0]} ({hint})",)
+
+
+class SolverError(QpucmError, RuntimeError):
+    """A QP solver failed or reported the problem infeasible.
+
+    Attributes:
+        status: the solver's own status string.
+        problem: the problem that failed, kept for debugging (may be ``None``).
+    """
+
+    def __init__(self, message: str, status: str = "", problem: Any = None) -> None:
+        self.status = status
+        self.problem = problem
+        super().__init__(message)
+
+
+class UnreachablePose(QpucmError, ValueError):
+    """A pose lies outside a robot's reach (inverse kinematics has no solution)."""
+
+
+class LinkError(QpucmError, RuntimeError):
+    """A controller-robot link failed (bad message, timeout, closed socket)."""

@@ -1,0 +1,138 @@
+"""Small SE(3) helpers on plain numpy arrays.
+
+Conventions used throughout qpucm:
+
+* A pose ``Pose(R, p)`` maps coordinates from a child frame to its parent:
+  ``x_parent = R @ x_child + p``. Robot poses are ``world <- end effector``.
+* A twist is ``xi = (v, omega)`` (shape (6,)): the *body* twist of the end effector,
+  expressed in the end-effector frame R_e, in m/s and rad/s (the paper's ``^e v_e``).
+* ``pose.moved(xi, dt) = pose * exp(dt * xi)`` integrates a body twist exactly.
+
+These run on tiny arrays on the hot path, so they avoid generic numpy machinery where a
+closed form is shorter.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+# Float arrays; the dtype is float64 by construction, but numpy's stubs widen it on most
+# linear-algebra results, so the alias does not pin it.
+Array = NDArray[Any]
+
+
+def skew(x: Array) -> Array:
+    """Skew matrix [x]_x (3, 3) such that ``skew(x) @ y == cross(x, y)``."""
+    return np.array([[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]])
+
+
+def so3_exp(w: Array) -> Array:
+    """Rotation matrix exp([w]_x) for a rotation vector ``w`` (rad, shape (3,))."""
+    theta = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    K = skew(w)
+    if theta < 1e-9:
+        return np.eye(3) + K + 0.5 * (K @ K)
+    a = math.sin(theta) / theta
+    b = (1.0 - math.cos(theta)) / (theta * theta)
+    return np.eye(3) + a * K + b * (K @ K)
+
+
+def so3_log(R: Array) -> Array:
+    """Rotation vector (rad, shape (3,)) of a rotation matrix ``R`` (angle < pi)."""
+    c = max(-1.0, min(1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
+    theta = math.acos(c)
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if theta < 1e-9:
+        return 0.5 * v
+    return (theta / (2.0 * math.sin(theta))) * v
+
+
+def se3_exp(xi: Array) -> tuple[Array, Array]:
+    """exp of a twist ``xi = (v, w)`` (shape (6,)): returns ``(R, p)`` of the motion."""
+    v, w = xi[:3], xi[3:]
+    theta = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    K = skew(w)
+    K2 = K @ K
+    if theta < 1e-9:
+        R = np.eye(3) + K + 0.5 * K2
+        V = np.eye(3) + 0.5 * K + K2 / 6.0
+    else:
+        t2 = theta * theta
+        a = math.sin(theta) / theta
+        b = (1.0 - math.cos(theta)) / t2
+        c = (1.0 - a) / t2
+        R = np.eye(3) + a * K + b * K2
+        V = np.eye(3) + b * K + c * K2
+    return R, V @ v
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A rigid transform ``parent <- child``: ``x_parent = R @ x_child + p``.
+
+    Attributes:
+        R: rotation matrix, shape (3, 3).
+        p: translation in metres, shape (3,), expressed in the parent frame.
+    """
+
+    R: Array
+    p: Array
+
+    @staticmethod
+    def identity() -> Pose:
+        return Pose(np.eye(3), np.zeros(3))
+
+    @staticmethod
+    def from_rotvec(rotvec: Array, p: Array) -> Pose:
+        """Pose from a rotation vector (rad, (3,)) and a translation (m, (3,))."""
+        return Pose(so3_exp(np.asarray(rotvec, float)), np.asarray(p, float).copy())
+
+    def act(self, x: Array) -> Array:
+        """Map a point (3,) from the child frame to the parent frame."""
+        return self.R @ x + self.p
+
+    def inverse_act(self, x: Array) -> Array:
+        """Map a point (3,) from the parent frame to the child frame."""
+        return self.R.T @ (x - self.p)
+
+    def __mul__(self, other: Pose) -> Pose:
+        return Pose(self.R @ other.R, self.R @ other.p + self.p)
+
+    def inverse(self) -> Pose:
+        return Pose(self.R.T, -self.R.T @ self.p)
+
+    def moved(self, xi: Array, dt: float) -> Pose:
+        """This pose after applying the body twist ``xi`` (6,) for ``dt`` seconds."""
+        dR, dp = se3_exp(np.asarray(xi, float) * dt)
+        return Pose(self.R @ dR, self.R @ dp + self.p)
+
+    def log_to(self, other: Pose) -> Array:
+        """Body twist (6,) that moves this pose to ``other`` in one second (first order)."""
+        rel = self.inverse() * other
+        return np.concatenate([rel.p, so3_log(rel.R)])
+
+    def as_matrix(self) -> Array:
+        """Homogeneous matrix (4, 4)."""
+        M = np.eye(4)
+        M[:3, :3] = self.R
+        M[:3, 3] = self.p
+        return M
+
+
+def look_rotation(axis_y: Array, hint_x: Array | None = None) -> Array:
+    """Rotation matrix whose y column is ``axis_y`` (normalised) and whose x column is as
+    close as possible to ``hint_x`` (default: world x, or world y if parallel)."""
+    y = np.asarray(axis_y, float)
+    y = y / np.linalg.norm(y)
+    hx = np.array([1.0, 0.0, 0.0]) if hint_x is None else np.asarray(hint_x, float)
+    if abs(float(hx @ y)) > 0.99 * np.linalg.norm(hx):
+        hx = np.array([0.0, 1.0, 0.0]) if abs(y[1]) < 0.9 else np.array([0.0, 0.0, 1.0])
+    x = hx - (hx @ y) * y
+    x /= np.linalg.norm(x)
+    z = np.cross(x, y)
+    return np.column_stack([x, y, z])

@@ -1,0 +1,36 @@
+"""Plain-text and markdown tables of run metrics."""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+def _f(x: Any, digits: int = 4) -> str:
+    return "-" if x is None else f"{x:.{digits}g}"
+
+
+def run_summary(m: dict[str, Any]) -> str:
+    """The summary table ``qpucm run`` prints."""
+    ins = m["inside"]
+    status = "completed" if m["completed"] else "NOT completed"
+    lines = [
+        f"scenario {m['scenario']} | controller {m['controller']} | solver {m['solver'] or '-'}"
+        f" | {status} ({m['reason']}) | {m['steps']} steps of {m['dt_s']:g} s",
+        f"{'inside phase':22s}{'median':>11s}{'mean':>11s}{'std':>11s}{'max':>11s}",
+    ]
+    for label, key in (
+        ("RCM angle (deg)", "rcm_angle_deg"),
+        ("lateral (mm)", "lateral_mm"),
+        ("PF error (mm)", "pf_error_mm"),
+    ):
+        s = ins[key]
+        lines.append(
+            f"{label:22s}" + "".join(f"{_f(s[k]):>11s}" for k in ("median", "mean", "std", "max"))
+        )
+    st = m["step_time_us"]
+    lines.append(
+        f"UCM violations {ins['ucm_violations']} | joint-limit violations "
+        f"{ins['joint_limit_violations']} | step time median {_f(st['median'], 3)} us, "
+        f"p99 {_f(st['p99'], 3)} us"
+    )
+    return "\n".join(lines)

@@ -1,0 +1,161 @@
+"""From a scenario to a run: place the robot, find the start pose, build the controller."""
+
+from __future__ import annotations
+
+import math
+import platform
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from qpucm.controllers.base import Controller, Phase
+from qpucm.controllers.paper import PaperController
+from qpucm.exceptions import GeometryError, UnknownNameError
+from qpucm.geometry.se3 import Array, Pose, so3_exp
+from qpucm.geometry.tools import Tool
+from qpucm.robots import Drive, Robot, load_robot
+from qpucm.scenarios.model import CONTROLLERS, Scenario
+from qpucm.simulation.record import RunRecord
+from qpucm.simulation.simulator import Sensor, simulate
+from qpucm.tasks.geometry import snapshot
+from qpucm.tasks.lateral import LateralTask
+from qpucm.tasks.path_following import PathFollowingTask
+
+
+def rotation_between(a: Array, b: Array) -> Array:
+    """The smallest rotation matrix taking unit vector ``a`` (3,) onto unit vector ``b``."""
+    axis = np.cross(a, b)
+    s = float(np.linalg.norm(axis))
+    c = float(a @ b)
+    if s < 1e-12:
+        if c > 0:
+            return np.eye(3)
+        ortho = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        return so3_exp(math.pi * ortho / np.linalg.norm(ortho))
+    return so3_exp(axis / s * math.atan2(s, c))
+
+
+def aligned_pose(tool: Tool, normal: Array, tip_world: Array, roll: float = 0.0) -> Pose:
+    """Pose (world <- R_e) putting the tip at ``tip_world`` with its tangent along ``normal``."""
+    R = so3_exp(roll * normal) @ rotation_between(tool.tangent(tool.length), normal)
+    return Pose(R, tip_world - R @ tool.tip)
+
+
+def through_hole_pose(sc: Scenario, tip_world: Array, guess: Pose) -> Pose:
+    """Refine ``guess`` so the tip is at ``tip_world`` and the tool passes through O_r.
+
+    Gauss-Newton on the 5 conditions (tip position, 2 lateral rows) with the tasks' own
+    interaction matrices; the sixth direction keeps the guess's roll.
+    """
+    pose = guess
+    lateral = LateralTask()
+    for _ in range(200):
+        snap = snapshot(pose, sc.tool, sc.incision)
+        B = LateralTask.plane_basis(snap)
+        rhs = np.concatenate([pose.R.T @ (tip_world - snap.tip_world), -B @ snap.d])
+        if np.linalg.norm(rhs) < 1e-13:
+            return pose
+        J = np.vstack([PathFollowingTask.jacobian(snap), B @ lateral.jacobian(snap)])
+        xi = np.linalg.lstsq(J, rhs, rcond=None)[0]
+        scale = min(1.0, 0.2 / max(1e-12, float(np.linalg.norm(xi[3:]))))  # <= 0.2 rad a step
+        pose = pose.moved(xi * scale, 1.0)
+    raise GeometryError(
+        f"no start pose puts the tip at {np.round(tip_world * 1e3, 3).tolist()} mm with the "
+        "tool through the incision centre; check start.tip_offset_mm and the tool"
+    )
+
+
+def start_poses(sc: Scenario) -> tuple[Pose, Pose]:
+    """(home pose, start pose), both world <- R_e.
+
+    The home pose centres a limited robot's workspace: the tool aligned with the insertion
+    direction and passing through O_r, with the tip at the start of the path (inside
+    starts) or at O_r (outside starts). An outside start then offsets and tilts the tip.
+    """
+    inc, st = sc.incision, sc.start
+    if st.phase == "inside" and sc.path is not None:
+        tip = sc.path.start() + st.tip_offset
+        guess = aligned_pose(sc.tool, inc.normal, tip, st.roll)
+        home = through_hole_pose(sc, tip, guess)
+        start = Pose(so3_exp(st.tilt) @ home.R, home.p)
+        return home, _keep_tip(start, home, sc.tool)
+    home = aligned_pose(sc.tool, inc.normal, inc.centre, st.roll)
+    R = so3_exp(st.tilt) @ home.R
+    tip = inc.centre + st.tip_offset
+    return home, Pose(R, tip - R @ sc.tool.tip)
+
+
+def _keep_tip(pose: Pose, ref: Pose, tool: Tool) -> Pose:
+    """``pose`` translated so that its tip is where ``ref``'s tip is."""
+    return Pose(pose.R, ref.act(tool.tip) - pose.R @ tool.tip)
+
+
+def make_controller(
+    sc: Scenario, robot: Robot, name: str | None = None, solver: str | None = None
+) -> Controller:
+    """The scenario's controller (or ``name``) on ``robot``."""
+    name = name or sc.controller
+    args = (robot, sc.tool, sc.incision, sc.path, sc.gains)
+    phase: Phase = "inside" if sc.start.phase == "inside" else "outside"
+    if name == "paper":
+        return PaperController(*args, phase=phase, **sc.paper)
+    if name == "qp":
+        from qpucm.controllers.qp import QPController, QPOptions
+
+        opts = QPOptions.from_spec(sc.qp, solver)
+        return QPController(*args, phase=phase, options=opts, dt=sc.dt)
+    raise UnknownNameError("controller", name, CONTROLLERS)
+
+
+def prepare(
+    sc: Scenario, controller: str | None = None, solver: str | None = None
+) -> tuple[Controller, Drive]:
+    """Build the robot (placed on the task), its drive at the start pose, and the controller."""
+    robot = load_robot(sc.robot)
+    home, start = start_poses(sc)
+    robot.place(home)
+    q0 = robot.inverse(start, robot.home())
+    drive = Drive(robot, q0, policy=sc.limit_policy)  # type: ignore[arg-type]
+    return make_controller(sc, robot, controller, solver), drive
+
+
+def run_scenario(
+    sc: Scenario,
+    controller: str | None = None,
+    solver: str | None = None,
+    sensor: Sensor | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> RunRecord:
+    """Run ``sc`` (optionally with another controller or solver) and return its record."""
+    ctrl, drive = prepare(sc, controller, solver)
+    return run_prepared(sc, ctrl, drive, sensor, progress)
+
+
+def run_prepared(
+    sc: Scenario,
+    ctrl: Controller,
+    drive: Drive,
+    sensor: Sensor | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> RunRecord:
+    """Run a controller and drive built by :func:`prepare`."""
+    record = simulate(ctrl, drive, sc.dt, sc.max_time, sc.name, sensor=sensor, progress=progress)
+    record.meta.update(run_metadata(sc, ctrl))
+    return record
+
+
+def run_metadata(sc: Scenario, ctrl: Controller) -> dict[str, Any]:
+    """What a record needs to be reproduced: the scenario, the robot, versions."""
+    from qpucm import __version__
+
+    return {
+        "robot": sc.robot,
+        "seed": sc.seed,
+        "spec": sc.spec,
+        "lambda": sc.gains.lam,
+        "qpucm": __version__,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "controller_options": getattr(ctrl, "options_summary", lambda: {})(),
+    }

@@ -1,0 +1,231 @@
+"""The closed loop: a controller commands a drive at a fixed period Te.
+
+The simulator measures everything against the *true* pose of the robot, with its own
+path projection, so a controller's own view (possibly from a noisy sensor) never grades
+itself.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from qpucm.controllers.base import Controller, StepRecord
+from qpucm.geometry.se3 import Pose
+from qpucm.robots.base import Drive, DriveStep
+from qpucm.simulation.record import RunRecord
+from qpucm.tasks.alignment import AlignmentTask
+from qpucm.tasks.geometry import snapshot
+from qpucm.tasks.path_following import PathFollowingTask
+
+if TYPE_CHECKING:
+    from qpucm.geometry.paths import Path
+
+#: ``sensor(step, true_pose) -> measured_pose``: what the controller sees of the pose.
+Sensor = Callable[[int, Pose], Pose]
+Progress = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """Ground truth at one instant (world frame, m; angle in degrees)."""
+
+    lateral: float
+    angle_deg: float
+    pf_error: float
+    s_path: float
+    path_point: np.ndarray
+    tip_world: np.ndarray
+
+
+class Probe:
+    """Ground-truth metrics of one instant: lateral distance, RCM angle, path error."""
+
+    def __init__(self, controller: Controller) -> None:
+        self.tool = controller.tool
+        self.incision = controller.incision
+        path: Path | None = controller.path
+        g = controller.gains
+        self.path_task = PathFollowingTask(path, g.v_tis, g.beta, g.window) if path else None
+
+    def measure(self, pose: Pose, inside: bool) -> Measurement:
+        """The ground truth at the true ``pose``; the path is projected only when inside."""
+        snap = snapshot(pose, self.tool, self.incision)
+        try:
+            angle = AlignmentTask.angle_deg(snap)
+        except ValueError:  # GeometryError: chord undefined
+            angle = math.nan
+        if not inside or self.path_task is None:
+            return Measurement(
+                snap.lateral, angle, math.nan, 0.0, np.full(3, np.nan), snap.tip_world
+            )
+        t = self.path_task.target(snap)
+        return Measurement(
+            snap.lateral, angle, t.error, t.projection.s, t.projection.point, snap.tip_world
+        )
+
+
+class _Buffers:
+    """Preallocated per-step arrays, truncated to the steps actually run."""
+
+    def __init__(self, n: int, nq: int, nv: int) -> None:
+        self.n = 0
+        self.cols: dict[str, np.ndarray] = {
+            "t_s": np.zeros(n),
+            "phase": np.zeros(n, np.int8),
+            "tip_world_m": np.zeros((n, 3)),
+            "path_point_m": np.zeros((n, 3)),
+            "pf_error_m": np.zeros(n),
+            "rcm_angle_deg": np.zeros(n),
+            "lateral_m": np.zeros(n),
+            "s_path_m": np.zeros(n),
+            "q": np.zeros((n, nq)),
+            "qdot_cmd": np.zeros((n, nv)),
+            "qdot": np.zeros((n, nv)),
+            "twist": np.zeros((n, 6)),
+            "pose": np.zeros((n, 4, 4)),
+            "alpha_obs": np.zeros(n),
+            "region": np.zeros(n, dtype="<U10"),
+            "step_time_s": np.zeros(n),
+            "geometry_s": np.zeros(n),
+            "build_s": np.zeros(n),
+            "solve_s": np.zeros(n),
+            "iterations": np.zeros(n, np.int32),
+            "residual": np.zeros(n),
+            "slack": np.zeros(n),
+            "limit_events": np.zeros(n, np.int32),
+        }
+
+    def put(self, k: int, **values: object) -> None:
+        for name, v in values.items():
+            self.cols[name][k] = v
+        self.n = k + 1
+
+    def into(self, record: RunRecord) -> None:
+        for name, arr in self.cols.items():
+            setattr(record, name, arr[: self.n].copy())
+
+
+def simulate(
+    controller: Controller,
+    drive: Drive,
+    dt: float,
+    max_time: float,
+    scenario: str = "",
+    sensor: Sensor | None = None,
+    progress: Progress | None = None,
+) -> RunRecord:
+    """Run the loop until the task is done, the robot stops, or ``max_time`` (s) passes.
+
+    Args:
+        controller: any qpucm controller (its ``step`` is called once per period).
+        drive: the drive holding the robot's state; it enforces the limits.
+        dt: control period Te, s.
+        max_time: time limit, s.
+        scenario: name stored in the record.
+        sensor: optional ``sensor(step, true_pose) -> measured_pose`` for the controller.
+        progress: optional ``progress(step, max_steps)`` callback.
+
+    Returns:
+        The :class:`RunRecord`. A Ctrl-C stops the robot and returns what was recorded,
+        with ``reason`` saying so.
+    """
+    inc = controller.incision
+    if hasattr(controller, "dt"):
+        controller.dt = dt  # the QP linearises its constraints over the loop's period
+    record = RunRecord(
+        scenario, controller.name, controller.solver_name, dt, inc.mode,
+        inc.d_min, inc.d_max, inc.d_cri,
+    )  # fmt: skip
+    n_max = max(1, int(math.ceil(max_time / dt)))
+    buf = _Buffers(n_max, drive.robot.nq, drive.robot.nv)
+    probe = Probe(controller)
+    record.reason = f"time limit {max_time:g} s reached"
+    try:
+        for k in range(n_max):
+            if _one_step(k, controller, drive, dt, sensor, probe, buf, record):
+                break
+            if progress is not None:
+                progress(k + 1, n_max)
+    except KeyboardInterrupt:
+        drive.halt("interrupted")
+        record.completed = False
+        record.reason = "interrupted (Ctrl-C): robot stopped, data saved"
+        record.events.append({"step": buf.n, "kind": "stop", "reason": record.reason})
+    buf.into(record)
+    if controller.path is not None and record.steps:
+        record.meta["path_progress"] = float(record.s_path_m.max() / controller.path.length)
+    return record
+
+
+def _one_step(
+    k: int,
+    controller: Controller,
+    drive: Drive,
+    dt: float,
+    sensor: Sensor | None,
+    probe: Probe,
+    buf: _Buffers,
+    record: RunRecord,
+) -> bool:
+    """Run step ``k``; True when the run ends."""
+    q = drive.q.copy()
+    pose = drive.robot.forward(q)
+    seen = sensor(k, pose) if sensor is not None else pose
+    rec = controller.step(q, seen)
+    inside = rec.phase == "inside"
+    truth = probe.measure(pose, inside)
+    if rec.stop:
+        ds = drive.halt(rec.reason)
+        record.events.append({"step": k, "kind": "stop", "reason": rec.reason})
+    else:
+        ds = drive.command(rec.qdot, dt, k)
+    _store(k, buf, q, pose, rec, ds, inside, truth, dt)
+    for ev in ds.events:
+        record.events.append({"kind": "limit", **ev.__dict__})
+    if ds.stopped:
+        record.reason = f"robot stopped: {ds.reason}"
+        if not rec.stop:
+            record.events.append({"step": k, "kind": "stop", "reason": ds.reason})
+        return True
+    if rec.done:
+        record.completed = True
+        record.reason = "end of path" if controller.path is not None else "approach reached"
+        return True
+    return False
+
+
+def _store(
+    k: int, buf: _Buffers, q: np.ndarray, pose: Pose, rec: StepRecord, ds: DriveStep,
+    inside: bool, truth: Measurement, dt: float,
+) -> None:  # fmt: skip
+    buf.put(
+        k,
+        t_s=k * dt,
+        phase=1 if inside else 0,
+        tip_world_m=truth.tip_world,
+        path_point_m=truth.path_point,
+        pf_error_m=truth.pf_error,
+        rcm_angle_deg=truth.angle_deg,
+        lateral_m=truth.lateral,
+        s_path_m=truth.s_path,
+        q=q,
+        qdot_cmd=rec.qdot,
+        qdot=ds.qdot,
+        twist=rec.twist,
+        pose=pose.as_matrix(),
+        alpha_obs=rec.alpha_obs,
+        region=rec.region,
+        step_time_s=rec.total_s,
+        geometry_s=rec.geometry_s,
+        build_s=rec.build_s,
+        solve_s=rec.solve_s,
+        iterations=rec.iterations,
+        residual=rec.residual,
+        slack=rec.slack,
+        limit_events=len(ds.events),
+    )

@@ -1,0 +1,50 @@
+"""The lateral (RCM/UCM) task: the vector d_rcm from the tool body to the incision centre."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from qpucm.geometry.se3 import Array
+from qpucm.tasks.geometry import Snapshot, closest_point_rate_matrix, world_point_rate_matrix
+
+
+class LateralTask:
+    """Error ``d = O_r - p_t'`` (R_e, (3,), m) and its exact interaction matrix.
+
+    ``dd/dt = L @ xi`` with ``L = (I - t t^T / (1 - d.kappa)) @ (-(I, -[r]_x))`` (3, 6), the
+    curvature term included (the closest point slides along a curved tool). The rows that
+    act on ``d`` itself are the two orthogonal to the tangent t at p_t'; along t,
+    ``L`` describes how the normal plane turns with the closest point.
+    """
+
+    def error(self, snap: Snapshot) -> Array:
+        """d_rcm in R_e (3,), m."""
+        return snap.d
+
+    def jacobian(self, snap: Snapshot) -> Array:
+        """(3, 6) interaction matrix of d_rcm under the body twist of R_e."""
+        return world_point_rate_matrix(snap.r) - closest_point_rate_matrix(snap)
+
+    @staticmethod
+    def plane_basis(snap: Snapshot) -> Array:
+        """(2, 3) orthonormal rows spanning the plane orthogonal to the tangent at p_t'.
+
+        When p_t' is clamped at an end (d not orthogonal to t), the plane is orthogonal to
+        ``d`` instead of to t when possible, so that the rows still act on ``d``.
+        """
+        t = snap.closest.tangent
+        a = np.array([1.0, 0.0, 0.0]) if abs(t[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
+        b1 = a - (a @ t) * t
+        b1 /= np.linalg.norm(b1)
+        b2 = np.cross(t, b1)
+        return np.vstack([b1, b2])
+
+    @staticmethod
+    def norm_rate_row(snap: Snapshot) -> Array:
+        """(6,) row g with ``d||d||/dt = g @ xi`` (valid for ``||d|| > 0``).
+
+        Because d is orthogonal to t, the curvature term drops out: ``g = d^T (-(I,-[r]_x))/||d||``.
+        """
+        if snap.lateral < 1e-15:
+            return np.zeros(6)
+        return (snap.d / snap.lateral) @ world_point_rate_matrix(snap.r)

@@ -1,0 +1,95 @@
+"""The path-following law (eqs. 1-5) and the approach task (eq. 45)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from qpucm.geometry.se3 import Array
+from qpucm.tasks.geometry import Snapshot, point_velocity_matrix
+
+if TYPE_CHECKING:
+    from qpucm.geometry.paths import Path, PathPoint
+
+
+@dataclass(frozen=True)
+class PathTarget:
+    """The path-following target at one step.
+
+    Attributes:
+        projection: the tip's projection p_p on the path (world).
+        d_pf_world: ``O_t - p_p`` in the world (3,), m (eq. 1).
+        v_t_world: desired tip velocity in the world (3,), m/s (eq. 2).
+        v_t: the same in R_e (3,), m/s (the paper's ``^e v_t``).
+        alpha: the advance gain of eq. 4 (m/s).
+    """
+
+    projection: PathPoint
+    d_pf_world: Array
+    v_t_world: Array
+    v_t: Array
+    alpha: float
+
+    @property
+    def error(self) -> float:
+        """``||d_pf||``, m."""
+        return math.sqrt(float(self.d_pf_world @ self.d_pf_world))
+
+
+class PathFollowingTask:
+    """Time-independent path following of the tool tip at the constant speed ``v_tis``.
+
+    ``v_t = alpha k_p + beta d_pf`` with ``alpha = sqrt(v_tis^2 - ||beta d_pf||^2)`` while
+    ``||beta d_pf|| < v_tis`` and 0 beyond (eq. 4 as corrected in notes item 1: the printed
+    ``sqrt(||v_ret||^2 + v_tis^2)`` contradicts eq. 3). The projection is local: it follows
+    the progress ``s`` monotonically within ``window`` m, so it never jumps to another turn.
+
+    Args:
+        path: the reference path (world).
+        v_tis: tip speed, m/s (> 0).
+        beta: return gain, 1/s (negative: the return term points back to the path).
+        window: projection search window ahead of the current progress, m.
+    """
+
+    def __init__(self, path: Path, v_tis: float, beta: float, window: float = 1e-3) -> None:
+        self.path = path
+        self.v_tis = v_tis
+        self.beta = beta
+        self.window = window
+        self.s = 0.0
+
+    def reset(self) -> None:
+        self.s = 0.0
+
+    def target(self, snap: Snapshot) -> PathTarget:
+        """Project the tip, advance the progress and return the tip velocity target."""
+        pp = self.path.project(snap.tip_world, self.s, self.window)
+        self.s = pp.s
+        d_pf = snap.tip_world - pp.point
+        v_ret = self.beta * d_pf
+        n2 = float(v_ret @ v_ret)
+        alpha = math.sqrt(self.v_tis**2 - n2) if n2 < self.v_tis**2 else 0.0
+        v_world = alpha * pp.tangent + v_ret
+        return PathTarget(pp, d_pf, v_world, snap.pose.R.T @ v_world, alpha)
+
+    @staticmethod
+    def jacobian(snap: Snapshot) -> Array:
+        """(3, 6) ``L_pf = (I, -[^e V_et]_x)``: tip velocity in R_e from the body twist (eq. 5)."""
+        return point_velocity_matrix(snap.tip)
+
+
+class ApproachTask:
+    """Outside phase: bring the tip O_t onto the incision centre O_r (eq. 45).
+
+    Error ``e_app = R^T (O_r - O_t)`` (R_e, (3,), m): the world tip-to-trocar vector expressed
+    in R_e. Its rate is ``-(I, -[^e V_et]_x) xi``: the tip's lever arm, not the trocar's
+    printed in eq. 45 (notes item 6), confirmed by finite differences.
+    """
+
+    def error(self, snap: Snapshot) -> Array:
+        return snap.r - snap.tip
+
+    @staticmethod
+    def jacobian(snap: Snapshot) -> Array:
+        return -point_velocity_matrix(snap.tip)

@@ -1,0 +1,1 @@
+"""Seeing a run: matplotlib plots, a meshcat scene and an offline HTML replay."""

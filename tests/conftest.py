@@ -1,0 +1,20 @@
+"""Shared fixtures: tools and incisions used by several test files."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qpucm.geometry.incision import Incision
+from qpucm.geometry.tools import Tool
+from qpucm.scenes import make_tools
+
+
+@pytest.fixture(scope="session")
+def tools() -> dict[str, Tool]:
+    return make_tools()
+
+
+@pytest.fixture()
+def incision() -> Incision:
+    return Incision(np.zeros(3), np.array([0.0, 0.0, -1.0]), "ucm", 1e-3, 1.25e-3, 1.5e-3)
