@@ -15,6 +15,7 @@ from qpucm.constraints.lateral import (
     UCMDamper,
     UCMPolyhedral,
     make_ucm_constraint,
+    predicted_mismatch,
 )
 from qpucm.constraints.limits import joint_velocity_bounds
 
@@ -28,4 +29,5 @@ __all__ = [
     "UCMPolyhedral",
     "joint_velocity_bounds",
     "make_ucm_constraint",
+    "predicted_mismatch",
 ]

@@ -14,9 +14,30 @@ from qpucm.tasks.geometry import Snapshot
 from qpucm.tasks.lateral import LateralTask
 
 MM = 1e3  # rows in millimetres
+_EYE2 = np.eye(2)
 UCM_FORMS = ("polyhedral", "damper", "soc")
 
 _LATERAL = LateralTask()
+
+
+def predicted_mismatch(
+    snap: Snapshot, nxt: Snapshot, J: Array, x: Array, dt: float
+) -> tuple[Array, float]:
+    """How far the linear predictions of the lateral rows are from the truth after the step.
+
+    ``snap`` is the geometry now, ``nxt`` at the pose the step ``x`` (nv,) leads to.
+
+    Returns:
+        ``m`` (2,), mm: the true in-plane lateral vector minus ``B (d + Te L J x)``, both in
+        the current R_e frame and plane basis; and ``m_norm``, mm: the true ``||d||`` minus
+        its linear prediction ``||d|| + Te g J x`` (what the damper row bounds).
+    """
+    B = LateralTask.plane_basis(snap)
+    R_rel = snap.pose.R.T @ nxt.pose.R  # R_e(now) <- R_e(next)
+    xi = J @ x
+    m = B @ (R_rel @ nxt.d) - (B @ snap.d + dt * (B @ (_LATERAL.jacobian(snap) @ xi)))
+    m_norm = nxt.lateral - (snap.lateral + dt * float(LateralTask.norm_rate_row(snap) @ xi))
+    return MM * m, MM * m_norm
 
 
 def _plane_rows(snap: Snapshot, J: Array) -> tuple[Array, Array]:
@@ -36,7 +57,7 @@ class RCMEquality:
 
     def rows(self, snap: Snapshot, J: Array, dt: float) -> Rows:
         d2, M2 = _plane_rows(snap, J)
-        return Rows("eq", MM * dt * M2, -MM * self.lam * dt * d2, name=self.name)
+        return Rows("eq", MM * dt * M2, -MM * self.lam * dt * d2, name=self.name, shift=_EYE2)
 
 
 class UCMPolyhedral:
@@ -55,7 +76,7 @@ class UCMPolyhedral:
     def rows(self, snap: Snapshot, J: Array, dt: float) -> Rows:
         d2, M2 = _plane_rows(snap, J)
         N = self.normals
-        return Rows("ineq", MM * dt * (N @ M2), MM * (self.rho - N @ d2), name=self.name)
+        return Rows("ineq", MM * dt * (N @ M2), MM * (self.rho - N @ d2), name=self.name, shift=N)
 
 
 class UCMDamper:
@@ -78,7 +99,7 @@ class UCMDamper:
             return Rows("ineq", np.zeros((1, J.shape[1])), np.array([1.0]), name=self.name)
         g = LateralTask.norm_rate_row(snap) @ J
         h = self.xi * (self.bound - snap.lateral)
-        return Rows("ineq", MM * dt * g[None, :], np.array([MM * h]), name=self.name)
+        return Rows("ineq", MM * dt * g[None, :], np.array([MM * h]), name=self.name, norm_shift=True)
 
 
 class UCMCone:
@@ -91,7 +112,7 @@ class UCMCone:
 
     def rows(self, snap: Snapshot, J: Array, dt: float) -> Rows:
         d2, M2 = _plane_rows(snap, J)
-        return Rows("cone", MM * dt * M2, MM * d2, radius=MM * self.radius, name=self.name)
+        return Rows("cone", MM * dt * M2, MM * d2, MM * self.radius, self.name, shift=_EYE2)
 
 
 def make_ucm_constraint(

@@ -33,6 +33,7 @@ import numpy as np
 
 from qpucm.constraints import (
     UCM_FORMS,
+    predicted_mismatch,
     AlignmentEquality,
     RCMEquality,
     Rows,
@@ -47,7 +48,7 @@ from qpucm.geometry.tools import Tool
 from qpucm.robots.base import Robot
 from qpucm.scenarios.schema import MM, Fields
 from qpucm.solvers import QPProblem, QPSolution, SecondOrderCone, make_solver
-from qpucm.tasks.geometry import Snapshot
+from qpucm.tasks.geometry import Snapshot, snapshot
 from qpucm.tasks.path_following import PathFollowingTask
 
 if TYPE_CHECKING:
@@ -78,6 +79,11 @@ class QPOptions:
         slack_weight: price of slack, per mm^2.
         residual_tolerance: a solution violating a hard row by more than this (mm) is
             treated as a failure.
+        corrections: at most this many second-order corrections of the lateral rows per
+            step: after a solve, the true lateral vector at the predicted pose replaces the
+            linear prediction and the QP is solved again (warm), until the mismatch settles
+            to 1e-7 mm. 0 keeps the first-order rows (the linearisation error is then about
+            ``omega^2 Te^2 l / 2`` a step: 10 um on rcm-spiral-7.2).
     """
 
     solver: str = ""
@@ -94,6 +100,7 @@ class QPOptions:
     on_infeasible: str = "stop"
     slack_weight: float = 1e6
     residual_tolerance: float = 1e-6
+    corrections: int = 3
 
     def __post_init__(self) -> None:
         if self.ucm_form not in UCM_FORMS:
@@ -129,6 +136,7 @@ class QPOptions:
             on_infeasible=f.string("on_infeasible", d.on_infeasible, ("stop", "slack")),
             slack_weight=f.number("slack_weight", d.slack_weight, positive=True),
             residual_tolerance=f.number("residual_tolerance_mm", 1e-6, positive=True),
+            corrections=f.integer("corrections", d.corrections, minimum=0),
         )
         f.done()
         return opts
@@ -201,7 +209,7 @@ class QPController(Controller):
             t_geo = perf_counter()
             prob, inside_done = self._build(q, snap, J)
             done = done or inside_done
-            x, sol, slack, t_build = self._solve(prob, J.shape[1])
+            x, sol, slack, t_build = self._solve(prob, J.shape[1], q, snap, J)
         except GeometryError as err:
             return self._stopped(str(err), "geometry")
         t_end = perf_counter()
@@ -268,8 +276,39 @@ class QPController(Controller):
 
     # -- solving ----------------------------------------------------------------------------
 
-    def _solve(self, prob: _Problem, nv: int) -> tuple[Array | None, QPSolution, float, float]:
-        """(x or None, last solution, slack size in mm, build time s)."""
+    def _solve(
+        self, prob: _Problem, nv: int, q: Array, snap: Snapshot, J: Array
+    ) -> tuple[Array | None, QPSolution, float, float]:
+        """(x or None, last solution, slack size in mm, build time s), with corrections."""
+        x, sol, slack, t_build = self._solve_once(prob, nv)
+        m_prev = np.zeros(2)
+        for _ in range(self.options.corrections if self.phase == "inside" else 0):
+            if x is None or not any(r.shift is not None or r.norm_shift for r in prob.rows):
+                break
+            t = perf_counter()
+            m, m_norm = predicted_mismatch(snap, self._predict(q, x, snap), J, x, self.dt)
+            if _converged(m, m_norm, m_prev):
+                break
+            m_prev = np.append(m, m_norm)
+            fixed = _Problem(prob.A_task, prob.b_task, prob.R_reg,
+                             [r.corrected(m, m_norm) for r in prob.rows], prob.lb, prob.ub)  # fmt: skip
+            t_build += perf_counter() - t
+            x2, sol2, slack2, t2 = self._solve_once(fixed, nv)
+            t_build += t2
+            if x2 is None:  # keep the first-order step rather than stop on a correction
+                break
+            x, sol, slack = x2, sol2, slack2
+        return x, sol, slack, t_build
+
+    def _predict(self, q: Array, x: Array, snap: Snapshot) -> Snapshot:
+        """Geometry at the pose the joint velocity ``x`` reaches after one period."""
+        if self.robot.name == "ideal":  # the ideal robot integrates the twist exactly
+            pose = snap.pose.moved(x, self.dt)
+        else:
+            pose = self.robot.forward(self.robot.integrate(q, x, self.dt))
+        return snapshot(pose, self.tool, self.incision)
+
+    def _solve_once(self, prob: _Problem, nv: int) -> tuple[Array | None, QPSolution, float, float]:
         if self.options.hierarchy == "lexicographic":
             return self._solve_lexicographic(prob, nv)
         t = perf_counter()
@@ -294,7 +333,7 @@ class QPController(Controller):
         if x2 is None:
             return None, sol2, slack, t_build
         t = perf_counter()
-        keep = Rows("eq", prob.A_task, prob.A_task @ x2, name="level-2")
+        keep = Rows("eq", prob.A_task, prob.A_task @ x2, name="level-2")  # no shift: not lateral
         level3 = _Problem(
             prob.A_task, prob.b_task, prob.R_reg, prob.rows + [keep], prob.lb, prob.ub
         )
@@ -358,6 +397,11 @@ class QPController(Controller):
             return None, sol, 0.0
         slack = float(np.linalg.norm(sol.x[nv:])) if n_slack else 0.0
         return sol.x[:nv].copy(), sol, slack
+
+
+def _converged(m: Array, m_norm: float, m_prev: Array) -> bool:
+    """True when the linearisation mismatch (mm) no longer changes by more than 1e-7 mm."""
+    return bool(np.max(np.abs(np.append(m, m_norm) - m_prev)) < 1e-7) if m_prev.size == 3 else False
 
 
 def _stack(blocks: list[Array], nv: int) -> Array | None:

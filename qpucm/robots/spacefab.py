@@ -1,0 +1,682 @@
+"""The PI SpaceFAB SF-3000 BS: an analytic runtime model of a 3-PPSR hexapod.
+
+Topology (one leg, base to platform): an XY pair of prismatic actuators (the stage) moves
+the centre ``S_i`` of a spherical joint in the base plane; a strut of fixed length ``L_i``
+joins ``S_i`` to a revolute joint at ``R_i`` on the platform, whose axis ``a_i`` is fixed
+in the platform and perpendicular to the strut. Each leg imposes two scalar constraints::
+
+    (S_i - R_i) . a_i = 0            (the strut stays in the plane normal to a_i)
+    |S_i - R_i|^2     = L_i^2        (fixed strut length)
+
+Frames: the base frame B (z up, the stage plane is z = 0), the platform frame P (origin at
+the platform centre in the plane of the revolute points, parallel to B at home), and the
+end-effector frame R_e (the tool mount ``P <- R_e``; by default at the platform centre with
+R_e's +y along -z_P, so that a tool mounted along +y points down). ``world <- B`` is set by
+:meth:`SpaceFab.place`.
+
+Configuration ``q`` (6,) = actuator positions (m) from mid-stroke, ordered
+``(x_0, y_0, x_1, y_1, x_2, y_2)``; ``x_i`` along the leg's stage axis ``u_i`` and ``y_i``
+along ``v_i = e_z x u_i``. Twists are body twists of R_e, ``(v, omega)`` in R_e.
+
+The hot path (:meth:`SpaceFab.ik_and_jacobian`) is scalar Python on purpose: numpy's
+per-call overhead on 3-vectors costs ~8x more than the arithmetic.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from qpucm.exceptions import ConfigError, GeometryError, UnreachablePose
+from qpucm.geometry.se3 import Array, Pose
+from qpucm.robots.base import JointLimits, Robot, WorkspaceLimits
+
+Triple = tuple[float, float, float]
+Pair = tuple[float, float]
+
+#: Below this value of sin(angle between a strut and the stage normal, measured in the
+#: stage plane) a leg is at a serial singularity (strut vertical, both IK branches meet).
+LEG_SINGULARITY_MIN = 1e-3
+#: Largest condition number of J_a (SI units: m/s per m/s and m/s per rad/s) accepted by
+#: :meth:`SpaceFab.jacobian`; above it the pose is treated as singular. The default
+#: geometry stays below ~60 over the SF-3000 BS workspace (see robots/spacefab/README.md).
+COND_MAX = 1e4
+#: Forward kinematics stops when every actuator residual is below this (m).
+FK_TOL_M = 1e-11
+_FK_MAX_IT = 30
+
+
+def _triple(name: str, value: Any) -> Triple:
+    vals = tuple(float(v) for v in value)
+    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
+        raise ConfigError(name, f"expected 3 finite numbers, got {value!r}")
+    return (vals[0], vals[1], vals[2])
+
+
+@dataclass(frozen=True)
+class HexapodGeometry:
+    """Geometry of a 3-PPSR hexapod, every dimension per leg (SI units).
+
+    Attributes:
+        leg_angle_rad: azimuth of each leg's platform joint about z_B (3,), rad.
+        base_radius_m: radial distance of each stage centre (mid-stroke ``S_i``) from z_B.
+        platform_radius_m: radial distance of each revolute point ``R_i`` in P.
+        strut_length_m: strut length ``L_i`` (spherical centre to revolute point).
+        strut_tilt_rad: angle of each strut from the vertical at home. Its radial part is
+            ``base_radius - platform_radius``; what remains leans the strut tangentially
+            (counter-clockwise about z_B). Home heights ``L_i cos(tilt_i)`` must agree.
+        stage_angle_rad: direction of each leg's x actuator ``u_i`` about z_B, rad.
+        stroke_m: full stroke of each leg's (x, y) actuators, m (home is mid-stroke).
+        speed_m_s: speed limit of each leg's (x, y) actuators, m/s.
+        branch: assembly branch per leg, +1 when ``S_i`` lies on the home side of the
+            foot of ``R_i`` in the stage plane (the home assembly), -1 for the mirror one.
+        mount_translation_m: origin of R_e in P (3,), m.
+        mount_rotvec_rad: rotation vector of ``P <- R_e`` (3,), rad.
+        workspace_translation_m: half-ranges of the platform translation along
+            (x_P, y_P, z_P) at home (3,), m.
+        workspace_rotation_rad: half-ranges of the rotation vector about (x_P, y_P, z_P).
+    """
+
+    leg_angle_rad: Triple
+    base_radius_m: Triple
+    platform_radius_m: Triple
+    strut_length_m: Triple
+    strut_tilt_rad: Triple
+    stage_angle_rad: Triple
+    stroke_m: tuple[Pair, Pair, Pair]
+    speed_m_s: tuple[Pair, Pair, Pair]
+    branch: tuple[int, int, int]
+    mount_translation_m: Triple
+    mount_rotvec_rad: Triple
+    workspace_translation_m: Triple
+    workspace_rotation_rad: Triple
+
+    def __post_init__(self) -> None:
+        for name in ("base_radius_m", "platform_radius_m", "strut_length_m"):
+            if min(getattr(self, name)) <= 0.0:
+                raise ConfigError(name, "must be > 0 for every leg")
+        for name in ("stroke_m", "speed_m_s"):
+            vals = getattr(self, name)
+            if len(vals) != 3 or any(len(p) != 2 or min(p) <= 0.0 for p in vals):
+                raise ConfigError(name, "expected 3 pairs (x, y) of numbers > 0")
+        if any(b not in (1, -1) for b in self.branch) or len(self.branch) != 3:
+            raise ConfigError("branch", f"expected 3 values in (+1, -1), got {self.branch}")
+        for i in range(3):
+            self._check_leg(i)
+        heights = [self._leg_height(i) for i in range(3)]
+        if max(heights) - min(heights) > 1e-6:
+            raise ConfigError(
+                "strut_tilt_rad", f"legs give different home heights L*cos(tilt) {heights} m"
+            )
+
+    def _leg_height(self, i: int) -> float:
+        h = self.strut_offset(i)
+        return math.sqrt(self.strut_length_m[i] ** 2 - float(h @ h))
+
+    def _check_leg(self, i: int) -> None:
+        tilt = self.strut_tilt_rad[i]
+        if not math.radians(1.0) <= tilt <= math.radians(80.0):
+            raise ConfigError(f"strut_tilt_rad[{i}]", f"{tilt} rad outside [1, 80] deg")
+        radial = self.base_radius_m[i] - self.platform_radius_m[i]
+        if abs(radial) > self.strut_length_m[i] * math.sin(tilt) + 1e-6:
+            raise ConfigError(
+                f"strut_tilt_rad[{i}]",
+                f"L*sin(tilt) = {self.strut_length_m[i] * math.sin(tilt):.6g} m is shorter "
+                f"than base_radius - platform_radius = {radial:.6g} m",
+            )
+
+    # ---- derived quantities ------------------------------------------------------------
+    @property
+    def home_height_m(self) -> float:
+        """Height of P above B at home (m): ``L cos(tilt)`` (exactly ``sqrt(L^2 - |h|^2)``
+        with ``h`` the horizontal strut offset, so that tilt round-off cannot open a loop)."""
+        return self._leg_height(0)
+
+    @property
+    def mount(self) -> Pose:
+        """The tool mount ``P <- R_e``."""
+        return Pose.from_rotvec(np.array(self.mount_rotvec_rad), np.array(self.mount_translation_m))
+
+    def strut_offset(self, i: int) -> Array:
+        """Horizontal offset ``S_i - R_i`` at home, in B (3,), m (z component 0)."""
+        phi = self.leg_angle_rad[i]
+        radial = self.base_radius_m[i] - self.platform_radius_m[i]
+        horiz = self.strut_length_m[i] * math.sin(self.strut_tilt_rad[i])
+        tangential = math.sqrt(max(horiz * horiz - radial * radial, 0.0))
+        c, s = math.cos(phi), math.sin(phi)
+        return np.array([radial * c - tangential * s, radial * s + tangential * c, 0.0])
+
+    def revolute_point(self, i: int) -> Array:
+        """``R_i`` in P (3,), m."""
+        phi, r = self.leg_angle_rad[i], self.platform_radius_m[i]
+        return np.array([r * math.cos(phi), r * math.sin(phi), 0.0])
+
+    def revolute_axis(self, i: int) -> Array:
+        """Unit axis ``a_i`` of the revolute joint in P (3,): horizontal, normal to the strut."""
+        h = self.strut_offset(i)
+        h /= np.linalg.norm(h)
+        return np.array([-h[1], h[0], 0.0])
+
+    def stage_centre(self, i: int) -> Array:
+        """Mid-stroke position of ``S_i`` in B (3,), m (z = 0)."""
+        c = self.revolute_point(i) + self.strut_offset(i)
+        c[2] = 0.0
+        return c
+
+    def stage_axes(self, i: int) -> tuple[Array, Array]:
+        """The leg's actuator axes ``(u_i, v_i)`` in B, each (3,)."""
+        t = self.stage_angle_rad[i]
+        c, s = math.cos(t), math.sin(t)
+        return np.array([c, s, 0.0]), np.array([-s, c, 0.0])
+
+    # ---- loading -----------------------------------------------------------------------
+    @staticmethod
+    def load(path: str | Path | None = None) -> HexapodGeometry:
+        """Read a parameter file (default: ``robots/spacefab/params.yaml``).
+
+        Raises:
+            ConfigError: a key is missing, unknown or has a bad value; ``field`` names it.
+        """
+        import yaml
+
+        if path is None:
+            from qpucm.robots.data import robot_data_dir
+
+            path = robot_data_dir("spacefab") / "params.yaml"
+        try:
+            raw = yaml.safe_load(Path(path).read_text())
+        except (OSError, yaml.YAMLError) as exc:
+            raise ConfigError(str(path), f"cannot read: {exc}") from exc
+        return _from_dict(raw)
+
+
+_LEG_KEYS = (
+    "angle_deg",
+    "base_radius_mm",
+    "platform_radius_mm",
+    "strut_length_mm",
+    "strut_tilt_deg",
+    "stage_angle_deg",
+    "stroke_mm",
+    "speed_mm_s",
+    "branch",
+)
+_TOP_KEYS = ("legs", "tool_mount", "workspace")
+
+
+def _check_keys(where: str, d: Any, keys: tuple[str, ...]) -> None:
+    if not isinstance(d, dict):
+        raise ConfigError(where or "params", f"expected a mapping, got {type(d).__name__}")
+    prefix = f"{where}." if where else ""
+    for k in keys:
+        if k not in d:
+            raise ConfigError(prefix + k, "missing")
+    for k in d:
+        if k not in keys:
+            raise ConfigError(prefix + str(k), f"unknown key; allowed: {', '.join(keys)}")
+
+
+def _number(field: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ConfigError(field, f"expected a finite number, got {value!r}")
+    return float(value)
+
+
+def _pair(field: str, value: Any) -> Pair:
+    if not isinstance(value, list | tuple) or len(value) != 2:
+        raise ConfigError(field, f"expected [x, y], got {value!r}")
+    return (_number(f"{field}[0]", value[0]), _number(f"{field}[1]", value[1]))
+
+
+def _vec3(field: str, value: Any, scale: float) -> Triple:
+    if not isinstance(value, list | tuple) or len(value) != 3:
+        raise ConfigError(field, f"expected 3 numbers, got {value!r}")
+    v = [_number(f"{field}[{k}]", value[k]) * scale for k in range(3)]
+    return (v[0], v[1], v[2])
+
+
+def _from_dict(raw: Any) -> HexapodGeometry:
+    _check_keys("", raw, _TOP_KEYS)
+    legs = raw["legs"]
+    if not isinstance(legs, list) or len(legs) != 3:
+        raise ConfigError("legs", "expected a list of 3 legs")
+    cols: dict[str, list[Any]] = {k: [] for k in _LEG_KEYS}
+    for i, leg in enumerate(legs):
+        _check_keys(f"legs[{i}]", leg, _LEG_KEYS)
+        for k in _LEG_KEYS:
+            f = f"legs[{i}].{k}"
+            if k in ("stroke_mm", "speed_mm_s"):
+                x, y = _pair(f, leg[k])
+                cols[k].append((x * 1e-3, y * 1e-3))
+            elif k == "branch":
+                if _number(f, leg[k]) not in (1.0, -1.0):
+                    raise ConfigError(f, f"expected 1 or -1, got {leg[k]!r}")
+                cols[k].append(int(leg[k]))
+            else:
+                scale = 1e-3 if k.endswith("_mm") else math.pi / 180.0
+                cols[k].append(_number(f, leg[k]) * scale)
+    mount, ws = raw["tool_mount"], raw["workspace"]
+    _check_keys("tool_mount", mount, ("translation_mm", "rotvec_deg"))
+    _check_keys("workspace", ws, ("translation_mm", "rotation_deg"))
+    deg = math.pi / 180.0
+    return HexapodGeometry(
+        leg_angle_rad=_triple("legs.angle_deg", cols["angle_deg"]),
+        base_radius_m=_triple("legs.base_radius_mm", cols["base_radius_mm"]),
+        platform_radius_m=_triple("legs.platform_radius_mm", cols["platform_radius_mm"]),
+        strut_length_m=_triple("legs.strut_length_mm", cols["strut_length_mm"]),
+        strut_tilt_rad=_triple("legs.strut_tilt_deg", cols["strut_tilt_deg"]),
+        stage_angle_rad=_triple("legs.stage_angle_deg", cols["stage_angle_deg"]),
+        stroke_m=(cols["stroke_mm"][0], cols["stroke_mm"][1], cols["stroke_mm"][2]),
+        speed_m_s=(cols["speed_mm_s"][0], cols["speed_mm_s"][1], cols["speed_mm_s"][2]),
+        branch=(cols["branch"][0], cols["branch"][1], cols["branch"][2]),
+        mount_translation_m=_vec3("tool_mount.translation_mm", mount["translation_mm"], 1e-3),
+        mount_rotvec_rad=_vec3("tool_mount.rotvec_deg", mount["rotvec_deg"], deg),
+        workspace_translation_m=_vec3("workspace.translation_mm", ws["translation_mm"], 1e-3),
+        workspace_rotation_rad=_vec3("workspace.rotation_deg", ws["rotation_deg"], deg),
+    )
+
+
+class _Leg(NamedTuple):
+    """Scalars of one leg for the hot path (R_e-frame joint data, B-frame stage data)."""
+
+    rx: float  # R_i in R_e, m
+    ry: float
+    rz: float
+    ax: float  # a_i in R_e, unit
+    ay: float
+    az: float
+    cx: float  # stage centre in B, m
+    cy: float
+    ux: float  # x-actuator axis in B (v = e_z x u)
+    uy: float
+    L: float  # strut length, m
+    branch: int
+
+
+def _legs(geo: HexapodGeometry) -> tuple[_Leg, ...]:
+    inv = geo.mount.inverse()
+    legs = []
+    for i in range(3):
+        r = inv.act(geo.revolute_point(i))
+        a = inv.R @ geo.revolute_axis(i)
+        c = geo.stage_centre(i)
+        u, _ = geo.stage_axes(i)
+        legs.append(
+            _Leg(
+                float(r[0]), float(r[1]), float(r[2]), float(a[0]), float(a[1]), float(a[2]),
+                float(c[0]), float(c[1]), float(u[0]), float(u[1]), geo.strut_length_m[i],
+                geo.branch[i],
+            )
+        )  # fmt: skip
+    return tuple(legs)
+
+
+def _leg_solve(leg: _Leg, R: list[float], p: list[float], jac: bool) -> tuple[float, ...]:
+    """IK of one leg at ``B <- R_e = (R, p)`` (R row-major, 9 floats; p 3 floats, m).
+
+    Returns ``(x, y)`` (m), followed when ``jac`` by the two rows (6 floats each) of J_a.
+    """
+    rx, ry, rz, ax, ay, az, cx, cy, ux, uy, L, branch = leg
+    X = R[0] * rx + R[1] * ry + R[2] * rz + p[0]
+    Y = R[3] * rx + R[4] * ry + R[5] * rz + p[1]
+    Z = R[6] * rx + R[7] * ry + R[8] * rz + p[2]
+    Ax = R[0] * ax + R[1] * ay + R[2] * az
+    Ay = R[3] * ax + R[4] * ay + R[5] * az
+    Az = R[6] * ax + R[7] * ay + R[8] * az
+    n2 = Ax * Ax + Ay * Ay
+    if n2 < 1e-12:
+        raise GeometryError("a revolute axis is vertical: the leg plane misses the stage plane")
+    alpha = Az * Z / n2
+    c2 = L * L - alpha * alpha * n2 - Z * Z
+    if c2 < 0.0:
+        raise UnreachablePose(f"strut of length {L:.6g} m cannot reach the stage plane")
+    n = math.sqrt(n2)
+    k = branch * math.sqrt(c2) / n
+    Sx = X + alpha * Ax + k * Ay
+    Sy = Y + alpha * Ay - k * Ax
+    ex, ey = Sx - cx, Sy - cy
+    x = ex * ux + ey * uy
+    y = ey * ux - ex * uy
+    if not jac:
+        return (x, y)
+    # M (2, 2): actuator directions u, v against the constraint normals a and d = S - R (B).
+    dbx, dby, dbz = Sx - X, Sy - Y, -Z
+    m11 = Ax * ux + Ay * uy
+    m12 = Ay * ux - Ax * uy
+    m21 = dbx * ux + dby * uy
+    m22 = dby * ux - dbx * uy
+    det = m11 * m22 - m12 * m21
+    if abs(det) < LEG_SINGULARITY_MIN * n * L:
+        raise GeometryError(
+            f"leg singularity: strut almost vertical (|det M|/(|a_h| L) = {abs(det) / (n * L):.2e}"
+            f" < {LEG_SINGULARITY_MIN:g})"
+        )
+    # d and s = S - O_e in R_e; rows [(a, s x a); (d, s x d)] (wrench lines through S).
+    sbx, sby, sbz = Sx - p[0], Sy - p[1], -p[2]
+    dx = R[0] * dbx + R[3] * dby + R[6] * dbz
+    dy = R[1] * dbx + R[4] * dby + R[7] * dbz
+    dz = R[2] * dbx + R[5] * dby + R[8] * dbz
+    sx = R[0] * sbx + R[3] * sby + R[6] * sbz
+    sy = R[1] * sbx + R[4] * sby + R[7] * sbz
+    sz = R[2] * sbx + R[5] * sby + R[8] * sbz
+    wa1, wa2, wa3 = sy * az - sz * ay, sz * ax - sx * az, sx * ay - sy * ax
+    wd1, wd2, wd3 = sy * dz - sz * dy, sz * dx - sx * dz, sx * dy - sy * dx
+    i = 1.0 / det
+    p1, q1 = m22 * i, -m12 * i  # x row = p1 * row_a + q1 * row_d
+    p2, q2 = -m21 * i, m11 * i  # y row
+    return (
+        x, y,
+        p1 * ax + q1 * dx, p1 * ay + q1 * dy, p1 * az + q1 * dz,
+        p1 * wa1 + q1 * wd1, p1 * wa2 + q1 * wd2, p1 * wa3 + q1 * wd3,
+        p2 * ax + q2 * dx, p2 * ay + q2 * dy, p2 * az + q2 * dz,
+        p2 * wa1 + q2 * wd1, p2 * wa2 + q2 * wd2, p2 * wa3 + q2 * wd3,
+    )  # fmt: skip
+
+
+def _pose_floats(pose: Pose) -> tuple[list[float], list[float]]:
+    R = np.asarray(pose.R, dtype=float)
+    p = np.asarray(pose.p, dtype=float)
+    if R.shape != (3, 3) or p.shape != (3,):
+        raise ConfigError("pose", f"expected R (3, 3) and p (3,), got {R.shape} and {p.shape}")
+    return R.ravel().tolist(), p.tolist()
+
+
+def _compose(
+    Ra: list[float], pa: list[float], Rb: list[float], pb: list[float]
+) -> tuple[list[float], list[float]]:
+    """``(Ra, pa) * (Rb, pb)`` on row-major float lists (rotation 9, translation 3)."""
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = Ra
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = Rb
+    x, y, z = pb
+    R = [
+        a0 * b0 + a1 * b3 + a2 * b6, a0 * b1 + a1 * b4 + a2 * b7, a0 * b2 + a1 * b5 + a2 * b8,
+        a3 * b0 + a4 * b3 + a5 * b6, a3 * b1 + a4 * b4 + a5 * b7, a3 * b2 + a4 * b5 + a5 * b8,
+        a6 * b0 + a7 * b3 + a8 * b6, a6 * b1 + a7 * b4 + a8 * b7, a6 * b2 + a7 * b5 + a8 * b8,
+    ]  # fmt: skip
+    p = [
+        a0 * x + a1 * y + a2 * z + pa[0],
+        a3 * x + a4 * y + a5 * z + pa[1],
+        a6 * x + a7 * y + a8 * z + pa[2],
+    ]
+    return R, p
+
+
+class SpaceFab(Robot):
+    """The SpaceFAB hexapod behind the :class:`Robot` interface (see the module docstring).
+
+    Args:
+        geometry: the hexapod's geometry; default :meth:`HexapodGeometry.load()`.
+    """
+
+    name = "spacefab"
+    nq = 6
+    nv = 6
+
+    def __init__(self, geometry: HexapodGeometry | None = None) -> None:
+        self.geometry = geometry if geometry is not None else HexapodGeometry.load()
+        self._legs = _legs(self.geometry)
+        geo = self.geometry
+        self.home_in_base = Pose(np.eye(3), np.array([0.0, 0.0, geo.home_height_m])) * geo.mount
+        self._stroke = np.array([s for pair in geo.stroke_m for s in pair])
+        self._speed = np.array([s for pair in geo.speed_m_s for s in pair])
+        self._warm = self.home_in_base
+        self._cache: tuple[bytes, Pose, Array] | None = None
+        self.place_base(Pose.identity())
+
+    # ---- placement -------------------------------------------------------------------
+    @property
+    def base_pose(self) -> Pose:
+        """``world <- B``."""
+        return self._T_wb
+
+    def place_base(self, world_from_base: Pose) -> None:
+        """Set ``world <- B`` directly."""
+        self._T_wb = Pose(np.array(world_from_base.R, float), np.array(world_from_base.p, float))
+        self._bw = _pose_floats(self._T_wb.inverse())
+        self._cache = None
+
+    def place(self, home_pose: Pose) -> None:
+        self.place_base(home_pose * self.home_in_base.inverse())
+
+    # ---- kinematics --------------------------------------------------------------------
+    def ik_and_jacobian(self, pose: Pose, jacobian: bool = True) -> tuple[list[float], list | None]:
+        """Closed-form IK (and J_a) at ``pose`` (world <- R_e), the hot path.
+
+        Returns:
+            ``(q, rows)``: the 6 actuator positions (m, list) and, when ``jacobian``, the
+            6 rows of J_a (each 6 floats, actuator m/s per body-twist component of R_e).
+
+        Raises:
+            UnreachablePose: a strut cannot reach its stage plane.
+            GeometryError: a leg is at its serial singularity (strut vertical).
+        """
+        R, p = _compose(*self._bw, *_pose_floats(pose))
+        return self._solve_base(R, p, jacobian)
+
+    def _solve_base(
+        self, R: list[float], p: list[float], jac: bool
+    ) -> tuple[list[float], list | None]:
+        q: list[float] = []
+        rows: list[tuple[float, ...]] = []
+        for leg in self._legs:
+            out = _leg_solve(leg, R, p, jac)
+            q.append(out[0])
+            q.append(out[1])
+            if jac:
+                rows.append(out[2:8])
+                rows.append(out[8:14])
+        return q, (rows if jac else None)
+
+    def inverse(
+        self, pose: Pose, q_guess: Array | None = None, *, within_strokes: bool = True
+    ) -> Array:
+        """Actuator positions (6,) in m for ``pose`` (world <- R_e), on the configured
+        assembly branch (``q_guess`` is not needed: the IK is closed form).
+
+        Raises:
+            UnreachablePose: no solution, or (``within_strokes``) an actuator beyond its stroke.
+        """
+        q = np.array(self.ik_and_jacobian(pose, jacobian=False)[0])
+        if within_strokes:
+            over = np.abs(q) - 0.5 * self._stroke
+            j = int(np.argmax(over))
+            if over[j] > 1e-12:
+                raise UnreachablePose(
+                    f"actuator {j} at {q[j] * 1e3:.4f} mm beyond its stroke "
+                    f"+-{self._stroke[j] * 500:.4f} mm"
+                )
+        return q
+
+    def actuator_jacobian(self, q_or_pose: Array | Pose) -> Array:
+        """J_a (6, 6): actuator rates (m/s) = ``J_a @ xi_e``, ``xi_e = (v, omega)`` the body
+        twist of R_e in R_e. Accepts a configuration (6,) or a pose (world <- R_e)."""
+        if isinstance(q_or_pose, Pose):
+            return np.array(self.ik_and_jacobian(q_or_pose)[1])
+        return self._fk_cached(self._check_q(q_or_pose, "q"))[1].copy()
+
+    def condition_number(self, q_or_pose: Array | Pose) -> float:
+        """2-norm condition number of J_a in SI units (see :data:`COND_MAX`)."""
+        return float(np.linalg.cond(self.actuator_jacobian(q_or_pose)))
+
+    def jacobian(self, q: Array) -> Array:
+        """Body Jacobian (6, 6) = ``inv(J_a)``: ``xi_e = J @ qdot``, twist in R_e.
+
+        Raises:
+            GeometryError: cond(J_a) > :data:`COND_MAX` (a parallel singularity).
+        """
+        Ja = self._fk_cached(self._check_q(q, "q"))[1]
+        s = np.linalg.svd(Ja, compute_uv=False)
+        if s[-1] <= 0.0 or s[0] / s[-1] > COND_MAX:
+            cond = s[0] / s[-1] if s[-1] > 0.0 else math.inf
+            raise GeometryError(f"near-singular hexapod: cond(J_a) = {cond:.3g} > {COND_MAX:g}")
+        return np.linalg.inv(Ja)
+
+    def forward(self, q: Array) -> Pose:
+        """Pose ``world <- R_e`` (warm-started Newton on the IK, residual < FK_TOL_M).
+
+        Raises:
+            GeometryError: Newton did not converge (q outside the assembly).
+        """
+        return self._T_wb * self._fk_cached(self._check_q(q, "q"))[0]
+
+    def _fk_cached(self, q: Array) -> tuple[Pose, Array]:
+        key = q.tobytes()
+        if self._cache is None or self._cache[0] != key:
+            T, Ja = self._fk_base(q)
+            self._cache = (key, T, Ja)
+        return self._cache[1], self._cache[2]
+
+    def _fk_base(self, q: Array) -> tuple[Pose, Array]:
+        for start in (self._warm, self.home_in_base):
+            found = self._newton(q, start)
+            if found is not None:
+                self._warm = found[0]
+                return found
+        raise GeometryError(f"forward kinematics did not converge for q = {q.tolist()} m")
+
+    def _newton(self, q: Array, T: Pose) -> tuple[Pose, Array] | None:
+        for _ in range(_FK_MAX_IT):
+            R, p = _pose_floats(T)
+            try:
+                qk, rows = self._solve_base(R, p, True)
+            except (UnreachablePose, GeometryError):
+                return None
+            Ja = np.array(rows)
+            r = q - np.array(qk)
+            if float(np.max(np.abs(r))) < FK_TOL_M:
+                return T, Ja
+            try:
+                xi = np.linalg.solve(Ja, r)
+            except np.linalg.LinAlgError:
+                return None
+            step = max(float(np.linalg.norm(xi[:3])) / 0.02, float(np.linalg.norm(xi[3:])) / 0.2)
+            T = T.moved(xi, 1.0 / max(1.0, step))
+        return None
+
+    def integrate(self, q: Array, qdot: Array, dt: float) -> Array:
+        return self._check_q(q, "q") + dt * self._check_q(qdot, "qdot")
+
+    def _check_q(self, q: Array, field: str) -> Array:
+        arr = np.asarray(q, dtype=float)
+        if arr.shape != (6,) or not np.all(np.isfinite(arr)):
+            raise ConfigError(field, f"expected 6 finite numbers, got shape {arr.shape}")
+        return arr
+
+    # ---- limits ------------------------------------------------------------------------
+    def home(self) -> Array:
+        """Mid-stroke configuration (6,): all actuators at 0 m."""
+        return np.zeros(6)
+
+    def neutral(self) -> Array:
+        return self.home()
+
+    @property
+    def limits(self) -> JointLimits:
+        """Strokes ``+-stroke/2`` (m) and speeds (m/s), shape (6,) each."""
+        half = 0.5 * self._stroke
+        return JointLimits(-half, half.copy(), self._speed.copy())
+
+    @property
+    def workspace(self) -> WorkspaceLimits:
+        """The SF-3000 BS travel half-ranges about the home pose, along R_e's home axes.
+
+        The datasheet ranges are along the platform axes; they are mapped to R_e's axes
+        with ``|R_pe|^T`` (exact for the default mount, which permutes the axes).
+        """
+        geo = self.geometry
+        Rabs = np.abs(geo.mount.R.T)
+        return WorkspaceLimits(
+            home=self.forward(self.home()),
+            translation_m=Rabs @ np.array(geo.workspace_translation_m),
+            rotation_rad=Rabs @ np.array(geo.workspace_rotation_rad),
+        )
+
+    def platform_pose(self, q: Array) -> Pose:
+        """``world <- P`` at configuration ``q`` (6,)."""
+        return self.forward(q) * self.geometry.mount.inverse()
+
+
+AXES = ("tx", "ty", "tz", "rx", "ry", "rz")
+
+
+def platform_displaced(robot: SpaceFab, axis: int, amount: float) -> Pose:
+    """Pose world <- R_e after moving the platform from home by ``amount`` (m or rad)
+    along/about axis ``axis`` (0-5 = tx, ty, tz, rx, ry, rz) of the home platform frame,
+    rotations about the platform centre."""
+    delta = np.zeros(6)
+    delta[axis] = amount
+    move = Pose.from_rotvec(delta[3:], delta[:3])
+    P_home = robot.base_pose * robot.home_in_base * robot.geometry.mount.inverse()
+    return P_home * move * robot.geometry.mount
+
+
+def _reachable(robot: SpaceFab, axis: int, amount: float) -> bool:
+    pose = platform_displaced(robot, axis, amount)
+    try:
+        robot.inverse(pose)
+        robot.actuator_jacobian(pose)
+    except (UnreachablePose, GeometryError):
+        return False
+    return True
+
+
+def pure_axis_reach(robot: SpaceFab, axis: int, sign: float, tol: float = 1e-7) -> float:
+    """Largest displacement (m or rad, >= 0) from home along ``sign * axis`` that keeps every
+    actuator in its stroke and every leg away from its singularity (scan, then bisection)."""
+    step = 0.5e-3 if axis < 3 else math.radians(0.25)
+    lo = 0.0
+    while lo < 1.0 and _reachable(robot, axis, sign * (lo + step)):
+        lo += step
+    hi = lo + step
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _reachable(robot, axis, sign * mid) else (lo, mid)
+    return lo
+
+
+def reach_table(robot: SpaceFab) -> dict[str, tuple[float, float]]:
+    """``{axis: (reach towards -, reach towards +)}`` in mm (translations) or deg."""
+    table = {}
+    for k, name in enumerate(AXES):
+        scale = 1e3 if k < 3 else 180.0 / math.pi
+        table[name] = (
+            pure_axis_reach(robot, k, -1.0) * scale,
+            pure_axis_reach(robot, k, 1.0) * scale,
+        )
+    return table
+
+
+def workspace_condition(robot: SpaceFab, n: int = 7) -> tuple[float, float, int, int]:
+    """cond(J_a) over an ``n``-per-axis grid of the 6-D workspace box (``workspace``
+    half-ranges around home): ``(min, max, poses within the strokes, poses in the grid)``;
+    poses beyond the strokes are skipped."""
+    ws = robot.workspace
+    grid = np.linspace(-1.0, 1.0, n)
+    conds = []
+    for idx in np.ndindex(*(n,) * 6):
+        c = grid[list(idx)]
+        pose = ws.home * Pose.from_rotvec(c[3:] * ws.rotation_rad, c[:3] * ws.translation_m)
+        try:
+            robot.inverse(pose)
+            conds.append(robot.condition_number(pose))
+        except (UnreachablePose, GeometryError):
+            continue
+    return min(conds), max(conds), len(conds), n**6
+
+
+def _main() -> None:  # python -m qpucm.robots.spacefab
+    robot = SpaceFab()
+    print("pure-axis reach (mm / deg), towards - and +:")
+    for name, (neg, pos) in reach_table(robot).items():
+        print(f"  {name}: -{neg:.2f} / +{pos:.2f}")
+    lo, hi, inside, total = workspace_condition(robot)
+    print(f"cond(J_a) over the 7^6 workspace grid: {lo:.1f} .. {hi:.1f}")
+    print(f"  ({inside} of {total} grid poses within the strokes)")
+
+
+if __name__ == "__main__":
+    _main()

@@ -1,0 +1,112 @@
+"""The Panda arm: offline model, tool mount, body Jacobian, IK, placement, and the same
+interface as the ideal robot and the hexapod."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from qpucm.exceptions import ConfigError, UnreachablePose
+from qpucm.geometry.se3 import Pose
+from qpucm.robots import Drive, IdealRobot, Robot, load_robot
+from qpucm.robots.panda import PandaArm, panda_description_dir
+from qpucm.robots.spacefab import SpaceFab
+
+# A placement with the tool pointing down (y_e = -z_world), as the scenarios use.
+HOME_POSE = Pose.from_rotvec(np.array([-math.pi / 2, 0.0, 0.0]), np.array([0.4, 0.1, 0.2]))
+
+
+@pytest.fixture(scope="module")
+def panda() -> PandaArm:
+    arm = PandaArm()
+    arm.place(HOME_POSE)
+    return arm
+
+
+def _body_twist_fd(robot: Robot, q: np.ndarray, qdot: np.ndarray, h: float) -> np.ndarray:
+    """Central difference of the exact SE(3) log around forward(q): a body twist in R_e."""
+    T0 = robot.forward(q)
+
+    def log(T: Pose) -> np.ndarray:
+        rel = T0.inverse() * T
+        return pin.log6(pin.SE3(rel.R, rel.p)).vector
+
+    return (log(robot.forward(q + h * qdot)) - log(robot.forward(q - h * qdot))) / (2 * h)
+
+
+def test_model_ships_offline_with_seven_joints(panda: PandaArm) -> None:
+    assert (panda_description_dir() / "urdf" / "panda.urdf").is_file()
+    assert (panda.nq, panda.nv, panda.model.nq, panda.model.nv) == (7, 7, 7, 7)
+    assert panda.model.existFrame("R_e")
+    lim = panda.limits
+    np.testing.assert_allclose(lim.q_max[3], -0.0698)
+    np.testing.assert_allclose(lim.v_max, [2.175] * 4 + [2.61] * 3)
+
+
+def test_home_points_the_tool_down_and_place_moves_the_base(panda: PandaArm) -> None:
+    q = panda.home()
+    assert np.all(q > panda.limits.q_min) and np.all(q < panda.limits.q_max)
+    T = panda.forward(q)
+    np.testing.assert_allclose(T.R, HOME_POSE.R, atol=1e-12)
+    np.testing.assert_allclose(T.p, HOME_POSE.p, atol=1e-12)
+    unplaced = PandaArm().forward(q)  # base at the world origin: the tool points down
+    np.testing.assert_allclose(unplaced.R[:, 1], [0.0, 0.0, -1.0], atol=1e-12)
+    assert 0.3 < unplaced.p[2] < 0.8
+
+
+def test_body_jacobian_matches_finite_differences(panda: PandaArm) -> None:
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        q = panda.home() + rng.uniform(-0.4, 0.4, 7)
+        J = panda.jacobian(q)
+        assert J.shape == (6, 7)
+        for _ in range(2):
+            qdot = rng.normal(size=7)
+            np.testing.assert_allclose(J @ qdot, _body_twist_fd(panda, q, qdot, 1e-6), atol=1e-8)
+
+
+def test_inverse_round_trips_and_reports_unreachable(panda: PandaArm) -> None:
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        target = panda.forward(panda.home() + rng.uniform(-0.3, 0.3, 7))
+        q = panda.inverse(target)
+        assert np.abs(panda.forward(q).log_to(target)).max() < 1e-9
+        assert np.all(q >= panda.limits.q_min) and np.all(q <= panda.limits.q_max)
+    far = HOME_POSE * Pose(np.eye(3), np.array([0.0, 0.0, 3.0]))
+    with pytest.raises(UnreachablePose):
+        panda.inverse(far, max_iter=50)
+
+
+def test_bad_configuration_names_the_field(panda: PandaArm) -> None:
+    with pytest.raises(ConfigError, match="^q:"):
+        panda.jacobian(np.zeros(6))
+
+
+@pytest.mark.parametrize("name", ["ideal", "spacefab", "panda"])
+def test_robots_are_interchangeable_behind_the_interface(name: str) -> None:
+    """Resolved-rate steps through a Drive move R_e by the commanded body twist."""
+    robot = load_robot(name)
+    robot.place(HOME_POSE)
+    xi = np.array([1e-3, -2e-3, 0.5e-3, 0.01, -0.02, 0.015])  # m/s, rad/s in R_e
+    dt, steps = 0.01, 20
+    drive = Drive(robot, robot.home() if not isinstance(robot, IdealRobot) else _ideal_q(HOME_POSE))
+    expected = robot.forward(drive.q)
+    for k in range(steps):
+        J = robot.jacobian(drive.q)
+        out = drive.command(np.linalg.lstsq(J, xi, rcond=None)[0], dt, k)
+        assert not out.events and not out.stopped
+        expected = expected.moved(xi, dt)
+    err = robot.forward(drive.q).log_to(expected)
+    assert np.abs(err).max() < 1e-5  # first-order integration of qdot over 0.2 s
+
+
+def _ideal_q(pose: Pose) -> np.ndarray:
+    return IdealRobot.configuration(pose)
+
+
+def test_spacefab_and_panda_register_under_their_names() -> None:
+    assert isinstance(load_robot("spacefab"), SpaceFab)
+    assert isinstance(load_robot("panda"), PandaArm)
