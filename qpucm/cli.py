@@ -38,8 +38,13 @@ def _add_run(r: argparse.ArgumentParser) -> None:
     r.add_argument("scenario", help="a built-in scenario name or a YAML file")
     r.add_argument("--controller", help="paper or qp (default: the scenario's)")
     r.add_argument("--solver", help="QP backend for --controller qp (see 'qpucm bench')")
-    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a scenario field, e.g. gains.lambda=10 (repeatable)")  # fmt: skip
+    r.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario field, e.g. gains.lambda=10 (repeatable)",
+    )
     r.add_argument("--json", metavar="FILE|-", help="write the metrics as JSON ('-': stdout)")
     r.add_argument("--save", metavar="FILE.npz", help="save the whole run record")
     r.add_argument("--plot", metavar="DIR", help="write PNG plots of the run into DIR")
@@ -50,8 +55,13 @@ def _add_run(r: argparse.ArgumentParser) -> None:
 def _add_compare(c: argparse.ArgumentParser) -> None:
     c.add_argument("--out", default="qpucm-report", metavar="DIR", help="report folder")
     c.add_argument("--quick", action="store_true", help="a short subset (under 2 minutes)")
-    c.add_argument("--scenario", action="append", default=[], metavar="PATTERN",
-                   help="only scenarios whose name contains PATTERN (repeatable)")  # fmt: skip
+    c.add_argument(
+        "--scenario",
+        action="append",
+        default=[],
+        metavar="PATTERN",
+        help="only scenarios whose name contains PATTERN (repeatable)",
+    )
     c.add_argument("--jobs", type=int, default=0, help="worker processes (default: all cores)")
 
 

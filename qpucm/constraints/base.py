@@ -45,5 +45,7 @@ class Rows:
         if self.shift is None:
             return self
         if self.kind == "cone":
-            return Rows(self.kind, self.M, self.v + self.shift @ m, self.radius, self.name, self.shift)
+            return Rows(
+                self.kind, self.M, self.v + self.shift @ m, self.radius, self.name, self.shift
+            )
         return Rows(self.kind, self.M, self.v - self.shift @ m, self.radius, self.name, self.shift)

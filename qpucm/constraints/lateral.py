@@ -99,7 +99,9 @@ class UCMDamper:
             return Rows("ineq", np.zeros((1, J.shape[1])), np.array([1.0]), name=self.name)
         g = LateralTask.norm_rate_row(snap) @ J
         h = self.xi * (self.bound - snap.lateral)
-        return Rows("ineq", MM * dt * g[None, :], np.array([MM * h]), name=self.name, norm_shift=True)
+        return Rows(
+            "ineq", MM * dt * g[None, :], np.array([MM * h]), name=self.name, norm_shift=True
+        )
 
 
 class UCMCone:

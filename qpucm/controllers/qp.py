@@ -33,12 +33,12 @@ import numpy as np
 
 from qpucm.constraints import (
     UCM_FORMS,
-    predicted_mismatch,
     AlignmentEquality,
     RCMEquality,
     Rows,
     joint_velocity_bounds,
     make_ucm_constraint,
+    predicted_mismatch,
 )
 from qpucm.controllers.base import Controller, Gains, Phase, StepRecord
 from qpucm.exceptions import ConfigError, GeometryError
@@ -186,7 +186,7 @@ class QPController(Controller):
         self.ucm = (
             make_ucm_constraint(
                 o.ucm_form, incision.d_max, incision.d_min, o.facets, o.damper_xi, o.margin
-            )  # fmt: skip
+            )
             if incision.mode == "ucm"
             else None
         )
@@ -215,25 +215,42 @@ class QPController(Controller):
         t_end = perf_counter()
         if x is None:
             return self._stopped(
-                f"QP {sol.status} (solver {self.options.solver}); robot stopped", sol.status,
-                sol, t_geo - t0,
-            )  # fmt: skip
+                f"QP {sol.status} (solver {self.options.solver}); robot stopped",
+                sol.status,
+                sol,
+                t_geo - t0,
+            )
         return StepRecord(
-            x, J @ x, self.phase, done=done, lateral=snap.lateral,
-            region=self._region(snap), geometry_s=t_geo - t0, build_s=t_build,
-            solve_s=t_end - t_geo - t_build, solver_status=sol.status,
-            iterations=sol.iterations, residual=sol.residual, slack=slack,
-        )  # fmt: skip
+            x,
+            J @ x,
+            self.phase,
+            done=done,
+            lateral=snap.lateral,
+            region=self._region(snap),
+            geometry_s=t_geo - t0,
+            build_s=t_build,
+            solve_s=t_end - t_geo - t_build,
+            solver_status=sol.status,
+            iterations=sol.iterations,
+            residual=sol.residual,
+            slack=slack,
+        )
 
     def _stopped(
         self, reason: str, status: str, sol: QPSolution | None = None, geo: float = 0.0
     ) -> StepRecord:
         zero = np.zeros(self.robot.nv)
         return StepRecord(
-            zero, np.zeros(6), self.phase, stop=True, reason=reason, solver_status=status,
-            iterations=sol.iterations if sol else 0, residual=sol.residual if sol else math.inf,
+            zero,
+            np.zeros(6),
+            self.phase,
+            stop=True,
+            reason=reason,
+            solver_status=status,
+            iterations=sol.iterations if sol else 0,
+            residual=sol.residual if sol else math.inf,
             geometry_s=geo,
-        )  # fmt: skip
+        )
 
     def _region(self, snap: Snapshot) -> str:
         if self.phase == "outside":
@@ -259,8 +276,12 @@ class QPController(Controller):
             A = TO_MM * (PathFollowingTask.jacobian(snap) @ J)
             b = TO_MM * v_t
             rows = self._lateral_rows(snap, J)
-        R_reg = np.vstack([math.sqrt(o.eps_twist) * (self._D @ J),
-                           math.sqrt(o.eps_joint) * TO_MM * np.eye(J.shape[1])])  # fmt: skip
+        R_reg = np.vstack(
+            [
+                math.sqrt(o.eps_twist) * (self._D @ J),
+                math.sqrt(o.eps_joint) * TO_MM * np.eye(J.shape[1]),
+            ]
+        )
         lb = ub = None
         limits = self.robot.limits
         if o.joint_limits and limits is not None:
@@ -290,8 +311,14 @@ class QPController(Controller):
             if _converged(m, m_norm, m_prev):
                 break
             m_prev = np.append(m, m_norm)
-            fixed = _Problem(prob.A_task, prob.b_task, prob.R_reg,
-                             [r.corrected(m, m_norm) for r in prob.rows], prob.lb, prob.ub)  # fmt: skip
+            fixed = _Problem(
+                prob.A_task,
+                prob.b_task,
+                prob.R_reg,
+                [r.corrected(m, m_norm) for r in prob.rows],
+                prob.lb,
+                prob.ub,
+            )
             t_build += perf_counter() - t
             x2, sol2, slack2, t2 = self._solve_once(fixed, nv)
             t_build += t2
@@ -362,14 +389,24 @@ class QPController(Controller):
         lb, ub = prob.lb, prob.ub
         if ns:
             P, c, A, G, lb, ub = self._with_slack(P, c, A, G, lb, ub, nv, n_eq, n_in)
-            cones = [SecondOrderCone(np.hstack([k.F, np.zeros((len(k.g), ns))]), k.g, k.radius)
-                     for k in cones]  # fmt: skip
+            cones = [
+                SecondOrderCone(np.hstack([k.F, np.zeros((len(k.g), ns))]), k.g, k.radius)
+                for k in cones
+            ]
         return QPProblem(P, c, G, h, A, b, lb, ub, cones), ns
 
     def _with_slack(
-        self, P: Array, c: Array, A: Array | None, G: Array | None,
-        lb: Array | None, ub: Array | None, nv: int, n_eq: int, n_in: int,
-    ) -> tuple[Array, Array, Array | None, Array | None, Array | None, Array | None]:  # fmt: skip
+        self,
+        P: Array,
+        c: Array,
+        A: Array | None,
+        G: Array | None,
+        lb: Array | None,
+        ub: Array | None,
+        nv: int,
+        n_eq: int,
+        n_in: int,
+    ) -> tuple[Array, Array, Array | None, Array | None, Array | None, Array | None]:
         ns = n_eq + n_in
         w = self.options.slack_weight
         P = np.block([[P, np.zeros((nv, ns))], [np.zeros((ns, nv)), w * np.eye(ns)]])

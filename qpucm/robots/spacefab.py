@@ -307,11 +307,20 @@ def _legs(geo: HexapodGeometry) -> tuple[_Leg, ...]:
         u, _ = geo.stage_axes(i)
         legs.append(
             _Leg(
-                float(r[0]), float(r[1]), float(r[2]), float(a[0]), float(a[1]), float(a[2]),
-                float(c[0]), float(c[1]), float(u[0]), float(u[1]), geo.strut_length_m[i],
+                float(r[0]),
+                float(r[1]),
+                float(r[2]),
+                float(a[0]),
+                float(a[1]),
+                float(a[2]),
+                float(c[0]),
+                float(c[1]),
+                float(u[0]),
+                float(u[1]),
+                geo.strut_length_m[i],
                 geo.branch[i],
             )
-        )  # fmt: skip
+        )
     return tuple(legs)
 
 
@@ -369,12 +378,21 @@ def _leg_solve(leg: _Leg, R: list[float], p: list[float], jac: bool) -> tuple[fl
     p1, q1 = m22 * i, -m12 * i  # x row = p1 * row_a + q1 * row_d
     p2, q2 = -m21 * i, m11 * i  # y row
     return (
-        x, y,
-        p1 * ax + q1 * dx, p1 * ay + q1 * dy, p1 * az + q1 * dz,
-        p1 * wa1 + q1 * wd1, p1 * wa2 + q1 * wd2, p1 * wa3 + q1 * wd3,
-        p2 * ax + q2 * dx, p2 * ay + q2 * dy, p2 * az + q2 * dz,
-        p2 * wa1 + q2 * wd1, p2 * wa2 + q2 * wd2, p2 * wa3 + q2 * wd3,
-    )  # fmt: skip
+        x,
+        y,
+        p1 * ax + q1 * dx,
+        p1 * ay + q1 * dy,
+        p1 * az + q1 * dz,
+        p1 * wa1 + q1 * wd1,
+        p1 * wa2 + q1 * wd2,
+        p1 * wa3 + q1 * wd3,
+        p2 * ax + q2 * dx,
+        p2 * ay + q2 * dy,
+        p2 * az + q2 * dz,
+        p2 * wa1 + q2 * wd1,
+        p2 * wa2 + q2 * wd2,
+        p2 * wa3 + q2 * wd3,
+    )
 
 
 def _pose_floats(pose: Pose) -> tuple[list[float], list[float]]:
@@ -393,10 +411,16 @@ def _compose(
     b0, b1, b2, b3, b4, b5, b6, b7, b8 = Rb
     x, y, z = pb
     R = [
-        a0 * b0 + a1 * b3 + a2 * b6, a0 * b1 + a1 * b4 + a2 * b7, a0 * b2 + a1 * b5 + a2 * b8,
-        a3 * b0 + a4 * b3 + a5 * b6, a3 * b1 + a4 * b4 + a5 * b7, a3 * b2 + a4 * b5 + a5 * b8,
-        a6 * b0 + a7 * b3 + a8 * b6, a6 * b1 + a7 * b4 + a8 * b7, a6 * b2 + a7 * b5 + a8 * b8,
-    ]  # fmt: skip
+        a0 * b0 + a1 * b3 + a2 * b6,
+        a0 * b1 + a1 * b4 + a2 * b7,
+        a0 * b2 + a1 * b5 + a2 * b8,
+        a3 * b0 + a4 * b3 + a5 * b6,
+        a3 * b1 + a4 * b4 + a5 * b7,
+        a3 * b2 + a4 * b5 + a5 * b8,
+        a6 * b0 + a7 * b3 + a8 * b6,
+        a6 * b1 + a7 * b4 + a8 * b7,
+        a6 * b2 + a7 * b5 + a8 * b8,
+    ]
     p = [
         a0 * x + a1 * y + a2 * z + pa[0],
         a3 * x + a4 * y + a5 * z + pa[1],

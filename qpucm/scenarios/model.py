@@ -29,9 +29,23 @@ if TYPE_CHECKING:
 
 CONTROLLERS = ("paper", "qp")
 TOP_KEYS = (
-    "name", "description", "robot", "controller", "Te_s", "max_time_s", "seed", "tool",
-    "incision", "path", "start", "gains", "paper", "qp", "sensing", "limit_policy",
-)  # fmt: skip
+    "name",
+    "description",
+    "robot",
+    "controller",
+    "Te_s",
+    "max_time_s",
+    "seed",
+    "tool",
+    "incision",
+    "path",
+    "start",
+    "gains",
+    "paper",
+    "qp",
+    "sensing",
+    "limit_policy",
+)
 
 
 @dataclass(frozen=True)

@@ -88,15 +88,42 @@ class RunRecord:
     meta: dict[str, Any] = field(default_factory=dict)
 
     _ARRAYS = (
-        "t_s", "phase", "tip_world_m", "path_point_m", "pf_error_m", "rcm_angle_deg",
-        "lateral_m", "s_path_m", "q", "qdot_cmd", "qdot", "twist", "pose", "alpha_obs",
-        "region", "step_time_s", "geometry_s", "build_s", "solve_s", "iterations",
-        "residual", "slack", "limit_events",
-    )  # fmt: skip
+        "t_s",
+        "phase",
+        "tip_world_m",
+        "path_point_m",
+        "pf_error_m",
+        "rcm_angle_deg",
+        "lateral_m",
+        "s_path_m",
+        "q",
+        "qdot_cmd",
+        "qdot",
+        "twist",
+        "pose",
+        "alpha_obs",
+        "region",
+        "step_time_s",
+        "geometry_s",
+        "build_s",
+        "solve_s",
+        "iterations",
+        "residual",
+        "slack",
+        "limit_events",
+    )
     _SCALARS = (
-        "scenario", "controller", "solver", "dt_s", "mode", "d_min_m", "d_max_m", "d_cri_m",
-        "completed", "reason",
-    )  # fmt: skip
+        "scenario",
+        "controller",
+        "solver",
+        "dt_s",
+        "mode",
+        "d_min_m",
+        "d_max_m",
+        "d_cri_m",
+        "completed",
+        "reason",
+    )
 
     @property
     def steps(self) -> int:
@@ -111,7 +138,9 @@ class RunRecord:
         """Boolean mask (N,) of inside steps with lateral > d_max + 1e-3 mm (UCM only)."""
         if self.mode != "ucm":
             return np.zeros(self.steps, bool)
-        return np.logical_and(self.inside, self.lateral_m > self.d_max_m + UCM_VIOLATION_TOLERANCE_M)
+        return np.logical_and(
+            self.inside, self.lateral_m > self.d_max_m + UCM_VIOLATION_TOLERANCE_M
+        )
 
     def metrics(self) -> dict[str, Any]:
         """The stable ``--json`` metrics of the foundation issue (inside phase only)."""

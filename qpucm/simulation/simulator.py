@@ -138,9 +138,15 @@ def simulate(
     if hasattr(controller, "dt"):
         controller.dt = dt  # the QP linearises its constraints over the loop's period
     record = RunRecord(
-        scenario, controller.name, controller.solver_name, dt, inc.mode,
-        inc.d_min, inc.d_max, inc.d_cri,
-    )  # fmt: skip
+        scenario,
+        controller.name,
+        controller.solver_name,
+        dt,
+        inc.mode,
+        inc.d_min,
+        inc.d_max,
+        inc.d_cri,
+    )
     n_max = max(1, int(math.ceil(max_time / dt)))
     buf = _Buffers(n_max, drive.robot.nq, drive.robot.nv)
     probe = Probe(controller)
@@ -200,9 +206,16 @@ def _one_step(
 
 
 def _store(
-    k: int, buf: _Buffers, q: np.ndarray, pose: Pose, rec: StepRecord, ds: DriveStep,
-    inside: bool, truth: Measurement, dt: float,
-) -> None:  # fmt: skip
+    k: int,
+    buf: _Buffers,
+    q: np.ndarray,
+    pose: Pose,
+    rec: StepRecord,
+    ds: DriveStep,
+    inside: bool,
+    truth: Measurement,
+    dt: float,
+) -> None:
     buf.put(
         k,
         t_s=k * dt,

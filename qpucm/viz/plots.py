@@ -39,8 +39,12 @@ def _bands(ax: Any, bounds_mm: list[float] | tuple[float, ...]) -> None:
     if d_max <= 0:
         return
     top = max(d_cri * 1.3, ax.get_ylim()[1])
-    for lo, hi, colour in ((0, d_min, "#d9f2d9"), (d_min, d_max, "#fff3c4"),
-                           (d_max, d_cri, "#ffd9b3"), (d_cri, top, "#ffc2c2")):  # fmt: skip
+    for lo, hi, colour in (
+        (0, d_min, "#d9f2d9"),
+        (d_min, d_max, "#fff3c4"),
+        (d_max, d_cri, "#ffd9b3"),
+        (d_cri, top, "#ffc2c2"),
+    ):
         ax.axhspan(lo, hi, color=colour, zorder=0)
     for y, name in ((d_min, "d_min"), (d_max, "d_max"), (d_cri, "d_cri")):
         ax.axhline(y, color="grey", lw=0.6, ls="--")
