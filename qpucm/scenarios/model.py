@@ -178,7 +178,15 @@ def parse_scenario(spec: dict[str, Any], base_dir: FsPath | None = None) -> Scen
     )
     top.done()
     _check_reach(sc)
+    _check_controller_sections(sc)
     return sc
+
+
+def _check_controller_sections(sc: Scenario) -> None:
+    """Validate the ``qp:`` section at load time, so bad keys fail before any run."""
+    from qpucm.controllers.qp import QPOptions
+
+    QPOptions.from_spec(sc.qp)
 
 
 def _tool(f: Fields) -> Tool:

@@ -1,0 +1,177 @@
+"""The QP controller in closed loop: every hard constraint at every step, for every solver."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qpucm.exceptions import ConfigError, SolverNotFound
+from qpucm.robots.base import JointLimits
+from qpucm.robots.spacefab import SpaceFab
+from qpucm.scenarios import load_scenario, prepare, run_scenario
+from qpucm.scenarios.runner import run_prepared
+from qpucm.solvers import available_solvers, known_solvers
+
+# The solvers qpucm knows, installed or not: a missing one shows as a skip with its reason.
+SOLVERS = [s for s in known_solvers() if not s.startswith("qpsolvers:")] + [
+    "qpsolvers:proxqp",
+    "qpsolvers:osqp",
+    "qpsolvers:quadprog",
+    "qpsolvers:clarabel",
+]
+CONE_SOLVERS = ("clarabel",)
+TOL_M = 1e-6  # 1e-3 mm, the issue's bound
+
+
+def _needs(solver: str) -> None:
+    if solver not in available_solvers():
+        pytest.skip(f"solver {solver!r} is not installed here")
+
+
+def _run(name: str, *overrides: str, solver: str | None = None):
+    return run_scenario(load_scenario(name, list(overrides)), "qp", solver)
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_ucm_bound_holds_at_every_step_for_each_solver(solver):
+    _needs(solver)
+    rec = _run("ucm-word-6.3", "max_time_s=12", solver=solver)
+    assert rec.reason.startswith("time limit"), rec.reason  # ran the whole window, no stop
+    inside = rec.inside
+    assert inside.sum() > 1000
+    assert np.all(rec.lateral_m[inside] <= rec.d_max_m + TOL_M), rec.lateral_m.max()
+    assert rec.lateral_m[inside].max() > rec.d_max_m - 0.05e-3  # the bound was reached
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_rcm_equality_holds_at_every_step_for_each_solver(solver):
+    _needs(solver)
+    rec = _run("rcm-helix-6.2", "max_time_s=10", solver=solver)
+    assert np.all(rec.lateral_m[rec.inside] <= TOL_M), rec.lateral_m.max()
+
+
+@pytest.mark.parametrize("form", ["polyhedral", "damper", "soc"])
+@pytest.mark.parametrize(
+    "name", ["ucm-word-6.3", "ucm-spiral-straight-7.3", "ucm-spiral-curved-7.3"]
+)
+def test_each_ucm_form_completes_with_zero_violations(name, form):
+    m = _run(name, f"qp.ucm_form={form}").metrics()
+    assert m["completed"], m["reason"]
+    assert m["inside"]["ucm_violations"] == 0
+    bound = load_scenario(name).incision.d_max * 1e3
+    assert m["inside"]["lateral_mm"]["max"] <= bound + 0.001
+    assert m["inside"]["joint_limit_violations"] == 0
+
+
+def test_rcm_on_the_hexapod_spiral_within_a_micrometre():
+    m = _run("rcm-spiral-7.2").metrics()
+    assert m["completed"], m["reason"]
+    assert m["inside"]["lateral_mm"]["max"] <= 0.001
+
+
+def test_first_order_rows_alone_drift_on_the_hexapod_spiral():
+    """Without the second-order correction the linearisation error is about 10 um here,
+    so the correction is what holds RCM to 1 um (and this test can see it go)."""
+    m = _run("rcm-spiral-7.2", "qp.corrections=0").metrics()
+    assert m["inside"]["lateral_mm"]["max"] > 0.003
+
+
+def test_limits_respected_where_the_paper_failed():
+    paper = run_scenario(load_scenario("ucm-spiral-curved-7.3", ["gains.lambda=2"]), "paper")
+    assert paper.metrics()["inside"]["joint_limit_violations"] > 0
+    m = _run("ucm-spiral-curved-7.3", "gains.lambda=2").metrics()
+    assert m["completed"] and m["inside"]["joint_limit_violations"] == 0
+
+
+def test_lexicographic_mode_holds_constraints_and_follows_the_path():
+    lex = _run("ucm-word-6.3", "qp.hierarchy=lexicographic", "max_time_s=12")
+    wtd = _run("ucm-word-6.3", "max_time_s=12")
+    assert np.all(lex.lateral_m[lex.inside] <= lex.d_max_m + TOL_M)
+    pf_lex = np.median(lex.pf_error_m[lex.inside])
+    pf_wtd = np.median(wtd.pf_error_m[wtd.inside])
+    assert pf_lex <= 1.1 * pf_wtd + 1e-6
+
+
+def test_curvature_feedforward_lowers_the_path_error_on_the_helix():
+    base = _run("rcm-helix-6.2", "max_time_s=15")
+    ff = _run("rcm-helix-6.2", "max_time_s=15", "qp.feedforward=true")
+    sel = base.inside & (base.s_path_m > 0.016)
+    sel_ff = ff.inside & (ff.s_path_m > 0.016)
+    assert np.median(ff.pf_error_m[sel_ff]) < 0.5 * np.median(base.pf_error_m[sel])
+
+
+def test_straight_tool_roll_stays_bounded():
+    rec = _run("rcm-helix-6.2", "max_time_s=8")
+    roll_rate = np.abs(rec.twist[:, 4])  # omega about R_e's y, the shaft
+    assert roll_rate.max() < 1e-3  # rad/s
+
+
+class _CrawlingHexapod(SpaceFab):
+    """The hexapod with actuators too slow for any useful motion."""
+
+    @property
+    def limits(self) -> JointLimits:
+        lim = super().limits
+        return JointLimits(lim.q_min, lim.q_max, np.full(6, 1e-9))
+
+
+def _crawling(*overrides: str):
+    sc = load_scenario("rcm-spiral-7.2", ["start.tilt_deg=[1, 0, 0]", *overrides])
+    ctrl, drive = prepare(sc, "qp")
+    slow = _CrawlingHexapod()
+    slow.place(ctrl.robot.forward(ctrl.robot.home()))
+    ctrl.robot = slow
+    drive.robot = slow
+    return sc, ctrl, drive
+
+
+def test_infeasible_qp_stops_the_robot_with_the_solver_status():
+    sc, ctrl, drive = _crawling("max_time_s=1")
+    rec = run_prepared(sc, ctrl, drive)
+    assert not rec.completed
+    assert rec.reason.startswith("robot stopped: QP"), rec.reason
+    stops = [e for e in rec.events if e["kind"] == "stop"]
+    assert stops and "QP" in stops[0]["reason"]
+    assert rec.steps == 1 and np.all(rec.qdot[-1] == 0.0)
+
+
+def test_slack_keeps_going_and_records_its_size():
+    sc, ctrl, drive = _crawling("max_time_s=0.5", "qp.on_infeasible=slack")
+    rec = run_prepared(sc, ctrl, drive)
+    assert rec.reason.startswith("time limit"), rec.reason
+    assert np.all(rec.slack > 0.0)
+    assert np.all(np.abs(rec.qdot) <= 1e-9 * (1 + 1e-6))
+
+
+def test_measured_pose_is_used_instead_of_forward_kinematics():
+    sc = load_scenario("rcm-helix-6.2")
+    ctrl, drive = prepare(sc, "qp")
+    pose = drive.robot.forward(drive.q)
+    a = ctrl.step(drive.q).qdot
+    ctrl.reset()
+    b = ctrl.step(drive.q, pose).qdot
+    np.testing.assert_allclose(a, b, atol=1e-12)
+
+
+def test_bad_options_and_unknown_solver_are_clear_errors():
+    with pytest.raises(ConfigError, match="qp.ucm_form"):
+        load_scenario("ucm-word-6.3", ["qp.ucm_form=sphere"])
+    with pytest.raises(ConfigError, match="qp.bogus: unknown key"):
+        load_scenario("ucm-word-6.3", ["qp.bogus=1"])
+    with pytest.raises(SolverNotFound, match="no-such-solver"):
+        _run("ucm-word-6.3", solver="no-such-solver")
+    with pytest.raises(ConfigError, match="clarabel"):
+        _run("ucm-word-6.3", "qp.ucm_form=soc", solver="daqp")
+
+
+def test_readme_example_runs():
+    from qpucm.scenarios import load_scenario as load
+
+    sc = load("ucm-word-6.3", ["max_time_s=2"])
+    ctrl, drive = prepare(sc, controller="qp")
+    for _ in range(int(sc.max_time / sc.dt)):
+        rec = ctrl.step(drive.q)
+        if rec.done or rec.stop:
+            break
+        drive.command(rec.qdot, sc.dt)
+    assert not rec.stop and rec.solver_status
