@@ -1,0 +1,170 @@
+"""Native Clarabel backend (interior point), the one solver with second-order cones.
+
+Clarabel solves ``min 1/2 x'Px + q'x  s.t.  b - M x in K``. We stack, in this order::
+
+    A x == b               zero cone (m_eq)
+    G x <= h               nonnegative cone, rows with finite h only
+    x <= ub, -x <= -lb     nonnegative cone, finite bounds only
+    ||F x + g|| <= r       one second-order cone (k + 1) per cone: s = [r; F x + g]
+
+Rows with an infinite bound are dropped (Clarabel without presolve cannot take them), so
+the signature that decides between a rebuild and an update includes which bounds are
+finite. ``P`` (upper triangle) and ``M`` use dense CSC patterns, as for OSQP, so that a data
+update (``DefaultSolver.update``) is possible; it skips Clarabel's setup but, being an
+interior-point method, Clarabel does not warm start (``warm_start`` is False).
+
+Default settings (override through ``make_solver("clarabel", **settings)``):
+
+* ``tol_feas = 1e-10``, ``tol_gap_abs = 1e-10``, ``tol_gap_rel = 1e-10`` (Clarabel: 1e-8):
+  near a switch of the active set (a row with a small multiplier and a small slack) an
+  interior-point x is only accurate to ~sqrt(tolerance)/margin; 1e-10 kept |x - x*| below
+  3e-8 on the control sequence, at ~0.5 extra iteration per step over 1e-9.
+* ``presolve_enable = False`` and ``chordal_decomposition_enable = False`` (both needed for
+  data updates), ``verbose = False``; the rest at Clarabel's defaults.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import clarabel
+import numpy as np
+
+from qpucm.solvers.problem import (
+    Array,
+    QPProblem,
+    QPSolution,
+    QPSolver,
+    dense_csc,
+    dense_triu_csc,
+    merge_options,
+)
+
+DEFAULTS: dict[str, object] = {
+    "tol_feas": 1e-10,
+    "tol_gap_abs": 1e-10,
+    "tol_gap_rel": 1e-10,
+    "presolve_enable": False,
+    "chordal_decomposition_enable": False,
+    "verbose": False,
+}
+_SETTINGS = clarabel.DefaultSettings()
+_VALID = {
+    k for k in dir(_SETTINGS) if not k.startswith("_") and not callable(getattr(_SETTINGS, k))
+}
+
+
+def _masks(problem: QPProblem) -> tuple[Array | None, Array | None, Array | None]:
+    """Boolean masks of the finite rows of h, ub and lb (None when absent)."""
+    h = None if problem.h is None else np.isfinite(problem.h)
+    ub = None if problem.ub is None else np.isfinite(problem.ub)
+    lb = None if problem.lb is None else np.isfinite(problem.lb)
+    return h, ub, lb
+
+
+def _signature(problem: QPProblem, masks: tuple[Array | None, ...]) -> tuple[Any, ...]:
+    """What must not change for a data update: sizes, finite-row masks, cone sizes."""
+    mask_bytes = tuple(None if m is None else m.tobytes() for m in masks)
+    cones = tuple(c.F.shape[0] for c in problem.cones)
+    return (problem.n, problem.n_eq, mask_bytes, cones)
+
+
+def _blocks(problem: QPProblem, masks: tuple[Array | None, ...]) -> tuple[Array, Array]:
+    """The stacked (M, b) of the conic form, M in Fortran order."""
+    n = problem.n
+    rows: list[Array] = []
+    rhs: list[Array] = []
+    h_mask, ub_mask, lb_mask = masks
+    if problem.A is not None and problem.b is not None:
+        rows.append(problem.A)
+        rhs.append(problem.b)
+    if problem.G is not None and problem.h is not None and h_mask is not None:
+        rows.append(problem.G[h_mask])
+        rhs.append(problem.h[h_mask])
+    eye = np.eye(n)
+    if problem.ub is not None and ub_mask is not None:
+        rows.append(eye[ub_mask])
+        rhs.append(problem.ub[ub_mask])
+    if problem.lb is not None and lb_mask is not None:
+        rows.append(-eye[lb_mask])
+        rhs.append(-problem.lb[lb_mask])
+    for cone in problem.cones:
+        rows.append(np.zeros((1, n)))
+        rows.append(-cone.F)
+        rhs.append(np.array([cone.radius]))
+        rhs.append(cone.g)
+    M = np.asfortranarray(np.vstack(rows)) if rows else np.zeros((0, n), order="F")
+    b = np.concatenate(rhs) if rhs else np.zeros(0)
+    return M, b
+
+
+def _cones(problem: QPProblem, n_rows: int) -> list[Any]:
+    """Clarabel cone list matching :func:`_blocks` (n_rows = total rows)."""
+    n_soc = sum(c.F.shape[0] + 1 for c in problem.cones)
+    n_nonneg = n_rows - problem.n_eq - n_soc
+    cones: list[Any] = []
+    if problem.n_eq:
+        cones.append(clarabel.ZeroConeT(problem.n_eq))
+    if n_nonneg:
+        cones.append(clarabel.NonnegativeConeT(n_nonneg))
+    cones.extend(clarabel.SecondOrderConeT(c.F.shape[0] + 1) for c in problem.cones)
+    return cones
+
+
+class ClarabelSolver(QPSolver):
+    """Clarabel with dense patterns: one setup per signature, then data updates.
+
+    Args:
+        **settings: ``clarabel.DefaultSettings`` fields (``tol_feas``, ``max_iter``, ...).
+    """
+
+    name = "clarabel"
+    supports_cones = True
+    warm_start = False
+
+    def __init__(self, **settings: object) -> None:
+        super().__init__()
+        self.options = merge_options(self.name, DEFAULTS, settings, _VALID)
+        self._solver: Any = None
+        self._signature: tuple[Any, ...] = ()
+        self._triu: tuple[Array, Array] = (np.empty(0, int), np.empty(0, int))
+
+    def reset(self) -> None:
+        """Drop the Clarabel solver; the next solve runs a full setup."""
+        self._solver = None
+
+    def _settings(self) -> Any:
+        settings = clarabel.DefaultSettings()
+        for key, value in self.options.items():
+            setattr(settings, key, value)
+        return settings
+
+    def _load(self, problem: QPProblem) -> Any:
+        """Set up (new signature) or update the data (same signature)."""
+        masks = _masks(problem)
+        signature = _signature(problem, masks)
+        M, b = _blocks(problem, masks)
+        self._reused = self._solver is not None and signature == self._signature
+        if not self._reused:
+            self._signature = signature
+            P, self._triu = dense_triu_csc(problem.P)
+            A = dense_csc(M.ravel(order="F"), M.shape[0], M.shape[1])
+            cones = _cones(problem, M.shape[0])
+            self._solver = clarabel.DefaultSolver(P, problem.q, A, b, cones, self._settings())
+        else:
+            rows, cols = self._triu
+            self._solver.update(P=problem.P[rows, cols], q=problem.q, A=M.ravel(order="F"), b=b)
+        return self._solver
+
+    def _solve(self, problem: QPProblem) -> QPSolution:
+        t0 = time.perf_counter()
+        solver = self._load(problem)
+        t1 = time.perf_counter()
+        result = solver.solve()
+        t2 = time.perf_counter()
+        ok = result.status == clarabel.SolverStatus.Solved
+        x = np.array(result.x) if ok else None
+        return QPSolution.from_backend(
+            problem, x, ok, str(result.status), int(result.iterations), (t1 - t0, t2 - t1)
+        )

@@ -1,0 +1,335 @@
+"""The QP every solver backend takes, the solution it returns, and the solver interface.
+
+The problem is written with the textbook letters of qpsolvers::
+
+    minimise    1/2 x' P x + q' x
+    subject to  G x <= h            (inequalities, m_in rows)
+                A x == b            (equalities, m_eq rows)
+                lb <= x <= ub       (box, either side may be None or hold +-inf)
+                ||F_i x + g_i|| <= radius_i   (second-order cones, clarabel only)
+
+``x`` (shape (n,)) is whatever the caller chose: joint velocities in rad/s or m/s, plus
+slack variables. Units of each row are the caller's; solvers see plain numbers, so rows
+should be scaled to O(1) so that the tolerances of :mod:`qpucm.solvers` (about 1e-9
+absolute) are far below the margins that matter.
+
+Arrays are used as given (no copies) when they are C-contiguous float64 ndarrays; anything
+else (lists, int arrays) is converted once, when the problem is built.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from qpucm.exceptions import ConfigError
+from qpucm.geometry.se3 import Array
+
+__all__ = ["Array", "QPProblem", "QPSolution", "QPSolver", "SecondOrderCone"]
+
+
+def _as_float_array(value: object, name: str, ndim: int) -> Array:
+    """``value`` as a float64 ndarray of dimension ``ndim``, without a copy when possible."""
+    if type(value) is np.ndarray and value.dtype == np.float64 and value.ndim == ndim:
+        return value
+    try:
+        arr = np.ascontiguousarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(name, f"not a float array ({exc})") from exc
+    if arr.ndim != ndim:
+        raise ConfigError(name, f"expected a {ndim}-D array, got shape {arr.shape}")
+    return arr
+
+
+def _check_rows(mat: Array | None, vec: Array | None, names: str, n: int) -> None:
+    """Check that a constraint block ``mat`` (m, n) and its right-hand side ``vec`` (m,) agree."""
+    if (mat is None) != (vec is None):
+        raise ConfigError(names, "give both the matrix and the right-hand side, or neither")
+    if mat is not None and vec is not None and (mat.shape[1] != n or vec.shape[0] != mat.shape[0]):
+        raise ConfigError(names, f"shapes {mat.shape} and {vec.shape} do not fit n = {n}")
+
+
+@dataclass
+class SecondOrderCone:
+    """The constraint ``||F @ x + g|| <= radius`` (Euclidean norm).
+
+    Attributes:
+        F: shape (k, n), in the caller's units per unit of x.
+        g: shape (k,), in the caller's units.
+        radius: the bound, same units as ``F @ x + g``, >= 0.
+    """
+
+    F: Array
+    g: Array
+    radius: float
+
+    def __post_init__(self) -> None:
+        self.F = _as_float_array(self.F, "cone.F", 2)
+        self.g = _as_float_array(self.g, "cone.g", 1)
+        if self.g.shape[0] != self.F.shape[0]:
+            raise ConfigError("cone", f"F {self.F.shape} and g {self.g.shape} disagree")
+        if not self.radius >= 0.0:
+            raise ConfigError("cone.radius", f"must be >= 0, got {self.radius}")
+
+    def violation(self, x: Array) -> float:
+        """How far ``x`` (n,) lies outside the cone: ``max(0, ||F x + g|| - radius)``."""
+        v = self.F @ x + self.g
+        return max(0.0, math.sqrt(float(v @ v)) - self.radius)
+
+
+@dataclass
+class QPProblem:
+    """``min 1/2 x'Px + q'x  s.t.  G x <= h,  A x == b,  lb <= x <= ub,  cones``.
+
+    Attributes:
+        P: cost matrix (n, n), symmetric positive semidefinite (definite for daqp).
+        q: cost vector (n,).
+        G, h: inequalities (m_in, n) and (m_in,); ``h`` may hold +inf. Both or neither.
+        A, b: equalities (m_eq, n) and (m_eq,). Both or neither.
+        lb, ub: box (n,) each; either may be None or hold -inf/+inf.
+        cones: second-order cones (clarabel only).
+
+    Raises:
+        ConfigError: on inconsistent shapes; ``field`` names the offending letters.
+    """
+
+    P: Array
+    q: Array
+    G: Array | None = None
+    h: Array | None = None
+    A: Array | None = None
+    b: Array | None = None
+    lb: Array | None = None
+    ub: Array | None = None
+    cones: list[SecondOrderCone] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.P = _as_float_array(self.P, "P", 2)
+        self.q = _as_float_array(self.q, "q", 1)
+        n = self.q.shape[0]
+        if self.P.shape != (n, n):
+            raise ConfigError("P", f"shape {self.P.shape} does not fit q of shape ({n},)")
+        for name in ("G", "A"):
+            if getattr(self, name) is not None:
+                setattr(self, name, _as_float_array(getattr(self, name), name, 2))
+        for name in ("h", "b", "lb", "ub"):
+            if getattr(self, name) is not None:
+                setattr(self, name, _as_float_array(getattr(self, name), name, 1))
+        _check_rows(self.G, self.h, "G,h", n)
+        _check_rows(self.A, self.b, "A,b", n)
+        for name, bound in (("lb", self.lb), ("ub", self.ub)):
+            if bound is not None and bound.shape[0] != n:
+                raise ConfigError(name, f"shape {bound.shape} does not fit n = {n}")
+        for cone in self.cones:
+            if cone.F.shape[1] != n:
+                raise ConfigError("cones", f"F of shape {cone.F.shape} does not fit n = {n}")
+
+    @property
+    def n(self) -> int:
+        """Number of variables."""
+        return int(self.q.shape[0])
+
+    @property
+    def n_eq(self) -> int:
+        """Number of equality rows (rows of A)."""
+        return 0 if self.A is None else int(self.A.shape[0])
+
+    @property
+    def n_in(self) -> int:
+        """Number of inequality rows (rows of G), box and cones excluded."""
+        return 0 if self.G is None else int(self.G.shape[0])
+
+    @property
+    def has_box(self) -> bool:
+        """True when at least one of lb, ub is given."""
+        return self.lb is not None or self.ub is not None
+
+    def residual(self, x: Array) -> float:
+        """Worst hard-constraint violation at ``x`` (n,), >= 0, in the rows' own units.
+
+        It is the max over ``G x - h``, ``|A x - b|``, ``lb - x``, ``x - ub`` and the cone
+        violations, floored at 0; +inf if ``x`` holds a NaN or an inf. It works on Python
+        floats after one matrix-vector product per block: ~4 us at n = 6, m = 16.
+        """
+        xs = x.tolist()
+        if not math.isfinite(sum(xs)):
+            return math.inf
+        worst = 0.0
+        if self.G is not None and self.h is not None and self.h.shape[0]:
+            r = np.dot(self.G, x)
+            r -= self.h
+            worst = max(r.tolist())
+        if self.A is not None and self.b is not None and self.b.shape[0]:
+            e = np.dot(self.A, x)
+            e -= self.b
+            es = e.tolist()
+            worst = max(worst, max(es), -min(es))
+        if self.lb is not None:
+            worst = max(worst, max((self.lb - x).tolist()))
+        if self.ub is not None:
+            worst = max(worst, max((x - self.ub).tolist()))
+        for cone in self.cones:
+            worst = max(worst, cone.violation(x))
+        return float(worst) if worst > 0.0 else 0.0
+
+
+@dataclass
+class QPSolution:
+    """What a solve returns. Solvers never raise on infeasible or failed problems.
+
+    Attributes:
+        x: the minimiser (n,), or None when ``found`` is False. Never NaN when found.
+        found: True only when the backend reports an optimal solution and x is finite.
+        status: the backend's own status string (e.g. ``"PROXQP_SOLVED"``, ``"solved"``).
+        iterations: the backend's iteration count (-1 if the backend does not report it).
+        setup_time_s: time (s) spent building or updating the backend's problem data.
+        solve_time_s: time (s) spent in the backend's solve call only.
+        residual: ``problem.residual(x)``, or +inf when there is no x.
+    """
+
+    x: Array | None
+    found: bool
+    status: str
+    iterations: int
+    setup_time_s: float
+    solve_time_s: float
+    residual: float
+
+    @classmethod
+    def from_backend(
+        cls,
+        problem: QPProblem,
+        x: Array | None,
+        ok: bool,
+        status: str,
+        iterations: int,
+        times: tuple[float, float],
+    ) -> QPSolution:
+        """Assemble a solution; ``x`` is dropped unless ``ok`` and finite.
+
+        Args:
+            times: (setup_time_s, solve_time_s).
+        """
+        residual = problem.residual(x) if ok and x is not None else math.inf
+        found = ok and math.isfinite(residual)
+        if ok and not found:
+            status = f"{status} (x not finite)"
+        return cls(
+            x=x if found else None,
+            found=found,
+            status=status,
+            iterations=iterations,
+            setup_time_s=times[0],
+            solve_time_s=times[1],
+            residual=residual,
+        )
+
+
+class QPSolver(ABC):
+    """A QP backend that keeps its state between calls.
+
+    Successive ``solve`` calls on problems of the same dimensions update the backend's data
+    instead of rebuilding it, and (where ``warm_start`` is True) start from the previous
+    primal/dual solution. Anything else triggers a rebuild. When a solve that reused the
+    state fails, the solver drops the state and retries once from scratch in the same call
+    (a warm start from a far-away point can make ProxQP declare a feasible problem
+    infeasible); the returned times and iterations then add up both attempts.
+
+    Attributes:
+        name: the name :func:`qpucm.solvers.make_solver` knows it by.
+        supports_cones: True if problems may hold second-order cones.
+        warm_start: True if successive solves start from the previous solution.
+        options: the backend settings in force (defaults merged with the caller's).
+    """
+
+    name: str = ""
+    supports_cones: bool = False
+    warm_start: bool = False
+
+    def __init__(self) -> None:
+        self.options: dict[str, object] = {}
+        self._reused = False  # set by _solve: did this attempt reuse the backend's state?
+
+    def solve(self, problem: QPProblem) -> QPSolution:
+        """Solve ``problem``; returns found=False with the backend's status on failure.
+
+        Raises:
+            ConfigError: if the problem holds cones and this solver does not support them.
+        """
+        if problem.cones and not self.supports_cones:
+            raise ConfigError(
+                "solver",
+                f"{self.name!r} does not support second-order cones "
+                f"({len(problem.cones)} given); use make_solver('clarabel')",
+            )
+        self._reused = False
+        first = self._solve(problem)
+        if first.found:
+            return first
+        reused = self._reused
+        self.reset()
+        if not reused:
+            return first
+        retry = self._solve(problem)
+        if not retry.found:
+            self.reset()
+        retry.setup_time_s += first.setup_time_s
+        retry.solve_time_s += first.solve_time_s
+        retry.iterations += max(first.iterations, 0)
+        return retry
+
+    @abstractmethod
+    def _solve(self, problem: QPProblem) -> QPSolution:
+        """Backend-specific solve of a problem the base class accepted; sets ``_reused``."""
+
+    @abstractmethod
+    def reset(self) -> None:
+        """Forget the backend state: the next solve rebuilds and starts cold."""
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(name={self.name!r}, warm_start={self.warm_start})"
+
+
+def merge_options(
+    solver: str, defaults: dict[str, object], overrides: dict[str, object], valid: set[str]
+) -> dict[str, object]:
+    """``defaults`` updated with the caller's ``overrides``, every key checked against ``valid``.
+
+    Raises:
+        ConfigError: on an unknown key; the message lists the valid ones.
+    """
+    unknown = sorted(set(overrides) - valid)
+    if unknown:
+        raise ConfigError(
+            f"solver.{unknown[0]}",
+            f"unknown option(s) {unknown} for {solver!r}; valid: {', '.join(sorted(valid))}",
+        )
+    return {**defaults, **overrides}
+
+
+def dense_csc(data: Array, rows: int, cols: int) -> Any:
+    """CSC (rows, cols) with every entry structurally present, values = ``data`` (F order).
+
+    OSQP and Clarabel get such dense patterns so that value updates never change structure.
+    """
+    import scipy.sparse as sp
+
+    indices = np.tile(np.arange(rows, dtype=np.int64), cols)
+    indptr = rows * np.arange(cols + 1, dtype=np.int64)
+    return sp.csc_matrix((data, indices, indptr), shape=(rows, cols))
+
+
+def dense_triu_csc(P: Array) -> tuple[Any, tuple[Array, Array]]:
+    """Upper triangle of ``P`` (n, n) as a dense-pattern CSC, and the (row, col) index arrays
+    that gather its values from a dense P in CSC order."""
+    import scipy.sparse as sp
+
+    n = P.shape[0]
+    cols, rows = np.tril_indices(n)  # (col, row) with row <= col, sorted by column
+    indptr = np.concatenate(([0], np.cumsum(np.arange(1, n + 1))))
+    csc = sp.csc_matrix((P[rows, cols], rows, indptr), shape=(n, n))
+    return csc, (rows, cols)

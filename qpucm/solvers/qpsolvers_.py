@@ -1,0 +1,121 @@
+"""Any backend of qpsolvers, by name (``"qpsolvers:<backend>"``). Stateless.
+
+Each call builds a ``qpsolvers.Problem`` and calls ``qpsolvers.solve_problem``, which sets the
+backend up from scratch: no update, no warm start. It is the reference path the native
+adapters are measured against, and the way to reach backends qpucm has no native adapter
+for (quadprog, piqp, highs, ...).
+
+Default settings per backend, chosen to match the native adapters so that comparisons are
+fair (override through ``make_solver("qpsolvers:osqp", eps_abs=...)``):
+
+* proxqp: ``eps_abs = 1e-9``, ``eps_rel = 0``, duality-gap check at 1e-9 (qpsolvers calls
+  ``proxqp.dense.solve``, which takes no ``eps_primal_inf``);
+* osqp: ``eps_abs = eps_rel = 1e-5``, ``polishing = True``, ``polish_refine_iter = 5``,
+  ``adaptive_rho_interval = 25``, ``check_termination = 10``, ``max_iter = 20000``;
+* daqp: ``primal_tol = 1e-9``;
+* clarabel: ``tol_feas = tol_gap_abs = tol_gap_rel = 1e-10``;
+* any other backend: its own defaults (through qpsolvers).
+
+Timing: ``solve_time_s`` is qpsolvers' own ``solve_time`` (the backend call);
+``setup_time_s`` is everything else in the call (building the Problem, qpsolvers' conversion
+and the backend setup), so their sum is the wall time of the call.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from typing import Any
+
+import qpsolvers
+
+from qpucm.solvers.problem import QPProblem, QPSolution, QPSolver
+
+BACKEND_DEFAULTS: dict[str, dict[str, object]] = {
+    "proxqp": {
+        "eps_abs": 1e-9,
+        "eps_rel": 0.0,
+        "check_duality_gap": True,
+        "eps_duality_gap_abs": 1e-9,
+        "eps_duality_gap_rel": 0.0,
+    },
+    "osqp": {
+        "eps_abs": 1e-5,
+        "eps_rel": 1e-5,
+        "polishing": True,
+        "polish_refine_iter": 5,
+        "adaptive_rho_interval": 25,
+        "max_iter": 20000,
+        "check_termination": 10,
+    },
+    "daqp": {"primal_tol": 1e-9},
+    "clarabel": {"tol_feas": 1e-10, "tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10},
+}
+_BACKEND_ERRORS = (qpsolvers.QPError, ValueError, TypeError, ArithmeticError, RuntimeError)
+
+
+def _iterations(extras: dict[str, Any]) -> int:
+    """Iteration count from a qpsolvers Solution's extras, -1 if the backend hides it."""
+    info = extras.get("info")
+    for attr in ("iter", "iterations", "iter_count"):
+        value = getattr(info, attr, None)
+        if isinstance(value, int):
+            return value
+    return -1
+
+
+def _status(found: bool, extras: dict[str, Any]) -> str:
+    """The backend's status string when qpsolvers passes it on, else found/not found."""
+    status = extras.get("status", getattr(extras.get("info"), "status", None))
+    if status is not None:
+        return str(getattr(status, "name", status))
+    return "found" if found else "not found"
+
+
+class QpsolversSolver(QPSolver):
+    """One qpsolvers backend, called through ``qpsolvers.solve_problem`` every time.
+
+    Args:
+        backend: a name in ``qpsolvers.available_solvers``.
+        **settings: passed to the backend by qpsolvers (unchecked here; a bad one makes
+            the solve fail with found=False and the error as status).
+    """
+
+    supports_cones = False
+    warm_start = False
+
+    def __init__(self, backend: str, **settings: object) -> None:
+        super().__init__()
+        self.backend = backend
+        self.name = f"qpsolvers:{backend}"
+        self.options = {**BACKEND_DEFAULTS.get(backend, {}), **settings}
+
+    def reset(self) -> None:
+        """Nothing to forget: every call sets the backend up from scratch."""
+
+    def _solve(self, problem: QPProblem) -> QPSolution:
+        p = problem
+        t0 = time.perf_counter()
+        qp = qpsolvers.Problem(p.P, p.q, p.G, p.h, p.A, p.b, p.lb, p.ub)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                options: dict[str, Any] = self.options
+                result = qpsolvers.solve_problem(qp, solver=self.backend, **options)
+        except _BACKEND_ERRORS as exc:
+            wall = time.perf_counter() - t0
+            return QPSolution.from_backend(
+                problem, None, False, f"{type(exc).__name__}: {exc}", -1, (wall, 0.0)
+            )
+        wall = time.perf_counter() - t0
+        solve_time = float(result.solve_time or 0.0)
+        found = bool(result.found) and result.x is not None
+        x = result.x.copy() if found and result.x is not None else None
+        return QPSolution.from_backend(
+            problem,
+            x,
+            found,
+            _status(found, result.extras),
+            _iterations(result.extras),
+            (max(wall - solve_time, 0.0), solve_time),
+        )
