@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 from typing import Any, NoReturn
@@ -78,6 +79,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except QpucmError as err:
         print(f"qpucm: error: {_one_line(err)}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        raise
     except OSError as err:
         print(
             f"qpucm: error: {err.strerror or err}: {err.filename or ''}".rstrip(), file=sys.stderr
@@ -86,6 +89,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("qpucm: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # e.g. `qpucm run ... --json - | head`: the reader left
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
 
 
 def _one_line(err: Exception) -> str:

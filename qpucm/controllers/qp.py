@@ -308,7 +308,7 @@ class QPController(Controller):
                 break
             t = perf_counter()
             m, m_norm = predicted_mismatch(snap, self._predict(q, x, snap), J, x, self.dt)
-            if _converged(m, m_norm, m_prev):
+            if _converged(m, m_norm, m_prev):  # the last solve already used this mismatch
                 break
             m_prev = np.append(m, m_norm)
             fixed = _Problem(
@@ -437,8 +437,10 @@ class QPController(Controller):
 
 
 def _converged(m: Array, m_norm: float, m_prev: Array) -> bool:
-    """True when the linearisation mismatch (mm) no longer changes by more than 1e-7 mm."""
-    return bool(np.max(np.abs(np.append(m, m_norm) - m_prev)) < 1e-7) if m_prev.size == 3 else False
+    """True when the linearisation mismatch (mm) differs from the one the last solve used
+    (zero for the first, uncorrected solve) by less than 1e-6 mm."""
+    prev = m_prev if m_prev.size == 3 else np.zeros(3)
+    return bool(np.max(np.abs(np.append(m, m_norm) - prev)) < 1e-6)
 
 
 def _stack(blocks: list[Array], nv: int) -> Array | None:

@@ -31,6 +31,13 @@ def skew(x: Array) -> Array:
     return np.array([[0.0, -x[2], x[1]], [x[2], 0.0, -x[0]], [-x[1], x[0], 0.0]])
 
 
+def cross3(a: Array, b: Array) -> Array:
+    """Cross product of two (3,) vectors; several times faster than ``np.cross`` on them."""
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def so3_exp(w: Array) -> Array:
     """Rotation matrix exp([w]_x) for a rotation vector ``w`` (rad, shape (3,))."""
     theta = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from qpucm.exceptions import ConfigError
-from qpucm.geometry.se3 import Array, Pose, look_rotation
+from qpucm.geometry.se3 import Array, Pose, cross3, look_rotation
 
 _Y = np.array([0.0, 1.0, 0.0])
 
@@ -150,7 +150,7 @@ class ArcTool(Tool):
         self.diameter = _positive("tool.diameter_mm", diameter)
         self.length = self.shaft_length + self.radius * self.arc_angle
         self.centre = self.shaft_length * _Y + self.radius * self.bend
-        self.normal = np.cross(_Y, self.bend)  # normal of the plane of the arc
+        self.normal = cross3(_Y, self.bend)  # normal of the plane of the arc
 
     def _phi(self, s: float) -> float:
         return max(0.0, s - self.shaft_length) / self.radius

@@ -67,6 +67,8 @@ def default_jobs(scenarios: list[str], quick: bool) -> list[Job]:
             jobs.append(Job(name, "paper", "paper", lam))
         if name in ("rcm-helix-6.2", "ucm-word-6.3"):
             jobs.append(Job(name, "paper printed", "paper", 1.0, ("paper.priority=printed",)))
+    if quick:
+        return [j for j in jobs if j.label == "paper"]
     return jobs
 
 

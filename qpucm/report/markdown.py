@@ -58,6 +58,7 @@ def render_report(results: list[JobResult], wall_s: float, quick: bool = False) 
         "published figures (Tables II, III and Sec. 7). Lateral is the true ||d_rcm||; "
         "UCM violations count steps with lateral > d_max + 1e-3 mm.",
     ]
+    lines += ["", *_ucm_headline(results)]
     by_scenario: dict[str, list[JobResult]] = {}
     for r in results:
         by_scenario.setdefault(r.job.scenario, []).append(r)
@@ -69,6 +70,41 @@ def render_report(results: list[JobResult], wall_s: float, quick: bool = False) 
         lines += ["", "## Runs that could not start", ""]
         lines += [f"- {r.job.scenario} {r.job.label} lambda={r.job.lam}: {r.error}" for r in errors]
     return "\n".join(lines) + "\n"
+
+
+def _ucm_headline(results: list[JobResult]) -> list[str]:
+    """UCM rows: the paper's published lateral median, our baseline's and the QPs' violations."""
+    rows: dict[tuple[str, str, float], dict[str, Any]] = {}
+    for r in results:
+        if r.error or r.metrics.get("d_bounds_mm", [0, 0, 0])[1] <= 0:
+            continue
+        key = (r.job.scenario, r.job.variant or "-", r.job.lam)
+        row = rows.setdefault(key, {})
+        row[r.job.label] = r.metrics["inside"]["ucm_violations"]
+        row.setdefault("d_max", r.metrics["d_bounds_mm"][1])
+        if r.job.label == "qp" or "lat_qp" not in row:
+            row["lat_qp" if r.job.label.startswith("qp") else "lat_paper"] = r.metrics["inside"][
+                "lateral_mm"
+            ]["max"]
+    if not rows:
+        return []
+    labels = sorted(
+        {k for row in rows.values() for k in row if k not in ("d_max", "lat_qp", "lat_paper")}
+    )
+    out = [
+        "## UCM at a glance: steps beyond d_max",
+        "",
+        "| scenario | variant | lambda | d_max (mm) | paper's published lateral median (mm) | "
+        + " | ".join(f"{lb} violations" for lb in labels)
+        + " |",
+        "|" + "---|" * (5 + len(labels)),
+    ]
+    for (name, variant, lam), row in rows.items():
+        fig = paper_figures(name, lam) if variant == "-" else None
+        pub = _g(fig["lateral_mm"]["median"]) if fig and "lateral_mm" in fig else "-"
+        cells = " | ".join(str(row.get(lb, "")) for lb in labels)
+        out.append(f"| {name} | {variant} | {lam:g} | {_g(row['d_max'])} | {pub} | {cells} |")
+    return out
 
 
 _HEAD = (

@@ -109,7 +109,8 @@ class PandaArm(Robot):
 
     def _check_q(self, q: Array, field: str = "q") -> Array:
         arr = np.asarray(q, dtype=float)
-        if arr.shape != (7,) or not np.all(np.isfinite(arr)):
+        # One finite sum means all seven are finite: ~1 us instead of np.isfinite's ~5.
+        if arr.shape != (7,) or not math.isfinite(float(arr.sum())):
             raise ConfigError(field, f"expected 7 finite numbers, got shape {arr.shape}")
         return arr
 

@@ -42,6 +42,7 @@ from qpucm.solvers.problem import (
     dense_csc,
     dense_triu_csc,
     merge_options,
+    quiet_stdout,
 )
 
 DEFAULTS: dict[str, object] = {
@@ -168,9 +169,11 @@ class OSQPSolver(QPSolver):
     def _run(self) -> tuple[Any, Any]:
         """Solve; returns (info, x) where info has status, status_val and iter."""
         if self._ext is not None:
-            self._ext.solve()
+            with quiet_stdout():
+                self._ext.solve()
             return self._ext.info, self._ext.solution.x
-        result = self._solver.solve(raise_error=False)  # type: ignore[union-attr]
+        with quiet_stdout():
+            result = self._solver.solve(raise_error=False)  # type: ignore[union-attr]
         return result.info, result.x
 
     def _refine(self) -> tuple[Any, Any, int]:

@@ -19,8 +19,12 @@ else (lists, int arrays) is converted once, when the problem is built.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
+import sys
 from abc import ABC, abstractmethod
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -29,7 +33,25 @@ import numpy as np
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.se3 import Array
 
-__all__ = ["Array", "QPProblem", "QPSolution", "QPSolver", "SecondOrderCone"]
+
+@contextlib.contextmanager
+def quiet_stdout() -> Iterator[None]:
+    """Silence file descriptor 1 around a backend call: OSQP's C code prints "Polishing not
+    needed ..." to stdout even with ``verbose=False``, which would corrupt ``--json -``."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        os.dup2(_DEVNULL, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+_DEVNULL = os.open(os.devnull, os.O_WRONLY)
+
+
+__all__ = ["quiet_stdout", "Array", "QPProblem", "QPSolution", "QPSolver", "SecondOrderCone"]
 
 
 def _as_float_array(value: object, name: str, ndim: int) -> Array:

@@ -29,7 +29,7 @@ from typing import Any
 
 import qpsolvers
 
-from qpucm.solvers.problem import QPProblem, QPSolution, QPSolver
+from qpucm.solvers.problem import QPProblem, QPSolution, QPSolver, quiet_stdout
 
 BACKEND_DEFAULTS: dict[str, dict[str, object]] = {
     "proxqp": {
@@ -101,7 +101,8 @@ class QpsolversSolver(QPSolver):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 options: dict[str, Any] = self.options
-                result = qpsolvers.solve_problem(qp, solver=self.backend, **options)
+                with quiet_stdout():
+                    result = qpsolvers.solve_problem(qp, solver=self.backend, **options)
         except _BACKEND_ERRORS as exc:
             wall = time.perf_counter() - t0
             return QPSolution.from_backend(

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from qpucm.exceptions import GeometryError
-from qpucm.geometry.se3 import Array, skew
+from qpucm.geometry.se3 import Array, cross3, skew
 from qpucm.tasks.geometry import Snapshot, closest_point_rate_matrix, world_point_rate_matrix
 
 
@@ -35,7 +35,7 @@ class AlignmentTask:
 
     def error(self, snap: Snapshot) -> Array:
         """e_rcm in R_e (3,), dimensionless (the sine of the misalignment)."""
-        return np.cross(_unit(self._chord(snap)), _unit(snap.r))
+        return cross3(_unit(self._chord(snap)), _unit(snap.r))
 
     def jacobian(self, snap: Snapshot) -> Array:
         """(3, 6) interaction matrix of e_rcm under the body twist of R_e."""
@@ -47,7 +47,7 @@ class AlignmentTask:
     def angle_deg(snap: Snapshot) -> float:
         """Misalignment between the chord and O_e -> O_r, degrees (what Table II reports)."""
         c = AlignmentTask._chord(snap)
-        cross = np.cross(c, snap.r)
+        cross = cross3(c, snap.r)
         return math.degrees(math.atan2(float(np.linalg.norm(cross)), float(c @ snap.r)))
 
     @staticmethod

@@ -7,17 +7,20 @@ All vectors here are expressed in the end-effector frame R_e (the paper's left s
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 from qpucm.exceptions import GeometryError
 from qpucm.geometry.incision import Incision
-from qpucm.geometry.se3 import Array, Pose
+from qpucm.geometry.se3 import Array, Pose, cross3
 from qpucm.geometry.tools import Tool, ToolPoint
 
 #: Below this value of 1 - d.kappa the incision point is (numerically) at the tool's centre
 #: of curvature: the closest point is not unique and its rate is unbounded (notes item 7).
 THALES_EPS = 1e-6
+_X = np.array([1.0, 0.0, 0.0])
+_Z = np.array([0.0, 0.0, 1.0])
 
 
 def point_velocity_matrix(x: Array) -> Array:
@@ -67,6 +70,20 @@ class Snapshot:
     tip: Array
     tip_world: Array
     thales: float
+
+    @cached_property
+    def plane_basis(self) -> Array:
+        """(2, 3) orthonormal rows spanning the plane orthogonal to the tangent at p_t' (R_e)."""
+        t = self.closest.tangent
+        a = _X if abs(t[0]) < 0.9 else _Z
+        b1 = a - (a @ t) * t
+        b1 /= np.sqrt(b1 @ b1)
+        return np.vstack([b1, cross3(t, b1)])
+
+    @cached_property
+    def lateral_jacobian(self) -> Array:
+        """(3, 6) interaction matrix of d_rcm (see :class:`qpucm.tasks.lateral.LateralTask`)."""
+        return world_point_rate_matrix(self.r) - closest_point_rate_matrix(self)
 
     @property
     def through_hole(self) -> bool:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from qpucm.geometry.se3 import Array
-from qpucm.tasks.geometry import Snapshot, closest_point_rate_matrix, world_point_rate_matrix
+from qpucm.tasks.geometry import Snapshot, world_point_rate_matrix
 
 
 class LateralTask:
@@ -22,22 +22,14 @@ class LateralTask:
         return snap.d
 
     def jacobian(self, snap: Snapshot) -> Array:
-        """(3, 6) interaction matrix of d_rcm under the body twist of R_e."""
-        return world_point_rate_matrix(snap.r) - closest_point_rate_matrix(snap)
+        """(3, 6) interaction matrix of d_rcm under the body twist of R_e (cached on ``snap``)."""
+        return snap.lateral_jacobian
 
     @staticmethod
     def plane_basis(snap: Snapshot) -> Array:
-        """(2, 3) orthonormal rows spanning the plane orthogonal to the tangent at p_t'.
-
-        When p_t' is clamped at an end (d not orthogonal to t), the plane is orthogonal to
-        ``d`` instead of to t when possible, so that the rows still act on ``d``.
-        """
-        t = snap.closest.tangent
-        a = np.array([1.0, 0.0, 0.0]) if abs(t[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
-        b1 = a - (a @ t) * t
-        b1 /= np.linalg.norm(b1)
-        b2 = np.cross(t, b1)
-        return np.vstack([b1, b2])
+        """(2, 3) orthonormal rows spanning the plane orthogonal to the tangent at p_t'
+        (cached on ``snap``)."""
+        return snap.plane_basis
 
     @staticmethod
     def norm_rate_row(snap: Snapshot) -> Array:
