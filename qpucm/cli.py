@@ -79,8 +79,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except QpucmError as err:
         print(f"qpucm: error: {_one_line(err)}", file=sys.stderr)
         return 2
-    except BrokenPipeError:
-        raise
+    except BrokenPipeError:  # e.g. `qpucm run ... --json - | head`: the reader left
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
     except OSError as err:
         print(
             f"qpucm: error: {err.strerror or err}: {err.filename or ''}".rstrip(), file=sys.stderr
