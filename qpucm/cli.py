@@ -90,9 +90,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("qpucm: interrupted", file=sys.stderr)
         return 130
-    except BrokenPipeError:  # e.g. `qpucm run ... --json - | head`: the reader left
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 141
 
 
 def _one_line(err: Exception) -> str:
