@@ -82,7 +82,7 @@ class QPOptions:
         corrections: at most this many second-order corrections of the lateral rows per
             step: after a solve, the true lateral vector at the predicted pose replaces the
             linear prediction and the QP is solved again (warm), until the mismatch settles
-            to 1e-7 mm. 0 keeps the first-order rows (the linearisation error is then about
+            to 1e-5 mm. 0 keeps the first-order rows (the linearisation error is then about
             ``omega^2 Te^2 l / 2`` a step: 10 um on rcm-spiral-7.2).
     """
 
@@ -303,7 +303,10 @@ class QPController(Controller):
         """(x or None, last solution, slack size in mm, build time s), with corrections."""
         x, sol, slack, t_build = self._solve_once(prob, nv)
         m_prev = np.zeros(2)
-        for _ in range(self.options.corrections if self.phase == "inside" else 0):
+        rounds = self.options.corrections if self.phase == "inside" else 0
+        if x is not None and rounds and self._far_from_the_wall(snap, J, x):
+            rounds = 0
+        for _ in range(rounds):
             if x is None or not any(r.shift is not None or r.norm_shift for r in prob.rows):
                 break
             t = perf_counter()
@@ -326,6 +329,15 @@ class QPController(Controller):
                 break
             x, sol, slack = x2, sol2, slack2
         return x, sol, slack, t_build
+
+    def _far_from_the_wall(self, snap: Snapshot, J: Array, x: Array) -> bool:
+        """UCM only: the linear prediction of ||d|| after the step stays below 90 % of the
+        bound, so a second-order error (nanometres to micrometres a step) cannot reach it."""
+        if self.incision.mode != "ucm":
+            return False
+        d_next = snap.d + self.dt * (snap.lateral_jacobian @ (J @ x))
+        bound = self.incision.d_max - self.options.margin
+        return float(np.sqrt(d_next @ d_next)) < 0.9 * bound
 
     def _predict(self, q: Array, x: Array, snap: Snapshot) -> Snapshot:
         """Geometry at the pose the joint velocity ``x`` reaches after one period."""
@@ -438,9 +450,10 @@ class QPController(Controller):
 
 def _converged(m: Array, m_norm: float, m_prev: Array) -> bool:
     """True when the linearisation mismatch (mm) differs from the one the last solve used
-    (zero for the first, uncorrected solve) by less than 1e-6 mm."""
+    (zero for the first, uncorrected solve) by less than 1e-5 mm: 1 % of the 1e-3 mm the
+    constraints are held to."""
     prev = m_prev if m_prev.size == 3 else np.zeros(3)
-    return bool(np.max(np.abs(np.append(m, m_norm) - prev)) < 1e-6)
+    return bool(np.max(np.abs(np.append(m, m_norm) - prev)) < 1e-5)
 
 
 def _stack(blocks: list[Array], nv: int) -> Array | None:
