@@ -163,7 +163,9 @@ class ClarabelSolver(QPSolver):
         t1 = time.perf_counter()
         result = solver.solve()
         t2 = time.perf_counter()
-        ok = result.status == clarabel.SolverStatus.Solved
+        # AlmostSolved (met the reduced tolerances) counts as found: the status says so, and
+        # QPSolution.residual lets the caller refuse it (the QP controller does above 1e-6 mm).
+        ok = result.status in (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved)
         x = np.array(result.x) if ok else None
         return QPSolution.from_backend(
             problem, x, ok, str(result.status), int(result.iterations), (t1 - t0, t2 - t1)
