@@ -165,13 +165,14 @@ def test_bad_options_and_unknown_solver_are_clear_errors():
 
 
 def test_readme_example_runs():
-    from qpucm.scenarios import load_scenario as load
+    """The five-line loop of the README, executed as written."""
+    import re
+    from pathlib import Path
 
-    sc = load("ucm-word-6.3", ["max_time_s=2"])
-    ctrl, drive = prepare(sc, controller="qp")
-    for _ in range(int(sc.max_time / sc.dt)):
-        rec = ctrl.step(drive.q)
-        if rec.done or rec.stop:
-            break
-        drive.command(rec.qdot, sc.dt)
-    assert not rec.stop and rec.solver_status
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    block = re.search(r"## In your own loop.*?```python\n(.*?)```", readme, re.S)
+    assert block, "the README lost its example"
+    scope: dict = {}
+    exec(block.group(1), scope)  # noqa: S102 - our own README
+    rec = scope["rec"]
+    assert rec.done and not rec.stop, rec.reason
