@@ -32,6 +32,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run(sub.add_parser("run", help="run one scenario and print its summary"))
     _add_compare(sub.add_parser("compare", help="compare controllers on the built-in scenarios"))
     _add_bench(sub.add_parser("bench", help="benchmark controller steps and QP solvers"))
+    from qpucm.link.cli import add_serve_parser
+
+    add_serve_parser(sub)
     return p
 
 
@@ -51,6 +54,11 @@ def _add_run(r: argparse.ArgumentParser) -> None:
     r.add_argument("--plot", metavar="DIR", help="write PNG plots of the run into DIR")
     r.add_argument("--html", metavar="FILE", help="write a self-contained replay HTML file")
     r.add_argument("--quiet", action="store_true", help="no progress bar, no summary table")
+    r.add_argument(
+        "--link",
+        metavar="tcp://127.0.0.1:PORT",
+        help="drive a robot served by 'qpucm serve' instead of a local one",
+    )
 
 
 def _add_compare(c: argparse.ArgumentParser) -> None:
@@ -101,6 +109,10 @@ def _dispatch(args: argparse.Namespace) -> int:
         return _scenarios()
     if args.command == "run":
         return _run(args)
+    if args.command == "serve":
+        from qpucm.link.cli import serve_main
+
+        return serve_main(args)
     if args.command == "compare":
         from qpucm.report.compare import compare_main
 
@@ -126,12 +138,21 @@ def _run(args: argparse.Namespace) -> int:
 
     sc = load_scenario(args.scenario, args.set)
     ctrl, drive = prepare(sc, args.controller, args.solver)  # every check before the bar
+    if args.link:
+        from qpucm.link.cli import link_drive
+        from qpucm.scenarios.runner import start_poses
+
+        home, _ = start_poses(sc)
+        policy: Any = sc.limit_policy
+        drive = link_drive(args.link, drive.robot, drive.q, home, sc.dt, policy)  # type: ignore[assignment]
     progress = None if args.quiet or args.json == "-" else _progress_bar(sc.max_time / sc.dt)
     try:
         record = run_prepared(sc, ctrl, drive, progress=progress)
     finally:
         if progress is not None:
-            progress.close()  # type: ignore[attr-defined]
+            progress.close()
+        if args.link:
+            drive.close()  # type: ignore[attr-defined]
     metrics = record.metrics()
     _write_outputs(args, record, metrics, sc)
     if not args.quiet and args.json != "-":

@@ -181,6 +181,11 @@ class QPController(Controller):
         o = self.options
         self.solver_name = o.solver
         self._solvers = [make_solver(o.solver) for _ in range(3)]
+        if incision.mode == "ucm" and o.ucm_form == "soc" and not self._solvers[0].supports_cones:
+            raise ConfigError(
+                "qp.ucm_form",
+                f"soc needs a solver with second-order cones; {o.solver!r} has none: use clarabel",
+            )
         self.rcm = RCMEquality(gains.lam)
         self.align = AlignmentEquality(gains.lam)
         self.ucm = (
@@ -343,8 +348,11 @@ class QPController(Controller):
         """Geometry at the pose the joint velocity ``x`` reaches after one period."""
         if self.robot.name == "ideal":  # the ideal robot integrates the twist exactly
             pose = snap.pose.moved(x, self.dt)
-        else:
-            pose = self.robot.forward(self.robot.integrate(q, x, self.dt))
+        else:  # the model's motion over the step, applied to the pose the controller sees
+            motion = self.robot.forward(q).inverse() * self.robot.forward(
+                self.robot.integrate(q, x, self.dt)
+            )
+            pose = snap.pose * motion
         return snapshot(pose, self.tool, self.incision)
 
     def _solve_once(self, prob: _Problem, nv: int) -> tuple[Array | None, QPSolution, float, float]:

@@ -199,7 +199,12 @@ class ArcTool(Tool):
         # circle's axis (u = w = 0), where atan2 is meaningless (notes item 7).
         phi = math.atan2(u, -w)
         clamped = phi < 0.0 or phi > self.arc_angle
-        phi = min(max(phi, 0.0), self.arc_angle)
+        if clamped:
+            # Outside the arc's angle, the nearer *end* (angles wrap at -pi, so the sign of
+            # phi alone does not say which end is nearer).
+            start, end = self.point(self.shaft_length), self.point(self.length)
+            ds, de = x - start, x - end
+            phi = 0.0 if ds @ ds <= de @ de else self.arc_angle
         return self._point_at(self.shaft_length + self.radius * phi, clamped)
 
 

@@ -89,9 +89,9 @@ def per_step_rows(steps: int, progress: bool = True) -> list[dict[str, Any]]:
     jobs: list[tuple[str, str, str | None, tuple[str, ...]]] = []
     for robot in ROBOT_SCENES:
         jobs.append((robot, "paper", None, ()))
-        for solver in available_solvers():
-            cone = solver == "clarabel"  # qpsolvers' clarabel adapter takes no cones
-            jobs.append((robot, "qp", solver, ("qp.ucm_form=soc",) if cone else ()))
+        for name in available_solvers():
+            cone = name == "clarabel"  # qpsolvers' clarabel adapter takes no cones
+            jobs.append((robot, "qp", name, ("qp.ucm_form=soc",) if cone else ()))
         jobs.append((robot, "qp lexicographic", "daqp", ("qp.hierarchy=lexicographic",)))
         jobs.append((robot, "qp first-order", "daqp", ("qp.corrections=0",)))
     rows = []

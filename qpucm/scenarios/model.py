@@ -28,6 +28,7 @@ if TYPE_CHECKING:
     from qpucm.geometry.paths import Path
 
 CONTROLLERS = ("paper", "qp")
+MAX_STEPS = 1e7  # 1e7 steps of records is about 5 GB: beyond it, a typo rather than a plan
 TOP_KEYS = (
     "name",
     "description",
@@ -177,16 +178,24 @@ def parse_scenario(spec: dict[str, Any], base_dir: FsPath | None = None) -> Scen
         spec=spec,
     )
     top.done()
+    if sc.max_time / sc.dt > MAX_STEPS:
+        raise ConfigError(
+            "max_time_s",
+            f"{sc.max_time:g} s at Te_s = {sc.dt:g} s is {sc.max_time / sc.dt:.3g} steps; "
+            f"at most {MAX_STEPS:g} are allowed",
+        )
     _check_reach(sc)
     _check_controller_sections(sc)
     return sc
 
 
 def _check_controller_sections(sc: Scenario) -> None:
-    """Validate the ``qp:`` section at load time, so bad keys fail before any run."""
+    """Validate the ``qp:`` and ``sensing:`` sections at load time, before any run."""
     from qpucm.controllers.qp import QPOptions
+    from qpucm.sensing import camera_spec
 
     QPOptions.from_spec(sc.qp)
+    camera_spec(sc.sensing)
 
 
 def _tool(f: Fields) -> Tool:

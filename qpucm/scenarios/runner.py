@@ -139,7 +139,12 @@ def run_prepared(
     sensor: Sensor | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> RunRecord:
-    """Run a controller and drive built by :func:`prepare`."""
+    """Run a controller and drive built by :func:`prepare`; the scenario's ``sensing:``
+    section gives the sensor unless ``sensor`` is given."""
+    if sensor is None:
+        from qpucm.sensing import make_sensor
+
+        sensor = make_sensor(sc.sensing, sc.dt, sc.seed)
     record = simulate(ctrl, drive, sc.dt, sc.max_time, sc.name, sensor=sensor, progress=progress)
     record.meta.update(run_metadata(sc, ctrl))
     return record

@@ -64,7 +64,10 @@ class Fields:
         v = self.raw(key, default)
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise ConfigError(self.name(key), f"must be a number, got {v!r}")
-        v = float(v)
+        try:
+            v = float(v)
+        except OverflowError:
+            raise ConfigError(self.name(key), "is too large to be a number") from None
         if not math.isfinite(v):
             raise ConfigError(self.name(key), f"must be finite, got {v!r}")
         if positive and v <= 0:
@@ -104,7 +107,11 @@ class Fields:
         v = self.raw(key, default)
         ok = isinstance(v, (list, tuple)) and len(v) == size
         ok = ok and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)
-        if not ok or not np.isfinite(np.asarray(v, float)).all():
+        try:
+            ok = ok and bool(np.isfinite(np.asarray(v, float)).all())
+        except OverflowError:
+            ok = False
+        if not ok:
             raise ConfigError(self.name(key), f"must be a list of {size} finite numbers, got {v!r}")
         return np.asarray(v, float)
 

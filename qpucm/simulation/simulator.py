@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from qpucm.controllers.base import Controller, StepRecord
+from qpucm.exceptions import QpucmError
 from qpucm.geometry.se3 import Pose
 from qpucm.robots.base import Drive, DriveStep
 from qpucm.simulation.record import RunRecord
@@ -161,6 +162,11 @@ def simulate(
         drive.halt("interrupted")
         record.completed = False
         record.reason = "interrupted (Ctrl-C): robot stopped, data saved"
+        record.events.append({"step": buf.n, "kind": "stop", "reason": record.reason})
+    except QpucmError as err:  # e.g. a pose the robot model cannot assemble: keep the data
+        drive.halt(str(err))
+        record.completed = False
+        record.reason = f"robot stopped: {' '.join(str(err).split())}"
         record.events.append({"step": buf.n, "kind": "stop", "reason": record.reason})
     buf.into(record)
     if controller.path is not None and record.steps:

@@ -39,8 +39,9 @@ class AlignmentTask:
 
     def jacobian(self, snap: Snapshot) -> Array:
         """(3, 6) interaction matrix of e_rcm under the body twist of R_e."""
+        chord = self._chord(snap)  # raises first where the chord is undefined
         u_er, L_uer = _unit_rate(snap.r, world_point_rate_matrix(snap.r))
-        u_et, L_uet = _unit_rate(self._chord(snap), closest_point_rate_matrix(snap))
+        u_et, L_uet = _unit_rate(chord, closest_point_rate_matrix(snap))
         return skew(u_et) @ L_uer - skew(u_er) @ L_uet
 
     @staticmethod
