@@ -176,7 +176,7 @@ def _write_outputs(args: argparse.Namespace, record: Any, metrics: dict, sc: Any
     if args.plot:
         from qpucm.viz.plots import plot_run
 
-        plot_run(record, args.plot, path=sc.path)
+        plot_run(record, args.plot, path=sc.path, scenario=sc)
     if args.html:
         from qpucm.viz.replay import write_replay_html
 

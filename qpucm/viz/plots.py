@@ -193,8 +193,9 @@ def _errors(record: RunRecord, file: FsPath) -> FsPath:
 def wall_points(record: RunRecord, tool: Tool, incision: Incision) -> np.ndarray:
     """The tool's point nearest O_r at every step, in the wall frame W (N, 3), m.
 
-    W is :func:`qpucm.viz.scene.incision_frame`: origin O_r, z out of the body; its (x, y)
-    are the view from above. The norm of the (x, y) part is the lateral distance ||d_rcm||.
+    W is :func:`qpucm.viz.scene.incision_frame`: origin O_r, z out of the body, so (x, y) is
+    the view from above. The norm of each point is the lateral distance ||d_rcm||; its z is
+    small when the tool crosses the wall nearly square.
     """
     from qpucm.geometry.se3 import Pose
     from qpucm.viz.scene import incision_frame
@@ -281,6 +282,7 @@ def _trajectory(
         ax.set_xlabel("x_W (mm)")
         ax.set_ylabel("y_W (mm)")
         ax.set_title("the wall from above: tool point nearest O_r")
-        ax.legend(fontsize=7, loc="upper right")
+        if record.mode == "ucm":
+            ax.legend(fontsize=7, loc="upper right")
         ax.grid(alpha=0.3)
     return _save(fig, file)

@@ -1,0 +1,256 @@
+"""Live view of a user's own control loop in meshcat.
+
+::
+
+    from qpucm.viz.live import LiveViewer
+
+    viewer = LiveViewer(scenario, open=True)     # starts a meshcat server, prints its URL
+    for k in range(steps):
+        rec = ctrl.step(q)
+        q = drive.command(rec.qdot, dt).q
+        viewer.update(q, rec)                    # or viewer.update(pose)
+    viewer.close()                               # stops the server it started
+
+With ``open=False`` (the default) nothing is started and :meth:`LiveViewer.update` only keeps
+a reference to its arguments: it costs a fraction of a microsecond, so the call can stay in a
+loop that is timed or run in CI. An open viewer redraws at most ``max_rate_hz`` times a second
+and skips the other calls just as cheaply. :meth:`LiveViewer.html` writes the latest state as a
+self-contained page in either case.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from qpucm.exceptions import ConfigError
+from qpucm.geometry.se3 import Array, Pose
+from qpucm.viz.scene import REGIONS, ROOT, Scene, SceneParts, SceneRecorder, Style, region_name
+
+if TYPE_CHECKING:
+    from qpucm.robots.base import Robot
+    from qpucm.scenarios.model import Scenario
+
+#: Trace points gathered before they are drawn as one more chunk.
+TRACE_CHUNK = 24
+#: Seconds given to a meshcat server to exit on close before it is killed.
+CLOSE_TIMEOUT_S = 5.0
+
+
+class LiveViewer:
+    """A meshcat view that follows a loop the user owns.
+
+    Args:
+        source: a :class:`~qpucm.scenarios.model.Scenario` or :class:`SceneParts`.
+        open: start a meshcat server now (else call :meth:`start` later, or never).
+        zmq_url: connect to a running meshcat server (``tcp://127.0.0.1:6000``) instead of
+            starting one; such a server is left running on :meth:`close`.
+        robot: the placed robot whose configurations :meth:`update` receives (default: the
+            scenario's, placed as :func:`qpucm.scenarios.runner.prepare` places it). It is used
+            for ``robot.forward(q)`` and for drawing its bodies.
+        max_rate_hz: at most this many redraws a second.
+        style: colours and sizes.
+        trace: draw the tip's trace.
+    """
+
+    def __init__(
+        self,
+        source: Scenario | SceneParts,
+        open: bool = False,
+        *,
+        zmq_url: str | None = None,
+        robot: Robot | None = None,
+        max_rate_hz: float = 30.0,
+        style: Style | None = None,
+        trace: bool = True,
+    ) -> None:
+        if not max_rate_hz > 0.0:
+            raise ConfigError("max_rate_hz", f"must be > 0, got {max_rate_hz!r}")
+        if isinstance(source, SceneParts):
+            parts = (
+                source
+                if robot is None
+                else SceneParts(source.tool, source.incision, source.path, robot)
+            )
+        else:
+            parts = SceneParts.from_scenario(source, robot)
+        self.parts = parts
+        self.robot = parts.robot
+        self.style = style or Style()
+        self.period_s = 1.0 / max_rate_hz
+        self.trace_enabled = trace
+        self.zmq_url = zmq_url
+        self._scene: Scene | None = None
+        self._vis: Any = None
+        self._own_server = False
+        self._last_draw = -float("inf")
+        self._latest: tuple[Any, Any] | None = None
+        self._region = ""
+        self._trace: list[Array] = []
+        self._chunks = 0
+        self.updates = 0  # calls of update() since construction
+        self.draws = 0  # of which redrew the scene
+        if open:
+            self.start()
+
+    # ---- lifecycle -----------------------------------------------------------------------
+    @property
+    def is_open(self) -> bool:
+        """True when a meshcat server is connected."""
+        return self._vis is not None
+
+    @property
+    def url(self) -> str | None:
+        """The viewer's web address, or None when not open."""
+        return None if self._vis is None else str(self._vis.url())
+
+    @property
+    def server_process(self) -> Any:
+        """The ``subprocess.Popen`` of the meshcat server this viewer started, or None."""
+        if self._vis is None or not self._own_server:
+            return None
+        return self._vis.window.server_proc
+
+    @property
+    def scene(self) -> Scene:
+        """The scene (built on first use)."""
+        if self._scene is None:
+            self._scene = Scene(self.parts, self.style)
+        return self._scene
+
+    def start(self) -> str:
+        """Start (or connect to) a meshcat server, draw the scene, and return its URL."""
+        if self._vis is None:
+            import meshcat
+
+            self._vis = meshcat.Visualizer(zmq_url=self.zmq_url)
+            self._own_server = self.zmq_url is None
+            self.scene.draw(self._vis)
+            self._region = ""
+            if self._latest is not None:
+                self._draw(*self._latest)
+        return str(self._vis.url())
+
+    def close(self) -> None:
+        """Stop the meshcat server this viewer started (by its own process handle)."""
+        vis, self._vis = self._vis, None
+        if vis is None:
+            return
+        proc = vis.window.server_proc if self._own_server else None
+        try:
+            vis.window.zmq_socket.close(linger=0)
+        except Exception:  # noqa: BLE001 - closing a socket must not hide the shutdown
+            pass
+        if proc is not None and proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(CLOSE_TIMEOUT_S)
+            except Exception:  # noqa: BLE001 - subprocess.TimeoutExpired
+                proc.kill()
+                proc.wait(CLOSE_TIMEOUT_S)
+
+    def __enter__(self) -> LiveViewer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown
+            pass
+
+    # ---- the loop ------------------------------------------------------------------------
+    def update(self, q_or_pose: Array | Pose, record_step: Any = None) -> None:
+        """Show the robot at configuration ``q`` (nq,) or end-effector pose (world <- R_e, a
+        :class:`Pose` or (4, 4) matrix).
+
+        ``record_step`` (a controller's :class:`~qpucm.controllers.base.StepRecord`) gives the
+        region for the colour cue; without it the region is computed from the geometry.
+        Cheap when no viewer is open, and between redraws of an open one.
+        """
+        self.updates += 1
+        self._latest = (q_or_pose, record_step)
+        if self._vis is None:
+            return
+        now = time.perf_counter()
+        if now - self._last_draw < self.period_s:
+            return
+        self._last_draw = now
+        self._draw(q_or_pose, record_step)
+
+    def _pose_and_q(self, q_or_pose: Any) -> tuple[Pose, Array | None]:
+        if isinstance(q_or_pose, Pose):
+            return q_or_pose, None
+        arr = np.asarray(q_or_pose, float)
+        if arr.shape == (4, 4):
+            return Pose(arr[:3, :3], arr[:3, 3]), None
+        if self.robot is None:
+            raise ConfigError("update", "a configuration needs a robot; pass a pose instead")
+        if arr.shape != (self.robot.nq,):
+            raise ConfigError("update", f"expected q ({self.robot.nq},) or a pose, got {arr.shape}")
+        return self.robot.forward(arr), arr
+
+    def region_of(self, pose: Pose) -> str:
+        """The UCM region of the tool at ``pose`` (``"rcm"`` for an RCM incision)."""
+        inc = self.parts.incision
+        if inc.mode != "ucm":
+            return "rcm"
+        lateral = float(np.linalg.norm(self.scene.cue_point(pose) - inc.centre))
+        if lateral <= inc.d_min:
+            return "free"
+        if lateral <= inc.d_max:
+            return "safe"
+        return "critical" if lateral <= inc.d_cri else "dangerous"
+
+    def _draw(self, q_or_pose: Any, record_step: Any) -> None:
+        pose, q = self._pose_and_q(q_or_pose)
+        scene = self.scene
+        root = self._vis[ROOT]
+        for node, M in scene.transforms(q, pose).items():
+            root[node].set_transform(M)
+        given = getattr(record_step, "region", "") if record_step is not None else ""
+        region = region_name(given) if given else self.region_of(pose)
+        if region != self._region:
+            for name in REGIONS:
+                root["cue"][name].set_property("visible", name == region)
+            self._region = region
+        if self.trace_enabled:
+            self._trace.append(pose.act(self.parts.tool.tip))
+            if len(self._trace) > TRACE_CHUNK:
+                self._flush_trace()
+        self.draws += 1
+
+    def _flush_trace(self) -> None:
+        pts = np.array(self._trace)
+        if len(pts) >= 2 and np.ptp(pts, axis=0).max() > 1e-9:
+            self.scene.trace_chunk(self._vis, self._chunks, pts)
+            self._chunks += 1
+        self._trace = self._trace[-1:]
+
+    def clear_trace(self) -> None:
+        """Remove the tip's trace drawn so far."""
+        if self._vis is not None:
+            self._vis[ROOT]["trace"].delete()
+        self._trace, self._chunks = [], 0
+
+    # ---- snapshots -----------------------------------------------------------------------
+    def html(self) -> str:
+        """The scene at the latest :meth:`update` as a self-contained HTML page (no server)."""
+        import meshcat
+
+        rec = SceneRecorder()
+        vis = meshcat.Visualizer(window=rec)
+        self.scene.draw(vis)
+        if self._latest is not None:
+            q_or_pose, step = self._latest
+            pose, q = self._pose_and_q(q_or_pose)
+            for node, M in self.scene.transforms(q, pose).items():
+                vis[ROOT][node].set_transform(M)
+            given = getattr(step, "region", "") if step is not None else ""
+            region = region_name(given) if given else self.region_of(pose)
+            vis[ROOT]["cue"][region].set_property("visible", True)
+        return rec.static_html(title="qpucm live")
