@@ -17,7 +17,7 @@ from qpucm.exceptions import ConfigError, LinkError
 from qpucm.link import protocol as P
 from qpucm.link.cli import link_drive, serve_cli
 from qpucm.link.client import LinkClient, RemoteDrive, parse_url
-from qpucm.link.server import RobotServer, ServerProcess
+from qpucm.link.server import WATCHDOG_GUARD_FRACTION, RobotServer, ServerProcess
 from qpucm.robots import IdealRobot
 from qpucm.scenarios import load_scenario
 from qpucm.scenarios.runner import prepare, run_prepared, start_poses
@@ -235,7 +235,7 @@ def test_watchdog_fires_in_process_when_only_invalid_messages_arrive(server):
             t.join(5)
     last = srv.last_stop
     assert last is not None and last["cause"] == "watchdog"
-    assert 2 * TE - 0.01 <= last["latency_s"] <= 2 * TE
+    assert (1 - WATCHDOG_GUARD_FRACTION) * 2 * TE <= last["latency_s"] <= 2 * TE
 
 
 # -- over a socket, in another process ---------------------------------------------------
@@ -264,7 +264,11 @@ def test_a_remote_run_reproduces_the_local_one_bit_for_bit(served, name, over):
     sc, ctrl, local_drive, home = _scenario(name, *over)
     local = run_prepared(sc, ctrl, local_drive)
     sc, ctrl, drive, home = _scenario(name, *over)
-    with link_drive(served.url, drive.robot, drive.q, home, sc.dt, "saturate") as remote:
+    # Unpaced (faster than real time): a long watchdog, so that a scheduling pause of the
+    # loaded test machine cannot stop the run; the watchdog has tests of its own.
+    with link_drive(
+        served.url, drive.robot, drive.q, home, sc.dt, "saturate", watchdog_s=5.0
+    ) as remote:
         rec = run_prepared(sc, ctrl, remote)
         state = remote.state()
     assert rec.steps == local.steps > 10
@@ -281,7 +285,7 @@ def test_interrupted_remote_run_stops_the_remote_robot_and_keeps_the_data(served
             raise KeyboardInterrupt
         return pose
 
-    with link_drive(served.url, drive.robot, drive.q, home, sc.dt) as remote:
+    with link_drive(served.url, drive.robot, drive.q, home, sc.dt, watchdog_s=5.0) as remote:
         rec = simulate(ctrl, remote, sc.dt, sc.max_time, sc.name, sensor=ctrl_c)
         state = remote.state()
     assert rec.steps == 30 and not rec.completed and rec.reason.startswith("interrupted")
@@ -300,7 +304,9 @@ def test_refused_init_and_missing_server_are_link_errors(served):
 def test_a_server_that_dies_ends_the_run_with_the_reason(tmp_path):
     sc, ctrl, drive, home = _scenario("ucm-spiral-straight-7.3")
     with ServerProcess(log=tmp_path / "s.log") as proc:
-        remote = RemoteDrive(proc.url, drive.robot, drive.q, home, sc.dt, timeout_s=1.0)
+        remote = RemoteDrive(
+            proc.url, drive.robot, drive.q, home, sc.dt, timeout_s=1.0, watchdog_s=5.0
+        )
 
         def kill_server(step: int, pose):
             if step == 20:
@@ -372,7 +378,7 @@ def test_a_frozen_client_is_stopped_by_the_watchdog_within_2_te(served):
         f"last command (timeout 2 Te = {2 * TE * 1e3:.0f} ms)"
     )
     assert last["cause"] == "watchdog"
-    assert 2 * TE - 0.01 <= last["latency_s"] <= 2 * TE
+    assert (1 - WATCHDOG_GUARD_FRACTION) * 2 * TE <= last["latency_s"] <= 2 * TE
 
 
 def test_serve_cli_rejects_bad_options_in_one_line(capsys):

@@ -134,13 +134,17 @@ def link_drive(
     dt: float,
     policy: LimitPolicy = "saturate",
     realtime: bool = False,
+    watchdog_s: float | None = None,
 ) -> RemoteDrive:
     """The drive of ``qpucm run ... --link URL``: the robot server at ``url`` builds the
     robot named ``robot.name``, places it at ``home_pose``, starts at ``q0`` and executes
     the commands; ``robot`` (already placed the same way) stays the controller's model.
+    ``watchdog_s`` overrides the server's watchdog timeout (default ``2 * dt``).
 
     Raises:
         ConfigError: a malformed URL (field ``--link``).
         LinkError: no server there, or it refused the init.
     """
-    return RemoteDrive(url, robot, q0, home_pose, dt, policy, realtime=realtime)
+    return RemoteDrive(
+        url, robot, q0, home_pose, dt, policy, realtime=realtime, watchdog_s=watchdog_s
+    )

@@ -10,8 +10,8 @@ Safety, on the robot side:
   stops at the strokes and speeds (the ``init`` message's policy);
 * **the watchdog**: once the robot has been commanded, it is stopped when no *valid*
   command arrives for ``watchdog_s`` (default ``2 * Te``); the stop lands no later than
-  ``watchdog_s`` after the last valid command (the loop wakes :data:`WATCHDOG_GUARD_S`
-  early to absorb its own latency). Invalid messages do not feed the watchdog;
+  ``watchdog_s`` after the last valid command (it fires :data:`WATCHDOG_GUARD_FRACTION`
+  of the timeout early to absorb scheduling delays). Invalid messages do not feed it;
 * **the owner**: the connection that sent ``init`` owns the robot; only it may command it,
   and the robot stops as soon as that connection closes (a killed controller). Any
   connection may ``halt`` (an emergency stop). A stopped robot stays stopped until a new
@@ -49,8 +49,10 @@ from qpucm.robots import Drive, load_robot
 
 LOG = logging.getLogger("qpucm.link.server")
 LOOPBACK = "127.0.0.1"
-#: The watchdog fires this much (s) before its timeout, so the stop is inside it.
-WATCHDOG_GUARD_S = 0.002
+#: The watchdog fires this fraction of its timeout early, so that the operating system's
+#: scheduling delay (a Python loop on a loaded 2-core machine: seen up to 12 ms) still
+#: lands the stop inside the timeout: with Te = 50 ms it fires 80 ms after the last command.
+WATCHDOG_GUARD_FRACTION = 0.2
 #: A connection whose unsent replies exceed this many bytes is dropped (it does not read).
 MAX_PENDING_OUT = 1 << 20
 RECV_CHUNK = 1 << 16
@@ -192,7 +194,7 @@ class RobotServer:
 
     @staticmethod
     def _guard(r: _Robot) -> float:
-        return min(WATCHDOG_GUARD_S, 0.1 * r.watchdog)
+        return WATCHDOG_GUARD_FRACTION * r.watchdog
 
     # -- connections ----------------------------------------------------------------------
 

@@ -56,7 +56,9 @@ def render_report(results: list[JobResult], wall_s: float, quick: bool = False) 
         "",
         "Each cell is median / mean / std over the inside phase; `paper` columns are the "
         "published figures (Tables II, III and Sec. 7). Lateral is the true ||d_rcm||; "
-        "UCM violations count steps with lateral > d_max + 1e-3 mm.",
+        "UCM violations count steps with lateral > d_max + 1e-3 mm, measured on the true pose. "
+        "In the `camera 20 Hz` variant (0.05 mm noise) the QP keeps a 0.15 mm margin under "
+        "d_max (3 sigma, see benchmarks/results/noise_margin.md); the paper's spring has none.",
     ]
     lines += ["", *_ucm_headline(results)]
     by_scenario: dict[str, list[JobResult]] = {}

@@ -36,8 +36,19 @@ def stress_variants(name: str) -> list[tuple[str, tuple[str, ...]]]:
             )
         )
     if _has_camera():
-        out.append(("camera 20 Hz", ("sensing={rate_hz: 20, noise_position_mm: 0.05}",)))
+        out.append(("camera 20 Hz", (CAMERA,)))
     return out
+
+
+#: The reliability issue's camera: 20 Hz, 0.05 mm position noise (sigma).
+CAMERA = "sensing={rate_hz: 20, noise_position_mm: 0.05}"
+#: The QP's safety margin under that camera: 3 sigma (benchmarks/results/noise_margin.md).
+CAMERA_MARGIN = "qp.margin_mm=0.15"
+
+
+def _qp_overrides(overrides: tuple[str, ...]) -> tuple[str, ...]:
+    """A QP keeps a margin under d_max when it sees the pose through the noisy camera."""
+    return (*overrides, CAMERA_MARGIN) if CAMERA in overrides else overrides
 
 
 def _has_camera() -> bool:
