@@ -27,6 +27,7 @@ from qpucm.link.client import LinkClient
 from qpucm.link.server import RobotServer, ServerProcess
 from qpucm.robots import Drive, IdealRobot, load_robot
 from qpucm.scenarios import load_scenario, load_spec, parse_scenario
+from qpucm.scenarios.model import TOP_KEYS
 from qpucm.scenarios.runner import run_scenario
 from qpucm.tasks.alignment import AlignmentTask
 from qpucm.tasks.geometry import snapshot
@@ -329,24 +330,7 @@ def test_the_server_stays_alive_under_hypothesis_bytes(served, data, framed):
 # -- random scenario files: accepted, or exactly one qpucm error --------------------------
 
 BASE = [load_spec(n) for n in ("ucm-word-6.3", "rcm-helix-6.2", "outside-6.1")]
-KEYS = [
-    "name",
-    "robot",
-    "controller",
-    "Te_s",
-    "max_time_s",
-    "seed",
-    "tool",
-    "incision",
-    "path",
-    "start",
-    "gains",
-    "paper",
-    "qp",
-    "sensing",
-    "limit_policy",
-    "bogus",
-]
+KEYS = [*TOP_KEYS, "bogus"]  # every top-level key, and one that is not
 SUB = [
     "type",
     "length_mm",
