@@ -17,8 +17,6 @@ MM = 1e3  # rows in millimetres
 _EYE2 = np.eye(2)
 UCM_FORMS = ("polyhedral", "damper", "soc")
 
-_LATERAL = LateralTask()
-
 
 def predicted_mismatch(
     snap: Snapshot, nxt: Snapshot, J: Array, x: Array, dt: float
@@ -32,18 +30,16 @@ def predicted_mismatch(
         the current R_e frame and plane basis; and ``m_norm``, mm: the true ``||d||`` minus
         its linear prediction ``||d|| + Te g J x`` (what the damper row bounds).
     """
-    B = LateralTask.plane_basis(snap)
-    R_rel = snap.pose.R.T @ nxt.pose.R  # R_e(now) <- R_e(next)
     xi = J @ x
-    m = B @ (R_rel @ nxt.d) - (B @ snap.d + dt * (B @ (_LATERAL.jacobian(snap) @ xi)))
-    m_norm = nxt.lateral - (snap.lateral + dt * float(LateralTask.norm_rate_row(snap) @ xi))
+    d_next = snap.pose.R.T @ (nxt.pose.R @ nxt.d)  # in R_e(now)
+    m = snap.plane_basis @ d_next - (snap.plane_d + dt * (snap.plane_rate @ xi))
+    m_norm = nxt.lateral - (snap.lateral + dt * float(snap.norm_rate @ xi))
     return MM * m, MM * m_norm
 
 
 def _plane_rows(snap: Snapshot, J: Array) -> tuple[Array, Array]:
     """(B d (2,), B L_d J (2, nv)): d_rcm and its rate in the plane orthogonal to the tool."""
-    B = LateralTask.plane_basis(snap)
-    return B @ snap.d, B @ (_LATERAL.jacobian(snap) @ J)
+    return snap.plane_d, snap.plane_rate @ J
 
 
 class RCMEquality:

@@ -148,10 +148,16 @@ class _Problem:
 
     A_task: Array  # (3, nv) task rows of the objective, mm/s per unit of x
     b_task: Array  # (3,) target, mm/s
-    R_reg: Array  # (6 + nv, nv) regularisation rows (weights folded in)
+    P_reg: Array  # (nv, nv) regularisation Hessian R'R (weights folded in)
     rows: list[Rows]
     lb: Array | None
     ub: Array | None
+    # (P, c) of the weighted objective, computed once a step: corrections only move rows
+    cost: tuple[Array, Array] | None = None
+
+    def with_rows(self, rows: list[Rows]) -> _Problem:
+        """The same objective and bounds with other constraint rows."""
+        return _Problem(self.A_task, self.b_task, self.P_reg, rows, self.lb, self.ub, self.cost)
 
 
 class QPController(Controller):
@@ -196,8 +202,10 @@ class QPController(Controller):
             else None
         )
         lever = tool.length * TO_MM
-        self._D = np.diag([TO_MM, TO_MM, TO_MM, lever, lever, lever])
+        self._D = np.array([TO_MM, TO_MM, TO_MM, lever, lever, lever])  # diagonal of D
         self.dt = float(dt)  # Te, s: the constraints linearise over one period
+        self._checked: tuple[object, ...] | None = None  # shapes of the last validated QP
+        self._reg: tuple[bytes, Array] | None = None  # (J bytes, its regularisation Hessian)
 
     def options_summary(self) -> dict[str, Any]:
         return asdict(self.options)
@@ -281,17 +289,24 @@ class QPController(Controller):
             A = TO_MM * (PathFollowingTask.jacobian(snap) @ J)
             b = TO_MM * v_t
             rows = self._lateral_rows(snap, J)
-        R_reg = np.vstack(
-            [
-                math.sqrt(o.eps_twist) * (self._D @ J),
-                math.sqrt(o.eps_joint) * TO_MM * np.eye(J.shape[1]),
-            ]
-        )
         lb = ub = None
         limits = self.robot.limits
         if o.joint_limits and limits is not None:
             lb, ub = joint_velocity_bounds(q, limits, dt, o.stroke_margin)
-        return _Problem(A, b, R_reg, rows, lb, ub), done
+        return _Problem(A, b, self._regularisation(J), rows, lb, ub), done
+
+    def _regularisation(self, J: Array) -> Array:
+        """(nv, nv) Hessian ``R'R`` of the rows ``R = (sqrt(eps_twist) D J;
+        sqrt(eps_joint) 1e3 I)``: ``eps_twist (DJ)'(DJ) + 1e6 eps_joint I``."""
+        key = J.tobytes()
+        if self._reg is not None and self._reg[0] == key:
+            return self._reg[1]  # J did not change (the ideal robot: J = I)
+        o = self.options
+        DJ = self._D[:, None] * J
+        P = o.eps_twist * (DJ.T @ DJ)
+        P.flat[:: J.shape[1] + 1] += o.eps_joint * TO_MM * TO_MM
+        self._reg = (key, P)  # shared between steps: nothing writes into a QP's arrays
+        return P
 
     def _lateral_rows(self, snap: Snapshot, J: Array) -> list[Rows]:
         if self.incision.mode == "rcm":
@@ -307,7 +322,7 @@ class QPController(Controller):
     ) -> tuple[Array | None, QPSolution, float, float]:
         """(x or None, last solution, slack size in mm, build time s), with corrections."""
         x, sol, slack, t_build = self._solve_once(prob, nv)
-        m_prev = np.zeros(2)
+        m_prev = (0.0, 0.0, 0.0)  # the mismatch (m, m_norm) the last solve used, mm
         rounds = self.options.corrections if self.phase == "inside" else 0
         if x is not None and rounds and self._far_from_the_wall(snap, J, x):
             rounds = 0
@@ -318,15 +333,8 @@ class QPController(Controller):
             m, m_norm = predicted_mismatch(snap, self._predict(q, x, snap), J, x, self.dt)
             if _converged(m, m_norm, m_prev):  # the last solve already used this mismatch
                 break
-            m_prev = np.append(m, m_norm)
-            fixed = _Problem(
-                prob.A_task,
-                prob.b_task,
-                prob.R_reg,
-                [r.corrected(m, m_norm) for r in prob.rows],
-                prob.lb,
-                prob.ub,
-            )
+            m_prev = (float(m[0]), float(m[1]), m_norm)
+            fixed = prob.with_rows([r.corrected(m, m_norm) for r in prob.rows])
             t_build += perf_counter() - t
             x2, sol2, slack2, t2 = self._solve_once(fixed, nv)
             t_build += t2
@@ -340,27 +348,26 @@ class QPController(Controller):
         bound, so a second-order error (nanometres to micrometres a step) cannot reach it."""
         if self.incision.mode != "ucm":
             return False
-        d_next = snap.d + self.dt * (snap.lateral_jacobian @ (J @ x))
+        d0, d1, d2 = (snap.d + self.dt * (snap.lateral_jacobian @ (J @ x))).tolist()
         bound = self.incision.d_max - self.options.margin
-        return float(np.sqrt(d_next @ d_next)) < 0.9 * bound
+        return math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) < 0.9 * bound
 
     def _predict(self, q: Array, x: Array, snap: Snapshot) -> Snapshot:
         """Geometry at the pose the joint velocity ``x`` reaches after one period."""
         if self.robot.name == "ideal":  # the ideal robot integrates the twist exactly
             pose = snap.pose.moved(x, self.dt)
         else:  # the model's motion over the step, applied to the pose the controller sees
-            motion = self.robot.forward(q).inverse() * self.robot.forward(
-                self.robot.integrate(q, x, self.dt)
-            )
-            pose = snap.pose * motion
+            pose = snap.pose * self.robot.step_motion(q, x, self.dt)
         return snapshot(pose, self.tool, self.incision)
 
     def _solve_once(self, prob: _Problem, nv: int) -> tuple[Array | None, QPSolution, float, float]:
         if self.options.hierarchy == "lexicographic":
             return self._solve_lexicographic(prob, nv)
         t = perf_counter()
-        P = prob.A_task.T @ prob.A_task + prob.R_reg.T @ prob.R_reg
-        c = -prob.A_task.T @ prob.b_task
+        if prob.cost is None:
+            A_t = prob.A_task.T
+            prob.cost = (A_t @ prob.A_task + prob.P_reg, -(A_t @ prob.b_task))
+        P, c = prob.cost
         qp, n_slack = self._assemble(P, c, prob, nv)
         t_build = perf_counter() - t
         sol = self._solvers[0].solve(qp)
@@ -381,10 +388,8 @@ class QPController(Controller):
             return None, sol2, slack, t_build
         t = perf_counter()
         keep = Rows("eq", prob.A_task, prob.A_task @ x2, name="level-2")  # no shift: not lateral
-        level3 = _Problem(
-            prob.A_task, prob.b_task, prob.R_reg, prob.rows + [keep], prob.lb, prob.ub
-        )
-        P3 = prob.R_reg.T @ prob.R_reg
+        level3 = prob.with_rows(prob.rows + [keep])
+        P3 = prob.P_reg
         qp3, n_slack3 = self._assemble(P3, np.zeros(nv), level3, nv)
         t_build += perf_counter() - t
         sol3 = self._solvers[2].solve(qp3)
@@ -399,6 +404,8 @@ class QPController(Controller):
         ineq = [r for r in prob.rows if r.kind == "ineq"]
         cones = [SecondOrderCone(r.M, r.v, r.radius) for r in prob.rows if r.kind == "cone"]
         slack = self.options.on_infeasible == "slack"
+        if not slack:
+            return self._qp_problem(P, c, eq, ineq, prob.lb, prob.ub, cones), 0
         n_eq = sum(len(r.v) for r in eq if r.name != "level-2") if slack else 0
         n_in = sum(len(r.v) for r in ineq) if slack else 0
         ns = n_eq + n_in
@@ -414,6 +421,32 @@ class QPController(Controller):
                 for k in cones
             ]
         return QPProblem(P, c, G, h, A, b, lb, ub, cones), ns
+
+    def _qp_problem(
+        self,
+        P: Array,
+        c: Array,
+        eq: list[Rows],
+        ineq: list[Rows],
+        lb: Array | None,
+        ub: Array | None,
+        cones: list[SecondOrderCone],
+    ) -> QPProblem:
+        """The QPProblem of these rows (no slack). Its shapes are validated the first time and
+        whenever they change; a step with the same shapes reuses that check."""
+        A = eq[0].M if len(eq) == 1 else _stack([r.M for r in eq], P.shape[0])
+        b = eq[0].v if len(eq) == 1 else (np.concatenate([r.v for r in eq]) if eq else None)
+        G = ineq[0].M if len(ineq) == 1 else _stack([r.M for r in ineq], P.shape[0])
+        h = ineq[0].v if len(ineq) == 1 else (np.concatenate([r.v for r in ineq]) if ineq else None)
+        shapes = (
+            *(_shape(a) for a in (P, c, G, h, A, b, lb, ub)),
+            *((k.F.shape, k.g.shape) for k in cones),
+        )
+        if shapes == self._checked:
+            return QPProblem.unchecked(P, c, G, h, A, b, lb, ub, cones)
+        qp = QPProblem(P, c, G, h, A, b, lb, ub, cones)
+        self._checked = shapes
+        return qp
 
     def _with_slack(
         self,
@@ -456,13 +489,22 @@ class QPController(Controller):
         return sol.x[:nv].copy(), sol, slack
 
 
-def _converged(m: Array, m_norm: float, m_prev: Array) -> bool:
+def _converged(m: Array, m_norm: float, m_prev: tuple[float, float, float]) -> bool:
     """True when the linearisation mismatch (mm) differs from the one the last solve used
     (zero for the first, uncorrected solve) by less than 1e-5 mm: 1 % of the 1e-3 mm the
     constraints are held to."""
-    prev = m_prev if m_prev.size == 3 else np.zeros(3)
-    return bool(np.max(np.abs(np.append(m, m_norm) - prev)) < 1e-5)
+    m0, m1 = m.tolist()
+    return max(abs(m0 - m_prev[0]), abs(m1 - m_prev[1]), abs(m_norm - m_prev[2])) < 1e-5
 
 
 def _stack(blocks: list[Array], nv: int) -> Array | None:
     return np.vstack(blocks) if blocks else None
+
+
+def _shape(a: Array | None) -> object:
+    """What QPProblem's check of ``a`` depends on: its shape, for a float64 ndarray."""
+    if a is None:
+        return None
+    if type(a) is not np.ndarray or a.dtype != np.float64:
+        return object()  # equal to nothing: such a problem is always checked (and converted)
+    return a.shape

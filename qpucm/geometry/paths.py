@@ -114,6 +114,9 @@ class Path(ABC):
 
     length: float
     end_tolerance: float = DEFAULT_END_TOLERANCE
+    # the last projection, ((x, a, b), result): the controller and the simulator's probe
+    # project the same tip from the same progress every step
+    _last_projection: tuple[tuple[float, ...], PathPoint] | None = None
 
     @abstractmethod
     def point(self, s: float) -> Array:
@@ -166,10 +169,16 @@ class Path(ABC):
         b = a + window
         if b > length:
             b = length
+        key = (x0, x1, x2, a, b, self.end_tolerance)
+        last = self._last_projection
+        if last is not None and last[0] == key:
+            return last[1]  # a pure function of the key; PathPoint is immutable
         s, _ = self._closest(x0, x1, x2, a, b)
         s = a if s < a else (b if s > b else s)
         p, k, c = self._frame(s)
-        return PathPoint(s, p, k, c, s >= length - self.end_tolerance)
+        pp = PathPoint(s, p, k, c, s >= length - self.end_tolerance)
+        self._last_projection = (key, pp)
+        return pp
 
     def sample(self, n: int) -> Array:
         """``n`` points evenly spaced in ``s`` from start to end (for plots), m, shape (n, 3)."""

@@ -15,6 +15,7 @@ closed form is shorter.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,15 +39,34 @@ def cross3(a: Array, b: Array) -> Array:
     return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
+def _rodrigues(w0: float, w1: float, w2: float, a: float, b: float) -> Array:
+    """``I + a [w]_x + b [w]_x^2`` (3, 3), entry by entry (``[w]_x^2 = w w' - |w|^2 I``)."""
+    b01, b02, b12 = b * w0 * w1, b * w0 * w2, b * w1 * w2
+    s0, s1, s2 = w0 * w0, w1 * w1, w2 * w2
+    return np.array(
+        [
+            [1.0 - b * (s1 + s2), b01 - a * w2, b02 + a * w1],
+            [b01 + a * w2, 1.0 - b * (s0 + s2), b12 - a * w0],
+            [b02 - a * w1, b12 + a * w0, 1.0 - b * (s0 + s1)],
+        ]
+    )
+
+
+def _exp_coefficients(theta: float) -> tuple[float, float, float]:
+    """``(sin t / t, (1 - cos t) / t^2, (1 - sin t / t) / t^2)`` at ``t = theta``, with their
+    limits (1, 1/2, 1/6) below 1e-9 rad."""
+    if theta < 1e-9:
+        return 1.0, 0.5, 1.0 / 6.0
+    t2 = theta * theta
+    a = math.sin(theta) / theta
+    return a, (1.0 - math.cos(theta)) / t2, (1.0 - a) / t2
+
+
 def so3_exp(w: Array) -> Array:
     """Rotation matrix exp([w]_x) for a rotation vector ``w`` (rad, shape (3,))."""
-    theta = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-    K = skew(w)
-    if theta < 1e-9:
-        return np.eye(3) + K + 0.5 * (K @ K)
-    a = math.sin(theta) / theta
-    b = (1.0 - math.cos(theta)) / (theta * theta)
-    return np.eye(3) + a * K + b * (K @ K)
+    w0, w1, w2 = float(w[0]), float(w[1]), float(w[2])
+    a, b, _ = _exp_coefficients(math.sqrt(w0 * w0 + w1 * w1 + w2 * w2))
+    return _rodrigues(w0, w1, w2, a, b)
 
 
 def so3_log(R: Array) -> Array:
@@ -60,22 +80,43 @@ def so3_log(R: Array) -> Array:
 
 
 def se3_exp(xi: Array) -> tuple[Array, Array]:
-    """exp of a twist ``xi = (v, w)`` (shape (6,)): returns ``(R, p)`` of the motion."""
-    v, w = xi[:3], xi[3:]
-    theta = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-    K = skew(w)
-    K2 = K @ K
-    if theta < 1e-9:
-        R = np.eye(3) + K + 0.5 * K2
-        V = np.eye(3) + 0.5 * K + K2 / 6.0
-    else:
-        t2 = theta * theta
-        a = math.sin(theta) / theta
-        b = (1.0 - math.cos(theta)) / t2
-        c = (1.0 - a) / t2
-        R = np.eye(3) + a * K + b * K2
-        V = np.eye(3) + b * K + c * K2
-    return R, V @ v
+    """exp of a twist ``xi = (v, w)`` (shape (6,)): returns ``(R, p)`` of the motion.
+
+    ``R = I + a K + b K^2`` and ``p = V v`` with ``V = I + b K + c K^2``, ``K = [w]_x``; on
+    plain floats (numpy's per-call cost on 3-vectors is larger than the arithmetic).
+    """
+    v0, v1, v2, w0, w1, w2 = np.asarray(xi, dtype=float).tolist()
+    a, b, c = _exp_coefficients(math.sqrt(w0 * w0 + w1 * w1 + w2 * w2))
+    return _rodrigues(w0, w1, w2, a, b), np.array(_exp_translation(v0, v1, v2, w0, w1, w2, b, c))
+
+
+def se3_exp_floats(xi: Sequence[float]) -> tuple[list[float], list[float]]:
+    """:func:`se3_exp` on and to plain floats: ``(R row-major (9), p (3))``."""
+    v0, v1, v2, w0, w1, w2 = xi
+    a, b, c = _exp_coefficients(math.sqrt(w0 * w0 + w1 * w1 + w2 * w2))
+    b01, b02, b12 = b * w0 * w1, b * w0 * w2, b * w1 * w2
+    s0, s1, s2 = w0 * w0, w1 * w1, w2 * w2
+    R = [
+        1.0 - b * (s1 + s2),
+        b01 - a * w2,
+        b02 + a * w1,
+        b01 + a * w2,
+        1.0 - b * (s0 + s2),
+        b12 - a * w0,
+        b02 - a * w1,
+        b12 + a * w0,
+        1.0 - b * (s0 + s1),
+    ]
+    return R, list(_exp_translation(v0, v1, v2, w0, w1, w2, b, c))
+
+
+def _exp_translation(
+    v0: float, v1: float, v2: float, w0: float, w1: float, w2: float, b: float, c: float
+) -> tuple[float, float, float]:
+    """``V v = v + b K v + c K^2 v`` with ``K = [w]_x``."""
+    k0, k1, k2 = w1 * v2 - w2 * v1, w2 * v0 - w0 * v2, w0 * v1 - w1 * v0  # K v
+    kk0, kk1, kk2 = w1 * k2 - w2 * k1, w2 * k0 - w0 * k2, w0 * k1 - w1 * k0  # K^2 v
+    return v0 + b * k0 + c * kk0, v1 + b * k1 + c * kk1, v2 + b * k2 + c * kk2
 
 
 @dataclass(frozen=True)
@@ -116,7 +157,8 @@ class Pose:
     def moved(self, xi: Array, dt: float) -> Pose:
         """This pose after applying the body twist ``xi`` (6,) for ``dt`` seconds."""
         dR, dp = se3_exp(np.asarray(xi, float) * dt)
-        return Pose(self.R @ dR, self.R @ dp + self.p)
+        R = self.R
+        return Pose(R @ dR, R @ dp + self.p)
 
     def log_to(self, other: Pose) -> Array:
         """Body twist (6,) that moves this pose to ``other`` in one second (first order)."""

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -71,10 +72,12 @@ class Tool(ABC):
     def closest_point(self, x: Array) -> ToolPoint:
         """The point of the tool closest to ``x`` (R_e, (3,)), clamped at the tool's ends."""
 
-    @property
+    @cached_property
     def tip(self) -> Array:
-        """Tool tip O_t in R_e (3,), m."""
-        return self.point(self.length)
+        """Tool tip O_t in R_e (3,), m (read-only: computed once, the tool is rigid)."""
+        tip = np.array(self.point(self.length), dtype=float)
+        tip.flags.writeable = False
+        return tip
 
     def tip_pose(self) -> Pose:
         """Pose ``R_e <- R_t`` of the tip frame, whose y axis is the tip tangent."""
@@ -151,6 +154,10 @@ class ArcTool(Tool):
         self.length = self.shaft_length + self.radius * self.arc_angle
         self.centre = self.shaft_length * _Y + self.radius * self.bend
         self.normal = cross3(_Y, self.bend)  # normal of the plane of the arc
+        # the same as floats, for closest_point
+        self._centre = tuple(float(c) for c in self.centre)
+        self._bend = tuple(float(c) for c in self.bend)
+        self._normal = tuple(float(c) for c in self.normal)
 
     def _phi(self, s: float) -> float:
         return max(0.0, s - self.shaft_length) / self.radius
@@ -172,40 +179,78 @@ class ArcTool(Tool):
         return (math.cos(phi) * self.bend - math.sin(phi) * _Y) / self.radius
 
     def closest_point(self, x: Array) -> ToolPoint:
-        shaft = self._closest_on_shaft(x)
-        arc = self._closest_on_arc(x)
-        ds = x - shaft.point
-        da = x - arc.point
-        rel = x - self.centre
-        in_plane = rel - (rel @ self.normal) * self.normal
-        if in_plane @ in_plane < (1e-9 * self.radius) ** 2:
+        # Plain floats: this runs several times a control step and numpy's per-call cost on
+        # 3-vectors is larger than the arithmetic. The operations are those of point(),
+        # tangent() and curvature(), in the same order.
+        x0, x1, x2 = np.asarray(x, dtype=float).tolist()
+        c0, c1, c2 = self._centre
+        n0, n1, n2 = self._normal
+        r0, r1, r2 = x0 - c0, x1 - c1, x2 - c2
+        rn = r0 * n0 + r1 * n1 + r2 * n2
+        i0, i1, i2 = r0 - rn * n0, r1 - rn * n1, r2 - rn * n2
+        if i0 * i0 + i1 * i1 + i2 * i2 < (1e-9 * self.radius) ** 2:
             # On the circle's axis every arc point ties with the shaft's end: report the arc
             # so that 1 - d.kappa = 0 flags the singularity instead of hiding it.
             return self._point_at(self.shaft_length, False)
-        return shaft if ds @ ds < da @ da else arc
+        s_shaft = min(max(x1, 0.0), self.shaft_length)
+        d_shaft = x0 * x0 + (x1 - s_shaft) ** 2 + x2 * x2
+        phi, clamped = self._arc_angle(r0, r1, r2, x0, x1, x2)
+        s_arc = self.shaft_length + self.radius * phi
+        a0, a1, a2 = self._arc_point(s_arc)
+        e0, e1, e2 = x0 - a0, x1 - a1, x2 - a2
+        if d_shaft < e0 * e0 + e1 * e1 + e2 * e2:
+            # Past the shaft's far end the arc takes over, so only the base end is a clamp.
+            return ToolPoint(s_shaft, s_shaft * _Y, _Y.copy(), np.zeros(3), x1 < 0.0)
+        return self._point_at(s_arc, clamped)
 
-    def _closest_on_shaft(self, x: Array) -> ToolPoint:
-        s = float(x[1])
-        # Past the shaft's far end the arc takes over, so only the base end is a clamp.
-        clamped = s < 0.0
-        s = min(max(s, 0.0), self.shaft_length)
-        return ToolPoint(s, s * _Y, _Y.copy(), np.zeros(3), clamped)
-
-    def _closest_on_arc(self, x: Array) -> ToolPoint:
-        rel = x - self.centre
-        u = float(rel @ _Y)
-        w = float(rel @ self.bend)
+    def _arc_angle(
+        self, r0: float, r1: float, r2: float, x0: float, x1: float, x2: float
+    ) -> tuple[float, bool]:
+        """Angle phi in [0, arc_angle] of the arc point closest to x (R_e, m), given
+        ``r = x - centre``, and whether it was clamped to an end."""
+        b0, b1, b2 = self._bend
         # Arc points are centre + r (sin(phi) y - cos(phi) bend); closest_point handles the
         # circle's axis (u = w = 0), where atan2 is meaningless (notes item 7).
-        phi = math.atan2(u, -w)
-        clamped = phi < 0.0 or phi > self.arc_angle
-        if clamped:
-            # Outside the arc's angle, the nearer *end* (angles wrap at -pi, so the sign of
-            # phi alone does not say which end is nearer).
-            start, end = self.point(self.shaft_length), self.point(self.length)
-            ds, de = x - start, x - end
-            phi = 0.0 if ds @ ds <= de @ de else self.arc_angle
-        return self._point_at(self.shaft_length + self.radius * phi, clamped)
+        phi = math.atan2(r1, -(r0 * b0 + r1 * b1 + r2 * b2))
+        if not (phi < 0.0 or phi > self.arc_angle):
+            return phi, False
+        # Outside the arc's angle, the nearer *end* (angles wrap at -pi, so the sign of
+        # phi alone does not say which end is nearer).
+        sl = self.shaft_length
+        a0, a1, a2 = self._arc_point(self.length)
+        ds = x0 * x0 + (x1 - sl) ** 2 + x2 * x2
+        de = (x0 - a0) ** 2 + (x1 - a1) ** 2 + (x2 - a2) ** 2
+        return (0.0 if ds <= de else self.arc_angle), True
+
+    def _arc_point(self, s: float) -> tuple[float, float, float]:
+        """:meth:`point` as floats."""
+        if s <= self.shaft_length:
+            return (0.0, s, 0.0)
+        phi = self._phi(s)
+        sp, cp = math.sin(phi), math.cos(phi)
+        c0, c1, c2 = self._centre
+        b0, b1, b2 = self._bend
+        r = self.radius
+        return (c0 - r * (cp * b0), c1 + r * (sp - cp * b1), c2 - r * (cp * b2))
+
+    def _point_at(self, s: float, clamped: bool) -> ToolPoint:
+        """point(), tangent() and curvature() at ``s`` from one sine and cosine (_Y = e_y)."""
+        phi = self._phi(s)
+        sp, cp = math.sin(phi), math.cos(phi)
+        b0, b1, b2 = self._bend
+        r = self.radius
+        kappa = (
+            np.zeros(3)
+            if s < self.shaft_length
+            else np.array([cp * b0 / r, (cp * b1 - sp) / r, cp * b2 / r])
+        )
+        return ToolPoint(
+            s,
+            np.array(self._arc_point(s)),
+            np.array([sp * b0, cp + sp * b1, sp * b2]),
+            kappa,
+            clamped,
+        )
 
 
 class SplineTool(Tool):

@@ -116,6 +116,12 @@ class Robot(ABC):
     def integrate(self, q: Array, qdot: Array, dt: float) -> Array:
         """Configuration after moving at ``qdot`` (nv,) for ``dt`` seconds (no limits)."""
 
+    def step_motion(self, q: Array, qdot: Array, dt: float) -> Pose:
+        """Motion of R_e over one period at ``qdot`` (nv,): ``R_e(now) <- R_e(after)``,
+        i.e. ``forward(q)^-1 * forward(integrate(q, qdot, dt))``. Robots with an iterative
+        forward model override it with something cheaper and as exact."""
+        return self.forward(q).inverse() * self.forward(self.integrate(q, qdot, dt))
+
     def joint_velocity(self, q: Array, twist: Array) -> Array:
         """Joint velocity (nv,) producing the body twist ``twist`` (6,) of R_e.
 
@@ -186,7 +192,7 @@ class Drive:
         qdot = np.asarray(qdot, dtype=float)
         if self.stopped:
             return DriveStep(self.q.copy(), np.zeros(self.robot.nv), [], True, self.reason)
-        if qdot.shape != (self.robot.nv,) or not np.all(np.isfinite(qdot)):
+        if qdot.shape != (self.robot.nv,) or not np.isfinite(qdot).all():
             return self._stop(
                 f"invalid command (shape {qdot.shape}, finite={np.isfinite(qdot).all()})"
             )
@@ -215,9 +221,11 @@ class Drive:
     def _enforce(
         self, qdot: Array, dt: float, lim: JointLimits, step: int
     ) -> tuple[Array, list[LimitEvent]]:
+        out = qdot.copy()
+        if _within(self.q, out, dt, lim):
+            return out, []
         action = "saturated" if self.policy == "saturate" else "stopped"
         events = []
-        out = qdot.copy()
         for j in range(self.robot.nv):
             if abs(out[j]) > lim.v_max[j] * (1 + 1e-9):
                 events.append(
@@ -230,3 +238,12 @@ class Drive:
                 events.append(LimitEvent(step, "position", j, float(q_next), float(bound), action))
                 out[j] = (bound - self.q[j]) / dt
         return out, events
+
+
+def _within(q: Array, qdot: Array, dt: float, lim: JointLimits) -> bool:
+    """True when no joint passes its speed or its stroke (the per-joint tests of
+    :meth:`Drive._enforce`, vectorised): then the drive has nothing to do."""
+    if np.any(np.abs(qdot) > lim.v_max * (1 + 1e-9)):
+        return False
+    q_next = q + dt * qdot
+    return not (np.any(q_next > lim.q_max + 1e-12) or np.any(q_next < lim.q_min - 1e-12))

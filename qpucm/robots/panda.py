@@ -80,6 +80,7 @@ class PandaArm(Robot):
         self.model, self.frame_id = build_panda_model(mount)
         self.data = self.model.createData()
         self._T_wb = Pose.identity()
+        self._fk: list[tuple[bytes, Pose]] = []  # the last forward(q)s: (q bytes, pose)
         self._limits = JointLimits(
             self.model.lowerPositionLimit.copy(),
             self.model.upperPositionLimit.copy(),
@@ -104,8 +105,10 @@ class PandaArm(Robot):
 
     def place(self, home_pose: Pose) -> None:
         self._T_wb = Pose.identity()
+        self._fk = []
         T = self.forward(self.home())
         self._T_wb = home_pose * T.inverse()
+        self._fk = []
 
     def _check_q(self, q: Array, field: str = "q") -> Array:
         arr = np.asarray(q, dtype=float)
@@ -120,8 +123,20 @@ class PandaArm(Robot):
         return self.data.oMf[self.frame_id]
 
     def forward(self, q: Array) -> Pose:
-        M = self._placement(self._check_q(q))
-        return self._T_wb * Pose(M.rotation.copy(), M.translation.copy())
+        """Pose ``world <- R_e`` at ``q`` (7,). The last two are cached (the simulator, the
+        controller and its predictions ask at q and at q after the step); their arrays are
+        read-only."""
+        q = self._check_q(q)
+        key = q.tobytes()
+        for k, pose in self._fk:
+            if k == key:
+                return pose
+        M = self._placement(q)
+        pose = self._T_wb * Pose(M.rotation.copy(), M.translation.copy())
+        pose.R.flags.writeable = False
+        pose.p.flags.writeable = False
+        self._fk = [(key, pose), *self._fk[:1]]
+        return pose
 
     def jacobian(self, q: Array) -> Array:
         """Body Jacobian (6, 7): ``xi_e = J @ qdot``, (v, omega) in R_e (LOCAL)."""

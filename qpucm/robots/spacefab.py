@@ -32,7 +32,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from qpucm.exceptions import ConfigError, GeometryError, UnreachablePose
-from qpucm.geometry.se3 import Array, Pose
+from qpucm.geometry.se3 import Array, Pose, se3_exp_floats
 from qpucm.robots.base import JointLimits, Robot, WorkspaceLimits
 
 Triple = tuple[float, float, float]
@@ -48,6 +48,8 @@ COND_MAX = 1e4
 #: Forward kinematics stops when every actuator residual is below this (m).
 FK_TOL_M = 1e-11
 _FK_MAX_IT = 30
+#: Iterations of :meth:`SpaceFab.step_motion` before it falls back to the full Newton FK.
+_CHORD_MAX_IT = 6
 
 
 def _triple(name: str, value: Any) -> Triple:
@@ -449,6 +451,11 @@ class SpaceFab(Robot):
         self._speed = np.array([s for pair in geo.speed_m_s for s in pair])
         self._warm = self.home_in_base
         self._cache: tuple[bytes, Pose, Array] | None = None
+        self._limits: JointLimits | None = None
+        self._jac: tuple[bytes, Array] | None = None  # body Jacobian at the last q asked
+        # the last step_motion: (q bytes, the IK of the pose found, B <- R_e after the step)
+        self._last_motion: tuple[bytes, Array, tuple[list[float], list[float]]] | None = None
+        self._second_order = np.zeros(6)  # step_motion's last correction of exp(J dq), twist
         self.place_base(Pose.identity())
 
     # ---- placement -------------------------------------------------------------------
@@ -462,6 +469,9 @@ class SpaceFab(Robot):
         self._T_wb = Pose(np.array(world_from_base.R, float), np.array(world_from_base.p, float))
         self._bw = _pose_floats(self._T_wb.inverse())
         self._cache = None
+        self._jac = None
+        self._last_motion = None
+        self._second_order = np.zeros(6)
 
     def place(self, home_pose: Pose) -> None:
         self.place_base(home_pose * self.home_in_base.inverse())
@@ -529,15 +539,21 @@ class SpaceFab(Robot):
     def jacobian(self, q: Array) -> Array:
         """Body Jacobian (6, 6) = ``inv(J_a)``: ``xi_e = J @ qdot``, twist in R_e.
 
+        The last one is cached (the controller and :meth:`step_motion` ask at the same q).
+
         Raises:
             GeometryError: cond(J_a) > :data:`COND_MAX` (a parallel singularity).
         """
-        Ja = self._fk_cached(self._check_q(q, "q"))[1]
-        s = np.linalg.svd(Ja, compute_uv=False)
-        if s[-1] <= 0.0 or s[0] / s[-1] > COND_MAX:
-            cond = s[0] / s[-1] if s[-1] > 0.0 else math.inf
-            raise GeometryError(f"near-singular hexapod: cond(J_a) = {cond:.3g} > {COND_MAX:g}")
-        return np.linalg.inv(Ja)
+        q = self._check_q(q, "q")
+        key = q.tobytes()
+        if self._jac is None or self._jac[0] != key:
+            Ja = self._fk_cached(q)[1]
+            s = np.linalg.svd(Ja, compute_uv=False)
+            if s[-1] <= 0.0 or s[0] / s[-1] > COND_MAX:
+                cond = s[0] / s[-1] if s[-1] > 0.0 else math.inf
+                raise GeometryError(f"near-singular hexapod: cond(J_a) = {cond:.3g} > {COND_MAX:g}")
+            self._jac = (key, np.linalg.inv(Ja))
+        return self._jac[1].copy()
 
     def forward(self, q: Array) -> Pose:
         """Pose ``world <- R_e`` (warm-started Newton on the IK, residual < FK_TOL_M).
@@ -584,9 +600,66 @@ class SpaceFab(Robot):
     def integrate(self, q: Array, qdot: Array, dt: float) -> Array:
         return self._check_q(q, "q") + dt * self._check_q(qdot, "qdot")
 
+    def step_motion(self, q: Array, qdot: Array, dt: float) -> Pose:
+        """``forward(q)^-1 * forward(q + dt qdot)``: R_e now <- R_e after one period.
+
+        Instead of a cold Newton FK, a chord iteration with the Jacobian J at ``q`` held
+        fixed: only closed-form IK (no J_a) per iteration. It starts from ``exp(J dt qdot)``
+        plus the second-order part of the previous step's motion (it changes little from
+        step to step), or, when the QP asks again from the same ``q``, from the last answer
+        moved by the difference. Over one period J changes by ~1e-4 relative, so it meets
+        the FK's own tolerance (every actuator within :data:`FK_TOL_M`) in 1-2 iterations;
+        if not, the full Newton FK decides.
+
+        Raises:
+            GeometryError: as :meth:`forward` and :meth:`jacobian`.
+        """
+        q = self._check_q(q, "q")
+        q1 = q + dt * self._check_q(qdot, "qdot")
+        key = q.tobytes()
+        T0 = self._fk_cached(q)[0]
+        J = self.jacobian(q)
+        last = self._last_motion
+        if last is not None and last[0] == key:
+            # a correction of the QP asks again from the same q, a little elsewhere
+            T1, _, q_at = self._chord(q1, last[2], J @ (q1 - last[1]), J)
+        else:
+            guess = self._second_order
+            T1, fix, q_at = self._chord(q1, _pose_floats(T0), J @ (q1 - q) + guess, J)
+            self._second_order = np.zeros(6) if fix is None else guess + fix
+        self._last_motion = (key, q_at, T1)
+        pose = Pose(np.array(T1[0]).reshape(3, 3), np.array(T1[1]))
+        self._warm = pose  # the drive will most likely go there next
+        return T0.inverse() * pose
+
+    def _chord(
+        self, q1: Array, start: tuple[list[float], list[float]], xi: Array, J: Array
+    ) -> tuple[tuple[list[float], list[float]], Array | None, Array]:
+        """``B <- R_e`` at ``q1`` (6,) as floats (R row-major, p) by chord iterations from
+        ``start`` moved by the body twist ``xi`` (6,), with the body Jacobian ``J`` held
+        fixed, to :data:`FK_TOL_M`; the full Newton FK if they stall. Also returns the sum
+        of the corrections (6,) the iterations added to ``xi`` (None after a fallback), and
+        the actuator positions (6,) of the pose found (``q1`` to within the tolerance)."""
+        target = q1.tolist()
+        T = _compose(*start, *se3_exp_floats(xi.tolist()))
+        fix = np.zeros(6)
+        for _ in range(_CHORD_MAX_IT):
+            try:
+                qk = self._solve_base(*T, False)[0]
+            except (UnreachablePose, GeometryError):
+                break
+            r = [a - b for a, b in zip(target, qk, strict=True)]
+            if max(map(abs, r)) < FK_TOL_M:
+                return T, fix, np.array(qk)
+            step = J @ np.array(r)
+            fix += step
+            T = _compose(*T, *se3_exp_floats(step.tolist()))
+        return _pose_floats(self._fk_base(q1)[0]), None, q1
+
     def _check_q(self, q: Array, field: str) -> Array:
         arr = np.asarray(q, dtype=float)
-        if arr.shape != (6,) or not np.all(np.isfinite(arr)):
+        # One finite sum means all six are finite: ~1 us instead of np.isfinite's ~5.
+        if arr.shape != (6,) or not math.isfinite(float(arr.sum())):
             raise ConfigError(field, f"expected 6 finite numbers, got shape {arr.shape}")
         return arr
 
@@ -600,9 +673,15 @@ class SpaceFab(Robot):
 
     @property
     def limits(self) -> JointLimits:
-        """Strokes ``+-stroke/2`` (m) and speeds (m/s), shape (6,) each."""
-        half = 0.5 * self._stroke
-        return JointLimits(-half, half.copy(), self._speed.copy())
+        """Strokes ``+-stroke/2`` (m) and speeds (m/s), shape (6,) each (read-only: built
+        once, the controller and the drive read them every step)."""
+        if self._limits is None:
+            half = 0.5 * self._stroke
+            arrays = (-half, half.copy(), self._speed.copy())
+            for a in arrays:
+                a.flags.writeable = False
+            self._limits = JointLimits(*arrays)
+        return self._limits
 
     @property
     def workspace(self) -> WorkspaceLimits:

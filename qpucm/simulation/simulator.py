@@ -64,10 +64,10 @@ class Probe:
             return Measurement(
                 snap.lateral, angle, math.nan, 0.0, np.full(3, np.nan), snap.tip_world
             )
-        t = self.path_task.target(snap)
-        return Measurement(
-            snap.lateral, angle, t.error, t.projection.s, t.projection.point, snap.tip_world
-        )
+        pp = self.path_task.project(snap)
+        e0, e1, e2 = (snap.tip_world - pp.point).tolist()  # d_pf, world
+        error = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        return Measurement(snap.lateral, angle, error, pp.s, pp.point, snap.tip_world)
 
 
 class _Buffers:
@@ -102,9 +102,17 @@ class _Buffers:
         }
 
     def put(self, k: int, **values: object) -> None:
+        cols = self.cols
         for name, v in values.items():
-            self.cols[name][k] = v
+            cols[name][k] = v
         self.n = k + 1
+
+    def put_pose(self, k: int, pose: Pose) -> None:
+        """Row k of ``pose`` (4, 4) without building the matrix (the rest is already 0)."""
+        M = self.cols["pose"][k]
+        M[:3, :3] = pose.R
+        M[:3, 3] = pose.p
+        M[3, 3] = 1.0
 
     def into(self, record: RunRecord) -> None:
         for name, arr in self.cols.items():
@@ -236,7 +244,6 @@ def _store(
         qdot_cmd=rec.qdot,
         qdot=ds.qdot,
         twist=rec.twist,
-        pose=pose.as_matrix(),
         alpha_obs=rec.alpha_obs,
         region=rec.region,
         step_time_s=rec.total_s,
@@ -248,3 +255,4 @@ def _store(
         slack=rec.slack,
         limit_events=len(ds.events),
     )
+    buf.put_pose(k, pose)

@@ -150,6 +150,29 @@ class QPProblem:
             if cone.F.shape[1] != n:
                 raise ConfigError("cones", f"F of shape {cone.F.shape} does not fit n = {n}")
 
+    @classmethod
+    def unchecked(
+        cls,
+        P: Array,
+        q: Array,
+        G: Array | None,
+        h: Array | None,
+        A: Array | None,
+        b: Array | None,
+        lb: Array | None,
+        ub: Array | None,
+        cones: list[SecondOrderCone],
+    ) -> QPProblem:
+        """A problem built without the checks and conversions of ``__init__``.
+
+        For a caller in a control loop that has validated a problem of exactly these shapes
+        (float64 ndarrays) before: the check costs more than some solves.
+        """
+        self = cls.__new__(cls)
+        self.P, self.q, self.G, self.h, self.A, self.b = P, q, G, h, A, b
+        self.lb, self.ub, self.cones = lb, ub, cones
+        return self
+
     @property
     def n(self) -> int:
         """Number of variables."""

@@ -47,9 +47,11 @@ class AlignmentTask:
     @staticmethod
     def angle_deg(snap: Snapshot) -> float:
         """Misalignment between the chord and O_e -> O_r, degrees (what Table II reports)."""
-        c = AlignmentTask._chord(snap)
-        cross = cross3(c, snap.r)
-        return math.degrees(math.atan2(float(np.linalg.norm(cross)), float(c @ snap.r)))
+        c0, c1, c2 = AlignmentTask._chord(snap).tolist()
+        r0, r1, r2 = snap.r.tolist()
+        x0, x1, x2 = c1 * r2 - c2 * r1, c2 * r0 - c0 * r2, c0 * r1 - c1 * r0  # c x r
+        cross = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+        return math.degrees(math.atan2(cross, c0 * r0 + c1 * r1 + c2 * r2))
 
     @staticmethod
     def _chord(snap: Snapshot) -> Array:

@@ -6,21 +6,21 @@ All vectors here are expressed in the end-effector frame R_e (the paper's left s
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from functools import cached_property
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 
 from qpucm.exceptions import GeometryError
 from qpucm.geometry.incision import Incision
-from qpucm.geometry.se3 import Array, Pose, cross3
+from qpucm.geometry.se3 import Array, Pose
 from qpucm.geometry.tools import Tool, ToolPoint
 
 #: Below this value of 1 - d.kappa the incision point is (numerically) at the tool's centre
 #: of curvature: the closest point is not unique and its rate is unbounded (notes item 7).
 THALES_EPS = 1e-6
-_X = np.array([1.0, 0.0, 0.0])
-_Z = np.array([0.0, 0.0, 1.0])
 
 
 def point_velocity_matrix(x: Array) -> Array:
@@ -44,6 +44,27 @@ def world_point_rate_matrix(x: Array) -> Array:
     ``tests/test_tasks.py`` confirms the sign.
     """
     return -point_velocity_matrix(x)
+
+
+_T = TypeVar("_T")
+
+
+class _cached(Generic[_T]):  # noqa: N801 - used like functools.cached_property
+    """``functools.cached_property`` without its lock: Python 3.11 takes an RLock at every
+    first access, ~1 us, and a control step reads several of these per snapshot. The value
+    goes to the instance's ``__dict__``, which then shadows this (non-data) descriptor."""
+
+    def __init__(self, func: Callable[[Any], _T]) -> None:
+        self.func = func
+        self.name = func.__name__
+        self.__doc__ = func.__doc__
+
+    def __get__(self, obj: Any, owner: type | None = None) -> _T:
+        if obj is None:
+            return self  # type: ignore[return-value]
+        value = self.func(obj)
+        obj.__dict__[self.name] = value
+        return value
 
 
 @dataclass(frozen=True)
@@ -71,19 +92,65 @@ class Snapshot:
     tip_world: Array
     thales: float
 
-    @cached_property
+    @_cached
     def plane_basis(self) -> Array:
         """(2, 3) orthonormal rows spanning the plane orthogonal to the tangent at p_t' (R_e)."""
-        t = self.closest.tangent
-        a = _X if abs(t[0]) < 0.9 else _Z
-        b1 = a - (a @ t) * t
-        b1 /= np.sqrt(b1 @ b1)
-        return np.vstack([b1, cross3(t, b1)])
+        t0, t1, t2 = self.closest.tangent.tolist()
+        # b1: e_x (or e_z when t is near x) made orthogonal to t; b2 = t x b1. On floats.
+        if abs(t0) < 0.9:
+            a0, a1, a2 = 1.0 - t0 * t0, -t0 * t1, -t0 * t2
+        else:
+            a0, a1, a2 = -t2 * t0, -t2 * t1, 1.0 - t2 * t2
+        n = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+        a0, a1, a2 = a0 / n, a1 / n, a2 / n
+        return np.array([[a0, a1, a2], [t1 * a2 - t2 * a1, t2 * a0 - t0 * a2, t0 * a1 - t1 * a0]])
 
-    @cached_property
+    @_cached
     def lateral_jacobian(self) -> Array:
-        """(3, 6) interaction matrix of d_rcm (see :class:`qpucm.tasks.lateral.LateralTask`)."""
-        return world_point_rate_matrix(self.r) - closest_point_rate_matrix(self)
+        """(3, 6) interaction matrix of d_rcm (see :class:`qpucm.tasks.lateral.LateralTask`).
+
+        ``L = W - C = P W`` with ``W = (-I, [r]_x)`` (:func:`world_point_rate_matrix`),
+        ``C`` of :func:`closest_point_rate_matrix` and ``P = I - t t' / (1 - d.kappa)``
+        (``P = I`` when p_t' is clamped); row i is ``(-P_i, P_i x r)``. On floats.
+        """
+        r0, r1, r2 = self.r.tolist()
+        if self.closest.clamped:
+            P = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+        else:
+            _check_thales(self)
+            t0, t1, t2 = self.closest.tangent.tolist()
+            k = 1.0 / self.thales
+            u0, u1, u2 = t0 * k, t1 * k, t2 * k
+            P = (
+                (1.0 - t0 * u0, -t0 * u1, -t0 * u2),
+                (-t1 * u0, 1.0 - t1 * u1, -t1 * u2),
+                (-t2 * u0, -t2 * u1, 1.0 - t2 * u2),
+            )
+        return np.array(
+            [
+                [-p0, -p1, -p2, p1 * r2 - p2 * r1, p2 * r0 - p0 * r2, p0 * r1 - p1 * r0]
+                for p0, p1, p2 in P
+            ]
+        )
+
+    @_cached
+    def plane_d(self) -> Array:
+        """(2,) d_rcm in the plane basis: ``plane_basis @ d``, m."""
+        return self.plane_basis @ self.d
+
+    @_cached
+    def plane_rate(self) -> Array:
+        """(2, 6) rate of :attr:`plane_d` under the body twist (basis held fixed):
+        ``plane_basis @ lateral_jacobian``."""
+        return self.plane_basis @ self.lateral_jacobian
+
+    @_cached
+    def norm_rate(self) -> Array:
+        """(6,) row g with ``d||d||/dt = g @ xi`` (zeros at ``||d|| = 0``); see
+        :meth:`qpucm.tasks.lateral.LateralTask.norm_rate_row`."""
+        if self.lateral < 1e-15:
+            return np.zeros(6)
+        return (self.d / self.lateral) @ world_point_rate_matrix(self.r)
 
     @property
     def through_hole(self) -> bool:
@@ -93,13 +160,38 @@ class Snapshot:
 
 def snapshot(pose: Pose, tool: Tool, incision: Incision) -> Snapshot:
     """Compute the :class:`Snapshot` of ``tool`` at ``pose`` relative to ``incision``."""
-    r = pose.R.T @ (incision.centre - pose.p)
+    # On plain floats: a control step takes three snapshots, and numpy's per-call cost on
+    # 3-vectors is larger than the arithmetic.
+    R00, R01, R02, R10, R11, R12, R20, R21, R22 = np.asarray(pose.R, dtype=float).ravel().tolist()
+    p0, p1, p2 = np.asarray(pose.p, dtype=float).tolist()
+    c0, c1, c2 = incision.centre.tolist()
+    e0, e1, e2 = c0 - p0, c1 - p1, c2 - p2
+    r = np.array(
+        [
+            R00 * e0 + R10 * e1 + R20 * e2,
+            R01 * e0 + R11 * e1 + R21 * e2,
+            R02 * e0 + R12 * e1 + R22 * e2,
+        ]
+    )  # R' (O_r - p)
     cp = tool.closest_point(r)
     d = r - cp.point
-    lateral = float(np.sqrt(d @ d))
-    thales = 1.0 if cp.clamped else 1.0 - float(d @ cp.curvature)
+    d0, d1, d2 = d.tolist()
+    lateral = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    if cp.clamped:
+        thales = 1.0
+    else:
+        k0, k1, k2 = cp.curvature.tolist()
+        thales = 1.0 - (d0 * k0 + d1 * k1 + d2 * k2)
     tip = tool.tip
-    return Snapshot(pose, r, cp, d, lateral, tip, pose.R @ tip + pose.p, thales)
+    t0, t1, t2 = tip.tolist()
+    tip_world = np.array(
+        [
+            R00 * t0 + R01 * t1 + R02 * t2 + p0,
+            R10 * t0 + R11 * t1 + R12 * t2 + p1,
+            R20 * t0 + R21 * t1 + R22 * t2 + p2,
+        ]
+    )
+    return Snapshot(pose, r, cp, d, lateral, tip, tip_world, thales)
 
 
 def closest_point_rate_matrix(snap: Snapshot) -> Array:
@@ -111,10 +203,15 @@ def closest_point_rate_matrix(snap: Snapshot) -> Array:
     """
     if snap.closest.clamped:
         return np.zeros((3, 6))
+    _check_thales(snap)
+    t = snap.closest.tangent
+    return np.outer(t, t / snap.thales) @ world_point_rate_matrix(snap.r)
+
+
+def _check_thales(snap: Snapshot) -> None:
+    """Raise GeometryError at the curvature-centre singularity (1 - d.kappa ~ 0)."""
     if snap.thales < THALES_EPS:
         raise GeometryError(
             f"the incision point is at the tool's centre of curvature (1 - d.kappa = "
             f"{snap.thales:.3g}); the closest point on the tool is not unique"
         )
-    t = snap.closest.tangent
-    return np.outer(t, t / snap.thales) @ world_point_rate_matrix(snap.r)

@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import numpy as np
-
 from qpucm.geometry.se3 import Array
-from qpucm.tasks.geometry import Snapshot, world_point_rate_matrix
+from qpucm.tasks.geometry import Snapshot
 
 
 class LateralTask:
@@ -35,8 +33,7 @@ class LateralTask:
     def norm_rate_row(snap: Snapshot) -> Array:
         """(6,) row g with ``d||d||/dt = g @ xi`` (valid for ``||d|| > 0``).
 
-        Because d is orthogonal to t, the curvature term drops out: ``g = d^T (-(I,-[r]_x))/||d||``.
+        Because d is orthogonal to t, the curvature term drops out: ``g = d^T (-(I,-[r]_x))/||d||``
+        (cached on ``snap``).
         """
-        if snap.lateral < 1e-15:
-            return np.zeros(6)
-        return (snap.d / snap.lateral) @ world_point_rate_matrix(snap.r)
+        return snap.norm_rate

@@ -62,10 +62,15 @@ class PathFollowingTask:
     def reset(self) -> None:
         self.s = 0.0
 
-    def target(self, snap: Snapshot) -> PathTarget:
-        """Project the tip, advance the progress and return the tip velocity target."""
+    def project(self, snap: Snapshot) -> PathPoint:
+        """Project the tip on the path and advance the progress."""
         pp = self.path.project(snap.tip_world, self.s, self.window)
         self.s = pp.s
+        return pp
+
+    def target(self, snap: Snapshot) -> PathTarget:
+        """Project the tip, advance the progress and return the tip velocity target."""
+        pp = self.project(snap)
         d_pf = snap.tip_world - pp.point
         v_ret = self.beta * d_pf
         n2 = float(v_ret @ v_ret)
