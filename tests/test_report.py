@@ -41,3 +41,13 @@ def test_bench_rows_and_markdown():
     assert out["ratios"]["ideal"]["best_native"] == "daqp"
     md = render_markdown(out)
     assert "| ideal | qp | daqp |" in md and "not measured" in md
+
+
+def test_the_qp_keeps_its_margin_in_the_camera_variant():
+    from qpucm.report.variants import CAMERA, CAMERA_MARGIN, extra_jobs
+
+    cam = [j for j in extra_jobs(["ucm-word-6.3"], quick=False) if j.variant == "camera 20 Hz"]
+    assert {j.label for j in cam} == {"paper", "qp", "qp soc"}
+    for j in cam:
+        assert CAMERA in j.overrides
+        assert (CAMERA_MARGIN in j.overrides) == (j.controller == "qp")

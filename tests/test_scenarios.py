@@ -102,3 +102,21 @@ def test_all_loader_errors_are_qpucm_errors(tmp_path):
     bad.write_text("- just\n- a list\n")
     with pytest.raises(QpucmError, match="mapping"):
         load_scenario(str(bad))
+
+
+def test_exponent_numbers_without_a_dot_are_numbers():
+    """YAML 1.1 would read 1e-4 as a string; qpucm's loader reads it as a number."""
+    sc = load_scenario("ucm-word-6.3", ["qp.eps_twist=1e-4", "gains.lambda=5E0"])
+    assert sc.qp["eps_twist"] == 1e-4 and sc.gains.lam == 5.0
+
+
+def test_pivot_weight_keeps_the_tool_near_the_centre_of_the_hole():
+    from qpucm.scenarios import run_scenario
+
+    free = run_scenario(load_scenario("ucm-word-6.3", ["max_time_s=12"]), "qp").metrics()
+    pivot = run_scenario(
+        load_scenario("ucm-word-6.3", ["max_time_s=12", "qp.pivot_weight=1"]), "qp"
+    ).metrics()
+    assert free["inside"]["lateral_mm"]["median"] > 1.0  # the regulariser slides to the wall
+    assert pivot["inside"]["lateral_mm"]["median"] < 0.2
+    assert pivot["inside"]["ucm_violations"] == 0

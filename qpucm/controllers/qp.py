@@ -73,6 +73,9 @@ class QPOptions:
         feedforward: add the path's curvature to the tip target (aim along the secant).
         eps_twist, eps_joint: regularisation weights (dimensionless, relative to the
             path-following cost in (mm/s)^2).
+        pivot_weight: UCM only, price of the tool's lateral velocity at the incision,
+            relative to the path-following cost (both in (mm/s)^2); 0 lets the regulariser
+            alone choose, which slides the tool to the wall.
         joint_limits: enforce strokes and speeds as bounds.
         stroke_margin: keep this far inside the strokes, m (or rad).
         on_infeasible: ``stop`` or ``slack``.
@@ -95,6 +98,7 @@ class QPOptions:
     feedforward: bool = False
     eps_twist: float = 1e-4
     eps_joint: float = 1e-9
+    pivot_weight: float = 0.0
     joint_limits: bool = True
     stroke_margin: float = 0.0
     on_infeasible: str = "stop"
@@ -131,6 +135,7 @@ class QPOptions:
             feedforward=f.boolean("feedforward", d.feedforward),
             eps_twist=f.number("eps_twist", d.eps_twist, positive=True),
             eps_joint=f.number("eps_joint", d.eps_joint, positive=True),
+            pivot_weight=f.number("pivot_weight", d.pivot_weight, minimum=0.0),
             joint_limits=f.boolean("joint_limits", d.joint_limits),
             stroke_margin=f.number("stroke_margin_mm", 0.0, minimum=0.0) * MM,
             on_infeasible=f.string("on_infeasible", d.on_infeasible, ("stop", "slack")),
@@ -293,7 +298,18 @@ class QPController(Controller):
         limits = self.robot.limits
         if o.joint_limits and limits is not None:
             lb, ub = joint_velocity_bounds(q, limits, dt, o.stroke_margin)
-        return _Problem(A, b, self._regularisation(J), rows, lb, ub), done
+        P_reg = self._regularisation(J)
+        if self.phase == "inside" and self.incision.mode == "ucm" and o.pivot_weight > 0.0:
+            P_reg = P_reg + self._pivot_hessian(snap, J)
+        return _Problem(A, b, P_reg, rows, lb, ub), done
+
+    def _pivot_hessian(self, snap: Snapshot, J: Array) -> Array:
+        """(nv, nv) ``w (1e3 B L J)'(1e3 B L J)``: the price of lateral velocity of the tool
+        at the incision, in (mm/s)^2. It makes the QP pivot about the hole unless the path or
+        the limits need the hole's width, instead of sliding to the wall because translation
+        is cheaper than rotation in the regulariser."""
+        M = TO_MM * (snap.plane_basis @ (snap.lateral_jacobian @ J))
+        return self.options.pivot_weight * (M.T @ M)
 
     def _regularisation(self, J: Array) -> Array:
         """(nv, nv) Hessian ``R'R`` of the rows ``R = (sqrt(eps_twist) D J;

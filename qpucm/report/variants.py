@@ -79,11 +79,10 @@ def extra_jobs(names: list[str], quick: bool) -> list[Job]:
             continue
         for variant, overrides in stress_variants(name)[: 2 if quick else None]:
             jobs.append(Job(name, "paper", "paper", own, overrides, variant))
-            jobs.append(Job(name, "qp", "qp", own, overrides, variant))
+            qp_over = _qp_overrides(overrides)
+            jobs.append(Job(name, "qp", "qp", own, qp_over, variant))
             if sc.incision.mode == "ucm" and not quick:
-                jobs.append(
-                    Job(name, "qp soc", "qp", own, (*overrides, "qp.ucm_form=soc"), variant)
-                )
+                jobs.append(Job(name, "qp soc", "qp", own, (*qp_over, "qp.ucm_form=soc"), variant))
         if not quick:
             jobs.append(
                 Job(name, "paper printed", "paper", own, ("paper.priority=printed",), "printed")

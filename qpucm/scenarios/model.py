@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path as FsPath
@@ -90,6 +91,28 @@ class Scenario:
     spec: dict[str, Any] = field(repr=False)
 
 
+class _Loader(yaml.SafeLoader):
+    """YAML 1.1 reads ``1e-4`` (no dot) as a string; scenario values such as ``1e-4`` and
+    ``5E3`` are numbers here, as every user expects."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(
+        r"""^[-+]?(?:[0-9][0-9_]*)?(?:\.[0-9_]*)?[eE][-+]?[0-9]+$
+        |^[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?$
+        |^[-+]?\.[0-9_]+(?:[eE][-+]?[0-9]+)?$
+        |^[-+]?\.(?:inf|Inf|INF)$|^\.(?:nan|NaN|NAN)$""",
+        re.X,
+    ),
+    list("-+0123456789."),
+)
+
+
+def _yaml(text: str) -> Any:
+    return yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
+
+
 def builtin_dir() -> FsPath:
     return FsPath(str(resources.files("qpucm.scenarios") / "builtin"))
 
@@ -107,7 +130,7 @@ def load_spec(name_or_file: str) -> dict[str, Any]:
         if not path.exists():
             raise UnknownNameError("scenario", name_or_file, builtin_names() + ["<file.yaml>"])
     try:
-        spec = yaml.safe_load(path.read_text(encoding="utf-8"))
+        spec = _yaml(path.read_text(encoding="utf-8"))
     except (yaml.YAMLError, UnicodeDecodeError) as err:
         raise ConfigError(str(path), f"is not valid YAML: {str(err).splitlines()[0]}") from None
     if not isinstance(spec, dict):
@@ -124,7 +147,7 @@ def apply_overrides(spec: dict[str, Any], overrides: list[str] | tuple[str, ...]
         if not sep or not key:
             raise ConfigError("--set", f"expected key=value, got {item!r}")
         try:
-            value = yaml.safe_load(text)
+            value = _yaml(text)
         except yaml.YAMLError:
             raise ConfigError(f"--set {key}", f"cannot parse value {text!r}") from None
         node = out
