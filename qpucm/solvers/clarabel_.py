@@ -40,11 +40,10 @@ from qpucm.solvers.problem import (
     dense_triu_csc,
     merge_options,
 )
+from qpucm.solvers.tolerances import TOLERANCES
 
 DEFAULTS: dict[str, object] = {
-    "tol_feas": 1e-10,
-    "tol_gap_abs": 1e-10,
-    "tol_gap_rel": 1e-10,
+    **TOLERANCES["clarabel"],
     "presolve_enable": False,
     "chordal_decomposition_enable": False,
     "verbose": False,

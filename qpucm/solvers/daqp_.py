@@ -27,8 +27,9 @@ import daqp
 import numpy as np
 
 from qpucm.solvers.problem import Array, QPProblem, QPSolution, QPSolver, merge_options
+from qpucm.solvers.tolerances import TOLERANCES
 
-DEFAULTS: dict[str, object] = {"primal_tol": 1e-9}
+DEFAULTS: dict[str, object] = dict(TOLERANCES["daqp"])
 _VALID = set(daqp.Model().settings)
 EXIT_FLAGS = {
     2: "SOFT_OPTIMAL",

@@ -44,17 +44,9 @@ from qpucm.solvers.problem import (
     merge_options,
     quiet_stdout,
 )
+from qpucm.solvers.tolerances import TOLERANCES
 
-DEFAULTS: dict[str, object] = {
-    "eps_abs": 1e-5,
-    "eps_rel": 1e-5,
-    "polishing": True,
-    "polish_refine_iter": 5,
-    "adaptive_rho_interval": 25,
-    "max_iter": 20000,
-    "check_termination": 10,
-    "verbose": False,
-}
+DEFAULTS: dict[str, object] = {**TOLERANCES["osqp"], "verbose": False}
 _VALID = {
     k for k in osqp.OSQP().ext.OSQPSettings.__dict__ if not k.startswith("_") and k != "device"
 } | {"solver_type"}

@@ -30,13 +30,10 @@ import numpy as np
 from proxsuite import proxqp
 
 from qpucm.solvers.problem import Array, QPProblem, QPSolution, QPSolver, merge_options
+from qpucm.solvers.tolerances import TOLERANCES
 
 DEFAULTS: dict[str, object] = {
-    "eps_abs": 1e-9,
-    "eps_rel": 0.0,
-    "check_duality_gap": True,
-    "eps_duality_gap_abs": 1e-9,
-    "eps_duality_gap_rel": 0.0,
+    **TOLERANCES["proxqp"],
     "eps_primal_inf": 1e-6,
     "max_iter": 10000,
     "verbose": False,

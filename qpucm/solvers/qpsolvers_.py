@@ -30,27 +30,9 @@ from typing import Any
 import qpsolvers
 
 from qpucm.solvers.problem import QPProblem, QPSolution, QPSolver, quiet_stdout
+from qpucm.solvers.tolerances import TOLERANCES
 
-BACKEND_DEFAULTS: dict[str, dict[str, object]] = {
-    "proxqp": {
-        "eps_abs": 1e-9,
-        "eps_rel": 0.0,
-        "check_duality_gap": True,
-        "eps_duality_gap_abs": 1e-9,
-        "eps_duality_gap_rel": 0.0,
-    },
-    "osqp": {
-        "eps_abs": 1e-5,
-        "eps_rel": 1e-5,
-        "polishing": True,
-        "polish_refine_iter": 5,
-        "adaptive_rho_interval": 25,
-        "max_iter": 20000,
-        "check_termination": 10,
-    },
-    "daqp": {"primal_tol": 1e-9},
-    "clarabel": {"tol_feas": 1e-10, "tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10},
-}
+BACKEND_DEFAULTS = TOLERANCES  # the native adapters' values: a like-for-like comparison
 _BACKEND_ERRORS = (qpsolvers.QPError, ValueError, TypeError, ArithmeticError, RuntimeError)
 
 
