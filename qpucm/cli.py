@@ -145,7 +145,7 @@ def _run(args: argparse.Namespace) -> int:
         home, _ = start_poses(sc)
         policy: Any = sc.limit_policy
         drive = link_drive(args.link, drive.robot, drive.q, home, sc.dt, policy)  # type: ignore[assignment]
-    progress = None if args.quiet or args.json == "-" else _progress_bar(sc.max_time / sc.dt)
+    progress = None if args.quiet or args.json == "-" else _Bar(sc.max_time / sc.dt)
     try:
         record = run_prepared(sc, ctrl, drive, progress=progress)
     finally:
@@ -196,10 +196,6 @@ class _Bar:
 
     def close(self) -> None:
         self.bar.close()
-
-
-def _progress_bar(total: float) -> _Bar:
-    return _Bar(total)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -8,7 +8,7 @@ import numpy as np
 
 from qpucm.constraints.base import Rows
 from qpucm.exceptions import ConfigError
-from qpucm.geometry.se3 import Array, cross3
+from qpucm.geometry.se3 import Array, orthogonal_basis
 from qpucm.tasks.alignment import AlignmentTask
 from qpucm.tasks.geometry import Snapshot
 from qpucm.tasks.lateral import LateralTask
@@ -139,10 +139,6 @@ class AlignmentEquality:
     def rows(self, snap: Snapshot, J: Array, dt: float) -> Rows:
         e = self.task.error(snap)
         c = snap.closest.point
-        u = c / np.linalg.norm(c)
-        a = np.array([1.0, 0.0, 0.0]) if abs(u[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
-        b1 = a - (a @ u) * u
-        b1 /= np.linalg.norm(b1)
-        B = np.vstack([b1, cross3(u, b1)])
+        B = orthogonal_basis(c / np.linalg.norm(c))  # e_rcm is orthogonal to the chord
         M = B @ (self.task.jacobian(snap) @ J)
         return Rows("eq", MM * dt * M, -MM * self.lam * dt * (B @ e), name=self.name)

@@ -62,6 +62,19 @@ def _exp_coefficients(theta: float) -> tuple[float, float, float]:
     return a, (1.0 - math.cos(theta)) / t2, (1.0 - a) / t2
 
 
+def orthogonal_basis(u: Array) -> Array:
+    """(2, 3) orthonormal rows spanning the plane orthogonal to the unit vector ``u`` (3,):
+    world x (or z when ``u`` is near x) made orthogonal to ``u``, then ``u x`` that. On floats."""
+    t0, t1, t2 = float(u[0]), float(u[1]), float(u[2])
+    if abs(t0) < 0.9:
+        a0, a1, a2 = 1.0 - t0 * t0, -t0 * t1, -t0 * t2
+    else:
+        a0, a1, a2 = -t2 * t0, -t2 * t1, 1.0 - t2 * t2
+    n = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
+    a0, a1, a2 = a0 / n, a1 / n, a2 / n
+    return np.array([[a0, a1, a2], [t1 * a2 - t2 * a1, t2 * a0 - t0 * a2, t0 * a1 - t1 * a0]])
+
+
 def so3_exp(w: Array) -> Array:
     """Rotation matrix exp([w]_x) for a rotation vector ``w`` (rad, shape (3,))."""
     w0, w1, w2 = float(w[0]), float(w[1]), float(w[2])

@@ -31,13 +31,21 @@ def _us(x: np.ndarray) -> dict[str, float]:
     }
 
 
+def scenario_for_steps(name: str, overrides: tuple[str, ...], steps: int) -> Any:
+    """The scenario ``name`` with its time limit set to exactly ``steps`` periods."""
+    from qpucm.scenarios import apply_overrides, load_spec, parse_scenario
+
+    spec = apply_overrides(load_spec(name), list(overrides))
+    dt = parse_scenario(spec).dt
+    return parse_scenario(apply_overrides(spec, [f"max_time_s={steps * dt:g}"]))
+
+
 def _timed_run(
     scenario: str, overrides: tuple[str, ...], controller: str, solver: str | None, steps: int
 ) -> dict[str, Any]:
-    from qpucm.scenarios import load_scenario, run_scenario
+    from qpucm.scenarios import run_scenario
 
-    sc = load_scenario(scenario, list(overrides))
-    sc = load_scenario(scenario, [*overrides, f"max_time_s={steps * sc.dt:g}"])
+    sc = scenario_for_steps(scenario, overrides, steps)
     t0 = time.perf_counter()
     rec = run_scenario(sc, controller, solver)
     wall = time.perf_counter() - t0

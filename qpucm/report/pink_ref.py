@@ -28,10 +28,10 @@ def pink_rows(steps: int) -> list[dict[str, Any]]:
 
 
 def _scene(steps: int) -> Any:
-    from qpucm.scenarios import load_scenario, prepare
+    from qpucm.report.bench import scenario_for_steps
+    from qpucm.scenarios import prepare
 
-    sc = load_scenario("rcm-helix-6.2", ["robot=panda"])
-    sc = load_scenario("rcm-helix-6.2", ["robot=panda", f"max_time_s={steps * sc.dt:g}"])
+    sc = scenario_for_steps("rcm-helix-6.2", ("robot=panda",), steps)
     return sc, *prepare(sc, "qp", "daqp")
 
 

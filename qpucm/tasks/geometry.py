@@ -15,7 +15,7 @@ import numpy as np
 
 from qpucm.exceptions import GeometryError
 from qpucm.geometry.incision import Incision
-from qpucm.geometry.se3 import Array, Pose
+from qpucm.geometry.se3 import Array, Pose, orthogonal_basis
 from qpucm.geometry.tools import Tool, ToolPoint
 
 #: Below this value of 1 - d.kappa the incision point is (numerically) at the tool's centre
@@ -95,15 +95,7 @@ class Snapshot:
     @_cached
     def plane_basis(self) -> Array:
         """(2, 3) orthonormal rows spanning the plane orthogonal to the tangent at p_t' (R_e)."""
-        t0, t1, t2 = self.closest.tangent.tolist()
-        # b1: e_x (or e_z when t is near x) made orthogonal to t; b2 = t x b1. On floats.
-        if abs(t0) < 0.9:
-            a0, a1, a2 = 1.0 - t0 * t0, -t0 * t1, -t0 * t2
-        else:
-            a0, a1, a2 = -t2 * t0, -t2 * t1, 1.0 - t2 * t2
-        n = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-        a0, a1, a2 = a0 / n, a1 / n, a2 / n
-        return np.array([[a0, a1, a2], [t1 * a2 - t2 * a1, t2 * a0 - t0 * a2, t0 * a1 - t1 * a0]])
+        return orthogonal_basis(self.closest.tangent)
 
     @_cached
     def lateral_jacobian(self) -> Array:
