@@ -12,6 +12,7 @@ import yaml
 
 from qpucm import solvers
 from qpucm.cli import build_parser, main
+from qpucm.constraints.monitor import SafetyOptions
 from qpucm.controllers.base import Gains
 from qpucm.controllers.paper import PaperController
 from qpucm.controllers.qp import QPController
@@ -187,9 +188,12 @@ def test_curvature_centre_singularity_is_a_geometry_error_and_a_clean_stop():
         closest_point_rate_matrix(snap)
     robot, ctrls = _controllers(ARC, UCM)
     for ctrl in ctrls:
+        # the pose is also 16 mm past d_max: the QP's monitor would stop on that first
+        ctrl.configure_safety(SafetyOptions(stop_on_breach=False))
         rec = ctrl.step(robot.configuration(pose))
         assert rec.stop and "centre of curvature" in rec.reason, (ctrl.name, rec.reason)
         assert np.all(rec.qdot == 0.0) and np.all(np.isfinite(rec.twist))
+        assert [m.constraint for m in rec.breaches] == ["ucm"]  # recorded all the same
 
 
 @pytest.mark.parametrize("tool", [StraightTool(0.05), ARC], ids=["straight", "arc"])
@@ -249,19 +253,26 @@ def test_forward_kinematics_failure_is_a_geometry_error():
     assert failures > 0  # the stroke box is larger than the assembly
 
 
+def _from_a_breached_start(*overrides: str):
+    """A tilted start 3 mm past d_max: refused at load, so built with ``valid_start=False``
+    and a monitor that records the breach without stopping, to reach the QP itself."""
+    sc = load_scenario("ucm-spiral-straight-7.3", ["start.tilt_deg=[5, 0, 0]", *overrides])
+    with pytest.raises(ConfigError, match=r"^start .*UCM breached: lateral 3\.\d+ mm > d_max"):
+        prepare(sc, "qp")
+    ctrl, drive = prepare(sc, "qp", valid_start=False)
+    ctrl.configure_safety(SafetyOptions(stop_on_breach=False))
+    return run_prepared(sc, ctrl, drive)
+
+
 def test_an_infeasible_qp_stops_the_robot_with_the_solvers_status():
-    sc = load_scenario("ucm-spiral-straight-7.3", ["start.tilt_deg=[5, 0, 0]"])
-    rec = run_scenario(sc, "qp")
+    rec = _from_a_breached_start()
     assert not rec.completed and "QP" in rec.reason and "INFEASIBLE" in rec.reason.upper()
     assert rec.steps >= 1 and np.all(rec.qdot[-1] == 0.0)
+    assert rec.metrics()["breaches"]["by_constraint"]["ucm"] >= 1
 
 
 def test_slack_mode_rides_through_the_same_infeasible_start():
-    sc = load_scenario(
-        "ucm-spiral-straight-7.3",
-        ["start.tilt_deg=[5, 0, 0]", "qp.on_infeasible=slack", "max_time_s=3"],
-    )
-    rec = run_scenario(sc, "qp")
+    rec = _from_a_breached_start("qp.on_infeasible=slack", "max_time_s=3")
     assert "INFEASIBLE" not in rec.reason.upper() and rec.slack.max() > 0.0
     assert np.all(np.isfinite(rec.lateral_m))
 

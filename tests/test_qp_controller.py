@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from qpucm.constraints.monitor import SafetyOptions
 from qpucm.exceptions import ConfigError, SolverNotFound
 from qpucm.robots.base import JointLimits
 from qpucm.robots.spacefab import SpaceFab
@@ -71,9 +72,13 @@ def test_rcm_on_the_hexapod_spiral_within_a_micrometre():
 
 def test_first_order_rows_alone_drift_on_the_hexapod_spiral():
     """Without the second-order correction the linearisation error is about 10 um here,
-    so the correction is what holds RCM to 1 um (and this test can see it go)."""
+    so the correction is what holds RCM to 1 um (and this test can see it go): the monitor
+    stops the drifting run at its first breach; recording only, it drifts past 3 um."""
     m = _run("rcm-spiral-7.2", "qp.corrections=0").metrics()
-    assert m["inside"]["lateral_mm"]["max"] > 0.003
+    assert not m["completed"] and "RCM breached" in m["reason"], m["reason"]
+    assert m["breaches"]["by_constraint"] == {"rcm": 1}
+    m = _run("rcm-spiral-7.2", "qp.corrections=0", "safety.stop_on_breach=false").metrics()
+    assert m["inside"]["lateral_mm"]["max"] > 0.003 and m["breaches"]["total"] > 100
 
 
 def test_limits_respected_where_the_paper_failed():
@@ -116,8 +121,11 @@ class _CrawlingHexapod(SpaceFab):
 
 
 def _crawling(*overrides: str):
+    """A hexapod too slow to correct a tilted start (0.6 mm off RCM, refused at load, so
+    built with ``valid_start=False``; the monitor records and lets the QP decide)."""
     sc = load_scenario("rcm-spiral-7.2", ["start.tilt_deg=[1, 0, 0]", *overrides])
-    ctrl, drive = prepare(sc, "qp")
+    ctrl, drive = prepare(sc, "qp", valid_start=False)
+    ctrl.configure_safety(SafetyOptions(stop_on_breach=False))
     slow = _CrawlingHexapod()
     slow.place(ctrl.robot.forward(ctrl.robot.home()))
     ctrl.robot = slow

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from qpucm.constraints.base import Rows
+from qpucm.constraints.base import Margin, Rows
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.se3 import Array, orthogonal_basis
 from qpucm.tasks.alignment import AlignmentTask
@@ -37,6 +37,13 @@ def predicted_mismatch(
     return MM * m, MM * m_norm
 
 
+def lateral_margin(name: str, snap: Snapshot, bound: float, bound_name: str) -> Margin:
+    """The true margin ``bound - ||d_rcm||`` (m): ``||d_rcm||`` is the distance from O_r to
+    the tool's exact closest point at the pose of ``snap``, in 3D (not its in-plane part, so
+    a tool whose closest point is clamped at its tip is not graded as on the axis)."""
+    return Margin(name, "lateral", snap.lateral, bound, bound - snap.lateral, "m", bound_name)
+
+
 def _plane_rows(snap: Snapshot, J: Array) -> tuple[Array, Array]:
     """(B d (2,), B L_d J (2, nv)): d_rcm and its rate in the plane orthogonal to the tool."""
     return snap.plane_d, snap.plane_rate @ J
@@ -55,6 +62,10 @@ class RCMEquality:
         d2, M2 = _plane_rows(snap, J)
         return Rows("eq", MM * dt * M2, -MM * self.lam * dt * d2, name=self.name, shift=_EYE2)
 
+    def margin(self, snap: Snapshot, q: Array) -> Margin:
+        """``-||d_rcm||``: the tool must pass through O_r (bound 0, m)."""
+        return lateral_margin(self.name, snap, 0.0, "bound")
+
 
 class UCMPolyhedral:
     """UCM (a): ``n_i . (d + Te dd/dt) <= rho`` for the m facets of the polygon inscribed
@@ -65,6 +76,7 @@ class UCMPolyhedral:
     def __init__(self, d_max: float, facets: int = 16, margin: float = 0.0) -> None:
         if facets < 3:
             raise ConfigError("qp.facets", f"must be >= 3, got {facets}")
+        self.d_max = d_max  # the wall: the true bound, whatever the margin and the facets
         self.rho = (d_max - margin) * math.cos(math.pi / facets)
         th = 2.0 * math.pi * np.arange(facets) / facets
         self.normals = np.column_stack([np.cos(th), np.sin(th)])  # (m, 2) in plane coordinates
@@ -73,6 +85,10 @@ class UCMPolyhedral:
         d2, M2 = _plane_rows(snap, J)
         N = self.normals
         return Rows("ineq", MM * dt * (N @ M2), MM * (self.rho - N @ d2), name=self.name, shift=N)
+
+    def margin(self, snap: Snapshot, q: Array) -> Margin:
+        """``d_max - ||d_rcm||``, m: the wall, not the inscribed polygon."""
+        return lateral_margin("ucm", snap, self.d_max, "d_max")
 
 
 class UCMDamper:
@@ -84,6 +100,7 @@ class UCMDamper:
     def __init__(self, d_max: float, influence: float, xi: float = 0.5, margin: float = 0.0):
         if not 0.0 < xi <= 1.0:
             raise ConfigError("qp.damper_xi", f"must be in (0, 1], got {xi}")
+        self.d_max = d_max
         self.bound = d_max - margin
         self.influence = influence
         self.xi = xi
@@ -99,6 +116,10 @@ class UCMDamper:
             "ineq", MM * dt * g[None, :], np.array([MM * h]), name=self.name, norm_shift=True
         )
 
+    def margin(self, snap: Snapshot, q: Array) -> Margin:
+        """``d_max - ||d_rcm||``, m."""
+        return lateral_margin("ucm", snap, self.d_max, "d_max")
+
 
 class UCMCone:
     """UCM (c), the exact second-order cone ``||B (d + Te dd/dt)|| <= d_max - margin``."""
@@ -106,11 +127,16 @@ class UCMCone:
     name = "ucm-soc"
 
     def __init__(self, d_max: float, margin: float = 0.0) -> None:
+        self.d_max = d_max
         self.radius = d_max - margin
 
     def rows(self, snap: Snapshot, J: Array, dt: float) -> Rows:
         d2, M2 = _plane_rows(snap, J)
         return Rows("cone", MM * dt * M2, MM * d2, MM * self.radius, self.name, shift=_EYE2)
+
+    def margin(self, snap: Snapshot, q: Array) -> Margin:
+        """``d_max - ||d_rcm||``, m."""
+        return lateral_margin("ucm", snap, self.d_max, "d_max")
 
 
 def make_ucm_constraint(
@@ -142,3 +168,7 @@ class AlignmentEquality:
         B = orthogonal_basis(c / np.linalg.norm(c))  # e_rcm is orthogonal to the chord
         M = B @ (self.task.jacobian(snap) @ J)
         return Rows("eq", MM * dt * M, -MM * self.lam * dt * (B @ e), name=self.name)
+
+    def margin(self, snap: Snapshot, q: Array) -> Margin:
+        """Alignment is a task of the outside phase, not a safety bound: always held."""
+        return Margin(self.name, "alignment", 0.0, math.inf, math.inf, "rad", "none")

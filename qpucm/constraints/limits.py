@@ -1,11 +1,18 @@
-"""Joint limits as bounds on the joint velocity."""
+"""Joint limits: bounds on the joint velocity, the strokes' true margin, and what limits a
+command."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from qpucm.constraints.base import Margin
 from qpucm.geometry.se3 import Array
 from qpucm.robots.base import JointLimits
+
+#: A joint velocity within this fraction of its bound counts as limited by it.
+ACTIVE_FRACTION = 1e-6
 
 
 def joint_velocity_bounds(
@@ -19,3 +26,65 @@ def joint_velocity_bounds(
     lb = np.minimum(lb, np.maximum(ub, 0.0))
     ub = np.maximum(ub, np.minimum(lb, 0.0))
     return lb, ub
+
+
+class JointStrokes:
+    """The strokes ``q_min <= q <= q_max`` as a hard constraint with a true margin.
+
+    Args:
+        limits: the robot's joint limits ((nv,) arrays, m or rad).
+        unit: ``"m"`` (prismatic joints) or ``"rad"`` (revolute joints), for messages.
+    """
+
+    name = "stroke"
+
+    def __init__(self, limits: JointLimits, unit: str = "m") -> None:
+        self.limits = limits
+        self.unit = unit
+
+    def margin(self, snap: object, q: Array) -> Margin:
+        """The worst joint's ``min(q - q_min, q_max - q)`` at configuration ``q`` (nq,)."""
+        lo = q - self.limits.q_min
+        hi = self.limits.q_max - q
+        j_lo, j_hi = int(np.argmin(lo)), int(np.argmin(hi))
+        if lo[j_lo] < hi[j_hi]:
+            return Margin(
+                self.name, f"q[{j_lo}]", float(q[j_lo]), float(self.limits.q_min[j_lo]),
+                float(lo[j_lo]), self.unit, "q_min",
+            )  # fmt: skip
+        return Margin(
+            self.name, f"q[{j_hi}]", float(q[j_hi]), float(self.limits.q_max[j_hi]),
+            float(hi[j_hi]), self.unit, "q_max",
+        )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Limiter:
+    """A joint bound that limits a command: ``kind`` is ``"speed"`` or ``"stroke"``,
+    ``side`` ``"upper"`` or ``"lower"``."""
+
+    joint: int
+    kind: str
+    side: str
+
+    def __str__(self) -> str:
+        return f"the {self.kind} of joint {self.joint} ({self.side})"
+
+
+def limiting_joints(q: Array, qdot: Array, limits: JointLimits, dt: float) -> list[Limiter]:
+    """The bounds that a joint velocity ``qdot`` (nv,) reaches or passes at ``q``: a speed
+    ``|qdot_j| >= v_max_j``, or a stroke ``q_j + dt qdot_j`` at or past ``q_min/q_max``.
+
+    For the QP's solution these are its active bounds; for a controller without limits,
+    the bounds the drive will saturate."""
+    out: list[Limiter] = []
+    tol = ACTIVE_FRACTION
+    q_next = q + dt * qdot
+    reach = limits.q_max - limits.q_min
+    for j in np.flatnonzero(np.abs(qdot) >= limits.v_max * (1.0 - tol)):
+        out.append(Limiter(int(j), "speed", "upper" if qdot[j] > 0 else "lower"))
+    for j in np.flatnonzero(q_next >= limits.q_max - tol * reach):
+        out.append(Limiter(int(j), "stroke", "upper"))
+    for j in np.flatnonzero(q_next <= limits.q_min + tol * reach):
+        out.append(Limiter(int(j), "stroke", "lower"))
+    return out

@@ -14,13 +14,23 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from time import perf_counter
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
-from qpucm.exceptions import ConfigError
+from qpucm.constraints import RCMEquality, UCMCone
+from qpucm.constraints.base import Constraint, Margin
+from qpucm.constraints.limits import JointStrokes, limiting_joints
+from qpucm.constraints.monitor import (
+    ConstraintMonitor,
+    SafetyOptions,
+    Verdict,
+    jacobian_problem,
+)
+from qpucm.controllers.progress import ProgressWatch
+from qpucm.exceptions import ConfigError, GeometryError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array, Pose
 from qpucm.geometry.tools import Tool
@@ -93,6 +103,9 @@ class StepRecord:
             building the problem, in the solver, and in the whole step, s.
         solver_status, iterations, residual, slack: the QP's status, iterations, worst
             hard-constraint violation, and slack size (0 for the paper's controller).
+        margin: the true margin of the lateral constraint at the pose the robot reached
+            when the step began, m (NaN outside); see :mod:`qpucm.constraints.monitor`.
+        breaches: the hard constraints breached at that pose (each a ``Margin``).
     """
 
     qdot: Array
@@ -112,6 +125,8 @@ class StepRecord:
     iterations: int = 0
     residual: float = 0.0
     slack: float = 0.0
+    margin: float = math.nan
+    breaches: list[Margin] = field(default_factory=list)
 
 
 class Controller(ABC):
@@ -124,10 +139,20 @@ class Controller(ABC):
         path: the path the tip must follow (world), or None for an approach-only task.
         gains: the gains.
         phase: the starting phase.
+        safety: what the monitor checks and whether a breach stops the robot
+            (:class:`~qpucm.constraints.monitor.SafetyOptions`).
+
+    Every step first grades the pose the robot reached (``forward(q)``): the true margins of
+    the hard constraints, the tool through the hole, a usable Jacobian. A breach stops the
+    robot when ``stop_on_breach`` (the QP's default) and is recorded either way; a failed
+    precondition always stops it. In the inside phase, a path progress that stalls for
+    ``safety.no_progress_s`` stops the robot with what limited it.
     """
 
     name = "controller"
     solver_name: str | None = None
+    #: whether a breach stops the robot when ``SafetyOptions.stop_on_breach`` is None
+    stops_on_breach = True
 
     def __init__(
         self,
@@ -137,6 +162,7 @@ class Controller(ABC):
         path: Path | None,
         gains: Gains,
         phase: Phase = "outside",
+        safety: SafetyOptions | None = None,
     ) -> None:
         self.robot = robot
         self.tool = tool
@@ -150,10 +176,39 @@ class Controller(ABC):
         self.path_task = (
             PathFollowingTask(path, gains.v_tis, gains.beta, gains.window) if path else None
         )
+        self.dt = 0.01  # Te, s; the simulator sets the loop's period
+        self.steps = 0  # steps since the last reset
+        self.configure_safety(safety or SafetyOptions())
+
+    def configure_safety(self, safety: SafetyOptions) -> None:
+        """Use ``safety`` from now on (rebuilds the monitor and the progress watch)."""
+        self.safety = safety
+        limits = self.robot.limits
+        strokes = JointStrokes(limits, self.robot.joint_unit) if limits is not None else None
+        lateral: Constraint = (
+            RCMEquality(self.gains.lam)
+            if self.incision.mode == "rcm"
+            else UCMCone(self.incision.d_max)
+        )
+        self.monitor = ConstraintMonitor(
+            lateral, strokes, safety.breach_tolerance, self.gains.approach_tolerance
+        )
+        length = self.path.length if self.path is not None else 0.0
+        self.progress = ProgressWatch(safety.no_progress_s, self.gains.v_tis, length)
+        self._entry: tuple[int, float] | None = None  # (step, lateral) entering the hole
+
+    @property
+    def stop_on_breach(self) -> bool:
+        s = self.safety.stop_on_breach
+        return self.stops_on_breach if s is None else s
 
     def reset(self) -> None:
         """Back to the starting phase and the start of the path."""
         self.phase = self.start_phase
+        self.steps = 0
+        self.monitor.reset()
+        self.progress.reset()
+        self._entry = None
         if self.path_task is not None:
             self.path_task.reset()
 
@@ -161,18 +216,90 @@ class Controller(ABC):
         """One control step at configuration ``q`` (nq,).
 
         ``measured_pose`` (world <- R_e) replaces ``robot.forward(q)`` when the pose comes
-        from a sensor; the Jacobian is still evaluated at ``q``.
+        from a sensor; the Jacobian is still evaluated at ``q``, and the monitor always
+        grades ``forward(q)``, the pose the robot reached.
         """
         t0 = perf_counter()
-        pose = measured_pose if measured_pose is not None else self.robot.forward(q)
-        snap = snapshot(pose, self.tool, self.incision)
-        rec = self._step(q, snap, t0)
+        k = self.steps
+        self.steps += 1
+        truth = snapshot(self.robot.forward(q), self.tool, self.incision)
+        snap = truth if measured_pose is None else snapshot(measured_pose, self.tool, self.incision)
+        verdict = self.check_reached(q, truth)
+        try:
+            J = self.robot.jacobian(q)
+        except (GeometryError, np.linalg.LinAlgError) as err:  # e.g. a near-singular hexapod
+            J, why = np.zeros((6, self.robot.nv)), str(err)
+        else:
+            why = self._must_stop(verdict, J, k)
+        rec = self._halt(why) if why else self._step(q, snap, t0, J)
+        rec.margin = verdict.lateral_margin
+        rec.breaches = verdict.breaches
+        if not rec.stop and rec.phase == "inside" and self.path_task is not None:
+            rec = self._watch_progress(q, rec, k)
         rec.total_s = perf_counter() - t0
         return rec
 
+    def check_reached(self, q: Array, truth: Snapshot | None = None) -> Verdict:
+        """The monitor's verdict at ``forward(q)`` (``truth``, its snapshot, if known)."""
+        if truth is None:
+            truth = snapshot(self.robot.forward(q), self.tool, self.incision)
+        inside = self.phase == "inside"
+        v = self.monitor.check(truth, q, inside)
+        if inside and self.incision.mode == "rcm" and self.start_phase == "outside":
+            if self._entry is None:
+                self._entry = (self.steps, truth.lateral)
+            v.breaches = [m for m in v.breaches if self.breached(m)]
+        return v
+
+    def breached(self, m: Margin) -> bool:
+        """``m`` is a breach: below ``-tolerance``, or, for RCM after an approach, below
+        the decay of the entry error. An approach ends with the tip within
+        ``approach_tolerance`` of O_r, so RCM's lateral error starts there, not at 0, and
+        decays at the rate lambda: until it has, the RCM bound is ``d_entry exp(-lambda t)``."""
+        allowed = 0.0
+        if m.constraint == "rcm" and self._entry is not None:
+            k0, d0 = self._entry
+            allowed = d0 * math.exp(-self.gains.lam * self.dt * (self.steps - k0))
+        return m.margin < -(allowed + self.monitor.tolerance)
+
+    def _must_stop(self, v: Verdict, J: Array, k: int) -> str:
+        """The reason to stop before computing a command, or ``""``."""
+        if v.precondition:
+            return f"{v.precondition} at step {k}"
+        if self.safety.check_jacobian:
+            bad = jacobian_problem(J)
+            if bad:
+                return f"{bad} at step {k}"
+        if v.breaches and self.stop_on_breach:
+            return v.breaches[0].describe(k, self.monitor.tolerance)
+        return ""
+
+    def _halt(self, reason: str) -> StepRecord:
+        """A stop command (zero velocity) with its reason."""
+        nv = self.robot.nv
+        return StepRecord(np.zeros(nv), np.zeros(6), self.phase, stop=True, reason=reason)
+
+    def _watch_progress(self, q: Array, rec: StepRecord, k: int) -> StepRecord:
+        limits = self.robot.limits
+        limiters = limiting_joints(q, rec.qdot, limits, self.dt) if limits is not None else []
+        assert self.path_task is not None  # checked by the caller
+        why = self.progress.update(self.path_task.s, k * self.dt, limiters)
+        if not why:
+            return rec
+        stopped = self._halt(why)
+        stopped.lateral, stopped.region = rec.lateral, rec.region
+        return stopped
+
+    def progress_summary(self) -> str:
+        """Where the path progress is and what limited the commands (for time limits)."""
+        if self.path_task is None:
+            return ""
+        return f"{self.progress.where(self.path_task.s)}; {self.progress.summary()}"
+
     @abstractmethod
-    def _step(self, q: Array, snap: Snapshot, t0: float) -> StepRecord:
-        """Compute the command from the snapshot; ``t0`` is the step's start time."""
+    def _step(self, q: Array, snap: Snapshot, t0: float, J: Array) -> StepRecord:
+        """Compute the command from the snapshot and the body Jacobian ``J`` (6, nv) at
+        ``q``; ``t0`` is the step's start time."""
 
     def _approach_done(self, snap: Snapshot) -> bool:
         e = self.approach.error(snap)

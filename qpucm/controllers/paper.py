@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
+from qpucm.constraints.monitor import SafetyOptions
 from qpucm.exceptions import ConfigError, GeometryError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
@@ -81,9 +82,11 @@ class PaperController(Controller):
         lateral: ``"chord"`` (eq. 10, default) or ``"closest"``: the distance the spring sees.
         steepness: logistic steepness of the spring over the band [d_min, d_max].
         rcond: relative truncation of the pseudo-inverses.
+        safety: the monitor's options; by default breaches are recorded, not stopped.
     """
 
     name = "paper"
+    stops_on_breach = False  # the baseline records its breaches and goes on (comparison)
 
     def __init__(
         self,
@@ -97,8 +100,9 @@ class PaperController(Controller):
         lateral: LateralForm = "chord",
         steepness: float = 10.0,
         rcond: float = 1e-3,
+        safety: SafetyOptions | None = None,
     ) -> None:
-        super().__init__(robot, tool, incision, path, gains, phase)
+        super().__init__(robot, tool, incision, path, gains, phase, safety)
         if priority not in ("exact", "printed"):
             raise ConfigError("paper.priority", f"{priority!r}; allowed: exact, printed")
         if lateral not in ("chord", "closest"):
@@ -108,7 +112,7 @@ class PaperController(Controller):
         self.steepness = float(steepness)
         self.rcond = float(rcond)
 
-    def _step(self, q: Array, snap: Snapshot, t0: float) -> StepRecord:
+    def _step(self, q: Array, snap: Snapshot, t0: float, J: Array) -> StepRecord:
         try:
             done = self._advance_phase(snap)
             e = self.alignment.error(snap)
@@ -118,7 +122,7 @@ class PaperController(Controller):
                 twist, region, alpha = self._outside(snap, e, L_e), "outside", math.nan
             else:
                 twist, region, alpha, done = self._inside(snap, e, L_e)
-            qdot = self.robot.joint_velocity(q, twist)
+            qdot = self.robot.joint_velocity(q, twist, J)
         except (GeometryError, np.linalg.LinAlgError) as err:
             zero = np.zeros(self.robot.nv)
             return StepRecord(zero, np.zeros(6), self.phase, stop=True, reason=str(err))

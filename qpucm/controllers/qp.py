@@ -40,6 +40,8 @@ from qpucm.constraints import (
     make_ucm_constraint,
     predicted_mismatch,
 )
+from qpucm.constraints.base import Margin
+from qpucm.constraints.monitor import SafetyOptions
 from qpucm.controllers.base import Controller, Gains, Phase, StepRecord
 from qpucm.exceptions import ConfigError, GeometryError
 from qpucm.geometry.incision import Incision
@@ -172,6 +174,8 @@ class QPController(Controller):
         robot, tool, incision, path, gains, phase: see :class:`Controller`.
         options: :class:`QPOptions`.
         dt: the control period Te, s, over which the constraints are linearised.
+        safety: the monitor's options; by default a breach of a hard constraint at the
+            reached pose stops the robot.
     """
 
     name = "qp"
@@ -186,8 +190,9 @@ class QPController(Controller):
         phase: Phase = "outside",
         options: QPOptions | None = None,
         dt: float = 0.01,
+        safety: SafetyOptions | None = None,
     ) -> None:
-        super().__init__(robot, tool, incision, path, gains, phase)
+        super().__init__(robot, tool, incision, path, gains, phase, safety)
         self.options = options or QPOptions()
         o = self.options
         self.solver_name = o.solver
@@ -220,10 +225,9 @@ class QPController(Controller):
         for s in self._solvers:
             s.reset()
 
-    def _step(self, q: Array, snap: Snapshot, t0: float) -> StepRecord:
+    def _step(self, q: Array, snap: Snapshot, t0: float, J: Array) -> StepRecord:
         try:
             done = self._advance_phase(snap)
-            J = self.robot.jacobian(q)
             t_geo = perf_counter()
             prob, inside_done = self._build(q, snap, J)
             done = done or inside_done
@@ -342,12 +346,15 @@ class QPController(Controller):
         rounds = self.options.corrections if self.phase == "inside" else 0
         if x is not None and rounds and self._far_from_the_wall(snap, J, x):
             rounds = 0
+        converged = rounds == 0
         for _ in range(rounds):
             if x is None or not any(r.shift is not None or r.norm_shift for r in prob.rows):
+                converged = True
                 break
             t = perf_counter()
             m, m_norm = predicted_mismatch(snap, self._predict(q, x, snap), J, x, self.dt)
             if _converged(m, m_norm, m_prev):  # the last solve already used this mismatch
+                converged = True
                 break
             m_prev = (float(m[0]), float(m[1]), m_norm)
             fixed = prob.with_rows([r.corrected(m, m_norm) for r in prob.rows])
@@ -357,7 +364,21 @@ class QPController(Controller):
             if x2 is None:  # keep the first-order step rather than stop on a correction
                 break
             x, sol, slack = x2, sol2, slack2
+        if x is not None and not converged:
+            ahead = self._predicted_breach(q, x, snap)
+            if ahead is not None:
+                what = ahead.describe(None, self.monitor.tolerance)
+                sol.status = "step refused, " + what.replace("breached", "would be breached")
+                return None, sol, slack, t_build
         return x, sol, slack, t_build
+
+    def _predicted_breach(self, q: Array, x: Array, snap: Snapshot) -> Margin | None:
+        """The corrections did not settle: grade the true lateral margin at the pose ``x``
+        leads to, so that the robot stops before a breach rather than after it."""
+        if self.monitor.lateral is None:  # pragma: no cover - always set
+            return None
+        m = self.monitor.lateral.margin(self._predict(q, x, snap), q)
+        return m if self.breached(m) else None
 
     def _far_from_the_wall(self, snap: Snapshot, J: Array, x: Array) -> bool:
         """UCM only: the linear prediction of ||d|| after the step stays below 90 % of the

@@ -83,12 +83,15 @@ class LimitEvent:
 class Robot(ABC):
     """Kinematic model of a robot carrying the tool at its end effector R_e.
 
-    Subclasses set ``name``, ``nq`` and ``nv``, and implement the abstract methods.
+    Subclasses set ``name``, ``nq``, ``nv`` (and ``joint_unit`` for revolute joints), and
+    implement the abstract methods.
     """
 
     name: str = "robot"
     nq: int = 0
     nv: int = 0
+    #: unit of the joint positions in messages: ``"m"`` (prismatic) or ``"rad"`` (revolute)
+    joint_unit: str = "m"
 
     @property
     def limits(self) -> JointLimits | None:
@@ -122,12 +125,14 @@ class Robot(ABC):
         forward model override it with something cheaper and as exact."""
         return self.forward(q).inverse() * self.forward(self.integrate(q, qdot, dt))
 
-    def joint_velocity(self, q: Array, twist: Array) -> Array:
+    def joint_velocity(self, q: Array, twist: Array, J: Array | None = None) -> Array:
         """Joint velocity (nv,) producing the body twist ``twist`` (6,) of R_e.
 
         Exact for a square Jacobian; the minimum-norm least-squares solution otherwise.
+        ``J`` is the body Jacobian (6, nv) at ``q`` when the caller already has it.
         """
-        J = self.jacobian(q)
+        if J is None:
+            J = self.jacobian(q)
         if J.shape[0] == J.shape[1]:
             return np.linalg.solve(J, twist)
         return np.linalg.lstsq(J, twist, rcond=None)[0]

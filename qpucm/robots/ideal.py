@@ -27,7 +27,7 @@ class IdealRobot(Robot):
     def jacobian(self, q: Array) -> Array:
         return np.eye(6)
 
-    def joint_velocity(self, q: Array, twist: Array) -> Array:
+    def joint_velocity(self, q: Array, twist: Array, J: Array | None = None) -> Array:
         return np.array(twist, dtype=float)
 
     def inverse(self, pose: Pose, q_guess: Array | None = None) -> Array:

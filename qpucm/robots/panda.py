@@ -75,6 +75,7 @@ class PandaArm(Robot):
     name = "panda"
     nq = 7
     nv = 7
+    joint_unit = "rad"
 
     def __init__(self, mount: Pose = DEFAULT_MOUNT) -> None:
         self.model, self.frame_id = build_panda_model(mount)

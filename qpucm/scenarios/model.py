@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import yaml
 
+from qpucm.constraints.monitor import SafetyOptions
 from qpucm.controllers.base import Gains
 from qpucm.exceptions import ConfigError, UnknownNameError
 from qpucm.geometry.incision import Incision
@@ -47,6 +48,7 @@ TOP_KEYS = (
     "qp",
     "sensing",
     "limit_policy",
+    "safety",
 )
 
 
@@ -89,6 +91,7 @@ class Scenario:
     qp: dict[str, Any]
     sensing: dict[str, Any]
     spec: dict[str, Any] = field(repr=False)
+    safety: SafetyOptions = field(default_factory=SafetyOptions)
 
 
 class _Loader(yaml.SafeLoader):
@@ -199,6 +202,7 @@ def parse_scenario(spec: dict[str, Any], base_dir: FsPath | None = None) -> Scen
         qp=dict(top.section("qp", {}).spec),
         sensing=dict(top.section("sensing", {}).spec),
         spec=spec,
+        safety=_safety(top.section("safety", {})),
     )
     top.done()
     if sc.max_time / sc.dt > MAX_STEPS:
@@ -299,6 +303,23 @@ def _gains(f: Fields) -> Gains:
     )
     f.done()
     return g
+
+
+def _safety(f: Fields) -> SafetyOptions:
+    """The ``safety:`` section: the monitor of the true constraint state."""
+    d = SafetyOptions()
+    stop = f.raw("stop_on_breach", None)
+    if stop is not None and not isinstance(stop, bool):
+        raise ConfigError(f.name("stop_on_breach"), f"must be true or false, got {stop!r}"[:120])
+    opts = SafetyOptions(
+        breach_tolerance=f.number("breach_tolerance_mm", 1e3 * d.breach_tolerance, minimum=0.0)
+        * MM,
+        stop_on_breach=stop,
+        no_progress_s=f.number("no_progress_s", d.no_progress_s, positive=True),
+        check_jacobian=f.boolean("check_jacobian", d.check_jacobian),
+    )
+    f.done()
+    return opts
 
 
 def _paper(f: Fields) -> dict[str, Any]:

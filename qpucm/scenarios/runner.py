@@ -11,7 +11,7 @@ import numpy as np
 
 from qpucm.controllers.base import Controller, Phase
 from qpucm.controllers.paper import PaperController
-from qpucm.exceptions import GeometryError, UnknownNameError
+from qpucm.exceptions import ConfigError, GeometryError, UnknownNameError
 from qpucm.geometry.se3 import Array, Pose, so3_exp
 from qpucm.geometry.tools import Tool
 from qpucm.robots import Drive, Robot, load_robot
@@ -99,25 +99,51 @@ def make_controller(
     args = (robot, sc.tool, sc.incision, sc.path, sc.gains)
     phase: Phase = "inside" if sc.start.phase == "inside" else "outside"
     if name == "paper":
-        return PaperController(*args, phase=phase, **sc.paper)
+        return PaperController(*args, phase=phase, safety=sc.safety, **sc.paper)
     if name == "qp":
         from qpucm.controllers.qp import QPController, QPOptions
 
         opts = QPOptions.from_spec(sc.qp, solver)
-        return QPController(*args, phase=phase, options=opts, dt=sc.dt)
+        return QPController(*args, phase=phase, options=opts, dt=sc.dt, safety=sc.safety)
     raise UnknownNameError("controller", name, CONTROLLERS)
 
 
 def prepare(
-    sc: Scenario, controller: str | None = None, solver: str | None = None
+    sc: Scenario,
+    controller: str | None = None,
+    solver: str | None = None,
+    *,
+    valid_start: bool = True,
 ) -> tuple[Controller, Drive]:
-    """Build the robot (placed on the task), its drive at the start pose, and the controller."""
+    """Build the robot (placed on the task), its drive at the start pose, and the controller.
+
+    The start is checked by :func:`check_start` unless ``valid_start`` is False (to study
+    what a controller does from a start that already breaks a constraint)."""
     robot = load_robot(sc.robot)
     home, start = start_poses(sc)
     robot.place(home)
     q0 = robot.inverse(start, robot.home())
     drive = Drive(robot, q0, policy=sc.limit_policy)  # type: ignore[arg-type]
-    return make_controller(sc, robot, controller, solver), drive
+    ctrl = make_controller(sc, robot, controller, solver)
+    if valid_start:
+        check_start(sc, ctrl, q0)
+    return ctrl, drive
+
+
+def check_start(sc: Scenario, ctrl: Controller, q0: Array) -> None:
+    """Refuse a start that already breaks a hard constraint (an outside start is free: it
+    approaches the hole first). Raises ConfigError naming ``start`` and the constraint."""
+    verdict = ctrl.check_reached(q0)
+    where = f"start (phase {sc.start.phase}, tip_offset_mm {_mm(sc.start.tip_offset)})"
+    if verdict.precondition:
+        raise ConfigError(where, verdict.precondition)
+    if verdict.breaches:
+        raise ConfigError(where, verdict.breaches[0].describe(None, ctrl.monitor.tolerance))
+    ctrl.reset()
+
+
+def _mm(v: Array) -> list[float]:
+    return [round(float(x) * 1e3, 6) for x in v]
 
 
 def run_scenario(

@@ -47,7 +47,12 @@ class RunRecord:
         step_time_s, geometry_s, build_s, solve_s (N,): timings of the controller step.
         iterations (N,), residual (N,), slack (N,): solver data (0 for the paper).
         limit_events (N,): how many drive limit interventions happened at that step.
-        events: list of dicts (limit events, stops, solver failures), in order.
+        margin_m (N,): true margin of the lateral constraint at the pose reached when the
+            step began (RCM: ``-lateral``; UCM: ``d_max - lateral``), m; NaN outside.
+        breach (N,) bool: a hard constraint (lateral or stroke) was breached at that pose by
+            more than the monitor's tolerance (see :mod:`qpucm.constraints.monitor`).
+        events: list of dicts (limit events, stops, solver failures, the first step of each
+            breach episode with ``kind == "breach"``), in order.
         meta: free-form metadata (scenario spec, versions).
     """
 
@@ -84,6 +89,8 @@ class RunRecord:
     residual: Array = field(default_factory=lambda: np.zeros(0))
     slack: Array = field(default_factory=lambda: np.zeros(0))
     limit_events: Array = field(default_factory=lambda: np.zeros(0, np.int32))
+    margin_m: Array = field(default_factory=lambda: np.zeros(0))
+    breach: Array = field(default_factory=lambda: np.zeros(0, bool))
     events: list[dict[str, Any]] = field(default_factory=list)
     meta: dict[str, Any] = field(default_factory=dict)
 
@@ -111,6 +118,8 @@ class RunRecord:
         "residual",
         "slack",
         "limit_events",
+        "margin_m",
+        "breach",
     )
     _SCALARS = (
         "scenario",
@@ -165,8 +174,18 @@ class RunRecord:
                 "p99": _num(np.percentile(self.step_time_s, 99) * 1e6 if self.steps else math.nan),
             },
             "joint_limit_events_total": int(self.limit_events.sum()),
+            "breaches": self.breach_summary(),
             "path_progress": _num(self.meta.get("path_progress", math.nan)),
         }
+
+    def breach_summary(self) -> dict[str, Any]:
+        """Steps in breach of a hard constraint at the reached pose: ``total`` (steps with
+        any breach, plus the final pose), per constraint, and the first one's message."""
+        per: dict[str, int] = {k: int(v) for k, v in self.meta.get("breaches", {}).items()}
+        first = next((e["reason"] for e in self.events if e.get("kind") == "breach"), None)
+        final = any(e.get("final") for e in self.events if e.get("kind") == "breach")
+        total = int(np.count_nonzero(self.breach)) + int(final)
+        return {"total": total, "by_constraint": per, "first": first}
 
     def header(self) -> dict[str, Any]:
         """The scalar fields, events and metadata, JSON-serialisable."""

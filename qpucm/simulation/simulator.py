@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from qpucm.constraints.base import Margin
 from qpucm.controllers.base import Controller, StepRecord
 from qpucm.exceptions import QpucmError
 from qpucm.geometry.se3 import Pose
@@ -99,6 +100,8 @@ class _Buffers:
             "residual": np.zeros(n),
             "slack": np.zeros(n),
             "limit_events": np.zeros(n, np.int32),
+            "margin_m": np.zeros(n),
+            "breach": np.zeros(n, bool),
         }
 
     def put(self, k: int, **values: object) -> None:
@@ -144,8 +147,7 @@ def simulate(
         with ``reason`` saying so.
     """
     inc = controller.incision
-    if hasattr(controller, "dt"):
-        controller.dt = dt  # the QP linearises its constraints over the loop's period
+    controller.dt = dt  # the QP linearises its constraints over the loop's period
     record = RunRecord(
         scenario,
         controller.name,
@@ -159,7 +161,7 @@ def simulate(
     n_max = max(1, int(math.ceil(max_time / dt)))
     buf = _Buffers(n_max, drive.robot.nq, drive.robot.nv)
     probe = Probe(controller)
-    record.reason = f"time limit {max_time:g} s reached"
+    record.reason = ""
     try:
         for k in range(n_max):
             if _one_step(k, controller, drive, dt, sensor, probe, buf, record):
@@ -176,10 +178,41 @@ def simulate(
         record.completed = False
         record.reason = f"robot stopped: {' '.join(str(err).split())}"
         record.events.append({"step": buf.n, "kind": "stop", "reason": record.reason})
+    if not record.reason:
+        record.reason = _time_limit_reason(controller, max_time)
+    _check_final_pose(controller, drive, buf.n, record)
     buf.into(record)
     if controller.path is not None and record.steps:
         record.meta["path_progress"] = float(record.s_path_m.max() / controller.path.length)
     return record
+
+
+def _time_limit_reason(controller: Controller, max_time: float) -> str:
+    """Never only the time limit: where the run got to and what limited it."""
+    where = controller.progress_summary()
+    return f"time limit {max_time:g} s reached" + (f" at {where}" if where else "")
+
+
+def _check_final_pose(controller: Controller, drive: Drive, k: int, record: RunRecord) -> None:
+    """The monitor's verdict at the last pose reached, which no step graded (a stopped
+    drive did not move after its last graded step)."""
+    if not drive.stopped:
+        verdict = controller.check_reached(drive.q)
+        _count_breaches(k, verdict.breaches, controller, record, opens=True, final=True)
+
+
+def _breach_event(k: int, m: Margin, controller: Controller, final: bool = False) -> dict:
+    return {
+        "step": k,
+        "kind": "breach",
+        "constraint": m.constraint,
+        "quantity": m.quantity,
+        "value": m.value,
+        "bound": m.bound,
+        "margin": m.margin,
+        "reason": m.describe(k, controller.monitor.tolerance),
+        **({"final": True} if final else {}),
+    }
 
 
 def _one_step(
@@ -199,6 +232,7 @@ def _one_step(
     rec = controller.step(q, seen)
     inside = rec.phase == "inside"
     truth = probe.measure(pose, inside)
+    _note_breaches(k, rec, controller, record, buf)
     if rec.stop:
         ds = drive.halt(rec.reason)
         record.events.append({"step": k, "kind": "stop", "reason": rec.reason})
@@ -217,6 +251,31 @@ def _one_step(
         record.reason = "end of path" if controller.path is not None else "approach reached"
         return True
     return False
+
+
+def _note_breaches(
+    k: int, rec: StepRecord, controller: Controller, record: RunRecord, buf: _Buffers
+) -> None:
+    """Count the step's breaches per constraint; an event opens each episode."""
+    if rec.breaches:
+        opens = k == 0 or not buf.cols["breach"][k - 1]
+        _count_breaches(k, rec.breaches, controller, record, opens)
+
+
+def _count_breaches(
+    k: int,
+    breaches: list[Margin],
+    controller: Controller,
+    record: RunRecord,
+    opens: bool,
+    final: bool = False,
+) -> None:
+    """``record.meta["breaches"]``: steps in breach per constraint name."""
+    counts = record.meta.setdefault("breaches", {})
+    for m in breaches:
+        counts[m.constraint] = counts.get(m.constraint, 0) + 1
+        if opens:
+            record.events.append(_breach_event(k, m, controller, final))
 
 
 def _store(
@@ -254,5 +313,7 @@ def _store(
         residual=rec.residual,
         slack=rec.slack,
         limit_events=len(ds.events),
+        margin_m=rec.margin,
+        breach=bool(rec.breaches),
     )
     buf.put_pose(k, pose)

@@ -1,0 +1,168 @@
+"""The monitor of the true constraint state: margins and preconditions at the reached pose.
+
+The solver's residual only grades the linearised rows it was given. The monitor grades the
+constraints themselves, every step, at the pose the robot actually reached (``forward(q)``,
+not the solver's prediction and not a noisy measurement):
+
+* each hard constraint's true signed :class:`~qpucm.constraints.base.Margin` (the lateral
+  distance from O_r to the tool's exact closest point against 0 for RCM or d_max for UCM;
+  the strokes), breached when below ``-tolerance``;
+* the geometric preconditions of the lateral rows: the tool is through the hole (the closest
+  point lies inside the tool's body, not clamped at an end), and that point moves
+  continuously (it is unique);
+* the robot's Jacobian is usable (finite, not singular).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from qpucm.constraints.base import Constraint, Margin
+from qpucm.constraints.limits import JointStrokes
+from qpucm.exceptions import ConfigError
+from qpucm.geometry.se3 import Array
+from qpucm.tasks.geometry import Snapshot
+
+#: Default breach tolerance: 1 um (or 1 urad for a revolute stroke).
+BREACH_TOLERANCE = 1e-6
+#: A Jacobian whose smallest singular value is below this fraction of its largest is singular.
+SINGULAR_RCOND = 1e-9
+#: The closest point's arc length may change by at most this factor times the first-order
+#: bound ``|dr| / (1 - d.kappa)``, plus :data:`CONTINUITY_SLACK` m, between two steps.
+CONTINUITY_FACTOR = 4.0
+CONTINUITY_SLACK = 1e-5
+
+
+@dataclass(frozen=True)
+class SafetyOptions:
+    """What the monitor checks and what a controller does about it (SI units).
+
+    Attributes:
+        breach_tolerance: a margin below ``-breach_tolerance`` is a breach, m (rad for a
+            revolute stroke); default 1 um.
+        stop_on_breach: stop the robot at the first breach. None: the controller's own
+            default (the QP stops; the paper's controller records and goes on, so that the
+            comparison shows what it does).
+        no_progress_s: stop a run whose path progress has not grown for this long, s.
+        check_jacobian: test the Jacobian for finiteness and singularity every step.
+    """
+
+    breach_tolerance: float = BREACH_TOLERANCE
+    stop_on_breach: bool | None = None
+    no_progress_s: float = 2.0
+    check_jacobian: bool = True
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.breach_tolerance) and 0.0 <= self.breach_tolerance <= 1e-2):
+            raise ConfigError(
+                "safety.breach_tolerance_mm",
+                f"must be in [0, 10] mm, got {1e3 * self.breach_tolerance!r} mm",
+            )
+        if not (math.isfinite(self.no_progress_s) and 0.0 < self.no_progress_s <= 3600.0):
+            raise ConfigError(
+                "safety.no_progress_s", f"must be in (0, 3600] s, got {self.no_progress_s!r}"
+            )
+
+
+@dataclass
+class Verdict:
+    """What the monitor found at one step.
+
+    Attributes:
+        margins: every evaluated margin (lateral first when inside, then the strokes).
+        breaches: the margins below ``-tolerance``.
+        precondition: ``""``, or why the lateral rows are not valid (e.g. the tool is not
+            through the incision); a precondition failure always stops the robot.
+    """
+
+    margins: list[Margin] = field(default_factory=list)
+    breaches: list[Margin] = field(default_factory=list)
+    precondition: str = ""
+
+    @property
+    def lateral_margin(self) -> float:
+        """The lateral constraint's margin, m (NaN when not evaluated)."""
+        for m in self.margins:
+            if m.quantity == "lateral":
+                return m.margin
+        return math.nan
+
+
+class ConstraintMonitor:
+    """Grades the hard constraints at the reached pose, every step.
+
+    Args:
+        lateral: the RCM or UCM constraint (evaluated in the inside phase), or None.
+        strokes: the joint strokes (evaluated in both phases), or None.
+        tolerance: breach tolerance, m (rad).
+        through_tolerance: a clamped closest point still counts as through the hole when
+            O_r is within this distance of it, m (the tip entering the hole).
+    """
+
+    def __init__(
+        self,
+        lateral: Constraint | None,
+        strokes: JointStrokes | None,
+        tolerance: float = BREACH_TOLERANCE,
+        through_tolerance: float = 5e-5,
+    ) -> None:
+        self.lateral = lateral
+        self.strokes = strokes
+        self.tolerance = tolerance
+        self.through_tolerance = max(through_tolerance, tolerance)
+        self._prev: tuple[float, Array, float] | None = None  # (s, r, thales) of last step
+
+    def reset(self) -> None:
+        self._prev = None
+
+    def check(self, snap: Snapshot, q: Array, inside: bool) -> Verdict:
+        """The verdict at the pose of ``snap`` (from ``forward(q)``), configuration ``q``."""
+        v = Verdict()
+        constraints: Sequence[Constraint | JointStrokes | None] = (
+            (self.lateral, self.strokes) if inside else (self.strokes,)
+        )
+        for c in constraints:
+            if c is not None:
+                m = c.margin(snap, q)
+                v.margins.append(m)
+                if m.margin < -self.tolerance:
+                    v.breaches.append(m)
+        if inside:
+            v.precondition = self._preconditions(snap)
+        else:
+            self._prev = None
+        return v
+
+    def _preconditions(self, snap: Snapshot) -> str:
+        cp = snap.closest
+        prev, self._prev = self._prev, (cp.s, snap.r, snap.thales)
+        if cp.clamped and snap.lateral > self.through_tolerance:
+            end = "base" if cp.s <= 0.0 else "tip"
+            return (
+                f"tool not through the incision: the tool's point closest to O_r is its {end}, "
+                f"{1e3 * snap.lateral:.3f} mm from O_r"
+            )
+        if prev is not None and not cp.clamped:
+            s0, r0, thales0 = prev
+            dr = float(np.linalg.norm(snap.r - r0))
+            allowed = CONTINUITY_FACTOR * dr / max(min(thales0, snap.thales), 1e-6)
+            if abs(cp.s - s0) > allowed + CONTINUITY_SLACK:
+                return (
+                    f"closest point not unique: it jumped from s = {1e3 * s0:.3f} mm to "
+                    f"{1e3 * cp.s:.3f} mm along the tool"
+                )
+        return ""
+
+
+def jacobian_problem(J: Array) -> str:
+    """``""`` when the body Jacobian ``J`` (6, nv) is usable; otherwise why not."""
+    if not np.isfinite(J).all():
+        return "robot Jacobian not finite"
+    sv = np.linalg.svd(J, compute_uv=False)
+    if sv[-1] < SINGULAR_RCOND * sv[0] or sv[0] == 0.0:
+        return f"robot Jacobian singular (smallest singular value {sv[-1]:.3g})"
+    return ""
