@@ -12,7 +12,7 @@ import yaml
 
 from qpucm.exceptions import ConfigError, GeometryError, UnreachablePose
 from qpucm.geometry.se3 import Pose
-from qpucm.robots import spacefab
+from qpucm.robots import spacefab, spacefab_reach
 from qpucm.robots.base import Drive
 from qpucm.robots.data import robot_data_dir
 from qpucm.robots.spacefab import HexapodGeometry, SpaceFab
@@ -198,7 +198,7 @@ def test_body_jacobian_is_inverse_of_ja_and_matches_fk(robot: SpaceFab, poses) -
 
 
 def test_condition_number_over_workspace(robot: SpaceFab, record_property) -> None:
-    lo, hi, inside, total = spacefab.workspace_condition(robot, n=3)
+    lo, hi, inside, total = spacefab_reach.workspace_condition(robot, n=3)
     record_property("cond_Ja_range", (lo, hi))
     print(
         f"cond(J_a) over the 3^6 workspace grid ({inside}/{total} in strokes): {lo:.1f}..{hi:.1f}"
@@ -208,7 +208,7 @@ def test_condition_number_over_workspace(robot: SpaceFab, record_property) -> No
 
 
 def test_pure_axis_reach_is_close_to_the_sf3000_figures(robot: SpaceFab) -> None:
-    table = spacefab.reach_table(robot)
+    table = spacefab_reach.reach_table(robot)
     spec = {"tx": 25.0, "ty": 50.0, "tz": 6.35, "rx": 5.0, "ry": 5.0, "rz": 5.0}
     for axis, (neg, pos) in table.items():
         print(f"{axis}: -{neg:.2f} / +{pos:.2f}")

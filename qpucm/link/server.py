@@ -6,7 +6,8 @@ loop, so the drive, the watchdog and every connection share one thread and no lo
 
 Safety, on the robot side:
 
-* **limits on every command**: each command goes through the drive, which saturates or
+* **limits on every command**: an ``init`` and a command are checked against the robot
+  (:mod:`qpucm.link.limits`), then each command goes through the drive, which saturates or
   stops at the strokes and speeds (the ``init`` message's policy);
 * **the watchdog**: once the robot has been commanded, it is stopped when no *valid*
   command arrives for ``watchdog_s`` (default ``2 * Te``); the stop lands no later than
@@ -20,7 +21,8 @@ Safety, on the robot side:
   rejection is logged, a bug in a handler is logged with its traceback and answered
   ``internal``; connections are bounded in number, in buffered bytes and in idle time.
 
-It binds to 127.0.0.1 by default.
+It binds to 127.0.0.1 by default. :class:`~qpucm.link.process.ServerProcess` runs one in a
+child process (re-exported here, like :func:`~qpucm.link.limits.build_drive`).
 """
 
 from __future__ import annotations
@@ -29,23 +31,31 @@ import contextlib
 import logging
 import math
 import os
-import select
 import selectors
-import signal
 import socket
-import subprocess
-import sys
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from qpucm.exceptions import ConfigError, LinkError, QpucmError
+from qpucm import __version__
+from qpucm.exceptions import LinkError, QpucmError
 from qpucm.link import protocol as P
-from qpucm.robots import Drive, load_robot
+from qpucm.link.limits import build_drive, check_command, limits_wire
+from qpucm.link.process import ServerProcess
+from qpucm.robots import Drive
+
+__all__ = [
+    "LOOPBACK",
+    "MAX_PENDING_OUT",
+    "RECV_CHUNK",
+    "WATCHDOG_GUARD_FRACTION",
+    "RobotServer",
+    "ServerProcess",
+    "build_drive",
+]
 
 LOG = logging.getLogger("qpucm.link.server")
 LOOPBACK = "127.0.0.1"
@@ -374,8 +384,6 @@ class RobotServer:
 
     def _dispatch(self, cid: int, req: P.Request) -> dict[str, Any]:
         if req.op == "ping":
-            from qpucm import __version__
-
             return P.ok_reply(req.id, server="qpucm", protocol=P.VERSION, qpucm=__version__)
         if req.op == "stats":
             return P.ok_reply(req.id, stats=dict(self.stats), last_stop=self.last_stop)
@@ -420,19 +428,13 @@ class RobotServer:
             init.watchdog,
             init.policy,
         )
-        lim = drive.robot.limits
-        limits = (
-            None
-            if lim is None
-            else {k: getattr(lim, k).tolist() for k in ("q_min", "q_max", "v_max")}
-        )
         return P.ok_reply(
             rid,
             robot=drive.robot.name,
             nq=drive.robot.nq,
             nv=drive.robot.nv,
             q=drive.q.tolist(),
-            limits=limits,
+            limits=limits_wire(drive.robot),
             watchdog_s=init.watchdog,
         )
 
@@ -445,10 +447,7 @@ class RobotServer:
         d = r.drive
         if d.stopped:
             return P.error_reply(rid, P.STOPPED, d.reason or "stopped")
-        if cmd.qdot.shape != (d.robot.nv,):
-            raise P.ProtocolError(
-                P.INVALID, f"qdot: must have {d.robot.nv} numbers, got {cmd.qdot.size}"
-            )
+        check_command(cmd, d.robot)
         r.last_command = time.monotonic()
         try:
             ds = d.command(cmd.qdot, cmd.dt, cmd.step)
@@ -478,109 +477,5 @@ class RobotServer:
         return P.ok_reply(rid, q=r.drive.q.tolist(), stopped=True, reason=r.drive.reason)
 
 
-def build_drive(init: P.Init) -> Drive:
-    """The drive an ``init`` asks for: robot by name, placed, at ``q0`` within its strokes.
-
-    Raises:
-        ConfigError / UnknownNameError / GeometryError: naming the field of the message.
-    """
-    robot = load_robot(init.robot)
-    if init.home_pose is not None:
-        robot.place(init.home_pose)
-    if init.q0.shape != (robot.nq,):
-        raise ConfigError(
-            "q0", f"must have {robot.nq} numbers for {robot.name}, got {init.q0.size}"
-        )
-    lim = robot.limits
-    if lim is not None:
-        over = np.maximum(lim.q_min - init.q0, init.q0 - lim.q_max)
-        j = int(np.argmax(over))
-        if over[j] > 1e-12:
-            raise ConfigError(
-                f"q0[{j}]",
-                f"{init.q0[j]:.6g} is beyond the stroke [{lim.q_min[j]:.6g}, {lim.q_max[j]:.6g}]",
-            )
-    pose = robot.forward(init.q0)
-    if np.max(np.abs(pose.R.T @ pose.R - np.eye(3))) > 1e-6:
-        raise ConfigError("q0", "is not a valid configuration (its rotation is not orthonormal)")
-    return Drive(robot, init.q0, policy=init.policy)  # type: ignore[arg-type]
-
-
 def _ascii(text: str) -> str:
     return text.encode("ascii", "backslashreplace").decode("ascii")
-
-
-# -- in its own process -------------------------------------------------------------------
-
-
-class ServerProcess:
-    """A robot server in a child process, owned by this handle (a context manager).
-
-    Args:
-        port: 0 picks a free port.
-        log: file for the server's log (default: discarded).
-        start_timeout: s to wait for the server to listen.
-        extra: more ``qpucm serve`` arguments.
-    """
-
-    def __init__(
-        self,
-        port: int = 0,
-        log: str | os.PathLike[str] | None = None,
-        start_timeout: float = 20.0,
-        extra: tuple[str, ...] = (),
-    ) -> None:
-        code = "import sys; from qpucm.link.cli import serve_cli; sys.exit(serve_cli())"
-        args = [sys.executable, "-c", code, "--port", str(port), "--exit-with-parent", *extra]
-        if log is not None:
-            args += ["--log", str(Path(log))]
-        self.proc = subprocess.Popen(
-            args,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,
-            stdin=subprocess.PIPE,  # closed when this process dies: the server follows
-            text=True,
-        )
-        try:
-            self.url = self._wait_listening(start_timeout)
-        except BaseException:
-            self.stop()
-            raise
-
-    @property
-    def pid(self) -> int:
-        return self.proc.pid
-
-    def _wait_listening(self, timeout: float) -> str:
-        out = self.proc.stdout
-        if out is None:  # pragma: no cover - stdout is a pipe
-            raise LinkError("server has no stdout")
-        ready, _, _ = select.select([out], [], [], timeout)
-        line = out.readline() if ready else ""
-        if "tcp://" not in line:
-            raise LinkError(f"robot server did not start within {timeout:g} s: {line.strip()!r}")
-        return line.strip().split()[-1]
-
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def stop(self, timeout: float = 5.0) -> int | None:
-        """SIGTERM (the server stops its robot and exits), then SIGKILL if needed."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout)
-        for pipe in (self.proc.stdout, self.proc.stdin):
-            if pipe is not None:
-                with contextlib.suppress(OSError):
-                    pipe.close()
-        return self.proc.returncode
-
-    def __enter__(self) -> ServerProcess:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.stop()

@@ -27,7 +27,7 @@ import numpy as np
 import pinocchio as pin
 
 from qpucm.geometry.se3 import Array, Pose
-from qpucm.robots.spacefab import HexapodGeometry
+from qpucm.robots.spacefab_geometry import HexapodGeometry
 
 _INERTIA = pin.Inertia(0.1, np.zeros(3), 1e-4 * np.eye(3))  # nominal: kinematics only
 

@@ -22,24 +22,36 @@ Node tree (paths relative to ``/meshcat``)::
 The colours of the tool, the wall and the path are distinct hues (:class:`Style`) so that a
 screenshot can be checked by pixel colour (``tests/test_browser.py``).
 
-Without a server: :class:`SceneRecorder` stands in for meshcat's viewer window, keeps the scene
-tree in memory the way meshcat's server does, and writes it as one self-contained HTML page.
+The parts live in their own modules: :mod:`qpucm.viz.style` (colours, sizes),
+:mod:`qpucm.viz.meshes` (tubes, rings, transforms), :mod:`qpucm.viz.drawings` (each robot's
+bodies, picked by its ``name``) and :mod:`qpucm.viz.recorder` (:class:`SceneRecorder`: meshcat's
+viewer window without a server, written as one self-contained HTML page). Their public names are
+re-exported here.
 """
 
 from __future__ import annotations
 
-import base64
 import math
-from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
-from importlib import resources
-from typing import TYPE_CHECKING, Any, Protocol
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import umsgpack
 
-from qpucm.exceptions import ConfigError
-from qpucm.geometry.se3 import Array, Pose, look_rotation
+from qpucm.geometry.se3 import Array, Pose
+from qpucm.robots import load_robot
+from qpucm.scenarios.runner import start_poses
+from qpucm.viz.drawings import (
+    DRAWINGS,
+    ArmDrawing,
+    HexapodDrawing,
+    IdealDrawing,
+    RobotDrawing,
+    register_drawing,
+    robot_drawing,
+)
+from qpucm.viz.meshes import annulus_mesh, incision_frame, matrix, segment_matrix, tube_mesh
+from qpucm.viz.recorder import SceneRecorder
+from qpucm.viz.style import Style
 
 if TYPE_CHECKING:
     from qpucm.geometry.incision import Incision
@@ -48,496 +60,31 @@ if TYPE_CHECKING:
     from qpucm.robots.base import Robot
     from qpucm.scenarios.model import Scenario
 
+__all__ = [
+    "DRAWINGS",
+    "REGIONS",
+    "ROOT",
+    "ArmDrawing",
+    "HexapodDrawing",
+    "IdealDrawing",
+    "RobotDrawing",
+    "Scene",
+    "SceneParts",
+    "SceneRecorder",
+    "Style",
+    "annulus_mesh",
+    "incision_frame",
+    "matrix",
+    "region_name",
+    "register_drawing",
+    "robot_drawing",
+    "segment_matrix",
+    "tube_mesh",
+]
+
 ROOT = "qpucm"
 #: Regions of :attr:`RunRecord.region`, in the order of increasing danger.
 REGIONS = ("free", "safe", "critical", "dangerous", "rcm", "outside")
-
-
-@dataclass(frozen=True)
-class Style:
-    """Colours (0xRRGGBB) and relative sizes of the scene.
-
-    The tool (blue), the wall (orange) and the path (magenta) have distinct hues; the rings
-    and the region collars reuse the error plots' band colours (green, yellow, orange, red).
-    Sizes are fractions of the tool diameter unless said otherwise. ``robot_opacity`` below 1
-    makes the robot's bodies see-through (the replay's task view uses 0.3).
-    """
-
-    tool: int = 0x1E50FF
-    holder: int = 0x60646C
-    wall: int = 0xFF8800
-    wall_opacity: float = 0.6
-    path: int = 0xE000E0
-    trace: int = 0x202020
-    ring_d_min: int = 0x2ECC40
-    ring_d_max: int = 0xFFC800
-    ring_d_cri: int = 0xE00000
-    robot: int = 0x9AA0A8
-    robot_dark: int = 0x50545C
-    robot_opacity: float = 1.0
-    background: int = 0xFFFFFF
-    regions: dict[str, int] = field(
-        default_factory=lambda: {
-            "free": 0x2ECC40,
-            "safe": 0xFFC800,
-            "critical": 0xFF6A00,
-            "dangerous": 0xC00000,
-            "rcm": 0x2ECC40,
-            "outside": 0x9E9E9E,
-        }
-    )
-    path_radius: float = 0.08
-    trace_radius: float = 0.14
-    ring_radius: float = 0.04
-    collar_radius: float = 0.68
-    wall_thickness: float = 0.25
-
-
-# --------------------------------------------------------------------------------------------
-# Mesh helpers (vertices (n, 3) float32 in the node's frame, faces (m, 3) uint32)
-# --------------------------------------------------------------------------------------------
-
-
-def tube_mesh(
-    points: Array, radius: float, sides: int = 12, closed: bool = False, caps: bool = True
-) -> tuple[Array, Array]:
-    """A tube of ``radius`` m around the polyline ``points`` (n, 3).
-
-    The cross-sections are carried along the curve by parallel transport (no twist), so a
-    curved tool is a smooth bent tube. ``closed`` joins the last point to the first (rings);
-    ``caps`` closes the two ends of an open tube with flat discs.
-
-    Returns:
-        ``(vertices (n * sides [+2], 3), faces (m, 3))``.
-
-    Raises:
-        ConfigError: fewer than two distinct points, or a radius that is not positive.
-    """
-    pts = np.asarray(points, float)
-    if pts.ndim != 2 or pts.shape[1] != 3:
-        raise ConfigError("tube", f"points must be (n, 3), got shape {pts.shape}")
-    keep = np.concatenate([[True], np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-12])
-    pts = pts[keep]
-    if closed and len(pts) > 2 and np.linalg.norm(pts[0] - pts[-1]) < 1e-12:
-        pts = pts[:-1]
-    if len(pts) < 2 or not radius > 0.0:
-        raise ConfigError("tube", f"needs >= 2 distinct points and radius > 0, got {radius!r}")
-    n = len(pts)
-    if closed:
-        tang = np.roll(pts, -1, axis=0) - np.roll(pts, 1, axis=0)
-    else:
-        tang = np.gradient(pts, axis=0)
-    tang /= np.linalg.norm(tang, axis=1, keepdims=True)
-    # Parallel transport of a normal along the tangents.
-    normals = np.empty_like(pts)
-    seed = np.cross(tang[0], [1.0, 0.0, 0.0])
-    if np.linalg.norm(seed) < 0.1:
-        seed = np.cross(tang[0], [0.0, 1.0, 0.0])
-    normals[0] = seed / np.linalg.norm(seed)
-    for i in range(1, n):
-        v = normals[i - 1] - (normals[i - 1] @ tang[i]) * tang[i]
-        nv = np.linalg.norm(v)
-        normals[i] = v / nv if nv > 1e-9 else normals[i - 1]
-    binormals = np.cross(tang, normals)
-    ang = 2.0 * np.pi * np.arange(sides) / sides
-    ring = np.cos(ang)[None, :, None] * normals[:, None, :] + (
-        np.sin(ang)[None, :, None] * binormals[:, None, :]
-    )
-    verts = (pts[:, None, :] + radius * ring).reshape(-1, 3)
-    segs = n if closed else n - 1
-    row = np.arange(segs)[:, None]
-    col = np.arange(sides)[None, :]
-    a = row * sides + col
-    b = row * sides + (col + 1) % sides
-    c = ((row + 1) % n) * sides + col
-    d = ((row + 1) % n) * sides + (col + 1) % sides
-    faces = np.concatenate([np.stack([a, c, b], -1), np.stack([b, c, d], -1)]).reshape(-1, 3)
-    if caps and not closed:
-        first, last = len(verts), len(verts) + 1
-        verts = np.vstack([verts, pts[0], pts[-1]])
-        k = np.arange(sides)
-        cap0 = np.stack([np.full(sides, first), (k + 1) % sides, k], -1)
-        cap1 = np.stack(
-            [np.full(sides, last), (n - 1) * sides + k, (n - 1) * sides + (k + 1) % sides], -1
-        )
-        faces = np.vstack([faces, cap0, cap1])
-    return verts.astype(np.float32), faces.astype(np.uint32)
-
-
-def annulus_mesh(r_in: float, r_out: float, thickness: float, n: int = 96) -> tuple[Array, Array]:
-    """A flat ring (washer) in the local xy plane, ``z`` from ``-thickness/2`` to ``+thickness/2``.
-
-    Returns ``(vertices (4n, 3), faces (8n, 3))``, in m.
-    """
-    if not 0.0 < r_in < r_out or not thickness > 0.0:
-        raise ConfigError("wall", f"needs 0 < hole ({r_in!r}) < plate ({r_out!r}) radius")
-    ang = 2.0 * np.pi * np.arange(n) / n
-    c, s = np.cos(ang), np.sin(ang)
-    h = 0.5 * thickness
-    rings = [(r_in, -h), (r_out, -h), (r_out, h), (r_in, h)]  # bottom in/out, top out/in
-    verts = np.concatenate([np.stack([r * c, r * s, np.full(n, z)], -1) for r, z in rings])
-    k = np.arange(n)
-    kn = (k + 1) % n
-    faces = []
-    for q in range(4):  # the four walls: bottom, outer, top, inner
-        p0, p1 = q * n, ((q + 1) % 4) * n
-        faces.append(np.stack([p0 + k, p0 + kn, p1 + k], -1))
-        faces.append(np.stack([p0 + kn, p1 + kn, p1 + k], -1))
-    return verts.astype(np.float32), np.concatenate(faces).astype(np.uint32)
-
-
-def incision_frame(incision: Incision) -> Pose:
-    """Pose ``world <- W`` of the wall frame.
-
-    Origin O_r; z against the insertion normal (out of the body, "up" for a wall whose normal
-    is world -z); x the world x axis projected on the wall (world y if x is normal to it);
-    y = z x x. For the built-in scenarios W is the world frame moved to O_r, and (x_W, y_W)
-    are the coordinates of the view "from above".
-    """
-    z = -np.asarray(incision.normal, float)
-    x = np.array([1.0, 0.0, 0.0]) - z[0] * z
-    if np.linalg.norm(x) < 1e-6:
-        x = np.array([0.0, 1.0, 0.0]) - z[1] * z
-    x /= np.linalg.norm(x)
-    return Pose(np.column_stack([x, np.cross(z, x), z]), np.asarray(incision.centre, float))
-
-
-def matrix(R: Array | None = None, p: Array | Sequence[float] | None = None) -> Array:
-    """Homogeneous matrix (4, 4) from a rotation (3, 3) and a translation (3,)."""
-    M = np.eye(4)
-    if R is not None:
-        M[:3, :3] = R
-    if p is not None:
-        M[:3, 3] = p
-    return M
-
-
-def segment_matrix(a: Array, b: Array) -> Array:
-    """Transform (4, 4) placing a meshcat cylinder (local y axis, centred) from ``a`` to ``b``."""
-    d = np.asarray(b, float) - np.asarray(a, float)
-    return matrix(look_rotation(d), 0.5 * (np.asarray(a, float) + np.asarray(b, float)))
-
-
-# --------------------------------------------------------------------------------------------
-# Scene recorder: meshcat's window without a server
-# --------------------------------------------------------------------------------------------
-
-
-class _Node:
-    __slots__ = ("children", "object", "properties", "transform", "animation")
-
-    def __init__(self) -> None:
-        self.children: dict[str, _Node] = {}
-        self.object: bytes | None = None
-        self.properties: list[bytes] = []
-        self.transform: bytes | None = None
-        self.animation: bytes | None = None
-
-    def find(self, parts: list[str]) -> _Node:
-        node = self
-        for p in parts:
-            node = node.children.setdefault(p, _Node())
-        return node
-
-    def walk(self) -> Iterator[_Node]:
-        yield self
-        for child in self.children.values():
-            yield from child.walk()
-
-
-class SceneRecorder:
-    """A stand-in for ``meshcat.visualizer.ViewerWindow`` that keeps the scene in memory.
-
-    ``meshcat.Visualizer(window=SceneRecorder())`` draws into it exactly as into a server;
-    the recorder keeps the latest object, transform and properties of every node (as the
-    meshcat server does) and :meth:`static_html` writes them into one page that embeds
-    meshcat's viewer script, so the page opens offline with no server. The animation is
-    replayed after every other command.
-    """
-
-    def __init__(self) -> None:
-        self.tree = _Node()
-        self.animation: bytes | None = None
-
-    # The interface meshcat.Visualizer uses:
-    def send(self, command: Any) -> None:
-        """Apply a meshcat command object (``SetObject``, ``SetTransform``, ...)."""
-        self.apply(command.lower())
-
-    def get_scene(self) -> str:
-        return self.static_html()
-
-    def apply(self, data: dict[str, Any]) -> None:
-        """Apply a lowered meshcat command (a dict with ``type`` and ``path``)."""
-        kind = data["type"]
-        parts = [p for p in str(data.get("path", "")).split("/") if p]
-        blob = umsgpack.packb(data)
-        if kind == "set_animation":
-            self.animation = blob
-            return
-        if kind == "delete":
-            if parts:
-                parent = self.tree.find(parts[:-1])
-                parent.children.pop(parts[-1], None)
-            else:
-                self.tree = _Node()
-            return
-        node = self.tree.find(parts)
-        if kind == "set_object":
-            node.object = blob
-            node.properties = []
-        elif kind == "set_transform":
-            node.transform = blob
-        elif kind == "set_property":
-            node.properties.append(blob)
-        else:
-            raise ConfigError("meshcat command", f"unsupported type {kind!r}")
-
-    def commands(self) -> list[bytes]:
-        """The msgpack-encoded commands that rebuild the scene, in tree order."""
-        out: list[bytes] = []
-        for node in self.tree.walk():
-            if node.object is not None:
-                out.append(node.object)
-            out.extend(node.properties)
-            if node.transform is not None:
-                out.append(node.transform)
-        if self.animation is not None:
-            out.append(self.animation)
-        return out
-
-    def static_html(self, title: str = "qpucm", overlay: str = "", script: str = "") -> str:
-        """The scene as a self-contained HTML page (meshcat's viewer inlined, no network).
-
-        Args:
-            title: the page title.
-            overlay: HTML shown in a box at the bottom left (already escaped).
-            script: extra JavaScript run after the scene is built (``viewer`` is in scope).
-        """
-        js = resources.files("meshcat").joinpath("viewer/dist/main.min.js").read_text("utf-8")
-        blobs = ",\n".join('"' + base64.b64encode(b).decode("ascii") + '"' for b in self.commands())
-        return _HTML.format(
-            title=_escape(title),
-            mainjs=js.replace("</script", "<\\/script"),
-            commands=blobs,
-            overlay=f'<div id="qpucm-overlay">{overlay}</div>' if overlay else "",
-            script=script,
-        )
-
-
-def _escape(text: str) -> str:
-    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
-
-
-_HTML = """<!DOCTYPE html>
-<html>
-<head>
-<meta charset="utf-8">
-<title>{title}</title>
-<style>
-body {{ margin: 0; }}
-#meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
-#qpucm-overlay {{ position: absolute; left: 8px; bottom: 8px; padding: 4px 8px;
-  font: 12px/1.35 sans-serif; color: #222; background: rgba(255, 255, 255, 0.8); }}
-</style>
-</head>
-<body>
-<div id="meshcat-pane"></div>
-{overlay}
-<script>
-{mainjs}
-</script>
-<script>
-var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
-(function () {{
-  var blobs = [
-{commands}
-  ];
-  for (var i = 0; i < blobs.length; i++) {{
-    var bin = atob(blobs[i]);
-    var bytes = new Uint8Array(bin.length);
-    for (var k = 0; k < bin.length; k++) bytes[k] = bin.charCodeAt(k);
-    viewer.handle_command_bytearray(bytes);
-  }}
-}})();
-{script}
-</script>
-</body>
-</html>
-"""
-
-
-# --------------------------------------------------------------------------------------------
-# Robot drawings
-# --------------------------------------------------------------------------------------------
-
-
-class RobotDrawing(Protocol):
-    """How a robot is drawn: static objects once, then the world poses of its moving bodies."""
-
-    def draw(self, vis: Any, style: Style) -> None:
-        """Create the robot's objects under ``vis`` (the ``qpucm/robot`` node)."""
-
-    def transforms(self, q: Array, pose: Pose) -> dict[str, Array]:
-        """``{node under qpucm/robot: world <- body (4, 4)}`` at configuration ``q`` (nq,)
-        with end-effector pose ``pose`` (world <- R_e)."""
-
-
-class IdealDrawing:
-    """The ideal end effector has no body beyond the sleeve drawn at O_e (``qpucm/ee``)."""
-
-    def draw(self, vis: Any, style: Style) -> None:
-        return None
-
-    def transforms(self, q: Array, pose: Pose) -> dict[str, Array]:
-        return {}
-
-
-class HexapodDrawing:
-    """The SpaceFAB hexapod: base plate and stage rails (static), the three XY sliders, the
-    struts from each slider's sphere S_i to the platform's revolute point R_i, the platform.
-
-    Uses only the robot's geometry and base pose: ``S_i = B <- (c_i + x_i u_i + y_i v_i)``
-    from the configuration, ``R_i = (world <- R_e) (P <- R_e)^-1 r_i`` from the pose.
-    """
-
-    def __init__(self, robot: Any) -> None:
-        self.robot = robot
-        self.geo = robot.geometry
-
-    def draw(self, vis: Any, style: Style) -> None:
-        import meshcat.geometry as g
-
-        geo = self.geo
-        grey = g.MeshLambertMaterial(color=style.robot, opacity=style.robot_opacity)
-        dark = g.MeshLambertMaterial(color=style.robot_dark, opacity=style.robot_opacity)
-        half_stroke = 0.5 * max(max(s) for s in geo.stroke_m)
-        r_in = 0.6 * min(geo.base_radius_m)
-        r_out = max(geo.base_radius_m) + half_stroke + 0.03
-        base = vis["base"]
-        base.set_transform(self.robot.base_pose.as_matrix())
-        v, f = annulus_mesh(r_in, r_out, 0.012)
-        base["plate"].set_object(g.TriangularMeshGeometry(v, f), grey)
-        base["plate"].set_transform(matrix(None, [0.0, 0.0, -0.021]))
-        for i in range(3):
-            c = geo.stage_centre(i)
-            u, v_ax = geo.stage_axes(i)
-            sx, sy = geo.stroke_m[i]
-            R = np.column_stack([u, v_ax, np.cross(u, v_ax)])
-            base[f"stage{i}"].set_object(g.Box([sx + 0.03, sy + 0.03, 0.008]), dark)
-            base[f"stage{i}"].set_transform(matrix(R, c + np.array([0.0, 0.0, -0.011])))
-        for i in range(3):
-            vis[f"slider{i}"].set_object(g.Box([0.03, 0.03, 0.01]), grey)
-            vis[f"strut{i}"].set_object(g.Cylinder(geo.strut_length_m[i], 0.004), dark)
-            vis[f"sphere{i}"].set_object(g.Sphere(0.007), dark)
-        r_p = max(geo.platform_radius_m)
-        v, f = annulus_mesh(0.35 * r_p, 1.15 * r_p, 0.01)
-        vis["platform"]["plate"].set_object(g.TriangularMeshGeometry(v, f), grey)
-        vis["platform"]["plate"].set_transform(matrix(None, [0.0, 0.0, 0.008]))
-        for i in range(3):  # spokes from the centre hub to the revolute joints
-            r = geo.revolute_point(i)
-            vis["platform"][f"spoke{i}"].set_object(
-                g.Cylinder(float(np.linalg.norm(r)), 0.005), dark
-            )
-            vis["platform"][f"spoke{i}"].set_transform(segment_matrix(np.zeros(3), r))
-
-    def transforms(self, q: Array, pose: Pose) -> dict[str, Array]:
-        geo = self.geo
-        T_wb = self.robot.base_pose
-        T_wp = pose * geo.mount.inverse()
-        out = {"platform": T_wp.as_matrix()}
-        for i in range(3):
-            u, v = geo.stage_axes(i)
-            s_b = geo.stage_centre(i) + q[2 * i] * u + q[2 * i + 1] * v
-            s_w = T_wb.act(s_b)
-            r_w = T_wp.act(geo.revolute_point(i))
-            out[f"slider{i}"] = matrix(T_wb.R, T_wb.act(s_b - np.array([0.0, 0.0, 0.005])))
-            out[f"sphere{i}"] = matrix(None, s_w)
-            out[f"strut{i}"] = segment_matrix(s_w, r_w)
-        return out
-
-
-class ArmDrawing:
-    """A Pinocchio arm (the Panda) drawn from its URDF's visual meshes.
-
-    The visual model is rebuilt from the same URDF with the same locked joints as
-    :func:`qpucm.robots.panda.build_panda_model`; each geometry is a node ``link<k>`` with
-    ``world <- geometry`` = ``(world <- base) (base <- geometry)(q)``.
-    """
-
-    def __init__(self, robot: Any, meshes: str = "visual") -> None:
-        import pinocchio as pin
-
-        from qpucm.robots.panda import panda_description_dir
-
-        self.pin = pin
-        self.robot = robot
-        desc = panda_description_dir()
-        urdf = str(desc / "urdf" / "panda.urdf")
-        share = str(desc.parents[2])  # the folder holding example-robot-data/
-        kind = pin.GeometryType.VISUAL if meshes == "visual" else pin.GeometryType.COLLISION
-        full = pin.buildModelFromUrdf(urdf)
-        geom_full = pin.buildGeomFromUrdf(full, urdf, kind, package_dirs=[share])
-        locked = [j for j in range(1, full.njoints) if "finger" in full.names[j]]
-        self.model, self.geom = pin.buildReducedModel(full, geom_full, locked, pin.neutral(full))
-        if self.model.nq != robot.model.nq:
-            raise ConfigError("robot", "the arm's visual model does not match its kinematics")
-        self.data = self.model.createData()
-        self.gdata = pin.GeometryData(self.geom)
-
-    def draw(self, vis: Any, style: Style) -> None:
-        import meshcat.geometry as g
-
-        for k, obj in enumerate(self.geom.geometryObjects):
-            file = str(obj.meshPath)
-            ext = file.rsplit(".", 1)[-1].lower()
-            if ext == "dae":
-                mesh: Any = g.DaeMeshGeometry.from_file(file)
-            elif ext == "stl":
-                mesh = g.StlMeshGeometry.from_file(file)
-            elif ext == "obj":
-                mesh = g.ObjMeshGeometry.from_file(file)
-            else:
-                continue
-            node = vis[f"link{k}"]["mesh"]
-            node.set_object(
-                mesh, g.MeshLambertMaterial(color=style.robot, opacity=style.robot_opacity)
-            )
-            node.set_transform(np.diag([*np.asarray(obj.meshScale, float), 1.0]))
-
-    def transforms(self, q: Array, pose: Pose) -> dict[str, Array]:
-        pin = self.pin
-        pin.forwardKinematics(self.model, self.data, np.asarray(q, float))
-        pin.updateGeometryPlacements(self.model, self.data, self.geom, self.gdata)
-        T_wb = self.robot.base_pose.as_matrix()
-        return {f"link{k}": T_wb @ self.gdata.oMg[k].homogeneous for k in range(self.geom.ngeoms)}
-
-
-def _rot_x(a: float) -> Array:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def robot_drawing(robot: Robot | None, meshes: str = "visual") -> RobotDrawing:
-    """The drawing of ``robot`` (by its ``name``): ideal, spacefab or panda.
-
-    A robot whose drawing cannot be built (a missing package) is drawn as the ideal end
-    effector, so that a replay never fails because of the robot's looks.
-    """
-    name = getattr(robot, "name", "ideal")
-    try:
-        if name == "spacefab":
-            return HexapodDrawing(robot)
-        if name == "panda":
-            return ArmDrawing(robot, meshes)
-    except (ImportError, ConfigError, OSError, ValueError, RuntimeError):
-        return IdealDrawing()
-    return IdealDrawing()
-
-
-# --------------------------------------------------------------------------------------------
-# The scene
-# --------------------------------------------------------------------------------------------
 
 
 @dataclass
@@ -557,9 +104,6 @@ class SceneParts:
     def from_scenario(sc: Scenario, robot: Robot | None = None) -> SceneParts:
         """The parts of a scenario; the robot is built and placed as ``prepare`` does."""
         if robot is None:
-            from qpucm.robots import load_robot
-            from qpucm.scenarios.runner import start_poses
-
             robot = load_robot(sc.robot)
             robot.place(start_poses(sc)[0])
         return SceneParts(sc.tool, sc.incision, sc.path, robot)
@@ -664,7 +208,7 @@ class Scene:
         tool_pts = self.parts.tool.sample(max(16, int(self.parts.tool.length / (0.5 * d))))
         v, f = tube_mesh(tool_pts, self.tool_r, sides=20)
         ee["tool"].set_object(g.TriangularMeshGeometry(v, f), g.MeshLambertMaterial(color=st.tool))
-        if not isinstance(self.drawing, ArmDrawing):  # the arm has its own flange
+        if not self.drawing.flange:  # an arm holds the tool at its own flange
             length = max(6.0 * d, 0.1 * self.parts.tool.length)
             ee["holder"].set_object(
                 g.Cylinder(length, 2.5 * self.tool_r), g.MeshLambertMaterial(color=st.holder)

@@ -1,4 +1,4 @@
-# Geometry of the PI SpaceFAB SF-3000 BS (3-PPSR hexapod) for qpucm.robots.spacefab.
+# Geometry of the PI SpaceFAB SF-3000 BS (3-PPSR hexapod) for qpucm.robots.spacefab_geometry.
 #
 # PROVENANCE: the topology (3 legs, each an XY stage + spherical joint + fixed strut +
 # revolute joint) and the travel figures (50, 100, 12.7) mm / (10, 10, 10) deg come from the
