@@ -384,6 +384,50 @@ def test_arm_drawing_holds_the_tool_mount_fixed():
     assert np.allclose(rel[0], rel[1], atol=1e-9)  # the hand moves with R_e
 
 
+def test_a_new_robot_is_drawn_by_the_drawing_registered_for_its_name(word, monkeypatch):
+    import meshcat
+
+    from qpucm.viz import drawings
+
+    monkeypatch.setattr(drawings, "DRAWINGS", dict(drawings.DRAWINGS))  # undone after the test
+
+    class Scara:
+        name = "scara"
+
+    class ScaraDrawing:
+        flange = True  # holds the tool itself: the scene draws no sleeve
+
+        def __init__(self, robot: object, meshes: str) -> None:
+            self.meshes = meshes
+
+        def draw(self, vis, style) -> None:
+            vis["arm"].set_object(meshcat.geometry.Box([0.1, 0.1, 0.1]))
+
+        def transforms(self, q, pose) -> dict:
+            return {"arm": pose.as_matrix()}
+
+    def broken(robot: object, meshes: str) -> ScaraDrawing:
+        raise ImportError("no such package")
+
+    assert isinstance(drawings.robot_drawing(Scara()), drawings.IdealDrawing)  # no entry yet
+    drawings.register_drawing("scara", ScaraDrawing)
+    drawing = drawings.robot_drawing(Scara(), "collision")
+    assert isinstance(drawing, ScaraDrawing) and drawing.meshes == "collision"
+    sc, _ = word
+    scene = Scene(SceneParts(sc.tool, sc.incision, sc.path, Scara()))  # type: ignore[arg-type]
+    rec = SceneRecorder()
+    scene.draw(meshcat.Visualizer(window=rec))
+    assert _node(rec, f"{ROOT}/robot/arm").object is not None
+    assert _node(rec, f"{ROOT}/ee/holder") is None and _node(rec, f"{ROOT}/ee/tool")
+    pose = Pose.identity()
+    assert np.allclose(scene.transforms(np.zeros(2), pose)["robot/arm"], np.eye(4))
+    drawings.register_drawing("scara", broken)  # a drawing that cannot be built
+    assert isinstance(drawings.robot_drawing(Scara()), drawings.IdealDrawing)
+    rec = SceneRecorder()
+    Scene(SceneParts(sc.tool, sc.incision, sc.path, None)).draw(meshcat.Visualizer(window=rec))
+    assert _node(rec, f"{ROOT}/ee/holder").object is not None  # the ideal end effector's sleeve
+
+
 # --------------------------------------------------------------------------------------------
 # the live viewer
 
