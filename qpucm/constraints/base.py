@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Literal, Protocol
 from qpucm.geometry.se3 import Array
 
 if TYPE_CHECKING:
-    from qpucm.tasks.geometry import Snapshot
+    from qpucm.tasks.state import State
 
 RowKind = Literal["eq", "ineq", "cone"]
 
@@ -91,17 +91,33 @@ class Margin:
         )
 
 
-class Constraint(Protocol):
-    """What a hard constraint of the QP provides (rows act on ``x = qdot``, (nv,)).
+@dataclass(frozen=True)
+class Bounds:
+    """Box rows ``lb <= x <= ub`` on the decision vector (nx,), in x's own units."""
 
-    * ``rows(snap, J, dt)``: its :class:`Rows` for one step of length ``dt`` (s), from the
-      geometry ``snap`` (R_e frame) and the body Jacobian ``J`` (6, nv);
-    * ``margin(snap, q)``: its true :class:`Margin` at the pose the robot reached (``snap``
-      computed from ``forward(q)``, never from the solver's linearised rows).
+    lb: Array
+    ub: Array
+    name: str = "bounds"
+
+
+class Constraint(Protocol):
+    """A hard constraint of the QP. Rows act on the decision vector ``x`` (nx,) of the
+    :class:`~qpucm.tasks.state.State` (``x = qdot`` for one instrument).
+
+    * ``rows(state)``: its :class:`Rows` (or :class:`Bounds`) for one step of length
+      ``state.dt`` (s). Lateral rows are in mm of motion over the step (see
+      :mod:`qpucm.constraints`).
+    * ``margin(state)``: its true :class:`Margin` at ``state``'s pose (the monitor passes
+      the pose the robot reached, never the solver's linearised prediction).
+
+    A constraint may also define ``corrected(rows, state, x, after) -> Rows``: the same rows
+    with their linearisation error at the step ``x`` removed, ``after`` being the state at
+    the pose ``x`` leads to (the QP's second-order correction); and ``active(state) -> bool``
+    for a constraint that applies only in some phase.
     """
 
     name: str
 
-    def rows(self, snap: Snapshot, J: Array, dt: float) -> Rows: ...
+    def rows(self, state: State) -> Rows | Bounds: ...
 
-    def margin(self, snap: Snapshot, q: Array) -> Margin: ...
+    def margin(self, state: State) -> Margin: ...
