@@ -20,6 +20,7 @@ from qpucm.robots.base import JointLimits
 from qpucm.scenarios import load_scenario, run_scenario
 from qpucm.scenes import pose_through_hole
 from qpucm.tasks import snapshot
+from qpucm.tasks.state import State
 
 H = 1e-6
 
@@ -32,24 +33,28 @@ def _snap(tools, incision, name="arc", s=0.047, lateral=0.8e-3):
     return tool, pose, snapshot(pose, tool, incision)
 
 
+def _state(tool, pose, q=None) -> State:
+    return State.single(tool, np.zeros(6) if q is None else q, pose, np.eye(6), 0.01)
+
+
 # -- margins at a known state -----------------------------------------------------------
 
 
 @pytest.mark.parametrize("lateral_mm", [0.3, 1.2, 1.3])
 @pytest.mark.parametrize("form", [UCMPolyhedral, UCMDamper, UCMCone])
 def test_ucm_margin_is_d_max_minus_the_true_lateral_distance(tools, incision, form, lateral_mm):
-    _, _, snap = _snap(tools, incision, lateral=lateral_mm * 1e-3)
-    args = (incision.d_max, incision.d_min) if form is UCMDamper else (incision.d_max,)
+    tool, pose, _ = _snap(tools, incision, lateral=lateral_mm * 1e-3)
+    args = (incision, incision.d_min) if form is UCMDamper else (incision,)
     c = form(*args, margin=0.2e-3)  # the QP's safety margin does not move the true bound
-    m = c.margin(snap, np.zeros(6))
+    m = c.margin(_state(tool, pose))
     assert m.constraint == "ucm" and m.bound == incision.d_max
     assert m.margin == pytest.approx(incision.d_max - lateral_mm * 1e-3, abs=1e-12)
     assert (m.margin < 0) == (lateral_mm > 1.25)
 
 
 def test_rcm_margin_is_minus_the_lateral_distance(tools, incision):
-    _, _, snap = _snap(tools, incision, lateral=5e-6)
-    m = RCMEquality(1.0).margin(snap, np.zeros(6))
+    tool, pose, _ = _snap(tools, incision, lateral=5e-6)
+    m = RCMEquality(incision, 1.0).margin(_state(tool, pose))
     assert m.margin == pytest.approx(-5e-6, abs=1e-12)
     assert "RCM breached: lateral 0.0050 mm > bound 0.0000 mm" in m.describe(7, 1e-6)
     assert m.describe(7, 1e-6).endswith("at step 7")
@@ -60,13 +65,13 @@ def test_margin_rate_matches_the_lateral_rows_by_finite_difference(tools, incisi
     """d(margin)/dt = -g . xi with g the norm-rate row that the UCM rows linearise: the
     monitor and the rows grade the same quantity, with the same sign."""
     tool, pose, snap = _snap(tools, incision, name, s, lateral=1.1e-3)
-    c = UCMCone(incision.d_max)
+    c = UCMCone(incision)
     rng = np.random.default_rng(3)
     for _ in range(5):
         xi = np.concatenate([rng.normal(0, 0.01, 3), rng.normal(0, 0.2, 3)])
 
         def margin(p: Pose) -> float:
-            return c.margin(snapshot(p, tool, incision), np.zeros(6)).margin
+            return c.margin(_state(tool, p)).margin
 
         num = (margin(pose.moved(xi, H)) - margin(pose.moved(xi, -H))) / (2 * H)
         assert -(snap.norm_rate @ xi) == pytest.approx(num, rel=1e-5, abs=1e-10)
@@ -75,10 +80,10 @@ def test_margin_rate_matches_the_lateral_rows_by_finite_difference(tools, incisi
 def test_stroke_margin_names_the_worst_joint_and_its_side():
     lim = JointLimits(np.full(3, -1.0), np.full(3, 1.0), np.ones(3))
     strokes = JointStrokes(lim, "m")
-    m = strokes.margin(None, np.array([0.2, 1.0 + 3e-6, -0.5]))
+    m = strokes.margin_at(np.array([0.2, 1.0 + 3e-6, -0.5]))
     assert (m.quantity, m.bound_name) == ("q[1]", "q_max")
     assert m.margin == pytest.approx(-3e-6)
-    m = strokes.margin(None, np.array([-0.9999, 0.0, 0.5]))
+    m = strokes.margin_at(np.array([-0.9999, 0.0, 0.5]))
     assert (m.quantity, m.bound_name, m.margin > 0) == ("q[0]", "q_min", True)
 
 
@@ -95,8 +100,8 @@ def test_a_tool_whose_tip_stops_short_of_the_hole_is_not_through_it(tools, incis
     pose = Pose(R, incision.centre - R @ x_e)
     snap = snapshot(pose, tool, incision)
     assert snap.closest.clamped and np.linalg.norm(snap.plane_d) < 1e-12
-    mon = ConstraintMonitor(UCMCone(incision.d_max), None)
-    v = mon.check(snap, np.zeros(6), inside=True)
+    mon = ConstraintMonitor(incision, [UCMCone(incision)])
+    v = mon.check(_state(tool, pose), inside=True)
     assert v.precondition.startswith("tool not through the incision")
     assert "its tip, 2.000 mm from O_r" in v.precondition
     assert [m.constraint for m in v.breaches] == ["ucm"]  # 2 mm > d_max as well
@@ -105,14 +110,16 @@ def test_a_tool_whose_tip_stops_short_of_the_hole_is_not_through_it(tools, incis
 def test_a_jump_of_the_closest_point_is_a_precondition_failure(tools, incision):
     """O_r did not move in R_e, yet the closest point is 17 mm further along the tool: two
     branches are (nearly) as close, so the point is not unique."""
-    _, _, snap = _snap(tools, incision, "arc", 0.047, lateral=0.5e-3)
-    mon = ConstraintMonitor(UCMCone(incision.d_max), None)
-    assert mon.check(snap, np.zeros(6), inside=True).precondition == ""
+    tool, pose, snap = _snap(tools, incision, "arc", 0.047, lateral=0.5e-3)
+    mon = ConstraintMonitor(incision, [UCMCone(incision)])
+    assert mon.check(_state(tool, pose), inside=True).precondition == ""
     jumped = replace(snap, closest=replace(snap.closest, s=snap.closest.s - 0.017))
-    why = mon.check(jumped, np.zeros(6), inside=True).precondition
+    state = _state(tool, pose)
+    state.main._snaps[id(incision)] = (incision, jumped)  # the same pose, another branch
+    why = mon.check(state, inside=True).precondition
     assert why.startswith("closest point not unique: it jumped from s = 47.000 mm"), why
     mon.reset()  # no history, no jump
-    assert mon.check(jumped, np.zeros(6), inside=True).precondition == ""
+    assert mon.check(state, inside=True).precondition == ""
 
 
 @pytest.mark.parametrize(

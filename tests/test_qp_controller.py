@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from qpucm.constraints.monitor import SafetyOptions
+from qpucm.controllers.qp import QPController
 from qpucm.exceptions import ConfigError, SolverNotFound
 from qpucm.robots.base import JointLimits
 from qpucm.robots.spacefab import SpaceFab
@@ -124,13 +125,14 @@ def _crawling(*overrides: str):
     """A hexapod too slow to correct a tilted start (0.6 mm off RCM, refused at load, so
     built with ``valid_start=False``; the monitor records and lets the QP decide)."""
     sc = load_scenario("rcm-spiral-7.2", ["start.tilt_deg=[1, 0, 0]", *overrides])
-    ctrl, drive = prepare(sc, "qp", valid_start=False)
-    ctrl.configure_safety(SafetyOptions(stop_on_breach=False))
+    fast, drive = prepare(sc, "qp", valid_start=False)
     slow = _CrawlingHexapod()
-    slow.place(ctrl.robot.forward(ctrl.robot.home()))
-    ctrl.robot = slow
+    slow.place(fast.robot.forward(fast.robot.home()))
+    assert isinstance(fast, QPController)
+    safety = SafetyOptions(stop_on_breach=False)
+    args = (slow, sc.tool, sc.incision, sc.path, sc.gains, "inside", fast.options, sc.dt, safety)
     drive.robot = slow
-    return sc, ctrl, drive
+    return sc, QPController(*args), drive
 
 
 def test_infeasible_qp_stops_the_robot_with_the_solver_status():

@@ -7,9 +7,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qpucm.constraints.base import Margin
+from qpucm.constraints.base import Bounds, Margin
 from qpucm.geometry.se3 import Array
 from qpucm.robots.base import JointLimits
+from qpucm.tasks.state import State
 
 #: A joint velocity within this fraction of its bound counts as limited by it.
 ACTIVE_FRACTION = 1e-6
@@ -29,21 +30,32 @@ def joint_velocity_bounds(
 
 
 class JointStrokes:
-    """The strokes ``q_min <= q <= q_max`` as a hard constraint with a true margin.
+    """The joint strokes and speeds: bounds on ``qdot`` for one step, and the strokes
+    ``q_min <= q <= q_max`` as a hard constraint with a true margin.
 
     Args:
         limits: the robot's joint limits ((nv,) arrays, m or rad).
         unit: ``"m"`` (prismatic joints) or ``"rad"`` (revolute joints), for messages.
+        stroke_margin: the bounds keep this far inside the strokes, m (or rad).
     """
 
     name = "stroke"
 
-    def __init__(self, limits: JointLimits, unit: str = "m") -> None:
+    def __init__(self, limits: JointLimits, unit: str = "m", stroke_margin: float = 0.0) -> None:
         self.limits = limits
         self.unit = unit
+        self.stroke_margin = stroke_margin
 
-    def margin(self, snap: object, q: Array) -> Margin:
-        """The worst joint's ``min(q - q_min, q_max - q)`` at configuration ``q`` (nq,)."""
+    def rows(self, state: State) -> Bounds:
+        """``joint_velocity_bounds`` at the state's configuration, over ``state.dt``."""
+        lb, ub = joint_velocity_bounds(state.main.q, self.limits, state.dt, self.stroke_margin)
+        return Bounds(lb, ub, self.name)
+
+    def margin(self, state: State) -> Margin:
+        """The worst joint's ``min(q - q_min, q_max - q)`` at the state's ``q`` (nq,)."""
+        return self.margin_at(state.main.q)
+
+    def margin_at(self, q: Array) -> Margin:
         lo = q - self.limits.q_min
         hi = self.limits.q_max - q
         j_lo, j_hi = int(np.argmin(lo)), int(np.argmin(hi))

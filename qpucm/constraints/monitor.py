@@ -22,10 +22,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from qpucm.constraints.base import Constraint, Margin
-from qpucm.constraints.limits import JointStrokes
 from qpucm.exceptions import ConfigError
+from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
-from qpucm.tasks.geometry import Snapshot
+from qpucm.tasks.state import State
 
 #: Default breach tolerance: 1 um (or 1 urad for a revolute stroke).
 BREACH_TOLERANCE = 1e-6
@@ -96,8 +96,10 @@ class ConstraintMonitor:
     """Grades the hard constraints at the reached pose, every step.
 
     Args:
-        lateral: the RCM or UCM constraint (evaluated in the inside phase), or None.
-        strokes: the joint strokes (evaluated in both phases), or None.
+        incision: the main incision (whose tool-through-the-hole and unique-closest-point
+            preconditions are checked in the inside phase).
+        inside: the constraints graded in the inside phase (the lateral one first).
+        always: the constraints graded in both phases (the strokes).
         tolerance: breach tolerance, m (rad).
         through_tolerance: a clamped closest point still counts as through the hole when
             O_r is within this distance of it, m (the tip entering the hole).
@@ -105,39 +107,43 @@ class ConstraintMonitor:
 
     def __init__(
         self,
-        lateral: Constraint | None,
-        strokes: JointStrokes | None,
+        incision: Incision,
+        inside: Sequence[Constraint],
+        always: Sequence[Constraint] = (),
         tolerance: float = BREACH_TOLERANCE,
         through_tolerance: float = 5e-5,
     ) -> None:
-        self.lateral = lateral
-        self.strokes = strokes
+        self.incision = incision
+        self.inside = list(inside)
+        self.always = list(always)
         self.tolerance = tolerance
         self.through_tolerance = max(through_tolerance, tolerance)
         self._prev: tuple[float, Array, float] | None = None  # (s, r, thales) of last step
 
+    @property
+    def lateral(self) -> Constraint | None:
+        """The main incision's lateral constraint (the first inside one), if any."""
+        return self.inside[0] if self.inside else None
+
     def reset(self) -> None:
         self._prev = None
 
-    def check(self, snap: Snapshot, q: Array, inside: bool) -> Verdict:
-        """The verdict at the pose of ``snap`` (from ``forward(q)``), configuration ``q``."""
+    def check(self, state: State, inside: bool) -> Verdict:
+        """The verdict at ``state`` (built from the reached pose ``forward(q)``)."""
         v = Verdict()
-        constraints: Sequence[Constraint | JointStrokes | None] = (
-            (self.lateral, self.strokes) if inside else (self.strokes,)
-        )
-        for c in constraints:
-            if c is not None:
-                m = c.margin(snap, q)
-                v.margins.append(m)
-                if m.margin < -self.tolerance:
-                    v.breaches.append(m)
+        for c in (*self.inside, *self.always) if inside else self.always:
+            m = c.margin(state)
+            v.margins.append(m)
+            if m.margin < -self.tolerance:
+                v.breaches.append(m)
         if inside:
-            v.precondition = self._preconditions(snap)
+            v.precondition = self._preconditions(state)
         else:
             self._prev = None
         return v
 
-    def _preconditions(self, snap: Snapshot) -> str:
+    def _preconditions(self, state: State) -> str:
+        snap = state.snapshot(self.incision)
         cp = snap.closest
         prev, self._prev = self._prev, (cp.s, snap.r, snap.thales)
         if cp.clamped and snap.lateral > self.through_tolerance:
@@ -155,6 +161,11 @@ class ConstraintMonitor:
                     f"closest point not unique: it jumped from s = {1e3 * s0:.3f} mm to "
                     f"{1e3 * cp.s:.3f} mm along the tool"
                 )
+        for c in self.inside:
+            check = getattr(c, "precondition", None)
+            why = check(state) if check is not None else ""
+            if why:
+                return str(why)
         return ""
 
 

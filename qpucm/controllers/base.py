@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from time import perf_counter
 from typing import TYPE_CHECKING, Literal
@@ -38,6 +39,7 @@ from qpucm.robots.base import Robot
 from qpucm.tasks.alignment import AlignmentTask
 from qpucm.tasks.geometry import Snapshot, snapshot
 from qpucm.tasks.path_following import ApproachTask, PathFollowingTask, PathTarget
+from qpucm.tasks.state import State
 
 if TYPE_CHECKING:
     from qpucm.geometry.paths import Path
@@ -141,6 +143,9 @@ class Controller(ABC):
         phase: the starting phase.
         safety: what the monitor checks and whether a breach stops the robot
             (:class:`~qpucm.constraints.monitor.SafetyOptions`).
+        constraints: hard constraints of the inside phase besides the incision's own (a
+            second wall, a canal, a cone of directions, your own): the QP holds them, and
+            the monitor grades them for every controller.
 
     Every step first grades the pose the robot reached (``forward(q)``): the true margins of
     the hard constraints, the tool through the hole, a usable Jacobian. A breach stops the
@@ -163,6 +168,7 @@ class Controller(ABC):
         gains: Gains,
         phase: Phase = "outside",
         safety: SafetyOptions | None = None,
+        constraints: Sequence[Constraint] = (),
     ) -> None:
         self.robot = robot
         self.tool = tool
@@ -178,24 +184,37 @@ class Controller(ABC):
         )
         self.dt = 0.01  # Te, s; the simulator sets the loop's period
         self.steps = 0  # steps since the last reset
+        self.extra_constraints: list[Constraint] = list(constraints)
+        limits = robot.limits
+        self.strokes = JointStrokes(limits, robot.joint_unit) if limits is not None else None
         self.configure_safety(safety or SafetyOptions())
 
     def configure_safety(self, safety: SafetyOptions) -> None:
         """Use ``safety`` from now on (rebuilds the monitor and the progress watch)."""
         self.safety = safety
-        limits = self.robot.limits
-        strokes = JointStrokes(limits, self.robot.joint_unit) if limits is not None else None
         lateral: Constraint = (
-            RCMEquality(self.gains.lam)
+            RCMEquality(self.incision, self.gains.lam)
             if self.incision.mode == "rcm"
-            else UCMCone(self.incision.d_max)
+            else UCMCone(self.incision)
         )
         self.monitor = ConstraintMonitor(
-            lateral, strokes, safety.breach_tolerance, self.gains.approach_tolerance
+            self.incision,
+            [lateral, *self.extra_constraints],
+            [self.strokes] if self.strokes is not None else [],
+            safety.breach_tolerance,
+            self.gains.approach_tolerance,
         )
         length = self.path.length if self.path is not None else 0.0
         self.progress = ProgressWatch(safety.no_progress_s, self.gains.v_tis, length)
         self._entry: tuple[int, float] | None = None  # (step, lateral) entering the hole
+
+    def state(self, q: Array, pose: Pose, snap: Snapshot | None = None) -> State:
+        """The :class:`State` at configuration ``q`` (nq,) with the tool at ``pose``
+        (world <- R_e), ``snap`` its already computed snapshot at the main incision."""
+        st = State.single(self.tool, q, pose, self.robot.jacobian, self.dt, self.robot.nv)
+        if snap is not None:
+            st.main._snaps[id(self.incision)] = (self.incision, snap)
+        return st
 
     @property
     def stop_on_breach(self) -> bool:
@@ -241,13 +260,13 @@ class Controller(ABC):
 
     def check_reached(self, q: Array, truth: Snapshot | None = None) -> Verdict:
         """The monitor's verdict at ``forward(q)`` (``truth``, its snapshot, if known)."""
-        if truth is None:
-            truth = snapshot(self.robot.forward(q), self.tool, self.incision)
+        pose = truth.pose if truth is not None else self.robot.forward(q)
+        state = self.state(q, pose, truth)
         inside = self.phase == "inside"
-        v = self.monitor.check(truth, q, inside)
+        v = self.monitor.check(state, inside)
         if inside and self.incision.mode == "rcm" and self.start_phase == "outside":
             if self._entry is None:
-                self._entry = (self.steps, truth.lateral)
+                self._entry = (self.steps, state.snapshot(self.incision).lateral)
             v.breaches = [m for m in v.breaches if self.breached(m)]
         return v
 
@@ -288,6 +307,7 @@ class Controller(ABC):
             return rec
         stopped = self._halt(why)
         stopped.lateral, stopped.region = rec.lateral, rec.region
+        stopped.margin, stopped.breaches = rec.margin, rec.breaches
         return stopped
 
     def progress_summary(self) -> str:

@@ -25,11 +25,13 @@ straight tool. The run's metrics always report the true distance.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from time import perf_counter
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
+from qpucm.constraints.base import Constraint
 from qpucm.constraints.monitor import SafetyOptions
 from qpucm.exceptions import ConfigError, GeometryError
 from qpucm.geometry.incision import Incision
@@ -83,6 +85,8 @@ class PaperController(Controller):
         steepness: logistic steepness of the spring over the band [d_min, d_max].
         rcond: relative truncation of the pseudo-inverses.
         safety: the monitor's options; by default breaches are recorded, not stopped.
+        constraints: extra hard constraints: the paper's scheme has no way to hold them,
+            but the monitor grades (and records) them, for a fair comparison.
     """
 
     name = "paper"
@@ -101,8 +105,9 @@ class PaperController(Controller):
         steepness: float = 10.0,
         rcond: float = 1e-3,
         safety: SafetyOptions | None = None,
+        constraints: Sequence[Constraint] = (),
     ) -> None:
-        super().__init__(robot, tool, incision, path, gains, phase, safety)
+        super().__init__(robot, tool, incision, path, gains, phase, safety, constraints)
         if priority not in ("exact", "printed"):
             raise ConfigError("paper.priority", f"{priority!r}; allowed: exact, printed")
         if lateral not in ("chord", "closest"):

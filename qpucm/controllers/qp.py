@@ -25,38 +25,42 @@ in R_e and mapped through the robot's body Jacobian J (6, nv).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from time import perf_counter
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from qpucm.constraints import (
-    UCM_FORMS,
-    AlignmentEquality,
-    RCMEquality,
-    Rows,
-    joint_velocity_bounds,
-    make_ucm_constraint,
-    predicted_mismatch,
-)
-from qpucm.constraints.base import Margin
+from qpucm.constraints import UCM_FORMS, AlignmentEquality, RCMEquality, make_ucm_constraint
+from qpucm.constraints.base import Constraint, Margin
 from qpucm.constraints.monitor import SafetyOptions
 from qpucm.controllers.base import Controller, Gains, Phase, StepRecord
 from qpucm.exceptions import ConfigError, GeometryError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
 from qpucm.geometry.tools import Tool
+from qpucm.qp.assemble import ShapeCache
+from qpucm.qp.builder import BuildOptions, ConstraintRows
+from qpucm.qp.corrections import Corrector, correctable
+from qpucm.qp.objective import levels, objective
+from qpucm.qp.solve import Solved, solve_lexicographic, solve_weighted
 from qpucm.robots.base import Robot
 from qpucm.scenarios.schema import MM, Fields
-from qpucm.solvers import QPProblem, QPSolution, SecondOrderCone, make_solver
-from qpucm.tasks.geometry import Snapshot, snapshot
-from qpucm.tasks.path_following import PathFollowingTask
+from qpucm.solvers import QPSolution, make_solver
+from qpucm.tasks.geometry import Snapshot
+from qpucm.tasks.objectives import (
+    ApproachObjective,
+    PathFollowingObjective,
+    PivotPenalty,
+    Regularisation,
+    Task,
+)
+from qpucm.tasks.state import State
 
 if TYPE_CHECKING:
     from qpucm.geometry.paths import Path
 
-TO_MM = 1e3
 HIERARCHIES = ("weighted", "lexicographic")
 
 
@@ -149,26 +153,13 @@ class QPOptions:
         return opts
 
 
-@dataclass
-class _Problem:
-    """The pieces of one step's QP before they are stacked (x = qdot, nv)."""
-
-    A_task: Array  # (3, nv) task rows of the objective, mm/s per unit of x
-    b_task: Array  # (3,) target, mm/s
-    P_reg: Array  # (nv, nv) regularisation Hessian R'R (weights folded in)
-    rows: list[Rows]
-    lb: Array | None
-    ub: Array | None
-    # (P, c) of the weighted objective, computed once a step: corrections only move rows
-    cost: tuple[Array, Array] | None = None
-
-    def with_rows(self, rows: list[Rows]) -> _Problem:
-        """The same objective and bounds with other constraint rows."""
-        return _Problem(self.A_task, self.b_task, self.P_reg, rows, self.lb, self.ub, self.cost)
-
-
 class QPController(Controller):
     """Per-step QP over joint velocities; same interface as the paper's controller.
+
+    The controller keeps the phase, the path progress, the solvers' warm starts and the
+    record; the problem is built from :mod:`qpucm.tasks.objectives` tasks and
+    :mod:`qpucm.constraints` constraints by :mod:`qpucm.qp`, which you can also call
+    yourself (``qpucm.build_qp``, ``qpucm.solve``).
 
     Args:
         robot, tool, incision, path, gains, phase: see :class:`Controller`.
@@ -176,6 +167,8 @@ class QPController(Controller):
         dt: the control period Te, s, over which the constraints are linearised.
         safety: the monitor's options; by default a breach of a hard constraint at the
             reached pose stops the robot.
+        constraints: extra hard constraints of the inside phase (any object with the
+            :class:`~qpucm.constraints.base.Constraint` protocol).
     """
 
     name = "qp"
@@ -191,8 +184,9 @@ class QPController(Controller):
         options: QPOptions | None = None,
         dt: float = 0.01,
         safety: SafetyOptions | None = None,
+        constraints: Sequence[Constraint] = (),
     ) -> None:
-        super().__init__(robot, tool, incision, path, gains, phase, safety)
+        super().__init__(robot, tool, incision, path, gains, phase, safety, constraints)
         self.options = options or QPOptions()
         o = self.options
         self.solver_name = o.solver
@@ -202,20 +196,31 @@ class QPController(Controller):
                 "qp.ucm_form",
                 f"soc needs a solver with second-order cones; {o.solver!r} has none: use clarabel",
             )
-        self.rcm = RCMEquality(gains.lam)
-        self.align = AlignmentEquality(gains.lam)
-        self.ucm = (
-            make_ucm_constraint(
-                o.ucm_form, incision.d_max, incision.d_min, o.facets, o.damper_xi, o.margin
-            )
-            if incision.mode == "ucm"
+        self.lateral: Constraint = (
+            RCMEquality(incision, gains.lam)
+            if incision.mode == "rcm"
+            else make_ucm_constraint(o.ucm_form, incision, o.facets, o.damper_xi, o.margin)
+        )
+        self.align = AlignmentEquality(incision, gains.lam)
+        if self.strokes is not None:
+            self.strokes.stroke_margin = o.stroke_margin
+        self.regularisation = Regularisation(tool.length, o.eps_twist, o.eps_joint)
+        self.approach_objective = ApproachObjective(incision, gains.gamma)
+        self.path_objective = (
+            PathFollowingObjective(self.path_task, incision, o.feedforward)
+            if self.path_task is not None
             else None
         )
-        lever = tool.length * TO_MM
-        self._D = np.array([TO_MM, TO_MM, TO_MM, lever, lever, lever])  # diagonal of D
+        self.pivot = (
+            PivotPenalty(incision, o.pivot_weight)
+            if incision.mode == "ucm" and o.pivot_weight > 0.0
+            else None
+        )
         self.dt = float(dt)  # Te, s: the constraints linearise over one period
-        self._checked: tuple[object, ...] | None = None  # shapes of the last validated QP
-        self._reg: tuple[bytes, Array] | None = None  # (J bytes, its regularisation Hessian)
+        slack = o.slack_weight if o.on_infeasible == "slack" else None
+        self._build_options = BuildOptions(slack_weight=slack)
+        self._cache = ShapeCache()
+        self._cost: tuple[Array, Array] | None = None  # this step's weighted objective
 
     def options_summary(self) -> dict[str, Any]:
         return asdict(self.options)
@@ -225,23 +230,48 @@ class QPController(Controller):
         for s in self._solvers:
             s.reset()
 
+    # -- the problem of this phase ------------------------------------------------------
+
+    def tasks(self) -> list[Task]:
+        """The objective's tasks in the current phase (priority 1, then 2)."""
+        if self.phase == "outside" or self.path_objective is None:
+            return [self.approach_objective, self.regularisation]
+        extra: list[Task] = [self.pivot] if self.pivot is not None else []
+        return [self.path_objective, self.regularisation, *extra]
+
+    def constraints(self) -> list[Constraint]:
+        """The hard constraints in the current phase (the bounds last)."""
+        first = [self.align] if self.phase == "outside" else [self.lateral, *self.extra_constraints]
+        limits = [self.strokes] if self.options.joint_limits and self.strokes is not None else []
+        return [*first, *limits]
+
+    # -- one step -----------------------------------------------------------------------
+
     def _step(self, q: Array, snap: Snapshot, t0: float, J: Array) -> StepRecord:
         try:
             done = self._advance_phase(snap)
             t_geo = perf_counter()
-            prob, inside_done = self._build(q, snap, J)
-            done = done or inside_done
-            x, sol, slack, t_build = self._solve(prob, J.shape[1], q, snap, J)
+            state = self.state(q, snap.pose, snap)
+            state.main._J = J
+            tasks = self.tasks()
+            if self.phase == "inside" and self.path_objective is not None:
+                done = done or self.path_objective.path_target(state).projection.at_end
+            rows = ConstraintRows.of(state, self.constraints())
+            t_rows = perf_counter() - t_geo
+            got = self._solve(state, tasks, rows, q)
         except GeometryError as err:
             return self._stopped(str(err), "geometry")
         t_end = perf_counter()
-        if x is None:
+        sol = got.solution
+        if got.x is None:
             return self._stopped(
                 f"QP {sol.status} (solver {self.options.solver}); robot stopped",
                 sol.status,
                 sol,
                 t_geo - t0,
             )
+        x = got.x
+        build = t_rows + got.build_s
         return StepRecord(
             x,
             J @ x,
@@ -250,12 +280,12 @@ class QPController(Controller):
             lateral=snap.lateral,
             region=self._region(snap),
             geometry_s=t_geo - t0,
-            build_s=t_build,
-            solve_s=t_end - t_geo - t_build,
+            build_s=build,
+            solve_s=t_end - t_geo - build,
             solver_status=sol.status,
             iterations=sol.iterations,
             residual=sol.residual,
-            slack=slack,
+            slack=got.slack,
         )
 
     def _stopped(
@@ -279,269 +309,80 @@ class QPController(Controller):
             return "outside"
         return "rcm" if self.incision.mode == "rcm" else self.ucm_region(snap.lateral)
 
-    # -- building ---------------------------------------------------------------------------
+    # -- solving --------------------------------------------------------------------------
 
-    def _build(self, q: Array, snap: Snapshot, J: Array) -> tuple[_Problem, bool]:
-        dt, o = self.dt, self.options
-        done = False
-        if self.phase == "outside":
-            A = TO_MM * (self.approach.jacobian(snap) @ J)
-            b = -TO_MM * self.gains.gamma * self.approach.error(snap)
-            rows = [self.align.rows(snap, J, dt)]
-        else:
-            target = self._path_target(snap)
-            done = target.projection.at_end
-            v_t = target.v_t
-            if o.feedforward:
-                kap = snap.pose.R.T @ target.projection.curvature
-                v_t = v_t + 0.5 * target.alpha**2 * dt * kap
-            A = TO_MM * (PathFollowingTask.jacobian(snap) @ J)
-            b = TO_MM * v_t
-            rows = self._lateral_rows(snap, J)
-        lb = ub = None
-        limits = self.robot.limits
-        if o.joint_limits and limits is not None:
-            lb, ub = joint_velocity_bounds(q, limits, dt, o.stroke_margin)
-        P_reg = self._regularisation(J)
-        if self.phase == "inside" and self.incision.mode == "ucm" and o.pivot_weight > 0.0:
-            P_reg = P_reg + self._pivot_hessian(snap, J)
-        return _Problem(A, b, P_reg, rows, lb, ub), done
-
-    def _pivot_hessian(self, snap: Snapshot, J: Array) -> Array:
-        """(nv, nv) ``w (1e3 B L J)'(1e3 B L J)``: the price of lateral velocity of the tool
-        at the incision, in (mm/s)^2. It makes the QP pivot about the hole unless the path or
-        the limits need the hole's width, instead of sliding to the wall because translation
-        is cheaper than rotation in the regulariser."""
-        M = TO_MM * (snap.plane_basis @ (snap.lateral_jacobian @ J))
-        return self.options.pivot_weight * (M.T @ M)
-
-    def _regularisation(self, J: Array) -> Array:
-        """(nv, nv) Hessian ``R'R`` of the rows ``R = (sqrt(eps_twist) D J;
-        sqrt(eps_joint) 1e3 I)``: ``eps_twist (DJ)'(DJ) + 1e6 eps_joint I``."""
-        key = J.tobytes()
-        if self._reg is not None and self._reg[0] == key:
-            return self._reg[1]  # J did not change (the ideal robot: J = I)
-        o = self.options
-        DJ = self._D[:, None] * J
-        P = o.eps_twist * (DJ.T @ DJ)
-        P.flat[:: J.shape[1] + 1] += o.eps_joint * TO_MM * TO_MM
-        self._reg = (key, P)  # shared between steps: nothing writes into a QP's arrays
-        return P
-
-    def _lateral_rows(self, snap: Snapshot, J: Array) -> list[Rows]:
-        if self.incision.mode == "rcm":
-            return [self.rcm.rows(snap, J, self.dt)]
-        if self.ucm is None:  # pragma: no cover - set in __init__ for ucm mode
-            raise ConfigError("incision.mode", "ucm without a UCM constraint")
-        return [self.ucm.rows(snap, J, self.dt)]
-
-    # -- solving ----------------------------------------------------------------------------
-
-    def _solve(
-        self, prob: _Problem, nv: int, q: Array, snap: Snapshot, J: Array
-    ) -> tuple[Array | None, QPSolution, float, float]:
-        """(x or None, last solution, slack size in mm, build time s), with corrections."""
-        x, sol, slack, t_build = self._solve_once(prob, nv)
-        m_prev = (0.0, 0.0, 0.0)  # the mismatch (m, m_norm) the last solve used, mm
-        rounds = self.options.corrections if self.phase == "inside" else 0
-        if x is not None and rounds and self._far_from_the_wall(snap, J, x):
-            rounds = 0
-        converged = rounds == 0
-        for _ in range(rounds):
-            if x is None or not any(r.shift is not None or r.norm_shift for r in prob.rows):
-                converged = True
-                break
-            t = perf_counter()
-            m, m_norm = predicted_mismatch(snap, self._predict(q, x, snap), J, x, self.dt)
-            if _converged(m, m_norm, m_prev):  # the last solve already used this mismatch
-                converged = True
-                break
-            m_prev = (float(m[0]), float(m[1]), m_norm)
-            fixed = prob.with_rows([r.corrected(m, m_norm) for r in prob.rows])
-            t_build += perf_counter() - t
-            x2, sol2, slack2, t2 = self._solve_once(fixed, nv)
-            t_build += t2
-            if x2 is None:  # keep the first-order step rather than stop on a correction
-                break
-            x, sol, slack = x2, sol2, slack2
-        if x is not None and not converged:
-            ahead = self._predicted_breach(q, x, snap)
+    def _solve(self, state: State, tasks: list[Task], rows: ConstraintRows, q: Array) -> Solved:
+        """The step, with second-order corrections of the rows (see :mod:`qpucm.qp.corrections`)
+        and, when they did not settle, a refusal of a step predicted to breach."""
+        t = perf_counter()
+        self._cost = objective(tasks, state) if self.options.hierarchy == "weighted" else None
+        extra_build = perf_counter() - t
+        best = self._solve_once(state, tasks, rows)
+        settled = True
+        if (
+            best.x is not None
+            and self.phase == "inside"
+            and self.options.corrections
+            and correctable(rows, state, best.x)
+        ):
+            settled = False
+            corrector = Corrector(rows)
+            for _ in range(self.options.corrections):
+                t = perf_counter()
+                assert best.x is not None
+                after = self._after(state, q, best.x)
+                fixed, settled = corrector.round(state, best.x, after)
+                extra_build += perf_counter() - t
+                if settled:  # the last solve already used these rows
+                    break
+                got = self._solve_once(state, tasks, rows.with_rows(fixed))
+                extra_build += got.build_s
+                if got.x is None:  # keep the first-order step rather than stop on a correction
+                    break
+                best = got
+                corrector.accept(fixed)
+        best.build_s += extra_build
+        if best.x is not None and not settled:
+            ahead = self._predicted_breach(state, q, best.x)
             if ahead is not None:
                 what = ahead.describe(None, self.monitor.tolerance)
-                sol.status = "step refused, " + what.replace("breached", "would be breached")
-                return None, sol, slack, t_build
-        return x, sol, slack, t_build
+                best.solution.status = "step refused, " + what.replace(
+                    "breached", "would be breached"
+                )
+                best.x = None
+        return best
 
-    def _predicted_breach(self, q: Array, x: Array, snap: Snapshot) -> Margin | None:
-        """The corrections did not settle: grade the true lateral margin at the pose ``x``
-        leads to, so that the robot stops before a breach rather than after it."""
-        if self.monitor.lateral is None:  # pragma: no cover - always set
-            return None
-        m = self.monitor.lateral.margin(self._predict(q, x, snap), q)
-        return m if self.breached(m) else None
-
-    def _far_from_the_wall(self, snap: Snapshot, J: Array, x: Array) -> bool:
-        """UCM only: the linear prediction of ||d|| after the step stays below 90 % of the
-        bound, so a second-order error (nanometres to micrometres a step) cannot reach it."""
-        if self.incision.mode != "ucm":
-            return False
-        d0, d1, d2 = (snap.d + self.dt * (snap.lateral_jacobian @ (J @ x))).tolist()
-        bound = self.incision.d_max - self.options.margin
-        return math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) < 0.9 * bound
-
-    def _predict(self, q: Array, x: Array, snap: Snapshot) -> Snapshot:
-        """Geometry at the pose the joint velocity ``x`` reaches after one period."""
-        if self.robot.name == "ideal":  # the ideal robot integrates the twist exactly
-            pose = snap.pose.moved(x, self.dt)
-        else:  # the model's motion over the step, applied to the pose the controller sees
-            pose = snap.pose * self.robot.step_motion(q, x, self.dt)
-        return snapshot(pose, self.tool, self.incision)
-
-    def _solve_once(self, prob: _Problem, nv: int) -> tuple[Array | None, QPSolution, float, float]:
-        if self.options.hierarchy == "lexicographic":
-            return self._solve_lexicographic(prob, nv)
-        t = perf_counter()
-        if prob.cost is None:
-            A_t = prob.A_task.T
-            prob.cost = (A_t @ prob.A_task + prob.P_reg, -(A_t @ prob.b_task))
-        P, c = prob.cost
-        qp, n_slack = self._assemble(P, c, prob, nv)
-        t_build = perf_counter() - t
-        sol = self._solvers[0].solve(qp)
-        return self._accept(sol, nv, n_slack) + (t_build,)
-
-    def _solve_lexicographic(
-        self, prob: _Problem, nv: int
-    ) -> tuple[Array | None, QPSolution, float, float]:
-        t = perf_counter()
-        tiny = 1e-12 * np.eye(nv)
-        P2 = prob.A_task.T @ prob.A_task + tiny
-        c2 = -prob.A_task.T @ prob.b_task
-        qp2, n_slack = self._assemble(P2, c2, prob, nv)
-        t_build = perf_counter() - t
-        sol2 = self._solvers[1].solve(qp2)
-        x2, sol2, slack = self._accept(sol2, nv, n_slack)
-        if x2 is None:
-            return None, sol2, slack, t_build
-        t = perf_counter()
-        keep = Rows("eq", prob.A_task, prob.A_task @ x2, name="level-2")  # no shift: not lateral
-        level3 = prob.with_rows(prob.rows + [keep])
-        P3 = prob.P_reg
-        qp3, n_slack3 = self._assemble(P3, np.zeros(nv), level3, nv)
-        t_build += perf_counter() - t
-        sol3 = self._solvers[2].solve(qp3)
-        x3, sol3, slack3 = self._accept(sol3, nv, n_slack3)
-        if x3 is None:  # level 3 only regularises: level 2's answer is safe to use
-            return x2, sol2, slack, t_build
-        return x3, sol3, max(slack, slack3), t_build
-
-    def _assemble(self, P: Array, c: Array, prob: _Problem, nv: int) -> tuple[QPProblem, int]:
-        """Stack the rows into a QPProblem; with slack, append one slack per lateral row."""
-        eq = [r for r in prob.rows if r.kind == "eq"]
-        ineq = [r for r in prob.rows if r.kind == "ineq"]
-        cones = [SecondOrderCone(r.M, r.v, r.radius) for r in prob.rows if r.kind == "cone"]
-        slack = self.options.on_infeasible == "slack"
-        if not slack:
-            return self._qp_problem(P, c, eq, ineq, prob.lb, prob.ub, cones), 0
-        n_eq = sum(len(r.v) for r in eq if r.name != "level-2") if slack else 0
-        n_in = sum(len(r.v) for r in ineq) if slack else 0
-        ns = n_eq + n_in
-        A = _stack([r.M for r in eq], nv)
-        b = np.concatenate([r.v for r in eq]) if eq else None
-        G = _stack([r.M for r in ineq], nv)
-        h = np.concatenate([r.v for r in ineq]) if ineq else None
-        lb, ub = prob.lb, prob.ub
-        if ns:
-            P, c, A, G, lb, ub = self._with_slack(P, c, A, G, lb, ub, nv, n_eq, n_in)
-            cones = [
-                SecondOrderCone(np.hstack([k.F, np.zeros((len(k.g), ns))]), k.g, k.radius)
-                for k in cones
-            ]
-        return QPProblem(P, c, G, h, A, b, lb, ub, cones), ns
-
-    def _qp_problem(
-        self,
-        P: Array,
-        c: Array,
-        eq: list[Rows],
-        ineq: list[Rows],
-        lb: Array | None,
-        ub: Array | None,
-        cones: list[SecondOrderCone],
-    ) -> QPProblem:
-        """The QPProblem of these rows (no slack). Its shapes are validated the first time and
-        whenever they change; a step with the same shapes reuses that check."""
-        A = eq[0].M if len(eq) == 1 else _stack([r.M for r in eq], P.shape[0])
-        b = eq[0].v if len(eq) == 1 else (np.concatenate([r.v for r in eq]) if eq else None)
-        G = ineq[0].M if len(ineq) == 1 else _stack([r.M for r in ineq], P.shape[0])
-        h = ineq[0].v if len(ineq) == 1 else (np.concatenate([r.v for r in ineq]) if ineq else None)
-        shapes = (
-            *(_shape(a) for a in (P, c, G, h, A, b, lb, ub)),
-            *((k.F.shape, k.g.shape) for k in cones),
+    def _solve_once(self, state: State, tasks: list[Task], rows: ConstraintRows) -> Solved:
+        o = self.options
+        if o.hierarchy == "lexicographic":
+            return solve_lexicographic(
+                self._solvers, state, levels(tasks), rows, self._build_options, o.residual_tolerance
+            )
+        assert self._cost is not None
+        return solve_weighted(
+            self._solvers[0],
+            self._cost,
+            rows,
+            self._build_options,
+            o.residual_tolerance,
+            self._cache,
         )
-        if shapes == self._checked:
-            return QPProblem.unchecked(P, c, G, h, A, b, lb, ub, cones)
-        qp = QPProblem(P, c, G, h, A, b, lb, ub, cones)
-        self._checked = shapes
-        return qp
 
-    def _with_slack(
-        self,
-        P: Array,
-        c: Array,
-        A: Array | None,
-        G: Array | None,
-        lb: Array | None,
-        ub: Array | None,
-        nv: int,
-        n_eq: int,
-        n_in: int,
-    ) -> tuple[Array, Array, Array | None, Array | None, Array | None, Array | None]:
-        ns = n_eq + n_in
-        w = self.options.slack_weight
-        P = np.block([[P, np.zeros((nv, ns))], [np.zeros((ns, nv)), w * np.eye(ns)]])
-        c = np.concatenate([c, np.zeros(ns)])
-        if A is not None:
-            S = np.zeros((A.shape[0], ns))
-            S[:n_eq, :n_eq] = -np.eye(n_eq)
-            A = np.hstack([A, S])
-        if G is not None:
-            S = np.zeros((G.shape[0], ns))
-            S[:, n_eq:] = -np.eye(n_in)
-            G = np.hstack([G, S])
-        lo = np.concatenate([np.full(n_eq, -np.inf), np.zeros(n_in)])
-        lb = np.concatenate([np.full(nv, -np.inf) if lb is None else lb, lo])
-        ub = np.concatenate([np.full(nv, np.inf) if ub is None else ub, np.full(ns, np.inf)])
-        return P, c, A, G, lb, ub
+    def _after(self, state: State, q: Array, x: Array) -> State:
+        """The state at the pose the joint velocity ``x`` reaches after one period."""
+        pose = state.main.pose
+        if self.robot.name == "ideal":  # the ideal robot integrates the twist exactly
+            nxt = pose.moved(x, self.dt)
+        else:  # the model's motion over the step, applied to the pose the controller sees
+            nxt = pose * self.robot.step_motion(q, x, self.dt)
+        return self.state(q, nxt)
 
-    def _accept(
-        self, sol: QPSolution, nv: int, n_slack: int
-    ) -> tuple[Array | None, QPSolution, float]:
-        if not sol.found or sol.x is None:
-            return None, sol, 0.0
-        if sol.residual > self.options.residual_tolerance:
-            sol.status = f"{sol.status} but residual {sol.residual:.3g} mm"
-            return None, sol, 0.0
-        slack = float(np.linalg.norm(sol.x[nv:])) if n_slack else 0.0
-        return sol.x[:nv].copy(), sol, slack
-
-
-def _converged(m: Array, m_norm: float, m_prev: tuple[float, float, float]) -> bool:
-    """True when the linearisation mismatch (mm) differs from the one the last solve used
-    (zero for the first, uncorrected solve) by less than 1e-5 mm: 1 % of the 1e-3 mm the
-    constraints are held to."""
-    m0, m1 = m.tolist()
-    return max(abs(m0 - m_prev[0]), abs(m1 - m_prev[1]), abs(m_norm - m_prev[2])) < 1e-5
-
-
-def _stack(blocks: list[Array], nv: int) -> Array | None:
-    return np.vstack(blocks) if blocks else None
-
-
-def _shape(a: Array | None) -> object:
-    """What QPProblem's check of ``a`` depends on: its shape, for a float64 ndarray."""
-    if a is None:
+    def _predicted_breach(self, state: State, q: Array, x: Array) -> Margin | None:
+        """The true margins of the inside constraints at the pose ``x`` leads to: the robot
+        stops before a breach rather than after it."""
+        after = self._after(state, q, x)
+        for c in (self.lateral, *self.extra_constraints):
+            m = c.margin(after)
+            if self.breached(m):
+                return m
         return None
-    if type(a) is not np.ndarray or a.dtype != np.float64:
-        return object()  # equal to nothing: such a problem is always checked (and converted)
-    return a.shape
