@@ -145,7 +145,7 @@ def _run(args: argparse.Namespace) -> int:
         home, _ = start_poses(sc)
         policy: Any = sc.limit_policy
         drive = link_drive(args.link, drive.robot, drive.q, home, sc.dt, policy)  # type: ignore[assignment]
-    progress = None if args.quiet or args.json == "-" else _Bar(sc.max_time / sc.dt)
+    progress = None if args.quiet or args.json == "-" else _Bar()
     try:
         record = run_prepared(sc, ctrl, drive, progress=progress)
     finally:
@@ -184,15 +184,26 @@ def _write_outputs(args: argparse.Namespace, record: Any, metrics: dict, sc: Any
 
 
 class _Bar:
-    """A tqdm progress bar on stderr driven by the simulator's progress callback."""
+    """A tqdm bar on stderr showing the fraction of the path reached, in per cent, driven by
+    the simulator's ``progress(step, path_fraction)`` callback; the step count beside it."""
 
-    def __init__(self, total: float) -> None:
+    def __init__(self) -> None:
         from tqdm import tqdm
 
-        self.bar = tqdm(total=int(total), unit="step", file=sys.stderr, leave=False)
+        self.bar = tqdm(
+            total=100,
+            file=sys.stderr,
+            leave=False,
+            bar_format="path {percentage:3.0f}%|{bar}| {elapsed}{postfix}",
+        )
 
-    def __call__(self, k: int, n: int) -> None:
-        self.bar.update(k - self.bar.n)
+    def __call__(self, step: int, fraction: float) -> None:
+        pct = min(100, int(100.0 * fraction))  # floor: 100 % only at the end of the path
+        self.bar.set_postfix_str(f"step {step}", refresh=False)
+        if pct > self.bar.n:
+            self.bar.update(pct - self.bar.n)
+            if pct == 100:
+                self.bar.refresh()  # tqdm throttles redraws: show the finished bar
 
     def close(self) -> None:
         self.bar.close()

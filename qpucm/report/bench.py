@@ -14,6 +14,15 @@ from typing import Any
 
 import numpy as np
 
+from qpucm.exceptions import QpucmError
+from qpucm.geometry.tools import ArcTool
+from qpucm.io import atomic_write_text
+from qpucm.report.markdown import machine_line
+from qpucm.report.pink_ref import pink_rows
+from qpucm.report.timing import percentiles_us, scenario_for_steps
+from qpucm.scenarios import run_scenario
+from qpucm.solvers import available_solvers
+
 #: Robot -> (scenario, extra overrides): the UCM scenario each robot is benchmarked on.
 ROBOT_SCENES: dict[str, tuple[str, tuple[str, ...]]] = {
     "ideal": ("ucm-word-6.3", ()),
@@ -22,41 +31,21 @@ ROBOT_SCENES: dict[str, tuple[str, tuple[str, ...]]] = {
 }
 
 
-def _us(x: np.ndarray) -> dict[str, float]:
-    x = 1e6 * np.asarray(x, float)
-    return {
-        "median": float(np.median(x)),
-        "p90": float(np.percentile(x, 90)),
-        "p99": float(np.percentile(x, 99)),
-    }
-
-
-def scenario_for_steps(name: str, overrides: tuple[str, ...], steps: int) -> Any:
-    """The scenario ``name`` with its time limit set to exactly ``steps`` periods."""
-    from qpucm.scenarios import apply_overrides, load_spec, parse_scenario
-
-    spec = apply_overrides(load_spec(name), list(overrides))
-    dt = parse_scenario(spec).dt
-    return parse_scenario(apply_overrides(spec, [f"max_time_s={steps * dt:g}"]))
-
-
 def _timed_run(
     scenario: str, overrides: tuple[str, ...], controller: str, solver: str | None, steps: int
 ) -> dict[str, Any]:
-    from qpucm.scenarios import run_scenario
-
     sc = scenario_for_steps(scenario, overrides, steps)
     t0 = time.perf_counter()
     rec = run_scenario(sc, controller, solver)
     wall = time.perf_counter() - t0
     failures = sum(1 for e in rec.events if e["kind"] == "stop")
-    step = _us(rec.step_time_s)
+    step = percentiles_us(rec.step_time_s)
     return {
         "steps": rec.steps,
         "step_us": step,
-        "geometry_us": _us(rec.geometry_s)["median"],
-        "build_us": _us(rec.build_s)["median"],
-        "solve_us": _us(rec.solve_s)["median"],
+        "geometry_us": percentiles_us(rec.geometry_s)["median"],
+        "build_us": percentiles_us(rec.build_s)["median"],
+        "solve_us": percentiles_us(rec.solve_s)["median"],
         "iterations": float(np.median(rec.iterations)) if rec.steps else math.nan,
         "residual_max": float(np.max(rec.residual)) if rec.steps else math.nan,
         "ucm_violations": int(rec.ucm_violation_mask().sum()),
@@ -68,8 +57,6 @@ def _timed_run(
 
 def _safe_run(*args: Any) -> dict[str, Any]:
     """:func:`_timed_run`, or a row of NaNs with the error when the run cannot start."""
-    from qpucm.exceptions import QpucmError
-
     try:
         return _timed_run(*args)
     except QpucmError as err:
@@ -92,8 +79,6 @@ def _safe_run(*args: Any) -> dict[str, Any]:
 
 def per_step_rows(steps: int, progress: bool = True) -> list[dict[str, Any]]:
     """Every controller x backend x robot."""
-    from qpucm.solvers import available_solvers
-
     jobs: list[tuple[str, str, str | None, tuple[str, ...]]] = []
     for robot in ROBOT_SCENES:
         jobs.append((robot, "paper", None, ()))
@@ -121,8 +106,6 @@ def scaling_rows(steps: int) -> list[dict[str, Any]]:
     for m in (4, 8, 16, 32, 64):
         r = _timed_run("ucm-word-6.3", (f"qp.facets={m}",), "qp", "daqp", steps)
         rows.append({"axis": "facets", "value": m, "controller": "qp", "solver": "daqp", **r})
-    from qpucm.geometry.tools import ArcTool
-
     arc = ArcTool(0.040, 0.016, math.pi / 3)
     for n in (10, 25, 50, 100):
         pts = [[round(1e3 * c, 6) for c in arc.point(s)] for s in np.linspace(0, arc.length, n)]
@@ -157,9 +140,6 @@ def run_bench(quick: bool = False, progress: bool = True) -> list[dict[str, Any]
 
 
 def bench_all(quick: bool, progress: bool = True) -> dict[str, Any]:
-    from qpucm.report.markdown import machine_line
-    from qpucm.report.pink_ref import pink_rows
-
     steps = 150 if quick else 600
     out: dict[str, Any] = {"machine": machine_line(), "steps_per_row": steps}
     out["per_step"] = per_step_rows(steps, progress)
@@ -269,8 +249,6 @@ def render_markdown(out: dict[str, Any]) -> str:
 
 
 def bench_main(args: Any) -> int:
-    from qpucm.io import atomic_write_text
-
     out = bench_all(args.quick)
     md = render_markdown(out)
     if args.out:

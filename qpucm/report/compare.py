@@ -11,65 +11,21 @@ import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path as FsPath
 from typing import Any
 
 import numpy as np
 
+from qpucm.exceptions import UnknownNameError
 from qpucm.io import atomic_write_json, atomic_write_text
+from qpucm.report.markdown import by_scenario, collapse, headline, render_report
+from qpucm.report.results import Job, JobResult
+from qpucm.report.variants import QUICK, plan_jobs
+from qpucm.scenarios import builtin_names
+from qpucm.viz.plots import plot_comparison
 
-LAMBDAS = (0.1, 1.0, 10.0)
-
-
-@dataclass(frozen=True)
-class Job:
-    """One run of the comparison.
-
-    Attributes:
-        scenario: built-in scenario name.
-        label: the controller's label in the tables (``paper``, ``paper printed``, ``qp``...).
-        controller: ``paper`` or ``qp``.
-        lam: lambda.
-        overrides: extra ``--set`` overrides.
-        variant: ``""`` for the scenario as built, or the stress variant's name.
-        solver: QP backend, or None.
-    """
-
-    scenario: str
-    label: str
-    controller: str
-    lam: float
-    overrides: tuple[str, ...] = ()
-    variant: str = ""
-    solver: str | None = None
-
-
-@dataclass
-class JobResult:
-    job: Job
-    metrics: dict[str, Any]
-    series: dict[str, list[float]] = field(default_factory=dict)
-    wall_s: float = 0.0
-    error: str = ""
-
-
-def default_jobs(scenarios: list[str], quick: bool) -> list[Job]:
-    """The paper's controller at lambda = 0.1, 1, 10 (and the paper's own lambda where it
-    differs) on every scenario, plus the printed hierarchy at lambda = 1 where it matters."""
-    from qpucm.scenarios import load_scenario
-
-    jobs: list[Job] = []
-    for name in scenarios:
-        sc = load_scenario(name)
-        lams = [1.0] if quick else sorted(set(LAMBDAS) | {sc.gains.lam})
-        for lam in lams:
-            jobs.append(Job(name, "paper", "paper", lam))
-        if name in ("rcm-helix-6.2", "ucm-word-6.3"):
-            jobs.append(Job(name, "paper printed", "paper", 1.0, ("paper.priority=printed",)))
-    if quick:
-        return [j for j in jobs if j.label == "paper"]
-    return jobs
+__all__ = ["Job", "JobResult", "compare_main", "run_job", "run_jobs"]
 
 
 def run_job(job: Job) -> JobResult:
@@ -120,47 +76,37 @@ def run_jobs(jobs: list[Job], n_jobs: int = 0, progress: bool = True) -> list[Jo
 
 
 def compare_main(args: Any) -> int:
-    """Entry point of ``qpucm compare``."""
-    from qpucm.report.markdown import render_report
-    from qpucm.scenarios import builtin_names
-
-    names = builtin_names()
-    if args.scenario:
-        names = [n for n in names if any(p in n for p in args.scenario)]
-        if not names:
-            from qpucm.exceptions import UnknownNameError
-
-            raise UnknownNameError("scenario pattern", ",".join(args.scenario), builtin_names())
-    if args.quick:
-        names = [n for n in names if n in QUICK] or names
-    jobs = make_jobs(names, args.quick)
+    """Entry point of ``qpucm compare``: writes the report folder, prints the headline
+    table and the report's path."""
+    names = scenario_names(args.scenario, args.quick)
+    jobs, dropped = plan_jobs(names, args.quick)
     t0 = time.perf_counter()
     results = run_jobs(jobs, args.jobs)
     wall = time.perf_counter() - t0
     out = FsPath(args.out)
-    report = render_report(results, wall, quick=args.quick)
+    report = render_report(results, wall, quick=args.quick, dropped=dropped)
     _write_plots(results, out / "plots")
     atomic_write_json(out / "metrics.json", [_result_json(r) for r in results])
     atomic_write_text(out / "report.md", report)
-    print(report)
-    print(
-        f"\nreport written to {out}/report.md ({len(results)} runs, {wall:.1f} s)", file=sys.stderr
-    )
     failed = [r for r in results if r.error]
+    print("\n".join(headline(results, dropped)))
+    if failed:
+        print(f"\n{len(failed)} runs could not start: see the report's last section")
+    print(f"\nreport: {out / 'report.md'} ({len(results)} runs, {wall:.1f} s)")
     return 1 if failed else 0
 
 
-QUICK = ("rcm-helix-6.2", "ucm-word-6.3", "ucm-spiral-straight-7.3")
-
-
-def make_jobs(names: list[str], quick: bool) -> list[Job]:
-    """All jobs of a comparison (the QP's and the stress variants' come from issue 5)."""
-    jobs = default_jobs(names, quick)
-    try:
-        from qpucm.report.variants import extra_jobs
-    except ImportError:
-        return jobs
-    return jobs + extra_jobs(names, quick)
+def scenario_names(patterns: list[str], quick: bool) -> list[str]:
+    """The built-in scenarios whose name contains one of ``patterns`` (all without any);
+    ``quick`` keeps the quick subset among them."""
+    names = builtin_names()
+    if patterns:
+        names = [n for n in names if any(p in n for p in patterns)]
+        if not names:
+            raise UnknownNameError("scenario pattern", ",".join(patterns), builtin_names())
+    if quick:
+        names = [n for n in names if n in QUICK] or names
+    return names
 
 
 def _result_json(r: JobResult) -> dict[str, Any]:
@@ -168,11 +114,9 @@ def _result_json(r: JobResult) -> dict[str, Any]:
 
 
 def _write_plots(results: list[JobResult], folder: FsPath) -> None:
-    from qpucm.viz.plots import plot_comparison
-
-    by_scenario: dict[str, list[JobResult]] = {}
-    for r in results:
-        if not r.error and not r.job.variant:
-            by_scenario.setdefault(r.job.scenario, []).append(r)
-    for name, rs in by_scenario.items():
-        plot_comparison(name, rs, folder / f"{name}.png")
+    """One figure per scenario of its base runs; identical runs share a line."""
+    rows = [row for row in collapse(results) if not row.first.job.variant]
+    for name, mine in by_scenario(rows).items():
+        curves = [(f"{row.first.job.label} λ={row.lam_text}", row.first.series) for row in mine]
+        bounds = mine[0].first.metrics.get("d_bounds_mm")
+        plot_comparison(name, curves, folder / f"{name}.png", bounds)

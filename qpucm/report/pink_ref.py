@@ -12,6 +12,12 @@ from typing import Any
 
 import numpy as np
 
+from qpucm.report.timing import percentiles_us, scenario_for_steps
+from qpucm.scenarios import prepare
+from qpucm.tasks.geometry import snapshot
+from qpucm.tasks.lateral import LateralTask
+from qpucm.tasks.path_following import PathFollowingTask
+
 
 def pink_rows(steps: int) -> list[dict[str, Any]]:
     """[pink's row, qpucm's row on the same loop], or a row saying why pink was not run."""
@@ -28,20 +34,8 @@ def pink_rows(steps: int) -> list[dict[str, Any]]:
 
 
 def _scene(steps: int) -> Any:
-    from qpucm.report.bench import scenario_for_steps
-    from qpucm.scenarios import prepare
-
     sc = scenario_for_steps("rcm-helix-6.2", ("robot=panda",), steps)
     return sc, *prepare(sc, "qp", "daqp")
-
-
-def _stats(samples: list[float]) -> dict[str, float]:
-    x = 1e6 * np.asarray(samples)
-    return {
-        "median": float(np.median(x)),
-        "p90": float(np.percentile(x, 90)),
-        "p99": float(np.percentile(x, 99)),
-    }
 
 
 def _ours_loop(steps: int) -> dict[str, Any]:
@@ -54,7 +48,7 @@ def _ours_loop(steps: int) -> dict[str, Any]:
         drive.command(rec.qdot, sc.dt)
     return {
         "name": "qpucm QP (daqp) on the same loop",
-        "step_us": _stats(times),
+        "step_us": percentiles_us(times),
         "note": "geometry + build + solve, corrections on",
     }
 
@@ -63,10 +57,6 @@ def _pink_loop(steps: int) -> dict[str, Any]:
     import pink
     from pink import solve_ik
     from pink.tasks import Task
-
-    from qpucm.tasks.geometry import snapshot
-    from qpucm.tasks.lateral import LateralTask
-    from qpucm.tasks.path_following import PathFollowingTask
 
     sc, ctrl, drive = _scene(steps)
     robot = ctrl.robot
@@ -122,6 +112,6 @@ def _pink_loop(steps: int) -> dict[str, Any]:
     lateral = snapshot(robot.forward(drive.q), sc.tool, sc.incision).lateral
     return {
         "name": f"pink.solve_ik {pink.__version__} (daqp)",
-        "step_us": _stats(times),
+        "step_us": percentiles_us(times),
         "note": f"path-velocity task + RCM constraint task; final lateral {1e3 * lateral:.2e} mm",
     }

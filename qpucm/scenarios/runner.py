@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import platform
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -17,7 +16,7 @@ from qpucm.geometry.tools import Tool
 from qpucm.robots import Drive, Robot, load_robot
 from qpucm.scenarios.model import CONTROLLERS, Scenario
 from qpucm.simulation.record import RunRecord
-from qpucm.simulation.simulator import Sensor, simulate
+from qpucm.simulation.simulator import Progress, Sensor, simulate
 from qpucm.tasks.geometry import snapshot
 from qpucm.tasks.lateral import LateralTask
 from qpucm.tasks.path_following import PathFollowingTask
@@ -125,7 +124,7 @@ def run_scenario(
     controller: str | None = None,
     solver: str | None = None,
     sensor: Sensor | None = None,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Progress | None = None,
 ) -> RunRecord:
     """Run ``sc`` (optionally with another controller or solver) and return its record."""
     ctrl, drive = prepare(sc, controller, solver)
@@ -137,7 +136,7 @@ def run_prepared(
     ctrl: Controller,
     drive: Drive,
     sensor: Sensor | None = None,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Progress | None = None,
 ) -> RunRecord:
     """Run a controller and drive built by :func:`prepare`; the scenario's ``sensing:``
     section gives the sensor unless ``sensor`` is given."""

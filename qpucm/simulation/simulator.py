@@ -28,7 +28,9 @@ if TYPE_CHECKING:
 
 #: ``sensor(step, true_pose) -> measured_pose``: what the controller sees of the pose.
 Sensor = Callable[[int, Pose], Pose]
-Progress = Callable[[int, int], None]
+#: ``progress(step, path_fraction)``: after each step, the fraction of the path reached so far
+#: (of the time limit when there is no path); once more with 1.0 when the run completes.
+Progress = Callable[[int, float], None]
 
 
 @dataclass(frozen=True)
@@ -137,7 +139,7 @@ def simulate(
         max_time: time limit, s.
         scenario: name stored in the record.
         sensor: optional ``sensor(step, true_pose) -> measured_pose`` for the controller.
-        progress: optional ``progress(step, max_steps)`` callback.
+        progress: optional ``progress(step, path_fraction)`` callback (see :data:`Progress`).
 
     Returns:
         The :class:`RunRecord`. A Ctrl-C stops the robot and returns what was recorded,
@@ -160,12 +162,14 @@ def simulate(
     buf = _Buffers(n_max, drive.robot.nq, drive.robot.nv)
     probe = Probe(controller)
     record.reason = f"time limit {max_time:g} s reached"
+    reached = 0.0
     try:
         for k in range(n_max):
             if _one_step(k, controller, drive, dt, sensor, probe, buf, record):
                 break
             if progress is not None:
-                progress(k + 1, n_max)
+                reached = max(reached, _fraction(controller, buf, k, n_max))
+                progress(k + 1, reached)
     except KeyboardInterrupt:
         drive.halt("interrupted")
         record.completed = False
@@ -179,7 +183,17 @@ def simulate(
     buf.into(record)
     if controller.path is not None and record.steps:
         record.meta["path_progress"] = float(record.s_path_m.max() / controller.path.length)
+    if progress is not None and record.completed:
+        progress(record.steps, 1.0)
     return record
+
+
+def _fraction(controller: Controller, buf: _Buffers, k: int, n_max: int) -> float:
+    """How far the run is after step ``k``: s / path length (k / n_max without a path)."""
+    path = controller.path
+    if path is None or path.length <= 0.0:
+        return (k + 1) / n_max
+    return float(buf.cols["s_path_m"][k]) / path.length
 
 
 def _one_step(
@@ -208,7 +222,9 @@ def _one_step(
     for ev in ds.events:
         record.events.append({"kind": "limit", **ev.__dict__})
     if ds.stopped:
-        record.reason = f"robot stopped: {ds.reason}"
+        # the controller's own stop reasons may already say so ("...; robot stopped")
+        stopped = "robot stopped" in ds.reason
+        record.reason = ds.reason if stopped else f"robot stopped: {ds.reason}"
         if not rec.stop:
             record.events.append({"step": k, "kind": "stop", "reason": ds.reason})
         return True

@@ -5,6 +5,7 @@ circles. Every figure is written atomically as a PNG."""
 from __future__ import annotations
 
 import io
+from collections.abc import Mapping, Sequence
 from pathlib import Path as FsPath
 from typing import TYPE_CHECKING, Any
 
@@ -16,7 +17,6 @@ if TYPE_CHECKING:
     from qpucm.geometry.incision import Incision
     from qpucm.geometry.paths import Path
     from qpucm.geometry.tools import Tool
-    from qpucm.report.compare import JobResult
     from qpucm.scenarios.model import Scenario
     from qpucm.simulation.record import RunRecord
 
@@ -69,14 +69,25 @@ def _bands(ax: Any, bounds_mm: list[float] | tuple[float, ...]) -> None:
     ax.set_ylim(0, top)
 
 
-def plot_comparison(name: str, results: list[JobResult], file: FsPath) -> FsPath:
-    """e_rcm, ||d_rcm|| (with the region bands) and ||d_pf|| against time, one line a run."""
+def plot_comparison(
+    name: str,
+    runs: Sequence[tuple[str, Mapping[str, Sequence[float]]]],
+    file: FsPath,
+    d_bounds_mm: Sequence[float] | None = None,
+) -> FsPath:
+    """e_rcm, ||d_rcm|| (with the region bands) and ||d_pf|| against time, one line a run.
+
+    Args:
+        name: the figure's title (the scenario).
+        runs: (legend label, series) per run; a series maps ``t_s``, ``rcm_angle_deg``,
+            ``lateral_mm`` and ``pf_error_mm`` to equally long lists.
+        file: the PNG to write.
+        d_bounds_mm: (d_min, d_max, d_cri) in mm to draw the UCM bands; none under RCM.
+    """
     plt = _pyplot()
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-    for r in results:
-        s = r.series
+    for label, s in runs:
         t = np.asarray(s["t_s"])
-        label = f"{r.job.label} λ={r.job.lam:g}"
         axes[0].plot(t, s["rcm_angle_deg"], lw=0.9, label=label)
         axes[1].plot(t, s["lateral_mm"], lw=0.9, label=label)
         axes[2].plot(t, s["pf_error_mm"], lw=0.9, label=label)
@@ -84,8 +95,8 @@ def plot_comparison(name: str, results: list[JobResult], file: FsPath) -> FsPath
     axes[1].set_ylabel("||d_rcm|| (mm)")
     axes[2].set_ylabel("||d_pf|| (mm)")
     axes[2].set_xlabel("time (s)")
-    if results and results[0].metrics.get("d_bounds_mm", [0, 0, 0])[1] > 0:
-        _bands(axes[1], results[0].metrics["d_bounds_mm"])
+    if d_bounds_mm is not None:  # _bands draws nothing under RCM (d_max = 0)
+        _bands(axes[1], tuple(d_bounds_mm))
     axes[0].legend(fontsize=7, ncol=3, loc="upper right")
     axes[0].set_title(name)
     for ax in axes:
