@@ -2,18 +2,30 @@
 
 from __future__ import annotations
 
+import copy
 import json
 from types import SimpleNamespace
 
+import pytest
+
+from qpucm.cli import _Bar
+from qpucm.report import compare
 from qpucm.report.bench import _timed_run, ratios, render_markdown
 from qpucm.report.compare import Job, compare_main, run_job
+from qpucm.report.markdown import UCM_QP_LAMBDA, collapse, headline
+from qpucm.report.results import JobResult, metric
+from qpucm.report.variants import plan_jobs, resolved_config
+from qpucm.scenarios import load_scenario, run_scenario
 
 
-def test_compare_writes_report_metrics_and_plots(tmp_path):
+def test_compare_writes_report_metrics_and_plots(tmp_path, capsys):
     args = SimpleNamespace(scenario=["outside-6.1"], quick=True, out=str(tmp_path), jobs=1)
     assert compare_main(args) == 0
     report = (tmp_path / "report.md").read_text()
     assert "## outside-6.1" in report and "Machine:" in report
+    out = capsys.readouterr().out
+    assert "## outside-6.1" not in out and out.strip().endswith("s)")
+    assert f"report: {tmp_path / 'report.md'}" in out
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics and all(m["metrics"]["completed"] for m in metrics)
     png = (tmp_path / "plots" / "outside-6.1.png").read_bytes()
@@ -51,3 +63,216 @@ def test_the_qp_keeps_its_margin_in_the_camera_variant():
     for j in cam:
         assert CAMERA in j.overrides
         assert (CAMERA_MARGIN in j.overrides) == (j.controller == "qp")
+
+
+# -- what the report says: synthetic runs, so every case is exact and fast ------------------
+
+
+def _metrics(lateral_max=1.25, viol=0, completed=True, progress=1.0, reason="end of path",
+             step_us=100.0, d_max=1.25, **extra):  # fmt: skip
+    stats = {"median": 0.5, "mean": 0.5, "std": 0.1, "max": lateral_max}
+    m = {
+        "completed": completed, "reason": reason, "steps": 100, "dt_s": 0.01,
+        "inside": {"rcm_angle_deg": stats, "lateral_mm": stats, "pf_error_mm": stats,
+                   "ucm_violations": viol, "joint_limit_violations": 0},
+        "step_time_us": {"median": step_us, "p99": 2 * step_us},
+        "path_progress": progress, "d_bounds_mm": [1.0, d_max, 1.5], "stall_s_mm": 6.4,
+    }  # fmt: skip
+    for key, value in extra.items():  # "inside.path_skipped_mm" -> m["inside"]["path_skipped_mm"]
+        *head, last = key.split(".")
+        target = m
+        for k in head:
+            target = target.setdefault(k, {})
+        target[last] = value
+    return m
+
+
+def _runs(label, controller, per_lam, scenario="ucm-word-6.3", variant=""):
+    return [
+        JobResult(Job(scenario, label, controller, lam, variant=variant), m)
+        for lam, m in per_lam.items()
+    ]
+
+
+SAME = _metrics()
+COLLAPSE_CASES = [
+    # (runs, expected lambda groups, expected reason (substring) of the collapsed row)
+    (_runs("qp", "qp", {0.1: SAME, 1.0: SAME, 10.0: SAME}), [(0.1, 1.0, 10.0)], UCM_QP_LAMBDA),
+    (
+        _runs("qp", "qp", {0.1: SAME, 1.0: SAME, 10.0: _metrics(lateral_max=1.2)}),
+        [(0.1, 1.0), (10.0,)],
+        UCM_QP_LAMBDA,
+    ),
+    (  # timings differ, nothing else: still identical
+        _runs("paper", "paper", {0.1: SAME, 1.0: _metrics(step_us=250.0)}),
+        [(0.1, 1.0)],
+        "none of the metrics",
+    ),
+    (_runs("paper", "paper", {0.1: SAME, 1.0: _metrics(viol=3)}), [(0.1,), (1.0,)], ""),
+    (  # same metrics but different variants are different rows
+        _runs("qp", "qp", {1.0: SAME}) + _runs("qp", "qp", {1.0: SAME}, variant="v_tis x2"),
+        [(1.0,), (1.0,)],
+        "",
+    ),
+    (  # identical metrics but a different stop: not identical
+        _runs("qp", "qp", {0.1: SAME, 1.0: _metrics(completed=False, reason="QP INFEASIBLE")}),
+        [(0.1,), (1.0,)],
+        "",
+    ),
+]
+
+
+@pytest.mark.parametrize(("runs", "groups", "why"), COLLAPSE_CASES)
+def test_rows_with_identical_metrics_collapse_with_the_reason(runs, groups, why):
+    rows = collapse(runs)
+    assert [row.lams for row in rows] == groups
+    collapsed = [row for row in rows if len(row.lams) > 1]
+    assert all(why and why in row.why for row in collapsed)
+    text = "\n".join(headline(runs))
+    for row in collapsed:
+        assert f"| {row.lam_text} (identical¹) |" in text
+        assert f"¹ Identical metrics (timings aside) for these λ: {row.why}." in text
+    if not collapsed:
+        assert "identical" not in text
+
+
+def test_the_ucm_reason_is_only_given_for_the_qp_under_ucm():
+    rcm = _metrics(d_max=0.0)
+    rows = collapse(_runs("qp", "qp", {0.1: rcm, 1.0: copy.deepcopy(rcm)}, "rcm-helix-6.2"))
+    assert len(rows) == 1 and rows[0].why != UCM_QP_LAMBDA
+
+
+STOPPED = _metrics(
+    completed=False, progress=0.33, reason="QP INFEASIBLE (solver daqp); robot stopped"
+)
+HEADLINE_CASES = [
+    # (metrics, cells the row must contain)
+    (SAME, ["| 100 % | - |", "| 1.250 | 0 | - | - |"]),
+    (STOPPED, ["| 33 % | QP INFEASIBLE (solver daqp); robot stopped |"]),
+    (_metrics(**{"breaches.total": 7, "inside.path_skipped_mm": 0.48}),
+     ["| 0 | 7 | 0.480 | 100 % |"]),
+    (_metrics(completed=False, progress=0.16, reason="time limit 120 s reached"), ["| 16 % |"]),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("m", "cells"), HEADLINE_CASES)
+def test_every_headline_row_carries_path_progress_and_stop(m, cells):
+    (row,) = [ln for ln in headline(_runs("qp", "qp", {1.0: m})) if ln.startswith("| ucm-")]
+    for cell in cells:
+        assert cell in row
+    assert row.count("robot stopped") <= 1
+
+
+@pytest.mark.parametrize(
+    ("keys", "expected"),
+    [
+        (("breaches", "total"), None),
+        (("inside", "ucm_violations"), 0),
+        (("inside", "x", "y"), None),
+    ],
+)
+def test_metric_reads_missing_keys_as_none(keys, expected):
+    assert metric(SAME, *keys) == expected
+
+
+VARIANT_CASES = [
+    # (scenario, variant, dropped?): Te 0.05 s is the base run where Te is already 0.05 s
+    ("ucm-spiral-straight-7.3", "Te 0.05 s", True),
+    ("ucm-word-6.3", "Te 0.05 s", False),
+    ("ucm-word-6.3", "v_tis x2", False),
+    ("ucm-word-6.3", "printed", True),  # = the base job "paper printed" at lambda 1
+]
+
+
+@pytest.fixture(scope="module")
+def plan():
+    return plan_jobs(["ucm-spiral-straight-7.3", "ucm-word-6.3"], quick=False)
+
+
+@pytest.mark.parametrize(("scenario", "variant", "dropped"), VARIANT_CASES)
+def test_variants_equal_to_an_earlier_run_are_dropped(plan, scenario, variant, dropped):
+    jobs, gone = plan
+    ran = [j for j in jobs if (j.scenario, j.variant) == (scenario, variant)]
+    left_out = [d for d in gone if (d.job.scenario, d.job.variant) == (scenario, variant)]
+    assert bool(left_out) == dropped and bool(ran) != dropped
+    for d in left_out:
+        assert (d.same_as.scenario, d.same_as.label, d.same_as.lam) == (
+            d.job.scenario, d.job.label, d.job.lam)  # fmt: skip
+    if dropped:
+        assert f"- {scenario}, variant {variant}:" in "\n".join(headline([], gone))
+
+
+@pytest.mark.parametrize(
+    ("a", "b", "equal"),
+    [
+        (["Te_s=0.05"], [], True),  # the scenario's own value
+        (["Te_s=5e-2"], ["Te_s=0.050"], True),  # two spellings
+        (["Te_s=0.02"], [], False),
+        (["gains.lambda=1"], ["gains.lambda=1.0"], True),
+        (["qp.ucm_form=soc"], [], False),
+    ],
+)
+def test_resolved_configuration_decides_equality(a, b, equal):
+    name = "ucm-spiral-straight-7.3"
+    same = resolved_config(load_scenario(name, a)) == resolved_config(load_scenario(name, b))
+    assert same == equal
+
+
+def _fake_run_jobs(jobs, n_jobs=0, progress=True):
+    """Runs without simulation: the QP's metrics do not depend on lambda, the paper's do."""
+    series = {
+        "t_s": [0.0, 1.0],
+        "rcm_angle_deg": [0, 0],
+        "lateral_mm": [0, 1],
+        "pf_error_mm": [0, 0],
+    }
+    out = []
+    for j in jobs:
+        m = _metrics() if j.controller == "qp" else _metrics(lateral_max=1.0 + j.lam / 100)
+        out.append(JobResult(j, m, series))
+    return out
+
+
+def test_compare_prints_the_headline_and_the_report_path_only(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(compare, "run_jobs", _fake_run_jobs)
+    args = SimpleNamespace(scenario=["ucm-word-6.3"], quick=False, out=str(tmp_path), jobs=1)
+    assert compare_main(args) == 0
+    out = capsys.readouterr().out.rstrip("\n").split("\n")
+    report = (tmp_path / "report.md").read_text()
+    assert out[0].startswith("## UCM at a glance") and "## ucm-word-6.3" not in out
+    assert out[-1].startswith(f"report: {tmp_path / 'report.md'} (")
+    table = [ln for ln in out if ln.startswith("| ucm-word-6.3 |")]
+    assert "| qp | 0.1, 1, 10 (identical¹) |" in "\n".join(table)
+    assert len(out) < len(report.splitlines()) / 2  # the headline, not the whole report
+    assert "\n".join(out[:-1]).strip() in report
+
+
+# -- the progress bar and the stop reason of real runs -----------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("overrides", "completed"),
+    [
+        ([], True),
+        (["qp.margin_mm=1.3"], False),  # margin above d_max: infeasible at once
+        (["gains.v_tis_mm_s=20", "max_time_s=1"], False),  # time limit long before the end
+    ],
+)
+def test_progress_reports_the_path_fraction_and_ends_at_100_percent(overrides, completed):
+    sc = load_scenario("ucm-word-6.3", ["controller=qp", *overrides])
+    calls = []
+    bar = _Bar()
+    try:
+        rec = run_scenario(sc, progress=lambda k, f: (calls.append((k, f)), bar(k, f)))
+    finally:
+        bar.close()
+    assert rec.completed == completed
+    fractions = [f for _, f in calls]
+    assert fractions == sorted(fractions) and all(0.0 <= f <= 1.0 for f in fractions)
+    if completed:
+        assert calls[-1] == (rec.steps, 1.0) and bar.bar.n == 100
+    else:
+        assert 1.0 not in fractions and bar.bar.n < 100
+        assert rec.reason.count("robot stopped") <= 1
+    if calls and not completed:  # the bar stops where the record says the run stopped
+        assert fractions[-1] == pytest.approx(rec.metrics()["path_progress"], abs=1e-3)
