@@ -143,12 +143,12 @@ def test_the_ucm_reason_is_only_given_for_the_qp_under_ucm():
 
 
 STOPPED = _metrics(
-    completed=False, progress=0.33, reason="QP INFEASIBLE (solver daqp); robot stopped"
+    completed=False, progress=0.33, reason="robot stopped: QP INFEASIBLE (solver daqp)"
 )
 HEADLINE_CASES = [
     # (metrics, cells the row must contain)
     (SAME, ["| 100 % | - |", "| 1.250 | 0 | - | - |"]),
-    (STOPPED, ["| 33 % | QP INFEASIBLE (solver daqp); robot stopped |"]),
+    (STOPPED, ["| 33 % | robot stopped: QP INFEASIBLE (solver daqp) |"]),
     (_metrics(**{"breaches.total": 7, "inside.path_skipped_mm": 0.48}),
      ["| 0 | 7 | 0.480 | 100 % |"]),
     (_metrics(completed=False, progress=0.16, reason="time limit 120 s reached"), ["| 16 % |"]),
@@ -251,14 +251,14 @@ def test_compare_prints_the_headline_and_the_report_path_only(tmp_path, capsys, 
 
 
 @pytest.mark.parametrize(
-    ("overrides", "completed"),
+    ("overrides", "completed", "reason"),
     [
-        ([], True),
-        (["qp.margin_mm=1.3"], False),  # margin above d_max: infeasible at once
-        (["gains.v_tis_mm_s=20", "max_time_s=1"], False),  # time limit long before the end
+        ([], True, "end of path"),
+        (["qp.margin_mm=1.3"], False, "robot stopped: QP"),  # margin above d_max: infeasible
+        (["gains.v_tis_mm_s=20", "max_time_s=1"], False, "time limit"),  # long before the end
     ],
 )
-def test_progress_reports_the_path_fraction_and_ends_at_100_percent(overrides, completed):
+def test_progress_reports_the_path_fraction_and_ends_at_100_percent(overrides, completed, reason):
     sc = load_scenario("ucm-word-6.3", ["controller=qp", *overrides])
     calls = []
     bar = _Bar()
@@ -266,13 +266,13 @@ def test_progress_reports_the_path_fraction_and_ends_at_100_percent(overrides, c
         rec = run_scenario(sc, progress=lambda k, f: (calls.append((k, f)), bar(k, f)))
     finally:
         bar.close()
-    assert rec.completed == completed
+    assert rec.completed == completed and rec.reason.startswith(reason), rec.reason
+    assert rec.reason.count("robot stopped") == reason.count("robot stopped")
     fractions = [f for _, f in calls]
     assert fractions == sorted(fractions) and all(0.0 <= f <= 1.0 for f in fractions)
     if completed:
         assert calls[-1] == (rec.steps, 1.0) and bar.bar.n == 100
     else:
         assert 1.0 not in fractions and bar.bar.n < 100
-        assert rec.reason.count("robot stopped") <= 1
     if calls and not completed:  # the bar stops where the record says the run stopped
         assert fractions[-1] == pytest.approx(rec.metrics()["path_progress"], abs=1e-3)

@@ -188,6 +188,13 @@ def simulate(
     return record
 
 
+def _stop_reason(why: str) -> str:
+    """``robot stopped: <why>``, saying it once: a controller's own reason may end in
+    "; robot stopped" (the QP's does)."""
+    parts = [p for p in why.split("; ") if p.strip() != "robot stopped"]
+    return f"robot stopped: {'; '.join(parts)}"
+
+
 def _fraction(controller: Controller, buf: _Buffers, k: int, n_max: int) -> float:
     """How far the run is after step ``k``: s / path length (k / n_max without a path)."""
     path = controller.path
@@ -222,9 +229,7 @@ def _one_step(
     for ev in ds.events:
         record.events.append({"kind": "limit", **ev.__dict__})
     if ds.stopped:
-        # the controller's own stop reasons may already say so ("...; robot stopped")
-        stopped = "robot stopped" in ds.reason
-        record.reason = ds.reason if stopped else f"robot stopped: {ds.reason}"
+        record.reason = _stop_reason(ds.reason)
         if not rec.stop:
             record.events.append({"step": k, "kind": "stop", "reason": ds.reason})
         return True
