@@ -115,8 +115,9 @@ def _dispatch(args: argparse.Namespace) -> int:
         return serve_main(args)
     if args.command == "compare":
         from qpucm.report.compare import compare_main
+        from qpucm.viz.plots import plot_comparison  # report and viz meet here, in the CLI
 
-        return compare_main(args)
+        return compare_main(args, plot=plot_comparison)
     from qpucm.report.bench import bench_main
 
     return bench_main(args)

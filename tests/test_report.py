@@ -16,11 +16,12 @@ from qpucm.report.markdown import UCM_QP_LAMBDA, collapse, headline
 from qpucm.report.results import JobResult, metric
 from qpucm.report.variants import plan_jobs, resolved_config
 from qpucm.scenarios import load_scenario, run_scenario
+from qpucm.viz.plots import plot_comparison
 
 
 def test_compare_writes_report_metrics_and_plots(tmp_path, capsys):
     args = SimpleNamespace(scenario=["outside-6.1"], quick=True, out=str(tmp_path), jobs=1)
-    assert compare_main(args) == 0
+    assert compare_main(args, plot=plot_comparison) == 0
     report = (tmp_path / "report.md").read_text()
     assert "## outside-6.1" in report and "Machine:" in report
     out = capsys.readouterr().out
@@ -245,6 +246,7 @@ def test_compare_prints_the_headline_and_the_report_path_only(tmp_path, capsys, 
     assert "| qp | 0.1, 1, 10 (identical¹) |" in "\n".join(table)
     assert len(out) < len(report.splitlines()) / 2  # the headline, not the whole report
     assert "\n".join(out[:-1]).strip() in report
+    assert not (tmp_path / "plots").exists() and "plots/" not in report  # no plot function
 
 
 # -- the progress bar and the stop reason of real runs -----------------------------------------

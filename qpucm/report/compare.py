@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import sys
 import time
+from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict
 from pathlib import Path as FsPath
@@ -23,9 +24,14 @@ from qpucm.report.markdown import by_scenario, collapse, headline, render_report
 from qpucm.report.results import Job, JobResult
 from qpucm.report.variants import QUICK, plan_jobs
 from qpucm.scenarios import builtin_names
-from qpucm.viz.plots import plot_comparison
 
-__all__ = ["Job", "JobResult", "compare_main", "run_job", "run_jobs"]
+__all__ = ["Job", "JobResult", "PlotComparison", "compare_main", "run_job", "run_jobs"]
+
+#: ``plot(scenario, [(legend label, series)], png file, d_bounds_mm or None) -> file``, e.g.
+#: :func:`qpucm.viz.plots.plot_comparison` (report and viz meet only in the CLI).
+PlotComparison = Callable[
+    [str, Sequence[tuple[str, dict[str, list[float]]]], FsPath, Sequence[float] | None], FsPath
+]
 
 
 def run_job(job: Job) -> JobResult:
@@ -75,17 +81,18 @@ def run_jobs(jobs: list[Job], n_jobs: int = 0, progress: bool = True) -> list[Jo
     return [results[i] for i in range(len(jobs))]
 
 
-def compare_main(args: Any) -> int:
-    """Entry point of ``qpucm compare``: writes the report folder, prints the headline
-    table and the report's path."""
+def compare_main(args: Any, plot: PlotComparison | None = None) -> int:
+    """Entry point of ``qpucm compare``: writes the report folder (with ``plots/`` when
+    ``plot`` is given), prints the headline table and the report's path."""
     names = scenario_names(args.scenario, args.quick)
     jobs, dropped = plan_jobs(names, args.quick)
     t0 = time.perf_counter()
     results = run_jobs(jobs, args.jobs)
     wall = time.perf_counter() - t0
     out = FsPath(args.out)
-    report = render_report(results, wall, quick=args.quick, dropped=dropped)
-    _write_plots(results, out / "plots")
+    report = render_report(results, wall, args.quick, dropped, plots=plot is not None)
+    if plot is not None:
+        _write_plots(results, out / "plots", plot)
     atomic_write_json(out / "metrics.json", [_result_json(r) for r in results])
     atomic_write_text(out / "report.md", report)
     failed = [r for r in results if r.error]
@@ -113,10 +120,10 @@ def _result_json(r: JobResult) -> dict[str, Any]:
     return {"job": asdict(r.job), "metrics": r.metrics, "wall_s": r.wall_s, "error": r.error}
 
 
-def _write_plots(results: list[JobResult], folder: FsPath) -> None:
+def _write_plots(results: list[JobResult], folder: FsPath, plot: PlotComparison) -> None:
     """One figure per scenario of its base runs; identical runs share a line."""
     rows = [row for row in collapse(results) if not row.first.job.variant]
     for name, mine in by_scenario(rows).items():
         curves = [(f"{row.first.job.label} λ={row.lam_text}", row.first.series) for row in mine]
         bounds = mine[0].first.metrics.get("d_bounds_mm")
-        plot_comparison(name, curves, folder / f"{name}.png", bounds)
+        plot(name, curves, folder / f"{name}.png", bounds)

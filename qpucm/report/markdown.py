@@ -178,7 +178,9 @@ def render_report(
     wall_s: float,
     quick: bool = False,
     dropped: Sequence[Dropped] = (),
+    plots: bool = True,
 ) -> str:
+    """The whole report; ``plots``: link ``plots/<scenario>.png`` under each table."""
     lines = [
         "# qpucm compare" + (" (quick)" if quick else ""),
         "",
@@ -196,7 +198,7 @@ def render_report(
     lines += ["", *headline(results, dropped)]
     for name, rows in by_scenario(collapse(results)).items():
         lines += ["", f"## {name}", "", *_table(rows)]
-        lines += [f"![{name}](plots/{name}.png)"]
+        lines += [f"![{name}](plots/{name}.png)"] if plots else []
     errors = [r for r in results if r.error]
     if errors:
         lines += ["", "## Runs that could not start", ""]
