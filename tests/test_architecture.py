@@ -378,10 +378,9 @@ def test_every_module_is_in_a_layer():
 
 @pytest.mark.xfail(
     strict=True,
-    reason="issue 11: 3 groups of import cycles remain: (1) controllers.qp -> scenarios.schema "
+    reason="issue 11: 1 group of import cycles remains: controllers.qp -> scenarios.schema "
     "(runs scenarios/__init__) -> scenarios.model/runner -> controllers.qp, and sensing -> "
-    "scenarios.schema -> scenarios.model/runner -> sensing; (2) report.bench <-> "
-    "report.pink_ref; (3) report.compare <-> report.variants",
+    "scenarios.schema -> scenarios.model/runner -> sensing",
 )
 def test_no_import_cycle():
     cycles = import_cycles()
@@ -401,9 +400,6 @@ def test_layers_are_one_way():
     )
 
 
-@pytest.mark.xfail(
-    strict=True, reason="issue 11: report/compare.py:171 imports viz.plots (plot_comparison)"
-)
 def test_report_viz_and_link_meet_only_at_the_run_record():
     bad = sibling_imports()
     assert not bad, "front ends import each other:\n" + "\n".join(
