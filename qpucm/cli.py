@@ -13,7 +13,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any, NoReturn
 
-from qpucm.exceptions import QpucmError
+from qpucm.exceptions import ConfigError, QpucmError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -55,6 +55,12 @@ def _add_run(r: argparse.ArgumentParser) -> None:
     r.add_argument("--html", metavar="FILE", help="write a self-contained replay HTML file")
     r.add_argument("--quiet", action="store_true", help="no progress bar, no summary table")
     r.add_argument(
+        "--check",
+        action="store_true",
+        help="only validate: load the scenario, build the robot, start pose and controller, "
+        "check the outputs can be written, then exit without running",
+    )
+    r.add_argument(
         "--link",
         metavar="tcp://127.0.0.1:PORT",
         help="drive a robot served by 'qpucm serve' instead of a local one",
@@ -85,23 +91,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(_dispatch(args))
     except QpucmError as err:
-        print(f"qpucm: error: {_one_line(err)}", file=sys.stderr)
+        _print_error(str(err))
         return 2
     except BrokenPipeError:  # e.g. `qpucm run ... --json - | head`: the reader left
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
     except OSError as err:
-        print(
-            f"qpucm: error: {err.strerror or err}: {err.filename or ''}".rstrip(), file=sys.stderr
-        )
+        _print_error(f"{err.strerror or err}: {err.filename or ''}".rstrip())
         return 2
     except KeyboardInterrupt:
         print("qpucm: interrupted", file=sys.stderr)
         return 130
 
 
-def _one_line(err: Exception) -> str:
-    return " ".join(str(err).split())
+MAX_ERROR_CHARS = 300
+"""Longest error line the command prints (a last guard: messages quote at most 80
+characters of a bad value already)."""
+
+
+def _one_line(text: str) -> str:
+    line = " ".join(text.split())
+    return line if len(line) <= MAX_ERROR_CHARS else line[: MAX_ERROR_CHARS - 3] + "..."
+
+
+def _print_error(message: str) -> None:
+    print(_one_line(f"qpucm: error: {message}"), file=sys.stderr)
 
 
 def _dispatch(args: argparse.Namespace) -> int:
@@ -133,11 +147,23 @@ def _scenarios() -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    from qpucm.io import check_output_file, check_output_folder
     from qpucm.scenarios import load_scenario
     from qpucm.scenarios.runner import prepare, run_prepared
 
+    files = {"--json": None if args.json == "-" else args.json, "--save": args.save}
+    files["--html"] = args.html
+    for flag, file in files.items():
+        if file:
+            check_output_file(file, flag)
+    if args.plot:
+        check_output_folder(args.plot, "--plot")
+    _check_distinct(files)
     sc = load_scenario(args.scenario, args.set)
     ctrl, drive = prepare(sc, args.controller, args.solver)  # every check before the bar
+    if args.check:
+        print(f"{sc.name}: valid ({ctrl.__class__.__name__}, robot {sc.robot}); not run")
+        return 0
     if args.link:
         from qpucm.link.cli import link_drive
         from qpucm.scenarios.runner import start_poses
@@ -176,11 +202,24 @@ def _write_outputs(args: argparse.Namespace, record: Any, metrics: dict, sc: Any
     if args.plot:
         from qpucm.viz.plots import plot_run
 
+        os.makedirs(args.plot, exist_ok=True)  # the named folder only: its parent was checked
         plot_run(record, args.plot, path=sc.path, scenario=sc)
     if args.html:
         from qpucm.viz.replay import write_replay_html
 
         write_replay_html(record, sc, args.html)
+
+
+def _check_distinct(files: dict[str, str | None]) -> None:
+    """Two outputs into one file would overwrite each other: refuse."""
+    seen: dict[str, str] = {}
+    for flag, file in files.items():
+        if not file:
+            continue
+        key = os.path.realpath(file)
+        if key in seen:
+            raise ConfigError(flag, f"writes the same file as {seen[key]}")
+        seen[key] = flag
 
 
 class _Bar:

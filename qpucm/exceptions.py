@@ -7,7 +7,27 @@ input also derive from :class:`ValueError` (or :class:`LookupError`), so that a 
 
 from __future__ import annotations
 
+import reprlib
 from typing import Any
+
+#: How much of a bad value an error message quotes (characters of its repr).
+QUOTE_CHARS = 80
+
+_REPR = reprlib.Repr()
+_REPR.maxlevel = 3
+_REPR.maxstring = QUOTE_CHARS
+_REPR.maxother = QUOTE_CHARS
+_REPR.maxlong = 40  # a 400-digit integer is shown as its first and last digits
+
+
+def quote(value: Any, limit: int = QUOTE_CHARS) -> str:
+    """The repr of ``value`` for an error message: at most ``limit`` characters, cheap for
+    any size (nested and huge values are summarised by :mod:`reprlib`, never expanded)."""
+    try:
+        text = _REPR.repr(value)
+    except (ValueError, RecursionError):  # e.g. an int beyond Python's digit limit
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 class QpucmError(Exception):
@@ -23,7 +43,8 @@ class ConfigError(QpucmError, ValueError):
 
     def __init__(self, field: str, message: str) -> None:
         self.field = field
-        super().__init__(f"{field}: {message}" if field else message)
+        shown = field if len(field) <= QUOTE_CHARS else field[: QUOTE_CHARS - 3] + "..."
+        super().__init__(f"{shown}: {message}" if field else message)
 
 
 class GeometryError(QpucmError, ValueError):
@@ -41,7 +62,9 @@ class UnknownNameError(QpucmError, LookupError):
         self.kind = kind
         self.name = name
         self.valid = list(valid)
-        super().__init__(f"unknown {kind} {name!r}; valid: {', '.join(self.valid) or '(none)'}")
+        super().__init__(
+            f"unknown {kind} {quote(name)}; valid: {', '.join(self.valid) or '(none)'}"
+        )
 
     def __str__(self) -> str:  # LookupError would otherwise quote the whole message
         return str(self.args[0])

@@ -36,9 +36,10 @@ from typing import Any
 import numpy as np
 
 from qpucm.exceptions import ConfigError
+from qpucm.fields import Fields
 from qpucm.geometry.se3 import Pose, so3_exp, so3_log
-from qpucm.scenarios.schema import DEG, MM, Fields
 from qpucm.simulation.simulator import Sensor
+from qpucm.units import M_PER_MM, RAD_PER_DEG, S_PER_MS
 
 #: Tolerance on times (s) when a capture or an arrival falls on a control step.
 TIME_EPS = 1e-9
@@ -70,10 +71,12 @@ class CameraSpec:
     def __post_init__(self) -> None:
         _check_range("sensing.rate_hz", self.rate, 0.0, MAX_RATE_HZ, open_low=True)
         _check_range(
-            "sensing.noise_position_mm", self.noise_position, 0.0, MAX_NOISE_POSITION_MM * MM
+            "sensing.noise_position_mm", self.noise_position, 0.0, MAX_NOISE_POSITION_MM * M_PER_MM
         )
-        _check_range("sensing.noise_angle_deg", self.noise_angle, 0.0, MAX_NOISE_ANGLE_DEG * DEG)
-        _check_range("sensing.latency_ms", self.latency, 0.0, MAX_LATENCY_MS * 1e-3)
+        _check_range(
+            "sensing.noise_angle_deg", self.noise_angle, 0.0, MAX_NOISE_ANGLE_DEG * RAD_PER_DEG
+        )
+        _check_range("sensing.latency_ms", self.latency, 0.0, MAX_LATENCY_MS * S_PER_MS)
 
 
 def _check_range(field: str, v: float, lo: float, hi: float, open_low: bool = False) -> None:
@@ -170,10 +173,17 @@ def camera_spec(spec: Mapping[str, Any]) -> CameraSpec | None:
         return None
     d = CameraSpec()
     out = CameraSpec(
-        rate=f.number("rate_hz", d.rate, positive=True),
-        noise_position=f.number("noise_position_mm", 0.0, minimum=0.0) * MM,
-        noise_angle=f.number("noise_angle_deg", 0.0, minimum=0.0) * DEG,
-        latency=f.number("latency_ms", 0.0, minimum=0.0) * 1e-3,
+        rate=f.number("rate_hz", d.rate, positive=True, maximum=MAX_RATE_HZ, unit="Hz"),
+        noise_position=f.number(
+            "noise_position_mm", 0.0, minimum=0.0, maximum=MAX_NOISE_POSITION_MM, unit="mm"
+        )
+        * M_PER_MM,
+        noise_angle=f.number(
+            "noise_angle_deg", 0.0, minimum=0.0, maximum=MAX_NOISE_ANGLE_DEG, unit="deg"
+        )
+        * RAD_PER_DEG,
+        latency=f.number("latency_ms", 0.0, minimum=0.0, maximum=MAX_LATENCY_MS, unit="ms")
+        * S_PER_MS,
     )
     f.done()
     return out

@@ -169,7 +169,7 @@ def _pose_with_incision_at(x_e: np.ndarray, incision: Incision = UCM) -> Pose:
 
 
 def _controllers(tool, incision):
-    from qpucm.geometry.paths import build_path
+    from qpucm.scenarios.paths_spec import path_from_spec as build_path
 
     path = build_path({"type": "helix", "entry_mm": 13, "radius_mm": 1.5, "turns": 1})
     robot = IdealRobot()

@@ -452,7 +452,7 @@ def _controller_case(tool, s: float, offset, tilt, mode: str):
     which=st.sampled_from(["paper", "qp"]),
 )
 def test_controllers_never_return_nan(tool, s, off, tilt, mode, which):
-    from qpucm.geometry.paths import build_path
+    from qpucm.scenarios.paths_spec import path_from_spec as build_path
 
     pose, inc = _controller_case(tool, s, off, tilt, mode)
     path = build_path({"type": "helix", "entry_mm": 5, "radius_mm": 1, "turns": 1})

@@ -14,7 +14,6 @@ from hypothesis import strategies as st
 from qpucm.exceptions import ConfigError, GeometryError
 from qpucm.geometry import word
 from qpucm.geometry.paths import (
-    BUILTIN_PATH_SPECS,
     CompositePath,
     HelixPath,
     LinePath,
@@ -22,11 +21,11 @@ from qpucm.geometry.paths import (
     PathPoint,
     PolylinePath,
     SpiralPath,
-    build_path,
-    builtin_path_spec,
     polyline_from_csv,
     word_path,
 )
+from qpucm.scenarios.paths_spec import BUILTIN_PATH_SPECS, builtin_path_spec
+from qpucm.scenarios.paths_spec import path_from_spec as build_path
 
 MM = 1e-3
 
@@ -363,10 +362,10 @@ def test_build_line_polyline_composite() -> None:
         ({"type": "helix", "radius": 1}, "path.radius", "unknown key.*allowed: .*radius_mm"),
         ({"type": "helix", "radius_mm": -1.5}, "path.radius_mm", "must be > 0"),
         ({"type": "helix", "radius_mm": 0}, "path.radius_mm", "must be > 0"),
-        ({"type": "helix", "radius_mm": "big"}, "path.radius_mm", "must be a finite number"),
-        ({"type": "helix", "turns": True}, "path.turns", "must be a finite number"),
+        ({"type": "helix", "radius_mm": "big"}, "path.radius_mm", "must be a number"),
+        ({"type": "helix", "turns": True}, "path.turns", "must be a number"),
         ({"type": "helix", "handedness": "up"}, "path.handedness", "allowed: right, left"),
-        ({"type": "helix", "axis": [0, 0]}, "path.axis", "list of 3 numbers"),
+        ({"type": "helix", "axis": [0, 0]}, "path.axis", "list of 3 finite numbers"),
         ({"type": "helix", "axis": [0, 0, 0]}, "path.axis", "non-zero"),
         ({"type": "line"}, "path.length_mm", "is required"),
         ({"type": "line", "length_mm": 0}, "path.length_mm", "must be > 0"),

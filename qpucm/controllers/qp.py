@@ -46,7 +46,6 @@ from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
 from qpucm.geometry.tools import Tool
 from qpucm.robots.base import Robot
-from qpucm.scenarios.schema import MM, Fields
 from qpucm.solvers import QPProblem, QPSolution, SecondOrderCone, make_solver
 from qpucm.tasks.geometry import Snapshot, snapshot
 from qpucm.tasks.path_following import PathFollowingTask
@@ -119,32 +118,6 @@ class QPOptions:
             raise ConfigError("qp.on_infeasible", "slack is not available with ucm_form soc")
         if not self.solver:
             object.__setattr__(self, "solver", "clarabel" if self.ucm_form == "soc" else "daqp")
-
-    @staticmethod
-    def from_spec(spec: dict[str, Any], solver: str | None = None) -> QPOptions:
-        """Options from a scenario's ``qp:`` section (mm at the edge); ``solver`` overrides."""
-        f = Fields(spec, "qp")
-        d = QPOptions()
-        opts = QPOptions(
-            solver=solver or f.string("solver", ""),
-            ucm_form=f.string("ucm_form", d.ucm_form, UCM_FORMS),
-            facets=f.integer("facets", d.facets, minimum=3),
-            damper_xi=f.number("damper_xi", d.damper_xi, positive=True),
-            margin=f.number("margin_mm", 0.0, minimum=0.0) * MM,
-            hierarchy=f.string("hierarchy", d.hierarchy, HIERARCHIES),
-            feedforward=f.boolean("feedforward", d.feedforward),
-            eps_twist=f.number("eps_twist", d.eps_twist, positive=True),
-            eps_joint=f.number("eps_joint", d.eps_joint, positive=True),
-            pivot_weight=f.number("pivot_weight", d.pivot_weight, minimum=0.0),
-            joint_limits=f.boolean("joint_limits", d.joint_limits),
-            stroke_margin=f.number("stroke_margin_mm", 0.0, minimum=0.0) * MM,
-            on_infeasible=f.string("on_infeasible", d.on_infeasible, ("stop", "slack")),
-            slack_weight=f.number("slack_weight", d.slack_weight, positive=True),
-            residual_tolerance=f.number("residual_tolerance_mm", 1e-6, positive=True),
-            corrections=f.integer("corrections", d.corrections, minimum=0),
-        )
-        f.done()
-        return opts
 
 
 @dataclass

@@ -12,8 +12,9 @@ Frames and units:
   the incision centre, the wall is the plane ``z = 0``, the body is below (``z < 0``) and the
   insertion direction is ``-z``. Vectors have shape (3,), in metres (points), unitless
   (tangents) or 1/m (curvature vectors).
-* Scenario specs (:func:`build_path`) give lengths in mm and angles in degrees, in keys whose
-  names carry the unit (``radius_mm``, ``rotation_deg``); everything inside is SI.
+* Scenario specs (read by :mod:`qpucm.scenarios.paths_spec`) give lengths in mm and
+  angles in degrees, in keys whose names carry the unit (``radius_mm``, ``rotation_deg``);
+  everything inside is SI.
 
 Projection is **local and monotone**: ``project(x, s_prev, window)`` looks for the closest
 point only for ``s`` in ``[s_prev, s_prev + window]``. The progress never goes back, and it
@@ -37,18 +38,16 @@ are those of the *outgoing* piece, so that a tip projected on a corner is sent o
 from __future__ import annotations
 
 import bisect
-import copy
 import math
 import os
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
-from pathlib import Path as _FsPath
 from typing import IO, Any
 
 import numpy as np
 
-from qpucm.exceptions import ConfigError, GeometryError, UnknownNameError
+from qpucm.exceptions import ConfigError, GeometryError
 from qpucm.geometry import word as _word
 from qpucm.geometry.se3 import Array
 
@@ -879,7 +878,7 @@ def polyline_from_csv(
     Args:
         file: a path or an open text file.
         units: ``"mm"`` (default) or ``"m"``.
-        field: name used in error messages (``build_path`` passes ``"path.file"``).
+        field: name used in error messages (the scenario reader passes ``"path.file"``).
 
     Returns:
         The polyline, in metres.
@@ -955,325 +954,3 @@ def _cell(cell: str, where: str, lineno: int) -> float:
     if not math.isfinite(v):
         raise ConfigError(where, f"line {lineno}: non-finite value {cell!r}")
     return v
-
-
-# ---------------------------------------------------------------------------------------------
-# scenario specs
-
-
-INSERTION_DIRECTION: Vec3 = (0.0, 0.0, -1.0)
-"""World insertion direction (-z): the direction of the ``entry_mm`` line."""
-
-BUILTIN_PATH_SPECS: dict[str, dict[str, Any]] = {
-    # 6.2: 13 mm insertion line, then a helix going deeper, axis along -z.
-    "helix-6.2": {"type": "helix", "entry_mm": 13.0, "radius_mm": 1.5, "pitch_mm": 1.0, "turns": 3},
-    # 6.3: 13 mm insertion line, then the word in the horizontal plane z = -13 mm.
-    "word-6.3": {"type": "word", "entry_mm": 13.0, "height_mm": 2.5},
-    # 7.2 and 7.3 (straight tool): 10 mm insertion line, then a horizontal spiral, 2 mm max.
-    "spiral-7.2": {"type": "spiral", "entry_mm": 10.0, "r_max_mm": 2.0, "turns": 3},
-    # 7.3 (curved tool): the same spiral rotated by 90 degrees about z.
-    "spiral-7.3-curved": {
-        "type": "spiral",
-        "entry_mm": 10.0,
-        "r_max_mm": 2.0,
-        "turns": 3,
-        "rotation_deg": 90.0,
-    },
-}
-"""Path specs of the paper's built-in scenarios (the dimensions are our choices where the paper
-gives none: see the README of the scenarios and :func:`build_path`)."""
-
-
-def builtin_path_spec(name: str) -> dict[str, Any]:
-    """A deep copy of ``BUILTIN_PATH_SPECS[name]``; raises UnknownNameError listing the names."""
-    if name not in BUILTIN_PATH_SPECS:
-        raise UnknownNameError("built-in path", name, sorted(BUILTIN_PATH_SPECS))
-    return copy.deepcopy(BUILTIN_PATH_SPECS[name])
-
-
-_TOP_LEVEL = ("entry_mm", "end_tolerance_mm")
-_KEYS: dict[str, tuple[str, ...]] = {
-    "line": ("start_mm", "direction", "length_mm"),
-    "helix": ("start_mm", "axis", "radius_mm", "pitch_mm", "turns", "rotation_deg", "handedness"),
-    "spiral": ("start_mm", "normal", "r0_mm", "r_max_mm", "turns", "rotation_deg", "direction"),
-    "polyline": ("start_mm", "points_mm"),
-    "word": ("start_mm", "text", "height_mm", "rotation_deg", "lead_in"),
-    "csv": ("start_mm", "file", "units"),
-    "composite": ("segments",),
-}
-
-
-def build_path(
-    spec: Mapping[str, Any], field: str = "path", *, base_dir: str | os.PathLike[str] | None = None
-) -> Path:
-    """Build a path from a scenario spec (lengths in mm, angles in degrees).
-
-    Common keys: ``type`` (required: line, helix, spiral, polyline, word, csv, composite);
-    ``entry_mm`` (optional, > 0: first a straight insertion line of that length from the
-    incision centre along -z; the shape then starts at its end, so the shape must not set
-    ``start_mm``); ``end_tolerance_mm`` (default 0.001). Every shape takes ``start_mm``
-    (default ``[0, 0, 0]``; for polyline and csv, default: the points as given).
-
-    Per type (defaults in brackets):
-
-    * line: ``length_mm`` (required), ``direction`` [0, 0, -1].
-    * helix: ``radius_mm`` [1.5], ``pitch_mm`` [1.0], ``turns`` [3], ``axis`` [0, 0, -1],
-      ``rotation_deg`` [0] (of the start about the axis; 0: the start is on the +x side of
-      the axis), ``handedness`` [right] (right | left).
-    * spiral: ``r0_mm`` [0], ``r_max_mm`` [2.0], ``turns`` [3], ``normal`` [0, 0, 1] (plane
-      normal), ``rotation_deg`` [0] (0: the spiral leaves its start along +x),
-      ``direction`` [ccw] (ccw | cw about the normal). The centre is placed so that the
-      spiral starts (at radius r0) at ``start_mm``.
-    * polyline: ``points_mm`` (required, list of [x, y, z], >= 2 points); translated so that
-      the first point is at ``start_mm`` when that (or ``entry_mm``) is given.
-    * word: ``height_mm`` [2.5] (capital height), ``rotation_deg`` [0] (about z),
-      ``lead_in`` [true], ``text`` [μRoCS] (the only value). The word lies in the horizontal
-      plane through its start (z = -entry_mm with an entry).
-    * csv: ``file`` (required; relative paths are taken from ``base_dir`` if given),
-      ``units`` [mm] (mm | m); placed like a polyline.
-    * composite: ``segments`` (required, non-empty list of specs without ``entry_mm``). A
-      segment without ``start_mm`` starts where the previous one ends.
-
-    Args:
-        spec: the mapping (e.g. the ``path`` section of a scenario YAML).
-        field: dotted name of ``spec`` for error messages.
-        base_dir: directory for relative CSV file names.
-
-    Raises:
-        ConfigError: naming the field (e.g. ``"path.radius_mm"``) for an unknown key or type,
-            a wrong type, an out-of-range value, a discontinuous composite or a bad CSV file.
-    """
-    spec = _mapping(spec, field)
-    entry = _opt_num(spec, "entry_mm", field)
-    tol = _opt_num(spec, "end_tolerance_mm", field)
-    start: Vec3 | None = None
-    pieces: list[Path] = []
-    if entry is not None:
-        depth = _positive_field(entry, f"{field}.entry_mm") * _MM
-        pieces.append(LinePath((0.0, 0.0, 0.0), INSERTION_DIRECTION, depth))
-        start = (0.0, 0.0, -depth)
-        if "start_mm" in spec:
-            raise ConfigError(
-                f"{field}.start_mm",
-                "not allowed with entry_mm: the shape starts where the entry line ends",
-            )
-    pieces.append(_build_shape(spec, field, start, _TOP_LEVEL, base_dir))
-    path = pieces[0] if len(pieces) == 1 else CompositePath(pieces)
-    if tol is not None:
-        path.end_tolerance = _positive_field(tol, f"{field}.end_tolerance_mm") * _MM
-    return path
-
-
-def _build_shape(
-    spec: Mapping[str, Any],
-    field: str,
-    start: Vec3 | None,
-    extra: tuple[str, ...],
-    base_dir: str | os.PathLike[str] | None,
-) -> Path:
-    kind = spec.get("type")
-    if kind is None:
-        raise ConfigError(f"{field}.type", f"missing; allowed: {', '.join(sorted(_KEYS))}")
-    if not isinstance(kind, str) or kind not in _KEYS:
-        raise ConfigError(
-            f"{field}.type", f"unknown path type {kind!r}; allowed: {', '.join(sorted(_KEYS))}"
-        )
-    allowed = ("type", *extra, *_KEYS[kind])
-    for key in spec:
-        if key not in allowed:
-            where = "only at the top level of a path" if key in _TOP_LEVEL else ""
-            raise ConfigError(
-                f"{field}.{key}",
-                f"unknown key for a {kind} path{'; ' + where if where else ''}; allowed: "
-                f"{', '.join(sorted(allowed))}",
-            )
-    if start is None and "start_mm" in spec:
-        start = _mm_vec(spec, "start_mm", field, None)
-    builder = _BUILDERS[kind]
-    return builder(spec, field, start, base_dir)
-
-
-def _mapping(spec: Any, field: str) -> Mapping[str, Any]:
-    if not isinstance(spec, Mapping):
-        raise ConfigError(field, f"must be a mapping with a 'type', got {type(spec).__name__}")
-    return spec
-
-
-def _num(spec: Mapping[str, Any], key: str, field: str, default: float | None) -> float:
-    value = spec.get(key, default)
-    if value is None:
-        raise ConfigError(f"{field}.{key}", "is required")
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(f"{field}.{key}", f"must be a finite number, got {value!r}")
-    return float(value)
-
-
-def _opt_num(spec: Mapping[str, Any], key: str, field: str) -> float | None:
-    return _num(spec, key, field, None) if key in spec else None
-
-
-def _positive_field(value: float, name: str, *, allow_zero: bool = False) -> float:
-    if value < 0.0 or (value == 0.0 and not allow_zero):
-        raise ConfigError(name, f"must be {'>=' if allow_zero else '>'} 0, got {value:g}")
-    return value
-
-
-def _pos(spec: Mapping[str, Any], key: str, field: str, default: float | None) -> float:
-    return _positive_field(_num(spec, key, field, default), f"{field}.{key}")
-
-
-def _vec(spec: Mapping[str, Any], key: str, field: str, default: Vec3 | None) -> Vec3:
-    value = spec.get(key, default)
-    if value is None:
-        raise ConfigError(f"{field}.{key}", "is required")
-    ok = isinstance(value, (list, tuple)) and len(value) == 3
-    if not ok or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value):
-        raise ConfigError(f"{field}.{key}", f"must be a list of 3 numbers, got {value!r}")
-    if not all(math.isfinite(v) for v in value):
-        raise ConfigError(f"{field}.{key}", f"must be finite, got {value!r}")
-    return (float(value[0]), float(value[1]), float(value[2]))
-
-
-def _direction(spec: Mapping[str, Any], key: str, field: str, default: Vec3) -> Vec3:
-    v = _vec(spec, key, field, default)
-    if math.sqrt(_dot(v, v)) < 1e-12:
-        raise ConfigError(f"{field}.{key}", f"must be a non-zero vector, got {list(v)}")
-    return v
-
-
-def _mm_vec(spec: Mapping[str, Any], key: str, field: str, default: Vec3 | None) -> Vec3:
-    x, y, z = _vec(spec, key, field, default)
-    return (x * _MM, y * _MM, z * _MM)
-
-
-def _choice(spec: Mapping[str, Any], key: str, field: str, options: tuple[Any, ...]) -> Any:
-    value = spec.get(key, options[0])
-    if isinstance(value, bool) != isinstance(options[0], bool) or value not in options:
-        raise ConfigError(
-            f"{field}.{key}",
-            f"got {value!r}; allowed: {', '.join(str(o) for o in options)}",
-        )
-    return value
-
-
-_ORIGIN: Vec3 = (0.0, 0.0, 0.0)
-
-
-def _line(spec: Mapping[str, Any], field: str, start: Vec3 | None, _b: Any) -> Path:
-    direction = _direction(spec, "direction", field, INSERTION_DIRECTION)
-    return LinePath(start or _ORIGIN, direction, _pos(spec, "length_mm", field, None) * _MM)
-
-
-def _helix(spec: Mapping[str, Any], field: str, start: Vec3 | None, _b: Any) -> Path:
-    radius = _pos(spec, "radius_mm", field, 1.5)
-    pitch = _positive_field(
-        _num(spec, "pitch_mm", field, 1.0), f"{field}.pitch_mm", allow_zero=True
-    )
-    return HelixPath(
-        start or _ORIGIN,
-        _direction(spec, "axis", field, INSERTION_DIRECTION),
-        radius * _MM,
-        pitch * _MM,
-        _pos(spec, "turns", field, 3.0),
-        rotation=_num(spec, "rotation_deg", field, 0.0) * _DEG,
-        right_handed=_choice(spec, "handedness", field, ("right", "left")) == "right",
-    )
-
-
-def _spiral(spec: Mapping[str, Any], field: str, start: Vec3 | None, _b: Any) -> Path:
-    r0 = _positive_field(_num(spec, "r0_mm", field, 0.0), f"{field}.r0_mm", allow_zero=True)
-    r_max = _pos(spec, "r_max_mm", field, 2.0)
-    if not r_max > r0:
-        raise ConfigError(f"{field}.r_max_mm", f"must be > r0_mm = {r0:g}, got {r_max:g}")
-    normal = _unit(_direction(spec, "normal", field, (0.0, 0.0, 1.0)), f"{field}.normal")
-    rotation = _num(spec, "rotation_deg", field, 0.0) * _DEG
-    ccw = _choice(spec, "direction", field, ("ccw", "cw")) == "ccw"
-    e1, _ = _plane_basis(normal, rotation)
-    p0 = start or _ORIGIN
-    r0m = r0 * _MM
-    centre = (p0[0] - r0m * e1[0], p0[1] - r0m * e1[1], p0[2] - r0m * e1[2])
-    turns = _pos(spec, "turns", field, 3.0)
-    return SpiralPath(centre, normal, r0m, r_max * _MM, turns, rotation=rotation, ccw=ccw)
-
-
-def _placed(points: Array, start: Vec3 | None) -> Array:
-    return points if start is None else points - points[0] + np.asarray(start)
-
-
-def _polyline(spec: Mapping[str, Any], field: str, start: Vec3 | None, _b: Any) -> Path:
-    raw = spec.get("points_mm")
-    name = f"{field}.points_mm"
-    if raw is None:
-        raise ConfigError(name, "is required (a list of [x, y, z] in mm)")
-    ok = isinstance(raw, (list, tuple)) and all(
-        isinstance(p, (list, tuple))
-        and len(p) == 3
-        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in p)
-        for p in raw
-    )
-    if not ok:
-        raise ConfigError(name, f"must be a list of [x, y, z] numbers, got {raw!r}")
-    pts = _polyline_points(np.array(raw, dtype=float).reshape(-1, 3) * _MM, name)
-    return PolylinePath(_placed(pts, start), field=name)
-
-
-def _word_shape(spec: Mapping[str, Any], field: str, start: Vec3 | None, _b: Any) -> Path:
-    _choice(spec, "text", field, (_word.TEXT,))
-    lead_in = _choice(spec, "lead_in", field, (True, False))
-    return word_path(
-        _pos(spec, "height_mm", field, 2.5) * _MM,
-        start or _ORIGIN,
-        rotation=_num(spec, "rotation_deg", field, 0.0) * _DEG,
-        lead_in=lead_in,
-    )
-
-
-def _csv(
-    spec: Mapping[str, Any], field: str, start: Vec3 | None, base_dir: str | os.PathLike[str] | None
-) -> Path:
-    name = spec.get("file")
-    if not isinstance(name, str) or not name:
-        raise ConfigError(f"{field}.file", f"must be a file name, got {name!r}")
-    units = _choice(spec, "units", field, tuple(_UNITS))
-    file = _FsPath(name)
-    if base_dir is not None and not file.is_absolute():
-        file = _FsPath(base_dir) / file
-    path = polyline_from_csv(file, units, field=f"{field}.file")
-    return PolylinePath(_placed(np.array(path.points), start), field=f"{field}.file")
-
-
-def _composite(
-    spec: Mapping[str, Any], field: str, start: Vec3 | None, base_dir: str | os.PathLike[str] | None
-) -> Path:
-    segs = spec.get("segments")
-    if not isinstance(segs, (list, tuple)) or not segs:
-        raise ConfigError(f"{field}.segments", f"must be a non-empty list of specs, got {segs!r}")
-    pieces: list[Path] = []
-    for i, seg in enumerate(segs):
-        name = f"{field}.segments[{i}]"
-        seg = _mapping(seg, name)
-        seg_start = start if i == 0 else None
-        if i > 0 and "start_mm" not in seg:
-            seg_start = tuple(pieces[-1].end().tolist())  # type: ignore[assignment]
-        if i == 0 and start is not None and "start_mm" in seg:
-            raise ConfigError(f"{name}.start_mm", "not allowed: the composite's start is set")
-        pieces.append(_build_shape(seg, name, seg_start, (), base_dir))
-        if i > 0:
-            gap = float(np.linalg.norm(pieces[-1].start() - pieces[-2].end()))
-            if gap > CONTINUITY_TOLERANCE:
-                raise ConfigError(
-                    f"{name}.start_mm",
-                    f"segment starts {gap / _MM:.6g} mm away from the end of the previous one",
-                )
-    return pieces[0] if len(pieces) == 1 else CompositePath(pieces)
-
-
-_BUILDERS: dict[str, Callable[..., Path]] = {
-    "line": _line,
-    "helix": _helix,
-    "spiral": _spiral,
-    "polyline": _polyline,
-    "word": _word_shape,
-    "csv": _csv,
-    "composite": _composite,
-}

@@ -9,27 +9,53 @@ from __future__ import annotations
 
 import copy
 import math
-import re
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path as FsPath
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import yaml
 
 from qpucm.controllers.base import Gains
-from qpucm.exceptions import ConfigError, UnknownNameError
+from qpucm.exceptions import ConfigError, UnknownNameError, quote
+from qpucm.fields import REQUIRED, Fields
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.tools import ArcTool, SplineTool, StraightTool, Tool
 from qpucm.robots import ROBOT_NAMES
-from qpucm.scenarios.schema import DEG, MM, Fields
+from qpucm.scenarios.yaml_input import MAX_DEPTH, parse_yaml, read_yaml_file
+from qpucm.units import M_PER_MM, MM_PER_M, RAD_PER_DEG
 
 if TYPE_CHECKING:
     from qpucm.geometry.paths import Path
 
 CONTROLLERS = ("paper", "qp")
 MAX_STEPS = 1e7  # 1e7 steps of records is about 5 GB: beyond it, a typo rather than a plan
+
+# Physical ranges of the scenario keys, in the key's unit (beyond them, surely a typo). Every
+# number is checked against one of them before it is converted to SI.
+MAX_TE_S = 1.0
+"""``Te_s`` in (0, 1] s."""
+MAX_TIME_S = 86_400.0
+"""``max_time_s`` in (0, 86400] s (and at most MAX_STEPS steps)."""
+MAX_SEED = 2**32 - 1
+"""``seed`` in 0 .. 2**32 - 1."""
+MAX_LENGTH_MM = 5_000.0
+"""Tool lengths and radii, incision centre coordinates, points: (0, 5000] mm."""
+MAX_DIAMETER_MM = 50.0
+"""``tool.diameter_mm`` and ``incision.tool_radius_mm`` in (0, 50] mm."""
+MAX_HOLE_MM = 100.0
+"""``d_min_mm`` [0, 100], ``d_max_mm``, ``d_cri_mm``, ``hole_radius_mm``,
+``approach_tolerance_mm`` (0, 100] mm."""
+MAX_OFFSET_MM = 1_000.0
+"""``start.tip_offset_mm`` components in [-1000, 1000] mm."""
+MAX_SPEED_MM_S = 1_000.0
+"""``gains.v_tis_mm_s`` in (0, 1000] mm/s."""
+MAX_DIRECTION = 1e6
+"""Components of direction vectors (``normal``, ``bend``): non-zero, in [-1e6, 1e6]."""
+MAX_POINTS = 100_000
+"""Points of a spline tool or a polyline path given in the scenario."""
+MAX_TOOL_SAMPLES = 100_000
+"""``tool.samples`` in 8 .. 100000."""
 TOP_KEYS = (
     "name",
     "description",
@@ -91,28 +117,6 @@ class Scenario:
     spec: dict[str, Any] = field(repr=False)
 
 
-class _Loader(yaml.SafeLoader):
-    """YAML 1.1 reads ``1e-4`` (no dot) as a string; scenario values such as ``1e-4`` and
-    ``5E3`` are numbers here, as every user expects."""
-
-
-_Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(
-        r"""^[-+]?(?:[0-9][0-9_]*)?(?:\.[0-9_]*)?[eE][-+]?[0-9]+$
-        |^[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?$
-        |^[-+]?\.[0-9_]+(?:[eE][-+]?[0-9]+)?$
-        |^[-+]?\.(?:inf|Inf|INF)$|^\.(?:nan|NaN|NAN)$""",
-        re.X,
-    ),
-    list("-+0123456789."),
-)
-
-
-def _yaml(text: str) -> Any:
-    return yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
-
-
 def builtin_dir() -> FsPath:
     return FsPath(str(resources.files("qpucm.scenarios") / "builtin"))
 
@@ -129,10 +133,7 @@ def load_spec(name_or_file: str) -> dict[str, Any]:
         path = FsPath(name_or_file)
         if not path.exists():
             raise UnknownNameError("scenario", name_or_file, builtin_names() + ["<file.yaml>"])
-    try:
-        spec = _yaml(path.read_text(encoding="utf-8"))
-    except (yaml.YAMLError, UnicodeDecodeError) as err:
-        raise ConfigError(str(path), f"is not valid YAML: {str(err).splitlines()[0]}") from None
+    spec = read_yaml_file(path)
     if not isinstance(spec, dict):
         raise ConfigError(str(path), "must contain a mapping of scenario keys")
     spec.setdefault("name", path.stem)
@@ -145,13 +146,14 @@ def apply_overrides(spec: dict[str, Any], overrides: list[str] | tuple[str, ...]
     for item in overrides:
         key, sep, text = item.partition("=")
         if not sep or not key:
-            raise ConfigError("--set", f"expected key=value, got {item!r}")
-        try:
-            value = _yaml(text)
-        except yaml.YAMLError:
-            raise ConfigError(f"--set {key}", f"cannot parse value {text!r}") from None
-        node = out
+            raise ConfigError("--set", f"expected key=value, got {quote(item)}")
         parts = key.split(".")
+        if len(parts) > MAX_DEPTH or not all(parts):
+            raise ConfigError(
+                "--set", f"expected a dotted key such as gains.lambda, got {quote(key)}"
+            )
+        value = parse_yaml(text, f"--set {key}")
+        node = out
         for i, part in enumerate(parts[:-1]):
             child = node.setdefault(part, {})
             if not isinstance(child, dict):
@@ -172,23 +174,26 @@ def load_scenario(name_or_file: str, overrides: list[str] | tuple[str, ...] = ()
 def parse_scenario(spec: dict[str, Any], base_dir: FsPath | None = None) -> Scenario:
     """Validate a scenario mapping; raises ConfigError naming the first bad field.
 
+    Every number must be finite and within the range stated by the ``MAX_*`` constants of this
+    module (in the key's unit); gains are also bounded by the control period (``lambda <= 1/Te_s``).
     ``base_dir`` resolves relative file names (a CSV path) of a scenario file.
     """
     top = Fields(spec, "")
     name = top.string("name")
+    dt = top.number("Te_s", 0.01, positive=True, maximum=MAX_TE_S, unit="s")
     tool = _tool(top.section("tool"))
     incision = _incision(top.section("incision"), tool)
-    path = _path(top.raw("path", None), base_dir)
+    path = _path(top.raw("path", None), base_dir, incision.centre)
     start = _start(top.section("start", {}), path)
-    gains = _gains(top.section("gains", {}))
+    gains = _gains(top.section("gains", {}), dt)
     sc = Scenario(
         name=name,
         description=top.string("description", ""),
         robot=top.string("robot", "ideal", ROBOT_NAMES),
         controller=top.string("controller", "paper", CONTROLLERS),
-        dt=top.number("Te_s", 0.01, positive=True),
-        max_time=top.number("max_time_s", 120.0, positive=True),
-        seed=top.integer("seed", 0, minimum=0),
+        dt=dt,
+        max_time=top.number("max_time_s", 120.0, positive=True, maximum=MAX_TIME_S, unit="s"),
+        seed=top.integer("seed", 0, minimum=0, maximum=MAX_SEED),
         limit_policy=top.string("limit_policy", "saturate", ("saturate", "stop")),
         tool=tool,
         incision=incision,
@@ -214,64 +219,66 @@ def parse_scenario(spec: dict[str, Any], base_dir: FsPath | None = None) -> Scen
 
 def _check_controller_sections(sc: Scenario) -> None:
     """Validate the ``qp:`` and ``sensing:`` sections at load time, before any run."""
-    from qpucm.controllers.qp import QPOptions
+    from qpucm.scenarios.qp_options import qp_options_from_spec
     from qpucm.sensing import camera_spec
 
-    QPOptions.from_spec(sc.qp)
+    qp_options_from_spec(sc.qp)
     camera_spec(sc.sensing)
 
 
 def _tool(f: Fields) -> Tool:
     kind = f.string("type", choices=("straight", "arc", "spline"))
-    diameter = f.number("diameter_mm", 1.0, positive=True) * MM
+    diameter = _mm(f, "diameter_mm", 1.0, MAX_DIAMETER_MM)
     tool: Tool
     if kind == "straight":
-        tool = StraightTool(f.number("length_mm", positive=True) * MM, diameter)
+        tool = StraightTool(_mm(f, "length_mm", REQUIRED, MAX_LENGTH_MM), diameter)
     elif kind == "arc":
         tool = ArcTool(
-            f.number("shaft_length_mm", minimum=0.0) * MM,
-            f.number("radius_mm", positive=True) * MM,
-            f.number("arc_angle_deg", positive=True) * DEG,
-            f.vector("bend", [0.0, 0.0, 1.0]),
+            f.number("shaft_length_mm", minimum=0.0, maximum=MAX_LENGTH_MM, unit="mm") * M_PER_MM,
+            _mm(f, "radius_mm", REQUIRED, MAX_LENGTH_MM),
+            f.number("arc_angle_deg", positive=True, maximum=360.0, unit="deg") * RAD_PER_DEG,
+            f.vector("bend", [0.0, 0.0, 1.0], bound=MAX_DIRECTION, nonzero=True),
             diameter,
         )
     else:
-        pts = np.asarray(f.raw("points_mm"), dtype=object)
-        try:
-            pts = np.asarray(pts.tolist(), float) * MM
-        except (TypeError, ValueError):
-            raise ConfigError(f.name("points_mm"), "must be a list of [x, y, z]") from None
-        tool = SplineTool(pts, diameter, f.integer("samples", 200, minimum=8))
+        pts = f.points("points_mm", bound=MAX_LENGTH_MM, max_count=MAX_POINTS, unit="mm")
+        samples = f.integer("samples", 200, minimum=8, maximum=MAX_TOOL_SAMPLES)
+        tool = SplineTool(pts * M_PER_MM, diameter, samples)
     f.done()
     return tool
 
 
+def _mm(f: Fields, key: str, default: Any, maximum: float) -> float:
+    """A length in (0, maximum] mm, in metres."""
+    return f.number(key, default, positive=True, maximum=maximum, unit="mm") * M_PER_MM
+
+
 def _incision(f: Fields, tool: Tool) -> Incision:
-    centre = f.vector("centre_mm", [0.0, 0.0, 0.0]) * MM
-    normal = f.vector("normal", [0.0, 0.0, -1.0])
+    centre = f.vector("centre_mm", [0.0, 0.0, 0.0], bound=MAX_LENGTH_MM, unit="mm") * M_PER_MM
+    normal = f.vector("normal", [0.0, 0.0, -1.0], bound=MAX_DIRECTION, nonzero=True)
     mode = f.string("mode", "rcm", ("rcm", "ucm"))
     if mode == "rcm":
         f.done()
         return Incision(centre, normal, "rcm")
     if f.has("hole_radius_mm"):
-        hole = f.number("hole_radius_mm", positive=True) * MM
-        tool_r = f.number("tool_radius_mm", tool.diameter / 2 / MM, positive=True) * MM
+        hole = _mm(f, "hole_radius_mm", REQUIRED, MAX_HOLE_MM)
+        tool_r = _mm(f, "tool_radius_mm", tool.diameter / 2 * MM_PER_M, MAX_DIAMETER_MM)
         inc = Incision.from_hole(centre, normal, hole, tool_r)
         f.done()
         return inc
-    d_min = f.number("d_min_mm", minimum=0.0) * MM
-    d_max = f.number("d_max_mm", positive=True) * MM
-    d_cri = f.number("d_cri_mm", positive=True) * MM
+    d_min = f.number("d_min_mm", minimum=0.0, maximum=MAX_HOLE_MM, unit="mm") * M_PER_MM
+    d_max = _mm(f, "d_max_mm", REQUIRED, MAX_HOLE_MM)
+    d_cri = _mm(f, "d_cri_mm", REQUIRED, MAX_HOLE_MM)
     f.done()
     return Incision(centre, normal, "ucm", d_min, d_max, d_cri)
 
 
-def _path(spec: Any, base_dir: FsPath | None) -> Path | None:
+def _path(spec: Any, base_dir: FsPath | None, origin: np.ndarray) -> Path | None:
     if spec is None:
         return None
-    from qpucm.geometry.paths import build_path
+    from qpucm.scenarios.paths_spec import path_from_spec
 
-    return build_path(spec, "path", base_dir=base_dir)
+    return path_from_spec(spec, "path", base_dir=base_dir, origin=origin)
 
 
 def _start(f: Fields, path: Path | None) -> StartSpec:
@@ -280,22 +287,26 @@ def _start(f: Fields, path: Path | None) -> StartSpec:
         raise ConfigError(f.name("phase"), "an inside start needs a path")
     spec = StartSpec(
         phase,
-        f.vector("tip_offset_mm", [0.0, 0.0, 0.0]) * MM,
-        f.vector("tilt_deg", [0.0, 0.0, 0.0]) * DEG,
-        f.number("roll_deg", 0.0) * DEG,
+        f.vector("tip_offset_mm", [0.0, 0.0, 0.0], bound=MAX_OFFSET_MM, unit="mm") * M_PER_MM,
+        f.vector("tilt_deg", [0.0, 0.0, 0.0], bound=180.0, unit="deg") * RAD_PER_DEG,
+        f.number("roll_deg", 0.0, minimum=-360.0, maximum=360.0, unit="deg") * RAD_PER_DEG,
     )
     f.done()
     return spec
 
 
-def _gains(f: Fields) -> Gains:
+def _gains(f: Fields, dt: float) -> Gains:
+    """Gains bounded by the period: a rate above 1/Te_s overshoots in one step."""
+    rate = 1.0 / dt
+    per_te = "1/s, i.e. up to 1/Te_s"
     g = Gains(
-        lam=f.number("lambda", 1.0, positive=True),
-        gamma=f.number("gamma", 1.0, positive=True),
-        v_tis=f.number("v_tis_mm_s", 2.0, positive=True) * MM,
-        beta=f.number("beta", -3.0, negative=True),
-        approach_tolerance=f.number("approach_tolerance_mm", 0.05, positive=True) * MM,
-        window=f.number("window_mm", 1.0, positive=True) * MM,
+        lam=f.number("lambda", 1.0, positive=True, maximum=rate, unit=per_te),
+        gamma=f.number("gamma", 1.0, positive=True, maximum=rate, unit=per_te),
+        v_tis=f.number("v_tis_mm_s", 2.0, positive=True, maximum=MAX_SPEED_MM_S, unit="mm/s")
+        * M_PER_MM,
+        beta=f.number("beta", -3.0, minimum=-rate, negative=True, unit=per_te),
+        approach_tolerance=_mm(f, "approach_tolerance_mm", 0.05, MAX_HOLE_MM),
+        window=_mm(f, "window_mm", 1.0, MAX_LENGTH_MM),
     )
     f.done()
     return g
@@ -305,7 +316,7 @@ def _paper(f: Fields) -> dict[str, Any]:
     out = {
         "priority": f.string("priority", "exact", ("exact", "printed")),
         "lateral": f.string("lateral", "chord", ("chord", "closest")),
-        "steepness": f.number("spring_steepness", 10.0, positive=True),
+        "steepness": f.number("spring_steepness", 10.0, positive=True, maximum=1e6),
     }
     f.done()
     return out
@@ -320,8 +331,8 @@ def _check_reach(sc: Scenario) -> None:
     if depth >= sc.tool.length:
         raise ConfigError(
             "tool",
-            f"too short to reach the hole and the path: {sc.tool.length / MM:.3g} mm long, "
-            f"but the path goes {depth / MM:.3g} mm from the incision centre",
+            f"too short to reach the hole and the path: {sc.tool.length * MM_PER_M:.3g} mm long, "
+            f"but the path goes {depth * MM_PER_M:.3g} mm from the incision centre",
         )
     if not math.isfinite(depth):
         raise ConfigError("path", "has non-finite points")

@@ -101,9 +101,10 @@ def make_controller(
     if name == "paper":
         return PaperController(*args, phase=phase, **sc.paper)
     if name == "qp":
-        from qpucm.controllers.qp import QPController, QPOptions
+        from qpucm.controllers.qp import QPController
+        from qpucm.scenarios.qp_options import qp_options_from_spec
 
-        opts = QPOptions.from_spec(sc.qp, solver)
+        opts = qp_options_from_spec(sc.qp, solver)
         return QPController(*args, phase=phase, options=opts, dt=sc.dt)
     raise UnknownNameError("controller", name, CONTROLLERS)
 
