@@ -118,7 +118,9 @@ class Fields:
                 self.name(key), f"must be {'>' if positive else '>='} {lo:g}{suffix}, got {x:g}"
             )
         if hi is not None and (x >= hi if negative else x > hi):
-            bound = f"in {allowed}" if lo is not None else f"{'<' if negative else '<='} {hi:g}"
+            if negative:  # the sign is the message; the range follows
+                raise ConfigError(self.name(key), f"must be < 0{suffix}, got {x:g}")
+            bound = f"in {allowed}" if lo is not None else f"<= {hi:g}"
             raise ConfigError(self.name(key), f"must be {bound}, got {x:g}")
         return x
 

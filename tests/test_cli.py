@@ -101,3 +101,42 @@ def test_run_writes_plots(tmp_path):
     for name in ("errors.png", "trajectory.png"):
         data = (tmp_path / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+
+
+# -- outputs are checked before the run (issue 10, item 8) --------------------------------
+
+OUTPUTS = [
+    ("--plot at a file", {"--plot": "F"}, "--plot: "),
+    ("--json in a missing folder", {"--json": "no/m.json"}, "--json: "),
+    ("--save in a missing folder", {"--save": "no/r.npz"}, "--save: "),
+    ("--html at a folder", {"--html": "."}, "--html: "),
+    ("--plot with a missing parent", {"--plot": "no/plots"}, "--plot: "),
+    ("two outputs, one file", {"--json": "a", "--save": "a"}, "writes the same file"),
+]
+
+
+@pytest.mark.parametrize("what,outputs,message", OUTPUTS, ids=[o[0] for o in OUTPUTS])
+def test_unwritable_outputs_are_refused_before_the_run(capsys, tmp_path, what, outputs, message):
+    (tmp_path / "F").write_text("a file, not a folder")
+    before = sorted(p.name for p in tmp_path.rglob("*"))
+    flags = {"--json": "out.json", "--save": "r.npz", **outputs}
+    argv = [x for flag, name in flags.items() for x in (flag, str(tmp_path / name))]
+    # a run of 120 s of simulated time would take seconds: the refusal must come first
+    code = main(["run", "ucm-word-6.3", "--quiet", *argv])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1 and message in err, err
+    assert sorted(p.name for p in tmp_path.rglob("*")) == before  # nothing written or created
+
+
+def test_plot_creates_only_the_named_folder(tmp_path):
+    plots = tmp_path / "plots"
+    code = main(["run", "rcm-helix-6.2", "--quiet", "--set", "max_time_s=3",
+                 "--plot", str(plots)])  # fmt: skip
+    assert code == 1
+    assert sorted(p.name for p in plots.iterdir()) == ["errors.png", "trajectory.png"]
+
+
+def test_check_validates_without_running(tmp_path, capsys):
+    js = tmp_path / "m.json"
+    assert main(["run", "ucm-word-6.3", "--check", "--json", str(js)]) == 0
+    assert "valid" in capsys.readouterr().out and not js.exists()

@@ -364,3 +364,88 @@ def test_cli_serve_rejects_a_bad_port(capsys):
 def test_cli_run_link_to_nowhere_prints_one_line(capsys):
     err = _cli_one_line(capsys, ["run", "ucm-word-6.3", "--quiet", "--link", "tcp://127.0.0.1:1"])
     assert "cannot connect" in err
+
+
+# -- issue 10's bad inputs: one line of at most 300 characters, exit 2, bounded -------------
+
+
+def _word_text(**raw: str) -> str:
+    """ucm-word-6.3 as YAML text with top-level or ``section__key`` values as raw text."""
+    spec = load_spec("ucm-word-6.3")
+    for dotted in raw:
+        node = spec
+        *parents, leaf = dotted.split("__")
+        for part in parents:
+            node = node[part]
+        node[leaf] = f"__{dotted}__"
+    text = yaml.safe_dump(spec, allow_unicode=True, width=10**6)
+    for dotted, value in raw.items():
+        text = text.replace(f"__{dotted}__", value)
+    return text
+
+
+def _alias_bomb(levels: int) -> str:
+    items = ['&a0 ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]']
+    items += [f"&a{i} [" + ",".join([f"*a{i - 1}"] * 9) + "]" for i in range(1, levels + 1)]
+    return "[" + ", ".join(items) + "]"
+
+
+ISSUE_10_FILES = [
+    ("v_tis 1e308", {"gains__v_tis_mm_s": "1e308"}, "gains.v_tis_mm_s: must be in (0, 1000] mm/s"),
+    ("Te 1e308", {"Te_s": "1e308"}, "Te_s: must be in (0, 1] s"),
+    ("400-digit integer", {"Te_s": "9" * 400}, "Te_s: must be finite"),
+    ("400-digit entry", {"path__entry_mm": "9" * 400}, "path.entry_mm: must be finite"),
+    ("400-digit seed", {"seed": "9" * 400}, "seed: must be <= 4294967295"),
+    ("robot -e5", {"robot": "-e5"}, "robot: '-e5' is not allowed"),
+    ("lambda -e5", {"gains__lambda": "-e5"}, "gains.lambda: must be a number, got '-e5'"),
+    ("binary 0b_", {"Te_s": "0b_"}, "Te_s: must be a number, got '0b_'"),
+    ("bad date", {"Te_s": "2001-13-45"}, "Te_s: must be a number"),
+    ("nested 500 deep", {"seed": "[" * 500 + "]" * 500}, "nested deeper than 32 levels"),
+    ("6-level alias bomb", {"name": _alias_bomb(6)}, "more than 200000 values once aliases"),
+    ("9-level alias bomb", {"name": _alias_bomb(9)}, "more than 200000 values once aliases"),
+    ("recursive alias", {"name": "&r [*r]"}, "refers to a value that contains it"),
+    ("long string", {"name": "[" + "'x' ," * 100_000 + "]"}, "name: must be a string"),
+    ("gamma above 1/Te", {"gains__gamma": "101"}, "gains.gamma: must be in (0, 100]"),
+    ("huge tool", {"tool__radius_mm": "1e9"}, "tool.radius_mm: must be in (0, 5000] mm"),
+    ("huge turns", {"path": "{type: helix, turns: 1e6}"}, "path.turns: must be in (0, 100]"),
+]
+
+
+@pytest.mark.parametrize("what,raw,message", ISSUE_10_FILES, ids=[c[0] for c in ISSUE_10_FILES])
+def test_issue_10_bad_files_print_one_short_line(capsys, tmp_path, what, raw, message):
+    err = _cli_one_line(capsys, ["run", _file(tmp_path, _word_text(**raw)), "--check"])
+    assert message in err
+    assert len(err.rstrip("\n")) <= 300
+
+
+def test_a_file_over_the_size_bound_is_refused_before_it_is_parsed(capsys, tmp_path):
+    big = tmp_path / "big.yaml"
+    big.write_text(_word_text() + "seed: [" + "0, " * 300_000 + "0]\n", encoding="utf-8")
+    err = _cli_one_line(capsys, ["run", str(big), "--check"])
+    assert "is larger than 512 KiB" in err
+
+
+ISSUE_10_SETS = [
+    (["--set", "gains.lambda=1e308", "--controller", "paper"], "gains.lambda: must be in (0, 100]"),
+    (["--set", "gains.lambda=-e5"], "gains.lambda: must be a number, got '-e5'"),
+    (["--set", "gains.v_tis_mm_s=1e308"], "gains.v_tis_mm_s: must be in"),
+    (["--set", "seed=" + "9" * 400], "seed: must be <="),
+    (["--set", "name=" + "[" * 500 + "]" * 500], "--set name: is refused: nested deeper"),
+    (["--set", "name=" + _alias_bomb(9)], "--set name: is refused: more than 200000"),
+    (["--set", "qp.margin_mm=1e308", "--controller", "qp"], "qp.margin_mm: must be in [0, 10]"),
+    (["--set", "sensing.rate_hz=.inf"], "sensing.rate_hz: must be finite"),
+    (["--set", "a" * 500 + "=1"], "unknown key"),
+    (["--set", "." * 40 + "=1"], "expected a dotted key"),
+]
+
+
+@pytest.mark.parametrize("argv,message", ISSUE_10_SETS, ids=[m for _, m in ISSUE_10_SETS])
+def test_issue_10_bad_set_values_print_one_short_line(capsys, argv, message):
+    err = _cli_one_line(capsys, ["run", "ucm-word-6.3", "--check", *argv])
+    assert message in err
+    assert len(err.rstrip("\n")) <= 300
+
+
+def test_a_name_that_looks_like_a_number_is_a_name(capsys):
+    assert main(["run", "ucm-word-6.3", "--check", "--set", "name=-e5"]) == 0
+    assert load_scenario("ucm-word-6.3", ["name=-e5"]).name == "-e5"

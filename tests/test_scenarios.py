@@ -120,3 +120,31 @@ def test_pivot_weight_keeps_the_tool_near_the_centre_of_the_hole():
     assert free["inside"]["lateral_mm"]["median"] > 1.0  # the regulariser slides to the wall
     assert pivot["inside"]["lateral_mm"]["median"] < 0.2
     assert pivot["inside"]["ucm_violations"] == 0
+
+
+@pytest.mark.parametrize("centre_mm", [[0, 0, 0], [3, 0, 0], [5, -2, 1]])
+def test_entry_starts_at_the_incision_centre(centre_mm):
+    import numpy as np
+
+    sc = load_scenario("ucm-word-6.3", [f"incision.centre_mm={centre_mm}"])
+    centre = np.asarray(centre_mm, float) * 1e-3
+    assert np.allclose(sc.path.start(), centre, atol=1e-15)
+    assert np.allclose(sc.path.point(13e-3), centre + [0, 0, -13e-3], atol=1e-12)
+
+
+# Modules below the configuration layer never import it (issue 11: one-way layers).
+BASE_MODULES = ["qpucm/fields.py", "qpucm/units.py", "qpucm/sensing.py", "qpucm/io.py",
+                "qpucm/geometry/paths.py", "qpucm/controllers/qp.py"]  # fmt: skip
+
+
+@pytest.mark.parametrize("module", BASE_MODULES)
+def test_lower_layers_do_not_import_the_scenarios(module):
+    import ast
+    from pathlib import Path
+
+    import qpucm
+
+    tree = ast.parse((Path(qpucm.__file__).parent.parent / module).read_text(encoding="utf-8"))
+    imported = [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
+    imported += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+    assert not [m for m in imported if m.startswith("qpucm.scenarios")], imported
