@@ -401,10 +401,10 @@ ISSUE_10_FILES = [
     ("binary 0b_", {"Te_s": "0b_"}, "Te_s: must be a number, got '0b_'"),
     ("bad date", {"Te_s": "2001-13-45"}, "Te_s: must be a number"),
     ("nested 500 deep", {"seed": "[" * 500 + "]" * 500}, "nested deeper than 32 levels"),
-    ("6-level alias bomb", {"name": _alias_bomb(6)}, "more than 200000 values once aliases"),
-    ("9-level alias bomb", {"name": _alias_bomb(9)}, "more than 200000 values once aliases"),
+    ("6-level alias bomb", {"name": _alias_bomb(6)}, "more than 20000 values once aliases"),
+    ("9-level alias bomb", {"name": _alias_bomb(9)}, "more than 20000 values once aliases"),
     ("recursive alias", {"name": "&r [*r]"}, "refers to a value that contains it"),
-    ("long string", {"name": "[" + "'x' ," * 100_000 + "]"}, "name: must be a string"),
+    ("long string", {"name": "[" + "'x' ," * 10_000 + "]"}, "name: must be a string"),
     ("gamma above 1/Te", {"gains__gamma": "101"}, "gains.gamma: must be in (0, 100]"),
     ("huge tool", {"tool__radius_mm": "1e9"}, "tool.radius_mm: must be in (0, 5000] mm"),
     ("huge turns", {"path": "{type: helix, turns: 1e6}"}, "path.turns: must be in (0, 100]"),
@@ -422,7 +422,7 @@ def test_a_file_over_the_size_bound_is_refused_before_it_is_parsed(capsys, tmp_p
     big = tmp_path / "big.yaml"
     big.write_text(_word_text() + "seed: [" + "0, " * 300_000 + "0]\n", encoding="utf-8")
     err = _cli_one_line(capsys, ["run", str(big), "--check"])
-    assert "is larger than 512 KiB" in err
+    assert "is larger than 256 KiB" in err
 
 
 ISSUE_10_SETS = [
@@ -431,7 +431,7 @@ ISSUE_10_SETS = [
     (["--set", "gains.v_tis_mm_s=1e308"], "gains.v_tis_mm_s: must be in"),
     (["--set", "seed=" + "9" * 400], "seed: must be <="),
     (["--set", "name=" + "[" * 500 + "]" * 500], "--set name: is refused: nested deeper"),
-    (["--set", "name=" + _alias_bomb(9)], "--set name: is refused: more than 200000"),
+    (["--set", "name=" + _alias_bomb(9)], "--set name: is refused: more than 20000"),
     (["--set", "qp.margin_mm=1e308", "--controller", "qp"], "qp.margin_mm: must be in [0, 10]"),
     (["--set", "sensing.rate_hz=.inf"], "sensing.rate_hz: must be finite"),
     (["--set", "a" * 500 + "=1"], "unknown key"),

@@ -7,8 +7,8 @@ Ranges (in the key's unit; beyond them a value is surely a typo):
   (``radius_mm``, ``r_max_mm``) in (0, 1000] mm, ``r0_mm`` and ``pitch_mm`` in [0, 1000] mm;
 * ``turns`` in (0, 100]; ``rotation_deg`` in [-360, 360] deg; ``end_tolerance_mm`` in (0, 10];
 * points and ``start_mm`` components in [-5000, 5000] mm; direction vectors non-zero;
-* at most 100,000 points given inline, a CSV file of at most 8 MiB, and a whole path of at
-  most 10 m.
+* a CSV file of at most 512 KiB and 100,000 points (inline points are bounded by the
+  scenario loader: :mod:`qpucm.scenarios.yaml_input`), and a whole path of at most 10 m.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ MAX_RADIUS_MM = 1_000.0
 MAX_TURNS = 100.0
 MAX_END_TOLERANCE_MM = 10.0
 MAX_POINTS = 100_000
-MAX_CSV_BYTES = 8 * 1024 * 1024
+MAX_CSV_BYTES = 512 * 1024
 MAX_PATH_LENGTH_MM = 10_000.0
 MAX_DIRECTION = 1e6
 
@@ -296,7 +296,7 @@ def _csv(f: Fields, start: Vec3 | None, base_dir: BaseDir) -> Path:
         size = 0  # the reader reports what is wrong with it
     if size > MAX_CSV_BYTES:
         raise ConfigError(
-            f.name("file"), f"is larger than {MAX_CSV_BYTES // (1024 * 1024)} MiB: {quote(name)}"
+            f.name("file"), f"is larger than {MAX_CSV_BYTES // 1024} KiB: {quote(name)}"
         )
     path = polyline_from_csv(file, units, field=f.name("file"))
     pts = np.array(path.points)

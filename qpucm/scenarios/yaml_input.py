@@ -27,11 +27,11 @@ from yaml.nodes import MappingNode, Node, SequenceNode
 
 from qpucm.exceptions import ConfigError
 
-MAX_FILE_BYTES = 512 * 1024
+MAX_FILE_BYTES = 256 * 1024
 """Largest scenario text, bytes (long paths belong in a CSV file: ``path.type: csv``)."""
 MAX_DEPTH = 32
 """Deepest nesting of lists and mappings (a scenario needs about 6)."""
-MAX_NODES = 200_000
+MAX_NODES = 20_000
 """Most nodes (scalars, lists, mappings) in a document with its aliases expanded."""
 
 
@@ -39,8 +39,34 @@ class InputBoundError(yaml.YAMLError):
     """A document passes one of the bounds of this module."""
 
 
-class BoundedLoader(yaml.SafeLoader):
-    """A SafeLoader that counts nesting depth and nodes while it composes."""
+try:  # libyaml: events parsed in C, 10x faster than PyYAML's scanner
+    from yaml._yaml import CParser as _CParser
+except ImportError:  # pragma: no cover - PyYAML without libyaml
+    _CParser = None  # type: ignore[misc,assignment]
+
+if _CParser is not None:
+
+    class _SafeEvents(
+        yaml.composer.Composer,
+        _CParser,  # type: ignore[misc]
+        yaml.constructor.SafeConstructor,
+        yaml.resolver.Resolver,
+    ):
+        """libyaml's events with PyYAML's composer, safe constructor and resolver (the
+        composer in Python, so that the bounds below can be counted while it runs)."""
+
+        def __init__(self, stream: str) -> None:
+            _CParser.__init__(self, stream)
+            yaml.constructor.SafeConstructor.__init__(self)
+            yaml.resolver.Resolver.__init__(self)
+            yaml.composer.Composer.__init__(self)
+
+else:  # pragma: no cover - PyYAML without libyaml
+    _SafeEvents = yaml.SafeLoader  # type: ignore[misc,assignment]
+
+
+class BoundedLoader(_SafeEvents):
+    """A safe loader that counts nesting depth and nodes while it composes."""
 
     def __init__(self, stream: str) -> None:
         super().__init__(stream)
@@ -60,7 +86,8 @@ class BoundedLoader(yaml.SafeLoader):
             self._depth -= 1
 
     def _where(self) -> str:
-        mark = self.peek_event().start_mark
+        event = self.peek_event()
+        mark = getattr(event, "start_mark", None)
         return f" (line {mark.line + 1})" if mark is not None else ""
 
     def get_single_node(self) -> Node | None:  # type: ignore[override]
