@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import io
 import math
+import os
 import tempfile
 from pathlib import Path
 
@@ -157,7 +158,7 @@ def _run(argv: list[str]) -> tuple[int, str]:
 
 
 @settings(
-    max_examples=int(__import__("os").environ.get("QN", "2000")),
+    max_examples=int(os.environ.get("QPUCM_INPUT_EXAMPLES", "2000")),  # >= 2000 in CI
     deadline=None,
     derandomize=True,
     database=None,
