@@ -376,22 +376,11 @@ def test_every_module_is_in_a_layer():
 # The rules.
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 11: 1 group of import cycles remains: controllers.qp -> scenarios.schema "
-    "(runs scenarios/__init__) -> scenarios.model/runner -> controllers.qp, and sensing -> "
-    "scenarios.schema -> scenarios.model/runner -> sensing",
-)
 def test_no_import_cycle():
     cycles = import_cycles()
     assert not cycles, f"{len(cycles)} import cycles:\n" + "\n".join(map(format_cycle, cycles))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 11: 2 layer violations remain: controllers/qp.py:49 and sensing.py:40 import "
-    "scenarios.schema (configuration)",
-)
 def test_layers_are_one_way():
     bad = layer_violations()
     order = " -> ".join(name for name, _ in LAYERS)
@@ -407,7 +396,7 @@ def test_report_viz_and_link_meet_only_at_the_run_record():
     )
 
 
-@pytest.mark.xfail(strict=True, reason="issue 11: qpucm/geometry/paths.py has 1,279 lines")
+@pytest.mark.xfail(strict=True, reason="issue 11: qpucm/geometry/paths.py has 956 lines")
 def test_no_module_is_over_600_lines():
     big = oversized_modules()
     assert not big, f"modules over {MAX_LINES} lines:\n" + "\n".join(
