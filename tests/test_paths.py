@@ -462,3 +462,60 @@ def test_word_outline_is_one_stroke_in_cap_heights() -> None:
     assert np.allclose(pts[0], 0.0)
     assert np.ptp(pts[:, 0]) == pytest.approx(word.WIDTH, abs=0.05)
     assert np.all(np.linalg.norm(np.diff(pts, axis=0), axis=1) > 0)
+
+
+# --- near-reversals: the progress stays continuous ----------------------------------------------
+
+
+def _out_and_back() -> PolylinePath:
+    """A stroke along x, an out-and-back tail of 0.4 mm up y whose return leg ends 5 um beside
+    its start, then a stroke on along x: the shape of the "C"'s tail in the word."""
+    return PolylinePath(
+        np.array([[0, 0, 0], [5, 0, 0], [5, 0.4, 0], [5.005, 0, 0], [8, 0, 0]]) * MM
+    )
+
+
+def _tips_along(path: Path, offset: np.ndarray, step: float = 20e-6) -> list[np.ndarray]:
+    """The path walked at ``step`` m a sample, each point shifted by ``offset`` (a PF error)."""
+    return [path.point(float(s)) + offset for s in np.arange(0.0, path.length, step)]
+
+
+def test_progress_does_not_jump_across_an_out_and_back_tail():
+    from types import SimpleNamespace
+
+    from qpucm.tasks.path_following import PathFollowingTask
+
+    path = _out_and_back()
+    tips = _tips_along(path, np.array([3e-6, 0.0, 0.0]))  # 3 um towards the return leg
+    # the plain windowed projection jumps from the tail's foot to its return leg
+    s_plain, plain = 0.0, []
+    for x in tips:
+        s_plain = path.project(x, s_plain, 1e-3).s
+        plain.append(s_plain)
+    assert np.max(np.diff(plain)) > 0.7e-3
+    task = PathFollowingTask(path, v_tis=2e-3, beta=-3.0, window=1e-3)
+    s = [task.project(SimpleNamespace(tip_world=x)).s for x in tips]  # type: ignore[arg-type]
+    assert np.all(np.diff(s) >= 0.0)
+    assert np.max(np.diff(s)) < 50e-6  # two steps of travel plus 10 um at most
+    assert s[-1] > path.length - 30e-6
+    tail_top = 5e-3 + 0.4e-3
+    assert min(abs(v - tail_top) for v in s) < 20e-6  # the tail's top was reached
+
+
+def test_first_projection_uses_the_whole_window_and_reset_forgets_the_tip():
+    from types import SimpleNamespace
+
+    from qpucm.tasks.path_following import PathFollowingTask
+
+    path = LinePath((0, 0, 0), (1, 0, 0), 10 * MM)
+    task = PathFollowingTask(path, v_tis=2e-3, beta=-3.0, window=1e-3)
+    far = SimpleNamespace(tip_world=np.array([0.6e-3, 0.0, 0.0]))
+    assert task.project(far).s == pytest.approx(0.6e-3)  # type: ignore[arg-type]
+    ahead = SimpleNamespace(tip_world=np.array([1.2e-3, 0.0, 0.0]))
+    # the tip moved 0.6 mm: the step window is 2 x 0.6 mm + 10 um, capped by the 1 mm window
+    assert task.project(ahead).s == pytest.approx(1.2e-3)  # type: ignore[arg-type]
+    still = SimpleNamespace(tip_world=np.array([1.2e-3 + 1e-9, 0.0, 0.0]))
+    task.s = 0.5e-3  # behind a tip that barely moved: it catches up 10 um a step
+    assert task.project(still).s == pytest.approx(0.5e-3 + 10e-6, abs=1e-8)  # type: ignore[arg-type]
+    task.reset()
+    assert task.project(ahead).s == pytest.approx(1.0e-3)  # type: ignore[arg-type]

@@ -92,6 +92,22 @@ def test_lexicographic_mode_holds_constraints_and_follows_the_path():
     assert pf_lex <= 1.1 * pf_wtd + 1e-6
 
 
+@pytest.mark.slow
+def test_word_path_following_comes_first_and_visits_the_whole_path():
+    """Issue 10: on ucm-word-6.3 the QP's PF median is no worse than the paper's (the
+    regulariser used to bend it to 2.3 um against 1.45 um), and neither controller skips the
+    out-and-back tail of the "C" (0.86 mm skipped before the projection was made continuous)."""
+    sc = load_scenario("ucm-word-6.3")
+    qp, paper = run_scenario(sc, "qp").metrics(), run_scenario(sc, "paper").metrics()
+    assert qp["completed"] and paper["completed"], (qp["reason"], paper["reason"])
+    pf_qp = qp["inside"]["pf_error_mm"]["median"]
+    assert pf_qp <= paper["inside"]["pf_error_mm"]["median"]
+    assert pf_qp < 1.6e-3  # mm: at 2.3e-3 the regulariser is back in charge
+    assert qp["inside"]["ucm_violations"] == 0
+    for m in (qp, paper):
+        assert m["inside"]["path_skipped_mm"] <= 0.05, m["controller"]
+
+
 def test_curvature_feedforward_lowers_the_path_error_on_the_helix():
     base = _run("rcm-helix-6.2", "max_time_s=15")
     ff = _run("rcm-helix-6.2", "max_time_s=15", "qp.feedforward=true")

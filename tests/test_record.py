@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+import pytest
 
 from qpucm.scenarios import load_scenario, run_scenario
 from qpucm.simulation import RunRecord
@@ -18,6 +21,7 @@ def test_metrics_cover_the_inside_phase_only_and_count_violations():
     assert m["steps"] == rec.steps == len(rec.t_s)
     lat = 1e3 * rec.lateral_m[rec.inside]
     assert np.isclose(m["inside"]["lateral_mm"]["max"], lat.max())
+    assert m["inside"]["path_skipped_mm"] > 0.05  # 4 s of a 2-minute path: the rest is unvisited
     rec.lateral_m[rec.inside] = rec.d_max_m + 2e-6  # every inside step past the bound
     assert rec.metrics()["inside"]["ucm_violations"] == int(rec.inside.sum())
 
@@ -30,3 +34,40 @@ def test_save_and_load_round_trip(tmp_path):
     np.testing.assert_array_equal(back.lateral_m, rec.lateral_m)
     np.testing.assert_array_equal(back.region, rec.region)
     assert back.metrics() == rec.metrics()
+
+
+# --- path_skipped: the longest stretch of path the tip never came near ------------------------
+
+
+def _line_samples(length: float = 10e-3, spacing: float = 10e-6) -> np.ndarray:
+    x = np.linspace(0.0, length, int(round(length / spacing)) + 1)
+    return np.column_stack([x, np.zeros_like(x), np.zeros_like(x)])
+
+
+def test_path_skipped_measures_a_known_detour():
+    """The trace follows a 10 mm line to x = 4 mm, leaves it at 45 degrees to (5, 1) mm, comes
+    back to (6, 0) mm and goes on: only within 0.05 / sin(45 deg) = 0.0707 mm of x = 4 and
+    x = 6 does it pass within 0.05 mm, so 2 - 2 x 0.0707 = 1.8586 mm are skipped."""
+    from qpucm.simulation.record import path_skipped_length
+
+    trace = (
+        np.array(
+            [[x, 0.0, 0.0] for x in np.arange(0.0, 4.0001, 0.02)]
+            + [[5.0, 1.0, 0.0]]
+            + [[x, 0.0, 0.0] for x in np.arange(6.0, 10.0001, 0.02)]
+        )
+        * 1e-3
+    )
+    skipped = path_skipped_length(_line_samples(), trace)
+    assert skipped == pytest.approx(2e-3 - 2 * 0.05e-3 / math.sin(math.pi / 4), abs=10e-6)
+
+
+def test_path_skipped_is_zero_when_the_trace_stays_near_and_the_path_when_it_is_far():
+    from qpucm.simulation.record import path_skipped_length
+
+    walk = _line_samples(spacing=20e-6)
+    assert path_skipped_length(_line_samples(), walk + [0.0, 30e-6, 0.0]) == 0.0
+    assert path_skipped_length(_line_samples(), walk + [0.0, 60e-6, 0.0]) == pytest.approx(10e-3)
+    assert path_skipped_length(_line_samples(), np.zeros((0, 3))) == pytest.approx(10e-3)
+    one = path_skipped_length(_line_samples(), np.array([[5e-3, 0.0, 0.0]]))
+    assert one == pytest.approx(5e-3 - 0.05e-3, abs=10e-6)  # a single point: both halves

@@ -9,7 +9,15 @@ in R_e and mapped through the robot's body Jacobian J (6, nv).
   regulariser ``eps_twist ||D J x||^2 + eps_joint ||x||^2`` with
   ``D = diag(1, 1, 1, l, l, l)`` in mm/s, ``l`` the tool length: a rotation rate is priced as
   the speed it gives a point at the tool's length, so the free roll about a straight
-  shaft stays bounded.
+  shaft stays bounded. **Path following comes first**: where a hard row is active the
+  regulariser would bend the tip's velocity (PF median 2.33 um on ucm-word-6.3, against
+  1.45 um for the paper's controller), so the weighted QP is re-solved ``refinements``
+  times with the regulariser centred on the previous solution instead of on zero (proximal
+  steps, the same Hessian and rows: warm, well conditioned). With a fixed active set each
+  re-solve multiplies the pull by ``eps c / (1 + eps c)``, c the cost of the motion the row
+  forces; two give the lexicographic figure (1.36 um) while the free directions keep the
+  first solve's bounded motion. A 1000x smaller ``eps_twist``
+  gives the same PF, but OSQP then fails its residual check on the hexapod spirals.
 * **Hard constraints**: RCM as an equality on the two in-plane rows of d_rcm; UCM as an
   inequality ``||d_rcm|| <= d_max - margin`` in one of three forms (polyhedral facets,
   velocity damper, exact second-order cone); joint strokes and speeds as bounds. Outside
@@ -73,6 +81,9 @@ class QPOptions:
         feedforward: add the path's curvature to the tip target (aim along the secant).
         eps_twist, eps_joint: regularisation weights (dimensionless, relative to the
             path-following cost in (mm/s)^2).
+        refinements: weighted mode only, proximal re-solves per solve: the regulariser is
+            centred on the last solution, so it keeps choosing the free directions but stops
+            pulling the path target (0 gives the plain weighted QP).
         pivot_weight: UCM only, price of the tool's lateral velocity at the incision,
             relative to the path-following cost (both in (mm/s)^2); 0 lets the regulariser
             alone choose, which slides the tool to the wall.
@@ -86,7 +97,10 @@ class QPOptions:
             step: after a solve, the true lateral vector at the predicted pose replaces the
             linear prediction and the QP is solved again (warm), until the mismatch settles
             to 1e-5 mm. 0 keeps the first-order rows (the linearisation error is then about
-            ``omega^2 Te^2 l / 2`` a step: 10 um on rcm-spiral-7.2).
+            ``omega^2 Te^2 l / 2`` a step: 10 um on rcm-spiral-7.2). Six, not three: with
+            path following first, the damper form on ucm-spiral-straight-7.3 needs more
+            rounds on its first approach to the wall (1.02 um past d_max after three, 0.56 um
+            after six).
     """
 
     solver: str = ""
@@ -98,13 +112,14 @@ class QPOptions:
     feedforward: bool = False
     eps_twist: float = 1e-4
     eps_joint: float = 1e-9
+    refinements: int = 2
     pivot_weight: float = 0.0
     joint_limits: bool = True
     stroke_margin: float = 0.0
     on_infeasible: str = "stop"
     slack_weight: float = 1e6
     residual_tolerance: float = 1e-6
-    corrections: int = 3
+    corrections: int = 6
 
     def __post_init__(self) -> None:
         if self.ucm_form not in UCM_FORMS:
@@ -135,6 +150,7 @@ class QPOptions:
             feedforward=f.boolean("feedforward", d.feedforward),
             eps_twist=f.number("eps_twist", d.eps_twist, positive=True),
             eps_joint=f.number("eps_joint", d.eps_joint, positive=True),
+            refinements=f.integer("refinements", d.refinements, minimum=0),
             pivot_weight=f.number("pivot_weight", d.pivot_weight, minimum=0.0),
             joint_limits=f.boolean("joint_limits", d.joint_limits),
             stroke_margin=f.number("stroke_margin_mm", 0.0, minimum=0.0) * MM,
@@ -386,8 +402,19 @@ class QPController(Controller):
         P, c = prob.cost
         qp, n_slack = self._assemble(P, c, prob, nv)
         t_build = perf_counter() - t
-        sol = self._solvers[0].solve(qp)
-        return self._accept(sol, nv, n_slack) + (t_build,)
+        x, sol, slack = self._accept(self._solvers[0].solve(qp), nv, n_slack)
+        for _ in range(self.options.refinements):
+            if x is None:
+                break
+            t = perf_counter()
+            # the regulariser centred on the last solution, not on zero: same P, same rows
+            qp, n_slack = self._assemble(P, c - prob.P_reg @ x, prob, nv)
+            t_build += perf_counter() - t
+            x2, sol2, slack2 = self._accept(self._solvers[0].solve(qp), nv, n_slack)
+            if x2 is None:  # keep the regularised step rather than stop on a refinement
+                break
+            x, sol, slack = x2, sol2, slack2
+        return x, sol, slack, t_build
 
     def _solve_lexicographic(
         self, prob: _Problem, nv: int

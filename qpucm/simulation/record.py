@@ -10,17 +10,30 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from qpucm.geometry.se3 import Array
 from qpucm.io import atomic_write_bytes
 
+if TYPE_CHECKING:
+    from qpucm.geometry.paths import Path
+
 #: A step counts as a UCM violation when the lateral distance passes d_max by more than this.
 UCM_VIOLATION_TOLERANCE_M = 1e-6
 
 PHASES = ("outside", "inside")
+
+#: A point of the path counts as visited when the tip's trace passes within this distance, m.
+PATH_VISIT_DISTANCE_M = 5e-5
+
+#: Spacing of the path samples that :func:`path_skipped_length` checks, m.
+PATH_SAMPLE_SPACING_M = 1e-5
+
+_BLOCK = 64  # path samples per block: one bounding sphere prunes the trace for all of them
+_SEGMENT_CHUNK = 2048  # trace segments per exact distance evaluation (bounds the memory)
+_PAIRS = 1 << 20  # (block, segment) pairs screened at once (bounds the memory)
 
 
 @dataclass
@@ -159,6 +172,7 @@ class RunRecord:
                 "pf_error_mm": _stats(1e3 * self.pf_error_m[m]),
                 "ucm_violations": int(self.ucm_violation_mask().sum()),
                 "joint_limit_violations": int(self.limit_events[m].sum()),
+                "path_skipped_mm": _num(1e3 * self.meta.get("path_skipped_m", math.nan)),
             },
             "step_time_us": {
                 "median": _num(np.median(self.step_time_s) * 1e6 if self.steps else math.nan),
@@ -195,6 +209,93 @@ class RunRecord:
             arrays = {k: data[k] for k in cls._ARRAYS if k in data}
         scalars = {k: header[k] for k in cls._SCALARS}
         return cls(**scalars, **arrays, events=header["events"], meta=header["meta"])
+
+
+def sample_path(path: Path, spacing: float = PATH_SAMPLE_SPACING_M) -> Array:
+    """Points of ``path`` (world, m) evenly spaced in arc length, at most ``spacing`` m apart,
+    both ends included: shape (n, 3)."""
+    n = max(2, int(math.ceil(path.length / spacing)) + 1)
+    return path.sample(n)
+
+
+def path_skipped_length(
+    path_points: Array, trace: Array, distance: float = PATH_VISIT_DISTANCE_M
+) -> float:
+    """The longest stretch of a path whose every point stays farther than ``distance`` from
+    a trace (the tip's recorded positions).
+
+    Args:
+        path_points: the path sampled finely, in order (n, 3), m, world frame; the stretch is
+            measured along the chords between samples, and each end of a run of unvisited
+            samples is placed half-way to the next (visited) sample, so the error is at most
+            one sample spacing.
+        trace: the tip positions in time order (N, 3), m, world frame, taken as the polyline
+            through them (N = 0: nothing is visited; N = 1: a point).
+        distance: how close the trace must pass for a point to count as visited, m.
+
+    Returns:
+        The stretch's arc length, m (0 when every sample is visited).
+
+    The distance of each sample to the polyline is exact. Samples are handled in blocks of
+    64: the trace segments farther from a block's bounding sphere than ``distance`` are
+    dropped first, and the rest are checked 2,048 at a time, so the memory stays bounded
+    for any run length.
+    """
+    pts = np.asarray(path_points, dtype=float).reshape(-1, 3)
+    if len(pts) == 0:
+        return 0.0
+    seg = np.diff(pts, axis=0)
+    s = np.concatenate([[0.0], np.cumsum(np.sqrt(np.einsum("ij,ij->i", seg, seg)))])
+    far = ~_visited(pts, np.asarray(trace, dtype=float).reshape(-1, 3), distance)
+    if not far.any():
+        return 0.0
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], far.astype(np.int8), [0]])))
+    first, last = edges[0::2], edges[1::2] - 1
+    lo = np.where(first > 0, 0.5 * (s[first] + s[np.maximum(first - 1, 0)]), 0.0)
+    top = len(s) - 1
+    hi = np.where(last < top, 0.5 * (s[last] + s[np.minimum(last + 1, top)]), s[-1])
+    return float(np.max(hi - lo))
+
+
+def _visited(pts: Array, trace: Array, distance: float) -> Array:
+    """Boolean (n,): sample i lies within ``distance`` of the polyline ``trace``."""
+    out = np.zeros(len(pts), bool)
+    if len(trace) == 0:
+        return out
+    a = trace[:-1] if len(trace) > 1 else trace
+    d = np.diff(trace, axis=0) if len(trace) > 1 else np.zeros((1, 3))
+    dd = np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
+    mid, half = a + 0.5 * d, 0.5 * np.sqrt(dd)  # a segment lies within `half` of its middle
+    n_blocks = -(-len(pts) // _BLOCK)
+    padded = np.concatenate([pts, np.repeat(pts[-1:], n_blocks * _BLOCK - len(pts), axis=0)])
+    blocks = padded.reshape(n_blocks, _BLOCK, 3)
+    centres = blocks.mean(axis=1)
+    radii = np.sqrt(np.max(np.sum((blocks - centres[:, None]) ** 2, axis=2), axis=1))
+    group = max(1, _PAIRS // len(mid))  # blocks whose candidates are found in one pass
+    r2 = distance * distance
+    for g in range(0, n_blocks, group):
+        q = centres[g : g + group, None, :] - mid[None, :, :]
+        gap = np.sqrt(np.einsum("bmk,bmk->bm", q, q)) - half
+        near_all = gap <= (radii[g : g + group] + distance)[:, None]
+        for b, near_row in enumerate(near_all, start=g):
+            near = np.flatnonzero(near_row)
+            hit = out[b * _BLOCK : (b + 1) * _BLOCK]  # a view: filled in place
+            block = pts[b * _BLOCK : (b + 1) * _BLOCK]
+            for j in range(0, len(near), _SEGMENT_CHUNK):
+                todo = np.flatnonzero(~hit)
+                if len(todo) == 0:
+                    break
+                k = near[j : j + _SEGMENT_CHUNK]
+                hit[todo] = _segment_d2(block[todo], a[k], d[k], dd[k]).min(axis=1) <= r2
+    return out
+
+
+def _segment_d2(x: Array, a: Array, d: Array, dd: Array) -> Array:
+    """(n, m) squared distances of points ``x`` (n, 3) to segments ``a + t d``, t in [0, 1]."""
+    q = x[:, None, :] - a[None, :, :]
+    t = np.clip(np.einsum("nmk,mk->nm", q, d) / dd, 0.0, 1.0)
+    r = q - t[..., None] * d[None, :, :]
+    return np.einsum("nmk,nmk->nm", r, r)
 
 
 def _num(x: Any) -> float | None:

@@ -18,7 +18,7 @@ from qpucm.controllers.base import Controller, StepRecord
 from qpucm.exceptions import QpucmError
 from qpucm.geometry.se3 import Pose
 from qpucm.robots.base import Drive, DriveStep
-from qpucm.simulation.record import RunRecord
+from qpucm.simulation.record import RunRecord, path_skipped_length, sample_path
 from qpucm.tasks.alignment import AlignmentTask
 from qpucm.tasks.geometry import snapshot
 from qpucm.tasks.path_following import PathFollowingTask
@@ -179,6 +179,8 @@ def simulate(
     buf.into(record)
     if controller.path is not None and record.steps:
         record.meta["path_progress"] = float(record.s_path_m.max() / controller.path.length)
+        tips = record.tip_world_m[record.inside]
+        record.meta["path_skipped_m"] = path_skipped_length(sample_path(controller.path), tips)
     return record
 
 

@@ -12,6 +12,16 @@ from qpucm.tasks.geometry import Snapshot, point_velocity_matrix
 if TYPE_CHECKING:
     from qpucm.geometry.paths import Path, PathPoint
 
+TRAVEL_FACTOR = 2.0
+"""Per projection, the progress may advance at most this many times the tip's travel since
+the previous projection (plus :data:`MIN_ADVANCE`). Off corners the closest point moves no
+faster than ``1 / (1 - kappa ||d_pf||)`` times the tip, which is ~1 here; 2 leaves room for
+corners, where it jumps by about the PF error."""
+
+MIN_ADVANCE = 10e-6
+"""m: the progress may always advance this far per projection, so it catches up with a tip
+that stands still next to a corner."""
+
 
 @dataclass(frozen=True)
 class PathTarget:
@@ -44,6 +54,10 @@ class PathFollowingTask:
     ``||beta d_pf|| < v_tis`` and 0 beyond (eq. 4 as corrected in notes item 1: the printed
     ``sqrt(||v_ret||^2 + v_tis^2)`` contradicts eq. 3). The projection is local: it follows
     the progress ``s`` monotonically within ``window`` m, so it never jumps to another turn.
+    It is also continuous: after the first projection the window is cut to
+    ``TRAVEL_FACTOR * travel + MIN_ADVANCE``, ``travel`` being how far the tip moved since the
+    previous projection, so it cannot jump across a near-reversal (an out-and-back stroke,
+    whose return leg is as close to the tip as the outgoing one) and skip the stroke.
 
     Args:
         path: the reference path (world).
@@ -58,14 +72,25 @@ class PathFollowingTask:
         self.beta = beta
         self.window = window
         self.s = 0.0
+        self._last_tip: tuple[float, float, float] | None = None  # world, m
 
     def reset(self) -> None:
         self.s = 0.0
+        self._last_tip = None
 
     def project(self, snap: Snapshot) -> PathPoint:
-        """Project the tip on the path and advance the progress."""
-        pp = self.path.project(snap.tip_world, self.s, self.window)
+        """Project the tip on the path and advance the progress (by at most the step window)."""
+        tip = snap.tip_world
+        x0, x1, x2 = tip.tolist()
+        window = self.window
+        last = self._last_tip
+        if last is not None:
+            d0, d1, d2 = x0 - last[0], x1 - last[1], x2 - last[2]
+            reach = TRAVEL_FACTOR * math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) + MIN_ADVANCE
+            window = reach if reach < window else window
+        pp = self.path.project(tip, self.s, window)
         self.s = pp.s
+        self._last_tip = (x0, x1, x2)
         return pp
 
     def target(self, snap: Snapshot) -> PathTarget:
