@@ -1,0 +1,142 @@
+"""A UCM wall at its own incision: the skin, an inner membrane, one station of a canal.
+
+:class:`UCMPort` is the polyhedral UCM of :class:`~qpucm.constraints.lateral.UCMPolyhedral`
+on the State protocol, owning its :class:`~qpucm.geometry.incision.Incision`: a second wall
+is a second instance, with nothing of it in the controller. Rows are in mm of motion over
+one step, on ``x`` (nx,).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from qpucm.constraints.base import Margin, Rows
+from qpucm.exceptions import ConfigError
+from qpucm.geometry.incision import Incision
+from qpucm.geometry.se3 import Array
+from qpucm.tasks.geometry import Snapshot
+from qpucm.tasks.state import State
+
+MM = 1e3  # rows in millimetres
+#: A closest point clamped at an end of the tool still counts as through the hole when the
+#: hole's centre is within this distance of it, m (the tip entering the hole).
+THROUGH_TOLERANCE = 5e-5
+
+
+def body_mismatch(snap: Snapshot, after: Snapshot, xi: Array, dt: float) -> tuple[Array, float]:
+    """How far the linear predictions of the lateral rows are from the truth after a step.
+
+    The rows bound the R_e coordinates of d (``lateral_jacobian`` is the rate of R_e
+    coordinates), so the truth is ``after.d`` in the R_e frame *after* the step, projected on
+    the current plane basis. (Rotating it back into the current R_e frame, as
+    :func:`~qpucm.constraints.lateral.predicted_mismatch` does, adds the first-order term
+    ``Te omega x d``: 2 um at 0.2 rad/s of roll, 1 mm off the centre, Te 0.01 s.)
+
+    Args:
+        snap: the geometry now; after: at the pose the body twist ``xi`` (6,) leads to.
+
+    Returns:
+        ``m`` (2,), mm: true in-plane lateral vector minus ``B (d + Te L xi)``; and
+        ``m_norm``, mm: true ``||d||`` minus its linear prediction ``||d|| + Te g xi``.
+    """
+    m = snap.plane_basis @ after.d - (snap.plane_d + dt * (snap.plane_rate @ xi))
+    m_norm = after.lateral - (snap.lateral + dt * float(snap.norm_rate @ xi))
+    return MM * m, MM * m_norm
+
+
+def through_precondition(snap: Snapshot, name: str) -> str:
+    """``""``, or ``"tool not through <name>: ..."`` when the tool's point closest to the
+    hole's centre is clamped at an end of the tool farther than :data:`THROUGH_TOLERANCE`."""
+    cp = snap.closest
+    if not cp.clamped or snap.lateral <= THROUGH_TOLERANCE:
+        return ""
+    end = "base" if cp.s <= 0.0 else "tip"
+    return (
+        f"tool not through {name}: the tool's point closest to its centre is its {end}, "
+        f"{1e3 * snap.lateral:.3f} mm away"
+    )
+
+
+def polygon_normals(facets: int, field: str = "facets") -> Array:
+    """(m, 2) unit outward normals of a regular polygon of ``facets`` >= 3 sides."""
+    if isinstance(facets, bool) or not isinstance(facets, int) or facets < 3:
+        raise ConfigError(field, f"must be an integer >= 3, got {facets!r}")
+    th = 2.0 * math.pi * np.arange(facets) / facets
+    return np.column_stack([np.cos(th), np.sin(th)])
+
+
+class UCMPort:
+    """UCM at its own incision: ``n_i . B (d + Te dd/dt) <= rho`` for the m facets of the
+    polygon inscribed in the circle of radius ``d_max - margin`` in the plane orthogonal to
+    the tool at its point closest to the incision's centre (all in R_e).
+
+    Args:
+        incision: the hole (centre, normal, ``d_max`` > 0, m); its mode is not read.
+        name: the wall's name, in rows, margins and messages (``"membrane"``).
+        facets: sides of the polygon, >= 3.
+        margin: how far inside the wall the polygon's circle lies, m (0 <= margin < d_max).
+        instrument: which instrument of the :class:`State` passes through it.
+    """
+
+    def __init__(
+        self,
+        incision: Incision,
+        name: str = "port",
+        facets: int = 16,
+        margin: float = 0.0,
+        instrument: int = 0,
+    ) -> None:
+        if not (math.isfinite(incision.d_max) and incision.d_max > 0.0):
+            raise ConfigError(f"{name}.d_max_mm", f"must be > 0, got {incision.d_max * 1e3:g}")
+        if not 0.0 <= margin < incision.d_max:
+            raise ConfigError(f"{name}.margin_mm", f"must be in [0, d_max), got {margin * 1e3:g}")
+        self.incision = incision
+        self.name = name
+        self.d_max = incision.d_max  # the wall: the true bound, whatever margin and facets
+        self.normals = polygon_normals(facets, f"{name}.facets")  # (m, 2), plane coordinates
+        self.rho = (incision.d_max - margin) * math.cos(math.pi / facets)
+        self.instrument = instrument
+
+    @classmethod
+    def at(
+        cls, centre: Array, normal: Array, d_max: float, name: str = "port", facets: int = 16
+    ) -> UCMPort:
+        """A port at ``centre`` (world, m) with wall normal ``normal`` and bound ``d_max``
+        (m); the incision's d_min and d_cri (the paper controller's) are not used."""
+        return cls(Incision(centre, normal, "ucm", 0.0, d_max, 1.2 * d_max), name, facets)
+
+    @property
+    def size(self) -> int:
+        """Number of rows."""
+        return len(self.normals)
+
+    def snapshot(self, state: State) -> Snapshot:
+        return state.snapshot(self.incision, self.instrument)
+
+    def rows(self, state: State) -> Rows:
+        """(m) ineq rows on ``x`` (nx,), mm, with ``shift`` = the facet normals (m, 2)."""
+        snap = self.snapshot(state)
+        J = state.instruments[self.instrument].J
+        N = self.normals
+        M = MM * state.dt * (N @ (snap.plane_rate @ J))
+        v = MM * (self.rho - N @ snap.plane_d)
+        return Rows("ineq", state.widen(M, self.instrument), v, name=self.name, shift=N)
+
+    def margin(self, state: State) -> Margin:
+        """``d_max - ||d||``, m, at ``state``'s pose (the wall, not the inscribed polygon)."""
+        lateral = self.snapshot(state).lateral
+        return Margin(self.name, "lateral", lateral, self.d_max, self.d_max - lateral, "m", "d_max")
+
+    def corrected(self, rows: Rows, state: State, x: Array, after: State) -> Rows:
+        """``rows`` with the linearisation error of the step ``x`` (nx,) removed (see
+        :func:`body_mismatch`); ``after`` is the state at the pose ``x`` leads to."""
+        inst = state.instruments[self.instrument]
+        xi = inst.J @ np.asarray(x)[inst.columns]
+        m, m_norm = body_mismatch(self.snapshot(state), self.snapshot(after), xi, state.dt)
+        return rows.corrected(m, m_norm)
+
+    def precondition(self, state: State) -> str:
+        """``""``, or why the rows are not valid (the tool is not through this port)."""
+        return through_precondition(self.snapshot(state), self.name)
