@@ -178,11 +178,14 @@ def arc_canal(tool, pose: Pose, s_values, radius: float, facets: int = 16) -> Ca
     return Canal(centres, np.full(len(s_values), radius), normals, facets=facets)
 
 
+ARC_STATIONS = [0.046, 0.049, 0.052, 0.055]  # m of arc: all on the arc part (from 40 mm)
+
+
 @pytest.fixture()
 def arc_in_canal(tools, incision):
     tool = tools["arc"]
     pose = offset_pose(tool, 0.045, 0.0, incision)  # the arc part from s = 40 mm
-    return tool, pose, arc_canal(tool, pose, [0.046, 0.049, 0.052, 0.055], 1.2e-3)
+    return tool, pose, arc_canal(tool, pose, ARC_STATIONS, 1.2e-3)
 
 
 def test_canal_rows_stack_the_stations_and_start_at_their_centres(arc_in_canal):
@@ -436,14 +439,9 @@ def test_two_walls_hold_in_a_closed_loop(tools, correct):
 @pytest.mark.parametrize("correct", [False, True])
 def test_canal_holds_in_a_closed_loop(arc_in_canal, correct):
     """The curved tool pushed sideways (out of its plane) and turned about the canal's
-    entry: the deepest stations bind."""
-    tool, pose, canal = arc_in_canal
-    canal = Canal(
-        [p.incision.centre for p in canal.ports],
-        np.full(4, 1.2e-3),
-        [p.incision.normal for p in canal.ports],
-        facets=FACETS,
-    )
+    entry, at 2 mm/s and 0.05 rad/s: the canal's wall stops it."""
+    tool, pose, _ = arc_in_canal
+    canal = arc_canal(tool, pose, ARC_STATIONS, 1.2e-3, FACETS)
     entry = canal.ports[0].incision.centre
     side = pose.R @ tool.normal  # out of the arc's plane
     margins = run_loop(
@@ -512,7 +510,7 @@ def test_factory_builds_each_type(incision):
         },
         "constraints[1]",
     )
-    assert isinstance(canal, Canal) and len(canal.ports) == 3 and canal.rows.__self__ is canal
+    assert isinstance(canal, Canal) and len(canal.ports) == 3
     assert canal.ports[2].d_max == pytest.approx(1.4e-3) and canal.ports[0].size == 8
     cone = make_extra_constraint({"type": "cone", "alpha_deg": 5}, "constraints[2]", incision)
     assert isinstance(cone, DirectionCone) and cone.incision is incision
@@ -561,6 +559,11 @@ def test_factory_builds_each_type(incision):
             {"type": "canal", "stations_mm": [[0, 0, 0], [0, 0, 1]], "radii_mm": [1]},
             "c.radii_mm",
             "2 numbers",
+        ),
+        (
+            {"type": "canal", "stations_mm": [[0, 0, 0], [0, 0, 0]], "radii_mm": [1, 1]},
+            "c.stations_mm",
+            "differ",
         ),
         (
             {"type": "canal", "stations_mm": [[0, 0, 0], [0, 0, 1]], "radii_mm": [1, 0]},

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from qpucm.constraints.canal import Canal
+from qpucm.constraints.canal import Canal, centreline_tangents
 from qpucm.constraints.cone import DirectionCone
 from qpucm.constraints.port import UCMPort
 from qpucm.exceptions import ConfigError
@@ -76,7 +76,8 @@ def _canal(f: Fields, _main: Incision | None) -> Canal:
         raise ConfigError(f.name("radii_mm"), f"must be a list of {len(stations)} numbers > 0")
     holder = Fields({str(k): v for k, v in enumerate(radii)}, f.name("radii_mm"))
     r = np.array([holder.number(str(k), positive=True) for k in range(len(radii))])
-    return Canal(stations, r * MM, name=f.string("name", "canal"), facets=_facets(f))
+    normals = centreline_tangents(stations, f.name("stations_mm"))
+    return Canal(stations, r * MM, normals, f.string("name", "canal"), _facets(f))
 
 
 def _points(value: Any, field: str) -> np.ndarray:
