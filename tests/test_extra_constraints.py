@@ -10,14 +10,11 @@ steps while it does come within 1e-3 of the bound.
 
 from __future__ import annotations
 
-import copy
 import math
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 from test_tasks import fd, twists
 
 from qpucm.constraints.canal import Canal, centreline_tangents
@@ -26,11 +23,11 @@ from qpucm.constraints.lateral import UCMPolyhedral
 from qpucm.constraints.port import MM, UCMPort, body_mismatch
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
-from qpucm.geometry.paths import build_path
 from qpucm.geometry.se3 import Pose, look_rotation, skew, so3_exp
+from qpucm.scenarios import load_scenario, run_scenario
 from qpucm.scenarios.extra_constraints import make_extra_constraint
-from qpucm.scenarios.model import parse_scenario
-from qpucm.scenarios.runner import start_poses
+from qpucm.scenarios.paths_spec import path_from_spec as build_path
+from qpucm.scenarios.runner import extra_constraints, start_poses
 from qpucm.scenes import pose_through_hole
 from qpucm.solvers import QPProblem, make_solver
 from qpucm.tasks.geometry import point_velocity_matrix
@@ -39,7 +36,6 @@ from qpucm.tasks.state import State
 DT = 0.01
 CASES = [("straight", 0.030), ("arc", 0.047), ("arc", 0.052), ("spline", 0.050)]
 DOWN = np.array([0.0, 0.0, -1.0])
-EXTRA_DIR = Path(__file__).resolve().parents[1] / "qpucm" / "scenarios" / "extra"
 
 
 def state(tool, pose: Pose, dt: float = DT) -> State:
@@ -72,8 +68,7 @@ def test_port_rows_equal_the_polyhedral_ucm_at_the_same_incision(tools, incision
     pose = offset_pose(tool, 0.047, 0.8e-3, incision)
     wall = UCMPort(incision, "skin")
     rows = wall.rows(state(tool, pose))
-    snap = state(tool, pose).snapshot(incision)
-    ref = UCMPolyhedral(incision.d_max).rows(snap, np.eye(6), DT)
+    ref = UCMPolyhedral(incision).rows(state(tool, pose))
     np.testing.assert_array_equal(rows.M, ref.M)
     np.testing.assert_array_equal(rows.v, ref.v)
     assert rows.kind == "ineq" and rows.name == "skin" and rows.M.shape == (16, 6)
@@ -552,8 +547,8 @@ def test_factory_builds_each_type(incision):
         ),
         (
             {"type": "canal", "stations_mm": [[0, 0, 0], [0, 0, "a"]], "radii_mm": [1, 1]},
-            "c.stations_mm.1",
-            "3 finite numbers",
+            "c.stations_mm",
+            "[x, y, z] finite numbers",
         ),
         (
             {"type": "canal", "stations_mm": [[0, 0, 0], [0, 0, 1]], "radii_mm": [1]},
@@ -570,7 +565,7 @@ def test_factory_builds_each_type(incision):
             "c.radii_mm.1",
             "> 0",
         ),
-        ({"type": "cone", "alpha_deg": 95}, "c.alpha_deg", "(0, 90)"),
+        ({"type": "cone", "alpha_deg": 95}, "c.alpha_deg", "(0, 89.999] deg"),
         ({"type": "cone", "alpha_deg": 5, "incision": "skin"}, "c.incision", "main or"),
         (
             {
@@ -606,15 +601,9 @@ SCENARIO_FILES = ["ucm-canal", "ucm-cone", "ucm-two-walls"]
 
 
 def scenario_constraints(name: str):
-    """(scenario without its ``constraints:`` list, the list built with the factory): the
-    loader does not read ``constraints:`` yet (the lead adds it)."""
-    spec = yaml.safe_load((EXTRA_DIR / f"{name}.yaml").read_text("utf-8"))
-    extra = spec.pop("constraints")
-    sc = parse_scenario(copy.deepcopy(spec))
-    built = [
-        make_extra_constraint(c, f"constraints[{k}]", sc.incision) for k, c in enumerate(extra)
-    ]
-    return sc, built
+    """(the built-in scenario, its ``constraints:`` list built with the factory)."""
+    sc = load_scenario(name)
+    return sc, extra_constraints(sc)
 
 
 @pytest.mark.parametrize("name", SCENARIO_FILES)
@@ -663,3 +652,19 @@ def test_scenario_paths_are_reachable_under_every_constraint(name):
         )
     assert worst >= -1e-6 and tip_error < 5e-5
     assert np.linalg.norm(state(sc.tool, pose).snapshot(sc.incision).tip_world - path.end()) < 5e-5
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", SCENARIO_FILES)
+def test_the_qp_controller_holds_every_constraint_of_the_new_scenarios(name):
+    """Through the real controller and the monitor: the QP completes the path with no
+    breach of any constraint (the skin, and the canal, the cone or the membrane) at any
+    reached pose; the paper's controller, which knows none of them, is graded the same way."""
+    sc = load_scenario(name)
+    m = run_scenario(sc, "qp").metrics()
+    assert m["completed"] and m["reason"] == "end of path", m["reason"]
+    assert m["breaches"]["total"] == 0, m["breaches"]
+    assert m["inside"]["path_skipped_mm"] <= 0.05
+    paper = run_scenario(sc, "paper").metrics()["breaches"]
+    extra = {c["name"] if "name" in c else c["type"] for c in sc.constraints}
+    assert set(paper["by_constraint"]) <= {"ucm", *extra}

@@ -10,10 +10,10 @@ import pytest
 from qpucm.controllers import Gains, PaperController
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.paths import HelixPath
+from qpucm.geometry.poses import aligned_pose
 from qpucm.geometry.tools import StraightTool
 from qpucm.robots import Drive, IdealRobot
 from qpucm.scenarios import load_scenario, run_scenario
-from qpucm.scenarios.runner import aligned_pose
 from qpucm.simulation import simulate
 
 
@@ -42,7 +42,7 @@ def test_path_following_error_on_a_helix_is_at_the_first_order_floor():
     inc = Incision(np.zeros(3), np.array([0.0, 0.0, -1.0]), "rcm")
     helix = HelixPath(start=[0.0, 0.0, -0.013], axis=[0, 0, -1], radius=r, pitch=pitch, turns=4)
     robot = IdealRobot()
-    from qpucm.scenarios.runner import rotation_between
+    from qpucm.geometry.poses import rotation_between
 
     start = helix.start()
     R = rotation_between(tool.tangent(tool.length), start / np.linalg.norm(start))

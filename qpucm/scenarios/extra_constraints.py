@@ -2,7 +2,7 @@
 (``port``), a ``canal`` and a ``cone`` of directions.
 
 The factory lives in the configuration layer (it reads scenario mappings with
-:class:`~qpucm.scenarios.schema.Fields`); the classes it builds are plain
+:class:`~qpucm.fields.Fields`); the classes it builds are plain
 :mod:`qpucm.constraints` objects on the State protocol. Specs::
 
     {type: port,  centre_mm: [x, y, z], normal: [x, y, z], d_max_mm: 1.5, name: membrane,
@@ -25,9 +25,10 @@ import numpy as np
 from qpucm.constraints.canal import Canal, centreline_tangents
 from qpucm.constraints.cone import DirectionCone
 from qpucm.constraints.port import UCMPort
-from qpucm.exceptions import ConfigError
+from qpucm.exceptions import ConfigError, quote
+from qpucm.fields import Fields
 from qpucm.geometry.incision import Incision
-from qpucm.scenarios.schema import DEG, MM, Fields
+from qpucm.units import M_PER_MM, RAD_PER_DEG
 
 ExtraConstraint = UCMPort | Canal | DirectionCone
 EXTRA_TYPES = ("port", "canal", "cone")
@@ -51,46 +52,43 @@ def make_extra_constraint(spec: Any, field: str, main: Incision | None = None) -
     return out
 
 
+#: Ranges: positions within 5 m, a port's or station's radius up to 100 mm, at most 64
+#: stations, a cone's half-angle in (0, 90) degrees.
+MAX_POSITION_MM = 5000.0
+MAX_RADIUS_MM = 100.0
+MAX_STATIONS = 64
+
+
 def _facets(f: Fields) -> int:
-    return f.integer("facets", 16, minimum=3)
+    return f.integer("facets", 16, minimum=3, maximum=256)
 
 
 def _port(f: Fields, _main: Incision | None) -> UCMPort:
-    centre = f.vector("centre_mm") * MM
-    normal = _normal(f)
-    d_max = f.number("d_max_mm", positive=True) * MM
+    centre = f.vector("centre_mm", bound=MAX_POSITION_MM, unit="mm") * M_PER_MM
+    normal = f.vector("normal", nonzero=True)
+    d_max = f.number("d_max_mm", positive=True, maximum=MAX_RADIUS_MM, unit="mm") * M_PER_MM
     return UCMPort.at(centre, normal, d_max, f.string("name", "port"), _facets(f))
 
 
-def _normal(f: Fields) -> np.ndarray:
-    n = f.vector("normal")
-    if np.linalg.norm(n) < 1e-12:
-        raise ConfigError(f.name("normal"), "must be a non-zero [x, y, z]")
-    return n
-
-
 def _canal(f: Fields, _main: Incision | None) -> Canal:
-    stations = _points(f.raw("stations_mm"), f.name("stations_mm")) * MM
+    where = f.name("stations_mm")
+    stations = f.points("stations_mm", bound=MAX_POSITION_MM, max_count=MAX_STATIONS, unit="mm")
+    if len(stations) < 2:
+        raise ConfigError(where, f"must hold at least 2 stations, got {len(stations)}")
+    stations = stations * M_PER_MM
     radii = f.raw("radii_mm")
     if not (isinstance(radii, list) and len(radii) == len(stations)):
         raise ConfigError(f.name("radii_mm"), f"must be a list of {len(stations)} numbers > 0")
     holder = Fields({str(k): v for k, v in enumerate(radii)}, f.name("radii_mm"))
-    r = np.array([holder.number(str(k), positive=True) for k in range(len(radii))])
-    normals = centreline_tangents(stations, f.name("stations_mm"))
-    return Canal(stations, r * MM, normals, f.string("name", "canal"), _facets(f))
-
-
-def _points(value: Any, field: str) -> np.ndarray:
-    if not isinstance(value, list) or len(value) < 2:
-        raise ConfigError(field, f"must be a list of at least 2 [x, y, z], got {value!r}")
-    holder = Fields({str(k): v for k, v in enumerate(value)}, field)
-    return np.array([holder.vector(str(k)) for k in range(len(value))])
+    r = [
+        holder.number(str(k), positive=True, maximum=MAX_RADIUS_MM, unit="mm") for k in holder.spec
+    ]
+    normals = centreline_tangents(stations, where)
+    return Canal(stations, np.array(r) * M_PER_MM, normals, f.string("name", "canal"), _facets(f))
 
 
 def _cone(f: Fields, main: Incision | None) -> DirectionCone:
-    alpha = f.number("alpha_deg", positive=True)
-    if alpha >= 90.0:
-        raise ConfigError(f.name("alpha_deg"), f"must be in (0, 90), got {alpha:g}")
+    alpha = f.number("alpha_deg", positive=True, maximum=89.999, unit="deg")
     where = f.raw("incision", "main")
     if where == "main":
         if main is None:
@@ -98,13 +96,14 @@ def _cone(f: Fields, main: Incision | None) -> DirectionCone:
         incision = main
     elif isinstance(where, dict):
         g = f.section("incision")
-        incision = Incision(g.vector("centre_mm") * MM, _normal(g))
+        centre = g.vector("centre_mm", bound=MAX_POSITION_MM, unit="mm") * M_PER_MM
+        incision = Incision(centre, g.vector("normal", nonzero=True))
         g.done()
     else:
         raise ConfigError(
-            f.name("incision"), f"must be main or {{centre_mm, normal}}, got {where!r}"
+            f.name("incision"), f"must be main or {{centre_mm, normal}}, got {quote(where)}"
         )
-    return DirectionCone(incision, alpha * DEG, f.string("name", "cone"), _facets(f))
+    return DirectionCone(incision, alpha * RAD_PER_DEG, f.string("name", "cone"), _facets(f))
 
 
 _BUILDERS: dict[str, Callable[[Fields, Incision | None], ExtraConstraint]] = {

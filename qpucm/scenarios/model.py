@@ -75,6 +75,7 @@ TOP_KEYS = (
     "sensing",
     "limit_policy",
     "safety",
+    "constraints",
 )
 
 
@@ -118,6 +119,7 @@ class Scenario:
     sensing: dict[str, Any]
     spec: dict[str, Any] = field(repr=False)
     safety: SafetyOptions = field(default_factory=SafetyOptions)
+    constraints: tuple[dict[str, Any], ...] = ()
 
 
 def builtin_dir() -> FsPath:
@@ -208,6 +210,7 @@ def parse_scenario(spec: dict[str, Any], base_dir: FsPath | None = None) -> Scen
         sensing=dict(top.section("sensing", {}).spec),
         spec=spec,
         safety=_safety(top.section("safety", {})),
+        constraints=_constraint_specs(top.raw("constraints", []), incision),
     )
     top.done()
     if sc.max_time / sc.dt > MAX_STEPS:
@@ -314,6 +317,20 @@ def _gains(f: Fields, dt: float) -> Gains:
     )
     f.done()
     return g
+
+
+def _constraint_specs(specs: Any, incision: Incision) -> tuple[dict[str, Any], ...]:
+    """The ``constraints:`` list (a second wall, a canal, a cone of directions), each
+    entry built once here so that a bad one is refused at load."""
+    from qpucm.scenarios.extra_constraints import make_extra_constraint
+
+    if not isinstance(specs, list) or len(specs) > 32:
+        raise ConfigError(
+            "constraints", f"must be a list of at most 32 entries, got {quote(specs)}"
+        )
+    for k, spec in enumerate(specs):
+        make_extra_constraint(spec, f"constraints[{k}]", incision)
+    return tuple(specs)
 
 
 def _safety(f: Fields) -> SafetyOptions:

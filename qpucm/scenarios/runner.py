@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
-import math
 import platform
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
+from qpucm.constraints.base import Constraint
 from qpucm.controllers.base import Controller, Phase
 from qpucm.controllers.paper import PaperController
 from qpucm.exceptions import ConfigError, GeometryError, UnknownNameError
+from qpucm.geometry.poses import aligned_pose
 from qpucm.geometry.se3 import Array, Pose, so3_exp
 from qpucm.geometry.tools import Tool
 from qpucm.robots import Drive, Robot, load_robot
@@ -20,25 +22,6 @@ from qpucm.simulation.simulator import Progress, Sensor, simulate
 from qpucm.tasks.geometry import snapshot
 from qpucm.tasks.lateral import LateralTask
 from qpucm.tasks.path_following import PathFollowingTask
-
-
-def rotation_between(a: Array, b: Array) -> Array:
-    """The smallest rotation matrix taking unit vector ``a`` (3,) onto unit vector ``b``."""
-    axis = np.cross(a, b)
-    s = float(np.linalg.norm(axis))
-    c = float(a @ b)
-    if s < 1e-12:
-        if c > 0:
-            return np.eye(3)
-        ortho = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-        return so3_exp(math.pi * ortho / np.linalg.norm(ortho))
-    return so3_exp(axis / s * math.atan2(s, c))
-
-
-def aligned_pose(tool: Tool, normal: Array, tip_world: Array, roll: float = 0.0) -> Pose:
-    """Pose (world <- R_e) putting the tip at ``tip_world`` with its tangent along ``normal``."""
-    R = so3_exp(roll * normal) @ rotation_between(tool.tangent(tool.length), normal)
-    return Pose(R, tip_world - R @ tool.tip)
 
 
 def through_hole_pose(sc: Scenario, tip_world: Array, guess: Pose) -> Pose:
@@ -91,21 +74,39 @@ def _keep_tip(pose: Pose, ref: Pose, tool: Tool) -> Pose:
 
 
 def make_controller(
-    sc: Scenario, robot: Robot, name: str | None = None, solver: str | None = None
+    sc: Scenario,
+    robot: Robot,
+    name: str | None = None,
+    solver: str | None = None,
+    constraints: Sequence[Constraint] = (),
 ) -> Controller:
-    """The scenario's controller (or ``name``) on ``robot``."""
+    """The scenario's controller (or ``name``) on ``robot``, with the scenario's extra
+    constraints and then ``constraints`` (your own, any object with the Constraint protocol)."""
     name = name or sc.controller
     args = (robot, sc.tool, sc.incision, sc.path, sc.gains)
     phase: Phase = "inside" if sc.start.phase == "inside" else "outside"
+    extra = [*extra_constraints(sc), *constraints]
     if name == "paper":
-        return PaperController(*args, phase=phase, safety=sc.safety, **sc.paper)
+        return PaperController(*args, phase=phase, safety=sc.safety, constraints=extra, **sc.paper)
     if name == "qp":
         from qpucm.controllers.qp import QPController
         from qpucm.scenarios.qp_options import qp_options_from_spec
 
         opts = qp_options_from_spec(sc.qp, solver)
-        return QPController(*args, phase=phase, options=opts, dt=sc.dt, safety=sc.safety)
+        return QPController(
+            *args, phase=phase, options=opts, dt=sc.dt, safety=sc.safety, constraints=extra
+        )
     raise UnknownNameError("controller", name, CONTROLLERS)
+
+
+def extra_constraints(sc: Scenario) -> list[Constraint]:
+    """The scenario's ``constraints:`` entries as constraint objects (new ones per call)."""
+    from qpucm.scenarios.extra_constraints import make_extra_constraint
+
+    return [
+        make_extra_constraint(spec, f"constraints[{k}]", sc.incision)
+        for k, spec in enumerate(sc.constraints)
+    ]
 
 
 def prepare(
@@ -113,10 +114,13 @@ def prepare(
     controller: str | None = None,
     solver: str | None = None,
     *,
+    constraints: Sequence[Constraint] = (),
     valid_start: bool = True,
 ) -> tuple[Controller, Drive]:
     """Build the robot (placed on the task), its drive at the start pose, and the controller.
 
+    ``constraints`` are hard constraints of your own for the inside phase (the QP holds
+    them; every controller's monitor grades them).
     The start is checked by :func:`check_start` unless ``valid_start`` is False (to study
     what a controller does from a start that already breaks a constraint)."""
     robot = load_robot(sc.robot)
@@ -124,7 +128,7 @@ def prepare(
     robot.place(home)
     q0 = robot.inverse(start, robot.home())
     drive = Drive(robot, q0, policy=sc.limit_policy)  # type: ignore[arg-type]
-    ctrl = make_controller(sc, robot, controller, solver)
+    ctrl = make_controller(sc, robot, controller, solver, constraints)
     if valid_start:
         check_start(sc, ctrl, q0)
     return ctrl, drive
