@@ -396,7 +396,6 @@ def test_report_viz_and_link_meet_only_at_the_run_record():
     )
 
 
-@pytest.mark.xfail(strict=True, reason="issue 11: qpucm/geometry/paths.py has 956 lines")
 def test_no_module_is_over_600_lines():
     big = oversized_modules()
     assert not big, f"modules over {MAX_LINES} lines:\n" + "\n".join(
