@@ -49,10 +49,10 @@ _EXPORTS = {
     "build_qp": "qpucm.qp.builder",
     "solve": "qpucm.qp.solve",
     # constraints
-    "RCMEquality": "qpucm.constraints.lateral",
-    "UCMPolyhedral": "qpucm.constraints.lateral",
-    "UCMDamper": "qpucm.constraints.lateral",
-    "UCMCone": "qpucm.constraints.lateral",
+    "RCMEquality": "qpucm.constraints.rcm",
+    "UCMPolyhedral": "qpucm.constraints.ucm",
+    "UCMDamper": "qpucm.constraints.ucm",
+    "UCMCone": "qpucm.constraints.ucm",
     "UCMPort": "qpucm.constraints.port",
     "Canal": "qpucm.constraints.canal",
     "DirectionCone": "qpucm.constraints.cone",
@@ -122,10 +122,11 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time the names load on f
     from qpucm.constraints.base import Bounds, Constraint, Margin, Rows
     from qpucm.constraints.canal import Canal
     from qpucm.constraints.cone import DirectionCone
-    from qpucm.constraints.lateral import RCMEquality, UCMCone, UCMDamper, UCMPolyhedral
     from qpucm.constraints.limits import JointStrokes
     from qpucm.constraints.monitor import SafetyOptions
     from qpucm.constraints.port import UCMPort
+    from qpucm.constraints.rcm import RCMEquality
+    from qpucm.constraints.ucm import UCMCone, UCMDamper, UCMPolyhedral
     from qpucm.controllers.base import Gains, StepRecord
     from qpucm.controllers.paper import PaperController
     from qpucm.controllers.qp import QPController, QPOptions

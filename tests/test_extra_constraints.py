@@ -19,8 +19,8 @@ from test_tasks import fd, twists
 
 from qpucm.constraints.canal import Canal, centreline_tangents
 from qpucm.constraints.cone import MRAD, DirectionCone, axis_rate_matrix, tool_axis
-from qpucm.constraints.lateral import UCMPolyhedral
 from qpucm.constraints.port import MM, UCMPort, body_mismatch
+from qpucm.constraints.ucm import UCMPolyhedral
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Pose, look_rotation, skew, so3_exp

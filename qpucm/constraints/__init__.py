@@ -6,22 +6,20 @@ any margin that matters (a probe with metre-scaled barrier rows let ProxQP at de
 tolerances pass a 1 mm bound by 0.5 mm).
 """
 
-from qpucm.constraints.base import Rows
-from qpucm.constraints.lateral import (
-    UCM_FORMS,
-    AlignmentEquality,
-    RCMEquality,
-    UCMCone,
-    UCMDamper,
-    UCMPolyhedral,
-    make_ucm_constraint,
-    predicted_mismatch,
-)
-from qpucm.constraints.limits import joint_velocity_bounds
+from qpucm.constraints.alignment import AlignmentEquality
+from qpucm.constraints.base import Bounds, Constraint, Margin, Rows
+from qpucm.constraints.lateral import predicted_mismatch
+from qpucm.constraints.limits import JointStrokes, joint_velocity_bounds
+from qpucm.constraints.rcm import RCMEquality
+from qpucm.constraints.ucm import UCM_FORMS, UCMCone, UCMDamper, UCMPolyhedral, make_ucm_constraint
 
 __all__ = [
     "UCM_FORMS",
     "AlignmentEquality",
+    "Bounds",
+    "Constraint",
+    "JointStrokes",
+    "Margin",
     "RCMEquality",
     "Rows",
     "UCMCone",

@@ -1,7 +1,10 @@
-"""RCM, UCM and alignment constraints on the lateral vector d_rcm (see qpucm.tasks.lateral).
+"""What the RCM and UCM constraints share: the lateral vector d_rcm (see
+:mod:`qpucm.tasks.lateral`), its true margin and the second-order correction of its rows.
 
 Each constraint owns its incision and reads its own geometry from the state
-(``state.snapshot(self.incision)``), so a second wall is a second instance.
+(``state.snapshot(self.incision)``), so a second wall is a second instance. The constraints
+themselves are in :mod:`qpucm.constraints.rcm`, :mod:`qpucm.constraints.ucm` and
+:mod:`qpucm.constraints.alignment`.
 """
 
 from __future__ import annotations
@@ -11,17 +14,13 @@ import math
 import numpy as np
 
 from qpucm.constraints.base import Margin, Rows
-from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
-from qpucm.geometry.se3 import Array, orthogonal_basis
-from qpucm.tasks.alignment import AlignmentTask
+from qpucm.geometry.se3 import Array
 from qpucm.tasks.geometry import Snapshot
-from qpucm.tasks.lateral import LateralTask
 from qpucm.tasks.state import State
 
 MM = 1e3  # rows in millimetres
 _EYE2 = np.eye(2)
-UCM_FORMS = ("polyhedral", "damper", "soc")
 
 
 def predicted_mismatch(
@@ -100,130 +99,3 @@ class LateralConstraint:
         return lateral_margin(
             self.kind, state.snapshot(self.incision), self.incision.d_max, "d_max"
         )
-
-
-class RCMEquality(LateralConstraint):
-    """RCM: ``B (d + Te dd/dt) = (1 - lambda Te) B d`` — the two in-plane rows of d_rcm decay
-    at the rate lambda (the QP counterpart of eq. 40, on the true lateral vector)."""
-
-    name = "rcm"
-    kind = "rcm"
-
-    def __init__(self, incision: Incision, lam: float) -> None:
-        super().__init__(incision)
-        self.lam = lam
-        self.bound = 0.0
-
-    def rows(self, state: State) -> Rows:
-        dt = state.dt
-        _, d2, M2 = self._plane(state)
-        return Rows(
-            "eq", state.widen(MM * dt * M2), -MM * self.lam * dt * d2, name=self.name, shift=_EYE2
-        )
-
-    def margin(self, state: State) -> Margin:
-        """``-||d_rcm||``: the tool must pass through O_r (bound 0, m)."""
-        return lateral_margin(self.kind, state.snapshot(self.incision), 0.0, "bound")
-
-
-class UCMPolyhedral(LateralConstraint):
-    """UCM (a): ``n_i . (d + Te dd/dt) <= rho`` for the m facets of the polygon inscribed
-    in the circle of radius ``d_max - margin`` in the plane orthogonal to the tool."""
-
-    name = "ucm-polyhedral"
-
-    def __init__(self, incision: Incision, facets: int = 16, margin: float = 0.0) -> None:
-        super().__init__(incision)
-        if facets < 3:
-            raise ConfigError("qp.facets", f"must be >= 3, got {facets}")
-        self.bound = incision.d_max - margin
-        self.rho = self.bound * math.cos(math.pi / facets)
-        th = 2.0 * math.pi * np.arange(facets) / facets
-        self.normals = np.column_stack([np.cos(th), np.sin(th)])  # (m, 2) in plane coordinates
-
-    def rows(self, state: State) -> Rows:
-        _, d2, M2 = self._plane(state)
-        N = self.normals
-        M = state.widen(MM * state.dt * (N @ M2))
-        return Rows("ineq", M, MM * (self.rho - N @ d2), name=self.name, shift=N)
-
-
-class UCMDamper(LateralConstraint):
-    """UCM (b), a velocity damper / discrete barrier on ``||d||``:
-    ``d||d||/dt <= xi (d_max - margin - ||d||) / Te`` once ``||d||`` passes ``influence``."""
-
-    name = "ucm-damper"
-
-    def __init__(
-        self, incision: Incision, influence: float, xi: float = 0.5, margin: float = 0.0
-    ) -> None:
-        super().__init__(incision)
-        if not 0.0 < xi <= 1.0:
-            raise ConfigError("qp.damper_xi", f"must be in (0, 1], got {xi}")
-        self.bound = incision.d_max - margin
-        self.influence = influence
-        self.xi = xi
-
-    def rows(self, state: State) -> Rows:
-        snap = state.snapshot(self.incision)
-        if snap.lateral <= self.influence:
-            # Inactive, but kept as an always-true row: the QP's size never changes, so
-            # solvers keep their warm start.
-            return Rows("ineq", np.zeros((1, state.nx)), np.array([1.0]), name=self.name)
-        g = LateralTask.norm_rate_row(snap) @ state.main.J
-        h = self.xi * (self.bound - snap.lateral)
-        M = state.widen(MM * state.dt * g[None, :])
-        return Rows("ineq", M, np.array([MM * h]), name=self.name, norm_shift=True)
-
-
-class UCMCone(LateralConstraint):
-    """UCM (c), the exact second-order cone ``||B (d + Te dd/dt)|| <= d_max - margin``."""
-
-    name = "ucm-soc"
-
-    def __init__(self, incision: Incision, margin: float = 0.0) -> None:
-        super().__init__(incision)
-        self.radius = self.bound = incision.d_max - margin
-
-    def rows(self, state: State) -> Rows:
-        _, d2, M2 = self._plane(state)
-        M = state.widen(MM * state.dt * M2)
-        return Rows("cone", M, MM * d2, MM * self.radius, self.name, shift=_EYE2)
-
-
-def make_ucm_constraint(
-    form: str, incision: Incision, facets: int, xi: float, margin: float
-) -> UCMPolyhedral | UCMDamper | UCMCone:
-    """The UCM constraint of the chosen form (``polyhedral``, ``damper`` or ``soc``)."""
-    if form == "polyhedral":
-        return UCMPolyhedral(incision, facets, margin)
-    if form == "damper":
-        return UCMDamper(incision, incision.d_min, xi, margin)
-    if form == "soc":
-        return UCMCone(incision, margin)
-    raise ConfigError("qp.ucm_form", f"{form!r}; allowed: {', '.join(UCM_FORMS)}")
-
-
-class AlignmentEquality:
-    """Outside phase: the two rows of e_rcm orthogonal to the chord decay at the rate lambda
-    (the QP counterpart of the primary task of eq. 46), in milliradians per period."""
-
-    name = "alignment"
-
-    def __init__(self, incision: Incision, lam: float) -> None:
-        self.incision = incision
-        self.lam = lam
-        self.task = AlignmentTask()
-
-    def rows(self, state: State) -> Rows:
-        snap = state.snapshot(self.incision)
-        e = self.task.error(snap)
-        c = snap.closest.point
-        B = orthogonal_basis(c / np.linalg.norm(c))  # e_rcm is orthogonal to the chord
-        M = B @ (self.task.jacobian(snap) @ state.main.J)
-        dt = state.dt
-        return Rows("eq", state.widen(MM * dt * M), -MM * self.lam * dt * (B @ e), name=self.name)
-
-    def margin(self, state: State) -> Margin:
-        """Alignment is a task of the outside phase, not a safety bound: always held."""
-        return Margin(self.name, "alignment", 0.0, math.inf, math.inf, "rad", "none")

@@ -51,8 +51,10 @@ from qpucm.geometry.tools import Tool
 from qpucm.qp.assemble import ShapeCache
 from qpucm.qp.builder import BuildOptions, ConstraintRows
 from qpucm.qp.corrections import Corrector, correctable
+from qpucm.qp.lexicographic import solve_lexicographic
 from qpucm.qp.objective import levels, objective
-from qpucm.qp.solve import Solved, solve_lexicographic, solve_weighted
+from qpucm.qp.solved import Solved
+from qpucm.qp.weighted import solve_weighted
 from qpucm.robots.base import Robot
 from qpucm.solvers import QPSolution, make_solver
 from qpucm.tasks.geometry import Snapshot
@@ -350,22 +352,17 @@ class QPController(Controller):
             return solve_lexicographic(
                 self._solvers, state, levels(tasks), rows, self._build_options, o.residual_tolerance
             )
-        assert self._cost is not None and self._lower is not None
-        solver, options = self._solvers[0], self._build_options
-        P, c = self._cost
-        got = solve_weighted(solver, (P, c), rows, options, o.residual_tolerance, self._cache)
-        for _ in range(o.refinements):
-            if got.x is None:
-                break
-            # the lower-priority tasks centred on the last solution, not on zero: the same
-            # Hessian and rows, so the re-solve is warm; path following comes first
-            cost = (P, c - self._lower @ got.x)
-            again = solve_weighted(solver, cost, rows, options, o.residual_tolerance, self._cache)
-            again.build_s += got.build_s
-            if again.x is None:  # keep the regularised step rather than stop on a refinement
-                break
-            got = again
-        return got
+        assert self._cost is not None
+        return solve_weighted(
+            self._solvers[0],
+            self._cost,
+            rows,
+            self._build_options,
+            o.residual_tolerance,
+            self._cache,
+            self._lower,
+            o.refinements,
+        )
 
     def _after(self, state: State, q: Array, x: Array) -> State:
         """The state at the pose the joint velocity ``x`` reaches after one period."""

@@ -15,6 +15,7 @@ import numpy as np
 
 from qpucm.constraints.base import Bounds, Rows
 from qpucm.geometry.se3 import Array
+from qpucm.qp.slack import with_slack
 from qpucm.solvers import QPProblem, SecondOrderCone
 
 KEEP_PREFIX = "keep-"
@@ -66,7 +67,7 @@ def assemble(
     G = _stack([r.M for r in ineq])
     h = np.concatenate([r.v for r in ineq]) if ineq else None
     if ns:
-        P, c, A, G, lb, ub = _with_slack(P, c, A, G, lb, ub, nx, n_eq, n_in, slack_weight)
+        P, c, A, G, lb, ub = with_slack(P, c, A, G, lb, ub, nx, n_eq, n_in, slack_weight)
         cones = [
             SecondOrderCone(np.hstack([k.F, np.zeros((len(k.g), ns))]), k.g, k.radius)
             for k in cones
@@ -99,35 +100,6 @@ def _plain(
     qp = QPProblem(P, c, G, h, A, b, lb, ub, cones)
     cache.shapes = shapes
     return qp
-
-
-def _with_slack(
-    P: Array,
-    c: Array,
-    A: Array | None,
-    G: Array | None,
-    lb: Array | None,
-    ub: Array | None,
-    nx: int,
-    n_eq: int,
-    n_in: int,
-    w: float,
-) -> tuple[Array, Array, Array | None, Array | None, Array | None, Array | None]:
-    ns = n_eq + n_in
-    P = np.block([[P, np.zeros((nx, ns))], [np.zeros((ns, nx)), w * np.eye(ns)]])
-    c = np.concatenate([c, np.zeros(ns)])
-    if A is not None:
-        S = np.zeros((A.shape[0], ns))
-        S[:n_eq, :n_eq] = -np.eye(n_eq)
-        A = np.hstack([A, S])
-    if G is not None:
-        S = np.zeros((G.shape[0], ns))
-        S[:, n_eq:] = -np.eye(n_in)
-        G = np.hstack([G, S])
-    lo = np.concatenate([np.full(n_eq, -np.inf), np.zeros(n_in)])
-    lb = np.concatenate([np.full(nx, -np.inf) if lb is None else lb, lo])
-    ub = np.concatenate([np.full(nx, np.inf) if ub is None else ub, np.full(ns, np.inf)])
-    return P, c, A, G, lb, ub
 
 
 def _stack(blocks: list[Array]) -> Array | None:

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from qpucm.constraints.lateral import UCM_FORMS
+from qpucm.constraints.ucm import UCM_FORMS
 from qpucm.controllers.qp import HIERARCHIES, QPOptions
 from qpucm.fields import Fields
 from qpucm.units import M_PER_MM

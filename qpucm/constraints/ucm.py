@@ -1,0 +1,95 @@
+"""UCM: the tool may move inside the hole but never past its wall, ``||d_rcm|| <= d_max``,
+in three forms: polyhedral facets, a velocity damper, the exact second-order cone."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from qpucm.constraints.base import Rows
+from qpucm.constraints.lateral import _EYE2, MM, LateralConstraint
+from qpucm.exceptions import ConfigError
+from qpucm.geometry.incision import Incision
+from qpucm.tasks.lateral import LateralTask
+from qpucm.tasks.state import State
+
+UCM_FORMS = ("polyhedral", "damper", "soc")
+
+
+class UCMPolyhedral(LateralConstraint):
+    """UCM (a): ``n_i . (d + Te dd/dt) <= rho`` for the m facets of the polygon inscribed
+    in the circle of radius ``d_max - margin`` in the plane orthogonal to the tool."""
+
+    name = "ucm-polyhedral"
+
+    def __init__(self, incision: Incision, facets: int = 16, margin: float = 0.0) -> None:
+        super().__init__(incision)
+        if facets < 3:
+            raise ConfigError("qp.facets", f"must be >= 3, got {facets}")
+        self.bound = incision.d_max - margin
+        self.rho = self.bound * math.cos(math.pi / facets)
+        th = 2.0 * math.pi * np.arange(facets) / facets
+        self.normals = np.column_stack([np.cos(th), np.sin(th)])  # (m, 2) in plane coordinates
+
+    def rows(self, state: State) -> Rows:
+        _, d2, M2 = self._plane(state)
+        N = self.normals
+        M = state.widen(MM * state.dt * (N @ M2))
+        return Rows("ineq", M, MM * (self.rho - N @ d2), name=self.name, shift=N)
+
+
+class UCMDamper(LateralConstraint):
+    """UCM (b), a velocity damper / discrete barrier on ``||d||``:
+    ``d||d||/dt <= xi (d_max - margin - ||d||) / Te`` once ``||d||`` passes ``influence``."""
+
+    name = "ucm-damper"
+
+    def __init__(
+        self, incision: Incision, influence: float, xi: float = 0.5, margin: float = 0.0
+    ) -> None:
+        super().__init__(incision)
+        if not 0.0 < xi <= 1.0:
+            raise ConfigError("qp.damper_xi", f"must be in (0, 1], got {xi}")
+        self.bound = incision.d_max - margin
+        self.influence = influence
+        self.xi = xi
+
+    def rows(self, state: State) -> Rows:
+        snap = state.snapshot(self.incision)
+        if snap.lateral <= self.influence:
+            # Inactive, but kept as an always-true row: the QP's size never changes, so
+            # solvers keep their warm start.
+            return Rows("ineq", np.zeros((1, state.nx)), np.array([1.0]), name=self.name)
+        g = LateralTask.norm_rate_row(snap) @ state.main.J
+        h = self.xi * (self.bound - snap.lateral)
+        M = state.widen(MM * state.dt * g[None, :])
+        return Rows("ineq", M, np.array([MM * h]), name=self.name, norm_shift=True)
+
+
+class UCMCone(LateralConstraint):
+    """UCM (c), the exact second-order cone ``||B (d + Te dd/dt)|| <= d_max - margin``."""
+
+    name = "ucm-soc"
+
+    def __init__(self, incision: Incision, margin: float = 0.0) -> None:
+        super().__init__(incision)
+        self.radius = self.bound = incision.d_max - margin
+
+    def rows(self, state: State) -> Rows:
+        _, d2, M2 = self._plane(state)
+        M = state.widen(MM * state.dt * M2)
+        return Rows("cone", M, MM * d2, MM * self.radius, self.name, shift=_EYE2)
+
+
+def make_ucm_constraint(
+    form: str, incision: Incision, facets: int, xi: float, margin: float
+) -> UCMPolyhedral | UCMDamper | UCMCone:
+    """The UCM constraint of the chosen form (``polyhedral``, ``damper`` or ``soc``)."""
+    if form == "polyhedral":
+        return UCMPolyhedral(incision, facets, margin)
+    if form == "damper":
+        return UCMDamper(incision, incision.d_min, xi, margin)
+    if form == "soc":
+        return UCMCone(incision, margin)
+    raise ConfigError("qp.ucm_form", f"{form!r}; allowed: {', '.join(UCM_FORMS)}")
