@@ -50,7 +50,7 @@ from qpucm.geometry.se3 import Array
 from qpucm.geometry.tools import Tool
 from qpucm.qp.assemble import ShapeCache
 from qpucm.qp.builder import BuildOptions, ConstraintRows
-from qpucm.qp.corrections import Corrector, correctable
+from qpucm.qp.corrections import Corrector, MismatchHistory, correctable
 from qpucm.qp.lexicographic import solve_lexicographic
 from qpucm.qp.objective import levels, objective
 from qpucm.qp.solved import Solved
@@ -108,6 +108,8 @@ class QPOptions:
             path following first, the damper form on ucm-spiral-straight-7.3 needs more
             rounds on its first approach to the wall (1.02 um past d_max after three, 0.56 um
             after six).
+        seed_corrections: start each step's corrections from the last two steps' settled
+            linearisation errors, extrapolated (fewer solves a step at the same accuracy).
     """
 
     solver: str = ""
@@ -127,6 +129,7 @@ class QPOptions:
     slack_weight: float = 1e6
     residual_tolerance: float = 1e-6
     corrections: int = 6
+    seed_corrections: bool = True
 
     def __post_init__(self) -> None:
         if self.ucm_form not in UCM_FORMS:
@@ -212,12 +215,14 @@ class QPController(Controller):
         self._cache = ShapeCache()
         self._cost: tuple[Array, Array] | None = None  # this step's weighted objective
         self._lower: Array | None = None
+        self._history = MismatchHistory()  # seeds each step's corrections
 
     def options_summary(self) -> dict[str, Any]:
         return asdict(self.options)
 
     def reset(self) -> None:
         super().reset()
+        self._history.clear()
         for s in self._solvers:
             s.reset()
 
@@ -310,17 +315,16 @@ class QPController(Controller):
             self._cost = objective(tasks, state)
             # the Hessian of the tasks below path following, which refinements recentre
             self._lower = objective([t for t in tasks if t.priority > 1], state)[0]
+        inside = self.phase == "inside" and self.options.corrections > 0
+        seed = self._history.seed() if inside and self.options.seed_corrections else {}
+        corrector = Corrector(rows, seed)
         extra_build = perf_counter() - t
-        best = self._solve_once(state, tasks, rows)
+        best = self._solve_once(state, tasks, corrector.first_rows())
         settled = True
-        if (
-            best.x is not None
-            and self.phase == "inside"
-            and self.options.corrections
-            and correctable(rows, state, best.x)
-        ):
+        if best.x is None or not inside or not correctable(rows, state, best.x):
+            self._history.clear()
+        else:
             settled = False
-            corrector = Corrector(rows)
             for _ in range(self.options.corrections):
                 t = perf_counter()
                 assert best.x is not None
@@ -335,6 +339,7 @@ class QPController(Controller):
                     break
                 best = got
                 corrector.accept(fixed)
+            self._history.record(corrector.mismatches())
         best.build_s += extra_build
         if best.x is not None and not settled:
             ahead = self._predicted_breach(state, q, best.x)

@@ -42,10 +42,24 @@ class Corrector:
     ``corrected(rows, state, x, after)`` settles when its rows do.
     """
 
-    def __init__(self, base: ConstraintRows) -> None:
+    def __init__(self, base: ConstraintRows, seed: dict[int, Array] | None = None) -> None:
         self.base = base
-        self.current = list(base.rows)
-        self.seen: list[Array | None] = [None] * len(base.rows)
+        seed = seed or {}
+        self.seen: list[Array | None] = [seed.get(id(c)) for c in base.sources]
+        self.current = [
+            _apply(c, r, m) if m is not None else r
+            for r, c, m in zip(base.rows, base.sources, self.seen, strict=True)
+        ]
+
+    def first_rows(self) -> ConstraintRows:
+        """The rows of the first solve: the base rows, corrected by the seed where given."""
+        return self.base.with_rows(self.current)
+
+    def mismatches(self) -> dict[int, Array]:
+        """The last mismatch of each constraint that has one, by ``id(constraint)``."""
+        return {
+            id(c): m for c, m in zip(self.base.sources, self.seen, strict=True) if m is not None
+        }
 
     def round(self, state: State, x: Array, after: State) -> tuple[list[Rows], bool]:
         """(the base rows corrected for the step ``x`` that reaches ``after``, settled)."""
@@ -74,3 +88,27 @@ class Corrector:
     def accept(self, rows: list[Rows]) -> None:
         """The rows of the round whose solve was kept."""
         self.current = rows
+
+
+def _apply(c: object, rows: Rows, mismatch: Array) -> Rows:
+    apply = getattr(c, "apply_mismatch", None)
+    return apply(rows, mismatch) if apply is not None else rows
+
+
+class MismatchHistory:
+    """The last two steps' settled mismatches of each constraint, extrapolated into the seed
+    of the next step's first solve: the linearisation error changes little from one step to
+    the next, so the corrections start close to where they end (fewer solves a step)."""
+
+    def __init__(self) -> None:
+        self._last: dict[int, tuple[Array, Array | None]] = {}
+
+    def clear(self) -> None:
+        self._last.clear()
+
+    def seed(self) -> dict[int, Array]:
+        """``2 m_k - m_{k-1}`` (or ``m_k`` after one step), mm, by ``id(constraint)``."""
+        return {k: m if prev is None else 2.0 * m - prev for k, (m, prev) in self._last.items()}
+
+    def record(self, mismatches: dict[int, Array]) -> None:
+        self._last = {k: (m, self._last.get(k, (None, None))[0]) for k, m in mismatches.items()}

@@ -20,6 +20,7 @@ key                        range            meaning
 ``slack_weight``           (0, 1e12]        price of the slack in ``on_infeasible: slack``
 ``residual_tolerance_mm``  (0, 1] mm        accepted residual of the equality rows
 ``corrections``            0 .. 100         second-order corrections per step
+``seed_corrections``       true, false      seed them with the extrapolated last errors
 =========================  ===============  ============================================
 """
 
@@ -62,6 +63,7 @@ def qp_options_from_spec(spec: Any, solver: str | None = None) -> QPOptions:
             "residual_tolerance_mm", 1e-6, positive=True, maximum=1.0, unit="mm"
         ),
         corrections=f.integer("corrections", d.corrections, minimum=0, maximum=100),
+        seed_corrections=f.boolean("seed_corrections", d.seed_corrections),
     )
     f.done()
     return opts
