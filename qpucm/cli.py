@@ -1,4 +1,4 @@
-"""The ``qpucm`` command line: scenarios, run, compare, bench.
+"""The ``qpucm`` command line: scenarios, run, compare, bench, sweep.
 
 Errors print one line on stderr and exit with status 2 (1 for a run that stopped short,
 130 after Ctrl-C); no traceback.
@@ -32,6 +32,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run(sub.add_parser("run", help="run one scenario and print its summary"))
     _add_compare(sub.add_parser("compare", help="compare controllers on the built-in scenarios"))
     _add_bench(sub.add_parser("bench", help="benchmark controller steps and QP solvers"))
+    from qpucm.sweep.cli import add_sweep_parser
+
+    add_sweep_parser(sub)
     from qpucm.link.cli import add_serve_parser
 
     add_serve_parser(sub)
@@ -113,6 +116,10 @@ def _dispatch(args: argparse.Namespace) -> int:
         from qpucm.link.cli import serve_main
 
         return serve_main(args)
+    if args.command == "sweep":
+        from qpucm.sweep.cli import sweep_main
+
+        return sweep_main(args)
     if args.command == "compare":
         from qpucm.report.compare import compare_main
 

@@ -1,0 +1,147 @@
+"""Running many independent tasks on Dask: an embedded ``LocalCluster`` (one
+single-threaded worker process per core, loopback only, no dashboard) or an existing
+cluster (``tcp://HOST:PORT``, started with ``dask scheduler`` and ``dask worker``).
+
+Results come back in completion order (``as_completed``), so the caller stores each one as
+it finishes. A task that raises is retried (``RETRIES``); the scheduler resubmits the
+tasks of a worker that dies. Ctrl-C cancels the futures and closes the cluster.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+import uuid
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any
+
+from qpucm.exceptions import ConfigError
+
+#: Retries of a task that raised (a crashed worker's tasks are rescheduled by Dask itself).
+RETRIES = 2
+#: Seconds to wait for a cluster to answer or to start.
+CONNECT_TIMEOUT_S = 30
+
+
+def cores() -> int:
+    """The cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+@contextmanager
+def dask_client(scheduler: str | None = None, workers: int = 0) -> Iterator[Any]:
+    """A ``distributed.Client`` on ``scheduler``, or on an embedded ``LocalCluster`` of
+    ``workers`` processes (default: one per core); closed (cluster included) on exit."""
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        if not scheduler.startswith(("tcp://", "tls://", "inproc://")):
+            raise ConfigError("--scheduler", f"must look like tcp://HOST:PORT, got {scheduler!r}")
+        try:
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+        except OSError as err:
+            raise ConfigError("--scheduler", f"cannot reach {scheduler}: {err}") from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    if workers < 0:
+        raise ConfigError("--workers", f"must be >= 0 (0: one per core), got {workers}")
+    cluster = LocalCluster(
+        n_workers=workers or cores(),
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
+    )
+    client = Client(cluster, timeout=CONNECT_TIMEOUT_S)
+    try:
+        yield client
+    finally:
+        client.close()
+        cluster.close()
+
+
+@dataclass
+class Outcome:
+    """One finished task: its item, and its result or the exception it ended with."""
+
+    item: Any
+    result: Any = None
+    error: BaseException | None = None
+
+
+def map_completed(
+    client: Any,
+    fn: Callable[[Any], Any],
+    items: Sequence[Any],
+    keys: Sequence[str] | None = None,
+    retries: int = RETRIES,
+) -> Iterator[Outcome]:
+    """Submit ``fn(item)`` for every item and yield the outcomes as they complete.
+
+    ``keys`` name the tasks (unique per item; Dask runs a key once, so a duplicate key is
+    one task). Closing the generator early (an exception, Ctrl-C) cancels what is left.
+    """
+    from distributed import as_completed
+
+    if keys is None:
+        tag = uuid.uuid4().hex[:8]
+        keys = [f"qpucm-{tag}-{i}" for i in range(len(items))]
+    by_key = dict(zip(keys, items))
+    futures = [
+        client.submit(fn, item, key=k, retries=retries, pure=False) for k, item in by_key.items()
+    ]
+    try:
+        for fut in as_completed(futures):
+            item = by_key[fut.key]
+            if fut.status == "finished":
+                yield Outcome(item, result=fut.result())
+            else:
+                yield Outcome(item, error=fut.exception())
+            fut.release()
+    finally:
+        client.cancel([f for f in futures if not f.done()])
+
+
+@dataclass
+class Counts:
+    """Progress of a batch: what is done, what failed, out of how many (this session)."""
+
+    total: int
+    done: int = 0
+    failed: int = 0
+    started_at: float = 0.0
+
+    def eta_s(self) -> float | None:
+        finished = self.done + self.failed
+        if not finished:
+            return None
+        return (time.perf_counter() - self.started_at) / finished * (self.total - finished)
+
+
+class ProgressBar:
+    """A tqdm bar on stderr: runs done, runs failed, ETA (tqdm's own estimate)."""
+
+    def __init__(self, total: int, label: str, enabled: bool = True) -> None:
+        import sys
+
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, unit="run", desc=label, file=sys.stderr, disable=not enabled)
+        self.bar.set_postfix_str("failed 0")
+
+    def update(self, counts: Counts) -> None:
+        self.bar.set_postfix_str(f"failed {counts.failed}", refresh=False)
+        self.bar.update(counts.done + counts.failed - self.bar.n)
+
+    def close(self) -> None:
+        self.bar.close()

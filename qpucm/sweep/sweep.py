@@ -1,0 +1,125 @@
+"""A whole sweep: expand the spec, skip the runs already stored, run the rest on Dask and
+store each row as it finishes. Running the same spec again runs only what is missing."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from qpucm.sweep.engine import Counts, ProgressBar, dask_client, map_completed
+from qpucm.sweep.execute import ERROR, HASH, run_one
+from qpucm.sweep.runs import RunConfig, expand
+from qpucm.sweep.spec import SweepSpec
+from qpucm.sweep.store import ResultStore
+
+#: Merge the store's files into one when a sweep starts with more than this many.
+COMPACT_ABOVE = 64
+
+
+@dataclass
+class SweepResult:
+    """What one ``qpucm sweep`` session did.
+
+    Attributes:
+        total: distinct runs of the spec. stored_before: of them, already in the store.
+        submitted: runs sent to the cluster. done: rows written this session.
+        failed: runs that ended in an exception (not stored; the next session retries them).
+        errors: runs stored with ``run.error`` (a bad combination of values).
+        duplicates: results dropped because their hash was already stored.
+        interrupted: Ctrl-C (or a callback's KeyboardInterrupt) stopped the session.
+        wall_s: wall time of the session, s. failures: one line per failed run.
+    """
+
+    total: int
+    stored_before: int
+    submitted: int = 0
+    done: int = 0
+    failed: int = 0
+    errors: int = 0
+    duplicates: int = 0
+    interrupted: bool = False
+    wall_s: float = 0.0
+    failures: list[str] = field(default_factory=list)
+
+    @property
+    def missing(self) -> int:
+        return self.total - self.stored_before - self.done
+
+
+def run_sweep(
+    spec: SweepSpec,
+    out: str | Path,
+    scheduler: str | None = None,
+    workers: int = 0,
+    progress: bool = True,
+    on_result: Callable[[Counts], None] | None = None,
+) -> SweepResult:
+    """Run the runs of ``spec`` missing from the store in ``out``.
+
+    ``on_result`` is called after each finished run (a test may raise KeyboardInterrupt
+    from it). Ctrl-C cancels the runs in flight and keeps every row already written.
+    """
+    t0 = time.perf_counter()
+    runs = expand(spec)
+    store = ResultStore(out)
+    if len(store.parts()) > COMPACT_ABOVE:
+        store.compact()
+    stored = store.hashes()
+    todo = [r for r in runs if r.hash not in stored]
+    result = SweepResult(total=len(runs), stored_before=len(runs) - len(todo))
+    if not todo:
+        return result
+    counts = Counts(total=len(todo), started_at=time.perf_counter())
+    bar = ProgressBar(len(todo), spec.name, enabled=progress)
+    try:
+        with dask_client(scheduler, workers) as client:
+            result.submitted = len(todo)
+            outcomes = map_completed(client, run_one, todo, [f"qpucm-run-{r.hash}" for r in todo])
+            try:
+                for oc in outcomes:
+                    _record(oc.item, oc.result, oc.error, spec, store, stored, result, counts)
+                    bar.update(counts)
+                    if on_result is not None:
+                        on_result(counts)
+            except KeyboardInterrupt:
+                result.interrupted = True
+            finally:
+                outcomes.close()
+    except KeyboardInterrupt:  # during the cluster's start or shutdown
+        result.interrupted = True
+    finally:
+        bar.close()
+    if not result.interrupted:
+        store.compact()
+    result.wall_s = time.perf_counter() - t0
+    return result
+
+
+def _record(
+    rc: RunConfig,
+    row: dict[str, Any] | None,
+    error: BaseException | None,
+    spec: SweepSpec,
+    store: ResultStore,
+    stored: set[str],
+    result: SweepResult,
+    counts: Counts,
+) -> None:
+    """Store one outcome: once per hash, as its own file, before the next is looked at."""
+    if row is None:
+        counts.failed += 1
+        result.failed += 1
+        result.failures.append(f"{rc.command()}: {type(error).__name__}: {error}")
+        return
+    if row[HASH] in stored:
+        result.duplicates += 1
+        return
+    row["run.sweep"] = spec.name
+    store.append([row])
+    stored.add(row[HASH])
+    counts.done += 1
+    result.done += 1
+    result.errors += bool(row.get(ERROR))
