@@ -22,6 +22,8 @@ from qpucm.exceptions import ConfigError
 
 #: Retries of a task that raised (a crashed worker's tasks are rescheduled by Dask itself).
 RETRIES = 2
+#: Resubmissions of a task whose result was lost with its worker.
+RESUBMITS = 3
 #: Seconds to wait for a cluster to answer or to start.
 CONNECT_TIMEOUT_S = 30
 
@@ -97,19 +99,31 @@ def map_completed(
         tag = uuid.uuid4().hex[:8]
         keys = [f"qpucm-{tag}-{i}" for i in range(len(items))]
     by_key = dict(zip(keys, items))
-    futures = [
-        client.submit(fn, item, key=k, retries=retries, pure=False) for k, item in by_key.items()
-    ]
+
+    def submit(key: str) -> Any:
+        return client.submit(fn, by_key[key], key=key, retries=retries, pure=False)
+
+    futures = {k: submit(k) for k in by_key}
+    resubmitted = dict.fromkeys(by_key, 0)
+    pending = as_completed(list(futures.values()))
     try:
-        for fut in as_completed(futures):
-            item = by_key[fut.key]
+        for fut in pending:
+            key = fut.key
+            if fut.status == "lost" and resubmitted[key] < RESUBMITS:
+                # Its result was on a worker that died before we fetched it: run it again.
+                resubmitted[key] += 1
+                fut.release()
+                futures[key] = submit(key)
+                pending.add(futures[key])
+                continue
             if fut.status == "finished":
-                yield Outcome(item, result=fut.result())
+                yield Outcome(by_key[key], result=fut.result())
             else:
-                yield Outcome(item, error=fut.exception())
+                yield Outcome(by_key[key], error=fut.exception() if fut.status == "error" else
+                              RuntimeError(f"task {fut.status} ({key})"))  # fmt: skip
             fut.release()
     finally:
-        client.cancel([f for f in futures if not f.done()])
+        client.cancel([f for f in futures.values() if not f.done()])
 
 
 @dataclass

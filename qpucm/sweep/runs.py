@@ -60,14 +60,25 @@ class RunConfig:
 
 
 def config_hash(spec: dict[str, Any], controller: str, solver: str) -> str:
-    """16 hex digits identifying a resolved configuration (key order does not matter)."""
+    """16 hex digits identifying a resolved configuration (key order does not matter, nor
+    does ``1`` against ``1.0``: the scenario reads both as the same number)."""
     text = json.dumps(
-        {"spec": spec, "controller": controller, "solver": solver},
+        _canonical({"spec": spec, "controller": controller, "solver": solver}),
         sort_keys=True,
         separators=(",", ":"),
         default=str,
     )
     return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+
+
+def _canonical(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _canonical(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_canonical(v) for v in obj]
+    if isinstance(obj, float) and obj.is_integer():
+        return int(obj)
+    return obj
 
 
 def assignments(spec: SweepSpec) -> list[dict[str, Any]]:
@@ -176,16 +187,28 @@ def _check_run(resolver: _Resolver, assignment: dict[str, Any], where: str, valu
     try:
         rc = resolver.run(assignment)
         sc = parse_scenario(rc.spec, None if rc.base_dir is None else Path(rc.base_dir))
-        if rc.controller not in CONTROLLERS:
-            raise ConfigError("controller", f"{rc.controller!r} is not allowed; allowed: "
-                              f"{', '.join(CONTROLLERS)}")  # fmt: skip
-        if rc.controller == "qp" or rc.solver:
-            from qpucm.controllers.qp import QPOptions
-            from qpucm.solvers import make_solver
-
-            opts = QPOptions.from_spec(sc.qp, rc.solver or None)
-            if opts.solver:
-                make_solver(opts.solver)
     except QpucmError as err:
         raise ConfigError(where, f"{what}{' '.join(str(err).split())}") from None
+    try:
+        _check_controller(rc, sc.qp)
+    except QpucmError as err:
+        if not assignment:  # the spec's own controller: / solver: keys
+            raise
+        raise ConfigError(where, f"{what}{' '.join(str(err).split())}") from None
 
+
+def _check_controller(rc: RunConfig, qp_section: dict[str, Any]) -> None:
+    if rc.controller not in CONTROLLERS:
+        raise ConfigError(
+            "controller", f"{rc.controller!r} is not allowed; allowed: {', '.join(CONTROLLERS)}"
+        )
+    if rc.controller == "qp" or rc.solver:
+        from qpucm.controllers.qp import QPOptions
+        from qpucm.solvers import make_solver
+
+        opts = QPOptions.from_spec(qp_section, rc.solver or None)
+        if opts.solver:
+            try:
+                make_solver(opts.solver)
+            except QpucmError as err:
+                raise ConfigError("solver", " ".join(str(err).split())) from None
