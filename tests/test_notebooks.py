@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
-NAMES = ("compare_controllers", "benchmark_solvers", "embed_controller")
+NAMES = ("compare_controllers", "benchmark_solvers", "embed_controller", "sweep_noise_margin")
 CELL_TIMEOUT_S = 180
 
 

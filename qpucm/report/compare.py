@@ -7,10 +7,8 @@ job) and ``plots/<scenario>.png`` (error time series in the style of Figs. 12-14
 
 from __future__ import annotations
 
-import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path as FsPath
 from typing import Any
@@ -98,24 +96,29 @@ def run_job(job: Job) -> JobResult:
 
 
 def run_jobs(jobs: list[Job], n_jobs: int = 0, progress: bool = True) -> list[JobResult]:
-    """Run the jobs on local worker processes, with a progress bar; results in job order."""
-    from tqdm import tqdm
+    """Run the jobs on the sweep engine's Dask workers (an embedded cluster, ``n_jobs``
+    processes, default one per core), with a progress bar; results in job order."""
+    from qpucm.sweep.engine import Counts, ProgressBar, dask_client, map_completed
 
-    workers = n_jobs or os.cpu_count() or 1
     results: dict[int, JobResult] = {}
-    bar = tqdm(total=len(jobs), unit="run", file=sys.stderr, disable=not progress)
-    if workers == 1:
-        for i, job in enumerate(jobs):
-            results[i] = run_job(job)
-            bar.update(1)
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(run_job, job): i for i, job in enumerate(jobs)}
-            for fut in as_completed(futures):
-                results[futures[fut]] = fut.result()
-                bar.set_postfix_str(fut.result().job.scenario)
-                bar.update(1)
-    bar.close()
+    counts = Counts(total=len(jobs), started_at=time.perf_counter())
+    bar = ProgressBar(len(jobs), "compare", enabled=progress)
+    try:
+        if n_jobs == 1:  # in this process: no cluster to start
+            for i, job in enumerate(jobs):
+                results[i] = run_job(job)
+                counts.done += 1
+                bar.update(counts)
+        else:
+            with dask_client(None, n_jobs) as client:
+                for oc in map_completed(client, run_job, jobs):
+                    if oc.error is not None:
+                        raise oc.error
+                    results[oc.index] = oc.result
+                    counts.done += 1
+                    bar.update(counts)
+    finally:
+        bar.close()
     return [results[i] for i in range(len(jobs))]
 
 

@@ -74,9 +74,11 @@ def dask_client(scheduler: str | None = None, workers: int = 0) -> Iterator[Any]
 
 @dataclass
 class Outcome:
-    """One finished task: its item, and its result or the exception it ended with."""
+    """One finished task: its item (``index`` in the items), and its result or the
+    exception it ended with."""
 
     item: Any
+    index: int
     result: Any = None
     error: BaseException | None = None
 
@@ -99,6 +101,7 @@ def map_completed(
         tag = uuid.uuid4().hex[:8]
         keys = [f"qpucm-{tag}-{i}" for i in range(len(items))]
     by_key = dict(zip(keys, items))
+    index = {k: i for i, k in enumerate(keys)}
 
     def submit(key: str) -> Any:
         return client.submit(fn, by_key[key], key=key, retries=retries, pure=False)
@@ -117,9 +120,9 @@ def map_completed(
                 pending.add(futures[key])
                 continue
             if fut.status == "finished":
-                yield Outcome(by_key[key], result=fut.result())
+                yield Outcome(by_key[key], index[key], result=fut.result())
             else:
-                yield Outcome(by_key[key], error=fut.exception() if fut.status == "error" else
+                yield Outcome(by_key[key], index[key], error=fut.exception() if fut.status == "error" else
                               RuntimeError(f"task {fut.status} ({key})"))  # fmt: skip
             fut.release()
     finally:

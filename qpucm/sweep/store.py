@@ -99,6 +99,21 @@ class ResultStore:
             p.unlink()
         return new
 
+    def log_session(self, info: dict[str, Any]) -> Path:
+        """Keep what a sweep session did (``DIR/sessions/*.json``), atomically."""
+        from qpucm.io import atomic_write_json
+
+        path = self.folder / "sessions" / f"{time.time_ns():020d}-{os.getpid()}.json"
+        atomic_write_json(path, info)
+        return path
+
+    def sessions(self) -> list[dict[str, Any]]:
+        import json
+
+        folder = self.folder / "sessions"
+        files = sorted(folder.glob("*.json")) if folder.is_dir() else []
+        return [json.loads(p.read_text("utf-8")) for p in files]
+
     def size_bytes(self) -> int:
         return sum(p.stat().st_size for p in self.parts())
 

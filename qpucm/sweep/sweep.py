@@ -4,8 +4,9 @@ store each row as it finishes. Running the same spec again runs only what is mis
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +31,8 @@ class SweepResult:
         errors: runs stored with ``run.error`` (a bad combination of values).
         duplicates: results dropped because their hash was already stored.
         interrupted: Ctrl-C (or a callback's KeyboardInterrupt) stopped the session.
-        wall_s: wall time of the session, s. failures: one line per failed run.
+        wall_s: wall time of the session, s. workers: workers of the cluster at its start.
+        failures: one line per failed run.
     """
 
     total: int
@@ -42,6 +44,7 @@ class SweepResult:
     duplicates: int = 0
     interrupted: bool = False
     wall_s: float = 0.0
+    workers: int = 0
     failures: list[str] = field(default_factory=list)
 
     @property
@@ -56,9 +59,12 @@ def run_sweep(
     workers: int = 0,
     progress: bool = True,
     on_result: Callable[[Counts], None] | None = None,
+    client: Any = None,
 ) -> SweepResult:
     """Run the runs of ``spec`` missing from the store in ``out``.
 
+    The runs go to ``client`` (a ``distributed.Client``) when given, else to ``scheduler``
+    or to an embedded cluster of ``workers`` processes (0: one per core).
     ``on_result`` is called after each finished run (a test may raise KeyboardInterrupt
     from it). Ctrl-C cancels the runs in flight and keeps every row already written.
     """
@@ -75,8 +81,9 @@ def run_sweep(
     counts = Counts(total=len(todo), started_at=time.perf_counter())
     bar = ProgressBar(len(todo), spec.name, enabled=progress)
     try:
-        with dask_client(scheduler, workers) as client:
+        with _client(client, scheduler, workers) as client:
             result.submitted = len(todo)
+            result.workers = len(client.scheduler_info()["workers"])
             outcomes = map_completed(client, run_one, todo, [f"qpucm-run-{r.hash}" for r in todo])
             try:
                 for oc in outcomes:
@@ -95,7 +102,32 @@ def run_sweep(
     if not result.interrupted:
         store.compact()
     result.wall_s = time.perf_counter() - t0
+    store.log_session(_session(spec, result, scheduler))
     return result
+
+
+def _session(spec: SweepSpec, result: SweepResult, scheduler: str | None) -> dict[str, Any]:
+    from datetime import datetime, timezone
+
+    from qpucm.report.markdown import machine_line
+
+    info = {k: v for k, v in asdict(result).items() if k != "failures"}
+    info.update(
+        sweep=spec.name,
+        finished_utc=datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        scheduler=scheduler or "embedded LocalCluster",
+        machine=machine_line(),
+    )
+    return info
+
+
+@contextmanager
+def _client(client: Any, scheduler: str | None, workers: int) -> Iterator[Any]:
+    if client is not None:
+        yield client
+        return
+    with dask_client(scheduler, workers) as own:
+        yield own
 
 
 def _record(
