@@ -16,12 +16,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import json
 import os
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -29,9 +27,12 @@ import yaml
 
 from qpucm.io import atomic_write_json, atomic_write_text
 from qpucm.report.markdown import machine_line
-from qpucm.sweep import ResultStore, expand, parse_sweep_spec, run_sweep
 from qpucm.sweep.engine import dask_client
 from qpucm.sweep.execute import run_one
+from qpucm.sweep.runs import expand
+from qpucm.sweep.spec import parse_sweep_spec
+from qpucm.sweep.store import ResultStore
+from qpucm.sweep.sweep import run_sweep
 
 ROOT = Path(__file__).resolve().parent.parent
 CAMERA = {"sensing.rate_hz": 20, "sensing.noise_position_mm": 0.05}
@@ -80,7 +81,6 @@ def warm_sweep(raw: dict, workers: int) -> float:
 
 def cli_sweep(raw: dict, workers: int) -> dict:
     """``qpucm sweep`` in a subprocess: wall time, peak RSS of its process tree, table."""
-    import psutil
 
     with tempfile.TemporaryDirectory() as tmp:
         spec_file = Path(tmp) / "spec.yaml"

@@ -7,8 +7,9 @@ written to benchmarks/results/noise_margin.md and docs/img/noise_margin.png.
 
 from pathlib import Path
 
-from qpucm.sweep import load_sweep_spec, run_sweep
 from qpucm.sweep.report import write_report
+from qpucm.sweep.spec import load_sweep_spec
+from qpucm.sweep.sweep import run_sweep
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results"

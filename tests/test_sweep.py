@@ -19,9 +19,14 @@ pytest.importorskip("distributed", reason="pip install dask distributed")
 pytest.importorskip("pyarrow", reason="pip install pyarrow")
 
 from qpucm.exceptions import ConfigError  # noqa: E402
-from qpucm.sweep import ResultStore, expand, parse_sweep_spec, run_sweep  # noqa: E402
 from qpucm.sweep.execute import flatten  # noqa: E402
-from qpucm.sweep.runs import config_hash  # noqa: E402
+from qpucm.sweep.runs import (
+    config_hash,  # noqa: E402
+    expand,  # noqa: E402
+)
+from qpucm.sweep.spec import parse_sweep_spec  # noqa: E402
+from qpucm.sweep.store import ResultStore  # noqa: E402
+from qpucm.sweep.sweep import run_sweep  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 #: A tiny study: 8 runs of 0.1-0.5 s on the ideal robot.
@@ -313,26 +318,56 @@ def _rows_in(part):
 
 
 def test_an_interrupted_sweep_resumes_without_repeating_or_losing_a_run(cluster, tmp_path):
+    spec = tiny(set={"max_time_s": 3})  # runs of about 0.2 s: the first batches are small
+
     def stop_after_3(counts):
-        if counts.done == 3:
+        if counts.done >= 3:
             raise KeyboardInterrupt
 
-    first = run_sweep(tiny(), tmp_path, scheduler=cluster.address, progress=False,
+    first = run_sweep(spec, tmp_path, scheduler=cluster.address, progress=False,
                       on_result=stop_after_3)  # fmt: skip
-    assert first.interrupted and first.done == 3
+    k = first.done
+    assert first.interrupted and 3 <= k < 8, first
     store = ResultStore(tmp_path)
     kept = store.read().to_pandas()
-    assert len(kept) == 3
-    second = run_sweep(tiny(), tmp_path, scheduler=cluster.address, progress=False)
-    assert (second.stored_before, second.submitted, second.done) == (3, 5, 5)
+    assert len(kept) == k
+    second = run_sweep(spec, tmp_path, scheduler=cluster.address, progress=False)
+    assert (second.stored_before, second.submitted, second.done) == (k, 8 - k, 8 - k)
     assert second.duplicates == 0 and not second.interrupted
     df = store.read().to_pandas()
     assert len(df) == 8 and df["run.hash"].is_unique
-    assert set(df["run.hash"]) == {rc.hash for rc in expand(tiny())}
+    assert set(df["run.hash"]) == {rc.hash for rc in expand(spec)}
     before = kept.set_index("run.hash")["run.finished_utc"]
     assert (df.set_index("run.hash").loc[before.index, "run.finished_utc"] == before).all()
     # A changed spec (one more lambda) adds its runs and keeps the others as they were.
-    grown = tiny(axes={**TINY["axes"], "gains.lambda": [0.5, 1.0, 2.0]})
+    grown = tiny(set={"max_time_s": 3}, axes={**TINY["axes"], "gains.lambda": [0.5, 1.0, 2.0]})
     third = run_sweep(grown, tmp_path, scheduler=cluster.address, progress=False)
     assert (third.stored_before, third.done) == (8, 4)
     assert len(store.read()) == 12
+
+
+def test_ctrl_c_keeps_the_rows_written_and_exits_130_with_one_line(tmp_path):
+    spec = tmp_path / "long.yaml"
+    raw = {**TINY, "set": {"max_time_s": 6}, "axes": {"seed": {"range": [0, 40]}}}
+    spec.write_text(json.dumps(raw))  # JSON is YAML
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "qpucm.cli", "sweep", str(spec), "--out", str(out),
+           "--workers", "1", "--quiet"]  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(cmd, env=env, stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        deadline = time.monotonic() + WAIT_S
+        while not ResultStore(out).parts():
+            assert time.monotonic() < deadline and proc.poll() is None, "no row written"
+            time.sleep(0.1)
+        os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole group
+        _, err = proc.communicate(timeout=WAIT_S)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=10)
+    lines = [ln for ln in err.decode().splitlines() if ln.startswith("qpucm:")]
+    assert proc.returncode == 130, err.decode()[-2000:]
+    assert len(lines) == 1 and "interrupted" in lines[0], err.decode()[-2000:]
+    kept = ResultStore(out).hashes()
+    assert 1 <= len(kept) < 40

@@ -111,11 +111,12 @@ def run_jobs(jobs: list[Job], n_jobs: int = 0, progress: bool = True) -> list[Jo
                 bar.update(counts)
         else:
             with dask_client(None, n_jobs) as client:
-                for oc in map_completed(client, run_job, jobs):
-                    if oc.error is not None:
-                        raise oc.error
-                    results[oc.index] = oc.result
-                    counts.done += 1
+                for batch in map_completed(client, run_job, jobs):
+                    for oc in batch:
+                        if oc.error is not None:
+                            raise oc.error
+                        results[oc.index] = oc.result
+                    counts.done += len(batch)
                     bar.update(counts)
     finally:
         bar.close()

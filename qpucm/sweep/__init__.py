@@ -1,19 +1,13 @@
-"""Parameter studies (``qpucm sweep``): specs, their runs, Dask execution, a Parquet table."""
+"""Parameter studies (``qpucm sweep``) on Dask, with their results in a Parquet table.
 
-from qpucm.sweep.runs import RunConfig, config_hash, expand
-from qpucm.sweep.spec import SweepSpec, load_sweep_spec, parse_sweep_spec
-from qpucm.sweep.store import ResultStore, read_results
-from qpucm.sweep.sweep import SweepResult, run_sweep
+The modules, from the spec to the report (nothing is imported here, so that importing the
+engine alone, as ``qpucm compare`` does, pulls in nothing else):
 
-__all__ = [
-    "ResultStore",
-    "RunConfig",
-    "SweepResult",
-    "SweepSpec",
-    "config_hash",
-    "expand",
-    "load_sweep_spec",
-    "parse_sweep_spec",
-    "read_results",
-    "run_sweep",
-]
+* :mod:`qpucm.sweep.spec`: the YAML spec, validated (``load_sweep_spec``, ``parse_sweep_spec``);
+* :mod:`qpucm.sweep.runs`: its runs, their resolved configuration and hash (``expand``);
+* :mod:`qpucm.sweep.execute`: one run as ``qpucm run`` does it, as one row (``run_one``);
+* :mod:`qpucm.sweep.engine`: Dask clusters and completion-order execution (``map_completed``);
+* :mod:`qpucm.sweep.store`: the Parquet dataset (``ResultStore``, ``read_results``);
+* :mod:`qpucm.sweep.sweep`: a whole resumable sweep (``run_sweep``);
+* :mod:`qpucm.sweep.report`: tables and plots (``write_report``); :mod:`qpucm.sweep.cli`.
+"""

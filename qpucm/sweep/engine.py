@@ -13,7 +13,7 @@ import logging
 import os
 import time
 import uuid
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Generator, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
@@ -89,8 +89,9 @@ def map_completed(
     items: Sequence[Any],
     keys: Sequence[str] | None = None,
     retries: int = RETRIES,
-) -> Iterator[Outcome]:
-    """Submit ``fn(item)`` for every item and yield the outcomes as they complete.
+) -> Generator[list[Outcome], None, None]:
+    """Submit ``fn(item)`` for every item and yield the outcomes as they complete, in
+    batches: each batch holds every task that had completed when it was taken.
 
     ``keys`` name the tasks (unique per item; Dask runs a key once, so a duplicate key is
     one task). Closing the generator early (an exception, Ctrl-C) cancels what is left.
@@ -100,7 +101,7 @@ def map_completed(
     if keys is None:
         tag = uuid.uuid4().hex[:8]
         keys = [f"qpucm-{tag}-{i}" for i in range(len(items))]
-    by_key = dict(zip(keys, items))
+    by_key = dict(zip(keys, items, strict=True))
     index = {k: i for i, k in enumerate(keys)}
 
     def submit(key: str) -> Any:
@@ -110,23 +111,30 @@ def map_completed(
     resubmitted = dict.fromkeys(by_key, 0)
     pending = as_completed(list(futures.values()))
     try:
-        for fut in pending:
-            key = fut.key
-            if fut.status == "lost" and resubmitted[key] < RESUBMITS:
-                # Its result was on a worker that died before we fetched it: run it again.
-                resubmitted[key] += 1
+        for batch in pending.batches():
+            out = []
+            for fut in batch:
+                key = fut.key
+                if fut.status == "lost" and resubmitted[key] < RESUBMITS:
+                    # Its result was on a worker that died before we fetched it: run it again.
+                    resubmitted[key] += 1
+                    fut.release()
+                    futures[key] = submit(key)
+                    pending.add(futures[key])
+                    continue
+                out.append(_outcome(fut, by_key[key], index[key]))
                 fut.release()
-                futures[key] = submit(key)
-                pending.add(futures[key])
-                continue
-            if fut.status == "finished":
-                yield Outcome(by_key[key], index[key], result=fut.result())
-            else:
-                yield Outcome(by_key[key], index[key], error=fut.exception() if fut.status == "error" else
-                              RuntimeError(f"task {fut.status} ({key})"))  # fmt: skip
-            fut.release()
+            if out:
+                yield out
     finally:
         client.cancel([f for f in futures.values() if not f.done()])
+
+
+def _outcome(fut: Any, item: Any, index: int) -> Outcome:
+    if fut.status == "finished":
+        return Outcome(item, index, result=fut.result())
+    error = fut.exception() if fut.status == "error" else None
+    return Outcome(item, index, error=error or RuntimeError(f"task {fut.status} ({fut.key})"))
 
 
 @dataclass

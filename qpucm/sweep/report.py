@@ -64,7 +64,7 @@ def summarise(df: pd.DataFrame, x: str | None, groups: list[str], metrics: list[
     grouped = df.groupby(keys, sort=True, dropna=False) if keys else [((), df)]
     rows = []
     for key, g in grouped:
-        row = dict(zip(keys, key if isinstance(key, tuple) else (key,)))
+        row = dict(zip(keys, key if isinstance(key, tuple) else (key,), strict=False))
         row["runs"] = len(g)
         for m in metrics:
             values = pd.to_numeric(g[m], errors="coerce")
@@ -108,13 +108,15 @@ def plot(table: pd.DataFrame, x: str, groups: list[str], metrics: list[str], tit
     parts = table.groupby(groups, sort=True) if groups else [((), table)]
     for key, g in parts:
         key = key if isinstance(key, tuple) else (key,)
-        label = ", ".join(f"{c.removeprefix('cfg.')}={v}" for c, v in zip(groups, key))
-        for ax, m in zip(axs[0], panels):
+        label = ", ".join(
+            f"{c.removeprefix('cfg.')}={v}" for c, v in zip(groups, key, strict=False)
+        )
+        for ax, m in zip(axs[0], panels, strict=False):
             col = m if m == "path done" else f"{m} mean"
             (line,) = ax.plot(g[x], g[col], marker="o", label=label or None)
             if m != "path done":
                 ax.plot(g[x], g[f"{m} max"], ls="--", color=line.get_color(), alpha=0.6)
-    for ax, m in zip(axs[0], panels):
+    for ax, m in zip(axs[0], panels, strict=False):
         ax.set_xlabel(x.removeprefix("cfg."))
         ax.set_title(m if m == "path done" else f"{m} (mean; max dashed)", fontsize=9)
         ax.grid(alpha=0.3)

@@ -20,7 +20,7 @@ import numpy as np
 
 from qpucm.exceptions import ConfigError, QpucmError
 from qpucm.scenarios.model import CONTROLLERS, apply_overrides, load_spec, parse_scenario
-from qpucm.sweep.spec import MAX_RUNS, RUN_KEYS, Axis, SweepSpec
+from qpucm.sweep.spec import MAX_RUNS, Axis, SweepSpec
 
 #: Significant digits kept of a value drawn by ``combine: random`` (stable hashes).
 DRAW_DIGITS = 12
@@ -87,7 +87,10 @@ def assignments(spec: SweepSpec) -> list[dict[str, Any]]:
     if not axes:
         return [{}]
     if spec.combine == "zip":
-        return [dict(zip([a.key for a in axes], vals)) for vals in zip(*(a.values for a in axes))]
+        return [
+            dict(zip([a.key for a in axes], vals, strict=False))
+            for vals in zip(*(a.values for a in axes), strict=False)
+        ]
     if spec.combine == "random":
         rng = np.random.default_rng([spec.sample_seed, 0x5EE9])
         return [{a.key: _draw(a, rng) for a in axes} for _ in range(spec.samples)]
@@ -95,7 +98,9 @@ def assignments(spec: SweepSpec) -> list[dict[str, Any]]:
     if total > MAX_RUNS:
         raise ConfigError("axes", f"the grid has {total} runs; at most {MAX_RUNS} are allowed")
     keys = [a.key for a in axes]
-    return [dict(zip(keys, vals)) for vals in itertools.product(*(a.values for a in axes))]
+    return [
+        dict(zip(keys, vals, strict=False)) for vals in itertools.product(*(a.values for a in axes))
+    ]
 
 
 def _draw(axis: Axis, rng: np.random.Generator) -> Any:
@@ -178,10 +183,12 @@ def _is_range(values: tuple[Any, ...]) -> bool:
     if len(values) < 3 or not all(type(v) is int for v in values):
         return False
     step = values[1] - values[0]
-    return all(b - a == step for a, b in zip(values, values[1:]))
+    return all(b - a == step for a, b in zip(values, values[1:], strict=False))
 
 
-def _check_run(resolver: _Resolver, assignment: dict[str, Any], where: str, value: Any = None) -> None:
+def _check_run(
+    resolver: _Resolver, assignment: dict[str, Any], where: str, value: Any = None
+) -> None:
     """Parse the run of ``assignment`` (only the axes given) as ``qpucm run`` would."""
     what = "" if value is None else f"value {value!r}: "
     try:

@@ -236,4 +236,3 @@ def _check_report(spec: SweepSpec) -> None:
         raise ConfigError("report.metrics", f"must be a list of metric names, got {metrics!r}")
     f.raw("title", "")
     f.done()
-

@@ -60,13 +60,14 @@ class ResultStore:
 
         if not rows:
             return None
-        return self._write(pa.Table.from_pylist(rows))
+        return self._write(pa.Table.from_pylist(rows), compression="none")
 
-    def _write(self, table: pa.Table) -> Path:
+    def _write(self, table: pa.Table, compression: str = "zstd") -> Path:
+        """One new file; small ones uncompressed (zstd costs more than it saves there)."""
         import pyarrow.parquet as pq
 
         buf = io.BytesIO()
-        pq.write_table(table, buf, compression="zstd")
+        pq.write_table(table, buf, compression=compression)
         name = f"part-{time.time_ns():020d}-{os.getpid()}-{next(_counter):06d}.parquet"
         path = self.runs / name
         atomic_write_bytes(path, buf.getvalue())

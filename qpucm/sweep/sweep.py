@@ -10,9 +10,9 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from qpucm.sweep.engine import Counts, ProgressBar, dask_client, map_completed
+from qpucm.sweep.engine import Counts, Outcome, ProgressBar, dask_client, map_completed
 from qpucm.sweep.execute import ERROR, HASH, run_one
-from qpucm.sweep.runs import RunConfig, expand
+from qpucm.sweep.runs import expand
 from qpucm.sweep.spec import SweepSpec
 from qpucm.sweep.store import ResultStore
 
@@ -86,8 +86,8 @@ def run_sweep(
             result.workers = len(client.scheduler_info()["workers"])
             outcomes = map_completed(client, run_one, todo, [f"qpucm-run-{r.hash}" for r in todo])
             try:
-                for oc in outcomes:
-                    _record(oc.item, oc.result, oc.error, spec, store, stored, result, counts)
+                for batch in outcomes:
+                    _record(batch, spec, store, stored, result, counts)
                     bar.update(counts)
                     if on_result is not None:
                         on_result(counts)
@@ -131,27 +131,28 @@ def _client(client: Any, scheduler: str | None, workers: int) -> Iterator[Any]:
 
 
 def _record(
-    rc: RunConfig,
-    row: dict[str, Any] | None,
-    error: BaseException | None,
+    batch: list[Outcome],
     spec: SweepSpec,
     store: ResultStore,
     stored: set[str],
     result: SweepResult,
     counts: Counts,
 ) -> None:
-    """Store one outcome: once per hash, as its own file, before the next is looked at."""
-    if row is None:
-        counts.failed += 1
-        result.failed += 1
-        result.failures.append(f"{rc.command()}: {type(error).__name__}: {error}")
-        return
-    if row[HASH] in stored:
-        result.duplicates += 1
-        return
-    row["run.sweep"] = spec.name
-    store.append([row])
-    stored.add(row[HASH])
-    counts.done += 1
-    result.done += 1
-    result.errors += bool(row.get(ERROR))
+    """Store a batch of outcomes as one file (once per hash) before waiting for more."""
+    rows = []
+    for oc in batch:
+        row = oc.result
+        if row is None:
+            counts.failed += 1
+            result.failed += 1
+            result.failures.append(f"{oc.item.command()}: {type(oc.error).__name__}: {oc.error}")
+        elif row[HASH] in stored:
+            result.duplicates += 1
+        else:
+            row["run.sweep"] = spec.name
+            stored.add(row[HASH])
+            rows.append(row)
+    store.append(rows)
+    counts.done += len(rows)
+    result.done += len(rows)
+    result.errors += sum(bool(r.get(ERROR)) for r in rows)
