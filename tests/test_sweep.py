@@ -318,32 +318,34 @@ def _rows_in(part):
 
 
 def test_an_interrupted_sweep_resumes_without_repeating_or_losing_a_run(cluster, tmp_path):
-    spec = tiny(set={"max_time_s": 3})  # runs of about 0.2 s: the first batches are small
+    # 24 runs of about 0.2 s; Ctrl-C (a KeyboardInterrupt) after the first stored batch.
+    axes = {**TINY["axes"], "seed": {"range": [0, 6]}}
+    spec = tiny(set={"max_time_s": 3}, axes=axes)
+    n = len(expand(spec))
 
-    def stop_after_3(counts):
-        if counts.done >= 3:
-            raise KeyboardInterrupt
+    def interrupt(counts):
+        raise KeyboardInterrupt
 
     first = run_sweep(spec, tmp_path, scheduler=cluster.address, progress=False,
-                      on_result=stop_after_3)  # fmt: skip
+                      on_result=interrupt)  # fmt: skip
     k = first.done
-    assert first.interrupted and 3 <= k < 8, first
+    assert first.interrupted and 1 <= k < n, first
     store = ResultStore(tmp_path)
     kept = store.read().to_pandas()
     assert len(kept) == k
     second = run_sweep(spec, tmp_path, scheduler=cluster.address, progress=False)
-    assert (second.stored_before, second.submitted, second.done) == (k, 8 - k, 8 - k)
+    assert (second.stored_before, second.submitted, second.done) == (k, n - k, n - k)
     assert second.duplicates == 0 and not second.interrupted
     df = store.read().to_pandas()
-    assert len(df) == 8 and df["run.hash"].is_unique
+    assert len(df) == n and df["run.hash"].is_unique
     assert set(df["run.hash"]) == {rc.hash for rc in expand(spec)}
     before = kept.set_index("run.hash")["run.finished_utc"]
     assert (df.set_index("run.hash").loc[before.index, "run.finished_utc"] == before).all()
     # A changed spec (one more lambda) adds its runs and keeps the others as they were.
-    grown = tiny(set={"max_time_s": 3}, axes={**TINY["axes"], "gains.lambda": [0.5, 1.0, 2.0]})
+    grown = tiny(set={"max_time_s": 3}, axes={**axes, "gains.lambda": [0.5, 1.0, 2.0]})
     third = run_sweep(grown, tmp_path, scheduler=cluster.address, progress=False)
-    assert (third.stored_before, third.done) == (8, 4)
-    assert len(store.read()) == 12
+    assert (third.stored_before, third.done) == (n, n // 2)
+    assert len(store.read()) == n + n // 2
 
 
 def test_ctrl_c_keeps_the_rows_written_and_exits_130_with_one_line(tmp_path):
