@@ -40,7 +40,7 @@ SPEEDUP = {
     "name": "bench-speedup",
     "scenario": "ucm-spiral-straight-7.3",
     "controller": "qp",
-    "set": CAMERA,
+    "set": {**CAMERA, "qp.margin_mm": 0.15},  # no breach: every run goes the whole path
     "axes": {"seed": {"range": [0, 40]}},
 }
 TRIVIAL = {
@@ -186,7 +186,8 @@ def render(f: dict) -> str:
         "",
         "## Speed-up, 2 workers over 1 (40 runs)",
         "",
-        "`ucm-spiral-straight-7.3`, QP, 20 Hz camera with 0.05 mm noise, 40 seeds; embedded",
+        "`ucm-spiral-straight-7.3`, QP with a 0.15 mm margin (no breach: each run goes the",
+        "whole path, 242 steps), 20 Hz camera with 0.05 mm noise, 40 seeds; embedded",
         "`LocalCluster`, one single-threaded worker process each.",
         "",
         "| measure | 1 worker (s) | 2 workers (s) | speed-up |",
@@ -203,7 +204,8 @@ def render(f: dict) -> str:
         "",
         f"{o['runs']} one-step runs of `rcm-helix-6.2` (`max_time_s: 0.01`): direct calls of "
         f"the run function take {o['direct_ms']:.1f} ms a run; through the engine (1 warm "
-        f"worker: Dask submit and result, one Parquet file written atomically per row) "
+        f"worker: Dask submit and result, a Parquet file written atomically per batch of "
+        f"finished runs) "
         f"{o['engine_ms']:.1f} ms a run: **{o['overhead_ms']:.1f} ms of overhead a run** "
         f"(load {o['load']}).",
         "",

@@ -51,7 +51,10 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("controllers", ("qpucm.controllers",)),
     ("simulation", ("qpucm.simulation", "qpucm.sensing")),
     ("configuration", ("qpucm.scenarios",)),
-    ("front ends", ("qpucm.report", "qpucm.viz", "qpucm.link", "qpucm.cli", "qpucm.scenes")),
+    (
+        "front ends",
+        ("qpucm.report", "qpucm.viz", "qpucm.link", "qpucm.cli", "qpucm.scenes", "qpucm.sweep"),
+    ),
 )
 
 #: The front ends that meet only at the run record: none imports another (``qpucm.cli``

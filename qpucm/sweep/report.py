@@ -25,7 +25,7 @@ if TYPE_CHECKING:
 
 #: Metrics shown when the spec names none (those present in the table).
 DEFAULT_METRICS = (
-    "breaches",
+    "breaches.total",
     "inside.ucm_violations",
     "inside.lateral_mm.max",
     "inside.pf_error_mm.mean",
@@ -70,7 +70,7 @@ def summarise(df: pd.DataFrame, x: str | None, groups: list[str], metrics: list[
             values = pd.to_numeric(g[m], errors="coerce")
             row[f"{m} mean"] = values.mean()
             row[f"{m} max"] = values.max()
-            if m.endswith(("violations", "breaches")):
+            if m.endswith(("violations", "breaches.total")):
                 row[f"{m} runs>0"] = int((values > 0).sum())
         row["completed"] = g["_completed"].mean()
         row["path done"] = g["_progress"].mean()
