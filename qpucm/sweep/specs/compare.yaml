@@ -20,4 +20,4 @@ report:
   title: "Controllers on the built-in scenarios"
   x: gains.lambda
   group: label
-  metrics: [inside.pf_error_mm.mean, inside.lateral_mm.max, inside.ucm_violations]
+  metrics: [inside.pf_error_mm.mean, inside.lateral_mm.max, breaches.total]
