@@ -210,10 +210,10 @@ def _check_controller(rc: RunConfig, qp_section: dict[str, Any]) -> None:
             "controller", f"{rc.controller!r} is not allowed; allowed: {', '.join(CONTROLLERS)}"
         )
     if rc.controller == "qp" or rc.solver:
-        from qpucm.controllers.qp import QPOptions
+        from qpucm.scenarios.qp_options import qp_options_from_spec
         from qpucm.solvers import make_solver
 
-        opts = QPOptions.from_spec(qp_section, rc.solver or None)
+        opts = qp_options_from_spec(qp_section, rc.solver or None)
         if opts.solver:
             try:
                 make_solver(opts.solver)

@@ -29,8 +29,9 @@ from pathlib import Path as FsPath
 from typing import Any
 
 from qpucm.exceptions import ConfigError
-from qpucm.scenarios.model import TOP_KEYS, _yaml
-from qpucm.scenarios.schema import Fields
+from qpucm.fields import Fields
+from qpucm.scenarios.model import TOP_KEYS
+from qpucm.scenarios.yaml_input import read_yaml_file
 
 COMBINE = ("grid", "zip", "random")
 RUN_KEYS = ("scenario", "controller", "solver")
@@ -92,10 +93,7 @@ def load_sweep_spec(name_or_file: str) -> SweepSpec:
             from qpucm.exceptions import UnknownNameError
 
             raise UnknownNameError("sweep spec", name_or_file, predefined_names() + ["<file>"])
-    try:
-        raw = _yaml(path.read_text(encoding="utf-8"))
-    except Exception as err:  # yaml.YAMLError, UnicodeDecodeError
-        raise ConfigError(str(path), f"is not valid YAML: {str(err).splitlines()[0]}") from None
+    raw = read_yaml_file(path)  # bounded, like a scenario file
     base = None if path.parent == specs_dir() else path.parent.resolve()
     return parse_sweep_spec(raw, base)
 
