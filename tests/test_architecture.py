@@ -379,22 +379,11 @@ def test_every_module_is_in_a_layer():
 # The rules.
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 11: 1 group of import cycles remains: controllers.qp -> scenarios.schema "
-    "(runs scenarios/__init__) -> scenarios.model/runner -> controllers.qp, and sensing -> "
-    "scenarios.schema -> scenarios.model/runner -> sensing",
-)
 def test_no_import_cycle():
     cycles = import_cycles()
     assert not cycles, f"{len(cycles)} import cycles:\n" + "\n".join(map(format_cycle, cycles))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 11: 2 layer violations remain: controllers/qp.py:49 and sensing.py:40 import "
-    "scenarios.schema (configuration)",
-)
 def test_layers_are_one_way():
     bad = layer_violations()
     order = " -> ".join(name for name, _ in LAYERS)
