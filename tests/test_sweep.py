@@ -373,3 +373,22 @@ def test_ctrl_c_keeps_the_rows_written_and_exits_130_with_one_line(tmp_path):
     assert len(lines) == 1 and "interrupted" in lines[0], err.decode()[-2000:]
     kept = ResultStore(out).hashes()
     assert 1 <= len(kept) < 40
+
+
+def test_report_renders_tables_and_a_plot_of_the_stored_rows(embedded_rows, tmp_path, capsys):
+    from qpucm.cli import main
+
+    spec = tmp_path / "tiny.yaml"
+    report = {"x": "gains.lambda", "group": "controller", "metrics": ["inside.pf_error_mm.mean"]}
+    spec.write_text(json.dumps({**TINY, "report": report}))
+    assert main(["sweep", str(spec), "--out", str(embedded_rows), "--report"]) == 0
+    md = (embedded_rows / "report" / "report.md").read_text()
+    rows = [ln for ln in md.splitlines() if ln.startswith("| paper") or ln.startswith("| qp")]
+    assert len(rows) == 4  # 2 controllers x 2 lambdas, the 2 seeds aggregated
+    assert all("| 2 |" in r for r in rows)  # runs per cell
+    assert (embedded_rows / "report" / "plot.png").read_bytes()[:4] == b"\x89PNG"
+    assert "8 of 8 runs stored" in md
+    capsys.readouterr()
+    assert main(["sweep", str(spec), "--list"]) == 0
+    listed = capsys.readouterr().out.splitlines()
+    assert len(listed) == 8 and all("qpucm run rcm-helix-6.2" in ln for ln in listed)
