@@ -198,7 +198,10 @@ def render(f: dict) -> str:
         f"{e['two_workers_s']:.2f} | {e['speedup']:.2f}x |",
         "",
         f"Load average after the 1-worker run: {f['load_1']}; after the 2-worker run: "
-        f"{f['load_2']}; after the end-to-end pair: {e['load']}.",
+        f"{f['load_2']}; after the end-to-end pair: {e['load']}. End to end, each session "
+        "first starts its worker processes, which import qpucm and Pinocchio (a few "
+        "seconds, paid once per session and more with 2 workers than with 1): on a sweep this "
+        "short it keeps the end-to-end speed-up under the warm one; it fades as sweeps grow.",
         "",
         "## Engine overhead per run",
         "",
