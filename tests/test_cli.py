@@ -34,7 +34,8 @@ def test_run_json_to_stdout_has_the_stable_keys(tmp_path):
     assert set(m) >= {"scenario", "controller", "solver", "completed", "reason", "steps",
                       "dt_s", "inside", "step_time_us"}  # fmt: skip
     assert set(m["inside"]) == {"rcm_angle_deg", "lateral_mm", "pf_error_mm", "ucm_violations",
-                                "joint_limit_violations"}  # fmt: skip
+                                "joint_limit_violations", "path_skipped_mm"}  # fmt: skip
+    assert set(m["breaches"]) == {"total", "by_constraint", "first"}
     assert set(m["step_time_us"]) == {"median", "p99"}
     assert m["completed"] is True and m["controller"] == "paper" and m["solver"] is None
 

@@ -9,7 +9,15 @@ in R_e and mapped through the robot's body Jacobian J (6, nv).
   regulariser ``eps_twist ||D J x||^2 + eps_joint ||x||^2`` with
   ``D = diag(1, 1, 1, l, l, l)`` in mm/s, ``l`` the tool length: a rotation rate is priced as
   the speed it gives a point at the tool's length, so the free roll about a straight
-  shaft stays bounded.
+  shaft stays bounded. **Path following comes first**: where a hard row is active the
+  regulariser would bend the tip's velocity (PF median 2.33 um on ucm-word-6.3, against
+  1.45 um for the paper's controller), so the weighted QP is re-solved ``refinements``
+  times with the regulariser centred on the previous solution instead of on zero (proximal
+  steps, the same Hessian and rows: warm, well conditioned). With a fixed active set each
+  re-solve multiplies the pull by ``eps c / (1 + eps c)``, c the cost of the motion the row
+  forces; two give the lexicographic figure (1.36 um) while the free directions keep the
+  first solve's bounded motion. A 1000x smaller ``eps_twist``
+  gives the same PF, but OSQP then fails its residual check on the hexapod spirals.
 * **Hard constraints**: RCM as an equality on the two in-plane rows of d_rcm; UCM as an
   inequality ``||d_rcm|| <= d_max - margin`` in one of three forms (polyhedral facets,
   velocity damper, exact second-order cone); joint strokes and speeds as bounds. Outside
@@ -78,6 +86,9 @@ class QPOptions:
         feedforward: add the path's curvature to the tip target (aim along the secant).
         eps_twist, eps_joint: regularisation weights (dimensionless, relative to the
             path-following cost in (mm/s)^2).
+        refinements: weighted mode only, proximal re-solves per solve: the regulariser is
+            centred on the last solution, so it keeps choosing the free directions but stops
+            pulling the path target (0 gives the plain weighted QP).
         pivot_weight: UCM only, price of the tool's lateral velocity at the incision,
             relative to the path-following cost (both in (mm/s)^2); 0 lets the regulariser
             alone choose, which slides the tool to the wall.
@@ -91,7 +102,10 @@ class QPOptions:
             step: after a solve, the true lateral vector at the predicted pose replaces the
             linear prediction and the QP is solved again (warm), until the mismatch settles
             to 1e-5 mm. 0 keeps the first-order rows (the linearisation error is then about
-            ``omega^2 Te^2 l / 2`` a step: 10 um on rcm-spiral-7.2).
+            ``omega^2 Te^2 l / 2`` a step: 10 um on rcm-spiral-7.2). Six, not three: with
+            path following first, the damper form on ucm-spiral-straight-7.3 needs more
+            rounds on its first approach to the wall (1.02 um past d_max after three, 0.56 um
+            after six).
     """
 
     solver: str = ""
@@ -103,13 +117,14 @@ class QPOptions:
     feedforward: bool = False
     eps_twist: float = 1e-4
     eps_joint: float = 1e-9
+    refinements: int = 2
     pivot_weight: float = 0.0
     joint_limits: bool = True
     stroke_margin: float = 0.0
     on_infeasible: str = "stop"
     slack_weight: float = 1e6
     residual_tolerance: float = 1e-6
-    corrections: int = 3
+    corrections: int = 6
 
     def __post_init__(self) -> None:
         if self.ucm_form not in UCM_FORMS:
@@ -194,6 +209,7 @@ class QPController(Controller):
         self._build_options = BuildOptions(slack_weight=slack)
         self._cache = ShapeCache()
         self._cost: tuple[Array, Array] | None = None  # this step's weighted objective
+        self._lower: Array | None = None
 
     def options_summary(self) -> dict[str, Any]:
         return asdict(self.options)
@@ -288,7 +304,10 @@ class QPController(Controller):
         """The step, with second-order corrections of the rows (see :mod:`qpucm.qp.corrections`)
         and, when they did not settle, a refusal of a step predicted to breach."""
         t = perf_counter()
-        self._cost = objective(tasks, state) if self.options.hierarchy == "weighted" else None
+        if self.options.hierarchy == "weighted":
+            self._cost = objective(tasks, state)
+            # the Hessian of the tasks below path following, which refinements recentre
+            self._lower = objective([t for t in tasks if t.priority > 1], state)[0]
         extra_build = perf_counter() - t
         best = self._solve_once(state, tasks, rows)
         settled = True
@@ -331,15 +350,22 @@ class QPController(Controller):
             return solve_lexicographic(
                 self._solvers, state, levels(tasks), rows, self._build_options, o.residual_tolerance
             )
-        assert self._cost is not None
-        return solve_weighted(
-            self._solvers[0],
-            self._cost,
-            rows,
-            self._build_options,
-            o.residual_tolerance,
-            self._cache,
-        )
+        assert self._cost is not None and self._lower is not None
+        solver, options = self._solvers[0], self._build_options
+        P, c = self._cost
+        got = solve_weighted(solver, (P, c), rows, options, o.residual_tolerance, self._cache)
+        for _ in range(o.refinements):
+            if got.x is None:
+                break
+            # the lower-priority tasks centred on the last solution, not on zero: the same
+            # Hessian and rows, so the re-solve is warm; path following comes first
+            cost = (P, c - self._lower @ got.x)
+            again = solve_weighted(solver, cost, rows, options, o.residual_tolerance, self._cache)
+            again.build_s += got.build_s
+            if again.x is None:  # keep the regularised step rather than stop on a refinement
+                break
+            got = again
+        return got
 
     def _after(self, state: State, q: Array, x: Array) -> State:
         """The state at the pose the joint velocity ``x`` reaches after one period."""
