@@ -1,0 +1,172 @@
+"""Running many independent tasks on Dask: an embedded ``LocalCluster`` (one
+single-threaded worker process per core, loopback only, no dashboard) or an existing
+cluster (``tcp://HOST:PORT``, started with ``dask scheduler`` and ``dask worker``).
+
+Results come back in completion order (``as_completed``), so the caller stores each one as
+it finishes. A task that raises is retried (``RETRIES``); the scheduler resubmits the
+tasks of a worker that dies. Ctrl-C cancels the futures and closes the cluster.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+import uuid
+from collections.abc import Callable, Generator, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from typing import Any
+
+from qpucm.exceptions import ConfigError
+
+#: Retries of a task that raised (a crashed worker's tasks are rescheduled by Dask itself).
+RETRIES = 2
+#: Resubmissions of a task whose result was lost with its worker.
+RESUBMITS = 3
+#: Seconds to wait for a cluster to answer or to start.
+CONNECT_TIMEOUT_S = 30
+
+
+def cores() -> int:
+    """The cores this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+@contextmanager
+def dask_client(scheduler: str | None = None, workers: int = 0) -> Iterator[Any]:
+    """A ``distributed.Client`` on ``scheduler``, or on an embedded ``LocalCluster`` of
+    ``workers`` processes (default: one per core); closed (cluster included) on exit."""
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        if not scheduler.startswith(("tcp://", "tls://", "inproc://")):
+            raise ConfigError("--scheduler", f"must look like tcp://HOST:PORT, got {scheduler!r}")
+        try:
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+        except OSError as err:
+            raise ConfigError("--scheduler", f"cannot reach {scheduler}: {err}") from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    if workers < 0:
+        raise ConfigError("--workers", f"must be >= 0 (0: one per core), got {workers}")
+    cluster = LocalCluster(
+        n_workers=workers or cores(),
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address=None,
+        silence_logs=logging.ERROR,
+    )
+    client = Client(cluster, timeout=CONNECT_TIMEOUT_S)
+    try:
+        yield client
+    finally:
+        client.close()
+        cluster.close()
+
+
+@dataclass
+class Outcome:
+    """One finished task: its item (``index`` in the items), and its result or the
+    exception it ended with."""
+
+    item: Any
+    index: int
+    result: Any = None
+    error: BaseException | None = None
+
+
+def map_completed(
+    client: Any,
+    fn: Callable[[Any], Any],
+    items: Sequence[Any],
+    keys: Sequence[str] | None = None,
+    retries: int = RETRIES,
+) -> Generator[list[Outcome], None, None]:
+    """Submit ``fn(item)`` for every item and yield the outcomes as they complete, in
+    batches: each batch holds every task that had completed when it was taken.
+
+    ``keys`` name the tasks (unique per item; Dask runs a key once, so a duplicate key is
+    one task). Closing the generator early (an exception, Ctrl-C) cancels what is left.
+    """
+    from distributed import as_completed
+
+    if keys is None:
+        tag = uuid.uuid4().hex[:8]
+        keys = [f"qpucm-{tag}-{i}" for i in range(len(items))]
+    by_key = dict(zip(keys, items, strict=True))
+    index = {k: i for i, k in enumerate(keys)}
+
+    def submit(key: str) -> Any:
+        return client.submit(fn, by_key[key], key=key, retries=retries, pure=False)
+
+    futures = {k: submit(k) for k in by_key}
+    resubmitted = dict.fromkeys(by_key, 0)
+    pending = as_completed(list(futures.values()))
+    try:
+        for batch in pending.batches():
+            out = []
+            for fut in batch:
+                key = fut.key
+                if fut.status == "lost" and resubmitted[key] < RESUBMITS:
+                    # Its result was on a worker that died before we fetched it: run it again.
+                    resubmitted[key] += 1
+                    fut.release()
+                    futures[key] = submit(key)
+                    pending.add(futures[key])
+                    continue
+                out.append(_outcome(fut, by_key[key], index[key]))
+                fut.release()
+            if out:
+                yield out
+    finally:
+        client.cancel([f for f in futures.values() if not f.done()])
+
+
+def _outcome(fut: Any, item: Any, index: int) -> Outcome:
+    if fut.status == "finished":
+        return Outcome(item, index, result=fut.result())
+    error = fut.exception() if fut.status == "error" else None
+    return Outcome(item, index, error=error or RuntimeError(f"task {fut.status} ({fut.key})"))
+
+
+@dataclass
+class Counts:
+    """Progress of a batch: what is done, what failed, out of how many (this session)."""
+
+    total: int
+    done: int = 0
+    failed: int = 0
+    started_at: float = 0.0
+
+    def eta_s(self) -> float | None:
+        finished = self.done + self.failed
+        if not finished:
+            return None
+        return (time.perf_counter() - self.started_at) / finished * (self.total - finished)
+
+
+class ProgressBar:
+    """A tqdm bar on stderr: runs done, runs failed, ETA (tqdm's own estimate)."""
+
+    def __init__(self, total: int, label: str, enabled: bool = True) -> None:
+        import sys
+
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, unit="run", desc=label, file=sys.stderr, disable=not enabled)
+        self.bar.set_postfix_str("failed 0")
+
+    def update(self, counts: Counts) -> None:
+        self.bar.set_postfix_str(f"failed {counts.failed}", refresh=False)
+        self.bar.update(counts.done + counts.failed - self.bar.n)
+
+    def close(self) -> None:
+        self.bar.close()
