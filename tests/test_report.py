@@ -278,3 +278,33 @@ def test_progress_reports_the_path_fraction_and_ends_at_100_percent(overrides, c
         assert 1.0 not in fractions and bar.bar.n < 100
     if calls and not completed:  # the bar stops where the record says the run stopped
         assert fractions[-1] == pytest.approx(rec.metrics()["path_progress"], abs=1e-3)
+
+
+def test_the_report_says_which_runs_skip_path_and_why():
+    from qpucm.report.markdown import skipped_lines
+
+    kept = _runs("qp", "qp", {1.0: _metrics(**{"inside.path_skipped_mm": 0.0})})
+    lagging = _runs(
+        "paper", "paper", {1.0: _metrics(**{"inside.path_skipped_mm": 5.1})}, "rcm-spiral-7.2"
+    )
+    stopped = _runs(
+        "qp", "qp", {2.0: _metrics(completed=False, progress=0.3, reason="robot stopped: x",
+                                   **{"inside.path_skipped_mm": 9.0})},
+    )  # fmt: skip
+    assert skipped_lines(kept)[-1].startswith("Every run came within 0.05 mm")
+    text = "\n".join(skipped_lines(kept + lagging + stopped))
+    assert "2 of 3 runs" in text
+    assert (
+        "| rcm-spiral-7.2 | - | paper | 1 | 5.100 | 1.250 | the tip ran up to 1.250 mm off" in text
+    )
+    assert "| ucm-word-6.3 | - | qp | 2 | 9.000 | 1.250 | stopped at 30% of the path" in text
+
+
+def test_a_scenario_with_its_own_constraints_says_the_paper_has_no_equivalent():
+    from qpucm.report.markdown import _extra_note
+
+    assert (
+        "no equivalent" in " ".join(_extra_note("ucm-canal"))
+        and "canal" in _extra_note("ucm-canal")[0]
+    )
+    assert _extra_note("ucm-word-6.3") == []

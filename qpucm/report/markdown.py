@@ -14,8 +14,10 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from typing import Any
 
+from qpucm.exceptions import QpucmError
 from qpucm.report.paper_figures import paper_figures
 from qpucm.report.results import Dropped, Job, JobResult, metric, outcome
+from qpucm.scenarios.model import load_scenario
 
 #: Why a QP's runs under UCM do not depend on lambda (the collapse itself is decided by
 #: comparing the metrics; this only explains it).
@@ -193,17 +195,77 @@ def render_report(
         "`path done` is the farthest point of the path reached, as a fraction of its length; "
         "`path skipped` the longest stretch of path the tip never came near. "
         "In the `camera 20 Hz` variant (0.05 mm noise) the QP keeps a 0.15 mm margin under "
-        "d_max (3 sigma, see benchmarks/results/noise_margin.md); the paper's spring has none.",
+        "d_max (3 sigma, see benchmarks/results/noise_margin.md); the paper's spring has none. "
+        "The monitor grades every hard constraint at the pose the robot reached with a "
+        "tolerance of 0.001 mm; under the camera, RCM is graded to 0.25 mm (5 sigma), as no "
+        "controller can hold 1 um on a pose it sees through 0.05 mm of noise. The QP stops at "
+        "its first breach; the paper's controller records its breaches and goes on.",
     ]
     lines += ["", *headline(results, dropped)]
     for name, rows in by_scenario(collapse(results)).items():
-        lines += ["", f"## {name}", "", *_table(rows)]
+        lines += ["", f"## {name}", "", *_extra_note(name), *_table(rows)]
         lines += [f"![{name}](plots/{name}.png)"] if plots else []
+    lines += ["", *skipped_lines(results)]
     errors = [r for r in results if r.error]
     if errors:
         lines += ["", "## Runs that could not start", ""]
         lines += [f"- {r.job.scenario} {r.job.label} lambda={r.job.lam}: {r.error}" for r in errors]
     return "\n".join(lines) + "\n"
+
+
+def _extra_note(name: str) -> list[str]:
+    """For a scenario with constraints of its own: the paper's scheme has no equivalent."""
+    try:
+        specs = load_scenario(name).constraints
+    except QpucmError:
+        return []
+    if not specs:
+        return []
+    names = ", ".join(str(s.get("name", s.get("type"))) for s in specs)
+    return [
+        f"This scenario adds constraints of its own ({names}). The paper's controller has no "
+        "equivalent of them: it runs without them, and the monitor grades them all the same "
+        "(its `breaches`).",
+        "",
+    ]
+
+
+#: A stretch of path farther than this from the tip's trace counts as skipped, mm.
+SKIPPED_MM = 0.05
+
+
+def skipped_lines(results: Sequence[JobResult]) -> list[str]:
+    """Which runs leave a stretch of path unvisited (``path_skipped_mm`` > 0.05), and why."""
+    bad = [
+        r
+        for r in results
+        if not r.error and (metric(r.metrics, "inside", "path_skipped_mm") or 0.0) > SKIPPED_MM
+    ]
+    out = ["## Path skipped", ""]
+    if not bad:
+        return out + [f"Every run came within {SKIPPED_MM} mm of every point of its path."]
+    out += [
+        f"{len(bad)} of {len(results)} runs leave a stretch of path farther than {SKIPPED_MM} "
+        "mm from the tip's trace. Where the run completed, the projection did not jump (it "
+        "advances at most twice the tip's step): the tip itself ran farther than 0.05 mm off "
+        "the path along that stretch, as its PF max shows; the others stopped first.",
+        "",
+        "| scenario | variant | controller | lambda | path skipped (mm) | PF max (mm) | why |",
+        "|" + "---|" * 7,
+    ]
+    for r in bad:
+        m = r.metrics
+        pf_max = metric(m, "inside", "pf_error_mm", "max")
+        why = (
+            f"the tip ran up to {_g(pf_max)} mm off the path"
+            if m["completed"]
+            else (f"stopped at {_pct(m)}: {m['reason']}")
+        )
+        out.append(
+            f"| {r.job.scenario} | {r.job.variant or '-'} | {r.job.label} | {r.job.lam:g} | "
+            f"{_g(metric(m, 'inside', 'path_skipped_mm'))} | {_g(pf_max)} | {why} |"
+        )
+    return out
 
 
 def headline(results: Sequence[JobResult], dropped: Sequence[Dropped] = ()) -> list[str]:

@@ -26,6 +26,9 @@ UCM_FORMS = ("polyhedral", "damper", "soc")
 CAMERA = "sensing={rate_hz: 20, noise_position_mm: 0.05}"
 #: The QP's safety margin under that camera: 3 sigma (benchmarks/results/noise_margin.md).
 CAMERA_MARGIN = "qp.margin_mm=0.15"
+#: RCM cannot be held to the monitor's default 1 um on a pose seen through 0.05 mm of noise
+#: (both controllers breach it at once): under that camera, RCM is graded to 5 sigma.
+CAMERA_RCM_TOLERANCE = "safety.breach_tolerance_mm=0.25"
 
 
 def plan_jobs(names: list[str], quick: bool) -> tuple[list[Job], list[Dropped]]:
@@ -109,7 +112,8 @@ def stress_variants(name: str) -> list[tuple[str, tuple[str, ...]]]:
                 ),
             )
         )
-    out.append(("camera 20 Hz", (CAMERA,)))
+    camera = (CAMERA,) if inc.mode == "ucm" else (CAMERA, CAMERA_RCM_TOLERANCE)
+    out.append(("camera 20 Hz", camera))
     return out
 
 
