@@ -18,8 +18,9 @@ from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
 from qpucm.tasks.geometry import Snapshot
 from qpucm.tasks.state import State
+from qpucm.units import MM_PER_M
 
-MM = 1e3  # rows in millimetres
+MM = MM_PER_M  # rows are in millimetres (1 m = 1e3 row units)
 _EYE2 = np.eye(2)
 
 

@@ -18,8 +18,9 @@ from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
 from qpucm.tasks.geometry import Snapshot
 from qpucm.tasks.state import State
+from qpucm.units import MM_PER_M
 
-MM = 1e3  # rows in millimetres
+MM = MM_PER_M  # rows are in millimetres (1 m = 1e3 row units)
 #: A closest point clamped at an end of the tool still counts as through the hole when the
 #: hole's centre is within this distance of it, m (the tip entering the hole).
 THROUGH_TOLERANCE = 5e-5

@@ -71,6 +71,8 @@ if TYPE_CHECKING:
     from qpucm.geometry.paths import Path
 
 HIERARCHIES = ("weighted", "lexicographic")
+#: Solvers whose warm re-solve of a problem with a new linear term costs about an iteration.
+ACTIVE_SET_SOLVERS = frozenset({"daqp", "quadprog", "qpoases"})
 
 
 @dataclass(frozen=True)
@@ -90,7 +92,10 @@ class QPOptions:
             path-following cost in (mm/s)^2).
         refinements: weighted mode only, proximal re-solves per solve: the regulariser is
             centred on the last solution, so it keeps choosing the free directions but stops
-            pulling the path target (0 gives the plain weighted QP).
+            pulling the path target (0 gives the plain weighted QP). -1 (default): 2 with an
+            active-set solver (DAQP, quadprog, qpOASES: a warm re-solve is one iteration),
+            0 with the others (ProxQP's warm and cold re-solves of these problems were seen
+            to take 10^5-10^6 iterations, seconds a step, on ucm-spiral-curved-7.3).
         pivot_weight: UCM only, price of the tool's lateral velocity at the incision,
             relative to the path-following cost (both in (mm/s)^2); 0 lets the regulariser
             alone choose, which slides the tool to the wall.
@@ -121,7 +126,7 @@ class QPOptions:
     feedforward: bool = False
     eps_twist: float = 1e-4
     eps_joint: float = 1e-9
-    refinements: int = 2
+    refinements: int = -1
     pivot_weight: float = 0.0
     joint_limits: bool = True
     stroke_margin: float = 0.0
@@ -144,6 +149,9 @@ class QPOptions:
             raise ConfigError("qp.on_infeasible", "slack is not available with ucm_form soc")
         if not self.solver:
             object.__setattr__(self, "solver", "clarabel" if self.ucm_form == "soc" else "daqp")
+        if self.refinements < 0:
+            active_set = self.solver.removeprefix("qpsolvers:") in ACTIVE_SET_SOLVERS
+            object.__setattr__(self, "refinements", 2 if active_set else 0)
 
 
 class QPController(Controller):

@@ -27,8 +27,6 @@ _SAMPLE_STEP = math.pi / 4.0  # rad: sampling step of analytic curves' angle in 
 _NEWTON_TOL = 1e-8  # rad: last Newton step (quadratic convergence: the error is ~its square)
 _NEWTON_MAXITER = 60
 _TRUST_STEP = 1e-6  # rad: below it, f is too flat to compare and |f'| decides
-_MM = 1e-3
-_DEG = math.pi / 180.0
 
 Vec3 = tuple[float, float, float]
 _Func = Callable[[float], tuple[float, float, float]]

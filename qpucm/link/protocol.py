@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 
 from qpucm.exceptions import ConfigError, LinkError
+from qpucm.fields import Fields
 from qpucm.geometry.se3 import Array, Pose
-from qpucm.scenarios.schema import Fields
 
 VERSION = 1
 #: Largest payload of a frame, bytes.

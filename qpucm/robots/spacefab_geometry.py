@@ -21,8 +21,10 @@ import numpy as np
 import yaml
 
 from qpucm.exceptions import ConfigError
+from qpucm.fields import Fields
 from qpucm.geometry.se3 import Array, Pose
 from qpucm.robots.data import robot_data_dir
+from qpucm.units import M_PER_MM, RAD_PER_DEG
 
 Triple = tuple[float, float, float]
 Pair = tuple[float, float]
@@ -168,76 +170,57 @@ class HexapodGeometry:
         return _from_dict(raw)
 
 
-_LEG_KEYS = (
-    "angle_deg",
-    "base_radius_mm",
-    "platform_radius_mm",
-    "strut_length_mm",
-    "strut_tilt_deg",
-    "stage_angle_deg",
-    "stroke_mm",
-    "speed_mm_s",
-    "branch",
-)
-_TOP_KEYS = ("legs", "tool_mount", "workspace")
+#: Ranges of the parameter file (mm, degrees): a lab-scale parallel robot.
+MAX_MM = 5000.0
+MAX_DEG = 360.0
 
 
-def _check_keys(where: str, d: Any, keys: tuple[str, ...]) -> None:
-    if not isinstance(d, dict):
-        raise ConfigError(where or "params", f"expected a mapping, got {type(d).__name__}")
-    prefix = f"{where}." if where else ""
-    for k in keys:
-        if k not in d:
-            raise ConfigError(prefix + k, "missing")
-    for k in d:
-        if k not in keys:
-            raise ConfigError(prefix + str(k), f"unknown key; allowed: {', '.join(keys)}")
+def _leg(f: Fields) -> dict[str, Any]:
+    """One leg's parameters in SI units (m, rad, m/s)."""
+    leg: dict[str, Any] = {
+        "angle_deg": _angle(f, "angle_deg"),
+        "base_radius_mm": _length(f, "base_radius_mm"),
+        "platform_radius_mm": _length(f, "platform_radius_mm"),
+        "strut_length_mm": _length(f, "strut_length_mm"),
+        "strut_tilt_deg": _angle(f, "strut_tilt_deg"),
+        "stage_angle_deg": _angle(f, "stage_angle_deg"),
+        "stroke_mm": _pair(f, "stroke_mm", M_PER_MM),
+        "speed_mm_s": _pair(f, "speed_mm_s", M_PER_MM),
+        "branch": f.integer("branch", minimum=-1, maximum=1),
+    }
+    if leg["branch"] == 0:
+        raise ConfigError(f.name("branch"), "expected 1 or -1, got 0")
+    f.done()
+    return leg
 
 
-def _number(field: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ConfigError(field, f"expected a finite number, got {value!r}")
-    return float(value)
+def _length(f: Fields, key: str) -> float:
+    return f.number(key, positive=True, maximum=MAX_MM, unit="mm") * M_PER_MM
 
 
-def _pair(field: str, value: Any) -> Pair:
-    if not isinstance(value, list | tuple) or len(value) != 2:
-        raise ConfigError(field, f"expected [x, y], got {value!r}")
-    return (_number(f"{field}[0]", value[0]), _number(f"{field}[1]", value[1]))
+def _angle(f: Fields, key: str) -> float:
+    return f.number(key, minimum=-MAX_DEG, maximum=MAX_DEG, unit="deg") * RAD_PER_DEG
 
 
-def _vec3(field: str, value: Any, scale: float) -> Triple:
-    if not isinstance(value, list | tuple) or len(value) != 3:
-        raise ConfigError(field, f"expected 3 numbers, got {value!r}")
-    v = [_number(f"{field}[{k}]", value[k]) * scale for k in range(3)]
-    return (v[0], v[1], v[2])
+def _pair(f: Fields, key: str, scale: float) -> Pair:
+    x, y = f.vector(key, size=2, bound=MAX_MM, unit="mm") * scale
+    return (float(x), float(y))
+
+
+def _vec3(f: Fields, key: str, scale: float, unit: str) -> Triple:
+    x, y, z = f.vector(key, bound=MAX_MM, unit=unit) * scale
+    return (float(x), float(y), float(z))
 
 
 def _from_dict(raw: Any) -> HexapodGeometry:
-    _check_keys("", raw, _TOP_KEYS)
-    legs = raw["legs"]
+    top = Fields(raw, "")
+    legs = top.raw("legs")
     if not isinstance(legs, list) or len(legs) != 3:
         raise ConfigError("legs", "expected a list of 3 legs")
-    cols: dict[str, list[Any]] = {k: [] for k in _LEG_KEYS}
-    for i, leg in enumerate(legs):
-        _check_keys(f"legs[{i}]", leg, _LEG_KEYS)
-        for k in _LEG_KEYS:
-            f = f"legs[{i}].{k}"
-            if k in ("stroke_mm", "speed_mm_s"):
-                x, y = _pair(f, leg[k])
-                cols[k].append((x * 1e-3, y * 1e-3))
-            elif k == "branch":
-                if _number(f, leg[k]) not in (1.0, -1.0):
-                    raise ConfigError(f, f"expected 1 or -1, got {leg[k]!r}")
-                cols[k].append(int(leg[k]))
-            else:
-                scale = 1e-3 if k.endswith("_mm") else math.pi / 180.0
-                cols[k].append(_number(f, leg[k]) * scale)
-    mount, ws = raw["tool_mount"], raw["workspace"]
-    _check_keys("tool_mount", mount, ("translation_mm", "rotvec_deg"))
-    _check_keys("workspace", ws, ("translation_mm", "rotation_deg"))
-    deg = math.pi / 180.0
-    return HexapodGeometry(
+    rows = [_leg(Fields(leg, f"legs[{i}]")) for i, leg in enumerate(legs)]
+    cols = {k: [r[k] for r in rows] for k in rows[0]}
+    mount, ws = top.section("tool_mount"), top.section("workspace")
+    geo = HexapodGeometry(
         leg_angle_rad=_triple("legs.angle_deg", cols["angle_deg"]),
         base_radius_m=_triple("legs.base_radius_mm", cols["base_radius_mm"]),
         platform_radius_m=_triple("legs.platform_radius_mm", cols["platform_radius_mm"]),
@@ -247,8 +230,12 @@ def _from_dict(raw: Any) -> HexapodGeometry:
         stroke_m=(cols["stroke_mm"][0], cols["stroke_mm"][1], cols["stroke_mm"][2]),
         speed_m_s=(cols["speed_mm_s"][0], cols["speed_mm_s"][1], cols["speed_mm_s"][2]),
         branch=(cols["branch"][0], cols["branch"][1], cols["branch"][2]),
-        mount_translation_m=_vec3("tool_mount.translation_mm", mount["translation_mm"], 1e-3),
-        mount_rotvec_rad=_vec3("tool_mount.rotvec_deg", mount["rotvec_deg"], deg),
-        workspace_translation_m=_vec3("workspace.translation_mm", ws["translation_mm"], 1e-3),
-        workspace_rotation_rad=_vec3("workspace.rotation_deg", ws["rotation_deg"], deg),
+        mount_translation_m=_vec3(mount, "translation_mm", M_PER_MM, "mm"),
+        mount_rotvec_rad=_vec3(mount, "rotvec_deg", RAD_PER_DEG, "deg"),
+        workspace_translation_m=_vec3(ws, "translation_mm", M_PER_MM, "mm"),
+        workspace_rotation_rad=_vec3(ws, "rotation_deg", RAD_PER_DEG, "deg"),
     )
+    mount.done()
+    ws.done()
+    top.done()
+    return geo

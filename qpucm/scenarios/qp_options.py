@@ -14,7 +14,7 @@ key                        range            meaning
 ``hierarchy``              weighted ...     weighted or lexicographic objective
 ``eps_twist``              (0, 1000]        regulariser weight on the twist
 ``eps_joint``              (0, 1000]        regulariser weight on joint velocities
-``refinements``            0 .. 20          proximal re-solves (weighted: path first)
+``refinements``            -1 .. 20         proximal re-solves (-1: 2 for active-set solvers)
 ``pivot_weight``           [0, 1e6]         price of lateral velocity at the incision
 ``stroke_margin_mm``       [0, 100] mm      margin inside the joint strokes
 ``slack_weight``           (0, 1e12]        price of the slack in ``on_infeasible: slack``
@@ -52,7 +52,7 @@ def qp_options_from_spec(spec: Any, solver: str | None = None) -> QPOptions:
         feedforward=f.boolean("feedforward", d.feedforward),
         eps_twist=f.number("eps_twist", d.eps_twist, positive=True, maximum=1e3),
         eps_joint=f.number("eps_joint", d.eps_joint, positive=True, maximum=1e3),
-        refinements=f.integer("refinements", d.refinements, minimum=0, maximum=20),
+        refinements=f.integer("refinements", d.refinements, minimum=-1, maximum=20),
         pivot_weight=f.number("pivot_weight", d.pivot_weight, minimum=0.0, maximum=1e6),
         joint_limits=f.boolean("joint_limits", d.joint_limits),
         stroke_margin=f.number("stroke_margin_mm", 0.0, minimum=0.0, maximum=100.0, unit="mm")

@@ -23,8 +23,9 @@ from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
 from qpucm.tasks.path_following import ApproachTask, PathFollowingTask, PathTarget
 from qpucm.tasks.state import State
+from qpucm.units import MM_PER_M
 
-TO_MM = 1e3
+TO_MM = MM_PER_M  # objective rows in mm/s
 
 
 class Task(Protocol):
