@@ -211,3 +211,14 @@ def test_pivot_penalty_prices_the_lateral_velocity_at_the_incision(tools, incisi
         np.testing.assert_allclose(
             task.jacobian(st) @ xi, 1e3 * (snap.plane_basis @ num), atol=1e-8
         )
+
+
+def test_rows_read_as_lower_a_upper(tools, incision):
+    tool = tools["arc"]
+    st = _state(tool, _pose(tool, 0.047, 0.8e-3, incision))
+    eq = RCMEquality(incision, 1.0).rows(st)
+    np.testing.assert_array_equal(eq.lower, eq.upper)
+    ineq = UCMPolyhedral(incision).rows(st)
+    assert np.all(np.isneginf(ineq.lower)) and ineq.A is ineq.M
+    with pytest.raises(ValueError, match="cone"):
+        _ = UCMCone(incision).rows(st).lower

@@ -6,6 +6,8 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Literal, Protocol
 
+import numpy as np
+
 from qpucm.geometry.se3 import Array
 
 if TYPE_CHECKING:
@@ -39,6 +41,25 @@ class Rows:
     name: str = ""
     shift: Array | None = None
     norm_shift: bool = False
+
+    @property
+    def A(self) -> Array:
+        """(k, nv): the rows' matrix in the ``lower <= A x <= upper`` view (``M``)."""
+        return self.M
+
+    @property
+    def lower(self) -> Array:
+        """(k,): ``v`` for ``eq``, ``-inf`` for ``ineq`` (a cone has no such view)."""
+        if self.kind == "cone":
+            raise ValueError(f"{self.name or 'cone'}: a cone has no lower/upper form")
+        return self.v if self.kind == "eq" else np.full(len(self.v), -np.inf)
+
+    @property
+    def upper(self) -> Array:
+        """(k,): ``v`` for ``eq`` and ``ineq``."""
+        if self.kind == "cone":
+            raise ValueError(f"{self.name or 'cone'}: a cone has no lower/upper form")
+        return self.v
 
     def corrected(self, m: Array, m_norm: float) -> Rows:
         """These rows with the linear prediction corrected by ``m`` (2,), mm, or, for rows on
