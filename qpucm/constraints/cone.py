@@ -29,7 +29,7 @@ import math
 import numpy as np
 
 from qpucm.constraints.base import Margin, Rows
-from qpucm.constraints.port import polygon_normals, through_precondition
+from qpucm.constraints.lateral import polygon_normals, through_precondition
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array, orthogonal_basis, skew

@@ -14,6 +14,7 @@ import math
 import numpy as np
 
 from qpucm.constraints.base import Margin, Rows
+from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
 from qpucm.tasks.geometry import Snapshot
@@ -21,6 +22,9 @@ from qpucm.tasks.state import State
 from qpucm.units import MM_PER_M
 
 MM = MM_PER_M  # rows are in millimetres (1 m = 1e3 row units)
+#: A closest point clamped at an end of the tool still counts as through the hole when the
+#: hole's centre is within this distance of it, m (the tip entering the hole).
+THROUGH_TOLERANCE = 5e-5
 _EYE2 = np.eye(2)
 
 
@@ -48,6 +52,30 @@ def lateral_margin(name: str, snap: Snapshot, bound: float, bound_name: str) -> 
     the tool's exact closest point at the pose of ``snap``, in 3D (not its in-plane part, so
     a tool whose closest point is clamped at its tip is not graded as on the axis)."""
     return Margin(name, "lateral", snap.lateral, bound, bound - snap.lateral, "m", bound_name)
+
+
+def through_precondition(
+    snap: Snapshot, name: str, centre: str = "its centre", tolerance: float = THROUGH_TOLERANCE
+) -> str:
+    """``""``, or ``"tool not through <name>: ..."`` when the tool's point closest to the
+    hole's centre is clamped at an end of the tool farther than ``tolerance`` (m): then the
+    hole lies beyond the tool, even where its in-plane lateral error is zero."""
+    cp = snap.closest
+    if not cp.clamped or snap.lateral <= tolerance:
+        return ""
+    end = "base" if cp.s <= 0.0 else "tip"
+    return (
+        f"tool not through {name}: the tool's point closest to {centre} is its {end}, "
+        f"{1e3 * snap.lateral:.3f} mm from {centre}"
+    )
+
+
+def polygon_normals(facets: int, field: str = "facets") -> Array:
+    """(m, 2) unit outward normals of a regular polygon of ``facets`` >= 3 sides."""
+    if isinstance(facets, bool) or not isinstance(facets, int) or facets < 3:
+        raise ConfigError(field, f"must be an integer >= 3, got {facets!r}")
+    th = 2.0 * math.pi * np.arange(facets) / facets
+    return np.column_stack([np.cos(th), np.sin(th)])
 
 
 class LateralConstraint:

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from qpucm.constraints.base import Constraint, Margin
+from qpucm.constraints.lateral import through_precondition
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
@@ -146,12 +147,9 @@ class ConstraintMonitor:
         snap = state.snapshot(self.incision)
         cp = snap.closest
         prev, self._prev = self._prev, (cp.s, snap.r, snap.thales)
-        if cp.clamped and snap.lateral > self.through_tolerance:
-            end = "base" if cp.s <= 0.0 else "tip"
-            return (
-                f"tool not through the incision: the tool's point closest to O_r is its {end}, "
-                f"{1e3 * snap.lateral:.3f} mm from O_r"
-            )
+        why = through_precondition(snap, "the incision", "O_r", self.through_tolerance)
+        if why:
+            return why
         if prev is not None and not cp.clamped:
             s0, r0, thales0 = prev
             dr = float(np.linalg.norm(snap.r - r0))

@@ -13,6 +13,7 @@ import math
 import numpy as np
 
 from qpucm.constraints.base import Margin, Rows
+from qpucm.constraints.lateral import lateral_margin, polygon_normals, through_precondition
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
@@ -21,9 +22,6 @@ from qpucm.tasks.state import State
 from qpucm.units import MM_PER_M
 
 MM = MM_PER_M  # rows are in millimetres (1 m = 1e3 row units)
-#: A closest point clamped at an end of the tool still counts as through the hole when the
-#: hole's centre is within this distance of it, m (the tip entering the hole).
-THROUGH_TOLERANCE = 5e-5
 
 
 def body_mismatch(snap: Snapshot, after: Snapshot, xi: Array, dt: float) -> tuple[Array, float]:
@@ -45,27 +43,6 @@ def body_mismatch(snap: Snapshot, after: Snapshot, xi: Array, dt: float) -> tupl
     m = snap.plane_basis @ after.d - (snap.plane_d + dt * (snap.plane_rate @ xi))
     m_norm = after.lateral - (snap.lateral + dt * float(snap.norm_rate @ xi))
     return MM * m, MM * m_norm
-
-
-def through_precondition(snap: Snapshot, name: str) -> str:
-    """``""``, or ``"tool not through <name>: ..."`` when the tool's point closest to the
-    hole's centre is clamped at an end of the tool farther than :data:`THROUGH_TOLERANCE`."""
-    cp = snap.closest
-    if not cp.clamped or snap.lateral <= THROUGH_TOLERANCE:
-        return ""
-    end = "base" if cp.s <= 0.0 else "tip"
-    return (
-        f"tool not through {name}: the tool's point closest to its centre is its {end}, "
-        f"{1e3 * snap.lateral:.3f} mm away"
-    )
-
-
-def polygon_normals(facets: int, field: str = "facets") -> Array:
-    """(m, 2) unit outward normals of a regular polygon of ``facets`` >= 3 sides."""
-    if isinstance(facets, bool) or not isinstance(facets, int) or facets < 3:
-        raise ConfigError(field, f"must be an integer >= 3, got {facets!r}")
-    th = 2.0 * math.pi * np.arange(facets) / facets
-    return np.column_stack([np.cos(th), np.sin(th)])
 
 
 class UCMPort:
@@ -127,8 +104,7 @@ class UCMPort:
 
     def margin(self, state: State) -> Margin:
         """``d_max - ||d||``, m, at ``state``'s pose (the wall, not the inscribed polygon)."""
-        lateral = self.snapshot(state).lateral
-        return Margin(self.name, "lateral", lateral, self.d_max, self.d_max - lateral, "m", "d_max")
+        return lateral_margin(self.name, self.snapshot(state), self.d_max, "d_max")
 
     def corrected(self, rows: Rows, state: State, x: Array, after: State) -> Rows:
         """``rows`` with the linearisation error of the step ``x`` (nx,) removed (see

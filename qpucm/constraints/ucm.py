@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from qpucm.constraints.base import Rows
-from qpucm.constraints.lateral import _EYE2, MM, LateralConstraint
+from qpucm.constraints.lateral import _EYE2, MM, LateralConstraint, polygon_normals
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
 from qpucm.tasks.lateral import LateralTask
@@ -29,8 +29,7 @@ class UCMPolyhedral(LateralConstraint):
             raise ConfigError("qp.facets", f"must be >= 3, got {facets}")
         self.bound = incision.d_max - margin
         self.rho = self.bound * math.cos(math.pi / facets)
-        th = 2.0 * math.pi * np.arange(facets) / facets
-        self.normals = np.column_stack([np.cos(th), np.sin(th)])  # (m, 2) in plane coordinates
+        self.normals = polygon_normals(facets, "qp.facets")  # (m, 2) in plane coordinates
 
     def rows(self, state: State) -> Rows:
         _, d2, M2 = self._plane(state)

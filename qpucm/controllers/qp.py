@@ -322,7 +322,8 @@ class QPController(Controller):
         if self.options.hierarchy == "weighted":
             self._cost = objective(tasks, state)
             # the Hessian of the tasks below path following, which refinements recentre
-            self._lower = objective([t for t in tasks if t.priority > 1], state)[0]
+            lower = [t for t in tasks if t.priority > 1] if self.options.refinements else []
+            self._lower = objective(lower, state)[0] if lower else None
         inside = self.phase == "inside" and self.options.corrections > 0
         seed = self._history.seed() if inside and self.options.seed_corrections else {}
         corrector = Corrector(rows, seed)
