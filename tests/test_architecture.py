@@ -43,7 +43,10 @@ MAX_LINES = 600
 #: * ``qpucm.scenes`` holds fixtures for the tests, benchmarks and notebooks: a front end,
 #:   so that nothing in the package depends on it.
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("base", ("qpucm", "qpucm.exceptions", "qpucm.io", "qpucm.units", "qpucm.fields")),
+    (
+        "base",
+        ("qpucm", "qpucm.exceptions", "qpucm.io", "qpucm.units", "qpucm.fields", "qpucm.kernels"),
+    ),
     ("geometry", ("qpucm.geometry", "qpucm.robots")),
     ("tasks", ("qpucm.tasks",)),
     ("constraints", ("qpucm.constraints",)),

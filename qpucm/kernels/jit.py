@@ -1,0 +1,62 @@
+"""The one decorator of qpucm's kernels, and where their compiled code is cached.
+
+``njit`` is numba's ``njit(cache=True, nogil=True)``. The cache directory is, in order:
+
+1. ``NUMBA_CACHE_DIR`` when set (numba's own variable);
+2. ``QPUCM_CACHE_DIR`` when set;
+3. numba's default: ``__pycache__`` beside the source, or, when the package folder is
+   read-only (a system-wide install), the user's cache directory
+   (``$XDG_CACHE_HOME/numba`` or ``~/.cache/numba``).
+
+The first process compiles (about 15 s for all the kernels on a 2-core machine) and says
+so in one line on stderr; later processes load the cache (well under a second).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+import numba
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+if not os.environ.get("NUMBA_CACHE_DIR") and os.environ.get("QPUCM_CACHE_DIR"):
+    numba.config.CACHE_DIR = os.environ["QPUCM_CACHE_DIR"]
+
+#: True when numba compiles (False under ``NUMBA_DISABLE_JIT=1``).
+JIT_ENABLED = not numba.config.DISABLE_JIT
+
+_KERNELS: list[Any] = []
+
+
+def njit(func: F) -> F:
+    """Compile ``func`` with numba (nopython, cached, releasing the GIL)."""
+    compiled = numba.njit(cache=True, nogil=True)(func)
+    _KERNELS.append(compiled)
+    return compiled  # type: ignore[no-any-return]
+
+
+def compiled_signatures() -> int:
+    """How many kernel specialisations this process holds (compiled or loaded)."""
+    if not JIT_ENABLED:
+        return 0
+    return sum(len(k.signatures) for k in _KERNELS)
+
+
+def cache_dir() -> str:
+    """Where numba caches the kernels (see the module docstring)."""
+    if numba.config.CACHE_DIR:
+        return str(numba.config.CACHE_DIR)
+    here = os.path.dirname(os.path.abspath(__file__))
+    if os.access(here, os.W_OK):
+        return os.path.join(here, "__pycache__")
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "numba")
+
+
+def announce_compile(what: str = "kernels") -> None:
+    """Print the one-line notice that the first run compiles (stderr)."""
+    print(f"qpucm: compiling {what} (first run; cached in {cache_dir()})", file=sys.stderr)
