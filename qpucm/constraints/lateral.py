@@ -63,10 +63,16 @@ def through_precondition(
     cp = snap.closest
     if not cp.clamped or snap.lateral <= tolerance:
         return ""
-    end = "base" if cp.s <= 0.0 else "tip"
+    return not_through_message(cp.s, snap.lateral, name, centre)
+
+
+def not_through_message(s: float, lateral: float, name: str, centre: str) -> str:
+    """Why the tool is not through ``name``: its point closest to ``centre`` is the end at
+    arc length ``s`` (m), ``lateral`` m from it."""
+    end = "base" if s <= 0.0 else "tip"
     return (
         f"tool not through {name}: the tool's point closest to {centre} is its {end}, "
-        f"{1e3 * snap.lateral:.3f} mm from {centre}"
+        f"{1e3 * lateral:.3f} mm from {centre}"
     )
 
 

@@ -155,16 +155,21 @@ class ConstraintMonitor:
             dr = float(np.linalg.norm(snap.r - r0))
             allowed = CONTINUITY_FACTOR * dr / max(min(thales0, snap.thales), 1e-6)
             if abs(cp.s - s0) > allowed + CONTINUITY_SLACK:
-                return (
-                    f"closest point not unique: it jumped from s = {1e3 * s0:.3f} mm to "
-                    f"{1e3 * cp.s:.3f} mm along the tool"
-                )
+                return jump_message(s0, cp.s)
         for c in self.inside:
             check = getattr(c, "precondition", None)
             why = check(state) if check is not None else ""
             if why:
                 return str(why)
         return ""
+
+
+def jump_message(s0: float, s1: float) -> str:
+    """Why the closest point is not unique: its arc length jumped from ``s0`` to ``s1`` (m)."""
+    return (
+        f"closest point not unique: it jumped from s = {1e3 * s0:.3f} mm to "
+        f"{1e3 * s1:.3f} mm along the tool"
+    )
 
 
 def jacobian_problem(J: Array) -> str:

@@ -44,9 +44,10 @@ from qpucm.constraints import UCM_FORMS, AlignmentEquality, RCMEquality, make_uc
 from qpucm.constraints.base import Constraint, Margin
 from qpucm.constraints.monitor import SafetyOptions
 from qpucm.controllers.base import Controller, Gains, Phase, StepRecord
+from qpucm.controllers.compiled import CompiledStep, unsupported
 from qpucm.exceptions import ConfigError, GeometryError
 from qpucm.geometry.incision import Incision
-from qpucm.geometry.se3 import Array
+from qpucm.geometry.se3 import Array, Pose
 from qpucm.geometry.tools import Tool
 from qpucm.qp.assemble import ShapeCache
 from qpucm.qp.builder import BuildOptions, ConstraintRows
@@ -71,6 +72,10 @@ if TYPE_CHECKING:
     from qpucm.geometry.paths import Path
 
 HIERARCHIES = ("weighted", "lexicographic")
+#: ``reference``: the step on objects (tasks, constraints, ``build_qp``); ``compiled``: the
+#: same step on kernels (:mod:`qpucm.controllers.compiled`); ``auto``: compiled where it
+#: covers the configuration, reference elsewhere.
+ENGINES = ("auto", "reference", "compiled")
 #: Solvers whose warm re-solve of a problem with a new linear term costs about an iteration.
 ACTIVE_SET_SOLVERS = frozenset({"daqp", "quadprog", "qpoases"})
 
@@ -115,6 +120,8 @@ class QPOptions:
             after six).
         seed_corrections: start each step's corrections from the last two steps' settled
             linearisation errors, extrapolated (fewer solves a step at the same accuracy).
+        engine: ``reference``, ``compiled`` or ``auto`` (see :data:`ENGINES`); the two
+            steps give the same commands (to 1e-8 relative, the lock-step test).
     """
 
     solver: str = ""
@@ -135,8 +142,11 @@ class QPOptions:
     residual_tolerance: float = 1e-6
     corrections: int = 6
     seed_corrections: bool = True
+    engine: str = "reference"
 
     def __post_init__(self) -> None:
+        if self.engine not in ENGINES:
+            raise ConfigError("qp.engine", f"{self.engine!r}; allowed: {', '.join(ENGINES)}")
         if self.ucm_form not in UCM_FORMS:
             raise ConfigError("qp.ucm_form", f"{self.ucm_form!r}; allowed: {', '.join(UCM_FORMS)}")
         if self.hierarchy not in HIERARCHIES:
@@ -224,6 +234,24 @@ class QPController(Controller):
         self._cost: tuple[Array, Array] | None = None  # this step's weighted objective
         self._lower: Array | None = None
         self._history = MismatchHistory()  # seeds each step's corrections
+        self.compiled = self._compiled_step()
+
+    def _compiled_step(self) -> CompiledStep | None:
+        """The compiled step when the options ask for it (``auto``: where it applies)."""
+        engine = self.options.engine
+        if engine == "reference" or (engine == "auto" and unsupported(self)):
+            return None
+        return CompiledStep(self)
+
+    @property
+    def engine(self) -> str:
+        """The engine in use: ``compiled`` or ``reference``."""
+        return "reference" if self.compiled is None else "compiled"
+
+    def step(self, q: Array, measured_pose: Pose | None = None) -> StepRecord:
+        if self.compiled is not None:
+            return self.compiled.step(q, measured_pose)
+        return super().step(q, measured_pose)
 
     def options_summary(self) -> dict[str, Any]:
         return asdict(self.options)
@@ -233,6 +261,8 @@ class QPController(Controller):
         self._history.clear()
         for s in self._solvers:
             s.reset()
+        if self.compiled is not None:
+            self.compiled.reset()
 
     # -- the problem of this phase ------------------------------------------------------
 

@@ -21,6 +21,7 @@ import numpy as np
 
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.se3 import Array, Pose, cross3, look_rotation
+from qpucm.kernels import geometry as kg
 
 _Y = np.array([0.0, 1.0, 0.0])
 
@@ -115,10 +116,12 @@ class StraightTool(Tool):
         return np.zeros(3)
 
     def closest_point(self, x: Array) -> ToolPoint:
-        s = float(x[1])
-        clamped = s < 0.0 or s > self.length
-        s = min(max(s, 0.0), self.length)
-        return ToolPoint(s, np.array([0.0, s, 0.0]), _Y.copy(), np.zeros(3), clamped)
+        return _kernel_closest(self.kernel_params, x)
+
+    @cached_property
+    def kernel_params(self) -> Array:
+        """The tool as the parameter vector of :mod:`qpucm.kernels.geometry` (read-only)."""
+        return _params(kg.STRAIGHT, self.length)
 
 
 class ArcTool(Tool):
@@ -154,10 +157,6 @@ class ArcTool(Tool):
         self.length = self.shaft_length + self.radius * self.arc_angle
         self.centre = self.shaft_length * _Y + self.radius * self.bend
         self.normal = cross3(_Y, self.bend)  # normal of the plane of the arc
-        # the same as floats, for closest_point
-        self._centre = tuple(float(c) for c in self.centre)
-        self._bend = tuple(float(c) for c in self.bend)
-        self._normal = tuple(float(c) for c in self.normal)
 
     def _phi(self, s: float) -> float:
         return max(0.0, s - self.shaft_length) / self.radius
@@ -179,78 +178,42 @@ class ArcTool(Tool):
         return (math.cos(phi) * self.bend - math.sin(phi) * _Y) / self.radius
 
     def closest_point(self, x: Array) -> ToolPoint:
-        # Plain floats: this runs several times a control step and numpy's per-call cost on
-        # 3-vectors is larger than the arithmetic. The operations are those of point(),
-        # tangent() and curvature(), in the same order.
-        x0, x1, x2 = np.asarray(x, dtype=float).tolist()
-        c0, c1, c2 = self._centre
-        n0, n1, n2 = self._normal
-        r0, r1, r2 = x0 - c0, x1 - c1, x2 - c2
-        rn = r0 * n0 + r1 * n1 + r2 * n2
-        i0, i1, i2 = r0 - rn * n0, r1 - rn * n1, r2 - rn * n2
-        if i0 * i0 + i1 * i1 + i2 * i2 < (1e-9 * self.radius) ** 2:
-            # On the circle's axis every arc point ties with the shaft's end: report the arc
-            # so that 1 - d.kappa = 0 flags the singularity instead of hiding it.
-            return self._point_at(self.shaft_length, False)
-        s_shaft = min(max(x1, 0.0), self.shaft_length)
-        d_shaft = x0 * x0 + (x1 - s_shaft) ** 2 + x2 * x2
-        phi, clamped = self._arc_angle(r0, r1, r2, x0, x1, x2)
-        s_arc = self.shaft_length + self.radius * phi
-        a0, a1, a2 = self._arc_point(s_arc)
-        e0, e1, e2 = x0 - a0, x1 - a1, x2 - a2
-        if d_shaft < e0 * e0 + e1 * e1 + e2 * e2:
-            # Past the shaft's far end the arc takes over, so only the base end is a clamp.
-            return ToolPoint(s_shaft, s_shaft * _Y, _Y.copy(), np.zeros(3), x1 < 0.0)
-        return self._point_at(s_arc, clamped)
+        """The nearer of the shaft's projection and the arc's (:func:`qpucm.kernels.geometry.
+        closest_point`); on the circle's axis every arc point ties with the shaft's end, and
+        the arc is reported so that 1 - d.kappa = 0 flags the singularity (notes item 7)."""
+        return _kernel_closest(self.kernel_params, x)
 
-    def _arc_angle(
-        self, r0: float, r1: float, r2: float, x0: float, x1: float, x2: float
-    ) -> tuple[float, bool]:
-        """Angle phi in [0, arc_angle] of the arc point closest to x (R_e, m), given
-        ``r = x - centre``, and whether it was clamped to an end."""
-        b0, b1, b2 = self._bend
-        # Arc points are centre + r (sin(phi) y - cos(phi) bend); closest_point handles the
-        # circle's axis (u = w = 0), where atan2 is meaningless (notes item 7).
-        phi = math.atan2(r1, -(r0 * b0 + r1 * b1 + r2 * b2))
-        if not (phi < 0.0 or phi > self.arc_angle):
-            return phi, False
-        # Outside the arc's angle, the nearer *end* (angles wrap at -pi, so the sign of
-        # phi alone does not say which end is nearer).
-        sl = self.shaft_length
-        a0, a1, a2 = self._arc_point(self.length)
-        ds = x0 * x0 + (x1 - sl) ** 2 + x2 * x2
-        de = (x0 - a0) ** 2 + (x1 - a1) ** 2 + (x2 - a2) ** 2
-        return (0.0 if ds <= de else self.arc_angle), True
-
-    def _arc_point(self, s: float) -> tuple[float, float, float]:
-        """:meth:`point` as floats."""
-        if s <= self.shaft_length:
-            return (0.0, s, 0.0)
-        phi = self._phi(s)
-        sp, cp = math.sin(phi), math.cos(phi)
-        c0, c1, c2 = self._centre
-        b0, b1, b2 = self._bend
-        r = self.radius
-        return (c0 - r * (cp * b0), c1 + r * (sp - cp * b1), c2 - r * (cp * b2))
+    @cached_property
+    def kernel_params(self) -> Array:
+        """The tool as the parameter vector of :mod:`qpucm.kernels.geometry` (read-only)."""
+        return _params(
+            kg.ARC,
+            self.length,
+            self.shaft_length,
+            self.radius,
+            self.arc_angle,
+            *self.bend,
+            *self.centre,
+            *self.normal,
+        )
 
     def _point_at(self, s: float, clamped: bool) -> ToolPoint:
-        """point(), tangent() and curvature() at ``s`` from one sine and cosine (_Y = e_y)."""
-        phi = self._phi(s)
-        sp, cp = math.sin(phi), math.cos(phi)
-        b0, b1, b2 = self._bend
-        r = self.radius
-        kappa = (
-            np.zeros(3)
-            if s < self.shaft_length
-            else np.array([cp * b0 / r, (cp * b1 - sp) / r, cp * b2 / r])
-        )
-        return ToolPoint(
-            s,
-            np.array(self._arc_point(s)),
-            np.array([sp * b0, cp + sp * b1, sp * b2]),
-            kappa,
-            clamped,
-        )
+        return ToolPoint(s, self.point(s), self.tangent(s), self.curvature(s), clamped)
+
+
+def _params(kind: float, length: float, *rest: float) -> Array:
+    out = np.zeros(kg.TOOL_SIZE)
+    out[0], out[1] = kind, length
+    out[2 : 2 + len(rest)] = rest
+    out.flags.writeable = False
+    return out
+
+
+def _kernel_closest(params: Array, x: Array) -> ToolPoint:
+    out = np.empty(kg.POINT_SIZE)
+    x0, x1, x2 = np.asarray(x, dtype=float).tolist()
+    kg.closest_point(params, x0, x1, x2, out)
+    return ToolPoint(float(out[0]), out[1:4], out[4:7], out[7:10], bool(out[10]))
 
 
 class SplineTool(Tool):

@@ -49,7 +49,7 @@ LEG_SINGULARITY_MIN = 1e-3
 #: geometry stays below ~60 over the SF-3000 BS workspace (see robots/spacefab/README.md).
 COND_MAX = 1e4
 #: Forward kinematics stops when every actuator residual is below this (m).
-FK_TOL_M = 1e-11
+FK_TOL_M = 1e-14
 _FK_MAX_IT = 30
 #: Iterations of :meth:`SpaceFab.step_motion` before it falls back to the full Newton FK.
 _CHORD_MAX_IT = 6

@@ -71,6 +71,7 @@ class DAQPSolver(QPSolver):
         self._upper: Array = np.empty(0)
         self._lower: Array = np.empty(0)
         self._sense: Any = np.empty(0, dtype=np.intc)
+        self._last: tuple[Array, ...] = ()  # (H, f, A, upper, lower) of the last solve
 
     def reset(self) -> None:
         """Drop the DAQP workspace; the next solve sets it up again and starts cold."""
@@ -120,12 +121,27 @@ class DAQPSolver(QPSolver):
             self._model.settings = self.options
             flag, _ = self._model.setup(P, q, self._A, self._upper, self._lower, self._sense)
         else:
-            # DAQP cannot update empty arrays: leave them out
-            A = self._A if self._A.shape[0] else None
-            upper = self._upper if self._upper.shape[0] else None
-            lower = self._lower if self._lower.shape[0] else None
-            flag = self._model.update(H=P, f=q, A=A, bupper=upper, blower=lower)
+            flag = self._update(P, q)
+        self._last = (P.copy(), q.copy(), self._A.copy(), self._upper.copy(), self._lower.copy())
         return bool(flag >= 0)
+
+    def _update(self, P: Array, q: Array) -> int:
+        """Update what changed since the last solve: everything when H or A did; otherwise
+        the linear term and the bounds (a refinement changes f alone, a correction the
+        bounds), so that DAQP keeps its factorisation, as the compiled step does."""
+        H0, f0, A0, u0, l0 = self._last
+        # DAQP cannot update empty arrays: leave them out
+        A = self._A if self._A.shape[0] else None
+        upper = self._upper if self._upper.shape[0] else None
+        lower = self._lower if self._lower.shape[0] else None
+        if not (np.array_equal(P, H0) and np.array_equal(self._A, A0)):
+            return int(self._model.update(H=P, f=q, A=A, bupper=upper, blower=lower))
+        bounds = not (np.array_equal(self._upper, u0) and np.array_equal(self._lower, l0))
+        if bounds:
+            return int(self._model.update(f=q, bupper=upper, blower=lower))
+        if not np.array_equal(q, f0):
+            return int(self._model.update(f=q))
+        return 0
 
     def _call(self, problem: QPProblem) -> tuple[Array, int, dict[str, Any]]:
         """The DAQP call proper: (x, exitflag, info)."""

@@ -1,0 +1,285 @@
+"""Kernels of the QP controller's inside-phase step: the objective, the lateral rows, their
+second-order correction, the residual and the monitor's margins, on preallocated arrays.
+
+They compute what :mod:`qpucm.tasks.objectives`, :mod:`qpucm.constraints.rcm`,
+:mod:`qpucm.constraints.ucm`, :mod:`qpucm.qp.corrections` and
+:mod:`qpucm.constraints.monitor` compute on objects, in the same order of operations, so
+that the compiled step's ``qdot`` equals the reference step's (the lock-step test,
+``tests/test_compiled_step.py``). Units: the objective's rows are in mm/s, the lateral rows
+in mm of motion over the step (``mm`` = 1e3 per metre), everything else SI. ``J`` is the body
+Jacobian (6, nv) of R_e; ``snap`` a snapshot vector of :mod:`qpucm.kernels.geometry`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from qpucm.kernels.geometry import CP, D_, LAT, R_, THALES, lateral_jacobian, plane_basis
+from qpucm.kernels.jit import njit
+
+TO_MM = 1e3
+
+
+@njit
+def objective(
+    J: np.ndarray,
+    tip: np.ndarray,
+    v_t: np.ndarray,
+    D: np.ndarray,
+    eps_twist: float,
+    eps_joint: float,
+    H: np.ndarray,
+    f: np.ndarray,
+    lower: np.ndarray,
+) -> None:
+    """The weighted objective ``(H (nv, nv), f (nv,))`` of path following plus the
+    regulariser, and the regulariser's Hessian ``lower`` (nv, nv) alone.
+
+    Path following: ``A = 1e3 (I, -[tip]_x) J`` (3, nv) (tip velocity in R_e, mm/s) against
+    ``b = 1e3 v_t`` (``v_t`` (3,) in R_e, m/s): ``A'A`` and ``-A'b``. Regulariser:
+    ``eps_twist (DJ)'(DJ) + 1e6 eps_joint I`` (:class:`qpucm.tasks.objectives.Regularisation`).
+    """
+    nv = J.shape[1]
+    t0, t1, t2 = tip[0], tip[1], tip[2]
+    Lpf = np.zeros((3, 6))
+    Lpf[0, 0] = Lpf[1, 1] = Lpf[2, 2] = 1.0
+    Lpf[0, 4], Lpf[0, 5] = t2, -t1
+    Lpf[1, 3], Lpf[1, 5] = -t2, t0
+    Lpf[2, 3], Lpf[2, 4] = t1, -t0
+    A = TO_MM * (Lpf @ J)
+    b = TO_MM * v_t
+    DJ = np.empty((6, nv))
+    for i in range(6):
+        for j in range(nv):
+            DJ[i, j] = D[i] * J[i, j]
+    lower[:, :] = eps_twist * (DJ.T @ DJ)
+    for j in range(nv):
+        lower[j, j] += eps_joint * TO_MM * TO_MM
+    H[:, :] = A.T @ A + lower
+    f[:] = -(A.T @ b)
+
+
+@njit
+def lateral_rows(
+    snap: np.ndarray,
+    J: np.ndarray,
+    dt: float,
+    lam: float,
+    normals: np.ndarray,
+    rho: float,
+    LJ: np.ndarray,
+    M2: np.ndarray,
+    pd: np.ndarray,
+    gJ: np.ndarray,
+    A: np.ndarray,
+    v: np.ndarray,
+) -> int:
+    """The lateral rows ``A x (= or <=) v`` and what their corrections need.
+
+    ``normals`` (m, 2) empty: RCM's two equality rows ``1e3 Te B L J x = -1e3 lambda Te B d``.
+    Otherwise UCM's m facet rows ``1e3 Te N B L J x <= 1e3 (rho - N B d)``. Also writes
+    ``LJ = L J`` (3, nv), ``M2 = B L J`` (2, nv), ``pd = B d`` (2,), m, and
+    ``gJ = g J`` (nv,) with g the rate of ``||d||`` (zeros at ``||d|| = 0``).
+
+    Returns 1 at the curvature-centre singularity (``1 - d.kappa`` < 1e-6, the closest point
+    not clamped), 0 otherwise.
+    """
+    if snap[CP + 10] == 0.0 and snap[THALES] < 1e-6:
+        return 1
+    L = np.empty((3, 6))
+    lateral_jacobian(snap, L)
+    B = np.empty((2, 3))
+    plane_basis(snap[CP + 4], snap[CP + 5], snap[CP + 6], B)
+    BL = B @ L
+    M2[:, :] = BL @ J
+    LJ[:, :] = L @ J
+    d = snap[D_ : D_ + 3]
+    pd[:] = B @ d
+    lat = snap[LAT]
+    if lat < 1e-15:
+        gJ[:] = 0.0
+    else:
+        # g = (d/|d|) (-(I, -[r]_x)) = (-u, -(r x u))... written as in world_point_rate_matrix
+        r0, r1, r2 = snap[R_], snap[R_ + 1], snap[R_ + 2]
+        u0, u1, u2 = d[0] / lat, d[1] / lat, d[2] / lat
+        g = np.empty(6)
+        g[0], g[1], g[2] = -u0, -u1, -u2
+        g[3] = -(-u1 * r2 + u2 * r1)
+        g[4] = -(u0 * r2 - u2 * r0)
+        g[5] = -(-u0 * r1 + u1 * r0)
+        gJ[:] = g @ J
+    scale = TO_MM * dt
+    if normals.shape[0] == 0:
+        A[:, :] = scale * M2
+        v[0] = -TO_MM * lam * dt * pd[0]
+        v[1] = -TO_MM * lam * dt * pd[1]
+    else:
+        A[:, :] = scale * (normals @ M2)
+        nd = normals @ pd
+        for i in range(normals.shape[0]):
+            v[i] = TO_MM * (rho - nd[i])
+    return 0
+
+
+@njit
+def corrected_rhs(v_base: np.ndarray, normals: np.ndarray, m: np.ndarray, out: np.ndarray) -> None:
+    """``v - shift @ m[:2]`` (shift = I for RCM, N for UCM): the rows hold for the true
+    lateral vector after the step (:meth:`qpucm.constraints.base.Rows.corrected`)."""
+    if normals.shape[0] == 0:
+        out[0] = v_base[0] - m[0]
+        out[1] = v_base[1] - m[1]
+    else:
+        s = normals @ m[:2]
+        for i in range(normals.shape[0]):
+            out[i] = v_base[i] - s[i]
+
+
+@njit
+def needs_correction(
+    snap: np.ndarray, LJ: np.ndarray, x: np.ndarray, dt: float, bound: float
+) -> bool:
+    """RCM (bound 0): always; UCM: when the linear prediction of ``||d||`` after the step
+    reaches 90 % of the bound (:meth:`LateralConstraint.needs_correction`)."""
+    if bound == 0.0:
+        return True
+    p = LJ @ x
+    d0 = snap[D_] + dt * p[0]
+    d1 = snap[D_ + 1] + dt * p[1]
+    d2 = snap[D_ + 2] + dt * p[2]
+    return math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) >= 0.9 * bound
+
+
+@njit
+def mismatch(
+    snap: np.ndarray,
+    nxt: np.ndarray,
+    dR: np.ndarray,
+    M2: np.ndarray,
+    pd: np.ndarray,
+    gJ: np.ndarray,
+    x: np.ndarray,
+    dt: float,
+    out: np.ndarray,
+) -> None:
+    """``(m0, m1, m_norm)``, mm: the true in-plane lateral vector and ``||d||`` at the
+    snapshot ``nxt`` after the step minus their linear predictions, in the current R_e
+    (``dR`` (3, 3): R_e now <- R_e after) (:func:`qpucm.constraints.lateral.predicted_mismatch`)."""
+    B = np.empty((2, 3))
+    plane_basis(snap[CP + 4], snap[CP + 5], snap[CP + 6], B)
+    dn = dR @ nxt[D_ : D_ + 3]
+    bd = B @ dn
+    px = M2 @ x
+    out[0] = TO_MM * (bd[0] - (pd[0] + dt * px[0]))
+    out[1] = TO_MM * (bd[1] - (pd[1] + dt * px[1]))
+    out[2] = TO_MM * (nxt[LAT] - (snap[LAT] + dt * (gJ @ x)))
+
+
+@njit
+def residual(
+    A: np.ndarray,
+    upper: np.ndarray,
+    lower: np.ndarray,
+    n_box: int,
+    x: np.ndarray,
+) -> float:
+    """Worst violation (row units) of ``lower <= [I; A] x <= upper`` (the first ``n_box``
+    rows are the box), floored at 0, +inf for a non-finite x
+    (:meth:`qpucm.solvers.QPProblem.residual`)."""
+    n = x.shape[0]
+    total = 0.0
+    for j in range(n):
+        total += x[j]
+    if not math.isfinite(total):
+        return math.inf
+    worst = 0.0
+    for j in range(n_box):
+        worst = max(worst, lower[j] - x[j], x[j] - upper[j])
+    Ax = A @ x
+    for i in range(A.shape[0]):
+        worst = max(worst, Ax[i] - upper[n_box + i])
+        lo = lower[n_box + i]
+        if lo > -np.inf:
+            worst = max(worst, lo - Ax[i])
+    return worst if worst > 0.0 else 0.0
+
+
+@njit
+def stroke_bounds(
+    q: np.ndarray,
+    q_min: np.ndarray,
+    q_max: np.ndarray,
+    v_max: np.ndarray,
+    dt: float,
+    margin: float,
+    lb: np.ndarray,
+    ub: np.ndarray,
+) -> None:
+    """Bounds on qdot that keep ``q + dt qdot`` inside the strokes (less ``margin``) and
+    ``|qdot| <= v_max`` (:func:`qpucm.constraints.limits.joint_velocity_bounds`)."""
+    for j in range(q.shape[0]):
+        lo = max(-v_max[j], (q_min[j] + margin - q[j]) / dt)
+        hi = min(v_max[j], (q_max[j] - margin - q[j]) / dt)
+        lo2 = min(lo, max(hi, 0.0))
+        hi2 = max(hi, min(lo2, 0.0))
+        lb[j], ub[j] = lo2, hi2
+
+
+@njit
+def stroke_margin(q: np.ndarray, q_min: np.ndarray, q_max: np.ndarray) -> float:
+    """The worst joint's ``min(q - q_min, q_max - q)``, m or rad."""
+    worst = np.inf
+    for j in range(q.shape[0]):
+        worst = min(worst, q[j] - q_min[j], q_max[j] - q[j])
+    return worst
+
+
+@njit
+def limiter_count(
+    q: np.ndarray,
+    qdot: np.ndarray,
+    q_min: np.ndarray,
+    q_max: np.ndarray,
+    v_max: np.ndarray,
+    dt: float,
+) -> int:
+    """How many joint bounds the command reaches (:func:`qpucm.constraints.limits.limiting_joints`
+    builds them only when there are some)."""
+    tol = 1e-6
+    count = 0
+    for j in range(q.shape[0]):
+        if abs(qdot[j]) >= v_max[j] * (1.0 - tol):
+            count += 1
+        qn = q[j] + dt * qdot[j]
+        reach = q_max[j] - q_min[j]
+        if qn >= q_max[j] - tol * reach:
+            count += 1
+        if qn <= q_min[j] + tol * reach:
+            count += 1
+    return count
+
+
+@njit
+def continuity_ok(snap: np.ndarray, prev: np.ndarray, factor: float, slack: float) -> bool:
+    """The closest point moved continuously since ``prev`` = (s, r (3), thales) of the last
+    step (:class:`qpucm.constraints.monitor.ConstraintMonitor`)."""
+    e0 = snap[R_] - prev[1]
+    e1 = snap[R_ + 1] - prev[2]
+    e2 = snap[R_ + 2] - prev[3]
+    dr = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+    allowed = factor * dr / max(min(prev[4], snap[THALES]), 1e-6)
+    return abs(snap[CP] - prev[0]) <= allowed + slack
+
+
+@njit
+def jacobian_ok(J: np.ndarray, rcond: float) -> int:
+    """0 when ``J`` is usable, 1 when not finite, 2 when singular
+    (:func:`qpucm.constraints.monitor.jacobian_problem`)."""
+    for v in J.flat:
+        if not math.isfinite(v):
+            return 1
+    sv = np.linalg.svd(J, full_matrices=False)[1]
+    if sv[-1] < rcond * sv[0] or sv[0] == 0.0:
+        return 2
+    return 0

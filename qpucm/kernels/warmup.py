@@ -1,0 +1,91 @@
+"""Compile (or load from the cache) every kernel of the compiled step once per process,
+before the first step, so that no step pays for a compilation.
+
+The first process on a machine compiles and says so in one line on stderr
+(``qpucm: compiling kernels ...``); it leaves a marker in the cache directory, named after
+the kernels' sources and numba's version, so that later processes load silently.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+import numba
+import numpy as np
+
+from qpucm.kernels import geometry as kg
+from qpucm.kernels import qpstep as kq
+from qpucm.kernels.jit import JIT_ENABLED, announce_compile, cache_dir
+
+_done = False
+
+
+def _marker() -> Path:
+    here = Path(__file__).resolve().parent
+    digest = hashlib.sha256(numba.__version__.encode())
+    for src in sorted(here.glob("*.py")):
+        digest.update(src.read_bytes())
+    return Path(cache_dir()) / f"qpucm-kernels-{digest.hexdigest()[:16]}.ok"
+
+
+def warm_up() -> float:
+    """Compile or load the kernels (once per process); the seconds it took."""
+    global _done
+    if _done or not JIT_ENABLED:
+        _done = True
+        return 0.0
+    import time
+
+    t0 = time.perf_counter()
+    marker = _marker()
+    if not marker.exists():
+        announce_compile()
+    _call_all()
+    _done = True
+    try:
+        marker.parent.mkdir(parents=True, exist_ok=True)
+        marker.touch()
+    except OSError:  # a read-only cache: the message will show again, nothing else changes
+        pass
+    return time.perf_counter() - t0
+
+
+def _call_all() -> None:
+    """Call each kernel with the argument types of the compiled step."""
+    R, p, J6, J7 = np.eye(3), np.zeros(3), np.eye(6), np.zeros((6, 7))
+    tool = np.zeros(kg.TOOL_SIZE)
+    tool[0], tool[1] = kg.ARC, 0.05
+    tool[2], tool[3], tool[4] = 0.04, 0.01, 1.0
+    tool[5:8] = (0.0, 0.0, 1.0)
+    tool[8:11] = (0.0, 0.04, 0.01)
+    tool[11:14] = (1.0, 0.0, 0.0)
+    snap = np.zeros(kg.SNAP_SIZE)
+    kg.snapshot(R, p, tool, p, np.array([0.0, 0.03, 0.0]), snap)
+    out = np.zeros(kg.POINT_SIZE)
+    kg.closest_point(tool, 0.0, 0.0, 0.0, out)
+    for J in (J6, J7):
+        nv = J.shape[1]
+        H, f, lo = np.zeros((nv, nv)), np.zeros(nv), np.zeros((nv, nv))
+        kq.objective(J, p, p, np.ones(6), 1e-4, 1e-9, H, f, lo)
+        LJ, M2, pd, gJ = np.zeros((3, nv)), np.zeros((2, nv)), np.zeros(2), np.zeros(nv)
+        for normals in (np.zeros((0, 2)), np.ones((4, 2))):
+            k = max(2, normals.shape[0])
+            A, v = np.zeros((k, nv)), np.zeros(k)
+            kq.lateral_rows(snap, J, 0.01, 1.0, normals, 1e-3, LJ, M2, pd, gJ, A, v)
+            kq.corrected_rhs(v, normals, np.zeros(3), v)
+            kq.residual(A, np.zeros(nv + k), np.zeros(nv + k), nv, f)
+        x = np.zeros(nv)
+        kq.needs_correction(snap, LJ, x, 0.01, 1e-3)
+        kq.mismatch(snap, snap, R, M2, pd, gJ, x, 0.01, np.zeros(3))
+        kq.stroke_bounds(x, x, x, x, 0.01, 0.0, x, x)
+        kq.stroke_margin(x, x, x)
+        kq.limiter_count(x, x, x, x, x, 0.01)
+        kq.jacobian_ok(J, 1e-9)
+    kq.continuity_ok(snap, np.zeros(5), 4.0, 1e-5)
+
+
+def cached() -> bool:
+    """Whether this machine's cache holds the current kernels (the marker exists)."""
+    return os.path.exists(_marker())

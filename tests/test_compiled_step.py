@@ -1,0 +1,134 @@
+"""One truth (issue 12): the compiled step gives the reference step's commands.
+
+Both controllers are built from the same scenario and stepped in lock step on the same
+configurations (the reference's trajectory) over the whole scenario; their ``qdot`` must
+agree to 1e-8 relative, and their stops and reasons exactly. The reference step builds its
+problem on objects (tasks, constraints, ``build_qp``); the compiled one on the kernels of
+:mod:`qpucm.kernels`. They round differently in the last bits, and the Panda's objective
+Hessian has a condition number of ~3e8, which is why the figure is 1e-8 and not 1e-15.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from qpucm.exceptions import ConfigError
+from qpucm.scenarios import load_scenario, prepare
+
+RELATIVE = 1e-8
+
+
+def lockstep(
+    name: str, overrides: tuple[str, ...] = (), max_steps: int = 10**6
+) -> tuple[float, int]:
+    """(worst relative difference of qdot, steps) over the scenario."""
+    ref, drive = prepare(load_scenario(name, [*overrides, "qp.engine=reference"]), "qp")
+    cmp, _ = prepare(load_scenario(name, [*overrides, "qp.engine=compiled"]), "qp")
+    assert cmp.engine == "compiled" and ref.engine == "reference"
+    q, worst, steps = drive.q.copy(), 0.0, 0
+    for k in range(max_steps):
+        a, b = ref.step(q), cmp.step(q)
+        assert (a.stop, a.reason, a.done, a.phase) == (b.stop, b.reason, b.done, b.phase), k
+        assert [m.constraint for m in a.breaches] == [m.constraint for m in b.breaches], k
+        scale = max(float(np.abs(a.qdot).max()), 1e-12)
+        worst = max(worst, float(np.abs(a.qdot - b.qdot).max()) / scale)
+        steps += 1
+        if a.done or a.stop:
+            break
+        q = drive.command(a.qdot, ref.dt, k).q
+    return worst, steps
+
+
+CASES = [
+    ("rcm-helix-6.2", ()),  # ideal robot, straight tool, RCM
+    ("ucm-word-6.3", ()),  # ideal robot, curved tool, UCM
+    ("rcm-spiral-7.2", ()),  # hexapod, straight tool, RCM
+    ("ucm-spiral-straight-7.3", ()),  # hexapod, straight tool, UCM
+    ("ucm-spiral-curved-7.3", ()),  # hexapod, curved tool, UCM
+    ("rcm-helix-6.2", ("robot=panda",)),  # Panda, straight tool, RCM
+    ("ucm-word-6.3", ("robot=panda",)),  # Panda, curved tool, UCM
+    ("outside-6.1", ()),  # the approach runs the reference step, then hands over
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("name", "overrides"), CASES, ids=[f"{n}{''.join(o)}" for n, o in CASES])
+def test_compiled_step_equals_the_reference_over_whole_scenarios(name, overrides):
+    worst, steps = lockstep(name, overrides)
+    assert steps > 100
+    assert worst <= RELATIVE, f"{name}: qdot differs by {worst:.3g} relative"
+
+
+def test_a_changed_step_is_caught():
+    """The comparison can fail: a compiled step with another regulariser weight differs."""
+    ref, drive = prepare(load_scenario("ucm-word-6.3", ["qp.engine=reference"]), "qp")
+    cmp, _ = prepare(
+        load_scenario("ucm-word-6.3", ["qp.engine=compiled", "qp.eps_twist=2e-4"]), "qp"
+    )
+    a, b = ref.step(drive.q), cmp.step(drive.q)
+    assert float(np.abs(a.qdot - b.qdot).max()) > 1e-6 * float(np.abs(a.qdot).max())
+
+
+def test_compiled_refuses_what_it_does_not_cover():
+    with pytest.raises(ConfigError, match="qp.engine.*ucm_form damper"):
+        prepare(load_scenario("ucm-word-6.3", ["qp.engine=compiled", "qp.ucm_form=damper"]), "qp")
+    auto, _ = prepare(load_scenario("ucm-word-6.3", ["qp.engine=auto", "qp.ucm_form=damper"]), "qp")
+    assert auto.engine == "reference"
+    with pytest.raises(ConfigError, match="qp.engine"):
+        load_scenario("ucm-word-6.3", ["qp.engine=fast"])
+
+
+_SCRIPT = """
+import sys; sys.path.insert(0, {tests!r})
+from test_compiled_step import lockstep
+worst, steps = lockstep("ucm-word-6.3", max_steps=700)
+print(worst, steps)
+"""
+
+
+def test_the_same_source_runs_as_plain_python():
+    """NUMBA_DISABLE_JIT=1: the kernels run as Python and still agree with the reference."""
+    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    script = _SCRIPT.format(tests=os.path.dirname(__file__))
+    out = subprocess.run(
+        [sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=600
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    worst, steps = out.stdout.split()
+    assert int(steps) == 700 and float(worst) <= RELATIVE
+    assert "compiling kernels" not in out.stderr
+
+
+def test_the_cache_goes_where_qpucm_cache_dir_says(tmp_path):
+    """A cold cache compiles with one line on stderr and fills QPUCM_CACHE_DIR (not the
+    package folder, which may be read-only); a second process loads it silently."""
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "NUMBA_DISABLE_JIT")}
+    env["QPUCM_CACHE_DIR"] = str(tmp_path)
+    script = "from qpucm.kernels.warmup import warm_up; print(warm_up())"
+    first = subprocess.run(
+        [sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=600
+    )
+    assert first.returncode == 0, first.stderr[-2000:]
+    assert first.stderr.count("compiling kernels") == 1
+    assert any(p.suffix == ".nbi" for p in tmp_path.rglob("*"))
+    second = subprocess.run(
+        [sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=600
+    )
+    assert second.returncode == 0 and "compiling kernels" not in second.stderr
+    assert float(second.stdout) < float(first.stdout)
+
+
+def test_cache_dir_falls_back_to_the_user_cache_when_the_package_is_read_only(
+    monkeypatch, tmp_path
+):
+    from qpucm.kernels import jit
+
+    monkeypatch.setattr(jit.numba.config, "CACHE_DIR", "")
+    monkeypatch.setattr(jit.os, "access", lambda path, mode: False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert jit.cache_dir() == os.path.join(str(tmp_path), "numba")
