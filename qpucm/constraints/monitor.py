@@ -26,16 +26,13 @@ from qpucm.constraints.lateral import through_precondition
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
+from qpucm.kernels.qpstep import CONTINUITY_FACTOR, CONTINUITY_SLACK
 from qpucm.tasks.state import State
 
 #: Default breach tolerance: 1 um (or 1 urad for a revolute stroke).
 BREACH_TOLERANCE = 1e-6
 #: A Jacobian whose smallest singular value is below this fraction of its largest is singular.
 SINGULAR_RCOND = 1e-9
-#: The closest point's arc length may change by at most this factor times the first-order
-#: bound ``|dr| / (1 - d.kappa)``, plus :data:`CONTINUITY_SLACK` m, between two steps.
-CONTINUITY_FACTOR = 4.0
-CONTINUITY_SLACK = 1e-5
 
 
 @dataclass(frozen=True)

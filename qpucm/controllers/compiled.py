@@ -31,8 +31,6 @@ from qpucm.constraints.base import Margin
 from qpucm.constraints.lateral import not_through_message
 from qpucm.constraints.limits import limiting_joints
 from qpucm.constraints.monitor import (
-    CONTINUITY_FACTOR,
-    CONTINUITY_SLACK,
     SINGULAR_RCOND,
     jacobian_problem,
     jump_message,
@@ -106,15 +104,18 @@ class CompiledStep:
         self.truth = np.zeros(kg.SNAP_SIZE)
         self.seen_snap = np.zeros(kg.SNAP_SIZE)
         self.nxt = np.zeros(kg.SNAP_SIZE)
-        self.LJ, self.M2 = np.zeros((3, nv)), np.zeros((2, nv))
-        self.pd, self.gJ = np.zeros(2), np.zeros(nv)
+        self.L, self.BL = np.zeros((3, 6)), np.zeros((2, 6))
+        self.pd, self.g = np.zeros(2), np.zeros(6)
+        self.Rn = np.eye(3)  # world <- R_e after the step
         self.v_base, self.v_t = np.zeros(k), np.zeros(3)
         self.c = np.zeros(nv)
         self.lower_h = np.zeros((nv, nv))
         self.mm, self.seen = np.zeros(3), np.zeros(3)
         self.dR, self.dp = np.eye(3), np.zeros(3)
-        self.prev = np.zeros(5)  # the monitor's (s, r, thales) of the last inside step
-        self.q_min = self.q_max = self.v_max = np.zeros(nv)
+        self.prev = np.zeros(6)  # the monitor's (had one, s, r, thales) of the last step
+        self.figures = np.zeros(3)  # (||d||, worst stroke margin, last s) at the reached pose
+        self.bound_mon = 0.0 if self.rcm else float(ctl.incision.d_max)
+        self.q_min = self.q_max = self.v_max = np.zeros(0)
         if limits is not None:
             self.q_min = np.ascontiguousarray(limits.q_min, dtype=float)
             self.q_max = np.ascontiguousarray(limits.q_max, dtype=float)
@@ -126,7 +127,7 @@ class CompiledStep:
 
     def reset(self) -> None:
         self.solver.reset()
-        self.has_prev = False
+        self.prev[0] = 0.0
         self.history: tuple[Array, Array | None] | None = None  # the last two mismatches, mm
 
     # -- the step ---------------------------------------------------------------------------
@@ -134,7 +135,7 @@ class CompiledStep:
     def step(self, q: Array, measured_pose: Pose | None = None) -> StepRecord:
         ctl = self.ctl
         if ctl.phase == "outside":
-            self.has_prev = False
+            self.prev[0] = 0.0
             rec = Controller.step(ctl, q, measured_pose)
             self._adopt_reference_state()
             return rec
@@ -143,13 +144,12 @@ class CompiledStep:
         ctl.steps += 1
         q = np.ascontiguousarray(q, dtype=float)
         why = self._kinematics(q)
-        kg.snapshot(self.R, self.p, self.tool, self.tip, self.centre, self.truth)
+        margin, breaches, precondition = self._monitor(q)
         if measured_pose is None:
             snap, R, p = self.truth, self.R, self.p
         else:
             snap, R, p = self.seen_snap, np.asarray(measured_pose.R), np.asarray(measured_pose.p)
             kg.snapshot(R, p, self.tool, self.tip, self.centre, snap)
-        margin, breaches, precondition = self._monitor(q)
         if not why:
             why = self._must_stop(precondition, breaches, k)
         if why:
@@ -187,49 +187,35 @@ class CompiledStep:
 
     def _monitor(self, q: Array) -> tuple[float, list[Margin], str]:
         """(the lateral margin, the breaches, a failed precondition) at the reached pose
-        (:meth:`Controller.check_reached` and :class:`ConstraintMonitor`)."""
-        ctl, truth = self.ctl, self.truth
-        lateral = float(truth[kg.LAT])
-        if self.rcm:
-            bound, bound_name = 0.0, "bound"
-            if ctl.start_phase == "outside" and ctl._entry is None:
-                ctl._entry = (ctl.steps, lateral)
-        else:
-            bound, bound_name = float(ctl.incision.d_max), "d_max"
+        (:meth:`Controller.check_reached` and :class:`ConstraintMonitor`), from one kernel
+        call; the margins become objects only when breached."""
+        ctl, truth, fig = self.ctl, self.truth, self.figures
+        code = kq.reached(
+            self.R, self.p, self.tool, self.tip, self.centre, q, self.q_min, self.q_max,
+            self.prev, ctl.monitor.through_tolerance, truth, fig,
+        )  # fmt: skip
+        lateral = float(fig[0])
+        if self.rcm and ctl.start_phase == "outside" and ctl._entry is None:
+            ctl._entry = (ctl.steps, lateral)
+        margin = self.bound_mon - lateral
         tol = ctl.monitor.tolerance
-        margin = bound - lateral
         breaches: list[Margin] = []
         if margin < -tol:
-            m = Margin(ctl.monitor.lateral.kind, "lateral", lateral, bound, margin, "m", bound_name)  # type: ignore[union-attr]
-            if not self.rcm or ctl.start_phase != "outside" or ctl.breached(m):
+            kind = "rcm" if self.rcm else "ucm"
+            name = "bound" if self.rcm else "d_max"
+            m = Margin(kind, "lateral", lateral, self.bound_mon, margin, "m", name)
+            if ctl.breached(m):
                 breaches.append(m)
-        if ctl.strokes is not None and kq.stroke_margin(q, self.q_min, self.q_max) < -tol:
+        if fig[1] < -tol and ctl.strokes is not None:
             m = ctl.strokes.margin_at(q)
-            if m.margin < -tol and (
-                not (self.rcm and ctl.start_phase == "outside") or ctl.breached(m)
-            ):
+            if ctl.breached(m):
                 breaches.append(m)
-        return margin, breaches, self._preconditions(lateral)
-
-    def _preconditions(self, lateral: float) -> str:
-        truth, prev = self.truth, self.prev
-        clamped = truth[kg.CP + 10] != 0.0
-        had_prev = self.has_prev
-        ok = (
-            (not had_prev)
-            or clamped
-            or kq.continuity_ok(truth, prev, CONTINUITY_FACTOR, CONTINUITY_SLACK)
-        )
-        s0 = float(prev[0])
-        prev[0] = truth[kg.CP]
-        prev[1:4] = truth[kg.R_ : kg.R_ + 3]
-        prev[4] = truth[kg.THALES]
-        self.has_prev = True
-        if clamped and lateral > self.ctl.monitor.through_tolerance:
-            return not_through_message(float(truth[kg.CP]), lateral, "the incision", "O_r")
-        if not ok:
-            return jump_message(s0, float(truth[kg.CP]))
-        return ""
+        why = ""
+        if code == 1:
+            why = not_through_message(float(truth[kg.CP]), lateral, "the incision", "O_r")
+        elif code == 2:
+            why = jump_message(float(fig[2]), float(truth[kg.CP]))
+        return margin, breaches, why
 
     def _must_stop(self, precondition: str, breaches: list[Margin], k: int) -> str:
         ctl = self.ctl
@@ -263,7 +249,7 @@ class CompiledStep:
         )
         status = kq.lateral_rows(
             snap, self.J, ctl.dt, ctl.gains.lam, self.normals, self.rho,
-            self.LJ, self.M2, self.pd, self.gJ, sv.A, self.v_base,
+            self.L, self.BL, self.g, self.pd, sv.A, self.v_base,
         )  # fmt: skip
         if status:
             return self._geometry_stop(snap)
@@ -378,7 +364,7 @@ class CompiledStep:
         if (
             best is None
             or not inside
-            or not kq.needs_correction(snap, self.LJ, best, self.ctl.dt, self.bound)
+            or not kq.needs_correction(snap, self.L, self.J, best, self.ctl.dt, self.bound)
         ):
             self.history = None
             return best, True
@@ -386,7 +372,9 @@ class CompiledStep:
         for _ in range(o.corrections):
             self._after(q, snap, R, p, best)
             mm = np.empty(3)
-            kq.mismatch(snap, self.nxt, self.dR, self.M2, self.pd, self.gJ, best, self.ctl.dt, mm)
+            kq.mismatch(
+                snap, self.nxt, R, self.Rn, self.BL, self.pd, self.g, self.J, best, self.ctl.dt, mm
+            )
             moved = np.abs(mm - seen) if seen is not None else np.abs(mm)
             settled = float(moved.max()) < SETTLED_MM
             seen = mm
@@ -412,7 +400,8 @@ class CompiledStep:
         else:
             motion = self.ctl.robot.step_motion(q, x, dt)
             self.dR[:, :], self.dp[:] = motion.R, motion.p
-        kg.snapshot(R @ self.dR, R @ self.dp + p, self.tool, self.tip, self.centre, self.nxt)
+        self.Rn[:, :] = R @ self.dR
+        kg.snapshot(self.Rn, R @ self.dp + p, self.tool, self.tip, self.centre, self.nxt)
 
     def _refuse_predicted_breach(
         self, q: Array, snap: Array, R: Array, p: Array, x: Array

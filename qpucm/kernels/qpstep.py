@@ -16,10 +16,15 @@ import math
 
 import numpy as np
 
+from qpucm.kernels import geometry as kg
 from qpucm.kernels.geometry import CP, D_, LAT, R_, THALES, lateral_jacobian, plane_basis
 from qpucm.kernels.jit import njit
 
 TO_MM = 1e3
+#: The closest point's arc length may change by at most this factor times the first-order
+#: bound ``|dr| / (1 - d.kappa)``, plus ``CONTINUITY_SLACK`` m, between two steps.
+CONTINUITY_FACTOR = 4.0
+CONTINUITY_SLACK = 1e-5
 
 
 @njit
@@ -69,10 +74,10 @@ def lateral_rows(
     lam: float,
     normals: np.ndarray,
     rho: float,
-    LJ: np.ndarray,
-    M2: np.ndarray,
+    L: np.ndarray,
+    BL: np.ndarray,
+    g: np.ndarray,
     pd: np.ndarray,
-    gJ: np.ndarray,
     A: np.ndarray,
     v: np.ndarray,
 ) -> int:
@@ -80,46 +85,41 @@ def lateral_rows(
 
     ``normals`` (m, 2) empty: RCM's two equality rows ``1e3 Te B L J x = -1e3 lambda Te B d``.
     Otherwise UCM's m facet rows ``1e3 Te N B L J x <= 1e3 (rho - N B d)``. Also writes
-    ``LJ = L J`` (3, nv), ``M2 = B L J`` (2, nv), ``pd = B d`` (2,), m, and
-    ``gJ = g J`` (nv,) with g the rate of ``||d||`` (zeros at ``||d|| = 0``).
+    ``L`` (3, 6) (the interaction matrix of d_rcm), ``BL = B L`` (2, 6), ``pd = B d`` (2,),
+    m, and ``g`` (6,), the rate of ``||d||`` (zeros at ``||d|| = 0``). The products are
+    taken in the order of the reference objects (:class:`qpucm.tasks.geometry.Snapshot`,
+    :mod:`qpucm.constraints.rcm`, :mod:`qpucm.constraints.ucm`), so that both round alike.
 
     Returns 1 at the curvature-centre singularity (``1 - d.kappa`` < 1e-6, the closest point
     not clamped), 0 otherwise.
     """
     if snap[CP + 10] == 0.0 and snap[THALES] < 1e-6:
         return 1
-    L = np.empty((3, 6))
     lateral_jacobian(snap, L)
     B = np.empty((2, 3))
     plane_basis(snap[CP + 4], snap[CP + 5], snap[CP + 6], B)
-    BL = B @ L
-    M2[:, :] = BL @ J
-    LJ[:, :] = L @ J
-    d = snap[D_ : D_ + 3]
+    BL[:, :] = B @ L
+    M2 = BL @ J
+    d = snap[D_ : D_ + 3].copy()
     pd[:] = B @ d
     lat = snap[LAT]
     if lat < 1e-15:
-        gJ[:] = 0.0
+        g[:] = 0.0
     else:
-        # g = (d/|d|) (-(I, -[r]_x)) = (-u, -(r x u))... written as in world_point_rate_matrix
+        # (d / ||d||) @ -(I, -[r]_x): world_point_rate_matrix
         r0, r1, r2 = snap[R_], snap[R_ + 1], snap[R_ + 2]
-        u0, u1, u2 = d[0] / lat, d[1] / lat, d[2] / lat
-        g = np.empty(6)
-        g[0], g[1], g[2] = -u0, -u1, -u2
-        g[3] = -(-u1 * r2 + u2 * r1)
-        g[4] = -(u0 * r2 - u2 * r0)
-        g[5] = -(-u0 * r1 + u1 * r0)
-        gJ[:] = g @ J
-    scale = TO_MM * dt
+        W = np.zeros((3, 6))
+        W[0, 0] = W[1, 1] = W[2, 2] = -1.0
+        W[0, 4], W[0, 5] = -r2, r1
+        W[1, 3], W[1, 5] = r2, -r0
+        W[2, 3], W[2, 4] = -r1, r0
+        g[:] = (d / lat) @ W
     if normals.shape[0] == 0:
-        A[:, :] = scale * M2
-        v[0] = -TO_MM * lam * dt * pd[0]
-        v[1] = -TO_MM * lam * dt * pd[1]
+        A[:, :] = TO_MM * dt * M2
+        v[:] = -TO_MM * lam * dt * pd
     else:
-        A[:, :] = scale * (normals @ M2)
-        nd = normals @ pd
-        for i in range(normals.shape[0]):
-            v[i] = TO_MM * (rho - nd[i])
+        A[:, :] = TO_MM * dt * (normals @ M2)
+        v[:] = TO_MM * (rho - normals @ pd)
     return 0
 
 
@@ -138,16 +138,14 @@ def corrected_rhs(v_base: np.ndarray, normals: np.ndarray, m: np.ndarray, out: n
 
 @njit
 def needs_correction(
-    snap: np.ndarray, LJ: np.ndarray, x: np.ndarray, dt: float, bound: float
+    snap: np.ndarray, L: np.ndarray, J: np.ndarray, x: np.ndarray, dt: float, bound: float
 ) -> bool:
     """RCM (bound 0): always; UCM: when the linear prediction of ``||d||`` after the step
     reaches 90 % of the bound (:meth:`LateralConstraint.needs_correction`)."""
     if bound == 0.0:
         return True
-    p = LJ @ x
-    d0 = snap[D_] + dt * p[0]
-    d1 = snap[D_ + 1] + dt * p[1]
-    d2 = snap[D_ + 2] + dt * p[2]
+    p = snap[D_ : D_ + 3] + dt * (L @ (J @ x))
+    d0, d1, d2 = p[0], p[1], p[2]
     return math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) >= 0.9 * bound
 
 
@@ -155,25 +153,29 @@ def needs_correction(
 def mismatch(
     snap: np.ndarray,
     nxt: np.ndarray,
-    dR: np.ndarray,
-    M2: np.ndarray,
+    R: np.ndarray,
+    Rn: np.ndarray,
+    BL: np.ndarray,
     pd: np.ndarray,
-    gJ: np.ndarray,
+    g: np.ndarray,
+    J: np.ndarray,
     x: np.ndarray,
     dt: float,
     out: np.ndarray,
 ) -> None:
     """``(m0, m1, m_norm)``, mm: the true in-plane lateral vector and ``||d||`` at the
     snapshot ``nxt`` after the step minus their linear predictions, in the current R_e
-    (``dR`` (3, 3): R_e now <- R_e after) (:func:`qpucm.constraints.lateral.predicted_mismatch`)."""
+    (``R``, ``Rn``: world <- R_e now and after) (:func:`qpucm.constraints.lateral.
+    predicted_mismatch`, the same products in the same order)."""
     B = np.empty((2, 3))
     plane_basis(snap[CP + 4], snap[CP + 5], snap[CP + 6], B)
-    dn = dR @ nxt[D_ : D_ + 3]
-    bd = B @ dn
-    px = M2 @ x
-    out[0] = TO_MM * (bd[0] - (pd[0] + dt * px[0]))
-    out[1] = TO_MM * (bd[1] - (pd[1] + dt * px[1]))
-    out[2] = TO_MM * (nxt[LAT] - (snap[LAT] + dt * (gJ @ x)))
+    xi = J @ x
+    d_next = R.T @ (Rn @ nxt[D_ : D_ + 3].copy())
+    m = B @ d_next - (pd + dt * (BL @ xi))
+    m_norm = nxt[LAT] - (snap[LAT] + dt * (g @ xi))
+    out[0] = TO_MM * m[0]
+    out[1] = TO_MM * m[1]
+    out[2] = TO_MM * m_norm
 
 
 @njit
@@ -281,5 +283,49 @@ def jacobian_ok(J: np.ndarray, rcond: float) -> int:
             return 1
     sv = np.linalg.svd(J, full_matrices=False)[1]
     if sv[-1] < rcond * sv[0] or sv[0] == 0.0:
+        return 2
+    return 0
+
+
+@njit
+def reached(
+    R: np.ndarray,
+    p: np.ndarray,
+    tool: np.ndarray,
+    tip: np.ndarray,
+    centre: np.ndarray,
+    q: np.ndarray,
+    q_min: np.ndarray,
+    q_max: np.ndarray,
+    prev: np.ndarray,
+    through_tolerance: float,
+    snap: np.ndarray,
+    out: np.ndarray,
+) -> int:
+    """The monitor's figures at the reached pose ``world <- R_e = (R, p)``, in one call.
+
+    Writes the snapshot ``snap`` and ``out = (||d||, the worst stroke margin)``, and moves
+    ``prev`` = (had a previous step (0/1), s, r (3), thales) on. Returns 0, or 1 when the tool
+    is not through the hole (closest point clamped at an end farther than
+    ``through_tolerance`` m), 2 when the closest point jumped along the tool
+    (:class:`qpucm.constraints.monitor.ConstraintMonitor`).
+    """
+    kg.snapshot(R, p, tool, tip, centre, snap)
+    out[0] = snap[LAT]
+    out[1] = stroke_margin(q, q_min, q_max) if q_min.shape[0] else np.inf
+    clamped = snap[CP + 10] != 0.0
+    jumped = (
+        prev[0] != 0.0
+        and not clamped
+        and not continuity_ok(snap, prev[1:], CONTINUITY_FACTOR, CONTINUITY_SLACK)
+    )
+    out[2] = prev[1]
+    prev[0] = 1.0
+    prev[1] = snap[CP]
+    prev[2], prev[3], prev[4] = snap[R_], snap[R_ + 1], snap[R_ + 2]
+    prev[5] = snap[THALES]
+    if clamped and snap[LAT] > through_tolerance:
+        return 1
+    if jumped:
         return 2
     return 0

@@ -69,21 +69,24 @@ def _call_all() -> None:
         nv = J.shape[1]
         H, f, lo = np.zeros((nv, nv)), np.zeros(nv), np.zeros((nv, nv))
         kq.objective(J, p, p, np.ones(6), 1e-4, 1e-9, H, f, lo)
-        LJ, M2, pd, gJ = np.zeros((3, nv)), np.zeros((2, nv)), np.zeros(2), np.zeros(nv)
+        L, BL, pd, g = np.zeros((3, 6)), np.zeros((2, 6)), np.zeros(2), np.zeros(6)
         for normals in (np.zeros((0, 2)), np.ones((4, 2))):
             k = max(2, normals.shape[0])
             A, v = np.zeros((k, nv)), np.zeros(k)
-            kq.lateral_rows(snap, J, 0.01, 1.0, normals, 1e-3, LJ, M2, pd, gJ, A, v)
+            kq.lateral_rows(snap, J, 0.01, 1.0, normals, 1e-3, L, BL, g, pd, A, v)
             kq.corrected_rhs(v, normals, np.zeros(3), v)
             kq.residual(A, np.zeros(nv + k), np.zeros(nv + k), nv, f)
         x = np.zeros(nv)
-        kq.needs_correction(snap, LJ, x, 0.01, 1e-3)
-        kq.mismatch(snap, snap, R, M2, pd, gJ, x, 0.01, np.zeros(3))
+        kq.needs_correction(snap, L, J, x, 0.01, 1e-3)
+        kq.mismatch(snap, snap, R, R, BL, pd, g, J, x, 0.01, np.zeros(3))
         kq.stroke_bounds(x, x, x, x, 0.01, 0.0, x, x)
         kq.stroke_margin(x, x, x)
         kq.limiter_count(x, x, x, x, x, 0.01)
         kq.jacobian_ok(J, 1e-9)
     kq.continuity_ok(snap, np.zeros(5), 4.0, 1e-5)
+    for lim in (np.zeros(0), np.zeros(6), np.zeros(7)):
+        qq = np.zeros(max(lim.shape[0], 6))
+        kq.reached(R, p, tool, p, p, qq, lim, lim, np.zeros(6), 5e-5, snap, np.zeros(3))
 
 
 def cached() -> bool:

@@ -125,6 +125,19 @@ class Robot(ABC):
         forward model override it with something cheaper and as exact."""
         return self.forward(q).inverse() * self.forward(self.integrate(q, qdot, dt))
 
+    def fk_jacobian_into(self, q: Array, R: Array, p: Array, J: Array) -> None:
+        """``forward(q)`` into ``R`` (3, 3), ``p`` (3,) (world <- R_e) and ``jacobian(q)``
+        into ``J`` (6, nv), for a control loop that allocates nothing: robots with a
+        cheaper path override it (same values, same exceptions)."""
+        pose = self.forward(q)
+        R[:, :], p[:] = pose.R, pose.p
+        J[:, :] = self.jacobian(q)
+
+    def step_motion_into(self, q: Array, qdot: Array, dt: float, dR: Array, dp: Array) -> None:
+        """:meth:`step_motion` into ``dR`` (3, 3), ``dp`` (3,)."""
+        motion = self.step_motion(q, qdot, dt)
+        dR[:, :], dp[:] = motion.R, motion.p
+
     def joint_velocity(self, q: Array, twist: Array, J: Array | None = None) -> Array:
         """Joint velocity (nv,) producing the body twist ``twist`` (6,) of R_e.
 

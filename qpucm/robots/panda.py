@@ -148,6 +148,27 @@ class PandaArm(Robot):
     def integrate(self, q: Array, qdot: Array, dt: float) -> Array:
         return self._check_q(q) + dt * self._check_q(qdot, "qdot")
 
+    def fk_jacobian_into(self, q: Array, R: Array, p: Array, J: Array) -> None:
+        """``forward(q)`` and ``jacobian(q)`` into ``R``, ``p``, ``J`` without Poses (the
+        same operations as ``_T_wb * Pose(...)``, so the same values)."""
+        q = self._check_q(q)
+        M = self._placement(q)
+        Rw = self._T_wb.R
+        R[:, :] = Rw @ M.rotation
+        p[:] = Rw @ M.translation + self._T_wb.p
+        J[:, :] = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, pin.LOCAL)
+
+    def step_motion_into(self, q: Array, qdot: Array, dt: float, dR: Array, dp: Array) -> None:
+        """``forward(q)^-1 * forward(q + dt qdot)`` into ``dR``, ``dp`` (R_e now <- after)."""
+        T0 = self.forward(q)
+        M = self._placement(self.integrate(q, qdot, dt))
+        Rw = self._T_wb.R
+        R1 = Rw @ M.rotation
+        p1 = Rw @ M.translation + self._T_wb.p
+        Rt = T0.R.T
+        dR[:, :] = Rt @ R1
+        dp[:] = Rt @ p1 + (-Rt @ T0.p)
+
     def inverse(
         self,
         pose: Pose,
