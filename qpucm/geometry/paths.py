@@ -22,6 +22,10 @@ cannot jump to another turn of a helix or another letter of the word as long as 
 shorter than the path between them. Polylines and lines are projected exactly, segment by
 segment; the helix and the spiral by sampling the window every 45 degrees of their angle,
 then a safeguarded Newton iteration on each sampled local minimum (well below 1e-12 m).
+The built-in shapes run this search in compiled kernels (:mod:`qpucm.kernels.paths`, on the
+arrays of :meth:`Path.kernel_table`), the same operations as the generic Python code that
+projects user-defined subclasses; :meth:`Path.project_into` writes the projection into an
+array without allocating (for the compiled controller step).
 
 Shapes:
 
@@ -37,7 +41,14 @@ are those of the *outgoing* piece, so that a tip projected on a corner is sent o
 
 # The code lives in sibling modules, by responsibility; this module is the public entry point
 # and re-exports them so that `from qpucm.geometry.paths import X` keeps working.
-from qpucm.geometry.paths_base import DEFAULT_END_TOLERANCE, Path, PathPoint, Vec3
+from qpucm.geometry.paths_base import (
+    DEFAULT_END_TOLERANCE,
+    PROJECTION_SIZE,
+    KernelTable,
+    Path,
+    PathPoint,
+    Vec3,
+)
 from qpucm.geometry.paths_composite import CONTINUITY_TOLERANCE, CompositePath
 from qpucm.geometry.paths_polyline import PolylinePath, polyline_from_csv, word_path
 from qpucm.geometry.paths_shapes import HelixPath, LinePath, SpiralPath
@@ -45,8 +56,10 @@ from qpucm.geometry.paths_shapes import HelixPath, LinePath, SpiralPath
 __all__ = [
     "CONTINUITY_TOLERANCE",
     "DEFAULT_END_TOLERANCE",
+    "PROJECTION_SIZE",
     "CompositePath",
     "HelixPath",
+    "KernelTable",
     "LinePath",
     "Path",
     "PathPoint",

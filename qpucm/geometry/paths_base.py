@@ -13,20 +13,25 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from qpucm.exceptions import ConfigError, GeometryError
 from qpucm.geometry.se3 import Array
+from qpucm.kernels import paths as _kp
 
 DEFAULT_END_TOLERANCE = 1e-6
 """Default :attr:`Path.end_tolerance`, m: the end is reached when ``s >= length - 1 um``."""
 
-_SAMPLE_STEP = math.pi / 4.0  # rad: sampling step of analytic curves' angle in project()
-_NEWTON_TOL = 1e-8  # rad: last Newton step (quadratic convergence: the error is ~its square)
-_NEWTON_MAXITER = 60
-_TRUST_STEP = 1e-6  # rad: below it, f is too flat to compare and |f'| decides
+# the search's constants live with the kernel that runs it (one source for both codes)
+_SAMPLE_STEP = _kp.SAMPLE_STEP  # rad: sampling step of analytic curves' angle in project()
+_NEWTON_TOL = _kp.NEWTON_TOL  # rad: last Newton step (quadratic convergence: error ~ its square)
+_NEWTON_MAXITER = _kp.NEWTON_MAXITER
+_TRUST_STEP = _kp.TRUST_STEP  # rad: below it, f is too flat to compare and |f'| decides
+
+PROJECTION_SIZE = _kp.PROJECTION_SIZE
+"""Size of the ``out`` array of :meth:`Path.project_into`."""
 
 Vec3 = tuple[float, float, float]
 _Func = Callable[[float], tuple[float, float, float]]
@@ -39,6 +44,7 @@ def _frozen(v: Iterable[float]) -> Array:
 
 
 _ZERO3 = _frozen((0.0, 0.0, 0.0))
+_F64 = np.dtype(np.float64)
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,6 +69,25 @@ class PathPoint:
     at_end: bool
 
 
+class KernelTable(NamedTuple):
+    """A built-in path as the compiled kernels of :mod:`qpucm.kernels.paths` read it.
+
+    Attributes:
+        table: one row per segment, shape (k, ``TABLE_WIDTH``), float64 (kind codes, arc
+            length offsets, world-frame parameters in m).
+        data: the polylines' vertices and cumulative lengths and the spirals' inversion
+            tables, shape (n,), float64.
+        state: the mutable caches (last projection, spirals' last ``(s, phi)``), float64;
+            the kernels and the path object update it in place.
+        composite: 1 for a :class:`~qpucm.geometry.paths.CompositePath`, else 0.
+    """
+
+    table: Array
+    data: Array
+    state: Array
+    composite: int
+
+
 class Path(ABC):
     """An arc-length parameterised curve in the world frame (R_r).
 
@@ -79,6 +104,10 @@ class Path(ABC):
     # the last projection, ((x, a, b), result): the controller and the simulator's probe
     # project the same tip from the same progress every step
     _last_projection: tuple[tuple[float, ...], PathPoint] | None = None
+    # the compiled description of a built-in path; None: the generic Python projection
+    _kernel: KernelTable | None = None
+    # project()'s own memo with a kernel, keyed on the raw (x, s_prev, window, tolerance)
+    _last_kernel_projection: tuple[tuple[float, ...], PathPoint] | None = None
 
     @abstractmethod
     def point(self, s: float) -> Array:
@@ -117,15 +146,109 @@ class Path(ABC):
         Raises:
             GeometryError: ``x``, ``s_prev`` or ``window`` is not finite.
             ConfigError: ``window`` is negative.
+
+        A built-in path runs :func:`qpucm.kernels.paths.project` on its
+        :meth:`kernel_table` (the same floats as the generic :meth:`_project_python`, which
+        projects paths without a table).
         """
+        kt = self._kernel
+        if kt is None:
+            return self._project_python(x, s_prev, window)
+        if type(x) is np.ndarray:
+            x0, x1, x2 = x.tolist()
+        else:
+            x0, x1, x2 = float(x[0]), float(x[1]), float(x[2])
+        tol = self.end_tolerance
+        # keyed on the raw inputs (a valid key is never NaN): the kernel has the clamped one
+        key = (x0, x1, x2, s_prev, window, tol)
+        last = self._last_kernel_projection
+        if last is not None and last[0] == key:
+            return last[1]  # a pure function of the key; PathPoint is immutable
+        out = np.empty(PROJECTION_SIZE)
+        if type(x) is np.ndarray and x.dtype is _F64 and x.ndim == 1 and x.flags.c_contiguous:
+            xa = x  # read only
+        else:
+            xa = np.array((x0, x1, x2), dtype=np.float64)
+        status = _kp.project(
+            kt.table, kt.data, kt.state, kt.composite, xa, float(s_prev), float(window), tol, out
+        )
+        if status:
+            _raise_projection(status, x, s_prev, window)
+        pp = PathPoint(float(out[0]), out[1:4], out[4:7], out[7:10], bool(out[10] != 0.0))
+        self._last_kernel_projection = (key, pp)
+        return pp
+
+    def project_into(self, x: Array, s_prev: float, window: float, out: Array) -> None:
+        """:meth:`project` without allocating: the projection is written into ``out``.
+
+        Args:
+            x: the point to project, m, world frame, float64 array, shape (3,).
+            s_prev, window: as in :meth:`project`, m.
+            out: float64 C-contiguous array, shape (:data:`PROJECTION_SIZE`,): ``s`` (m),
+                point (3, m), unit tangent (3), curvature vector (3, 1/m), all world frame,
+                and ``at_end`` (1.0 or 0.0).
+
+        Raises:
+            GeometryError, ConfigError: as :meth:`project`; ConfigError also for a wrong
+                shape of ``x`` or ``out``.
+        """
+        if out.shape != (PROJECTION_SIZE,) or x.shape != (3,):
+            raise ConfigError(
+                "project_into", f"x must have shape (3,) and out ({PROJECTION_SIZE},)"
+            )
+        kt = self._kernel
+        if kt is None:
+            pp = self.project(x, s_prev, window)
+            out[0] = pp.s
+            out[1:4], out[4:7], out[7:10] = pp.point, pp.tangent, pp.curvature
+            out[10] = 1.0 if pp.at_end else 0.0
+            return
+        status = _kp.project(
+            kt.table,
+            kt.data,
+            kt.state,
+            kt.composite,
+            x,
+            float(s_prev),
+            float(window),
+            self.end_tolerance,
+            out,
+        )
+        if status:
+            _raise_projection(status, x, s_prev, window)
+
+    def kernel_table(self) -> KernelTable | None:
+        """The arrays the compiled kernels of :mod:`qpucm.kernels.paths` read (built once at
+        construction), or None for a path that has none (a user-defined subclass: it is
+        projected by the generic Python code, :meth:`_project_python`).
+
+        Pass them to :func:`qpucm.kernels.paths.project` as ``(*table, x, s_prev, window,
+        end_tolerance, out)``.
+        """
+        return self._kernel
+
+    def _kernel_segment(self) -> tuple[Array, Array, Array] | None:
+        """This path as one segment of a kernel table: ``(row, data, cache)`` (see
+        :func:`qpucm.kernels.paths.assemble`), or None when it has no compiled form."""
+        return None
+
+    def _init_kernel(self) -> None:
+        """Build :attr:`_kernel` from :meth:`_kernel_segment` (end of a built-in __init__)."""
+        seg = self._kernel_segment()
+        if seg is not None:
+            self._kernel = KernelTable(*_kp.assemble([seg]), 0)
+
+    def _project_python(self, x: Array, s_prev: float, window: float) -> PathPoint:
+        """The generic projection in Python on :meth:`_closest` and :meth:`_frame` (used for
+        paths without a kernel table; same arguments and result as :meth:`project`)."""
         if type(x) is np.ndarray:
             x0, x1, x2 = x.tolist()
         else:
             x0, x1, x2 = float(x[0]), float(x[1]), float(x[2])
         if not math.isfinite(x0 + x1 + x2 + s_prev + window):
-            raise GeometryError(f"project: non-finite input x={x!r}, s_prev={s_prev}, {window=}")
+            _raise_projection(_kp.STATUS_NOT_FINITE, x, s_prev, window)
         if window < 0.0:
-            raise ConfigError("window", f"must be >= 0, got {window}")
+            _raise_projection(_kp.STATUS_NEGATIVE_WINDOW, x, s_prev, window)
         length = self.length
         a = 0.0 if s_prev < 0.0 else (length if s_prev > length else float(s_prev))
         b = a + window
@@ -160,6 +283,15 @@ class Path(ABC):
 
     def _clamp(self, s: float) -> float:
         return 0.0 if s < 0.0 else (self.length if s > self.length else float(s))
+
+
+def _raise_projection(status: int, x: Any, s_prev: float, window: float) -> None:
+    """Raise the error of a projection kernel's status (the messages of the Python code)."""
+    if status == _kp.STATUS_NOT_FINITE:
+        raise GeometryError(f"project: non-finite input x={x!r}, s_prev={s_prev}, {window=}")
+    if status == _kp.STATUS_NEGATIVE_WINDOW:
+        raise ConfigError("window", f"must be >= 0, got {window}")
+    raise GeometryError(f"project: kernel status {status}")
 
 
 # ---------------------------------------------------------------------------------------------

@@ -12,8 +12,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from qpucm.exceptions import ConfigError, GeometryError
-from qpucm.geometry.paths_base import Path
+from qpucm.geometry.paths_base import KernelTable, Path
 from qpucm.geometry.se3 import Array
+from qpucm.kernels import paths as _kp
 
 CONTINUITY_TOLERANCE = 1e-9
 """Largest gap (m) allowed between consecutive segments of a :class:`CompositePath`."""
@@ -52,6 +53,27 @@ class CompositePath(Path):
             offsets.append(offsets[-1] + seg.length)
         self._off = offsets
         self.length = offsets[-1]
+        self._init_kernel()
+
+    def _init_kernel(self) -> None:
+        """One kernel row per segment (when every segment has one), at its arc length offset.
+
+        A spiral segment's ``(s, phi)`` cache is copied: the composite's projection and the
+        segment object's own calls keep separate caches from here on (they hold the same
+        numbers to the last bit or so: the cache only skips a Newton inversion).
+        """
+        rows = []
+        for seg, off in zip(self.segments, self._off, strict=False):
+            part = seg._kernel_segment() if seg.kernel_table() is not None else None
+            if part is None:
+                return  # a user-defined segment: the generic Python projection
+            row = part[0].copy()
+            row[_kp.C_OFFSET] = off
+            rows.append((row, part[1], part[2]))
+        table, data, state = _kp.assemble(rows)
+        if _kp.path_length(table, 1) != self.length:  # the kernel re-adds the last offset
+            return
+        self._kernel = KernelTable(table, data, state, 1)
 
     def __repr__(self) -> str:
         return f"CompositePath({list(self.segments)!r})"

@@ -19,9 +19,10 @@ from qpucm.exceptions import ConfigError
 from qpucm.geometry import word as _word
 from qpucm.geometry.paths_base import _ZERO3, Path, Vec3, _frozen, _positive, _vec3
 from qpucm.geometry.se3 import Array
+from qpucm.kernels import paths as _kp
 
 _MIN_SEGMENT = 1e-12  # m: shorter polyline segments (duplicate points) are dropped
-_VERTEX_SNAP = 1e-12  # m
+_VERTEX_SNAP = _kp.VERTEX_SNAP  # m
 
 
 class PolylinePath(Path):
@@ -54,6 +55,19 @@ class PolylinePath(Path):
         self._starts: list[Vec3] = [(p[0], p[1], p[2]) for p in pts[:-1].tolist()]
         self._dirs: list[Vec3] = [(d[0], d[1], d[2]) for d in dirs.tolist()]
         self._k: list[Array] = [_frozen(d) for d in self._dirs]
+        self._init_kernel()
+
+    def _kernel_segment(self) -> tuple[Array, Array, Array]:
+        """Kernel row (count: the number of segments n); data: cumulative lengths (n + 1),
+        segment lengths (n), segment starts (n, 3) and unit directions (n, 3), world frame."""
+        row = np.zeros(_kp.TABLE_WIDTH)
+        row[_kp.C_KIND], row[_kp.C_LENGTH], row[_kp.C_COUNT] = (
+            _kp.KIND_POLYLINE,
+            self.length,
+            self._n,
+        )
+        data = np.concatenate([self._cum, self._lens, np.ravel(self._starts), np.ravel(self._dirs)])
+        return row, data, np.zeros(0)
 
     def __repr__(self) -> str:
         return f"PolylinePath({len(self.points)} points, length={self.length:.6g} m)"

@@ -25,6 +25,18 @@ from qpucm.geometry.paths_base import (
     _vec3,
 )
 from qpucm.geometry.se3 import Array
+from qpucm.kernels import paths as _kp
+
+
+def _row(kind: int, length: float, count: int, *params: float) -> Array:
+    """A kernel table row (see :mod:`qpucm.kernels.paths`), data and state offsets 0."""
+    row = np.zeros(_kp.TABLE_WIDTH)
+    row[_kp.C_KIND], row[_kp.C_LENGTH], row[_kp.C_COUNT] = kind, length, count
+    row[_kp.C_PARAM : _kp.C_PARAM + len(params)] = params
+    return row
+
+
+_EMPTY = np.zeros(0)
 
 
 class LinePath(Path):
@@ -41,6 +53,11 @@ class LinePath(Path):
         self._d = _unit(direction, "LinePath.direction")
         self.length = _positive(length, "LinePath.length")
         self._k = _frozen(self._d)
+        self._init_kernel()
+
+    def _kernel_segment(self) -> tuple[Array, Array, Array]:
+        """Kernel row: ``start (3), direction (3)``, world frame."""
+        return _row(_kp.KIND_LINE, self.length, 0, *self._p, *self._d), _EMPTY, _EMPTY
 
     def __repr__(self) -> str:
         return f"LinePath(start={self._p}, direction={self._d}, length={self.length})"
@@ -116,6 +133,12 @@ class HelixPath(Path):
         self._h = self.pitch / (2.0 * math.pi)
         self._L = math.hypot(r, self._h)
         self.length = 2.0 * math.pi * self.turns * self._L
+        self._init_kernel()
+
+    def _kernel_segment(self) -> tuple[Array, Array, Array]:
+        """Kernel row: ``o, e1, e2, axis`` (3 each, world frame), ``radius, h, L``."""
+        params = (*self._o, *self._e1, *self._e2, *self._a, self.radius, self._h, self._L)
+        return _row(_kp.KIND_HELIX, self.length, 0, *params), _EMPTY, _EMPTY
 
     def __repr__(self) -> str:
         return f"HelixPath(radius={self.radius}, pitch={self.pitch}, turns={self.turns})"
@@ -248,7 +271,27 @@ class SpiralPath(Path):
         self._phi_tab = [self._phi_max * i / (m - 1) for i in range(m)]
         self._s_tab = [self._s_of_phi(p) for p in self._phi_tab]
         self._s_tab[-1] = self.length
-        self._cache = (0.0, 0.0)  # last (s, phi) pair computed
+        self._init_kernel()  # holds the cache of the last (s, phi) pair computed, (0, 0) first
+
+    def _kernel_segment(self) -> tuple[Array, Array, Array]:
+        """Kernel row: ``centre, e1, e2, normal`` (3 each, world frame), ``r0, b, F(r0),
+        phi_max``; data: the ``phi`` then the ``s`` table; cache: the last ``(s, phi)``."""
+        p = (*self._c, *self._e1, *self._e2, *self._n, self.r0, self._b, self._F0, self._phi_max)
+        row = _row(_kp.KIND_SPIRAL, self.length, len(self._phi_tab), *p)
+        data = np.array(self._phi_tab + self._s_tab)
+        return row, data, np.array(self._cache if self._kernel else (0.0, 0.0))
+
+    @property
+    def _cache(self) -> tuple[float, float]:
+        """The last ``(s, phi)`` pair computed, shared with the kernel (its state slots)."""
+        st = self._kernel.state  # type: ignore[union-attr]
+        k = _kp.STATE_MEMO
+        return float(st[k]), float(st[k + 1])
+
+    @_cache.setter
+    def _cache(self, value: tuple[float, float]) -> None:
+        st = self._kernel.state  # type: ignore[union-attr]
+        st[_kp.STATE_MEMO], st[_kp.STATE_MEMO + 1] = value
 
     def __repr__(self) -> str:
         return f"SpiralPath(r0={self.r0}, r_max={self.r_max}, turns={self.turns})"
