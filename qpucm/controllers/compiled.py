@@ -41,8 +41,9 @@ from qpucm.exceptions import ConfigError, GeometryError
 from qpucm.geometry.se3 import Array, Pose, se3_exp
 from qpucm.kernels import geometry as kg
 from qpucm.kernels import qpstep as kq
+from qpucm.kernels.paths import PROJECTION_SIZE
 from qpucm.kernels.warmup import warm_up
-from qpucm.tasks.path_following import MIN_ADVANCE, TRAVEL_FACTOR
+from qpucm.tasks.path_following import MIN_ADVANCE, TRAVEL_FACTOR, PathFollowingTask
 
 if TYPE_CHECKING:
     from qpucm.controllers.qp import QPController
@@ -123,6 +124,14 @@ class CompiledStep:
         self.kin_into = getattr(robot, "fk_jacobian_into", None)
         self.motion_into = getattr(robot, "step_motion_into", None)
         self.ideal = robot.name == "ideal"
+        task = ctl.path_task
+        self.path_kernel = task.path.kernel_table() if task is not None else None
+        self.law = np.zeros(7)
+        if task is not None:
+            end = float(task.path.end_tolerance)
+            self.law[1:] = (task.window, end, task.beta, task.v_tis, TRAVEL_FACTOR, MIN_ADVANCE)
+        self.last_tip = np.zeros(4)  # (had one, the tip (3), world, m) at the last projection
+        self.pp = np.zeros(PROJECTION_SIZE)
         self.reset()
 
     def reset(self) -> None:
@@ -287,7 +296,22 @@ class CompiledStep:
         """Project the tip, advance the progress and set ``v_t`` (R_e, m/s) (eqs. 1-5,
         :meth:`PathFollowingTask.target`); True at the end of the path."""
         task = self.ctl.path_task
-        assert task is not None  # checked by unsupported()
+        assert task is not None  # the inside phase has a path
+        kt = self.path_kernel
+        law, last, pp = self.law, self.last_tip, self.pp
+        law[0] = task.s
+        if kt is None:  # a path of your own: its Python projection
+            return self._python_path_target(task, snap, R)
+        status = kq.path_target(*kt[:4], snap, R, law, last, pp, self.v_t)
+        if status:
+            self._python_path_target(task, snap, R)  # raises the path's own error
+        task.s = float(pp[0])
+        task._last_tip = (float(last[1]), float(last[2]), float(last[3]))
+        return bool(pp[10])
+
+    def _python_path_target(self, task: PathFollowingTask, snap: Array, R: Array) -> bool:
+        from qpucm.geometry.se3 import Pose as _Pose  # noqa: F401  (typing only)
+
         x0, x1, x2 = snap[kg.TIP_W : kg.TIP_W + 3].tolist()
         window = task.window
         last = task._last_tip
@@ -298,6 +322,7 @@ class CompiledStep:
         pp = task.path.project(snap[kg.TIP_W : kg.TIP_W + 3], task.s, window)
         task.s = pp.s
         task._last_tip = (x0, x1, x2)
+        self.last_tip[:] = (1.0, x0, x1, x2)
         d_pf = snap[kg.TIP_W : kg.TIP_W + 3] - pp.point
         v_ret = task.beta * d_pf
         n2 = float(v_ret @ v_ret)

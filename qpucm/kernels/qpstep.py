@@ -17,7 +17,8 @@ import math
 import numpy as np
 
 from qpucm.kernels import geometry as kg
-from qpucm.kernels.geometry import CP, D_, LAT, R_, THALES, lateral_jacobian, plane_basis
+from qpucm.kernels import paths as kpaths
+from qpucm.kernels.geometry import CP, D_, LAT, R_, THALES, TIP_W, lateral_jacobian, plane_basis
 from qpucm.kernels.jit import njit
 
 TO_MM = 1e3
@@ -328,4 +329,44 @@ def reached(
         return 1
     if jumped:
         return 2
+    return 0
+
+
+@njit
+def path_target(
+    table: np.ndarray,
+    data: np.ndarray,
+    state: np.ndarray,
+    composite: int,
+    snap: np.ndarray,
+    R: np.ndarray,
+    law: np.ndarray,
+    last: np.ndarray,
+    pp: np.ndarray,
+    v_t: np.ndarray,
+) -> int:
+    """Project the tip on the path and set the law's target ``v_t`` (R_e, m/s) (eqs. 1-5,
+    :meth:`qpucm.tasks.path_following.PathFollowingTask.target`).
+
+    ``law`` = (s_prev, window, end tolerance, beta, v_tis, travel factor, min advance);
+    ``last`` = (had a previous tip (0/1), the previous tip (3), world, m), moved on; ``pp``
+    receives the projection (:data:`qpucm.kernels.paths.PROJECTION_SIZE`). Returns the
+    projection's status (0: found).
+    """
+    x = snap[TIP_W : TIP_W + 3].copy()
+    window = law[1]
+    if last[0] != 0.0:
+        d0, d1, d2 = x[0] - last[1], x[1] - last[2], x[2] - last[3]
+        reach = law[5] * math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) + law[6]
+        window = reach if reach < window else window
+    status = kpaths.project(table, data, state, composite, x, law[0], window, law[2], pp)
+    if status:
+        return status
+    last[0], last[1], last[2], last[3] = 1.0, x[0], x[1], x[2]
+    d_pf = x - pp[1:4]
+    v_ret = law[3] * d_pf
+    n2 = v_ret @ v_ret
+    v2 = law[4] ** 2
+    alpha = math.sqrt(v2 - n2) if n2 < v2 else 0.0
+    v_t[:] = R.T @ (alpha * pp[4:7] + v_ret)
     return 0
