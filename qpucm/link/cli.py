@@ -83,6 +83,10 @@ def serve_main(args: argparse.Namespace) -> int:
         logging.getLogger("qpucm.link.server").warning(
             "binding %s: the robot is reachable from other machines", args.host
         )
+    # Load the hexapod's compiled kernels before listening: the first init must not wait.
+    from qpucm.robots.spacefab import warm_up
+
+    warm_up()
     server = RobotServer(args.host, args.port, args.max_connections, args.idle_timeout_s)
     if args.exit_with_parent:
         server.exit_with_parent(sys.stdin.fileno())
