@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from qpucm.constraints.monitor import SafetyOptions
-from qpucm.controllers.qp import QPController
+from qpucm.controllers.qp import QPController, QPOptions
 from qpucm.exceptions import ConfigError, SolverNotFound
 from qpucm.robots.base import JointLimits
 from qpucm.robots.spacefab import SpaceFab
@@ -188,6 +188,16 @@ def test_bad_options_and_unknown_solver_are_clear_errors():
         _run("ucm-word-6.3", solver="no-such-solver")
     with pytest.raises(ConfigError, match="clarabel"):
         _run("ucm-word-6.3", "qp.ucm_form=soc", solver="daqp")
+    with pytest.raises(ConfigError, match="qp.engine"):
+        load_scenario("ucm-word-6.3", ["qp.engine=fast"])
+    with pytest.raises(ConfigError, match="qp.engine"):
+        QPOptions(engine="fast")
+
+
+def test_the_scenario_chooses_the_engine():
+    for engine in ("reference", "compiled"):
+        ctrl, _ = prepare(load_scenario("ucm-word-6.3", [f"qp.engine={engine}"]), "qp")
+        assert ctrl.options.engine == engine
 
 
 def test_readme_example_runs():

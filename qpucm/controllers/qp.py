@@ -71,6 +71,8 @@ if TYPE_CHECKING:
     from qpucm.geometry.paths import Path
 
 HIERARCHIES = ("weighted", "lexicographic")
+#: Implementations of the controller step: the Python reference, or the compiled kernels.
+ENGINES = ("reference", "compiled")
 #: Solvers whose warm re-solve of a problem with a new linear term costs about an iteration.
 ACTIVE_SET_SOLVERS = frozenset({"daqp", "quadprog", "qpoases"})
 
@@ -115,6 +117,7 @@ class QPOptions:
             after six).
         seed_corrections: start each step's corrections from the last two steps' settled
             linearisation errors, extrapolated (fewer solves a step at the same accuracy).
+        engine: ``reference`` (the Python step) or ``compiled`` (numba kernels).
     """
 
     solver: str = ""
@@ -135,8 +138,11 @@ class QPOptions:
     residual_tolerance: float = 1e-6
     corrections: int = 6
     seed_corrections: bool = True
+    engine: str = "reference"
 
     def __post_init__(self) -> None:
+        if self.engine not in ENGINES:
+            raise ConfigError("qp.engine", f"{self.engine!r}; allowed: {', '.join(ENGINES)}")
         if self.ucm_form not in UCM_FORMS:
             raise ConfigError("qp.ucm_form", f"{self.ucm_form!r}; allowed: {', '.join(UCM_FORMS)}")
         if self.hierarchy not in HIERARCHIES:

@@ -21,6 +21,7 @@ key                        range            meaning
 ``residual_tolerance_mm``  (0, 1] mm        accepted residual of the equality rows
 ``corrections``            0 .. 100         second-order corrections per step
 ``seed_corrections``       true, false      seed them with the extrapolated last errors
+``engine``                 name             ``reference`` or ``compiled`` step
 =========================  ===============  ============================================
 """
 
@@ -29,7 +30,7 @@ from __future__ import annotations
 from typing import Any
 
 from qpucm.constraints.ucm import UCM_FORMS
-from qpucm.controllers.qp import HIERARCHIES, QPOptions
+from qpucm.controllers.qp import ENGINES, HIERARCHIES, QPOptions
 from qpucm.fields import Fields
 from qpucm.units import M_PER_MM
 
@@ -64,6 +65,7 @@ def qp_options_from_spec(spec: Any, solver: str | None = None) -> QPOptions:
         ),
         corrections=f.integer("corrections", d.corrections, minimum=0, maximum=100),
         seed_corrections=f.boolean("seed_corrections", d.seed_corrections),
+        engine=f.string("engine", d.engine, ENGINES),
     )
     f.done()
     return opts
