@@ -85,8 +85,29 @@ def _add_compare(c: argparse.ArgumentParser) -> None:
 
 def _add_bench(b: argparse.ArgumentParser) -> None:
     b.add_argument("--json", metavar="FILE|-", help="also write the results as JSON")
-    b.add_argument("--quick", action="store_true", help="fewer repetitions")
+    b.add_argument(
+        "--quick",
+        action="store_true",
+        help="a window of the first 300 steps of each row instead of whole runs (said so)",
+    )
     b.add_argument("--out", metavar="FILE.md", help="write the markdown table to a file")
+    b.add_argument(
+        "--only",
+        action="append",
+        default=[],
+        metavar="PATTERN",
+        help="only the per-step rows whose 'robot scenario controller' text contains "
+        "PATTERN (repeatable; leaves out scaling, the 6,000-step runs and pink)",
+    )
+    b.add_argument(
+        "--cap-s",
+        type=float,
+        metavar="S",
+        help="wall-clock cap of a row, s (default 60; 10 with --quick)",
+    )
+    b.add_argument(
+        "--no-startup", action="store_true", help="skip the cold/warm start-up processes"
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -4,18 +4,26 @@ from __future__ import annotations
 
 import copy
 import json
+import re
 from types import SimpleNamespace
 
+import numpy as np
 import pytest
 
 from qpucm.cli import _Bar
 from qpucm.report import compare
-from qpucm.report.bench import _timed_run, ratios, render_markdown
+from qpucm.report.bench import run_group
+from qpucm.report.bench_report import ratios, render_markdown, targets
+from qpucm.report.bench_rows import Budget, RowSpec, Scene
 from qpucm.report.compare import Job, compare_main, run_job
 from qpucm.report.markdown import UCM_QP_LAMBDA, collapse, headline
 from qpucm.report.results import JobResult, metric
+from qpucm.report.startup import _process
+from qpucm.report.timing import run_in_turns
 from qpucm.report.variants import plan_jobs, resolved_config
-from qpucm.scenarios import load_scenario, run_scenario
+from qpucm.scenarios import load_scenario, prepare, run_scenario
+from qpucm.sensing import make_sensor
+from qpucm.simulation.simulator import Loop
 from qpucm.viz.plots import plot_comparison
 
 
@@ -38,22 +46,102 @@ def test_a_job_that_cannot_start_is_reported_not_raised():
     assert res.error and "qp.ucm_form" in res.error
 
 
-def test_bench_rows_and_markdown():
-    row = _timed_run("ucm-word-6.3", (), "qp", "daqp", 20)
-    assert row["steps"] == 20 and row["failures"] == 0
-    assert row["step_us"]["median"] > 0 and len(row["samples_us"]) == 20
-    per = [
-        {"robot": r, "scenario": "s", "controller": c, "solver": s, **row}
-        for r in ("ideal", "spacefab", "panda")
-        for c, s in (("paper", None), ("qp", "daqp"), ("qp", "qpsolvers:daqp"))
-    ]
-    out = {"machine": "m", "steps_per_row": 20, "per_step": per, "scaling": [],
-           "wall_6000_steps": [{"controller": "paper", "solver": None, "steps": 1, "wall_s": 1.0}],
-           "pink": [{"name": "pink.solve_ik", "note": "not installed"}]}  # fmt: skip
+def _bench_out(rows, **extra):
+    out = {"machine": "m", "quick": True, "window_steps": 20, "cap_s": 10.0, "warmup_steps": 1,
+           "interleave": "in turns", "per_step": rows, "scaling": [], "wall_6000_steps": [],
+           "pink": [{"name": "pink.solve_ik", "note": "not installed"}], **extra}  # fmt: skip
     out["ratios"] = ratios(out)
-    assert out["ratios"]["ideal"]["best_native"] == "daqp"
+    return out
+
+
+def test_bench_rows_run_in_turns_and_render():
+    scene = Scene("ideal", "ucm-word-6.3")
+    pairs = (("daqp", "reference"), ("daqp", "compiled"), ("qpsolvers:daqp", "reference"))
+    specs = [RowSpec(scene, "paper"), *(RowSpec(scene, "qp", s, e) for s, e in pairs)]
+    rows = run_group(specs, Budget(window=20, cap_s=30.0, warmup=1), chunk=7, progress=False)
+    for r in rows:
+        assert r["steps"] == 20 and r["failures"] == 0 and not r["capped"]
+        assert r["run"] == "window of 20: time limit (20 steps)" and len(r["samples_us"]) == 20
+        assert r["step_us"]["median"] > 0 and 0 <= r["solve_share"] <= 1
+    assert [r["engine"] for r in rows] == [None, "reference", "compiled", "reference"]
+    out = _bench_out(rows)
+    per = out["ratios"]["per_scene"]["ideal ucm-word-6.3"]
+    assert per["best_native_compiled"] == "daqp"
+    assert set(per["qpsolvers_over_native"]) == {"daqp (reference)", "daqp (compiled)"}
     md = render_markdown(out)
-    assert "| ideal | qp | daqp |" in md and "not measured" in md
+    assert "| ideal ucm-word-6.3 | qp | compiled | daqp |" in md and "not measured" in md
+    assert "QUICK mode" in md and "first 20 steps" in md
+    order = md.split("## Order of the solvers")[1].split("##")[0]
+    reference = order.split("Compiled engine")[0]  # the paragraph follows the data
+    named = re.findall(r"(\S+) (\d+) us \(", reference)
+    by_median = sorted((rows[1], rows[3]), key=lambda r: r["step_us"]["median"])
+    assert [n for n, _ in named] == [r["solver"] for r in by_median]
+    assert [int(us) for _, us in named] == [round(r["step_us"]["median"]) for r in by_median]
+    assert "## Targets" in md and "6,000-step run" in md
+
+
+def test_a_row_past_its_cap_says_so_and_a_row_that_cannot_start_too():
+    scene = Scene("ideal", "ucm-word-6.3")
+    bad = RowSpec(scene, "qp", "daqp", "reference", ("qp.ucm_form=cube",))
+    capped, broken = run_group(
+        [RowSpec(scene, "qp", "daqp", "reference"), bad], Budget(None, cap_s=0.0, warmup=0),
+        progress=False,
+    )  # fmt: skip
+    assert capped["capped"] and capped["run"].startswith("capped after 1 steps (0 s cap")
+    assert capped["steps"] == 1
+    assert broken["steps"] == 0 and "qp.ucm_form" in broken["run"]
+    md = render_markdown(_bench_out([capped, broken]))
+    assert "capped after 1 steps" in md and "Whole runs" not in md
+
+
+def test_targets_say_met_or_not_met_with_the_figure():
+    row = {"robot": "spacefab", "scene": "spacefab s", "controller": "qp", "solver": "daqp",
+           "engine": "compiled", "steps": 5, "step_us": {"median": 20.0}, "outcome": "end of path",
+           "run": "whole run: end of path"}  # fmt: skip
+    slow = {**row, "step_us": {"median": 40.0}}
+    for r, word in ((row, "met: 20"), (slow, "NOT met: 40")):
+        got = {"quick": False, "per_step": [r]}
+        t = targets(got, {"per_scene": {}})[0]
+        assert t["text"].startswith(word) and "<= 30" in t["text"]
+    assert targets({"per_step": []}, {"per_scene": {}})[0]["met"] is None
+
+
+def test_interleaved_loops_match_one_whole_run():
+    sc = load_scenario("ucm-word-6.3", ["max_time_s=0.5"])
+    whole = run_scenario(sc, "qp", "daqp")
+    ctrl, drive = prepare(sc, "qp", "daqp")
+    loop = Loop(ctrl, drive, sc.dt, sc.max_time, sc.name, make_sensor(sc.sensing, sc.dt, sc.seed))
+    while not loop.advance(7):
+        pass
+    rec = loop.finish()
+    assert rec.steps == whole.steps == 50 and rec.reason == whole.reason
+    np.testing.assert_array_equal(rec.q, whole.q)
+
+
+def test_run_in_turns_rotates_and_finishes_every_loop():
+    order = []
+
+    class Counter:
+        def __init__(self, name, steps):
+            self.name, self.left = name, steps
+
+        @property
+        def done(self):
+            return self.left <= 0
+
+        def run_chunk(self, steps):
+            order.append(self.name)
+            self.left -= steps
+
+    loops = [Counter("a", 4), Counter("b", 2), Counter("c", 6)]
+    assert run_in_turns(loops, 2) == 3
+    assert order == ["a", "b", "c", "c", "a", "c"] and all(lp.done for lp in loops)
+
+
+def test_a_fresh_process_is_timed_and_its_stderr_read(tmp_path):
+    got = _process("reference", str(tmp_path), timeout_s=120)
+    assert got["ok"] and got["steps"] == 100 and got["wall_s"] > 0
+    assert got["compiling_notice"] in (True, False)
 
 
 def test_the_qp_keeps_its_margin_in_the_camera_variant():

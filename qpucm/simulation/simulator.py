@@ -148,51 +148,99 @@ def simulate(
         The :class:`RunRecord`. A Ctrl-C stops the robot and returns what was recorded,
         with ``reason`` saying so.
     """
-    inc = controller.incision
-    controller.dt = dt  # the QP linearises its constraints over the loop's period
-    record = RunRecord(
-        scenario,
-        controller.name,
-        controller.solver_name,
-        dt,
-        inc.mode,
-        inc.d_min,
-        inc.d_max,
-        inc.d_cri,
-    )
-    n_max = max(1, int(math.ceil(max_time / dt)))
-    buf = _Buffers(n_max, drive.robot.nq, drive.robot.nv)
-    probe = Probe(controller)
-    record.reason = ""
-    reached = 0.0
-    try:
-        for k in range(n_max):
-            if _one_step(k, controller, drive, dt, sensor, probe, buf, record):
-                break
-            if progress is not None:
-                reached = max(reached, _fraction(controller, buf, k, n_max))
-                progress(k + 1, reached)
-    except KeyboardInterrupt:
-        drive.halt("interrupted")
-        record.completed = False
-        record.reason = "interrupted (Ctrl-C): robot stopped, data saved"
-        record.events.append({"step": buf.n, "kind": "stop", "reason": record.reason})
-    except QpucmError as err:  # e.g. a pose the robot model cannot assemble: keep the data
-        drive.halt(str(err))
-        record.completed = False
-        record.reason = f"robot stopped: {' '.join(str(err).split())}"
-        record.events.append({"step": buf.n, "kind": "stop", "reason": record.reason})
-    if not record.reason:
-        record.reason = _time_limit_reason(controller, max_time)
-    _check_final_pose(controller, drive, buf.n, record)
-    buf.into(record)
-    if controller.path is not None and record.steps:
-        record.meta["path_progress"] = float(record.s_path_m.max() / controller.path.length)
-        tips = record.tip_world_m[record.inside]
-        record.meta["path_skipped_m"] = path_skipped_length(sample_path(controller.path), tips)
-    if progress is not None and record.completed:
-        progress(record.steps, 1.0)
-    return record
+    loop = Loop(controller, drive, dt, max_time, scenario, sensor, progress)
+    loop.advance(loop.n_max)
+    return loop.finish()
+
+
+class Loop:
+    """:func:`simulate` in pieces: ``advance(n)`` runs up to n more steps, ``finish()``
+    returns the record. Several loops can so be run in turns in one process (``qpucm
+    bench`` interleaves its rows to compare them fairly); the arguments are
+    :func:`simulate`'s."""
+
+    def __init__(
+        self,
+        controller: Controller,
+        drive: Drive,
+        dt: float,
+        max_time: float,
+        scenario: str = "",
+        sensor: Sensor | None = None,
+        progress: Progress | None = None,
+    ) -> None:
+        inc = controller.incision
+        controller.dt = dt  # the QP linearises its constraints over the loop's period
+        self.record = RunRecord(
+            scenario,
+            controller.name,
+            controller.solver_name,
+            dt,
+            inc.mode,
+            inc.d_min,
+            inc.d_max,
+            inc.d_cri,
+        )
+        self.record.reason = ""
+        self.controller, self.drive, self.dt, self.max_time = controller, drive, dt, max_time
+        self.sensor, self.progress = sensor, progress
+        self.n_max = max(1, int(math.ceil(max_time / dt)))
+        self.buf = _Buffers(self.n_max, drive.robot.nq, drive.robot.nv)
+        self.probe = Probe(controller)
+        self.k = 0  # steps run
+        self.ended = False  # done, stopped or out of time
+        self._reached = 0.0
+
+    def advance(self, n: int) -> bool:
+        """Run up to ``n`` more steps; True once the run has ended."""
+        record, buf = self.record, self.buf
+        try:
+            for _ in range(n):
+                if self.ended:
+                    break
+                k = self.k
+                ended = _one_step(
+                    k, self.controller, self.drive, self.dt, self.sensor, self.probe, buf, record
+                )
+                self.k = k + 1
+                self.ended = ended or self.k >= self.n_max
+                if not ended and self.progress is not None:
+                    self._reached = max(
+                        self._reached, _fraction(self.controller, buf, k, self.n_max)
+                    )
+                    self.progress(k + 1, self._reached)
+        except KeyboardInterrupt:
+            self.drive.halt("interrupted")
+            self._abort("interrupted (Ctrl-C): robot stopped, data saved")
+        except QpucmError as err:  # e.g. a pose the robot model cannot assemble: keep the data
+            self.drive.halt(str(err))
+            self._abort(f"robot stopped: {' '.join(str(err).split())}")
+        return self.ended
+
+    def _abort(self, reason: str) -> None:
+        self.ended = True
+        self.record.completed = False
+        self.record.reason = reason
+        self.record.events.append({"step": self.buf.n, "kind": "stop", "reason": reason})
+
+    def finish(self) -> RunRecord:
+        """The record of the steps run (a loop not yet ended says so in its ``reason``)."""
+        controller, record, buf = self.controller, self.record, self.buf
+        if not record.reason:
+            record.reason = (
+                _time_limit_reason(controller, self.max_time)
+                if self.ended
+                else f"not run to the end: {self.k} of {self.n_max} steps"
+            )
+        _check_final_pose(controller, self.drive, buf.n, record)
+        buf.into(record)
+        if controller.path is not None and record.steps:
+            record.meta["path_progress"] = float(record.s_path_m.max() / controller.path.length)
+            tips = record.tip_world_m[record.inside]
+            record.meta["path_skipped_m"] = path_skipped_length(sample_path(controller.path), tips)
+        if self.progress is not None and record.completed:
+            self.progress(record.steps, 1.0)
+        return record
 
 
 def _time_limit_reason(controller: Controller, max_time: float) -> str:

@@ -1,0 +1,291 @@
+"""What ``qpucm bench`` says: the ratios and targets, and the markdown, all from the rows of
+one run (nothing here is measured or hard-coded)."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Iterable
+from typing import Any
+
+#: The targets of issue 12: (key, statement, limit, True when the figure must be <= limit).
+TARGETS = {
+    "hexapod_compiled_daqp_us": ("hexapod curved UCM, compiled daqp, median step (us)", 30.0),
+    "pink_over_qp": ("pink / qp (compiled daqp) on the Panda, medians", 4.0),
+    "wall_6000_compiled_s": ("6,000-step run, qp compiled daqp, wall (s)", 0.5),
+    "qp_over_paper": ("qp (best native, compiled) / paper, median step", 1.0),
+    "qpsolvers_over_native_osqp": ("qpsolvers:osqp / native osqp (compiled), median step", 3.0),
+    "cold_start_s": ("cold start, compiled engine, wall (s)", 20.0),
+    "warm_minus_baseline_s": ("warm start minus baseline (s)", 1.0),
+}
+#: Outcomes of a row whose figures are over part of its run only: said beside them.
+SHORT = ("capped", "stopped", "error")
+AT_LEAST = {"pink_over_qp", "qpsolvers_over_native_osqp"}
+
+
+def _row(rows: Iterable[dict[str, Any]], **match: Any) -> dict[str, Any] | None:
+    return next((r for r in rows if all(r.get(k) == v for k, v in match.items())), None)
+
+
+def _med(row: dict[str, Any] | None) -> float:
+    return float(row["step_us"]["median"]) if row and row.get("steps") else math.nan
+
+
+def _scenes(rows: list[dict[str, Any]]) -> list[str]:
+    return list(dict.fromkeys(r["scene"] for r in rows))
+
+
+def scene_ratios(rows: list[dict[str, Any]], scene: str) -> dict[str, Any]:
+    mine = [r for r in rows if r["scene"] == scene]
+    native = [r for r in mine if r["controller"] == "qp" and r.get("steps")
+              and not str(r["solver"]).startswith("qpsolvers:")]  # fmt: skip
+    compiled = [r for r in native if r["engine"] == "compiled"]
+    best = min(compiled, key=_med, default=None)
+    paper = _med(_row(mine, controller="paper"))
+    out: dict[str, Any] = {
+        "paper_us": paper,
+        "best_native_compiled": best["solver"] if best else None,
+        "best_native_compiled_us": _med(best),
+        "qp_over_paper": _med(best) / paper,
+        "qpsolvers_over_native": {},
+    }
+    for r in native:
+        other = _row(mine, solver=f"qpsolvers:{r['solver']}")
+        if other is not None:
+            key = f"{r['solver']} ({r['engine']})"
+            out["qpsolvers_over_native"][key] = _med(other) / _med(r)
+    return out
+
+
+def ratios(out: dict[str, Any]) -> dict[str, Any]:
+    """The ratios the targets are stated in, all from rows of this run."""
+    rows = out["per_step"]
+    res: dict[str, Any] = {"per_scene": {s: scene_ratios(rows, s) for s in _scenes(rows)}}
+    pink = [p for p in out.get("pink") or [] if "step_us" in p]
+    if len(pink) == 3:  # pink's loop, then qpucm's with the reference and compiled engines
+        res["pink_over_qp_panda"] = {
+            "reference": pink[0]["step_us"]["median"] / pink[1]["step_us"]["median"],
+            "compiled": pink[0]["step_us"]["median"] / pink[2]["step_us"]["median"],
+        }
+    res["wall_6000_steps_s"] = {
+        f"{r['label']}": r["wall_s"] for r in out.get("wall_6000_steps") or []
+    }
+    st = out.get("startup")
+    if st:
+        res["startup_s"] = {
+            "cold": st["cold"]["wall_s"],
+            "warm": st["warm"]["wall_s"],
+            "baseline": st["baseline"]["wall_s"],
+            "warm_minus_baseline": st["warm_minus_baseline_s"],
+        }
+    res["targets"] = targets(out, res)
+    return res
+
+
+def _check(key: str, figure: float, where: str = "", note: str = "") -> dict[str, Any]:
+    what, limit = TARGETS[key]
+    if where:
+        what = f"{what}, {where}"
+    if not math.isfinite(figure):
+        return {"target": what, "figure": None, "met": None, "text": f"not measured {note}"}
+    met = figure >= limit if key in AT_LEAST else figure <= limit
+    sign = ">=" if key in AT_LEAST else "<="
+    word = "met" if met else "NOT met"
+    return {"target": what, "figure": figure, "met": met,
+            "text": f"{word}: {figure:.3g} (target {sign} {limit:g}){note}"}  # fmt: skip
+
+
+def _run_note(row: dict[str, Any] | None, quick: bool) -> str:
+    if row is None:
+        return " (row not run)"
+    if row.get("outcome") in SHORT:
+        return f"; row: {row['run']}"
+    return " (quick window)" if quick else ""
+
+
+def targets(out: dict[str, Any], res: dict[str, Any]) -> list[dict[str, Any]]:
+    rows, quick = out["per_step"], bool(out.get("quick"))
+    hexa = _row(rows, robot="spacefab", controller="qp", solver="daqp", engine="compiled")
+    got = [_check("hexapod_compiled_daqp_us", _med(hexa), "", _run_note(hexa, quick))]
+    pink = res.get("pink_over_qp_panda", {}).get("compiled", math.nan)
+    got.append(_check("pink_over_qp", pink, "", " (quick window)" if quick else ""))
+    wall = _row(out.get("wall_6000_steps") or [], solver="daqp", engine="compiled")
+    w = wall["wall_s"] if wall and not quick and wall.get("limit") == 6000 else math.nan
+    got.append(_check("wall_6000_compiled_s", w, "", "(quick: a window, not 6,000 steps)"
+                      if quick else _run_note(wall, quick)))  # fmt: skip
+    for scene, r in res["per_scene"].items():
+        best = _row(rows, scene=scene, solver=r["best_native_compiled"], engine="compiled")
+        got.append(_check("qp_over_paper", r["qp_over_paper"], scene, _run_note(best, quick)))
+        osqp = r["qpsolvers_over_native"].get("osqp (compiled)", math.nan)
+        native = _row(rows, scene=scene, solver="osqp", engine="compiled")
+        got.append(_check("qpsolvers_over_native_osqp", osqp, scene, _run_note(native, quick)))
+    st = res.get("startup_s", {})
+    got.append(_check("cold_start_s", st.get("cold", math.nan)))
+    got.append(_check("warm_minus_baseline_s", st.get("warm_minus_baseline", math.nan)))
+    return got
+
+
+# -- markdown ------------------------------------------------------------------------------
+
+
+def _f(x: Any, fmt: str = ".0f") -> str:
+    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, fmt)
+
+
+def _its(x: Any) -> str:
+    """An iteration count; the backends that do not report one give -1."""
+    return "n/a" if x is None or not math.isfinite(x) or x < 0 else format(x, "g")
+
+
+def _mode_line(out: dict[str, Any]) -> str:
+    if out.get("window_steps"):
+        head = f"QUICK mode: each row is a window of the first {out['window_steps']} steps "
+        head += "of its scenario, not a whole run"
+    else:
+        head = "Whole runs: each row runs its scenario to its end (its own time limit)"
+    return (
+        f"{head}; every step is timed. A row is stopped after {out['cap_s']:g} s of wall "
+        f'clock and then says "capped after N steps" (its figures are over those steps). '
+        f"Before each row, {out['warmup_steps']} untimed steps of a separate instance "
+        f"take the first-call costs (the compiled kernels' loading is measured under "
+        f"Start-up). Interleaving: {out['interleave']}."
+    )
+
+
+PER_STEP_HEAD = [
+    "| scene | controller | engine | solver | run | steps | step median | p90 | p99 | "
+    "solve share | solve | geometry | build | iterations (median / p90) | worst residual "
+    "(mm) | UCM viol. | failures | wall (s) |",
+    "|" + "---|" * 18,
+]
+
+
+def _per_step_line(r: dict[str, Any]) -> str:
+    s = r["step_us"]
+    return (
+        f"| {r['scene']} | {r['controller']} | {r['engine'] or '-'} | {r['solver'] or '-'} | "
+        f"{r['run']} | {r['steps']} | {_f(s['median'])} | {_f(s['p90'])} | {_f(s['p99'])} | "
+        f"{_f(r['solve_share'], '.0%')} | {_f(r['solve_us'])} | {_f(r['geometry_us'])} | "
+        f"{_f(r['build_us'])} | {_its(r['iterations'])} / {_its(r['iterations_p90'])} | "
+        f"{_f(r['residual_max'], '.1e')} | {r['ucm_violations']} | {r['failures']} | "
+        f"{_f(r['wall_s'], '.2f')} |"
+    )
+
+
+def _ranked(rows: list[dict[str, Any]], keep: Callable[[dict[str, Any]], bool]) -> str:
+    got = sorted((r for r in rows if keep(r) and r.get("steps")), key=_med)
+    parts = []
+    for r in got:
+        flag = f" [{r['run']}]" if r.get("outcome") in SHORT else ""
+        parts.append(
+            f"{r['solver']} {_med(r):.0f} us ({_its(r['iterations'])} iterations median, "
+            f"solve {_f(r['solve_share'], '.0%')} of the step){flag}"
+        )
+    return " < ".join(parts) if parts else "no row ran"
+
+
+def order_paragraph(rows: list[dict[str, Any]]) -> list[str]:
+    """The order of the solvers per scene, read off this run's medians."""
+    lines = ["## Order of the solvers (from this run's medians)", ""]
+    for scene in _scenes(rows):
+        mine = [r for r in rows if r["scene"] == scene]
+        ref = _ranked(mine, lambda r: r["controller"] == "qp" and r["engine"] == "reference")
+        comp = _ranked(mine, lambda r: r["controller"] == "qp" and r["engine"] == "compiled")
+        paper = _row(mine, controller="paper")
+        lines.append(
+            f"- **{scene}**: reference engine, fastest first: {ref}. Compiled engine: {comp}. "
+            f"The paper's controller: {_f(_med(paper))} us."
+        )
+    return [*lines, ""]
+
+
+def render_markdown(out: dict[str, Any]) -> str:
+    lines = ["# qpucm bench", "", f"Machine: {out['machine']}.", "", _mode_line(out), ""]
+    lines += ["## Per step (us): whole step median / p90 / p99, then its parts", ""]
+    lines += [
+        "Solve share: median over the steps of solve time / step time. Every QP row solves "
+        "the same problem (the scenario's `qp:` section); paper has no QP (its solve is "
+        "its own velocity law). Iterations n/a: the qpsolvers adapters do not report them. "
+        "Run: how the row ended (end of path, the time limit, a stop, or the cap).",
+        "",
+        *PER_STEP_HEAD,
+    ]
+    lines += [_per_step_line(r) for r in out["per_step"]]
+    lines += ["", *order_paragraph(out["per_step"])]
+    lines += _scaling(out) + _walls(out) + _pink(out) + _startup(out)
+    lines += ["## Targets", ""]
+    lines += [f"- {t['target']}: {t['text']}" for t in out["ratios"]["targets"]]
+    shown = {k: v for k, v in out["ratios"].items() if k != "targets"}
+    lines += ["", "## Ratios (same run)", "", "```", json.dumps(shown, indent=2), "```"]
+    return "\n".join(lines) + "\n"
+
+
+def _scaling(out: dict[str, Any]) -> list[str]:
+    if not out.get("scaling"):
+        return []
+    lines = ["## Scaling (ucm-word-6.3, ideal robot, reference engine; us)", "",
+             "| axis | value | controller | solver | run | step median | p99 |",
+             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in out["scaling"]:
+        lines.append(
+            f"| {r['axis']} | {r['value']} | {r['controller']} | {r['solver'] or '-'} | "
+            f"{r['run']} | {_f(r['step_us']['median'])} | {_f(r['step_us']['p99'])} |"
+        )
+    return [*lines, ""]
+
+
+def _walls(out: dict[str, Any]) -> list[str]:
+    if not out.get("wall_6000_steps"):
+        return []
+    lines = ["## Whole scenario: rcm-helix-6.2 at 0.5 mm/s, 6,000 steps (wall of the loop)", "",
+             "| controller | engine | solver | run | steps | step median | wall (s) |",
+             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in out["wall_6000_steps"]:
+        lines.append(
+            f"| {r['controller']} | {r['engine'] or '-'} | {r['solver'] or '-'} | {r['run']} | "
+            f"{r['steps']} | {_f(r['step_us']['median'])} | {_f(r['wall_s'], '.2f')} |"
+        )
+    return [*lines, ""]
+
+
+def _pink(out: dict[str, Any]) -> list[str]:
+    if not out.get("pink"):
+        return []
+    lines = ["## External reference: pink.solve_ik on the Panda (rcm-helix-6.2)", "",
+             "pink's loop and qpucm's run in turns in one process, "
+             "the same task to its end.", ""]  # fmt: skip
+    for r in out["pink"]:
+        if "step_us" in r:
+            s = r["step_us"]
+            lines.append(
+                f"- {r['name']}: {r['run']}; step median {_f(s['median'])} us (p90 "
+                f"{_f(s['p90'])}, p99 {_f(s['p99'])}); {r.get('note', '')}"
+            )
+        else:
+            lines.append(f"- not measured: {r.get('note', '')}")
+    return [*lines, ""]
+
+
+def _startup(out: dict[str, Any]) -> list[str]:
+    st = out.get("startup")
+    if not st:
+        return []
+    lines = [
+        "## Start-up (fresh processes)",
+        "",
+        f"Each process imports qpucm and runs {st['scenario']} for {st['steps']} steps; "
+        "NUMBA_CACHE_DIR is a new empty folder for the cold one, the same folder for the "
+        "warm one and the baseline (reference engine).",
+        "",
+        '| process | engine | wall (s) | ok | stderr said "compiling kernels" |',
+        "|---|---|---|---|---|",
+    ]
+    for name in ("cold", "warm", "baseline"):
+        p = st[name]
+        ok = "yes" if p["ok"] else f"no: {p.get('error', '')}"
+        lines.append(
+            f"| {name} | {p['engine']} | {p['wall_s']:.2f} | {ok} | "
+            f"{'yes' if p['compiling_notice'] else 'no'} |"
+        )
+    lines += ["", f"Warm minus baseline: {st['warm_minus_baseline_s']:+.2f} s.", ""]
+    return lines
