@@ -87,11 +87,11 @@ def test_a_row_past_its_cap_says_so_and_a_row_that_cannot_start_too():
         [RowSpec(scene, "qp", "daqp", "reference"), bad], Budget(None, cap_s=0.0, warmup=0),
         progress=False,
     )  # fmt: skip
-    assert capped["capped"] and capped["run"].startswith("capped after 1 steps (0 s cap")
-    assert capped["steps"] == 1
+    assert capped["capped"] and capped["run"].startswith("capped after 0 steps (0 s cap")
+    assert capped["steps"] == 0
     assert broken["steps"] == 0 and "qp.ucm_form" in broken["run"]
     md = render_markdown(_bench_out([capped, broken]))
-    assert "capped after 1 steps" in md and "Whole runs" not in md
+    assert "capped after 0 steps" in md and "Whole runs" not in md
 
 
 def test_targets_say_met_or_not_met_with_the_figure():

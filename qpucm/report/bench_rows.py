@@ -136,13 +136,11 @@ class RowRun:
         loop = self.loop
         assert loop is not None
         t0 = perf_counter()
-        for _ in range(steps):
-            if loop.advance(1):
-                break
-            if self.wall + perf_counter() - t0 > self.budget.cap_s:
-                self.capped = True
-                break
-        self.wall += perf_counter() - t0
+        # a step is never cut short: one that crawls past the cap is the row's last
+        loop.advance(steps, deadline=t0 + self.budget.cap_s - self.wall)
+        t1 = perf_counter()
+        self.wall += t1 - t0
+        self.capped = not loop.ended and self.wall > self.budget.cap_s
 
     def result(self) -> dict[str, Any]:
         s = self.spec

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from time import perf_counter
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -191,12 +192,13 @@ class Loop:
         self.ended = False  # done, stopped or out of time
         self._reached = 0.0
 
-    def advance(self, n: int) -> bool:
-        """Run up to ``n`` more steps; True once the run has ended."""
+    def advance(self, n: int, deadline: float | None = None) -> bool:
+        """Run up to ``n`` more steps, none started after ``deadline`` (a
+        :func:`time.perf_counter` time) when given; True once the run has ended."""
         record, buf = self.record, self.buf
         try:
             for _ in range(n):
-                if self.ended:
+                if self.ended or (deadline is not None and perf_counter() > deadline):
                     break
                 k = self.k
                 ended = _one_step(
