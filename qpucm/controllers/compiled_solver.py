@@ -63,43 +63,54 @@ class DAQPModel:
 
     def solve(self, changed: str) -> bool:
         """Solve after ``changed`` data: ``"all"``, ``"f"`` or ``"bounds"`` (the bounds and
-        f). True when DAQP
-        found the optimum (the caller checks the residual)."""
+        f). True when DAQP found the optimum, then in :attr:`x` (the caller checks the
+        residual)."""
         t = perf_counter()
-        reused = self._model is not None
-        ok = self._once(changed)
-        if not ok:
-            self._model = None
-            if reused:
+        model = self._model
+        if model is not None:
+            if changed == "f":
+                flag = model.update(f=self.f)
+            elif changed == "bounds":  # and the linear term, back to the unrefined one
+                flag = model.update(f=self.f, bupper=self.upper, blower=self.lower)
+            else:
+                flag = model.update(
+                    H=self.H, f=self.f, A=self.A, bupper=self.upper, blower=self.lower
+                )
+            if flag >= 0:
+                x, _, flag, info = model.solve()
+                if flag == 1:  # the common case, without the lookups below
+                    self.x, self.status, self.iterations = x, "OPTIMAL", info["iterations"]
+                    self.solve_s += perf_counter() - t
+                    return True
+            ok = self._finish(flag, x if flag >= 0 else None, info if flag >= 0 else None)
+            if not ok:  # a failure that reused the workspace: once more from a fresh one
                 first = self.iterations
-                ok = self._once("all")
+                ok = self._fresh()
                 self.iterations += max(first, 0)
-                if not ok:
-                    self._model = None
+        else:
+            ok = self._fresh()
         self.solve_s += perf_counter() - t
         return ok
 
-    def _once(self, changed: str) -> bool:
-        model = self._model
-        if model is None:
-            model = self._model = daqp.Model()
-            model.settings = self.settings
-            flag, _ = model.setup(self.H, self.f, self.A, self.upper, self.lower, self.sense)
-        elif changed == "f":
-            flag = model.update(f=self.f)
-        elif changed == "bounds":  # and the linear term, back to the unrefined one
-            flag = model.update(f=self.f, bupper=self.upper, blower=self.lower)
-        else:
-            flag = model.update(H=self.H, f=self.f, A=self.A, bupper=self.upper, blower=self.lower)
+    def _fresh(self) -> bool:
+        model = self._model = daqp.Model()
+        model.settings = self.settings
+        flag, _ = model.setup(self.H, self.f, self.A, self.upper, self.lower, self.sense)
         if flag < 0:
-            self.status, self.iterations = "SETUP_FAILED", 0
-            return False
+            return self._finish(flag, None, None)
         x, _, flag, info = model.solve()
-        self.status = exit_status(int(flag))
-        self.iterations = int(info.get("iterations", -1))
-        if flag <= 0:
+        return self._finish(flag, x, info)
+
+    def _finish(self, flag: int, x: Array | None, info: dict[str, Any] | None) -> bool:
+        if info is None:
+            self.status, self.iterations = "SETUP_FAILED", 0
+        else:
+            self.status = exit_status(int(flag))
+            self.iterations = int(info.get("iterations", -1))
+        if flag <= 0 or x is None:
+            self._model = None
             return False
-        self.x[:] = x
+        self.x = x
         return True
 
     def solution(self) -> Array:

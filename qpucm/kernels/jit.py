@@ -8,8 +8,11 @@
    read-only (a system-wide install), the user's cache directory
    (``$XDG_CACHE_HOME/numba`` or ``~/.cache/numba``).
 
-The first process compiles (about 15 s for all the kernels on a 2-core machine) and says
-so in one line on stderr; later processes load the cache (well under a second).
+The first process that needs a kernel compiles it and says so, once, in one line on
+stderr (``qpucm: compiling kernels ...``: a numba compile event, not a cache load, prints
+it); later processes load the cache. On this project's 2-core machine the first process
+of a hexapod QP run compiles for about a minute; a later one loads in under a second
+(``qpucm bench`` measures both).
 """
 
 from __future__ import annotations
@@ -30,6 +33,25 @@ if not os.environ.get("NUMBA_CACHE_DIR") and os.environ.get("QPUCM_CACHE_DIR"):
 JIT_ENABLED = not numba.config.DISABLE_JIT
 
 _KERNELS: list[Any] = []
+_announced = False
+
+
+class _CompileNotice(numba.core.event.Listener):  # type: ignore[misc]
+    """Prints the one-line notice when numba starts compiling one of qpucm's kernels."""
+
+    def on_start(self, event: Any) -> None:
+        global _announced
+        dispatcher = (event.data or {}).get("dispatcher")
+        module = getattr(getattr(dispatcher, "py_func", None), "__module__", "") or ""
+        if not _announced and module.startswith("qpucm."):
+            _announced = True
+            announce_compile()
+
+    def on_end(self, event: Any) -> None:
+        pass
+
+
+numba.core.event.register("numba:compile", _CompileNotice())
 
 
 def njit(func: F) -> F:
@@ -37,6 +59,13 @@ def njit(func: F) -> F:
     compiled = numba.njit(cache=True, nogil=True)(func)
     _KERNELS.append(compiled)
     return compiled  # type: ignore[no-any-return]
+
+
+def inline(func: F) -> F:
+    """A helper inlined into its callers at numba's IR level: no specialisation of its own
+    (an accessor called with many constant offsets would otherwise compile once per
+    constant)."""
+    return numba.njit(inline="always")(func)  # type: ignore[no-any-return]
 
 
 def compiled_signatures() -> int:

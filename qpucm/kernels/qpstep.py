@@ -26,6 +26,9 @@ TO_MM = 1e3
 #: bound ``|dr| / (1 - d.kappa)``, plus ``CONTINUITY_SLACK`` m, between two steps.
 CONTINUITY_FACTOR = 4.0
 CONTINUITY_SLACK = 1e-5
+#: Corrections have settled when the mismatch moves by less than this between two rounds,
+#: mm: 1 % of the 1e-3 mm the constraints are held to.
+SETTLED_MM = 1e-5
 
 
 @njit
@@ -239,28 +242,36 @@ def stroke_margin(q: np.ndarray, q_min: np.ndarray, q_max: np.ndarray) -> float:
 
 
 @njit
-def limiter_count(
+def limiter_codes(
     q: np.ndarray,
     qdot: np.ndarray,
     q_min: np.ndarray,
     q_max: np.ndarray,
     v_max: np.ndarray,
     dt: float,
+    out: np.ndarray,
 ) -> int:
-    """How many joint bounds the command reaches (:func:`qpucm.constraints.limits.limiting_joints`
-    builds them only when there are some)."""
+    """The joint bounds the command reaches, as codes ``4 j + c`` (c: 0 speed upper, 1 speed
+    lower, 2 stroke upper, 3 stroke lower) in ``out`` (int64, >= 3 nv), in the order of
+    :func:`qpucm.constraints.limits.limiting_joints`; returns how many."""
     tol = 1e-6
-    count = 0
-    for j in range(q.shape[0]):
+    n = 0
+    nv = q.shape[0]
+    for j in range(nv):
         if abs(qdot[j]) >= v_max[j] * (1.0 - tol):
-            count += 1
-        qn = q[j] + dt * qdot[j]
-        reach = q_max[j] - q_min[j]
-        if qn >= q_max[j] - tol * reach:
-            count += 1
-        if qn <= q_min[j] + tol * reach:
-            count += 1
-    return count
+            out[n] = 4 * j + (0 if qdot[j] > 0 else 1)
+            n += 1
+    for side in range(2):
+        for j in range(nv):
+            qn = q[j] + dt * qdot[j]
+            reach = q_max[j] - q_min[j]
+            if side == 0 and qn >= q_max[j] - tol * reach:
+                out[n] = 4 * j + 2
+                n += 1
+            elif side == 1 and qn <= q_min[j] + tol * reach:
+                out[n] = 4 * j + 3
+                n += 1
+    return n
 
 
 @njit

@@ -1,54 +1,41 @@
 """Compile (or load from the cache) every kernel of the compiled step once per process,
-before the first step, so that no step pays for a compilation.
-
-The first process on a machine compiles and says so in one line on stderr
-(``qpucm: compiling kernels ...``); it leaves a marker in the cache directory, named after
-the kernels' sources and numba's version, so that later processes load silently.
+before the first step, so that no step pays for a compilation (the notice that kernels
+are being compiled comes from :mod:`qpucm.kernels.jit`).
 """
 
 from __future__ import annotations
 
-import hashlib
-import os
-from pathlib import Path
+from collections.abc import Callable
 
-import numba
 import numpy as np
 
 from qpucm.kernels import geometry as kg
 from qpucm.kernels import qpstep as kq
-from qpucm.kernels.jit import JIT_ENABLED, announce_compile, cache_dir
+from qpucm.kernels.jit import JIT_ENABLED
 
 _done = False
+_extra_done = False
 
 
-def _marker() -> Path:
-    here = Path(__file__).resolve().parent
-    digest = hashlib.sha256(numba.__version__.encode())
-    for src in sorted(here.glob("*.py")):
-        digest.update(src.read_bytes())
-    return Path(cache_dir()) / f"qpucm-kernels-{digest.hexdigest()[:16]}.ok"
-
-
-def warm_up() -> float:
-    """Compile or load the kernels (once per process); the seconds it took."""
-    global _done
+def warm_up(extra: Callable[[], None] | None = None) -> float:
+    """Compile or load the kernels (once per process), and ``extra`` (a caller's dry run of
+    its own kernels); the seconds it took."""
+    global _done, _extra_done
     if _done or not JIT_ENABLED:
+        if extra is not None and JIT_ENABLED and not _extra_done:
+            extra()
+            _extra_done = True
         _done = True
         return 0.0
     import time
 
     t0 = time.perf_counter()
-    marker = _marker()
-    if not marker.exists():
-        announce_compile()
-    _call_all()
+    if extra is None:
+        _call_all()
+    if extra is not None:
+        extra()
+        _extra_done = True
     _done = True
-    try:
-        marker.parent.mkdir(parents=True, exist_ok=True)
-        marker.touch()
-    except OSError:  # a read-only cache: the message will show again, nothing else changes
-        pass
     return time.perf_counter() - t0
 
 
@@ -81,14 +68,9 @@ def _call_all() -> None:
         kq.mismatch(snap, snap, R, R, BL, pd, g, J, x, 0.01, np.zeros(3))
         kq.stroke_bounds(x, x, x, x, 0.01, 0.0, x, x)
         kq.stroke_margin(x, x, x)
-        kq.limiter_count(x, x, x, x, x, 0.01)
+        kq.limiter_codes(x, x, x, x, x, 0.01, np.zeros(3 * nv, dtype=np.int64))
         kq.jacobian_ok(J, 1e-9)
     kq.continuity_ok(snap, np.zeros(5), 4.0, 1e-5)
     for lim in (np.zeros(0), np.zeros(6), np.zeros(7)):
         qq = np.zeros(max(lim.shape[0], 6))
         kq.reached(R, p, tool, p, p, qq, lim, lim, np.zeros(6), 5e-5, snap, np.zeros(3))
-
-
-def cached() -> bool:
-    """Whether this machine's cache holds the current kernels (the marker exists)."""
-    return os.path.exists(_marker())

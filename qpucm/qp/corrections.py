@@ -13,12 +13,9 @@ import numpy as np
 
 from qpucm.constraints.base import Rows
 from qpucm.geometry.se3 import Array
+from qpucm.kernels.qpstep import SETTLED_MM
 from qpucm.qp.builder import ConstraintRows
 from qpucm.tasks.state import State
-
-#: Rows that move by less than this between two rounds have settled (mm): 1 % of the
-#: 1e-3 mm the constraints are held to.
-SETTLED_MM = 1e-5
 
 
 def correctable(rows: ConstraintRows, state: State, x: Array) -> bool:

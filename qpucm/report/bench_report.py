@@ -14,7 +14,10 @@ TARGETS = {
     "pink_over_qp": ("pink / qp (compiled daqp) on the Panda, medians", 4.0),
     "wall_6000_compiled_s": ("6,000-step run, qp compiled daqp, wall (s)", 0.5),
     "qp_over_paper": ("qp (best native, compiled) / paper, median step", 1.0),
-    "qpsolvers_over_native_osqp": ("qpsolvers:osqp / native osqp (compiled), median step", 3.0),
+    "qpsolvers_over_native_osqp": (
+        "qpsolvers:osqp / native osqp (both on the reference step), median step",
+        3.0,
+    ),
     "cold_start_s": ("cold start, compiled engine, wall (s)", 20.0),
     "warm_minus_baseline_s": ("warm start minus baseline (s)", 1.0),
 }
@@ -116,8 +119,10 @@ def targets(out: dict[str, Any], res: dict[str, Any]) -> list[dict[str, Any]]:
     for scene, r in res["per_scene"].items():
         best = _row(rows, scene=scene, solver=r["best_native_compiled"], engine="compiled")
         got.append(_check("qp_over_paper", r["qp_over_paper"], scene, _run_note(best, quick)))
-        osqp = r["qpsolvers_over_native"].get("osqp (compiled)", math.nan)
-        native = _row(rows, scene=scene, solver="osqp", engine="compiled")
+        # the compiled step runs DAQP: native OSQP and qpsolvers' are compared on the
+        # reference step, both the same work
+        osqp = r["qpsolvers_over_native"].get("osqp (reference)", math.nan)
+        native = _row(rows, scene=scene, solver="osqp", engine="reference")
         got.append(_check("qpsolvers_over_native_osqp", osqp, scene, _run_note(native, quick)))
     st = res.get("startup_s", {})
     got.append(_check("cold_start_s", st.get("cold", math.nan)))

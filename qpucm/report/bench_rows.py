@@ -45,9 +45,11 @@ SCENES: tuple[Scene, ...] = (
     Scene("panda", "ucm-word-6.3", ("robot=panda",)),
 )
 
-#: Native backends timed with both engines, then those timed with the reference engine only.
-BOTH_ENGINES = ("daqp", "osqp")
+#: Native backends timed with both engines (the compiled step runs DAQP), then those timed
+#: with the reference engine only.
+BOTH_ENGINES = ("daqp",)
 REFERENCE_ONLY = (
+    "osqp",
     "proxqp",
     "clarabel",
     "qpsolvers:daqp",
@@ -79,8 +81,8 @@ class RowSpec:
 
 
 def plan_rows(scene: Scene, solvers: list[str]) -> list[RowSpec]:
-    """paper; qp with both engines for daqp and osqp; the reference engine for the rest
-    (only the installed backends)."""
+    """paper; qp with both engines for daqp; the reference engine for the rest (only the
+    installed backends)."""
     rows = [RowSpec(scene, "paper")]
     for s in BOTH_ENGINES:
         if s in solvers:

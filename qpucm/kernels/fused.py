@@ -1,0 +1,374 @@
+"""The compiled step in four kernel calls: ``begin`` (kinematics, monitor, path target,
+objective, rows), ``accept`` after each solve (residual, the next refinement's linear term),
+``correct`` per correction round (the pose after the step, the mismatch, the corrected
+rows) and ``after`` (the pose a step leads to, for the refusal of a predicted breach).
+
+They call the kernels of :mod:`qpucm.kernels.qpstep`, :mod:`qpucm.kernels.geometry`,
+:mod:`qpucm.kernels.paths` and :mod:`qpucm.kernels.hexapod_state`, so the compiled step and
+the reference objects compute the same numbers in the same order. Their data live in two
+float64 vectors laid out by :class:`Layout`: ``P`` (parameters, fixed for a controller) and
+``W`` (the step's workspace), with the offsets ``off`` (int64). Matrices inside them are
+row-major views. Units as in :mod:`qpucm.kernels.qpstep`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from qpucm.kernels import geometry as kg
+from qpucm.kernels import hexapod_state as hs
+from qpucm.kernels import qpstep as kq
+from qpucm.kernels.jit import inline, njit
+from qpucm.kernels.paths import PROJECTION_SIZE
+from qpucm.kernels.se3 import se3_exp_scaled
+
+#: Robot kinds: kinematics from the caller (Python), the ideal robot, the SpaceFab kernels.
+EXTERNAL, IDEAL, HEXAPOD = 0, 1, 2
+
+# scalar slots at the start of P
+(EPS_T, EPS_J, DT, LAM, RHO, BOUND, BOUND_MON, THROUGH, STROKE_M, COND_MAX, RES_TOL,
+ KIND, RCM, BOX, LIMITS, NV, K, CHECK_J, RCOND, MEASURED, TOL, SEED) = range(22)  # fmt: skip
+N_SCALARS = 22
+
+# begin's modes
+FULL, MONITOR, BUILD = 0, 1, 2
+# post's operations
+ACCEPT, ACCEPT_REFINE, NEEDS_CORRECTION, FORGET, RECORD = 0, 1, 2, 3, 4
+# correct's operations
+MOTION, ROUND = 0, 1
+
+# begin's codes (bits)
+NOT_THROUGH, JUMPED, LATERAL_LOW, STROKE_LOW, JACOBIAN_BAD, KIN_FAILED = 1, 2, 4, 8, 16, 32
+PATH_FAILED, THALES = 64, 128
+
+
+class Layout:
+    """Where each quantity lives in ``P`` and ``W``, for ``nv`` joints and ``k`` lateral rows.
+
+    ``offsets[name]`` is an index into ``off``; ``views(P, W)`` gives numpy views by name.
+    """
+
+    P_FIELDS = (
+        ("tool", kg.TOOL_SIZE), ("tip", 3), ("centre", 3), ("D", 6), ("law", 7),
+        ("q_min", "nv"), ("q_max", "nv"), ("v_max", "nv"), ("normals", "2m"),
+    )  # fmt: skip
+    W_FIELDS = (
+        ("R", 9), ("p", 3), ("J", "6nv"), ("truth", kg.SNAP_SIZE), ("seen", kg.SNAP_SIZE),
+        ("nxt", kg.SNAP_SIZE), ("fig", 3), ("prev", 6), ("last", 4), ("pp", PROJECTION_SIZE),
+        ("v_t", 3), ("c", "nv"), ("low", "nvnv"), ("L", 18), ("BL", 12), ("g", 6), ("pd", 2),
+        ("v_base", "k"), ("hist", 7), ("mm", 3), ("seen_m", 4), ("dR", 9), ("dp", 3),
+        ("Rn", 9), ("pn", 3), ("best", "nv"), ("Rm", 9), ("pm", 3), ("diag", 2),
+    )  # fmt: skip
+
+    def __init__(self, nv: int, k: int, facets: int) -> None:
+        sizes = {"nv": nv, "6nv": 6 * nv, "nvnv": nv * nv, "k": k, "2m": 2 * facets}
+        self.names: list[str] = []
+        offsets: list[int] = []
+        self.sizes: dict[str, int] = {}
+        for vec, fields, start in (("P", self.P_FIELDS, N_SCALARS), ("W", self.W_FIELDS, 0)):
+            at = start
+            for name, size in fields:
+                n = sizes[size] if isinstance(size, str) else size
+                self.names.append(name)
+                offsets.append(at)
+                self.sizes[name] = n
+                at += n
+            setattr(self, f"{vec}_size", at)
+        self.off = np.array(offsets, dtype=np.int64)
+        self.index = {n: i for i, n in enumerate(self.names)}
+
+
+# indices into off, in the order of Layout.P_FIELDS then W_FIELDS
+(O_TOOL, O_TIP, O_CENTRE, O_D, O_LAW, O_QMIN, O_QMAX, O_VMAX, O_NORMALS) = range(9)  # fmt: skip
+(O_R, O_P, O_J, O_TRUTH, O_SEEN, O_NXT, O_FIG, O_PREV, O_LAST, O_PP, O_VT, O_C, O_LOW,
+ O_L, O_BL, O_G, O_PD, O_VBASE, O_HIST, O_MM, O_SEENM, O_DR, O_DP, O_RN, O_PN, O_BEST,
+ O_RM, O_PM, O_DIAG) = range(9, 38)  # fmt: skip
+
+
+@inline
+def _v(A: np.ndarray, off: np.ndarray, i: int, n: int) -> np.ndarray:
+    return A[off[i] : off[i] + n]
+
+
+@inline
+def _m(A: np.ndarray, off: np.ndarray, i: int, r: int, c: int) -> np.ndarray:
+    return A[off[i] : off[i] + r * c].reshape((r, c))
+
+
+@njit
+def begin(
+    P: np.ndarray,
+    W: np.ndarray,
+    off: np.ndarray,
+    q: np.ndarray,
+    legs: np.ndarray,
+    st: np.ndarray,
+    table: np.ndarray,
+    data: np.ndarray,
+    state: np.ndarray,
+    composite: int,
+    H: np.ndarray,
+    f: np.ndarray,
+    A: np.ndarray,
+    upper: np.ndarray,
+    lower: np.ndarray,
+    mode: int,
+) -> int:
+    """Kinematics, the monitor at the reached pose, then (when nothing is wrong) the path
+    target, the objective, the lateral rows with the seed, and the strokes' bounds.
+
+    ``mode`` :data:`FULL`; :data:`MONITOR` (kinematics as given, no problem built); or
+    :data:`BUILD` (the problem alone, after a monitor code that did not stop the robot).
+    One entry point for the three, so that numba compiles the call graph once. Returns 0,
+    or the codes (bits) of what the caller must look at."""
+    if mode != BUILD:
+        out = monitor(P, W, off, q, legs, st, mode == FULL)
+        if out or mode == MONITOR:
+            return out
+    return build(P, W, off, q, table, data, state, composite, H, f, A, upper, lower)
+
+
+@inline
+def monitor(
+    P: np.ndarray,
+    W: np.ndarray,
+    off: np.ndarray,
+    q: np.ndarray,
+    legs: np.ndarray,
+    st: np.ndarray,
+    kinematics: bool,
+) -> int:
+    """Kinematics (unless given) and the monitor's codes at the reached pose."""
+    nv = int(P[NV])
+    R, p, J = _m(W, off, O_R, 3, 3), _v(W, off, O_P, 3), _m(W, off, O_J, 6, nv)
+    kind = int(P[KIND]) if kinematics else EXTERNAL
+    if kind == IDEAL:
+        R[:, :] = q[3:12].reshape((3, 3))
+        p[:] = q[:3]
+        J[:, :] = np.eye(6)
+    elif kind == HEXAPOD:
+        status = hs.fk_jacobian(legs, q, st, R, p, J, P[COND_MAX])
+        if status != hs.OK:
+            W[off[O_DIAG]] = status
+            return KIN_FAILED
+    truth, fig = _v(W, off, O_TRUTH, kg.SNAP_SIZE), _v(W, off, O_FIG, 3)
+    lim = int(P[LIMITS]) * nv
+    code = kq.reached(
+        R, p, _v(P, off, O_TOOL, kg.TOOL_SIZE), _v(P, off, O_TIP, 3), _v(P, off, O_CENTRE, 3), q,
+        _v(P, off, O_QMIN, lim), _v(P, off, O_QMAX, lim), _v(W, off, O_PREV, 6), P[THROUGH],
+        truth, fig,
+    )  # fmt: skip
+    out = NOT_THROUGH if code == 1 else (JUMPED if code == 2 else 0)
+    if P[BOUND_MON] - fig[0] < -P[TOL]:
+        out |= LATERAL_LOW
+    if lim and fig[1] < -P[TOL]:
+        out |= STROKE_LOW
+    if P[CHECK_J] != 0.0 and kq.jacobian_ok(J, P[RCOND]) != 0:
+        out |= JACOBIAN_BAD
+    if P[MEASURED] != 0.0:
+        kg.snapshot(
+            _m(W, off, O_RM, 3, 3), _v(W, off, O_PM, 3), _v(P, off, O_TOOL, kg.TOOL_SIZE),
+            _v(P, off, O_TIP, 3), _v(P, off, O_CENTRE, 3), _v(W, off, O_SEEN, kg.SNAP_SIZE),
+        )  # fmt: skip
+    return out
+
+
+@inline
+def build(
+    P: np.ndarray,
+    W: np.ndarray,
+    off: np.ndarray,
+    q: np.ndarray,
+    table: np.ndarray,
+    data: np.ndarray,
+    state: np.ndarray,
+    composite: int,
+    H: np.ndarray,
+    f: np.ndarray,
+    A: np.ndarray,
+    upper: np.ndarray,
+    lower: np.ndarray,
+) -> int:
+    """The path target, the objective, the lateral rows (right-hand side seeded), the
+    bounds; 0, PATH_FAILED or THALES (the curvature-centre singularity)."""
+    nv, k = int(P[NV]), int(P[K])
+    J = _m(W, off, O_J, 6, nv)
+    snap = _v(W, off, O_SEEN if P[MEASURED] != 0.0 else O_TRUTH, kg.SNAP_SIZE)
+    Rs = _m(W, off, O_RM if P[MEASURED] != 0.0 else O_R, 3, 3)
+    v_t = _v(W, off, O_VT, 3)
+    status = kq.path_target(
+        table, data, state, composite, snap, Rs, _v(P, off, O_LAW, 7), _v(W, off, O_LAST, 4),
+        _v(W, off, O_PP, PROJECTION_SIZE), v_t,
+    )  # fmt: skip
+    if status:
+        return PATH_FAILED
+    c, low = _v(W, off, O_C, nv), _m(W, off, O_LOW, nv, nv)
+    kq.objective(J, _v(P, off, O_TIP, 3), v_t, _v(P, off, O_D, 6), P[EPS_T], P[EPS_J], H, c, low)
+    f[:] = c
+    m = 0 if P[RCM] != 0.0 else k
+    normals = _m(P, off, O_NORMALS, m, 2)
+    v_base = _v(W, off, O_VBASE, k)
+    if kq.lateral_rows(
+        snap, J, P[DT], P[LAM], normals, P[RHO], _m(W, off, O_L, 3, 6), _m(W, off, O_BL, 2, 6),
+        _v(W, off, O_G, 6), _v(W, off, O_PD, 2), A, v_base,
+    ):  # fmt: skip
+        return THALES
+    n_box = nv if P[BOX] != 0.0 else 0
+    if n_box:
+        kq.stroke_bounds(
+            q, _v(P, off, O_QMIN, nv), _v(P, off, O_QMAX, nv), _v(P, off, O_VMAX, nv), P[DT],
+            P[STROKE_M], lower[:n_box], upper[:n_box],
+        )  # fmt: skip
+    hist = _v(W, off, O_HIST, 7)  # (count, m (3), previous m (3))
+    seen = _v(W, off, O_SEENM, 4)  # (has, m (3)): the mismatch the rows are corrected by
+    seen[0] = 0.0
+    if hist[0] > 0.0 and P[SEED] != 0.0:
+        seen[0] = 1.0
+        if hist[0] == 1.0:
+            seen[1:4] = hist[1:4]
+        else:
+            seen[1:4] = 2.0 * hist[1:4] - hist[4:7]
+    set_rhs(P, W, off, upper, lower, seen[0] != 0.0)
+    return 0
+
+
+@inline
+def set_rhs(
+    P: np.ndarray, W: np.ndarray, off: np.ndarray, upper: np.ndarray, lower: np.ndarray, fix: bool
+) -> None:
+    """The lateral rows' right-hand side, corrected by the seen mismatch when ``fix``."""
+    nv, k = int(P[NV]), int(P[K])
+    n_box = nv if P[BOX] != 0.0 else 0
+    v_base = _v(W, off, O_VBASE, k)
+    rows = upper[n_box:]
+    if fix:
+        m = 0 if P[RCM] != 0.0 else k
+        kq.corrected_rhs(v_base, _m(P, off, O_NORMALS, m, 2), _v(W, off, O_SEENM, 4)[1:4], rows)
+    else:
+        rows[:] = v_base
+    if P[RCM] != 0.0:
+        lower[n_box:] = rows
+
+
+@njit
+def post(
+    P: np.ndarray,
+    W: np.ndarray,
+    off: np.ndarray,
+    x: np.ndarray,
+    f: np.ndarray,
+    A: np.ndarray,
+    upper: np.ndarray,
+    lower: np.ndarray,
+    op: int,
+) -> float:
+    """After a solve. :data:`ACCEPT`/:data:`ACCEPT_REFINE`: the residual of ``x`` (row units;
+    +inf when not finite); within tolerance, ``best = x`` and, to refine, the next linear
+    term ``f = c - low @ x``. :data:`NEEDS_CORRECTION`: 1.0 when the lateral rows need
+    correcting for ``best``. :data:`FORGET`/:data:`RECORD`: the mismatch history after the
+    step (:class:`qpucm.qp.corrections.MismatchHistory`)."""
+    nv = int(P[NV])
+    if op == NEEDS_CORRECTION:
+        snap = _v(W, off, O_SEEN if P[MEASURED] != 0.0 else O_TRUTH, kg.SNAP_SIZE)
+        best = _v(W, off, O_BEST, nv)
+        needs = kq.needs_correction(
+            snap, _m(W, off, O_L, 3, 6), _m(W, off, O_J, 6, nv), best, P[DT], P[BOUND]
+        )
+        return 1.0 if needs else 0.0
+    if op == FORGET or op == RECORD:
+        record_history(W, off, op == RECORD)
+        return 0.0
+    n_box = nv if P[BOX] != 0.0 else 0
+    res = kq.residual(A, upper, lower, n_box, x)
+    if res <= P[RES_TOL]:
+        _v(W, off, O_BEST, nv)[:] = x
+        if op == ACCEPT_REFINE:
+            f[:] = _v(W, off, O_C, nv) - _m(W, off, O_LOW, nv, nv) @ x
+    return res
+
+
+@inline
+def motion(
+    P: np.ndarray, W: np.ndarray, off: np.ndarray, q: np.ndarray, legs: np.ndarray, st: np.ndarray
+) -> int:
+    """The snapshot ``nxt`` at the pose the step ``best`` reaches (dR, dp: R_e now <- after;
+    from the caller for EXTERNAL robots); the hexapod's status."""
+    nv = int(P[NV])
+    x = _v(W, off, O_BEST, nv)
+    dR, dp = _m(W, off, O_DR, 3, 3), _v(W, off, O_DP, 3)
+    kind = int(P[KIND])
+    if kind == IDEAL:
+        se3_exp_scaled(x, P[DT], dR, dp)
+    elif kind == HEXAPOD:
+        status = hs.step_motion(legs, q, x, P[DT], st, dR, dp, P[COND_MAX])
+        if status != hs.OK:
+            W[off[O_DIAG]] = status
+            return status
+    measured = P[MEASURED] != 0.0
+    R = _m(W, off, O_RM if measured else O_R, 3, 3)
+    p = _v(W, off, O_PM if measured else O_P, 3)
+    Rn, pn = _m(W, off, O_RN, 3, 3), _v(W, off, O_PN, 3)
+    Rn[:, :] = R @ dR
+    pn[:] = R @ dp + p
+    kg.snapshot(
+        Rn, pn, _v(P, off, O_TOOL, kg.TOOL_SIZE), _v(P, off, O_TIP, 3), _v(P, off, O_CENTRE, 3),
+        _v(W, off, O_NXT, kg.SNAP_SIZE),
+    )  # fmt: skip
+    return 0
+
+
+@njit
+def correct(
+    P: np.ndarray,
+    W: np.ndarray,
+    off: np.ndarray,
+    q: np.ndarray,
+    legs: np.ndarray,
+    st: np.ndarray,
+    upper: np.ndarray,
+    lower: np.ndarray,
+    op: int,
+) -> int:
+    """:data:`MOTION`: the snapshot after the step ``best`` (:func:`motion`). :data:`ROUND`:
+    then one correction round: the mismatch of ``best``, whether it settled (moved < 1e-5 mm
+    since the last: 1, else 0), and, when not, the rows corrected by it. A failure of the
+    hexapod's motion returns ``-status``."""
+    status = motion(P, W, off, q, legs, st)
+    if status:
+        return -status
+    if op == MOTION:
+        return 0
+    nv = int(P[NV])
+    measured = P[MEASURED] != 0.0
+    snap = _v(W, off, O_SEEN if measured else O_TRUTH, kg.SNAP_SIZE)
+    mm = _v(W, off, O_MM, 3)
+    kq.mismatch(
+        snap, _v(W, off, O_NXT, kg.SNAP_SIZE), _m(W, off, O_RM if measured else O_R, 3, 3),
+        _m(W, off, O_RN, 3, 3), _m(W, off, O_BL, 2, 6), _v(W, off, O_PD, 2), _v(W, off, O_G, 6),
+        _m(W, off, O_J, 6, nv), _v(W, off, O_BEST, nv), P[DT], mm,
+    )  # fmt: skip
+    seen = _v(W, off, O_SEENM, 4)
+    moved = np.abs(mm - seen[1:4]) if seen[0] != 0.0 else np.abs(mm)
+    settled = moved.max() < kq.SETTLED_MM
+    seen[0] = 1.0
+    seen[1:4] = mm
+    if not settled:
+        set_rhs(P, W, off, upper, lower, True)
+    return 1 if settled else 0
+
+
+@inline
+def record_history(W: np.ndarray, off: np.ndarray, keep: bool) -> None:
+    """The mismatch history after a step: the last settled mismatch (and the one before),
+    or nothing when the step had no corrections
+    (:class:`qpucm.qp.corrections.MismatchHistory`)."""
+    hist, seen = _v(W, off, O_HIST, 7), _v(W, off, O_SEENM, 4)
+    if not keep or seen[0] == 0.0:
+        hist[0] = 0.0
+        return
+    if hist[0] > 0.0:
+        hist[4:7] = hist[1:4]
+        hist[0] = 2.0
+    else:
+        hist[0] = 1.0
+    hist[1:4] = seen[1:4]
