@@ -115,7 +115,11 @@ class CompiledStep:
         )
         task = ctl.path_task
         kt = task.path.kernel_table() if task is not None else None
-        self.path_args = tuple(kt[:4]) if kt is not None else (_NO_STATE, _NO_STATE, _NO_STATE, 0)
+        self.path_args: tuple[Array, Array, Array, int] = (
+            (kt.table, kt.data, kt.state, kt.composite)
+            if kt is not None
+            else (_NO_STATE, _NO_STATE, _NO_STATE, 0)
+        )
         warm_up(self._dry_run)
         self.reset()
 

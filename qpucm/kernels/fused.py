@@ -62,6 +62,7 @@ class Layout:
 
     def __init__(self, nv: int, k: int, facets: int) -> None:
         sizes = {"nv": nv, "6nv": 6 * nv, "nvnv": nv * nv, "k": k, "2m": 2 * facets}
+        self.P_size = self.W_size = 0
         self.names: list[str] = []
         offsets: list[int] = []
         self.sizes: dict[str, int] = {}

@@ -20,17 +20,17 @@ from __future__ import annotations
 import os
 import sys
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Any, TypeVar, cast
 
 import numba
 
 F = TypeVar("F", bound=Callable[..., Any])
 
 if not os.environ.get("NUMBA_CACHE_DIR") and os.environ.get("QPUCM_CACHE_DIR"):
-    numba.config.CACHE_DIR = os.environ["QPUCM_CACHE_DIR"]
+    setattr(numba.config, "CACHE_DIR", os.environ["QPUCM_CACHE_DIR"])  # noqa: B010
 
 #: True when numba compiles (False under ``NUMBA_DISABLE_JIT=1``).
-JIT_ENABLED = not numba.config.DISABLE_JIT
+JIT_ENABLED = not getattr(numba.config, "DISABLE_JIT", False)
 
 _KERNELS: list[Any] = []
 _announced = False
@@ -56,16 +56,17 @@ numba.core.event.register("numba:compile", _CompileNotice())
 
 def njit(func: F) -> F:
     """Compile ``func`` with numba (nopython, cached, releasing the GIL)."""
-    compiled = numba.njit(cache=True, nogil=True)(func)
+    compiled: Any = numba.njit(cache=True, nogil=True)(func)
     _KERNELS.append(compiled)
-    return compiled  # type: ignore[no-any-return]
+    return cast(F, compiled)
 
 
 def inline(func: F) -> F:
     """A helper inlined into its callers at numba's IR level: no specialisation of its own
     (an accessor called with many constant offsets would otherwise compile once per
     constant)."""
-    return numba.njit(inline="always")(func)  # type: ignore[no-any-return]
+    compiled: Any = numba.njit(inline="always")(func)
+    return cast(F, compiled)
 
 
 def compiled_signatures() -> int:
@@ -77,8 +78,9 @@ def compiled_signatures() -> int:
 
 def cache_dir() -> str:
     """Where numba caches the kernels (see the module docstring)."""
-    if numba.config.CACHE_DIR:
-        return str(numba.config.CACHE_DIR)
+    configured = getattr(numba.config, "CACHE_DIR", "")
+    if configured:
+        return str(configured)
     here = os.path.dirname(os.path.abspath(__file__))
     if os.access(here, os.W_OK):
         return os.path.join(here, "__pycache__")
