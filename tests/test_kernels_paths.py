@@ -274,3 +274,22 @@ def test_project_accepts_lists_and_integer_arrays_as_before() -> None:
     fast, ref = FACTORIES["line"](), FACTORIES["line"]()
     for x in ([1e-3, 2e-3, -1e-3], (0, 0, 0), np.array([0, 1, 0]), np.arange(6.0)[::2] * MM):
         assert_same(fast.project(x, 0, 1), ref._project_python(x, 0, 1), repr(x))
+
+
+def test_a_subclass_that_changes_the_geometry_runs_the_python_projection():
+    """A user subclass of a built-in path that overrides its geometry gets no kernel table
+    (the kernels would ignore the override); one that only adds methods keeps it."""
+    from qpucm.geometry.paths import LinePath
+
+    class Shifted(LinePath):
+        def _closest(self, x0, x1, x2, a, b):  # noqa: ANN001, ANN202
+            return super()._closest(x0, x1, x2, a, b)
+
+    class Named(LinePath):
+        def label(self) -> str:
+            return "named"
+
+    args = ([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], 0.1)
+    assert Shifted(*args).kernel_table() is None
+    assert Named(*args).kernel_table() is not None
+    assert LinePath(*args).kernel_table() is not None

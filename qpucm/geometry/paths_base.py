@@ -69,6 +69,12 @@ class PathPoint:
     at_end: bool
 
 
+#: The methods a path's kernel table stands for.
+_GEOMETRY_METHODS = (
+    "_closest", "_frame", "point", "tangent", "curvature", "project", "_kernel_segment",
+)  # fmt: skip
+
+
 class KernelTable(NamedTuple):
     """A built-in path as the compiled kernels of :mod:`qpucm.kernels.paths` read it.
 
@@ -232,8 +238,17 @@ class Path(ABC):
         :func:`qpucm.kernels.paths.assemble`), or None when it has no compiled form."""
         return None
 
+    def _has_compiled_form(self) -> bool:
+        """Whether the kernels compute this path: False for a subclass of a built-in path
+        that overrides its geometry (the kernels would ignore the override), which then
+        runs the generic Python projection."""
+        owner = next(c for c in type(self).__mro__ if c.__module__.startswith("qpucm.geometry"))
+        return all(getattr(type(self), name) is getattr(owner, name) for name in _GEOMETRY_METHODS)
+
     def _init_kernel(self) -> None:
         """Build :attr:`_kernel` from :meth:`_kernel_segment` (end of a built-in __init__)."""
+        if not self._has_compiled_form():
+            return
         seg = self._kernel_segment()
         if seg is not None:
             self._kernel = KernelTable(*_kp.assemble([seg]), 0)

@@ -62,6 +62,8 @@ class CompositePath(Path):
         segment object's own calls keep separate caches from here on (they hold the same
         numbers to the last bit or so: the cache only skips a Newton inversion).
         """
+        if not self._has_compiled_form():
+            return
         rows = []
         for seg, off in zip(self.segments, self._off, strict=False):
             part = seg._kernel_segment() if seg.kernel_table() is not None else None
