@@ -132,3 +132,19 @@ def test_cache_dir_falls_back_to_the_user_cache_when_the_package_is_read_only(
     monkeypatch.setattr(jit.os, "access", lambda path, mode: False)
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     assert jit.cache_dir() == os.path.join(str(tmp_path), "numba")
+
+
+def test_an_approach_only_controller_builds_first_in_a_fresh_process():
+    """The dry run that compiles the kernels must type with a controller that has no path
+    (its arguments are placeholders), also when it is the first compiled step of a process."""
+    script = (
+        f"import sys; sys.path.insert(0, {os.path.dirname(__file__)!r})\n"
+        "from test_compiled_step import lockstep\n"
+        "print(*lockstep('outside-6.1'))\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=600
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    worst, steps = out.stdout.split()
+    assert int(steps) > 100 and float(worst) <= RELATIVE

@@ -41,6 +41,7 @@ from qpucm.geometry.se3 import Array, Pose
 from qpucm.kernels import fused as fz
 from qpucm.kernels import geometry as kg
 from qpucm.kernels import qpstep as kq
+from qpucm.kernels.paths import TABLE_WIDTH
 from qpucm.kernels.warmup import warm_up
 from qpucm.robots.spacefab import COND_MAX
 from qpucm.tasks.path_following import MIN_ADVANCE, TRAVEL_FACTOR
@@ -118,7 +119,7 @@ class CompiledStep:
         self.path_args: tuple[Array, Array, Array, int] = (
             (kt.table, kt.data, kt.state, kt.composite)
             if kt is not None
-            else (_NO_STATE, _NO_STATE, _NO_STATE, 0)
+            else (np.zeros((1, TABLE_WIDTH)), _NO_STATE, _NO_STATE, 0)  # no path: typing only
         )
         warm_up(self._dry_run)
         self.reset()
