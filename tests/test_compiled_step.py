@@ -19,6 +19,7 @@ import pytest
 
 from qpucm.exceptions import ConfigError
 from qpucm.scenarios import load_scenario, prepare
+from qpucm.sensing import make_sensor
 
 RELATIVE = 1e-8
 
@@ -26,13 +27,19 @@ RELATIVE = 1e-8
 def lockstep(
     name: str, overrides: tuple[str, ...] = (), max_steps: int = 10**6
 ) -> tuple[float, int]:
-    """(worst relative difference of qdot, steps) over the scenario."""
+    """(worst relative difference of qdot, steps) over the scenario. With a ``sensing:``
+    section, both controllers see the same measured pose (from a third robot, so that the
+    two robots' own caches see the same calls)."""
     ref, drive = prepare(load_scenario(name, [*overrides, "qp.engine=reference"]), "qp")
     cmp, _ = prepare(load_scenario(name, [*overrides, "qp.engine=compiled"]), "qp")
+    sc = load_scenario(name, list(overrides))
+    eye, _ = prepare(sc, "qp")
+    sensor = make_sensor(sc.sensing, sc.dt, sc.seed)
     assert cmp.engine == "compiled" and ref.engine == "reference"
     q, worst, steps = drive.q.copy(), 0.0, 0
     for k in range(max_steps):
-        a, b = ref.step(q), cmp.step(q)
+        seen = sensor(k, eye.robot.forward(q)) if sensor is not None else None
+        a, b = ref.step(q, seen), cmp.step(q, seen)
         assert (a.stop, a.reason, a.done, a.phase) == (b.stop, b.reason, b.done, b.phase), k
         assert [m.constraint for m in a.breaches] == [m.constraint for m in b.breaches], k
         scale = max(float(np.abs(a.qdot).max()), 1e-12)
@@ -53,6 +60,8 @@ CASES = [
     ("rcm-helix-6.2", ("robot=panda",)),  # Panda, straight tool, RCM
     ("ucm-word-6.3", ("robot=panda",)),  # Panda, curved tool, UCM
     ("outside-6.1", ()),  # the approach runs the reference step, then hands over
+    # a noisy camera: the rows and the target on the measured pose, the monitor on the truth
+    ("ucm-spiral-curved-7.3", ("sensing.noise_position_mm=0.01", "sensing.noise_angle_deg=0.01")),
 ]
 
 

@@ -43,7 +43,7 @@ from qpucm.kernels import geometry as kg
 from qpucm.kernels import qpstep as kq
 from qpucm.kernels.paths import TABLE_WIDTH
 from qpucm.kernels.warmup import warm_up
-from qpucm.robots.spacefab import COND_MAX
+from qpucm.robots import spacefab
 from qpucm.tasks.path_following import MIN_ADVANCE, TRAVEL_FACTOR
 
 if TYPE_CHECKING:
@@ -178,7 +178,7 @@ class CompiledStep:
         P[fz.THROUGH], P[fz.TOL] = ctl.monitor.through_tolerance, ctl.monitor.tolerance
         P[fz.STROKE_M], P[fz.COND_MAX], P[fz.RES_TOL] = (
             o.stroke_margin,
-            COND_MAX,
+            spacefab.COND_MAX,
             o.residual_tolerance,
         )
         P[fz.KIND], P[fz.RCM], P[fz.BOX] = self.kind, self.rcm, box
@@ -223,6 +223,7 @@ class CompiledStep:
         ctl.steps += 1
         q = np.ascontiguousarray(q, dtype=np.float64)
         P = self.P
+        P[fz.COND_MAX] = spacefab.COND_MAX  # read at every step, as the robot itself does
         P[fz.MEASURED] = measured_pose is not None
         if measured_pose is not None:
             self.Rm[:, :], self.pm[:] = measured_pose.R, measured_pose.p

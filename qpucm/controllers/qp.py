@@ -120,8 +120,9 @@ class QPOptions:
             after six).
         seed_corrections: start each step's corrections from the last two steps' settled
             linearisation errors, extrapolated (fewer solves a step at the same accuracy).
-        engine: ``reference``, ``compiled`` or ``auto`` (see :data:`ENGINES`); the two
-            steps give the same commands (to 1e-8 relative, the lock-step test).
+        engine: ``auto`` (default: the compiled step where it covers the options, the
+            reference step elsewhere), ``reference`` or ``compiled`` (see :data:`ENGINES`);
+            the two steps give the same commands (the lock-step test).
     """
 
     solver: str = ""
@@ -142,7 +143,7 @@ class QPOptions:
     residual_tolerance: float = 1e-6
     corrections: int = 6
     seed_corrections: bool = True
-    engine: str = "reference"
+    engine: str = "auto"
 
     def __post_init__(self) -> None:
         if self.engine not in ENGINES:

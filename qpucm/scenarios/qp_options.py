@@ -21,7 +21,7 @@ key                        range            meaning
 ``residual_tolerance_mm``  (0, 1] mm        accepted residual of the equality rows
 ``corrections``            0 .. 100         second-order corrections per step
 ``seed_corrections``       true, false      seed them with the extrapolated last errors
-``engine``                 reference ...    reference, compiled or auto (the same commands)
+``engine``                 auto ...         auto (default), reference or compiled: same commands
 =========================  ===============  ============================================
 """
 
