@@ -23,7 +23,7 @@ import numpy as np
 
 from qpucm.constraints import RCMEquality, UCMCone
 from qpucm.constraints.base import Constraint, Margin
-from qpucm.constraints.limits import JointStrokes, limiting_joints
+from qpucm.constraints.limits import JointStrokes, Limiter, limiting_joints
 from qpucm.constraints.monitor import (
     ConstraintMonitor,
     SafetyOptions,
@@ -301,6 +301,11 @@ class Controller(ABC):
     def _watch_progress(self, q: Array, rec: StepRecord, k: int) -> StepRecord:
         limits = self.robot.limits
         limiters = limiting_joints(q, rec.qdot, limits, self.dt) if limits is not None else []
+        return self._progress(rec, k, limiters)
+
+    def _progress(self, rec: StepRecord, k: int, limiters: list[Limiter]) -> StepRecord:
+        """``rec``, or a stop when the path progress has stalled (``limiters``: the joint
+        bounds this step's command reached)."""
         assert self.path_task is not None  # checked by the caller
         why = self.progress.update(self.path_task.s, k * self.dt, limiters)
         if not why:

@@ -466,14 +466,7 @@ class CompiledStep:
             if n:
                 table = self.limiter_table
                 limiters = [table[c] for c in self.codes[:n].tolist()]
-        assert ctl.path_task is not None
-        why = ctl.progress.update(ctl.path_task.s, k * ctl.dt, limiters)
-        if not why:
-            return rec
-        stopped = ctl._halt(why)
-        stopped.lateral, stopped.region = rec.lateral, rec.region
-        stopped.margin, stopped.breaches = rec.margin, rec.breaches
-        return stopped
+        return ctl._progress(rec, k, limiters)
 
     def _adopt_reference_state(self) -> None:
         """After a reference step: its mismatch history (the seeds), its last tip."""

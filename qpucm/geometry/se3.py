@@ -22,6 +22,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from qpucm.kernels.geometry import plane_basis
+
 # Float arrays; the dtype is float64 by construction, but numpy's stubs widen it on most
 # linear-algebra results, so the alias does not pin it.
 Array = NDArray[Any]
@@ -64,15 +66,11 @@ def _exp_coefficients(theta: float) -> tuple[float, float, float]:
 
 def orthogonal_basis(u: Array) -> Array:
     """(2, 3) orthonormal rows spanning the plane orthogonal to the unit vector ``u`` (3,):
-    world x (or z when ``u`` is near x) made orthogonal to ``u``, then ``u x`` that. On floats."""
-    t0, t1, t2 = float(u[0]), float(u[1]), float(u[2])
-    if abs(t0) < 0.9:
-        a0, a1, a2 = 1.0 - t0 * t0, -t0 * t1, -t0 * t2
-    else:
-        a0, a1, a2 = -t2 * t0, -t2 * t1, 1.0 - t2 * t2
-    n = math.sqrt(a0 * a0 + a1 * a1 + a2 * a2)
-    a0, a1, a2 = a0 / n, a1 / n, a2 / n
-    return np.array([[a0, a1, a2], [t1 * a2 - t2 * a1, t2 * a0 - t0 * a2, t0 * a1 - t1 * a0]])
+    world x (or z when ``u`` is near x) made orthogonal to ``u``, then ``u x`` that
+    (:func:`qpucm.kernels.geometry.plane_basis`, which the compiled step calls too)."""
+    B = np.empty((2, 3))
+    plane_basis(float(u[0]), float(u[1]), float(u[2]), B)
+    return B
 
 
 def so3_exp(w: Array) -> Array:

@@ -23,7 +23,9 @@ class ServerProcess:
     Args:
         port: 0 picks a free port.
         log: file for the server's log (default: discarded).
-        start_timeout: s to wait for the server to listen.
+        start_timeout: s to wait for the server to listen. A server loads the hexapod's
+            kernels before it listens; the first one on a machine compiles them (about
+            half a minute on 2 cores), later ones load them in about a second.
         extra: more ``qpucm serve`` arguments.
     """
 
@@ -31,7 +33,7 @@ class ServerProcess:
         self,
         port: int = 0,
         log: str | os.PathLike[str] | None = None,
-        start_timeout: float = 20.0,
+        start_timeout: float = 120.0,
         extra: tuple[str, ...] = (),
     ) -> None:
         code = "import sys; from qpucm.link.cli import serve_cli; sys.exit(serve_cli())"
