@@ -157,3 +157,14 @@ def test_an_approach_only_controller_builds_first_in_a_fresh_process():
     assert out.returncode == 0, out.stderr[-2000:]
     worst, steps = out.stdout.split()
     assert int(steps) > 100 and float(worst) <= RELATIVE
+
+
+def test_a_configuration_of_the_wrong_shape_is_a_clear_error():
+    """The kernels index q without bounds checks: the step checks its shape first."""
+    for name in ("ucm-spiral-curved-7.3", "ucm-word-6.3"):
+        ctrl, drive = prepare(load_scenario(name, ["qp.engine=compiled"]), "qp")
+        with pytest.raises(ConfigError, match="q"):
+            ctrl.step(drive.q[:-1])
+        with pytest.raises(ConfigError, match="q"):
+            ctrl.step(np.concatenate([drive.q, [0.0]]))
+        assert not ctrl.step(drive.q).stop  # and the controller still works

@@ -109,6 +109,7 @@ class CompiledStep:
         self.seen, self.prev, self.law, self.c = v("seen"), v("prev"), v("law"), v("c")
         self.q_min, self.q_max, self.v_max = v("q_min"), v("q_max"), v("v_max")
         self.codes = np.zeros(3 * nv, dtype=np.int64)
+        self.q_shape = (robot.nq,)
         self.limiter_table = (
             [Limiter(j, kind, side) for j in range(nv) for kind, side in _LIMITER_KINDS]
             if robot.limits is not None
@@ -222,6 +223,8 @@ class CompiledStep:
         k = ctl.steps
         ctl.steps += 1
         q = np.ascontiguousarray(q, dtype=np.float64)
+        if q.shape != self.q_shape:  # the kernels index q without bounds checks
+            raise ConfigError("q", f"expected shape {self.q_shape}, got {q.shape}")
         P = self.P
         P[fz.COND_MAX] = spacefab.COND_MAX  # read at every step, as the robot itself does
         P[fz.MEASURED] = measured_pose is not None
