@@ -10,6 +10,10 @@ first solve, one after each solve and one per correction round; it allocates the
 :class:`StepRecord` and the command, and builds Python objects (margins, messages) only
 when something is wrong.
 
+Timings of the record: ``geometry_s`` is the first kernel call (kinematics, the monitor, the
+path target *and* the problem's objective and rows: one call), ``solve_s`` the time in
+DAQP, ``build_s`` the rest (the kernels between the solves and the Python around them).
+
 ``tests/test_compiled_step.py`` runs both steps in lock step over whole scenarios: their
 ``qdot`` agree bit for bit on the built-in scenarios (the test allows 1e-8 relative).
 
