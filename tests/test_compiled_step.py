@@ -118,7 +118,12 @@ def test_the_cache_goes_where_qpucm_cache_dir_says(tmp_path):
     package folder, which may be read-only); a second process loads it silently."""
     env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "NUMBA_DISABLE_JIT")}
     env["QPUCM_CACHE_DIR"] = str(tmp_path)
-    script = "from qpucm.kernels.warmup import warm_up; print(warm_up())"
+    script = (  # the first call of a kernel: compiled, or loaded from the cache
+        "import time; t = time.perf_counter()\n"
+        "from qpucm.geometry.tools import ArcTool\n"
+        "ArcTool(0.04, 0.02, 1.0).closest_point([0.0, 0.03, 0.0])\n"
+        "print(time.perf_counter() - t)\n"
+    )
     first = subprocess.run(
         [sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=600
     )

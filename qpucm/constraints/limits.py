@@ -4,11 +4,13 @@ command."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
 from qpucm.constraints.base import Bounds, Margin
 from qpucm.geometry.se3 import Array
+from qpucm.kernels.qpstep import limiter_codes
 from qpucm.robots.base import JointLimits
 from qpucm.tasks.state import State
 
@@ -85,18 +87,29 @@ class Limiter:
 
 def limiting_joints(q: Array, qdot: Array, limits: JointLimits, dt: float) -> list[Limiter]:
     """The bounds that a joint velocity ``qdot`` (nv,) reaches or passes at ``q``: a speed
-    ``|qdot_j| >= v_max_j``, or a stroke ``q_j + dt qdot_j`` at or past ``q_min/q_max``.
+    ``|qdot_j| >= v_max_j``, or a stroke ``q_j + dt qdot_j`` at or past ``q_min/q_max``
+    (within :data:`ACTIVE_FRACTION`); speeds first, then upper and lower strokes.
 
     For the QP's solution these are its active bounds; for a controller without limits,
     the bounds the drive will saturate."""
-    out: list[Limiter] = []
-    tol = ACTIVE_FRACTION
-    q_next = q + dt * qdot
-    reach = limits.q_max - limits.q_min
-    for j in np.flatnonzero(np.abs(qdot) >= limits.v_max * (1.0 - tol)):
-        out.append(Limiter(int(j), "speed", "upper" if qdot[j] > 0 else "lower"))
-    for j in np.flatnonzero(q_next >= limits.q_max - tol * reach):
-        out.append(Limiter(int(j), "stroke", "upper"))
-    for j in np.flatnonzero(q_next <= limits.q_min + tol * reach):
-        out.append(Limiter(int(j), "stroke", "lower"))
-    return out
+    q = np.ascontiguousarray(q, dtype=np.float64)
+    codes = np.empty(3 * len(q), dtype=np.int64)
+    n = limiter_codes(
+        q, np.ascontiguousarray(qdot, dtype=np.float64),
+        np.ascontiguousarray(limits.q_min, dtype=np.float64),
+        np.ascontiguousarray(limits.q_max, dtype=np.float64),
+        np.ascontiguousarray(limits.v_max, dtype=np.float64),
+        float(dt), ACTIVE_FRACTION, codes,
+    )  # fmt: skip
+    return [_limiter(c) for c in codes[:n].tolist()]
+
+
+_KINDS = (("speed", "upper"), ("speed", "lower"), ("stroke", "upper"), ("stroke", "lower"))
+
+
+@cache
+def _limiter(code: int) -> Limiter:
+    """The :class:`Limiter` of a code ``4 j + c`` of :func:`qpucm.kernels.qpstep.limiter_codes`
+    (built once: a step reports the same few every time)."""
+    kind, side = _KINDS[code % 4]
+    return Limiter(code // 4, kind, side)

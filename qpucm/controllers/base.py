@@ -285,7 +285,7 @@ class Controller(ABC):
         """The reason to stop before computing a command, or ``""``."""
         if v.precondition:
             return f"{v.precondition} at step {k}"
-        if self.safety.check_jacobian:
+        if self.safety.check_jacobian and not self.robot.jacobian_conditioned:
             bad = jacobian_problem(J)
             if bad:
                 return f"{bad} at step {k}"

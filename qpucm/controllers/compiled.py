@@ -36,7 +36,6 @@ import numpy as np
 
 from qpucm.constraints.base import Margin
 from qpucm.constraints.lateral import not_through_message
-from qpucm.constraints.limits import Limiter
 from qpucm.constraints.monitor import SINGULAR_RCOND, jacobian_problem, jump_message
 from qpucm.controllers.base import Controller, StepRecord
 from qpucm.controllers.compiled_solver import DAQPModel
@@ -44,7 +43,6 @@ from qpucm.exceptions import ConfigError, GeometryError
 from qpucm.geometry.se3 import Array, Pose
 from qpucm.kernels import fused as fz
 from qpucm.kernels import geometry as kg
-from qpucm.kernels import qpstep as kq
 from qpucm.kernels.paths import TABLE_WIDTH
 from qpucm.kernels.warmup import warm_up
 from qpucm.robots import spacefab
@@ -55,7 +53,6 @@ if TYPE_CHECKING:
 
 _NO_STATE = np.zeros(1)
 _NO_LEGS = np.zeros((3, 12))
-_LIMITER_KINDS = (("speed", "upper"), ("speed", "lower"), ("stroke", "upper"), ("stroke", "lower"))
 
 
 def unsupported(ctl: QPController) -> str:
@@ -111,14 +108,7 @@ class CompiledStep:
         self.fig, self.best, self.nxt = v("fig"), v("best"), v("nxt")
         self.truth, self.pp, self.hist, self.last = v("truth"), v("pp"), v("hist"), v("last")
         self.seen, self.prev, self.law, self.c = v("seen"), v("prev"), v("law"), v("c")
-        self.q_min, self.q_max, self.v_max = v("q_min"), v("q_max"), v("v_max")
-        self.codes = np.zeros(3 * nv, dtype=np.int64)
         self.q_shape = (robot.nq,)
-        self.limiter_table = (
-            [Limiter(j, kind, side) for j in range(nv) for kind, side in _LIMITER_KINDS]
-            if robot.limits is not None
-            else []
-        )
         task = ctl.path_task
         kt = task.path.kernel_table() if task is not None else None
         self.path_args: tuple[Array, Array, Array, int] = (
@@ -158,7 +148,6 @@ class CompiledStep:
         fz.post(P, W, off, x, f, A, up, lo, fz.FORGET)
         P[fz.KIND] = fz.EXTERNAL
         fz.correct(P, W, off, q, self.legs, st, up, lo, fz.MOTION)
-        kq.limiter_codes(x, x, x, x, x, 0.01, self.codes)
 
     def view(self, name: str) -> Array:
         """The numpy view of ``name`` in P or W (see :class:`qpucm.kernels.fused.Layout`)."""
@@ -188,12 +177,7 @@ class CompiledStep:
         )
         P[fz.KIND], P[fz.RCM], P[fz.BOX] = self.kind, self.rcm, box
         P[fz.NV], P[fz.K], P[fz.RCOND] = ctl.robot.nv, self.lay.sizes["v_base"], SINGULAR_RCOND
-        # the SpaceFab's jacobian() refuses cond > COND_MAX, far below 1 / SINGULAR_RCOND
-        P[fz.CHECK_J] = (
-            ctl.safety.check_jacobian
-            and self.kind == fz.EXTERNAL
-            and not getattr(ctl.robot, "jacobian_conditioned", False)
-        )
+        P[fz.CHECK_J] = ctl.safety.check_jacobian and not ctl.robot.jacobian_conditioned
         P[fz.SEED] = o.corrections > 0 and o.seed_corrections
         limits = ctl.robot.limits
         P[fz.LIMITS] = limits is not None
@@ -254,7 +238,7 @@ class CompiledStep:
             rec = self._inside(q, code, t0)
         rec.margin, rec.breaches = margin, breaches
         if not rec.stop:
-            rec = self._watch_progress(q, rec, k)
+            rec = ctl._watch_progress(q, rec, k)
         rec.total_s = perf_counter() - t0
         return rec
 
@@ -460,20 +444,6 @@ class CompiledStep:
             f"{float(snap[kg.THALES]):.3g}); the closest point on the tool is not unique"
         )
         return self.ctl._stopped(reason, "geometry")
-
-    def _watch_progress(self, q: Array, rec: StepRecord, k: int) -> StepRecord:
-        """:meth:`Controller._watch_progress`, with the limiters from a kernel (the same ones,
-        in the same order, as :func:`~qpucm.constraints.limits.limiting_joints`)."""
-        ctl = self.ctl
-        limiters: list[Limiter] = []
-        if self.limiter_table:
-            n = kq.limiter_codes(
-                q, rec.qdot, self.q_min, self.q_max, self.v_max, ctl.dt, self.codes
-            )
-            if n:
-                table = self.limiter_table
-                limiters = [table[c] for c in self.codes[:n].tolist()]
-        return ctl._progress(rec, k, limiters)
 
     def _adopt_reference_state(self) -> None:
         """After a reference step: its mismatch history (the seeds), its last tip."""

@@ -112,6 +112,3 @@ class DAQPModel:
             return False
         self.x = x
         return True
-
-    def solution(self) -> Array:
-        return self.x

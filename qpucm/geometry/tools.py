@@ -197,9 +197,6 @@ class ArcTool(Tool):
             *self.normal,
         )
 
-    def _point_at(self, s: float, clamped: bool) -> ToolPoint:
-        return ToolPoint(s, self.point(s), self.tangent(s), self.curvature(s), clamped)
-
 
 def _params(kind: float, length: float, *rest: float) -> Array:
     out = np.zeros(kg.TOOL_SIZE)

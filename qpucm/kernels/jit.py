@@ -32,7 +32,6 @@ if not os.environ.get("NUMBA_CACHE_DIR") and os.environ.get("QPUCM_CACHE_DIR"):
 #: True when numba compiles (False under ``NUMBA_DISABLE_JIT=1``).
 JIT_ENABLED = not getattr(numba.config, "DISABLE_JIT", False)
 
-_KERNELS: list[Any] = []
 _announced = False
 
 
@@ -57,7 +56,6 @@ numba.core.event.register("numba:compile", _CompileNotice())
 def njit(func: F) -> F:
     """Compile ``func`` with numba (nopython, cached, releasing the GIL)."""
     compiled: Any = numba.njit(cache=True, nogil=True)(func)
-    _KERNELS.append(compiled)
     return cast(F, compiled)
 
 
@@ -67,13 +65,6 @@ def inline(func: F) -> F:
     constant)."""
     compiled: Any = numba.njit(inline="always")(func)
     return cast(F, compiled)
-
-
-def compiled_signatures() -> int:
-    """How many kernel specialisations this process holds (compiled or loaded)."""
-    if not JIT_ENABLED:
-        return 0
-    return sum(len(k.signatures) for k in _KERNELS)
 
 
 def cache_dir() -> str:

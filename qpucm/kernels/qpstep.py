@@ -249,12 +249,14 @@ def limiter_codes(
     q_max: np.ndarray,
     v_max: np.ndarray,
     dt: float,
+    tol: float,
     out: np.ndarray,
 ) -> int:
-    """The joint bounds the command reaches, as codes ``4 j + c`` (c: 0 speed upper, 1 speed
-    lower, 2 stroke upper, 3 stroke lower) in ``out`` (int64, >= 3 nv), in the order of
-    :func:`qpucm.constraints.limits.limiting_joints`; returns how many."""
-    tol = 1e-6
+    """The joint bounds the command ``qdot`` reaches or passes at ``q`` (within the fraction
+    ``tol`` of the bound), as codes ``4 j + c`` (c: 0 speed upper, 1 speed lower, 2 stroke
+    upper, 3 stroke lower) in ``out`` (int64, >= 3 nv): the speeds first, then the upper and
+    the lower strokes, each by joint; returns how many
+    (:func:`qpucm.constraints.limits.limiting_joints`)."""
     n = 0
     nv = q.shape[0]
     for j in range(nv):

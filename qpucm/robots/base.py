@@ -92,6 +92,10 @@ class Robot(ABC):
     nv: int = 0
     #: unit of the joint positions in messages: ``"m"`` (prismatic) or ``"rad"`` (revolute)
     joint_unit: str = "m"
+    #: True when :meth:`jacobian` never returns a J that the monitor's singularity test
+    #: (:func:`qpucm.constraints.monitor.jacobian_problem`) would reject, so that the
+    #: controllers skip the test (an SVD every step)
+    jacobian_conditioned: bool = False
 
     @property
     def limits(self) -> JointLimits | None:

@@ -20,6 +20,7 @@ class IdealRobot(Robot):
     name = "ideal"
     nq = 12
     nv = 6
+    jacobian_conditioned = True  # J = I
 
     def forward(self, q: Array) -> Pose:
         return Pose(q[3:12].reshape(3, 3), q[:3])

@@ -113,8 +113,8 @@ class SpaceFab(Robot):
     name = "spacefab"
     nq = 6
     nv = 6
-    #: :meth:`jacobian` refuses cond(J_a) > COND_MAX (J = inv(J_a) has the same condition
-    #: number), so the monitor's own SVD test of J, at 1e9, can only fail on a non-finite J.
+    #: :meth:`jacobian` refuses cond(J_a) > COND_MAX and returns J = inv(J_a) of a finite
+    #: J_a: J is finite with the same condition number, far below the monitor's 1e9.
     jacobian_conditioned = True
 
     def __init__(self, geometry: HexapodGeometry | None = None) -> None:
