@@ -500,3 +500,26 @@ def test_near_singular_and_bad_inputs_raise_as_before(monkeypatch: pytest.Monkey
         robot.step_motion_into(q, np.full(6, np.inf), 0.01, R, p)
     with pytest.raises(ConfigError, match=r"^q: .*got shape \(6,\)"):  # q's error first
         robot.step_motion(np.full(6, np.nan), np.zeros(3), 0.01)
+
+
+def test_condition_number_and_inverse_loops_match_lapack() -> None:
+    """body_jacobian's loops (one-sided Jacobi, LU by columns) against numpy's LAPACK, on
+    random matrices up to cond 1e8 and on the hexapod's J_a along a walk."""
+    from qpucm.kernels.hexapod import condition_number6, inverse6
+
+    rng = np.random.default_rng(11)
+    out = np.empty((6, 6))
+    for k in range(300):
+        U, _ = np.linalg.qr(rng.standard_normal((6, 6)))
+        V, _ = np.linalg.qr(rng.standard_normal((6, 6)))
+        sigma = np.logspace(0, -(k % 9), 6) * rng.uniform(0.1, 10.0)
+        A = (U * sigma) @ V.T
+        cond = np.linalg.cond(A)  # both lose ~cond * eps of sigma_min to rounding
+        assert condition_number6(A) == pytest.approx(cond, rel=max(1e-12, 1e-14 * cond))
+        assert inverse6(A, out)
+        ref = np.linalg.inv(A)
+        assert np.abs(out - ref).max() <= 1e-15 * np.linalg.cond(A) * np.abs(ref).max() * 10
+    singular = rng.standard_normal((6, 6))
+    singular[:, 3] = 0.0
+    assert condition_number6(singular) == np.inf
+    assert not inverse6(np.zeros((6, 6)), out)

@@ -5,14 +5,17 @@ monitor at the reached pose, path following first, the lateral rows, the strokes
 refinements and the seeded second-order corrections, the refusal of a step predicted to
 breach, the progress watch), computed by the kernels of :mod:`qpucm.kernels.fused` on two
 vectors allocated once, with one persistent DAQP workspace updated in place (a refinement
-updates the linear term, a correction the bounds). A step makes one kernel call before the
-first solve, one after each solve and one per correction round; it allocates the
-:class:`StepRecord` and the command, and builds Python objects (margins, messages) only
+updates the linear term, a correction the bounds), which the kernels solve through DAQP's
+C functions (:mod:`qpucm.kernels.daqp_c`). A step makes two kernel calls: one before the
+first solve, and one for the solves, refinements and correction rounds (for a robot whose
+kinematics is Python's, the Panda's, each round is a call after its motion). It allocates
+the :class:`StepRecord` and the command, and builds Python objects (margins, messages) only
 when something is wrong.
 
 Timings of the record: ``geometry_s`` is the first kernel call (kinematics, the monitor, the
 path target *and* the problem's objective and rows: one call), ``solve_s`` the time in
-DAQP, ``build_s`` the rest (the kernels between the solves and the Python around them).
+DAQP's update and solve calls (measured in the kernel), ``build_s`` the rest (the kernels
+between the solves and the Python around them).
 
 ``tests/test_compiled_step.py`` runs both steps in lock step over whole scenarios: their
 ``qdot`` agree bit for bit on the built-in scenarios (the test allows 1e-8 relative).
@@ -38,9 +41,10 @@ from qpucm.constraints.base import Margin
 from qpucm.constraints.lateral import not_through_message
 from qpucm.constraints.monitor import SINGULAR_RCOND, jacobian_problem, jump_message
 from qpucm.controllers.base import Controller, StepRecord
-from qpucm.controllers.compiled_solver import DAQPModel
+from qpucm.controllers.compiled_solver import DAQPModel, flag_status
 from qpucm.exceptions import ConfigError, GeometryError
 from qpucm.geometry.se3 import Array, Pose
+from qpucm.kernels import daqp_c
 from qpucm.kernels import fused as fz
 from qpucm.kernels import geometry as kg
 from qpucm.kernels.paths import TABLE_WIDTH
@@ -73,7 +77,7 @@ def unsupported(ctl: QPController) -> str:
     for bad, what in checks:
         if bad:
             return what
-    return ""
+    return daqp_c.availability()
 
 
 class CompiledStep:
@@ -109,6 +113,7 @@ class CompiledStep:
         self.truth, self.pp, self.hist, self.last = v("truth"), v("pp"), v("hist"), v("last")
         self.seen, self.prev, self.law, self.c = v("seen"), v("prev"), v("law"), v("c")
         self.q_shape = (robot.nq,)
+        self.out = np.zeros(fz.OUT_SIZE)
         task = ctl.path_task
         kt = task.path.kernel_table() if task is not None else None
         self.path_args: tuple[Array, Array, Array, int] = (
@@ -148,6 +153,12 @@ class CompiledStep:
         fz.post(P, W, off, x, f, A, up, lo, fz.FORGET)
         P[fz.KIND] = fz.EXTERNAL
         fz.correct(P, W, off, q, self.legs, st, up, lo, fz.MOTION)
+        ws = daqp_c.Workspace(H, f, A, up, lo, sv.sense.copy(), x, sv.n_box, {})
+        out = np.zeros(fz.OUT_SIZE)
+        args = (ws.fn, ws.mem, ws.settings, ws.acc, out)
+        fz.group(P, W, off, H, f, A, up, lo, x, *args, daqp_c.ALL, 0)
+        fz.solve_step(P, W, off, q, self.legs, st, H, f, A, up, lo, x, *args, 0, 0)
+        ws.drop()
 
     def view(self, name: str) -> Array:
         """The numpy view of ``name`` in P or W (see :class:`qpucm.kernels.fused.Layout`)."""
@@ -351,59 +362,59 @@ class CompiledStep:
             t_end - t_geo - solve_s, solve_s, 0.0, status, iterations, residual,
         )  # fmt: skip
 
-    def _group(self, changed: str) -> bool:
-        """The weighted QP and its refinements (:func:`qpucm.qp.weighted.solve_weighted`):
-        the regulariser recentred on the last accepted solution, the linear term alone
-        updated; ``best`` and ``outcome`` hold the last accepted solve."""
-        n = self.ctl.options.refinements
-        if not self._accepted(changed, n > 0):
-            return False
-        for i in range(n):
-            if not self._accepted("f", i < n - 1):
-                break
-        return True
-
-    def _accepted(self, changed: str, refine: bool) -> bool:
-        """One solve, kept when DAQP found it within the residual tolerance
-        (:func:`qpucm.qp.solved.accept`)."""
-        sv = self.solver
-        if not sv.solve(changed):
-            self.failed = (sv.status, sv.iterations, math.inf)
-            return False
-        op = fz.ACCEPT_REFINE if refine else fz.ACCEPT
-        res = fz.post(self.P, self.W, self.off, sv.x, sv.f, sv.A, sv.upper, sv.lower, op)
-        if res <= self.P[fz.RES_TOL]:
-            self.outcome = (sv.status, sv.iterations, res)
-            return True
-        if math.isinf(res):
-            status = f"{sv.status} (x not finite)"
-            sv.reset()
-        else:
-            status = f"{sv.status} but residual {res:.3g} mm"
-        self.failed = (status, sv.iterations, res)
-        return False
+    def _group(self, changed: int) -> bool:
+        """The weighted QP and its refinements (:func:`qpucm.kernels.fused.group`)."""
+        sv, ws = self.solver, self.solver.ws
+        return bool(
+            fz.group(
+                self.P, self.W, self.off, sv.H, sv.f, sv.A, sv.upper, sv.lower, sv.x, ws.fn,
+                ws.mem, ws.settings, ws.acc, self.out, changed, self.ctl.options.refinements,
+            )
+        )  # fmt: skip
 
     def _corrected_solve(self, q: Array) -> tuple[bool, bool]:
-        """The step with second-order corrections of the lateral rows, seeded by the last
-        two steps' mismatches (:meth:`QPController._solve`); (found, settled)."""
-        o, sv = self.ctl.options, self.solver
-        if not self._group("all"):
-            self.outcome = self.failed
-            self._post(fz.FORGET)
-            return False, True
-        if o.corrections <= 0 or not self._post(fz.NEEDS_CORRECTION):
-            self._post(fz.FORGET)
-            return True, True
+        """The step's solves and corrections (:func:`qpucm.kernels.fused.solve_step`); for
+        an EXTERNAL robot, the correction rounds here, its kinematics giving each motion;
+        (found, settled). ``outcome`` is the last accepted solve, or the failed one."""
+        o, sv, ws = self.ctl.options, self.solver, self.solver.ws
+        got = fz.solve_step(
+            self.P, self.W, self.off, q, self.legs, self.st, sv.H, sv.f, sv.A, sv.upper,
+            sv.lower, sv.x, ws.fn, ws.mem, ws.settings, ws.acc, self.out, o.refinements,
+            o.corrections,
+        )  # fmt: skip
+        if got == fz.MOTION_FAILED:
+            self._motion_error(q)
+        if got == fz.NEEDS_ROUNDS:
+            got = self._rounds(q)
+        self.outcome = self._outcome(got != fz.NOT_FOUND)
+        return got != fz.NOT_FOUND, got == fz.SETTLED
+
+    def _rounds(self, q: Array) -> int:
+        """The correction rounds of an EXTERNAL robot (as in ``solve_step``)."""
+        sv = self.solver
         settled = False
-        for _ in range(o.corrections):
+        for _ in range(self.ctl.options.corrections):
             settled = self._correct(q, fz.ROUND) == 1
             if settled:
                 break
             sv.f[:] = self.c
-            if not self._group("bounds"):
+            if not self._group(daqp_c.BOUNDS):
                 break
         self._post(fz.RECORD)
-        return True, settled
+        return fz.SETTLED if settled else fz.UNSETTLED
+
+    def _outcome(self, found: bool) -> tuple[str, int, float]:
+        """(status, iterations, residual) of the accepted solve, or of the failed one."""
+        out = self.out
+        if found:
+            return flag_status(int(out[fz.OUT_FLAG])), int(out[fz.OUT_ITER]), float(out[fz.OUT_RES])
+        flag, res = int(out[fz.FAIL_FLAG]), float(out[fz.FAIL_RES])
+        status = flag_status(flag)
+        if flag > 0 and math.isinf(res):
+            status = f"{status} (x not finite)"
+        elif flag > 0:
+            status = f"{status} but residual {res:.3g} mm"
+        return status, int(out[fz.FAIL_ITER]), res
 
     def _post(self, op: int) -> float:
         sv = self.solver
@@ -417,9 +428,14 @@ class CompiledStep:
             ctl.robot.step_motion_into(q, self.best, ctl.dt, self.dR, self.dp)
         out = fz.correct(self.P, self.W, self.off, q, self.legs, self.st, sv.upper, sv.lower, op)
         if out < 0:
-            ctl.robot.step_motion(q, self.best.copy(), ctl.dt)  # raises its error
-            raise GeometryError("step motion failed")  # pragma: no cover
+            self._motion_error(q)
         return out
+
+    def _motion_error(self, q: Array) -> None:
+        """Raise the robot's own error for a failed motion of the step ``best``."""
+        ctl = self.ctl
+        ctl.robot.step_motion(q, self.best.copy(), ctl.dt)  # raises its error
+        raise GeometryError("step motion failed")  # pragma: no cover
 
     def _refuse_predicted_breach(self, q: Array) -> bool:
         """False when the lateral constraint's true margin after ``best`` would be a breach

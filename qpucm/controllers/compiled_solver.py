@@ -9,13 +9,9 @@ drops the workspace (the next solve starts cold).
 
 from __future__ import annotations
 
-from time import perf_counter
-from typing import Any
-
-import daqp
 import numpy as np
 
-from qpucm.geometry.se3 import Array
+from qpucm.kernels.daqp_c import ALL, BOUNDS, F_ONLY, M_ITER, SETUP_FAILED, Workspace
 from qpucm.solvers import make_solver
 from qpucm.solvers.daqp_ import exit_status
 
@@ -23,7 +19,8 @@ _EQUALITY = 5  # DAQP sense flags: ACTIVE (1) | IMMUTABLE (4)
 
 
 class DAQPModel:
-    """DAQP on the stacked data ``lower <= [I; A] x <= upper`` (box rows first).
+    """DAQP on the stacked data ``lower <= [I; A] x <= upper`` (box rows first), through
+    the C bridge of :mod:`qpucm.kernels.daqp_c` (the calls ``daqp.Model`` makes).
 
     Args:
         nv: size of x.
@@ -34,13 +31,13 @@ class DAQPModel:
     Attributes:
         H (nv, nv), f (nv,), A (n_rows, nv), upper, lower (n_box + n_rows,): the data, which
             the caller fills before :meth:`solve`.
-        x (nv,): the last solution. solve_s: time spent in DAQP since the last reset of it.
+        x (nv,): the last solution. ws: the C workspace (its ``acc[0]``: seconds spent in
+            DAQP since the caller last zeroed it).
     """
 
     name = "daqp"
 
     def __init__(self, nv: int, n_rows: int, equality: bool, box: bool) -> None:
-        self.settings = dict(make_solver("daqp").options)
         self.n_box = nv if box else 0
         m = self.n_box + n_rows
         self.H = np.zeros((nv, nv))
@@ -52,63 +49,39 @@ class DAQPModel:
         if equality:
             self.sense[self.n_box :] = _EQUALITY
         self.x = np.zeros(nv)
+        options = dict(make_solver("daqp").options)
+        self.ws = Workspace(
+            self.H, self.f, self.A, self.upper, self.lower, self.sense, self.x, self.n_box,
+            options,
+        )  # fmt: skip
         self.status = ""
         self.iterations = 0
-        self.solve_s = 0.0
-        self._model: Any = None
+
+    @property
+    def solve_s(self) -> float:
+        return float(self.ws.acc[0])
+
+    @solve_s.setter
+    def solve_s(self, value: float) -> None:
+        self.ws.acc[0] = value
 
     def reset(self) -> None:
         """Drop the workspace: the next solve sets it up again and starts cold."""
-        self._model = None
+        self.ws.drop()
 
     def solve(self, changed: str) -> bool:
         """Solve after ``changed`` data: ``"all"``, ``"f"`` or ``"bounds"`` (the bounds and
         f). True when DAQP found the optimum, then in :attr:`x` (the caller checks the
         residual)."""
-        t = perf_counter()
-        model = self._model
-        if model is not None:
-            if changed == "f":
-                flag = model.update(f=self.f)
-            elif changed == "bounds":  # and the linear term, back to the unrefined one
-                flag = model.update(f=self.f, bupper=self.upper, blower=self.lower)
-            else:
-                flag = model.update(
-                    H=self.H, f=self.f, A=self.A, bupper=self.upper, blower=self.lower
-                )
-            if flag >= 0:
-                x, _, flag, info = model.solve()
-                if flag == 1:  # the common case, without the lookups below
-                    self.x, self.status, self.iterations = x, "OPTIMAL", info["iterations"]
-                    self.solve_s += perf_counter() - t
-                    return True
-            ok = self._finish(flag, x if flag >= 0 else None, info if flag >= 0 else None)
-            if not ok:  # a failure that reused the workspace: once more from a fresh one
-                first = self.iterations
-                ok = self._fresh()
-                self.iterations += max(first, 0)
-        else:
-            ok = self._fresh()
-        self.solve_s += perf_counter() - t
-        return ok
+        flag = self.ws.solve(_CHANGED[changed])
+        self.status = flag_status(flag)
+        self.iterations = int(self.ws.mem[M_ITER])
+        return flag > 0
 
-    def _fresh(self) -> bool:
-        model = self._model = daqp.Model()
-        model.settings = self.settings
-        flag, _ = model.setup(self.H, self.f, self.A, self.upper, self.lower, self.sense)
-        if flag < 0:
-            return self._finish(flag, None, None)
-        x, _, flag, info = model.solve()
-        return self._finish(flag, x, info)
 
-    def _finish(self, flag: int, x: Array | None, info: dict[str, Any] | None) -> bool:
-        if info is None:
-            self.status, self.iterations = "SETUP_FAILED", 0
-        else:
-            self.status = exit_status(int(flag))
-            self.iterations = int(info.get("iterations", -1))
-        if flag <= 0 or x is None:
-            self._model = None
-            return False
-        self.x = x
-        return True
+_CHANGED = {"all": ALL, "f": F_ONLY, "bounds": BOUNDS}
+
+
+def flag_status(flag: int) -> str:
+    """The status of :func:`qpucm.kernels.daqp_c.solve`'s return value."""
+    return "SETUP_FAILED" if flag == SETUP_FAILED else exit_status(flag)

@@ -1,7 +1,8 @@
-"""The compiled step in four kernel calls: ``begin`` (kinematics, monitor, path target,
-objective, rows), ``accept`` after each solve (residual, the next refinement's linear term),
-``correct`` per correction round (the pose after the step, the mismatch, the corrected
-rows) and ``after`` (the pose a step leads to, for the refusal of a predicted breach).
+"""The compiled step's kernels: ``begin`` (kinematics, monitor, path target, objective,
+rows), ``solve_step`` (the solves through DAQP's C bridge, the refinements and the
+correction rounds: ``group`` and ``post`` after each solve, ``correct`` per round), and
+``correct`` alone for the pose a step leads to (the refusal of a predicted breach) and for
+the rounds of a robot whose kinematics is Python's.
 
 They call the kernels of :mod:`qpucm.kernels.qpstep`, :mod:`qpucm.kernels.geometry`,
 :mod:`qpucm.kernels.paths` and :mod:`qpucm.kernels.hexapod_state`, so the compiled step and
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from qpucm.kernels import daqp_c
 from qpucm.kernels import geometry as kg
 from qpucm.kernels import hexapod_state as hs
 from qpucm.kernels import qpstep as kq
@@ -373,3 +375,136 @@ def record_history(W: np.ndarray, off: np.ndarray, keep: bool) -> None:
     else:
         hist[0] = 1.0
     hist[1:4] = seen[1:4]
+
+
+# -- the solves, with DAQP's C bridge ------------------------------------------------------
+
+# out: the last accepted solve (flag, iterations, residual), then the failed one
+OUT_FLAG, OUT_ITER, OUT_RES, FAIL_FLAG, FAIL_ITER, FAIL_RES = range(6)
+OUT_SIZE = 6
+# solve_step's results
+NOT_FOUND, SETTLED, UNSETTLED, NEEDS_ROUNDS, MOTION_FAILED = 0, 1, 2, 3, 4
+
+
+@njit
+def group(
+    P: np.ndarray,
+    W: np.ndarray,
+    off: np.ndarray,
+    H: np.ndarray,
+    f: np.ndarray,
+    A: np.ndarray,
+    upper: np.ndarray,
+    lower: np.ndarray,
+    x: np.ndarray,
+    fn: np.ndarray,
+    mem: np.ndarray,
+    settings: np.ndarray,
+    acc: np.ndarray,
+    out: np.ndarray,
+    changed: int,
+    refinements: int,
+) -> bool:
+    """The weighted QP after ``changed`` data (:data:`qpucm.kernels.daqp_c.ALL`, ``BOUNDS``)
+    and its ``refinements`` (:func:`qpucm.qp.weighted.solve_weighted`: the regulariser
+    recentred on the last accepted solution, the linear term alone updated). ``out`` holds
+    the last accepted solve and the failed one; True when the first was accepted."""
+    if not _accepted(P, W, off, f, A, upper, lower, x, fn, mem, settings, acc, out, changed,
+                     refinements > 0):  # fmt: skip
+        return False
+    for i in range(refinements):
+        if not _accepted(P, W, off, f, A, upper, lower, x, fn, mem, settings, acc, out,
+                         daqp_c.F_ONLY, i < refinements - 1):  # fmt: skip
+            break
+    return True
+
+
+@inline
+def _accepted(
+    P: np.ndarray,
+    W: np.ndarray,
+    off: np.ndarray,
+    f: np.ndarray,
+    A: np.ndarray,
+    upper: np.ndarray,
+    lower: np.ndarray,
+    x: np.ndarray,
+    fn: np.ndarray,
+    mem: np.ndarray,
+    settings: np.ndarray,
+    acc: np.ndarray,
+    out: np.ndarray,
+    changed: int,
+    refine: bool,
+) -> bool:
+    """One solve, kept when DAQP found it within the residual tolerance
+    (:func:`qpucm.qp.solved.accept`); a non-finite x drops the workspace."""
+    flag = daqp_c.solve(fn, mem, settings, acc, changed)
+    iterations = float(mem[daqp_c.M_ITER])
+    if flag <= 0:
+        out[FAIL_FLAG], out[FAIL_ITER], out[FAIL_RES] = flag, iterations, np.inf
+        return False
+    res = post(P, W, off, x, f, A, upper, lower, ACCEPT_REFINE if refine else ACCEPT)
+    if res <= P[RES_TOL]:
+        out[OUT_FLAG], out[OUT_ITER], out[OUT_RES] = flag, iterations, res
+        return True
+    if np.isinf(res):
+        daqp_c.drop(fn, mem)
+    out[FAIL_FLAG], out[FAIL_ITER], out[FAIL_RES] = flag, iterations, res
+    return False
+
+
+@njit
+def solve_step(
+    P: np.ndarray,
+    W: np.ndarray,
+    off: np.ndarray,
+    q: np.ndarray,
+    legs: np.ndarray,
+    st: np.ndarray,
+    H: np.ndarray,
+    f: np.ndarray,
+    A: np.ndarray,
+    upper: np.ndarray,
+    lower: np.ndarray,
+    x: np.ndarray,
+    fn: np.ndarray,
+    mem: np.ndarray,
+    settings: np.ndarray,
+    acc: np.ndarray,
+    out: np.ndarray,
+    refinements: int,
+    corrections: int,
+) -> int:
+    """The step's solves with second-order corrections of the lateral rows, seeded by the
+    last two steps' mismatches (:meth:`qpucm.controllers.qp.QPController._solve`).
+
+    Returns :data:`NOT_FOUND` (``out``'s failed solve is the outcome), :data:`SETTLED`,
+    :data:`UNSETTLED` (the corrections ran out: the caller checks the predicted margin),
+    :data:`NEEDS_ROUNDS` (an EXTERNAL robot: the caller runs the rounds, whose motion its
+    kinematics gives) or :data:`MOTION_FAILED` (the hexapod's motion failed in a round)."""
+    if not group(P, W, off, H, f, A, upper, lower, x, fn, mem, settings, acc, out,
+                 daqp_c.ALL, refinements):  # fmt: skip
+        out[OUT_FLAG], out[OUT_ITER], out[OUT_RES] = out[FAIL_FLAG], out[FAIL_ITER], out[FAIL_RES]
+        record_history(W, off, False)
+        return NOT_FOUND
+    if corrections <= 0 or post(P, W, off, x, f, A, upper, lower, NEEDS_CORRECTION) == 0.0:
+        record_history(W, off, False)
+        return SETTLED
+    if int(P[KIND]) == EXTERNAL:
+        return NEEDS_ROUNDS
+    settled = False
+    nv = int(P[NV])
+    for _ in range(corrections):
+        status = correct(P, W, off, q, legs, st, upper, lower, ROUND)
+        if status < 0:
+            return MOTION_FAILED
+        settled = status == 1
+        if settled:
+            break
+        f[:] = _v(W, off, O_C, nv)
+        if not group(P, W, off, H, f, A, upper, lower, x, fn, mem, settings, acc, out,
+                     daqp_c.BOUNDS, refinements):  # fmt: skip
+            break
+    record_history(W, off, True)
+    return SETTLED if settled else UNSETTLED

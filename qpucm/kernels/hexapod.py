@@ -219,12 +219,74 @@ def _move(R, p, xi, dt) -> None:
 @njit
 def body_jacobian(Ja, J_out, cond_max):
     """``J_out = inv(Ja)`` (6, 6) unless ``cond(Ja) > cond_max`` (2-norm, from the singular
-    values; inf when one is zero). Returns ``(status, cond)``."""
-    cond = np.linalg.cond(Ja)
+    values; inf when one is zero). Returns ``(status, cond)``. Loops, not LAPACK: numba's
+    ``np.linalg.cond`` and ``inv`` cost 8 us a call here, and seconds of compiling."""
+    cond = condition_number6(Ja)
     if cond > cond_max:
         return FAILED, cond
-    J_out[:, :] = np.linalg.inv(Ja)
+    if not inverse6(Ja, J_out):
+        return FAILED, np.inf
     return OK, cond
+
+
+#: One-sided Jacobi stops when every pair of columns is orthogonal to this (cosine).
+_JACOBI_TOL = 1e-15
+_JACOBI_SWEEPS = 30
+
+
+@njit
+def condition_number6(A) -> float:
+    """``sigma_max / sigma_min`` of A (6, 6) by one-sided Jacobi (Hestenes): the columns
+    of a copy are rotated until orthogonal; the singular values are their norms, to high
+    relative accuracy. inf when a singular value is zero."""
+    U = A.copy()
+    for _ in range(_JACOBI_SWEEPS):
+        worst = 0.0
+        for p in range(5):
+            for q in range(p + 1, 6):
+                alpha = beta = gamma = 0.0
+                for i in range(6):
+                    alpha += U[i, p] * U[i, p]
+                    beta += U[i, q] * U[i, q]
+                    gamma += U[i, p] * U[i, q]
+                if alpha == 0.0 or beta == 0.0 or gamma == 0.0:
+                    continue
+                cosine = abs(gamma) / math.sqrt(alpha * beta)
+                if cosine <= _JACOBI_TOL:
+                    continue
+                worst = max(worst, cosine)
+                zeta = (beta - alpha) / (2.0 * gamma)
+                t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
+                c = 1.0 / math.sqrt(1.0 + t * t)
+                s = c * t
+                for i in range(6):
+                    up, uq = U[i, p], U[i, q]
+                    U[i, p] = c * up - s * uq
+                    U[i, q] = s * up + c * uq
+        if worst <= _JACOBI_TOL:
+            break
+    big, small = 0.0, np.inf
+    for j in range(6):
+        n2 = 0.0
+        for i in range(6):
+            n2 += U[i, j] * U[i, j]
+        sigma = math.sqrt(n2)
+        big, small = max(big, sigma), min(small, sigma)
+    return np.inf if small == 0.0 else big / small
+
+
+@njit
+def inverse6(A, out) -> bool:
+    """``out = A^-1`` (6, 6), a column at a time by :func:`solve6`; False when a pivot is
+    exactly zero."""
+    e, x, LU = np.zeros(6), np.empty(6), np.empty((6, 6))
+    for j in range(6):
+        e[:] = 0.0
+        e[j] = 1.0
+        if not solve6(A, e, x, LU):
+            return False
+        out[:, j] = x
+    return True
 
 
 @njit

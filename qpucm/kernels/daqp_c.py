@@ -1,0 +1,522 @@
+"""DAQP's C solver, called from the kernels: the update and the solve of a persistent
+workspace without a return to Python.
+
+``daqp.Model`` (the reference step's solver) wraps the same C functions, which the daqp
+extension module exports: ``allocate_daqp_settings``, ``setup_daqp_main``,
+``daqp_update_ldp``, ``daqp_solve``, ``free_daqp_workspace`` and ``free_daqp_ldp``. This
+module makes the calls ``daqp.Model`` makes, in its order, on the same data, so the two
+give the same solutions bit for bit (``tests/test_daqp_c.py``).
+
+The kernels reach C through numba intrinsics that call a function address held in an
+int64 array (``fn``): an address in the compiled code itself would be a "dynamic global",
+which numba does not cache. Under ``NUMBA_DISABLE_JIT=1`` the same calls go through
+ctypes.
+
+The struct layouts are DAQP 0.11's on a 64-bit platform (``csrc/include/types.h`` and
+``api.h``); :func:`availability` says why the bridge cannot be used (another DAQP series,
+another pointer size, or a self-check that disagrees with ``daqp.Model``), and the compiled
+engine then falls back to the reference step.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import importlib.metadata
+from typing import Any
+
+import numpy as np
+
+from qpucm.kernels.jit import JIT_ENABLED, njit
+
+#: The DAQP series whose struct layouts this module knows.
+SERIES = "0.11."
+
+# DAQPWorkspace (328 bytes; a larger zeroed buffer stands in for calloc)
+WORK_BYTES = 512
+W_SENSE, W_SETTINGS = 64, 224
+# DAQPProblem (80 bytes): n, m, ms (int32), then H, f, A, bupper, blower, sense,
+# break_points (pointers), nh, problem_type (int32)
+QP_WORDS = 10
+Q_N, Q_M, Q_MS, Q_H, Q_F, Q_A, Q_BU, Q_BL, Q_SENSE, Q_BP, Q_NH, Q_TYPE = (
+    0, 4, 8, 16, 24, 32, 40, 48, 56, 64, 72, 76
+)  # fmt: skip
+# DAQPResult (64 bytes): x, lam (pointers), fval, soft_slack, exitflag, iter, nodes,
+# solve_time, setup_time
+RES_WORDS = 8
+R_X, R_LAM, R_EXIT, R_ITER = 0, 8, 32, 36
+#: DAQPSettings: (name, byte offset, is an int)
+SETTINGS = (
+    ("primal_tol", 0, False), ("dual_tol", 8, False), ("zero_tol", 16, False),
+    ("pivot_tol", 24, False), ("progress_tol", 32, False), ("cycle_tol", 40, True),
+    ("iter_limit", 44, True), ("fval_bound", 48, False), ("eps_prox", 56, False),
+    ("eta_prox", 64, False), ("rho_soft", 72, False), ("rel_subopt", 80, False),
+    ("abs_subopt", 88, False), ("sing_tol", 96, False), ("refactor_tol", 104, False),
+    ("time_limit", 112, False), ("w_soft", 120, False), ("eq_reduction", 128, True),
+    ("presolve", 132, True),
+)  # fmt: skip
+#: Settings the bridge does not set (daqp.Model refreshes the soft weights for them).
+UNSUPPORTED_SETTINGS = ("rho_soft", "w_soft")
+
+# DAQP_UPDATE_* masks
+UPDATE_RINV, UPDATE_M, UPDATE_V, UPDATE_D, UPDATE_SENSE = 1, 2, 4, 8, 16
+#: What changed before a solve: everything, the linear term, or the bounds and the linear
+#: term (the masks ``daqp.Model.update`` forms for those arguments).
+ALL, F_ONLY, BOUNDS = 0, 1, 2
+#: The return value of :func:`solve` when the setup (or an update) failed.
+SETUP_FAILED = -1000
+
+# fn: the C functions' addresses
+(F_UPDATE, F_SOLVE, F_SETUP, F_ALLOC_SETTINGS, F_FREE_WORK, F_FREE_LDP, F_CLOCK) = range(7)
+N_FN = 7
+# mem: addresses and state of one workspace
+(M_WORK, M_QP, M_RES, M_SENSE, M_TIMESPEC, M_SETUP_T, M_HAS_MODEL, M_ITER) = range(8)
+N_MEM = 8
+_CLOCK_MONOTONIC = 1
+
+
+# -- the calls (numba intrinsics; ctypes under NUMBA_DISABLE_JIT) ------------------------
+
+# the calls: numba intrinsics, or ctypes under NUMBA_DISABLE_JIT (same names, same use)
+call_i_ipp: Any
+call_i_ip: Any
+call_i_pppi: Any
+call_v_pp: Any
+call_v_p: Any
+load_i32: Any
+load_i64: Any
+load_f64: Any
+store_i32: Any
+store_i64: Any
+store_f64: Any
+
+if JIT_ENABLED:
+    from llvmlite import ir
+    from numba import types
+    from numba.extending import intrinsic as _numba_intrinsic
+
+    intrinsic: Any = _numba_intrinsic
+
+    _I8P = ir.IntType(8).as_pointer()
+    _I32 = ir.IntType(32)
+
+    def _ptr(builder: Any, v: Any) -> Any:
+        return builder.inttoptr(v, _I8P)
+
+    @intrinsic
+    def _jit_call_i_ipp(typingctx: Any, fn: Any, i: Any, a: Any, b: Any) -> Any:
+        """``int f(int, void*, void*)`` at address ``fn``."""
+        sig = types.int32(types.int64, types.int64, types.int64, types.int64)
+
+        def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+            fnty = ir.FunctionType(_I32, [_I32, _I8P, _I8P])
+            f = builder.inttoptr(args[0], fnty.as_pointer())
+            return builder.call(
+                f, [builder.trunc(args[1], _I32), _ptr(builder, args[2]), _ptr(builder, args[3])]
+            )
+
+        return sig, codegen
+
+    @intrinsic
+    def _jit_call_i_ip(typingctx: Any, fn: Any, i: Any, a: Any) -> Any:
+        """``int f(int, void*)`` at address ``fn``."""
+        sig = types.int32(types.int64, types.int64, types.int64)
+
+        def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+            fnty = ir.FunctionType(_I32, [_I32, _I8P])
+            f = builder.inttoptr(args[0], fnty.as_pointer())
+            return builder.call(f, [builder.trunc(args[1], _I32), _ptr(builder, args[2])])
+
+        return sig, codegen
+
+    @intrinsic
+    def _jit_call_i_pppi(typingctx: Any, fn: Any, a: Any, b: Any, c: Any, i: Any) -> Any:
+        """``int f(void*, void*, void*, int)`` at address ``fn``."""
+        sig = types.int32(types.int64, types.int64, types.int64, types.int64, types.int64)
+
+        def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+            fnty = ir.FunctionType(_I32, [_I8P, _I8P, _I8P, _I32])
+            f = builder.inttoptr(args[0], fnty.as_pointer())
+            ptrs = [_ptr(builder, v) for v in args[1:4]]
+            return builder.call(f, ptrs + [builder.trunc(args[4], _I32)])
+
+        return sig, codegen
+
+    @intrinsic
+    def _jit_call_v_pp(typingctx: Any, fn: Any, a: Any, b: Any) -> Any:
+        """``void f(void*, void*)`` at address ``fn``."""
+        sig = types.void(types.int64, types.int64, types.int64)
+
+        def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+            fnty = ir.FunctionType(ir.VoidType(), [_I8P, _I8P])
+            f = builder.inttoptr(args[0], fnty.as_pointer())
+            builder.call(f, [_ptr(builder, args[1]), _ptr(builder, args[2])])
+            return context.get_dummy_value()
+
+        return sig, codegen
+
+    @intrinsic
+    def _jit_call_v_p(typingctx: Any, fn: Any, a: Any) -> Any:
+        """``void f(void*)`` at address ``fn``."""
+        sig = types.void(types.int64, types.int64)
+
+        def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+            fnty = ir.FunctionType(ir.VoidType(), [_I8P])
+            f = builder.inttoptr(args[0], fnty.as_pointer())
+            builder.call(f, [_ptr(builder, args[1])])
+            return context.get_dummy_value()
+
+        return sig, codegen
+
+    def _load(kind: Any, width: Any) -> Any:
+        @intrinsic
+        def load(typingctx: Any, addr: Any) -> Any:
+            sig = kind(types.int64)
+
+            def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+                return builder.load(builder.inttoptr(args[0], width.as_pointer()))
+
+            return sig, codegen
+
+        return load
+
+    def _store(kind: Any, width: Any) -> Any:
+        @intrinsic
+        def store(typingctx: Any, addr: Any, value: Any) -> Any:
+            sig = types.void(types.int64, kind)
+
+            def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+                builder.store(args[1], builder.inttoptr(args[0], width.as_pointer()))
+                return context.get_dummy_value()
+
+            return sig, codegen
+
+        return store
+
+    call_i_ipp, call_i_ip, call_i_pppi = _jit_call_i_ipp, _jit_call_i_ip, _jit_call_i_pppi
+    call_v_pp, call_v_p = _jit_call_v_pp, _jit_call_v_p
+    load_i32 = _load(types.int32, _I32)
+    load_i64 = _load(types.int64, ir.IntType(64))
+    load_f64 = _load(types.float64, ir.DoubleType())
+    store_i32 = _store(types.int32, _I32)
+    store_i64 = _store(types.int64, ir.IntType(64))
+    store_f64 = _store(types.float64, ir.DoubleType())
+
+else:  # plain Python: the same calls through ctypes
+
+    def _cfunc(restype: Any, *argtypes: Any) -> Any:
+        proto = ctypes.CFUNCTYPE(restype, *argtypes)
+        return lambda fn, *args: proto(int(fn))(*(int(a) for a in args))
+
+    _VP, _CI = ctypes.c_void_p, ctypes.c_int
+    _ipp = _cfunc(_CI, _CI, _VP, _VP)
+    _ip = _cfunc(_CI, _CI, _VP)
+    _pppi = _cfunc(_CI, _VP, _VP, _VP, _CI)
+    _vpp = _cfunc(None, _VP, _VP)
+    _vp = _cfunc(None, _VP)
+
+    def _py_call_i_ipp(fn: int, i: int, a: int, b: int) -> int:
+        return int(_ipp(fn, i, a, b))
+
+    def _py_call_i_ip(fn: int, i: int, a: int) -> int:
+        return int(_ip(fn, i, a))
+
+    def _py_call_i_pppi(fn: int, a: int, b: int, c: int, i: int) -> int:
+        return int(_pppi(fn, a, b, c, i))
+
+    def _py_call_v_pp(fn: int, a: int, b: int) -> None:
+        _vpp(fn, a, b)
+
+    def _py_call_v_p(fn: int, a: int) -> None:
+        _vp(fn, a)
+
+    def _load_c(ctype: Any) -> Any:
+        return lambda addr: ctype.from_address(int(addr)).value
+
+    def _store_c(ctype: Any) -> Any:
+        def store(addr: int, value: Any) -> None:
+            ctype.from_address(int(addr)).value = value
+
+        return store
+
+    load_i32, load_i64 = _load_c(ctypes.c_int32), _load_c(ctypes.c_int64)
+    load_f64 = _load_c(ctypes.c_double)
+    store_i32, store_i64 = _store_c(ctypes.c_int32), _store_c(ctypes.c_int64)
+    store_f64 = _store_c(ctypes.c_double)
+
+    call_i_ipp, call_i_ip, call_i_pppi = _py_call_i_ipp, _py_call_i_ip, _py_call_i_pppi
+    call_v_pp, call_v_p = _py_call_v_pp, _py_call_v_p
+
+
+# -- the kernels -------------------------------------------------------------------------
+
+
+@njit
+def now_s(fn: np.ndarray, mem: np.ndarray) -> float:
+    """CLOCK_MONOTONIC in seconds (the clock of ``time.perf_counter`` on Linux)."""
+    ts = mem[M_TIMESPEC]
+    call_i_ip(fn[F_CLOCK], _CLOCK_MONOTONIC, ts)
+    return load_i64(ts) + load_i64(ts + 8) * 1e-9
+
+
+@njit
+def drop(fn: np.ndarray, mem: np.ndarray) -> None:
+    """Free the workspace's C memory and zero it (a later solve sets it up again)."""
+    work = mem[M_WORK]
+    if mem[M_HAS_MODEL] != 0 or load_i64(work + W_SETTINGS) != 0:
+        call_v_p(fn[F_FREE_WORK], work)
+        call_v_p(fn[F_FREE_LDP], work)
+    for i in range(WORK_BYTES // 8):
+        store_i64(work + 8 * i, 0)
+    mem[M_HAS_MODEL] = 0
+
+
+@njit
+def _setup(fn: np.ndarray, mem: np.ndarray, settings: np.ndarray) -> int:
+    """A fresh workspace with ``settings`` (NaN: DAQP's default), as ``daqp.Model()`` and
+    its ``settings`` and ``setup``; DAQP's setup flag (< 0: failed)."""
+    drop(fn, mem)
+    work, qp = mem[M_WORK], mem[M_QP]
+    call_v_p(fn[F_ALLOC_SETTINGS], work)
+    _write_settings(load_i64(work + W_SETTINGS), settings)
+    store_i64(qp + Q_SENSE, mem[M_SENSE])  # the caller's sense, not a freed workspace's
+    flag = call_i_pppi(fn[F_SETUP], qp, work, mem[M_SETUP_T], 0)
+    if flag < 0:
+        drop(fn, mem)
+        return flag
+    mem[M_HAS_MODEL] = 1
+    return flag
+
+
+@njit
+def _write_settings(at: int, settings: np.ndarray) -> None:
+    for i in range(settings.shape[0]):
+        v = settings[i]
+        if v != v:  # NaN: keep DAQP's default
+            continue
+        if _IS_INT[i]:
+            store_i32(at + _OFFSETS[i], np.int32(v))
+        else:
+            store_f64(at + _OFFSETS[i], v)
+
+
+_OFFSETS = np.array([o for _, o, _ in SETTINGS], dtype=np.int64)
+_IS_INT = np.array([is_int for _, _, is_int in SETTINGS], dtype=np.bool_)
+
+
+@njit
+def _solve_once(fn: np.ndarray, mem: np.ndarray) -> int:
+    res = mem[M_RES]
+    store_i64(res + 16, 0)  # fval, soft_slack, exitflag/iter, nodes, times: as daqp.Model
+    store_i64(res + 24, 0)
+    store_i64(res + 32, 0)
+    store_i64(res + 40, 0)
+    call_v_pp(fn[F_SOLVE], res, mem[M_WORK])
+    mem[M_ITER] = load_i32(res + R_ITER)
+    return load_i32(res + R_EXIT)
+
+
+@njit
+def _update(fn: np.ndarray, mem: np.ndarray, changed: int) -> int:
+    if changed == F_ONLY:
+        mask = UPDATE_V
+    elif changed == BOUNDS:
+        mask = UPDATE_V | UPDATE_D
+    else:  # H and A too: DAQP keeps its own working set (sense) from the last solve
+        store_i64(mem[M_QP] + Q_SENSE, load_i64(mem[M_WORK] + W_SENSE))
+        mask = UPDATE_RINV | UPDATE_M | UPDATE_V | UPDATE_D | UPDATE_SENSE
+    return call_i_ipp(fn[F_UPDATE], mask, mem[M_WORK], mem[M_QP])
+
+
+@njit
+def solve(
+    fn: np.ndarray, mem: np.ndarray, settings: np.ndarray, acc: np.ndarray, changed: int
+) -> int:
+    """Solve after ``changed`` data (:data:`ALL`, :data:`F_ONLY`, :data:`BOUNDS`), as
+    :meth:`qpucm.controllers.compiled_solver.DAQPModel.solve` did with ``daqp.Model``: an
+    update and a solve of the workspace; a failure that reused it is retried once from a
+    fresh one; a failure drops it. Returns DAQP's exit flag (1: optimal) or
+    :data:`SETUP_FAILED`; the iterations in ``mem[M_ITER]``; adds the seconds to ``acc[0]``.
+    """
+    t = now_s(fn, mem)
+    first = 0
+    if mem[M_HAS_MODEL] != 0:
+        flag = _update(fn, mem, changed)
+        if flag >= 0:
+            flag = _solve_once(fn, mem)
+            if flag > 0:
+                acc[0] += now_s(fn, mem) - t
+                return flag
+            first = mem[M_ITER]
+        drop(fn, mem)
+    flag = _setup(fn, mem, settings)
+    if flag < 0:
+        mem[M_ITER] = first
+        acc[0] += now_s(fn, mem) - t
+        return SETUP_FAILED
+    flag = _solve_once(fn, mem)
+    mem[M_ITER] += first
+    if flag <= 0:
+        drop(fn, mem)
+    acc[0] += now_s(fn, mem) - t
+    return flag
+
+
+# -- Python side -------------------------------------------------------------------------
+
+_LIB: Any = None
+_WHY: str | None = None
+
+
+def _library() -> Any:
+    global _LIB
+    if _LIB is None:
+        import daqp
+
+        _LIB = ctypes.CDLL(daqp.__file__)
+    return _LIB
+
+
+def functions() -> np.ndarray:
+    """The C functions' addresses, in the order of the ``F_*`` indices (int64)."""
+    lib = _library()
+    libc = ctypes.CDLL(ctypes.util.find_library("c") or None)
+    names = ("daqp_update_ldp", "daqp_solve", "setup_daqp_main", "allocate_daqp_settings",
+             "free_daqp_workspace", "free_daqp_ldp")  # fmt: skip
+    out = [ctypes.cast(getattr(lib, n), ctypes.c_void_p).value for n in names]
+    out.append(ctypes.cast(libc.clock_gettime, ctypes.c_void_p).value)
+    return np.array(out, dtype=np.int64)
+
+
+def availability() -> str:
+    """Why the bridge cannot be used here ("" when it can): checked once per process."""
+    global _WHY
+    if _WHY is None:
+        _WHY = _check()
+    return _WHY
+
+
+def _check() -> str:
+    try:
+        version = importlib.metadata.version("daqp")
+    except importlib.metadata.PackageNotFoundError:
+        return "daqp is not installed"
+    if not version.startswith(SERIES):
+        return f"daqp {version}: its C structs are known for daqp {SERIES}x only"
+    if ctypes.sizeof(ctypes.c_void_p) != 8:
+        return "a 32-bit platform"
+    try:
+        return _agrees_with_model()
+    except (OSError, AttributeError) as err:  # the library or a symbol is missing
+        return f"daqp's C functions are not reachable: {err}"
+
+
+def settings_vector(options: dict[str, Any]) -> np.ndarray:
+    """DAQP settings as the kernels' vector (NaN: DAQP's default). Raises KeyError naming
+    a setting it cannot set."""
+    names = [n for n, _, _ in SETTINGS]
+    out = np.full(len(names), np.nan)
+    for key, value in options.items():
+        if key not in names or key in UNSUPPORTED_SETTINGS:
+            raise KeyError(key)
+        out[names.index(key)] = float(value)
+    return out
+
+
+class Workspace:
+    """The C-side state of one DAQP problem ``lower <= [I; A] x <= upper`` (box rows first),
+    on arrays the caller fills: H (nv, nv), f (nv,), A (n_rows, nv), upper, lower (m,),
+    sense (m,) int32, x (nv,) the solution. ``fn``, ``mem``, ``settings`` and ``acc`` are
+    what the kernels take (:func:`solve`)."""
+
+    def __init__(
+        self,
+        H: np.ndarray,
+        f: np.ndarray,
+        A: np.ndarray,
+        upper: np.ndarray,
+        lower: np.ndarray,
+        sense: np.ndarray,
+        x: np.ndarray,
+        n_box: int,
+        options: dict[str, Any],
+    ) -> None:
+        self.keep = (H, f, A, upper, lower, sense, x)  # the C structs point into these
+        self.work = np.zeros(WORK_BYTES // 8, dtype=np.int64)
+        self.qp = np.zeros(QP_WORDS, dtype=np.int64)
+        self.res = np.zeros(RES_WORDS, dtype=np.int64)
+        self.lam = np.zeros(upper.shape[0])
+        self.timespec = np.zeros(2, dtype=np.int64)
+        self.setup_t = np.zeros(1)
+        q32 = self.qp.view(np.int32)
+        q32[Q_N // 4], q32[Q_M // 4], q32[Q_MS // 4] = x.shape[0], upper.shape[0], n_box
+        for at, arr in ((Q_H, H), (Q_F, f), (Q_A, A), (Q_BU, upper), (Q_BL, lower)):
+            self.qp[at // 8] = arr.ctypes.data
+        self.qp[Q_SENSE // 8] = sense.ctypes.data
+        self.res[R_X // 8], self.res[R_LAM // 8] = x.ctypes.data, self.lam.ctypes.data
+        self.fn = functions()
+        self.mem = np.zeros(N_MEM, dtype=np.int64)
+        self.mem[M_WORK], self.mem[M_QP] = self.work.ctypes.data, self.qp.ctypes.data
+        self.mem[M_RES], self.mem[M_SENSE] = self.res.ctypes.data, sense.ctypes.data
+        self.mem[M_TIMESPEC] = self.timespec.ctypes.data
+        self.mem[M_SETUP_T] = self.setup_t.ctypes.data
+        self.settings = settings_vector(options)
+        self.acc = np.zeros(1)
+
+    def solve(self, changed: int) -> int:
+        """:func:`solve` on this workspace."""
+        return int(solve(self.fn, self.mem, self.settings, self.acc, changed))
+
+    def drop(self) -> None:
+        drop(self.fn, self.mem)
+
+    def __del__(self) -> None:
+        try:
+            if self.mem[M_HAS_MODEL] or self.work[W_SETTINGS // 8]:
+                drop(self.fn, self.mem)
+        except Exception:  # noqa: BLE001 - interpreter shutdown: the process frees it
+            pass
+
+
+def _agrees_with_model(trials: int = 20) -> str:
+    """Solve random QPs (box and inequality rows, then equality rows) through the bridge
+    and through ``daqp.Model``, updating all, f, then the bounds: "" when every solution is
+    the same bit for bit, else what differed."""
+    import daqp
+
+    rng = np.random.default_rng(20261217)
+    n, k = 6, 3
+    for equality in (False, True):
+        M = rng.standard_normal((n, n))
+        H, f, A = M @ M.T + np.eye(n), rng.standard_normal(n), rng.standard_normal((k, n))
+        upper = np.r_[np.full(n, 0.3), 0.01 * rng.random(k)]
+        lower = np.r_[np.full(n, -0.3), upper[n:] if equality else np.full(k, -np.inf)]
+        sense = np.zeros(n + k, dtype=np.intc)
+        sense[n:] = 5 if equality else 0
+        x = np.zeros(n)
+        ws = Workspace(H, f, A, upper, lower, sense, x, n, {"primal_tol": 1e-9})
+        model = daqp.Model()
+        model.settings = {"primal_tol": 1e-9}
+        model.setup(H.copy(), f.copy(), A.copy(), upper.copy(), lower.copy(), sense.copy())
+        x_ref, _, flag_ref, _ = model.solve()
+        flag = ws.solve(ALL)
+        for trial in range(trials):
+            if flag != flag_ref or flag != 1 or not np.array_equal(x, x_ref):
+                return f"daqp's C bridge disagrees with daqp.Model (trial {trial})"
+            changed = (ALL, F_ONLY, BOUNDS)[trial % 3]
+            f[:] = rng.standard_normal(n)
+            if changed == BOUNDS:
+                upper[:n] = 0.05 + 0.3 * rng.random(n)
+                model.update(f=f.copy(), bupper=upper.copy(), blower=lower.copy())
+            elif changed == ALL:
+                H[:] = H + 0.01 * np.eye(n)
+                A[:] = A + 0.01 * rng.standard_normal((k, n))
+                model.update(
+                    H=H.copy(), f=f.copy(), A=A.copy(), bupper=upper.copy(), blower=lower.copy()
+                )
+            else:
+                model.update(f=f.copy())
+            x_ref, _, flag_ref, _ = model.solve()
+            flag = ws.solve(changed)
+        ws.drop()
+    return ""
