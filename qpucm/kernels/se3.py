@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from qpucm.kernels.jit import njit
 
 
@@ -104,3 +106,40 @@ def inverse_compose(Ra, pa, Rb, pb, R_out, p_out) -> None:
         for j in range(3):
             R_out[i, j] = R[3 * i + j]
         p_out[i] = p[i]
+
+
+@njit
+def so3_log_exp(R, R_out) -> None:
+    """``R_out = exp(log(R))`` (3, 3): ``R`` re-orthonormalised through its rotation vector
+    (:func:`qpucm.geometry.se3.so3_log`, then ``so3_exp``; angle < pi)."""
+    c = max(-1.0, min(1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
+    theta = math.acos(c)
+    k = 0.5 if theta < 1e-9 else theta / (2.0 * math.sin(theta))
+    w0, w1, w2 = k * (R[2, 1] - R[1, 2]), k * (R[0, 2] - R[2, 0]), k * (R[1, 0] - R[0, 1])
+    a, b, _ = exp_coefficients(math.sqrt(w0 * w0 + w1 * w1 + w2 * w2))
+    b01, b02, b12 = b * w0 * w1, b * w0 * w2, b * w1 * w2
+    s0, s1, s2 = w0 * w0, w1 * w1, w2 * w2
+    R_out[0, 0] = 1.0 - b * (s1 + s2)
+    R_out[0, 1] = b01 - a * w2
+    R_out[0, 2] = b02 + a * w1
+    R_out[1, 0] = b01 + a * w2
+    R_out[1, 1] = 1.0 - b * (s0 + s2)
+    R_out[1, 2] = b12 - a * w0
+    R_out[2, 0] = b02 - a * w1
+    R_out[2, 1] = b12 + a * w0
+    R_out[2, 2] = 1.0 - b * (s0 + s1)
+
+
+@njit
+def ideal_integrate(q, qdot, dt, q_out) -> None:
+    """The ideal robot's ``q_out = q * exp(dt * qdot)`` (12,): the pose (p (3), R row-major
+    (9), world <- R_e) moved by the body twist ``qdot`` (6,) in R_e for ``dt`` s, its R
+    re-orthonormalised (:meth:`qpucm.robots.ideal.IdealRobot.integrate`)."""
+    R = q[3:12].copy().reshape((3, 3))
+    p = q[:3].copy()
+    dR, dp = np.empty((3, 3)), np.empty(3)
+    se3_exp_scaled(qdot, dt, dR, dp)
+    Rn, pn = np.empty((3, 3)), np.empty(3)
+    compose(R, p, dR, dp, Rn, pn)
+    q_out[:3] = pn
+    so3_log_exp(Rn, q_out[3:12].reshape((3, 3)))

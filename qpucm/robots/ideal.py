@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from qpucm.geometry.se3 import Array, Pose, so3_exp, so3_log
+from qpucm.geometry.se3 import Array, Pose
+from qpucm.kernels.se3 import ideal_integrate
 from qpucm.robots.base import Robot
 
 
@@ -35,10 +36,16 @@ class IdealRobot(Robot):
         return self.configuration(pose)
 
     def integrate(self, q: Array, qdot: Array, dt: float) -> Array:
-        moved = self.forward(q).moved(qdot, dt)
-        # Re-orthonormalise so that 10^5 steps do not let R drift off SO(3).
-        R = so3_exp(so3_log(moved.R))
-        return np.concatenate([moved.p, R.ravel()])
+        """``q * exp(dt * qdot)``, R re-orthonormalised through its rotation vector so that
+        10^5 steps do not let it drift off SO(3) (:func:`qpucm.kernels.se3.ideal_integrate`)."""
+        out = np.empty(12)
+        ideal_integrate(
+            np.ascontiguousarray(q, dtype=np.float64),
+            np.ascontiguousarray(qdot, dtype=np.float64),
+            float(dt),
+            out,
+        )
+        return out
 
     @staticmethod
     def configuration(pose: Pose) -> Array:

@@ -19,6 +19,7 @@ from qpucm.constraints.base import Margin
 from qpucm.controllers.base import Controller, StepRecord
 from qpucm.exceptions import QpucmError
 from qpucm.geometry.se3 import Pose
+from qpucm.kernels import geometry as kg
 from qpucm.robots.base import Drive, DriveStep
 from qpucm.simulation.record import RunRecord, path_skipped_length, sample_path
 from qpucm.tasks.alignment import AlignmentTask
@@ -56,62 +57,92 @@ class Probe:
         path: Path | None = controller.path
         g = controller.gains
         self.path_task = PathFollowingTask(path, g.v_tis, g.beta, g.window) if path else None
+        params = getattr(self.tool, "kernel_params", None)
+        self._params = None if params is None else np.ascontiguousarray(params, np.float64)
+        self._tip = np.ascontiguousarray(self.tool.tip, dtype=np.float64)
+        self._centre = np.ascontiguousarray(self.incision.centre, dtype=np.float64)
+        self._snap = np.zeros(kg.SNAP_SIZE)
 
     def measure(self, pose: Pose, inside: bool) -> Measurement:
         """The ground truth at the true ``pose``; the path is projected only when inside."""
-        snap = snapshot(pose, self.tool, self.incision)
+        if self._params is None:  # a tool without a kernel: the Snapshot object
+            snap = snapshot(pose, self.tool, self.incision)
+            try:
+                angle = AlignmentTask.angle_deg(snap)
+            except ValueError:  # GeometryError: chord undefined
+                angle = math.nan
+            lateral, tip_world = snap.lateral, snap.tip_world
+        else:
+            lateral, angle, tip_world = self._kernel_snapshot(pose)
+        if not inside or self.path_task is None:
+            return Measurement(lateral, angle, math.nan, 0.0, np.full(3, np.nan), tip_world)
+        pp = self.path_task.project_tip(tip_world)
+        e0, e1, e2 = (tip_world - pp.point).tolist()  # d_pf, world
+        error = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        return Measurement(lateral, angle, error, pp.s, pp.point, tip_world)
+
+    def _kernel_snapshot(self, pose: Pose) -> tuple[float, float, np.ndarray]:
+        """(lateral, angle, tip in the world) from the snapshot kernel, which computes
+        :func:`qpucm.tasks.geometry.snapshot`'s figures in its order of operations."""
+        snap, params = self._snap, self._params
+        assert params is not None  # the caller checked
+        kg.snapshot(
+            np.ascontiguousarray(pose.R, dtype=np.float64),
+            np.ascontiguousarray(pose.p, dtype=np.float64),
+            params, self._tip, self._centre, snap,
+        )  # fmt: skip
         try:
-            angle = AlignmentTask.angle_deg(snap)
+            angle = AlignmentTask.chord_angle_deg(
+                snap[kg.CP + 1 : kg.CP + 4], snap[kg.R_ : kg.R_ + 3]
+            )
         except ValueError:  # GeometryError: chord undefined
             angle = math.nan
-        if not inside or self.path_task is None:
-            return Measurement(
-                snap.lateral, angle, math.nan, 0.0, np.full(3, np.nan), snap.tip_world
-            )
-        pp = self.path_task.project(snap)
-        e0, e1, e2 = (snap.tip_world - pp.point).tolist()  # d_pf, world
-        error = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-        return Measurement(snap.lateral, angle, error, pp.s, pp.point, snap.tip_world)
+        return float(snap[kg.LAT]), angle, snap[kg.TIP_W : kg.TIP_W + 3].copy()
 
 
 class _Buffers:
-    """Preallocated per-step arrays, truncated to the steps actually run."""
+    """Preallocated per-step arrays, truncated to the steps actually run. The float64
+    scalars of a step are one row of ``scalars`` (:data:`SCALARS` names its columns), so
+    that a step stores them in one assignment."""
+
+    SCALARS = (
+        "t_s", "pf_error_m", "rcm_angle_deg", "lateral_m", "s_path_m", "alpha_obs",
+        "step_time_s", "geometry_s", "build_s", "solve_s", "residual", "slack", "margin_m",
+    )  # fmt: skip
+    phase: np.ndarray
+    tip_world_m: np.ndarray
+    path_point_m: np.ndarray
+    q: np.ndarray
+    qdot_cmd: np.ndarray
+    qdot: np.ndarray
+    twist: np.ndarray
+    region: np.ndarray
+    iterations: np.ndarray
+    limit_events: np.ndarray
+    breach: np.ndarray
 
     def __init__(self, n: int, nq: int, nv: int) -> None:
         self.n = 0
+        self.scalars = np.zeros((n, len(self.SCALARS)))
         self.cols: dict[str, np.ndarray] = {
-            "t_s": np.zeros(n),
             "phase": np.zeros(n, np.int8),
             "tip_world_m": np.zeros((n, 3)),
             "path_point_m": np.zeros((n, 3)),
-            "pf_error_m": np.zeros(n),
-            "rcm_angle_deg": np.zeros(n),
-            "lateral_m": np.zeros(n),
-            "s_path_m": np.zeros(n),
             "q": np.zeros((n, nq)),
             "qdot_cmd": np.zeros((n, nv)),
             "qdot": np.zeros((n, nv)),
             "twist": np.zeros((n, 6)),
             "pose": np.zeros((n, 4, 4)),
-            "alpha_obs": np.zeros(n),
             "region": np.zeros(n, dtype="<U10"),
-            "step_time_s": np.zeros(n),
-            "geometry_s": np.zeros(n),
-            "build_s": np.zeros(n),
-            "solve_s": np.zeros(n),
             "iterations": np.zeros(n, np.int32),
-            "residual": np.zeros(n),
-            "slack": np.zeros(n),
             "limit_events": np.zeros(n, np.int32),
-            "margin_m": np.zeros(n),
             "breach": np.zeros(n, bool),
         }
-
-    def put(self, k: int, **values: object) -> None:
-        cols = self.cols
-        for name, v in values.items():
-            cols[name][k] = v
-        self.n = k + 1
+        for name in ("phase", "tip_world_m", "path_point_m", "q", "qdot_cmd", "qdot", "twist",
+                     "region", "iterations", "limit_events", "breach"):  # fmt: skip
+            setattr(self, name, self.cols[name])
+        for i, name in enumerate(self.SCALARS):
+            self.cols[name] = self.scalars[:, i]
 
     def put_pose(self, k: int, pose: Pose) -> None:
         """Row k of ``pose`` (4, 4) without building the matrix (the rest is already 0)."""
@@ -362,31 +393,21 @@ def _store(
     truth: Measurement,
     dt: float,
 ) -> None:
-    buf.put(
-        k,
-        t_s=k * dt,
-        phase=1 if inside else 0,
-        tip_world_m=truth.tip_world,
-        path_point_m=truth.path_point,
-        pf_error_m=truth.pf_error,
-        rcm_angle_deg=truth.angle_deg,
-        lateral_m=truth.lateral,
-        s_path_m=truth.s_path,
-        q=q,
-        qdot_cmd=rec.qdot,
-        qdot=ds.qdot,
-        twist=rec.twist,
-        alpha_obs=rec.alpha_obs,
-        region=rec.region,
-        step_time_s=rec.total_s,
-        geometry_s=rec.geometry_s,
-        build_s=rec.build_s,
-        solve_s=rec.solve_s,
-        iterations=rec.iterations,
-        residual=rec.residual,
-        slack=rec.slack,
-        limit_events=len(ds.events),
-        margin_m=rec.margin,
-        breach=bool(rec.breaches),
-    )
+    buf.scalars[k] = (
+        k * dt, truth.pf_error, truth.angle_deg, truth.lateral, truth.s_path, rec.alpha_obs,
+        rec.total_s, rec.geometry_s, rec.build_s, rec.solve_s, rec.residual, rec.slack,
+        rec.margin,
+    )  # in the order of _Buffers.SCALARS  # fmt: skip
+    buf.phase[k] = 1 if inside else 0
+    buf.tip_world_m[k] = truth.tip_world
+    buf.path_point_m[k] = truth.path_point
+    buf.q[k] = q
+    buf.qdot_cmd[k] = rec.qdot
+    buf.qdot[k] = ds.qdot
+    buf.twist[k] = rec.twist
+    buf.region[k] = rec.region
+    buf.iterations[k] = rec.iterations
+    buf.limit_events[k] = len(ds.events)
+    buf.breach[k] = bool(rec.breaches)
+    buf.n = k + 1
     buf.put_pose(k, pose)

@@ -47,15 +47,24 @@ class AlignmentTask:
     @staticmethod
     def angle_deg(snap: Snapshot) -> float:
         """Misalignment between the chord and O_e -> O_r, degrees (what Table II reports)."""
-        c0, c1, c2 = AlignmentTask._chord(snap).tolist()
-        r0, r1, r2 = snap.r.tolist()
+        return AlignmentTask.chord_angle_deg(snap.closest.point, snap.r)
+
+    @staticmethod
+    def chord_angle_deg(closest: Array, r: Array) -> float:
+        """:meth:`angle_deg` from the closest point ``closest`` (3,) and O_r ``r`` (3,), both
+        in R_e (m); raises GeometryError when the chord is undefined."""
+        c0, c1, c2 = AlignmentTask._chord_of(closest).tolist()
+        r0, r1, r2 = r.tolist()
         x0, x1, x2 = c1 * r2 - c2 * r1, c2 * r0 - c0 * r2, c0 * r1 - c1 * r0  # c x r
         cross = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
         return math.degrees(math.atan2(cross, c0 * r0 + c1 * r1 + c2 * r2))
 
     @staticmethod
     def _chord(snap: Snapshot) -> Array:
-        c = snap.closest.point
+        return AlignmentTask._chord_of(snap.closest.point)
+
+    @staticmethod
+    def _chord_of(c: Array) -> Array:
         if float(c @ c) < 1e-18:
             raise GeometryError(
                 "the incision point projects onto the tool base O_e: the chord O_e -> p_t' "

@@ -80,7 +80,10 @@ class PathFollowingTask:
 
     def project(self, snap: Snapshot) -> PathPoint:
         """Project the tip on the path and advance the progress (by at most the step window)."""
-        tip = snap.tip_world
+        return self.project_tip(snap.tip_world)
+
+    def project_tip(self, tip: Array) -> PathPoint:
+        """:meth:`project` for the tip (3,) in the world (m)."""
         x0, x1, x2 = tip.tolist()
         window = self.window
         last = self._last_tip
