@@ -136,10 +136,8 @@ def ideal_integrate(q, qdot, dt, q_out) -> None:
     (9), world <- R_e) moved by the body twist ``qdot`` (6,) in R_e for ``dt`` s, its R
     re-orthonormalised (:meth:`qpucm.robots.ideal.IdealRobot.integrate`)."""
     R = q[3:12].copy().reshape((3, 3))
-    p = q[:3].copy()
     dR, dp = np.empty((3, 3)), np.empty(3)
     se3_exp_scaled(qdot, dt, dR, dp)
-    Rn, pn = np.empty((3, 3)), np.empty(3)
-    compose(R, p, dR, dp, Rn, pn)
-    q_out[:3] = pn
-    so3_log_exp(Rn, q_out[3:12].reshape((3, 3)))
+    # numpy's products (BLAS), as Pose.moved takes them: the same trajectory to the bit
+    q_out[:3] = R @ dp + q[:3]
+    so3_log_exp(R @ dR, q_out[3:12].reshape((3, 3)))
