@@ -57,6 +57,7 @@ if TYPE_CHECKING:
 
 _NO_STATE = np.zeros(1)
 _NO_LEGS = np.zeros((3, 12))
+_STATUS = {1.0: flag_status(1)}  # the usual outcome's status, without the lookups
 
 
 def unsupported(ctl: QPController) -> str:
@@ -109,7 +110,7 @@ class CompiledStep:
         self.R, self.p, self.J = v("R").reshape(3, 3), v("p"), v("J").reshape(6, nv)
         self.Rm, self.pm = v("Rm").reshape(3, 3), v("pm")
         self.dR, self.dp = v("dR").reshape(3, 3), v("dp")
-        self.fig, self.best, self.nxt = v("fig"), v("best"), v("nxt")
+        self.fig, self.best, self.nxt, self.twist = v("fig"), v("best"), v("nxt"), v("twist")
         self.truth, self.pp, self.hist, self.last = v("truth"), v("pp"), v("hist"), v("last")
         self.seen, self.prev, self.law, self.c = v("seen"), v("prev"), v("law"), v("c")
         self.q_shape = (robot.nq,)
@@ -158,6 +159,10 @@ class CompiledStep:
         args = (ws.fn, ws.mem, ws.settings, ws.acc, out)
         fz.group(P, W, off, H, f, A, up, lo, x, *args, daqp_c.ALL, 0)
         fz.solve_step(P, W, off, q, self.legs, st, H, f, A, up, lo, x, *args, 0, 0)
+        fz.step_twist(P, W, off)
+        P[fz.BOUND_MON], P[fz.TOL] = -1.0, 0.0  # a "breach": begin returns before building
+        fz.step(P, W, off, q, self.legs, st, table, data, state.copy(), comp, H, f, A, up, lo,
+                x, *args, 0, 0)  # fmt: skip
         ws.drop()
 
     def view(self, name: str) -> Array:
@@ -233,7 +238,17 @@ class CompiledStep:
         assert task is not None  # the inside phase has a path
         self.law[0] = task.s
         why = self._external_kinematics(q) if self.kind == fz.EXTERNAL else ""
-        code = self._begin(q, fz.MONITOR if why else fz.FULL)
+        if not why:  # the usual step: begin and the solves in one call
+            code = self._step_kernel(q)
+            if code & fz.SOLVED:
+                rec = self._solved(q, code & ~fz.SOLVED, t0)
+                rec.margin = float(self.P[fz.BOUND_MON]) - self._entered()
+                if not rec.stop:
+                    rec = ctl._watch_progress(q, rec, k)
+                rec.total_s = perf_counter() - t0
+                return rec
+        else:
+            code = self._begin(q, fz.MONITOR)
         if code & fz.KIN_FAILED:
             why = self._kinematics_failure(q)
             code = self._begin(q, fz.MONITOR)
@@ -252,6 +267,16 @@ class CompiledStep:
             rec = ctl._watch_progress(q, rec, k)
         rec.total_s = perf_counter() - t0
         return rec
+
+    def _step_kernel(self, q: Array) -> int:
+        sv, ws, o = self.solver, self.solver.ws, self.ctl.options
+        return int(
+            fz.step(
+                self.P, self.W, self.off, q, self.legs, self.st, *self.path_args, sv.H, sv.f,
+                sv.A, sv.upper, sv.lower, sv.x, ws.fn, ws.mem, ws.settings, ws.acc, self.out,
+                o.refinements, o.corrections,
+            )
+        )  # fmt: skip
 
     def _begin(self, q: Array, mode: int) -> int:
         sv = self.solver
@@ -287,10 +312,8 @@ class CompiledStep:
     def _margins(self, code: int, q: Array) -> tuple[float, list[Margin]]:
         """The lateral margin at the reached pose and the breaches (objects only when the
         kernel flagged one) (:meth:`Controller.check_reached`)."""
-        ctl, fig = self.ctl, self.fig
-        lateral = float(fig[0])
-        if self.rcm and ctl.start_phase == "outside" and ctl._entry is None:
-            ctl._entry = (ctl.steps, lateral)
+        ctl = self.ctl
+        lateral = self._entered()
         bound = float(self.P[fz.BOUND_MON])
         breaches: list[Margin] = []
         if code & fz.LATERAL_LOW:
@@ -305,6 +328,14 @@ class CompiledStep:
             if ctl.breached(m):
                 breaches.append(m)
         return bound - lateral, breaches
+
+    def _entered(self) -> float:
+        """The lateral distance at the reached pose (m); the RCM entry allowance's first
+        inside step is noted (:meth:`Controller.check_reached`)."""
+        ctl, lateral = self.ctl, float(self.fig[0])
+        if self.rcm and ctl.start_phase == "outside" and ctl._entry is None:
+            ctl._entry = (ctl.steps, lateral)
+        return lateral
 
     def _must_stop(self, code: int, breaches: list[Margin], k: int) -> str:
         ctl = self.ctl
@@ -331,20 +362,41 @@ class CompiledStep:
             assert task is not None
             task.path.project(self.truth[kg.TIP_W : kg.TIP_W + 3], task.s, task.window)
             raise GeometryError("the path projection failed")  # pragma: no cover
-        task = ctl.path_task
-        assert task is not None
-        pp, last = self.pp, self.last
-        task.s = float(pp[0])
-        task._last_tip = (float(last[1]), float(last[2]), float(last[3]))
+        self._sync_path()
         if code & fz.THALES:
             return self._geometry_stop()
         sv.solve_s = 0.0
         try:
-            found, settled = self._corrected_solve(q)
-            if found and not settled:
-                found = self._refuse_predicted_breach(q)
+            return self._record(q, self._corrected_solve(q), t0, t_geo)
         except GeometryError as err:
             return ctl._stopped(str(err), "geometry")
+
+    def _solved(self, q: Array, got: int, t0: float) -> StepRecord:
+        """The record of a step whose solves ran in :func:`qpucm.kernels.fused.step`."""
+        self._sync_path()
+        try:
+            return self._record(
+                q, self._after_solve_step(q, got), t0, float(self.solver.ws.acc[fz.ACC_BEGUN])
+            )
+        except GeometryError as err:
+            return self.ctl._stopped(str(err), "geometry")
+
+    def _sync_path(self) -> None:
+        """The path task's progress and last tip, from the kernels' copies."""
+        task = self.ctl.path_task
+        assert task is not None
+        pp, last = self.pp, self.last
+        task.s = float(pp[0])
+        task._last_tip = (float(last[1]), float(last[2]), float(last[3]))
+
+    def _record(self, q: Array, solved: tuple[bool, bool], t0: float, t_geo: float) -> StepRecord:
+        """The step's record after its solves (found, settled): a predicted breach refused,
+        a failure stopped, else the command."""
+        ctl, sv = self.ctl, self.solver
+        found, settled = solved
+        pp = self.pp
+        if found and not settled:
+            found = self._refuse_predicted_breach(q)
         t_end = perf_counter()
         status, iterations, residual = self.outcome
         if not found:
@@ -352,12 +404,11 @@ class CompiledStep:
             reason = f"QP {status} (solver {ctl.options.solver}); robot stopped"
             return ctl._stopped(reason, status, sol, t_geo - t0)  # type: ignore[arg-type]
         x = self.best.copy()
-        solve_s = sv.solve_s
         lateral = float((self.seen if self.P[fz.MEASURED] else self.truth)[kg.LAT])
         solve_s = sv.solve_s
         # positional: a dataclass's keyword call costs 2 us more here
         return StepRecord(
-            x, self.J @ x, ctl.phase, bool(pp[10]), False, "", lateral,
+            x, self.twist.copy(), ctl.phase, bool(pp[10]), False, "", lateral,
             "rcm" if self.rcm else ctl.ucm_region(lateral), math.nan, t_geo - t0,
             t_end - t_geo - solve_s, solve_s, 0.0, status, iterations, residual,
         )  # fmt: skip
@@ -382,6 +433,11 @@ class CompiledStep:
             sv.lower, sv.x, ws.fn, ws.mem, ws.settings, ws.acc, self.out, o.refinements,
             o.corrections,
         )  # fmt: skip
+        return self._after_solve_step(q, got)
+
+    def _after_solve_step(self, q: Array, got: int) -> tuple[bool, bool]:
+        """(found, settled) from solve_step's result: a failed motion raised, an EXTERNAL
+        robot's rounds run; ``outcome`` set."""
         if got == fz.MOTION_FAILED:
             self._motion_error(q)
         if got == fz.NEEDS_ROUNDS:
@@ -401,13 +457,15 @@ class CompiledStep:
             if not self._group(daqp_c.BOUNDS):
                 break
         self._post(fz.RECORD)
+        fz.step_twist(self.P, self.W, self.off)
         return fz.SETTLED if settled else fz.UNSETTLED
 
     def _outcome(self, found: bool) -> tuple[str, int, float]:
         """(status, iterations, residual) of the accepted solve, or of the failed one."""
         out = self.out
         if found:
-            return flag_status(int(out[fz.OUT_FLAG])), int(out[fz.OUT_ITER]), float(out[fz.OUT_RES])
+            flag, iterations, res = out[: fz.FAIL_FLAG].tolist()
+            return _STATUS.get(flag) or flag_status(int(flag)), int(iterations), res
         flag, res = int(out[fz.FAIL_FLAG]), float(out[fz.FAIL_RES])
         status = flag_status(flag)
         if flag > 0 and math.isinf(res):

@@ -461,7 +461,7 @@ class Workspace:
         self.mem[M_TIMESPEC] = self.timespec.ctypes.data
         self.mem[M_SETUP_T] = self.setup_t.ctypes.data
         self.settings = settings_vector(options)
-        self.acc = np.zeros(1)
+        self.acc = np.zeros(2)  # the solve seconds, then a time stamp the caller may keep
 
     def solve(self, changed: int) -> int:
         """:func:`solve` on this workspace."""

@@ -59,7 +59,7 @@ class Layout:
         ("nxt", kg.SNAP_SIZE), ("fig", 3), ("prev", 6), ("last", 4), ("pp", PROJECTION_SIZE),
         ("v_t", 3), ("c", "nv"), ("low", "nvnv"), ("L", 18), ("BL", 12), ("g", 6), ("pd", 2),
         ("v_base", "k"), ("hist", 7), ("mm", 3), ("seen_m", 4), ("dR", 9), ("dp", 3),
-        ("Rn", 9), ("pn", 3), ("best", "nv"), ("Rm", 9), ("pm", 3), ("diag", 2),
+        ("Rn", 9), ("pn", 3), ("best", "nv"), ("Rm", 9), ("pm", 3), ("diag", 2), ("twist", 6),
     )  # fmt: skip
 
     def __init__(self, nv: int, k: int, facets: int) -> None:
@@ -85,7 +85,7 @@ class Layout:
 (O_TOOL, O_TIP, O_CENTRE, O_D, O_LAW, O_QMIN, O_QMAX, O_VMAX, O_NORMALS) = range(9)  # fmt: skip
 (O_R, O_P, O_J, O_TRUTH, O_SEEN, O_NXT, O_FIG, O_PREV, O_LAST, O_PP, O_VT, O_C, O_LOW,
  O_L, O_BL, O_G, O_PD, O_VBASE, O_HIST, O_MM, O_SEENM, O_DR, O_DP, O_RN, O_PN, O_BEST,
- O_RM, O_PM, O_DIAG) = range(9, 38)  # fmt: skip
+ O_RM, O_PM, O_DIAG, O_TWIST) = range(9, 39)  # fmt: skip
 
 
 @inline
@@ -490,6 +490,7 @@ def solve_step(
         return NOT_FOUND
     if corrections <= 0 or post(P, W, off, x, f, A, upper, lower, NEEDS_CORRECTION) == 0.0:
         record_history(W, off, False)
+        step_twist(P, W, off)
         return SETTLED
     if int(P[KIND]) == EXTERNAL:
         return NEEDS_ROUNDS
@@ -507,4 +508,60 @@ def solve_step(
                      daqp_c.BOUNDS, refinements):  # fmt: skip
             break
     record_history(W, off, True)
+    step_twist(P, W, off)
     return SETTLED if settled else UNSETTLED
+
+
+@njit
+def step_twist(P: np.ndarray, W: np.ndarray, off: np.ndarray) -> None:
+    """``twist = J @ best`` (6,), the body twist of the step (numpy's product, as the
+    reference step takes it)."""
+    nv = int(P[NV])
+    _v(W, off, O_TWIST, 6)[:] = _m(W, off, O_J, 6, nv) @ _v(W, off, O_BEST, nv)
+
+
+#: step's result when it solved: SOLVED | solve_step's result; else begin's codes
+SOLVED = 1 << 10
+# acc: the solve seconds (daqp_c.solve adds to acc[0]), then the end of the first part
+ACC_SOLVE, ACC_BEGUN = 0, 1
+
+
+@njit
+def step(
+    P: np.ndarray,
+    W: np.ndarray,
+    off: np.ndarray,
+    q: np.ndarray,
+    legs: np.ndarray,
+    st: np.ndarray,
+    table: np.ndarray,
+    data: np.ndarray,
+    state: np.ndarray,
+    composite: int,
+    H: np.ndarray,
+    f: np.ndarray,
+    A: np.ndarray,
+    upper: np.ndarray,
+    lower: np.ndarray,
+    x: np.ndarray,
+    fn: np.ndarray,
+    mem: np.ndarray,
+    settings: np.ndarray,
+    acc: np.ndarray,
+    out: np.ndarray,
+    refinements: int,
+    corrections: int,
+) -> int:
+    """:func:`begin` in FULL mode and, when it flags nothing, :func:`solve_step` in the same
+    call. Returns begin's codes (nothing solved: the caller goes on as after ``begin``), or
+    :data:`SOLVED` | solve_step's result; ``acc[ACC_BEGUN]`` is when begin ended (the
+    clock of ``time.perf_counter``), ``acc[ACC_SOLVE]`` the solve seconds."""
+    code = begin(P, W, off, q, legs, st, table, data, state, composite, H, f, A, upper, lower,
+                 FULL)  # fmt: skip
+    acc[ACC_BEGUN] = daqp_c.now_s(fn, mem)
+    if code != 0:
+        return code
+    acc[ACC_SOLVE] = 0.0
+    got = solve_step(P, W, off, q, legs, st, H, f, A, upper, lower, x, fn, mem, settings, acc,
+                     out, refinements, corrections)  # fmt: skip
+    return SOLVED | got

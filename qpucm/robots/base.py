@@ -16,6 +16,7 @@ server with the same methods.
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Literal
@@ -214,7 +215,8 @@ class Drive:
         qdot = np.asarray(qdot, dtype=float)
         if self.stopped:
             return DriveStep(self.q.copy(), np.zeros(self.robot.nv), [], True, self.reason)
-        if qdot.shape != (self.robot.nv,) or not np.isfinite(qdot).all():
+        # a non-finite entry makes the sum non-finite (as does a sum past 1e308: also refused)
+        if qdot.shape != (self.robot.nv,) or not math.isfinite(qdot.sum()):
             return self._stop(
                 f"invalid command (shape {qdot.shape}, finite={np.isfinite(qdot).all()})"
             )
