@@ -133,36 +133,17 @@ class CompiledStep:
         table, data, state, comp = self.path_args
         st, q = self.st.copy(), np.ascontiguousarray(self.ctl.robot.neutral(), dtype=np.float64)
         x = np.zeros(self.ctl.robot.nv)
-        fz.begin(
-            P,
-            W,
-            off,
-            q,
-            self.legs,
-            st,
-            table,
-            data,
-            state.copy(),
-            comp,
-            H,
-            f,
-            A,
-            up,
-            lo,
-            fz.MONITOR,
-        )
-        fz.post(P, W, off, x, f, A, up, lo, fz.FORGET)
-        P[fz.KIND] = fz.EXTERNAL
-        fz.correct(P, W, off, q, self.legs, st, up, lo, fz.MOTION)
         ws = daqp_c.Workspace(H, f, A, up, lo, sv.sense.copy(), x, sv.n_box, {})
         out = np.zeros(fz.OUT_SIZE)
         args = (ws.fn, ws.mem, ws.settings, ws.acc, out)
+        path = (table, data, state.copy(), comp)
+        fz.step(P, W, off, q, self.legs, st, *path, H, f, A, up, lo, x, *args, 0, 0, fz.MONITOR)
+        fz.post(P, W, off, x, f, A, up, lo, fz.FORGET)
+        P[fz.KIND] = fz.EXTERNAL
+        fz.correct(P, W, off, q, self.legs, st, up, lo, fz.MOTION)
         fz.group(P, W, off, H, f, A, up, lo, x, *args, daqp_c.ALL, 0)
-        fz.solve_step(P, W, off, q, self.legs, st, H, f, A, up, lo, x, *args, 0, 0)
+        fz.step(P, W, off, q, self.legs, st, *path, H, f, A, up, lo, x, *args, 0, 0, fz.SOLVE)
         fz.step_twist(P, W, off)
-        P[fz.BOUND_MON], P[fz.TOL] = -1.0, 0.0  # a "breach": begin returns before building
-        fz.step(P, W, off, q, self.legs, st, table, data, state.copy(), comp, H, f, A, up, lo,
-                x, *args, 0, 0)  # fmt: skip
         ws.drop()
 
     def view(self, name: str) -> Array:
@@ -268,22 +249,20 @@ class CompiledStep:
         rec.total_s = perf_counter() - t0
         return rec
 
-    def _step_kernel(self, q: Array) -> int:
+    def _step_kernel(self, q: Array, mode: int = fz.FULL) -> int:
+        """:func:`qpucm.kernels.fused.step` in ``mode``: its result."""
         sv, ws, o = self.solver, self.solver.ws, self.ctl.options
         return int(
             fz.step(
                 self.P, self.W, self.off, q, self.legs, self.st, *self.path_args, sv.H, sv.f,
                 sv.A, sv.upper, sv.lower, sv.x, ws.fn, ws.mem, ws.settings, ws.acc, self.out,
-                o.refinements, o.corrections,
+                o.refinements, o.corrections, mode,
             )
         )  # fmt: skip
 
     def _begin(self, q: Array, mode: int) -> int:
-        sv = self.solver
-        return fz.begin(
-            self.P, self.W, self.off, q, self.legs, self.st, *self.path_args,
-            sv.H, sv.f, sv.A, sv.upper, sv.lower, mode,
-        )  # fmt: skip
+        """begin alone (MONITOR or BUILD): its codes."""
+        return self._step_kernel(q, mode)
 
     def _external_kinematics(self, q: Array) -> str:
         """R, p (world <- R_e) and J at ``q`` from the robot; a Jacobian failure is returned,
@@ -427,12 +406,7 @@ class CompiledStep:
         """The step's solves and corrections (:func:`qpucm.kernels.fused.solve_step`); for
         an EXTERNAL robot, the correction rounds here, its kinematics giving each motion;
         (found, settled). ``outcome`` is the last accepted solve, or the failed one."""
-        o, sv, ws = self.ctl.options, self.solver, self.solver.ws
-        got = fz.solve_step(
-            self.P, self.W, self.off, q, self.legs, self.st, sv.H, sv.f, sv.A, sv.upper,
-            sv.lower, sv.x, ws.fn, ws.mem, ws.settings, ws.acc, self.out, o.refinements,
-            o.corrections,
-        )  # fmt: skip
+        got = self._step_kernel(q, fz.SOLVE) & ~fz.SOLVED
         return self._after_solve_step(q, got)
 
     def _after_solve_step(self, q: Array, got: int) -> tuple[bool, bool]:

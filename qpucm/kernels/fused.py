@@ -32,8 +32,8 @@ EXTERNAL, IDEAL, HEXAPOD = 0, 1, 2
  KIND, RCM, BOX, LIMITS, NV, K, CHECK_J, RCOND, MEASURED, TOL, SEED) = range(22)  # fmt: skip
 N_SCALARS = 22
 
-# begin's modes
-FULL, MONITOR, BUILD = 0, 1, 2
+# step's modes: begin's three, then the solves alone
+FULL, MONITOR, BUILD, SOLVE = 0, 1, 2, 3
 # post's operations
 ACCEPT, ACCEPT_REFINE, NEEDS_CORRECTION, FORGET, RECORD = 0, 1, 2, 3, 4
 # correct's operations
@@ -98,7 +98,7 @@ def _m(A: np.ndarray, off: np.ndarray, i: int, r: int, c: int) -> np.ndarray:
     return A[off[i] : off[i] + r * c].reshape((r, c))
 
 
-@njit
+@inline
 def begin(
     P: np.ndarray,
     W: np.ndarray,
@@ -454,7 +454,7 @@ def _accepted(
     return False
 
 
-@njit
+@inline
 def solve_step(
     P: np.ndarray,
     W: np.ndarray,
@@ -551,16 +551,20 @@ def step(
     out: np.ndarray,
     refinements: int,
     corrections: int,
+    mode: int,
 ) -> int:
-    """:func:`begin` in FULL mode and, when it flags nothing, :func:`solve_step` in the same
-    call. Returns begin's codes (nothing solved: the caller goes on as after ``begin``), or
-    :data:`SOLVED` | solve_step's result; ``acc[ACC_BEGUN]`` is when begin ended (the
-    clock of ``time.perf_counter``), ``acc[ACC_SOLVE]`` the solve seconds."""
-    code = begin(P, W, off, q, legs, st, table, data, state, composite, H, f, A, upper, lower,
-                 FULL)  # fmt: skip
-    acc[ACC_BEGUN] = daqp_c.now_s(fn, mem)
-    if code != 0:
-        return code
+    """The step's one entry point. :data:`FULL`: :func:`begin` and, when it flags nothing,
+    :func:`solve_step` in the same call; :data:`MONITOR` or :data:`BUILD`: begin alone;
+    :data:`SOLVE`: solve_step alone. Returns begin's codes (nothing solved), or
+    :data:`SOLVED` | solve_step's result; ``acc[ACC_BEGUN]`` is when begin ended (the clock
+    of ``time.perf_counter``), ``acc[ACC_SOLVE]`` the solve seconds. One entry point, so
+    that numba compiles and optimises the call graph once."""
+    if mode != SOLVE:
+        code = begin(P, W, off, q, legs, st, table, data, state, composite, H, f, A, upper,
+                     lower, mode)  # fmt: skip
+        acc[ACC_BEGUN] = daqp_c.now_s(fn, mem)
+        if code != 0 or mode != FULL:
+            return code
     acc[ACC_SOLVE] = 0.0
     got = solve_step(P, W, off, q, legs, st, H, f, A, upper, lower, x, fn, mem, settings, acc,
                      out, refinements, corrections)  # fmt: skip
