@@ -229,10 +229,10 @@ class CompiledStep:
                 rec.total_s = perf_counter() - t0
                 return rec
         else:
-            code = self._begin(q, fz.MONITOR)
+            code = self._step_kernel(q, fz.MONITOR)
         if code & fz.KIN_FAILED:
             why = self._kinematics_failure(q)
-            code = self._begin(q, fz.MONITOR)
+            code = self._step_kernel(q, fz.MONITOR)
         margin, breaches = self._margins(code, q)
         why = why or self._must_stop(code, breaches, k)
         if why:
@@ -241,7 +241,7 @@ class CompiledStep:
             if code & (
                 fz.NOT_THROUGH | fz.JUMPED | fz.LATERAL_LOW | fz.STROKE_LOW | fz.JACOBIAN_BAD
             ):
-                code = self._begin(q, fz.BUILD)  # flagged, yet no stop: build now
+                code = self._step_kernel(q, fz.BUILD)  # flagged, yet no stop: build now
             rec = self._inside(q, code, t0)
         rec.margin, rec.breaches = margin, breaches
         if not rec.stop:
@@ -259,10 +259,6 @@ class CompiledStep:
                 o.refinements, o.corrections, mode,
             )
         )  # fmt: skip
-
-    def _begin(self, q: Array, mode: int) -> int:
-        """begin alone (MONITOR or BUILD): its codes."""
-        return self._step_kernel(q, mode)
 
     def _external_kinematics(self, q: Array) -> str:
         """R, p (world <- R_e) and J at ``q`` from the robot; a Jacobian failure is returned,
@@ -334,7 +330,7 @@ class CompiledStep:
     # -- the inside QP ----------------------------------------------------------------------
 
     def _inside(self, q: Array, code: int, t0: float) -> StepRecord:
-        ctl, sv = self.ctl, self.solver
+        ctl = self.ctl
         t_geo = perf_counter()
         if code & fz.PATH_FAILED:  # the path's own error, raised by its Python projection
             task = ctl.path_task
@@ -344,8 +340,7 @@ class CompiledStep:
         self._sync_path()
         if code & fz.THALES:
             return self._geometry_stop()
-        sv.solve_s = 0.0
-        try:
+        try:  # the kernel zeroes the solve time
             return self._record(q, self._corrected_solve(q), t0, t_geo)
         except GeometryError as err:
             return ctl._stopped(str(err), "geometry")

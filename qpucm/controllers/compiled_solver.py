@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from qpucm.kernels.daqp_c import ALL, BOUNDS, F_ONLY, M_ITER, SETUP_FAILED, Workspace
+from qpucm.kernels.daqp_c import SETUP_FAILED, Workspace
 from qpucm.solvers import make_solver
 from qpucm.solvers.daqp_ import exit_status
 
@@ -30,9 +30,9 @@ class DAQPModel:
 
     Attributes:
         H (nv, nv), f (nv,), A (n_rows, nv), upper, lower (n_box + n_rows,): the data, which
-            the caller fills before :meth:`solve`.
+            the kernels fill and solve (:func:`qpucm.kernels.fused.step`).
         x (nv,): the last solution. ws: the C workspace (its ``acc[0]``: seconds spent in
-            DAQP since the caller last zeroed it).
+            DAQP in the current step).
     """
 
     name = "daqp"
@@ -54,32 +54,15 @@ class DAQPModel:
             self.H, self.f, self.A, self.upper, self.lower, self.sense, self.x, self.n_box,
             options,
         )  # fmt: skip
-        self.status = ""
-        self.iterations = 0
 
     @property
     def solve_s(self) -> float:
+        """Seconds spent in DAQP since the kernels last zeroed the count (a step's start)."""
         return float(self.ws.acc[0])
-
-    @solve_s.setter
-    def solve_s(self, value: float) -> None:
-        self.ws.acc[0] = value
 
     def reset(self) -> None:
         """Drop the workspace: the next solve sets it up again and starts cold."""
         self.ws.drop()
-
-    def solve(self, changed: str) -> bool:
-        """Solve after ``changed`` data: ``"all"``, ``"f"`` or ``"bounds"`` (the bounds and
-        f). True when DAQP found the optimum, then in :attr:`x` (the caller checks the
-        residual)."""
-        flag = self.ws.solve(_CHANGED[changed])
-        self.status = flag_status(flag)
-        self.iterations = int(self.ws.mem[M_ITER])
-        return flag > 0
-
-
-_CHANGED = {"all": ALL, "f": F_ONLY, "bounds": BOUNDS}
 
 
 def flag_status(flag: int) -> str:

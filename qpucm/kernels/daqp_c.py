@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import functools
 import importlib.metadata
 from typing import Any
 
@@ -333,7 +334,7 @@ def solve(
     fn: np.ndarray, mem: np.ndarray, settings: np.ndarray, acc: np.ndarray, changed: int
 ) -> int:
     """Solve after ``changed`` data (:data:`ALL`, :data:`F_ONLY`, :data:`BOUNDS`), as
-    :meth:`qpucm.controllers.compiled_solver.DAQPModel.solve` did with ``daqp.Model``: an
+    :class:`qpucm.solvers.daqp_.DAQPSolver` does with ``daqp.Model``: an
     update and a solve of the workspace; a failure that reused it is retried once from a
     fresh one; a failure drops it. Returns DAQP's exit flag (1: optimal) or
     :data:`SETUP_FAILED`; the iterations in ``mem[M_ITER]``; adds the seconds to ``acc[0]``.
@@ -364,28 +365,27 @@ def solve(
 
 # -- Python side -------------------------------------------------------------------------
 
-_LIB: Any = None
 _WHY: str | None = None
-
-
-def _library() -> Any:
-    global _LIB
-    if _LIB is None:
-        import daqp
-
-        _LIB = ctypes.CDLL(daqp.__file__)
-    return _LIB
 
 
 def functions() -> np.ndarray:
     """The C functions' addresses, in the order of the ``F_*`` indices (int64)."""
-    lib = _library()
+    return np.array(_addresses(), dtype=np.int64)
+
+
+@functools.cache
+def _addresses() -> tuple[int, ...]:
+    import daqp
+
+    lib = ctypes.CDLL(daqp.__file__)
     libc = ctypes.CDLL(ctypes.util.find_library("c") or None)
     names = ("daqp_update_ldp", "daqp_solve", "setup_daqp_main", "allocate_daqp_settings",
              "free_daqp_workspace", "free_daqp_ldp")  # fmt: skip
     out = [ctypes.cast(getattr(lib, n), ctypes.c_void_p).value for n in names]
     out.append(ctypes.cast(libc.clock_gettime, ctypes.c_void_p).value)
-    return np.array(out, dtype=np.int64)
+    if any(a is None for a in out):
+        raise OSError("a C function of daqp or libc has no address")
+    return tuple(int(a) for a in out if a is not None)
 
 
 def availability() -> str:

@@ -29,6 +29,23 @@ def exp_coefficients(theta: float) -> tuple[float, float, float]:
 
 
 @njit
+def rodrigues(w0: float, w1: float, w2: float, a: float, b: float, R_out) -> None:
+    """``R_out = I + a [w]_x + b [w]_x^2`` (3, 3), entry by entry
+    (:func:`qpucm.geometry.se3._rodrigues`)."""
+    b01, b02, b12 = b * w0 * w1, b * w0 * w2, b * w1 * w2
+    s0, s1, s2 = w0 * w0, w1 * w1, w2 * w2
+    R_out[0, 0] = 1.0 - b * (s1 + s2)
+    R_out[0, 1] = b01 - a * w2
+    R_out[0, 2] = b02 + a * w1
+    R_out[1, 0] = b01 + a * w2
+    R_out[1, 1] = 1.0 - b * (s0 + s2)
+    R_out[1, 2] = b12 - a * w0
+    R_out[2, 0] = b02 - a * w1
+    R_out[2, 1] = b12 + a * w0
+    R_out[2, 2] = 1.0 - b * (s0 + s1)
+
+
+@njit
 def se3_exp(xi, R_out, p_out) -> None:
     """``(R_out, p_out) = exp(xi)``: ``R = I + a K + b K^2``, ``p = v + b K v + c K^2 v`` with
     ``K = [omega]_x``; ``xi`` (6,) = (v m, omega rad), R_out (3, 3), p_out (3,)."""
@@ -42,17 +59,7 @@ def se3_exp_scaled(xi, dt, R_out, p_out) -> None:
     v0, v1, v2 = xi[0] * dt, xi[1] * dt, xi[2] * dt
     w0, w1, w2 = xi[3] * dt, xi[4] * dt, xi[5] * dt
     a, b, c = exp_coefficients(math.sqrt(w0 * w0 + w1 * w1 + w2 * w2))
-    b01, b02, b12 = b * w0 * w1, b * w0 * w2, b * w1 * w2
-    s0, s1, s2 = w0 * w0, w1 * w1, w2 * w2
-    R_out[0, 0] = 1.0 - b * (s1 + s2)
-    R_out[0, 1] = b01 - a * w2
-    R_out[0, 2] = b02 + a * w1
-    R_out[1, 0] = b01 + a * w2
-    R_out[1, 1] = 1.0 - b * (s0 + s2)
-    R_out[1, 2] = b12 - a * w0
-    R_out[2, 0] = b02 - a * w1
-    R_out[2, 1] = b12 + a * w0
-    R_out[2, 2] = 1.0 - b * (s0 + s1)
+    rodrigues(w0, w1, w2, a, b, R_out)
     k0, k1, k2 = w1 * v2 - w2 * v1, w2 * v0 - w0 * v2, w0 * v1 - w1 * v0  # K v
     kk0, kk1, kk2 = w1 * k2 - w2 * k1, w2 * k0 - w0 * k2, w0 * k1 - w1 * k0  # K^2 v
     p_out[0] = v0 + b * k0 + c * kk0
@@ -117,17 +124,7 @@ def so3_log_exp(R, R_out) -> None:
     k = 0.5 if theta < 1e-9 else theta / (2.0 * math.sin(theta))
     w0, w1, w2 = k * (R[2, 1] - R[1, 2]), k * (R[0, 2] - R[2, 0]), k * (R[1, 0] - R[0, 1])
     a, b, _ = exp_coefficients(math.sqrt(w0 * w0 + w1 * w1 + w2 * w2))
-    b01, b02, b12 = b * w0 * w1, b * w0 * w2, b * w1 * w2
-    s0, s1, s2 = w0 * w0, w1 * w1, w2 * w2
-    R_out[0, 0] = 1.0 - b * (s1 + s2)
-    R_out[0, 1] = b01 - a * w2
-    R_out[0, 2] = b02 + a * w1
-    R_out[1, 0] = b01 + a * w2
-    R_out[1, 1] = 1.0 - b * (s0 + s2)
-    R_out[1, 2] = b12 - a * w0
-    R_out[2, 0] = b02 - a * w1
-    R_out[2, 1] = b12 + a * w0
-    R_out[2, 2] = 1.0 - b * (s0 + s1)
+    rodrigues(w0, w1, w2, a, b, R_out)
 
 
 @njit
