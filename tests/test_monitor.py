@@ -11,7 +11,7 @@ import pytest
 
 from qpucm.cli import main
 from qpucm.constraints import RCMEquality, UCMCone, UCMDamper, UCMPolyhedral
-from qpucm.constraints.limits import JointStrokes, Limiter, limiting_joints
+from qpucm.constraints.limits import JointStrokes, Limiter, LimiterWatch, limiting_joints
 from qpucm.constraints.monitor import ConstraintMonitor, SafetyOptions, jacobian_problem
 from qpucm.controllers.progress import ProgressWatch
 from qpucm.exceptions import ConfigError
@@ -144,6 +144,17 @@ def test_limiting_joints_finds_active_speed_and_stroke_bounds():
     got = limiting_joints(q, np.array([0.1, 0.1, 0.01]), lim, 0.01)
     assert Limiter(0, "speed", "upper") in got and Limiter(1, "stroke", "upper") in got
     assert all(x.joint != 2 for x in got)
+
+
+def test_limiter_watch_follows_a_change_of_limits():
+    """The watch prepares a robot's bounds once, and again when the limits object changes."""
+    watch = LimiterWatch()
+    q, qdot = np.array([0.5, 0.999, 0.5]), np.array([0.1, 0.1, 0.01])
+    wide = JointLimits(np.full(3, -9.0), np.full(3, 9.0), np.full(3, 9.0))
+    narrow = JointLimits(np.zeros(3), np.ones(3), np.full(3, 0.1))
+    assert watch(q, qdot, wide, 0.01) == []
+    assert watch(q, qdot, narrow, 0.01) == limiting_joints(q, qdot, narrow, 0.01) != []
+    assert watch(q, qdot, wide, 0.01) == []
 
 
 def test_progress_watch_stops_a_stall_and_names_what_limits_it():

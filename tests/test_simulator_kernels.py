@@ -28,14 +28,16 @@ def test_the_probe_kernel_equals_the_snapshot_objects_bit_for_bit():
     for name in ("rcm-helix-6.2", "ucm-word-6.3", "ucm-spiral-curved-7.3"):
         ctrl, drive = prepare(load_scenario(name), "paper")
         fast, slow = Probe(ctrl), Probe(ctrl)
-        slow._params = None  # the Snapshot path
+        slow._kernel = False  # the Snapshot objects and the Python path
         rng = np.random.default_rng(1)
         q = drive.q.copy()
         for k in range(200):
             pose = drive.robot.forward(q)
             a, b = fast.measure(pose, k > 20), slow.measure(pose, k > 20)
-            assert (a.lateral, a.pf_error, a.s_path) == (b.lateral, b.pf_error, b.s_path)
-            assert a.angle_deg == b.angle_deg or (np.isnan(a.angle_deg) and np.isnan(b.angle_deg))
+            figures = (a.lateral, a.pf_error, a.s_path, a.angle_deg)
+            assert np.array_equal(
+                figures, (b.lateral, b.pf_error, b.s_path, b.angle_deg), equal_nan=True
+            )
             assert np.array_equal(a.tip_world, b.tip_world)
             assert np.array_equal(a.path_point, b.path_point, equal_nan=True)
             rec = ctrl.step(q)

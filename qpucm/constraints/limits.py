@@ -92,16 +92,34 @@ def limiting_joints(q: Array, qdot: Array, limits: JointLimits, dt: float) -> li
 
     For the QP's solution these are its active bounds; for a controller without limits,
     the bounds the drive will saturate."""
-    q = np.ascontiguousarray(q, dtype=np.float64)
-    codes = np.empty(3 * len(q), dtype=np.int64)
-    n = limiter_codes(
-        q, np.ascontiguousarray(qdot, dtype=np.float64),
-        np.ascontiguousarray(limits.q_min, dtype=np.float64),
-        np.ascontiguousarray(limits.q_max, dtype=np.float64),
-        np.ascontiguousarray(limits.v_max, dtype=np.float64),
-        float(dt), ACTIVE_FRACTION, codes,
-    )  # fmt: skip
-    return [_limiter(c) for c in codes[:n].tolist()]
+    return LimiterWatch()(q, qdot, limits, dt)
+
+
+class LimiterWatch:
+    """:func:`limiting_joints` for a controller's every step, the bounds' arrays of its
+    robot's :class:`JointLimits` prepared once (the same answers, 2-3 us less a step)."""
+
+    def __init__(self) -> None:
+        self._limits: JointLimits | None = None
+        self._bounds: tuple[Array, Array, Array] = (np.zeros(0), np.zeros(0), np.zeros(0))
+        self._codes = np.zeros(0, dtype=np.int64)
+
+    def __call__(self, q: Array, qdot: Array, limits: JointLimits, dt: float) -> list[Limiter]:
+        if limits is not self._limits:
+            self._limits = limits
+            q_min, q_max, v_max = (
+                np.ascontiguousarray(a, dtype=np.float64)
+                for a in (limits.q_min, limits.q_max, limits.v_max)
+            )
+            self._bounds = (q_min, q_max, v_max)
+            self._codes = np.empty(3 * len(q_min), dtype=np.int64)
+        codes = self._codes
+        n = limiter_codes(
+            np.ascontiguousarray(q, dtype=np.float64),
+            np.ascontiguousarray(qdot, dtype=np.float64),
+            *self._bounds, float(dt), ACTIVE_FRACTION, codes,
+        )  # fmt: skip
+        return [_limiter(c) for c in codes[:n].tolist()] if n else []
 
 
 _KINDS = (("speed", "upper"), ("speed", "lower"), ("stroke", "upper"), ("stroke", "lower"))

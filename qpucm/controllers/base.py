@@ -23,7 +23,7 @@ import numpy as np
 
 from qpucm.constraints import RCMEquality, UCMCone
 from qpucm.constraints.base import Constraint, Margin
-from qpucm.constraints.limits import JointStrokes, Limiter, limiting_joints
+from qpucm.constraints.limits import JointStrokes, Limiter, LimiterWatch
 from qpucm.constraints.monitor import (
     ConstraintMonitor,
     SafetyOptions,
@@ -206,6 +206,7 @@ class Controller(ABC):
         )
         length = self.path.length if self.path is not None else 0.0
         self.progress = ProgressWatch(safety.no_progress_s, self.gains.v_tis, length)
+        self._limiters = LimiterWatch()  # the joint bounds each command reached
         self._entry: tuple[int, float] | None = None  # (step, lateral) entering the hole
 
     def state(self, q: Array, pose: Pose, snap: Snapshot | None = None) -> State:
@@ -300,7 +301,7 @@ class Controller(ABC):
 
     def _watch_progress(self, q: Array, rec: StepRecord, k: int) -> StepRecord:
         limits = self.robot.limits
-        limiters = limiting_joints(q, rec.qdot, limits, self.dt) if limits is not None else []
+        limiters = self._limiters(q, rec.qdot, limits, self.dt) if limits is not None else []
         return self._progress(rec, k, limiters)
 
     def _progress(self, rec: StepRecord, k: int, limiters: list[Limiter]) -> StepRecord:

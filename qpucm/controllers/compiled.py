@@ -106,6 +106,7 @@ class CompiledStep:
         self.legs = robot._legs if self.kind == fz.HEXAPOD else _NO_LEGS  # type: ignore[attr-defined]
         self.st = robot._st if self.kind == fz.HEXAPOD else _NO_STATE  # type: ignore[attr-defined]
         self._fill_parameters(normals, box)
+        self._bound_mon = float(self.P[fz.BOUND_MON])
         v = self.view
         self.R, self.p, self.J = v("R").reshape(3, 3), v("p"), v("J").reshape(6, nv)
         self.Rm, self.pm = v("Rm").reshape(3, 3), v("pm")
@@ -145,6 +146,10 @@ class CompiledStep:
         fz.step(P, W, off, q, self.legs, st, *path, H, f, A, up, lo, x, *args, 0, 0, fz.SOLVE)
         fz.step_twist(P, W, off)
         ws.drop()
+        if self.kind == fz.EXTERNAL:  # a robot's own kernels (the Panda's products)
+            R, p, J = np.empty((3, 3)), np.empty(3), np.empty((6, x.size))
+            self.ctl.robot.fk_jacobian_into(q, R, p, J)
+            self.ctl.robot.step_motion_into(q, x, self.ctl.dt, R, p)
 
     def view(self, name: str) -> Array:
         """The numpy view of ``name`` in P or W (see :class:`qpucm.kernels.fused.Layout`)."""
@@ -221,6 +226,8 @@ class CompiledStep:
         why = self._external_kinematics(q) if self.kind == fz.EXTERNAL else ""
         if not why:  # the usual step: begin and the solves in one call
             code = self._step_kernel(q)
+            if code == fz.SOLVED | fz.SETTLED:
+                return self._settled(q, t0, k)
             if code & fz.SOLVED:
                 rec = self._solved(q, code & ~fz.SOLVED, t0)
                 rec.margin = float(self.P[fz.BOUND_MON]) - self._entered()
@@ -344,6 +351,30 @@ class CompiledStep:
             return self._record(q, self._corrected_solve(q), t0, t_geo)
         except GeometryError as err:
             return ctl._stopped(str(err), "geometry")
+
+    def _settled(self, q: Array, t0: float, k: int) -> StepRecord:
+        """The record of the usual step (solved in the kernel call, the corrections settled),
+        from the kernel's summary in one ``tolist``: the same record as :meth:`_solved`'s."""
+        ctl = self.ctl
+        task = ctl.path_task
+        assert task is not None  # the inside phase has a path
+        (flag, iterations, res, _, _, _, s, at_end, t0_, t1_, t2_, lateral, entered, begun,
+         solve_s) = self.out.tolist()  # fmt: skip
+        task.s, task._last_tip = s, (t0_, t1_, t2_)
+        self.outcome = (_STATUS.get(flag) or flag_status(int(flag)), int(iterations), res)
+        t_end = perf_counter()
+        # positional: a dataclass's keyword call costs 2 us more here
+        rec = StepRecord(
+            self.best.copy(), self.twist.copy(), ctl.phase, at_end != 0.0, False, "", lateral,
+            "rcm" if self.rcm else ctl.ucm_region(lateral), math.nan, begun - t0,
+            t_end - begun - solve_s, solve_s, 0.0, self.outcome[0], int(iterations), res,
+        )  # fmt: skip
+        if self.rcm and ctl.start_phase == "outside" and ctl._entry is None:
+            ctl._entry = (ctl.steps, entered)  # as _entered notes it
+        rec.margin = self._bound_mon - entered
+        rec = ctl._watch_progress(q, rec, k)
+        rec.total_s = perf_counter() - t0
+        return rec
 
     def _solved(self, q: Array, got: int, t0: float) -> StepRecord:
         """The record of a step whose solves ran in :func:`qpucm.kernels.fused.step`."""

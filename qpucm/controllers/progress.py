@@ -38,13 +38,16 @@ class ProgressWatch:
         """Record the progress ``s`` (m) at time ``t`` (s) and the joint bounds that limited
         this step's command; returns ``""`` or the reason to stop."""
         self._run_steps += 1
-        self._run.update(limiters)
+        if limiters:  # Counter.update costs 1 us even with nothing to count
+            self._run.update(limiters)
         if s > self._best + self.eps:
             self._best, self._since = s, t
-            self._stall.clear()
-            self._stall_steps = 0
+            if self._stall_steps:
+                self._stall.clear()
+                self._stall_steps = 0
             return ""
-        self._stall.update(limiters)
+        if limiters:
+            self._stall.update(limiters)
         self._stall_steps += 1
         if t - self._since < self.no_progress_s:
             return ""

@@ -351,10 +351,14 @@ def correct(
         _m(W, off, O_J, 6, nv), _v(W, off, O_BEST, nv), P[DT], mm,
     )  # fmt: skip
     seen = _v(W, off, O_SEENM, 4)
-    moved = np.abs(mm - seen[1:4]) if seen[0] != 0.0 else np.abs(mm)
-    settled = moved.max() < kq.SETTLED_MM
+    moved = 0.0  # the largest |mm - seen| (|mm| without a seen one), in loops: array
+    for i in range(3):  # expressions cost seconds of compiling
+        d = abs(mm[i] - seen[1 + i]) if seen[0] != 0.0 else abs(mm[i])
+        moved = d if d > moved else moved
+    settled = moved < kq.SETTLED_MM
     seen[0] = 1.0
-    seen[1:4] = mm
+    for i in range(3):
+        seen[1 + i] = mm[i]
     if not settled:
         set_rhs(P, W, off, upper, lower, True)
     return 1 if settled else 0
@@ -379,9 +383,19 @@ def record_history(W: np.ndarray, off: np.ndarray, keep: bool) -> None:
 
 # -- the solves, with DAQP's C bridge ------------------------------------------------------
 
-# out: the last accepted solve (flag, iterations, residual), then the failed one
+# out: the last accepted solve (flag, iterations, residual), then the failed one; after a
+# FULL step that solved, its summary (:func:`summary`)
 OUT_FLAG, OUT_ITER, OUT_RES, FAIL_FLAG, FAIL_ITER, FAIL_RES = range(6)
-OUT_SIZE = 6
+OUT_S, OUT_AT_END, OUT_TIP, OUT_LATERAL, OUT_ENTERED, OUT_BEGUN, OUT_SOLVE_S = (
+    6,
+    7,
+    8,
+    11,
+    12,
+    13,
+    14,
+)
+OUT_SIZE = 15
 # solve_step's results
 NOT_FOUND, SETTLED, UNSETTLED, NEEDS_ROUNDS, MOTION_FAILED = 0, 1, 2, 3, 4
 
@@ -568,4 +582,17 @@ def step(
     acc[ACC_SOLVE] = 0.0
     got = solve_step(P, W, off, q, legs, st, H, f, A, upper, lower, x, fn, mem, settings, acc,
                      out, refinements, corrections)  # fmt: skip
+    summary(P, W, off, acc, out)
     return SOLVED | got
+
+
+@inline
+def summary(P, W, off, acc, out) -> None:  # type: ignore[no-untyped-def]
+    """The record's figures, in ``out`` (one ``tolist``): the path's s and at-end, the last tip
+    (world, m), the lateral distance seen and at the reached pose (m), begin's end, the solve s."""
+    pp, last = _v(W, off, O_PP, PROJECTION_SIZE), _v(W, off, O_LAST, 4)
+    snap = _v(W, off, O_SEEN if P[MEASURED] != 0.0 else O_TRUTH, kg.SNAP_SIZE)
+    out[OUT_S], out[OUT_AT_END] = pp[0], pp[10]
+    out[OUT_TIP : OUT_TIP + 3] = last[1:4]
+    out[OUT_LATERAL], out[OUT_ENTERED] = snap[kg.LAT], W[off[O_FIG]]
+    out[OUT_BEGUN], out[OUT_SOLVE_S] = acc[ACC_BEGUN], acc[ACC_SOLVE]

@@ -22,6 +22,7 @@ import math
 import numpy as np
 
 from qpucm.kernels.jit import njit
+from qpucm.kernels.linalg import singular_range
 from qpucm.kernels.se3 import compose, se3_exp, se3_exp_scaled
 
 #: Below this value of sin(angle between a strut and the stage normal, measured in the
@@ -219,8 +220,18 @@ def _move(R, p, xi, dt) -> None:
 @njit
 def body_jacobian(Ja, J_out, cond_max):
     """``J_out = inv(Ja)`` (6, 6) unless ``cond(Ja) > cond_max`` (2-norm, from the singular
-    values; inf when one is zero). Returns ``(status, cond)``. Loops, not LAPACK: numba's
-    ``np.linalg.cond`` and ``inv`` cost 8 us a call here, and seconds of compiling."""
+    values; inf when one is zero). Returns ``(status, cond)``: on success ``cond`` may be an
+    upper bound of the condition number. Loops, not LAPACK: numba's ``np.linalg.cond`` and
+    ``inv`` cost 8 us a call here, and seconds of compiling.
+
+    The singular values (one-sided Jacobi, ~15 us) are computed only when the bound
+    ``||Ja||_F ||inv(Ja)||_F >= cond_2(Ja)`` (0.1 us, once the inverse is known) does not
+    already prove the check passes: the verdict and the failing ``cond`` are the exact
+    ones."""
+    if inverse6(Ja, J_out):
+        bound = _frobenius6(Ja) * _frobenius6(J_out)
+        if bound * (1.0 + FROBENIUS_SLACK) <= cond_max:
+            return OK, bound
     cond = condition_number6(Ja)
     if cond > cond_max:
         return FAILED, cond
@@ -229,49 +240,26 @@ def body_jacobian(Ja, J_out, cond_max):
     return OK, cond
 
 
-#: One-sided Jacobi stops when every pair of columns is orthogonal to this (cosine).
-_JACOBI_TOL = 1e-15
-_JACOBI_SWEEPS = 30
+#: Relative allowance for the rounding of the Frobenius bound (and of the computed inverse,
+#: ~cond eps) before it is trusted to prove ``cond_2 <= cond_max``.
+FROBENIUS_SLACK = 1e-6
+
+
+@njit
+def _frobenius6(A) -> float:
+    """The Frobenius norm of A (6, 6)."""
+    s = 0.0
+    for i in range(6):
+        for j in range(6):
+            s += A[i, j] * A[i, j]
+    return math.sqrt(s)
 
 
 @njit
 def condition_number6(A) -> float:
-    """``sigma_max / sigma_min`` of A (6, 6) by one-sided Jacobi (Hestenes): the columns
-    of a copy are rotated until orthogonal; the singular values are their norms, to high
-    relative accuracy. inf when a singular value is zero."""
-    U = A.copy()
-    for _ in range(_JACOBI_SWEEPS):
-        worst = 0.0
-        for p in range(5):
-            for q in range(p + 1, 6):
-                alpha = beta = gamma = 0.0
-                for i in range(6):
-                    alpha += U[i, p] * U[i, p]
-                    beta += U[i, q] * U[i, q]
-                    gamma += U[i, p] * U[i, q]
-                if alpha == 0.0 or beta == 0.0 or gamma == 0.0:
-                    continue
-                cosine = abs(gamma) / math.sqrt(alpha * beta)
-                if cosine <= _JACOBI_TOL:
-                    continue
-                worst = max(worst, cosine)
-                zeta = (beta - alpha) / (2.0 * gamma)
-                t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + math.sqrt(1.0 + zeta * zeta))
-                c = 1.0 / math.sqrt(1.0 + t * t)
-                s = c * t
-                for i in range(6):
-                    up, uq = U[i, p], U[i, q]
-                    U[i, p] = c * up - s * uq
-                    U[i, q] = s * up + c * uq
-        if worst <= _JACOBI_TOL:
-            break
-    big, small = 0.0, np.inf
-    for j in range(6):
-        n2 = 0.0
-        for i in range(6):
-            n2 += U[i, j] * U[i, j]
-        sigma = math.sqrt(n2)
-        big, small = max(big, sigma), min(small, sigma)
+    """``sigma_max / sigma_min`` of A (6, 6) (:func:`qpucm.kernels.linalg.singular_range`);
+    inf when a singular value is zero."""
+    big, small = singular_range(A)
     return np.inf if small == 0.0 else big / small
 
 

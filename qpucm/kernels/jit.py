@@ -10,24 +10,73 @@
 
 The first process that needs a kernel compiles it and says so, once, in one line on
 stderr (``qpucm: compiling kernels ...``: a numba compile event, not a cache load, prints
-it); later processes load the cache. On this project's 2-core machine the first process
-of a hexapod QP run compiles for about a minute; a later one loads in under a second
-(``qpucm bench`` measures both).
+it); later processes load the cache. A kernel's cache is stale as soon as any file of
+``qpucm/kernels`` changes (:data:`SOURCES_DIGEST`), not only its own: numba links a
+kernel's callees into its compiled code, and its own stamp covers the function's file
+alone, so an edited callee in another file would otherwise run in its old form. On this
+project's 2-core machine the first process of a hexapod QP run compiles for about a minute;
+a later one loads in under a second (``qpucm bench`` measures both).
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
 import sys
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar, cast
 
 import numba
+import numba.core.caching
 
 F = TypeVar("F", bound=Callable[..., Any])
 
 if not os.environ.get("NUMBA_CACHE_DIR") and os.environ.get("QPUCM_CACHE_DIR"):
     setattr(numba.config, "CACHE_DIR", os.environ["QPUCM_CACHE_DIR"])  # noqa: B010
+
+#: The folder of the kernels, and the digest of its sources: every kernel's cache stamp.
+KERNELS_DIR = Path(__file__).resolve().parent
+SOURCES_DIGEST = hashlib.sha256(
+    b"".join(p.name.encode() + b"\0" + p.read_bytes() for p in sorted(KERNELS_DIR.glob("*.py")))
+).digest()
+
+
+def _stamped(base: type) -> type:
+    """``base`` (one of numba's source-file cache locators), for the kernels' files only,
+    stamped with :data:`SOURCES_DIGEST` instead of the function's own file."""
+
+    class Stamped(base):  # type: ignore[misc, valid-type]
+        def get_source_stamp(self) -> bytes:
+            return SOURCES_DIGEST
+
+        @classmethod
+        def from_function(cls, py_func: Any, py_file: str) -> Any:
+            if Path(py_file).resolve().parent != KERNELS_DIR:
+                return None
+            return super().from_function(py_func, py_file)
+
+    Stamped.__name__ = Stamped.__qualname__ = f"Qpucm{base.__name__}"
+    return Stamped
+
+
+def _stamp_kernel_caches() -> bool:
+    """Put the stamped locators first in numba's list (numba's own serve other files);
+    False when this numba has no such list (then each file is its own stamp)."""
+    impl = getattr(getattr(numba.core, "caching", None), "CacheImpl", None)
+    mixin = getattr(getattr(numba.core, "caching", None), "_SourceFileBackedLocatorMixin", None)
+    classes = getattr(impl, "_locator_classes", None)
+    if impl is None or mixin is None or not isinstance(classes, list):
+        return False
+    if any(c.__name__.startswith("Qpucm") for c in classes):
+        return True
+    stamped = [_stamped(c) for c in classes if issubclass(c, mixin)]
+    impl._locator_classes = stamped + classes
+    return True
+
+
+#: Whether the kernels' caches are stamped with :data:`SOURCES_DIGEST`.
+SOURCES_STAMPED = _stamp_kernel_caches()
 
 #: True when numba compiles (False under ``NUMBA_DISABLE_JIT=1``).
 JIT_ENABLED = not getattr(numba.config, "DISABLE_JIT", False)

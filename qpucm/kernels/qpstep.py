@@ -20,6 +20,7 @@ from qpucm.kernels import geometry as kg
 from qpucm.kernels import paths as kpaths
 from qpucm.kernels.geometry import CP, D_, LAT, R_, THALES, TIP_W, lateral_jacobian, plane_basis
 from qpucm.kernels.jit import njit
+from qpucm.kernels.linalg import singular_range
 
 TO_MM = 1e3
 #: The closest point's arc length may change by at most this factor times the first-order
@@ -242,6 +243,39 @@ def stroke_margin(q: np.ndarray, q_min: np.ndarray, q_max: np.ndarray) -> float:
 
 
 @njit
+def all_finite(x: np.ndarray) -> bool:
+    """True when every entry of ``x`` (1-D) is finite (numpy's isfinite().all() costs ~5 us
+    on a 7-vector)."""
+    for v in x:
+        if not math.isfinite(v):
+            return False
+    return True
+
+
+@njit
+def within_limits(
+    q: np.ndarray,
+    qdot: np.ndarray,
+    dt: float,
+    q_min: np.ndarray,
+    q_max: np.ndarray,
+    v_max: np.ndarray,
+    speed_tol: float,
+    stroke_tol: float,
+) -> bool:
+    """True when no joint passes its speed ``|qdot_j| > v_max_j (1 + speed_tol)`` or its
+    stroke ``q_j + dt qdot_j`` beyond ``[q_min_j - stroke_tol, q_max_j + stroke_tol]`` (the
+    drive's tests, :meth:`qpucm.robots.base.Drive.command`); q, qdot (nv,), dt s."""
+    for j in range(q.shape[0]):
+        if abs(qdot[j]) > v_max[j] * (1.0 + speed_tol):
+            return False
+        qn = q[j] + dt * qdot[j]
+        if qn > q_max[j] + stroke_tol or qn < q_min[j] - stroke_tol:
+            return False
+    return True
+
+
+@njit
 def limiter_codes(
     q: np.ndarray,
     qdot: np.ndarray,
@@ -295,8 +329,8 @@ def jacobian_ok(J: np.ndarray, rcond: float) -> int:
     for v in J.flat:
         if not math.isfinite(v):
             return 1
-    sv = np.linalg.svd(J, full_matrices=False)[1]
-    if sv[-1] < rcond * sv[0] or sv[0] == 0.0:
+    big, small = singular_range(J)  # LAPACK's SVD: 15 us more on the Panda's (6, 7)
+    if small < rcond * big or big == 0.0:
         return 2
     return 0
 

@@ -138,3 +138,22 @@ def ideal_integrate(q, qdot, dt, q_out) -> None:
     # numpy's products (BLAS), as Pose.moved takes them: the same trajectory to the bit
     q_out[:3] = R @ dp + q[:3]
     so3_log_exp(R @ dR, q_out[3:12].reshape((3, 3)))
+
+
+@njit
+def place(Rw, pw, MR, Mt, R_out, p_out) -> None:
+    """``(R_out, p_out) = (Rw, pw) * (MR, Mt)`` with numpy's products (BLAS), so the same
+    floats as ``Pose(Rw, pw) * Pose(MR, Mt)``; R (3, 3), p (3,). Any memory layout."""
+    R_out[:, :] = Rw @ MR
+    p_out[:] = Rw @ Mt + pw
+
+
+@njit
+def motion_to(R0, p0, Rw, pw, MR, Mt, dR_out, dp_out) -> None:
+    """The motion ``(R0, p0)^-1 * ((Rw, pw) * (MR, Mt))`` (now <- after) with numpy's
+    products, as ``Pose.inverse() * Pose`` rounds them; shapes as :func:`place`."""
+    R1 = Rw @ MR
+    p1 = Rw @ Mt + pw
+    Rt = R0.T
+    dR_out[:, :] = Rt @ R1
+    dp_out[:] = Rt @ p1 + (-Rt) @ p0

@@ -16,7 +16,6 @@ server with the same methods.
 
 from __future__ import annotations
 
-import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Literal
@@ -25,6 +24,11 @@ import numpy as np
 
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.se3 import Array, Pose
+from qpucm.kernels.qpstep import all_finite, within_limits
+
+#: The drive lets a speed pass its limit by this fraction, and a stroke by this many m (rad
+#: for a revolute joint), before it steps in: the rounding of a command at its bound.
+SPEED_TOL, STROKE_TOL_M = 1e-9, 1e-12
 
 LimitPolicy = Literal["saturate", "stop"]
 
@@ -215,8 +219,7 @@ class Drive:
         qdot = np.asarray(qdot, dtype=float)
         if self.stopped:
             return DriveStep(self.q.copy(), np.zeros(self.robot.nv), [], True, self.reason)
-        # a non-finite entry makes the sum non-finite (as does a sum past 1e308: also refused)
-        if qdot.shape != (self.robot.nv,) or not math.isfinite(qdot.sum()):
+        if qdot.shape != (self.robot.nv,) or not all_finite(_f64(qdot)):
             return self._stop(
                 f"invalid command (shape {qdot.shape}, finite={np.isfinite(qdot).all()})"
             )
@@ -251,13 +254,13 @@ class Drive:
         action = "saturated" if self.policy == "saturate" else "stopped"
         events = []
         for j in range(self.robot.nv):
-            if abs(out[j]) > lim.v_max[j] * (1 + 1e-9):
+            if abs(out[j]) > lim.v_max[j] * (1 + SPEED_TOL):
                 events.append(
                     LimitEvent(step, "velocity", j, float(out[j]), float(lim.v_max[j]), action)
                 )
                 out[j] = np.sign(out[j]) * lim.v_max[j]
             q_next = self.q[j] + dt * out[j]
-            if q_next > lim.q_max[j] + 1e-12 or q_next < lim.q_min[j] - 1e-12:
+            if q_next > lim.q_max[j] + STROKE_TOL_M or q_next < lim.q_min[j] - STROKE_TOL_M:
                 bound = lim.q_max[j] if q_next > lim.q_max[j] else lim.q_min[j]
                 events.append(LimitEvent(step, "position", j, float(q_next), float(bound), action))
                 out[j] = (bound - self.q[j]) / dt
@@ -266,8 +269,14 @@ class Drive:
 
 def _within(q: Array, qdot: Array, dt: float, lim: JointLimits) -> bool:
     """True when no joint passes its speed or its stroke (the per-joint tests of
-    :meth:`Drive._enforce`, vectorised): then the drive has nothing to do."""
-    if np.any(np.abs(qdot) > lim.v_max * (1 + 1e-9)):
-        return False
-    q_next = q + dt * qdot
-    return not (np.any(q_next > lim.q_max + 1e-12) or np.any(q_next < lim.q_min - 1e-12))
+    :meth:`Drive._enforce`, in one kernel call): then the drive has nothing to do."""
+    return bool(
+        within_limits(
+            _f64(q), _f64(qdot), float(dt), _f64(lim.q_min), _f64(lim.q_max), _f64(lim.v_max),
+            SPEED_TOL, STROKE_TOL_M,
+        )
+    )  # fmt: skip
+
+
+def _f64(x: Array) -> Array:
+    return np.ascontiguousarray(x, dtype=np.float64)

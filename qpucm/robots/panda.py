@@ -19,6 +19,7 @@ import pinocchio as pin
 
 from qpucm.exceptions import ConfigError, UnreachablePose
 from qpucm.geometry.se3 import Array, Pose
+from qpucm.kernels import se3 as kse3
 from qpucm.robots.base import JointLimits, Robot
 
 #: Default mount ``flange <- R_e``: rotation of +90 deg about the flange x axis (y_e = z_f).
@@ -153,21 +154,16 @@ class PandaArm(Robot):
         same operations as ``_T_wb * Pose(...)``, so the same values)."""
         q = self._check_q(q)
         M = self._placement(q)
-        Rw = self._T_wb.R
-        R[:, :] = Rw @ M.rotation
-        p[:] = Rw @ M.translation + self._T_wb.p
+        T = self._T_wb
+        kse3.place(T.R, T.p, M.rotation, M.translation, R, p)  # the products in one call
         J[:, :] = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, pin.LOCAL)
 
     def step_motion_into(self, q: Array, qdot: Array, dt: float, dR: Array, dp: Array) -> None:
         """``forward(q)^-1 * forward(q + dt qdot)`` into ``dR``, ``dp`` (R_e now <- after)."""
         T0 = self.forward(q)
         M = self._placement(self.integrate(q, qdot, dt))
-        Rw = self._T_wb.R
-        R1 = Rw @ M.rotation
-        p1 = Rw @ M.translation + self._T_wb.p
-        Rt = T0.R.T
-        dR[:, :] = Rt @ R1
-        dp[:] = Rt @ p1 + (-Rt @ T0.p)
+        T = self._T_wb
+        kse3.motion_to(T0.R, T0.p, T.R, T.p, M.rotation, M.translation, dR, dp)
 
     def inverse(
         self,

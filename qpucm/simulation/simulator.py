@@ -17,14 +17,16 @@ import numpy as np
 
 from qpucm.constraints.base import Margin
 from qpucm.controllers.base import Controller, StepRecord
-from qpucm.exceptions import QpucmError
+from qpucm.exceptions import GeometryError, QpucmError
 from qpucm.geometry.se3 import Pose
 from qpucm.kernels import geometry as kg
+from qpucm.kernels import probe as kp
+from qpucm.kernels.paths import PROJECTION_SIZE, TABLE_WIDTH
 from qpucm.robots.base import Drive, DriveStep
 from qpucm.simulation.record import RunRecord, path_skipped_length, sample_path
 from qpucm.tasks.alignment import AlignmentTask
 from qpucm.tasks.geometry import snapshot
-from qpucm.tasks.path_following import PathFollowingTask
+from qpucm.tasks.path_following import MIN_ADVANCE, TRAVEL_FACTOR, PathFollowingTask
 
 if TYPE_CHECKING:
     from qpucm.geometry.paths import Path
@@ -49,7 +51,10 @@ class Measurement:
 
 
 class Probe:
-    """Ground-truth metrics of one instant: lateral distance, RCM angle, path error."""
+    """Ground-truth metrics of one instant: lateral distance, RCM angle, path error.
+
+    A tool and a path with kernels are measured by :func:`qpucm.kernels.probe.measure` in
+    one call; others by the Python objects (the same floats)."""
 
     def __init__(self, controller: Controller) -> None:
         self.tool = controller.tool
@@ -58,46 +63,69 @@ class Probe:
         g = controller.gains
         self.path_task = PathFollowingTask(path, g.v_tis, g.beta, g.window) if path else None
         params = getattr(self.tool, "kernel_params", None)
+        table = path.kernel_table() if path is not None else None
+        self._kernel = params is not None and (path is None or table is not None)
         self._params = None if params is None else np.ascontiguousarray(params, np.float64)
         self._tip = np.ascontiguousarray(self.tool.tip, dtype=np.float64)
         self._centre = np.ascontiguousarray(self.incision.centre, dtype=np.float64)
         self._snap = np.zeros(kg.SNAP_SIZE)
+        self._path_args: tuple[np.ndarray, np.ndarray, np.ndarray, int] = (
+            (table.table, table.data, table.state, table.composite)
+            if table is not None
+            else (np.zeros((1, TABLE_WIDTH)), np.zeros(1), np.zeros(1), 0)  # never projected
+        )
+        end = path.end_tolerance if path is not None else 0.0
+        self._law = np.array((0.0, 0.0, g.window, end, TRAVEL_FACTOR, MIN_ADVANCE))
+        self._last, self._pp = np.zeros(4), np.zeros(PROJECTION_SIZE)
+        self.figures = np.zeros(kp.OUT_SIZE)
 
     def measure(self, pose: Pose, inside: bool) -> Measurement:
         """The ground truth at the true ``pose``; the path is projected only when inside."""
-        if self._params is None:  # a tool without a kernel: the Snapshot object
-            snap = snapshot(pose, self.tool, self.incision)
-            try:
-                angle = AlignmentTask.angle_deg(snap)
-            except ValueError:  # GeometryError: chord undefined
-                angle = math.nan
-            lateral, tip_world = snap.lateral, snap.tip_world
-        else:
-            lateral, angle, tip_world = self._kernel_snapshot(pose)
-        if not inside or self.path_task is None:
-            return Measurement(lateral, angle, math.nan, 0.0, np.full(3, np.nan), tip_world)
-        pp = self.path_task.project_tip(tip_world)
-        e0, e1, e2 = (tip_world - pp.point).tolist()  # d_pf, world
-        error = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
-        return Measurement(lateral, angle, error, pp.s, pp.point, tip_world)
+        f = self.measure_into(pose, inside)
+        return Measurement(
+            float(f[kp.LATERAL]), float(f[kp.ANGLE]), float(f[kp.PF_ERROR]),
+            float(f[kp.S_PATH]), f[kp.POINT : kp.POINT + 3].copy(), f[kp.TIP : kp.TIP + 3].copy(),
+        )  # fmt: skip
 
-    def _kernel_snapshot(self, pose: Pose) -> tuple[float, float, np.ndarray]:
-        """(lateral, angle, tip in the world) from the snapshot kernel, which computes
-        :func:`qpucm.tasks.geometry.snapshot`'s figures in its order of operations."""
-        snap, params = self._snap, self._params
-        assert params is not None  # the caller checked
-        kg.snapshot(
+    def measure_into(self, pose: Pose, inside: bool) -> np.ndarray:
+        """:meth:`measure` as ``figures`` (:data:`qpucm.kernels.probe.OUT_SIZE`,), in the
+        layout of :mod:`qpucm.kernels.probe`, overwritten by the next call."""
+        if not self._kernel:
+            return self._measure_python(pose, inside)
+        law, params = self._law, self._params
+        assert params is not None  # with self._kernel
+        law[0] = 1.0 if inside and self.path_task is not None else 0.0
+        status = kp.measure(
             np.ascontiguousarray(pose.R, dtype=np.float64),
             np.ascontiguousarray(pose.p, dtype=np.float64),
-            params, self._tip, self._centre, snap,
+            params, self._tip, self._centre, self._snap, *self._path_args, law, self._last,
+            self._pp, self.figures,
         )  # fmt: skip
+        if status:  # the path's own error
+            assert self.path_task is not None
+            tip = self.figures[kp.TIP : kp.TIP + 3]
+            self.path_task.path.project(tip, float(law[1]), float(law[2]))
+            raise GeometryError(f"the path projection failed (status {status})")
+        return self.figures
+
+    def _measure_python(self, pose: Pose, inside: bool) -> np.ndarray:
+        """The figures from the Snapshot objects and the Python path (a tool or a path
+        without kernels)."""
+        snap = snapshot(pose, self.tool, self.incision)
         try:
-            angle = AlignmentTask.chord_angle_deg(
-                snap[kg.CP + 1 : kg.CP + 4], snap[kg.R_ : kg.R_ + 3]
-            )
+            angle = AlignmentTask.angle_deg(snap)
         except ValueError:  # GeometryError: chord undefined
             angle = math.nan
-        return float(snap[kg.LAT]), angle, snap[kg.TIP_W : kg.TIP_W + 3].copy()
+        f = self.figures
+        f[kp.LATERAL], f[kp.ANGLE], f[kp.TIP : kp.TIP + 3] = snap.lateral, angle, snap.tip_world
+        if not inside or self.path_task is None:
+            f[kp.PF_ERROR], f[kp.S_PATH], f[kp.POINT : kp.POINT + 3] = math.nan, 0.0, math.nan
+            return f
+        pp = self.path_task.project_tip(snap.tip_world)
+        e0, e1, e2 = (snap.tip_world - pp.point).tolist()  # d_pf, world
+        f[kp.PF_ERROR] = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        f[kp.S_PATH], f[kp.POINT : kp.POINT + 3] = pp.s, pp.point
+        return f
 
 
 class _Buffers:
@@ -335,7 +363,7 @@ def _one_step(
     seen = sensor(k, pose) if sensor is not None else pose
     rec = controller.step(q, seen)
     inside = rec.phase == "inside"
-    truth = probe.measure(pose, inside)
+    truth = probe.measure_into(pose, inside)
     _note_breaches(k, rec, controller, record, buf)
     if rec.stop:
         ds = drive.halt(rec.reason)
@@ -390,17 +418,19 @@ def _store(
     rec: StepRecord,
     ds: DriveStep,
     inside: bool,
-    truth: Measurement,
+    truth: np.ndarray,
     dt: float,
 ) -> None:
+    """Row k of the buffers; ``truth``: the probe's figures (:mod:`qpucm.kernels.probe`)."""
+    f = truth.tolist()
     buf.scalars[k] = (
-        k * dt, truth.pf_error, truth.angle_deg, truth.lateral, truth.s_path, rec.alpha_obs,
+        k * dt, f[kp.PF_ERROR], f[kp.ANGLE], f[kp.LATERAL], f[kp.S_PATH], rec.alpha_obs,
         rec.total_s, rec.geometry_s, rec.build_s, rec.solve_s, rec.residual, rec.slack,
         rec.margin,
     )  # in the order of _Buffers.SCALARS  # fmt: skip
     buf.phase[k] = 1 if inside else 0
-    buf.tip_world_m[k] = truth.tip_world
-    buf.path_point_m[k] = truth.path_point
+    buf.tip_world_m[k] = truth[kp.TIP : kp.TIP + 3]
+    buf.path_point_m[k] = truth[kp.POINT : kp.POINT + 3]
     buf.q[k] = q
     buf.qdot_cmd[k] = rec.qdot
     buf.qdot[k] = ds.qdot
