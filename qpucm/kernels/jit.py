@@ -37,9 +37,17 @@ if not os.environ.get("NUMBA_CACHE_DIR") and os.environ.get("QPUCM_CACHE_DIR"):
 
 #: The folder of the kernels, and the digest of its sources: every kernel's cache stamp.
 KERNELS_DIR = Path(__file__).resolve().parent
-SOURCES_DIGEST = hashlib.sha256(
-    b"".join(p.name.encode() + b"\0" + p.read_bytes() for p in sorted(KERNELS_DIR.glob("*.py")))
-).digest()
+
+
+def sources_digest(folder: Path) -> bytes:
+    """SHA-256 of the names and bytes of the ``*.py`` files of ``folder``."""
+    files = sorted(folder.glob("*.py"))
+    return hashlib.sha256(
+        b"".join(p.name.encode() + b"\0" + p.read_bytes() for p in files)
+    ).digest()
+
+
+SOURCES_DIGEST = sources_digest(KERNELS_DIR)
 
 
 def _stamped(base: type) -> type:

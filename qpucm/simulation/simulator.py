@@ -152,15 +152,17 @@ class _Buffers:
     def __init__(self, n: int, nq: int, nv: int) -> None:
         self.n = 0
         self.scalars = np.zeros((n, len(self.SCALARS)))
+        # the probe's path point and tip, side by side as in its figures: one assignment
+        self.points = np.zeros((n, 6))
+        self.pose_R, self.pose_p = np.zeros((n, 3, 3)), np.zeros((n, 3))
         self.cols: dict[str, np.ndarray] = {
             "phase": np.zeros(n, np.int8),
-            "tip_world_m": np.zeros((n, 3)),
-            "path_point_m": np.zeros((n, 3)),
+            "tip_world_m": self.points[:, 3:],
+            "path_point_m": self.points[:, :3],
             "q": np.zeros((n, nq)),
             "qdot_cmd": np.zeros((n, nv)),
             "qdot": np.zeros((n, nv)),
             "twist": np.zeros((n, 6)),
-            "pose": np.zeros((n, 4, 4)),
             "region": np.zeros(n, dtype="<U10"),
             "iterations": np.zeros(n, np.int32),
             "limit_events": np.zeros(n, np.int32),
@@ -173,15 +175,20 @@ class _Buffers:
             self.cols[name] = self.scalars[:, i]
 
     def put_pose(self, k: int, pose: Pose) -> None:
-        """Row k of ``pose`` (4, 4) without building the matrix (the rest is already 0)."""
-        M = self.cols["pose"][k]
-        M[:3, :3] = pose.R
-        M[:3, 3] = pose.p
-        M[3, 3] = 1.0
+        """Row k of the poses (the (4, 4) matrices are assembled by :meth:`into`)."""
+        self.pose_R[k] = pose.R
+        self.pose_p[k] = pose.p
 
     def into(self, record: RunRecord) -> None:
         for name, arr in self.cols.items():
             setattr(record, name, arr[: self.n].copy())
+        pose = np.zeros((self.n, 4, 4))
+        pose[:, :3, :3], pose[:, :3, 3], pose[:, 3, 3] = (
+            self.pose_R[: self.n],
+            self.pose_p[: self.n],
+            1.0,
+        )
+        record.pose = pose
 
 
 def simulate(
@@ -429,8 +436,7 @@ def _store(
         rec.margin,
     )  # in the order of _Buffers.SCALARS  # fmt: skip
     buf.phase[k] = 1 if inside else 0
-    buf.tip_world_m[k] = truth[kp.TIP : kp.TIP + 3]
-    buf.path_point_m[k] = truth[kp.POINT : kp.POINT + 3]
+    buf.points[k] = truth[kp.POINT : kp.TIP + 3]  # path point (3), tip (3)
     buf.q[k] = q
     buf.qdot_cmd[k] = rec.qdot
     buf.qdot[k] = ds.qdot
