@@ -68,6 +68,23 @@ def test_body_jacobian_matches_finite_differences(panda: PandaArm) -> None:
             np.testing.assert_allclose(J @ qdot, _body_twist_fd(panda, q, qdot, 1e-6), atol=1e-8)
 
 
+def test_the_into_variants_give_the_pose_arithmetics_floats(panda: PandaArm) -> None:
+    """fk_jacobian_into and step_motion_into (with and without the pose at q) against
+    forward, jacobian and ``forward(q)^-1 * forward(q + dt qdot)``, bit for bit."""
+    rng = np.random.default_rng(3)
+    R, p, J, dR, dp = np.empty((3, 3)), np.empty(3), np.empty((6, 7)), np.empty((3, 3)), np.empty(3)
+    for _ in range(20):
+        q, qdot = panda.home() + rng.uniform(-0.4, 0.4, 7), rng.normal(size=7)
+        panda.fk_jacobian_into(q, R, p, J)
+        T = panda.forward(q)
+        assert np.array_equal(R, T.R) and np.array_equal(p, T.p)
+        assert np.array_equal(J, panda.jacobian(q))
+        motion = T.inverse() * panda.forward(panda.integrate(q, qdot, 0.01))
+        for now in (None, (R, p)):
+            panda.step_motion_into(q, qdot, 0.01, dR, dp, now)
+            assert np.array_equal(dR, motion.R) and np.array_equal(dp, motion.p)
+
+
 def test_inverse_round_trips_and_reports_unreachable(panda: PandaArm) -> None:
     rng = np.random.default_rng(1)
     for _ in range(5):

@@ -110,6 +110,7 @@ class CompiledStep:
         v = self.view
         self.R, self.p, self.J = v("R").reshape(3, 3), v("p"), v("J").reshape(6, nv)
         self.Rm, self.pm = v("Rm").reshape(3, 3), v("pm")
+        self._now = (self.R, self.p)  # the pose at q that fk_jacobian_into wrote
         self.dR, self.dp = v("dR").reshape(3, 3), v("dp")
         self.fig, self.best, self.nxt, self.twist = v("fig"), v("best"), v("nxt"), v("twist")
         self.truth, self.pp, self.hist, self.last = v("truth"), v("pp"), v("hist"), v("last")
@@ -448,17 +449,15 @@ class CompiledStep:
     def _rounds(self, q: Array) -> int:
         """The correction rounds of an EXTERNAL robot (as in ``solve_step``)."""
         sv = self.solver
-        settled = False
         for _ in range(self.ctl.options.corrections):
-            settled = self._correct(q, fz.ROUND) == 1
-            if settled:
-                break
+            if self._correct(q, fz.ROUND_RECORD) == 1:  # settled: history and twist done
+                return fz.SETTLED
             sv.f[:] = self.c
             if not self._group(daqp_c.BOUNDS):
                 break
         self._post(fz.RECORD)
         fz.step_twist(self.P, self.W, self.off)
-        return fz.SETTLED if settled else fz.UNSETTLED
+        return fz.UNSETTLED
 
     def _outcome(self, found: bool) -> tuple[str, int, float]:
         """(status, iterations, residual) of the accepted solve, or of the failed one."""
@@ -483,7 +482,7 @@ class CompiledStep:
         settled); raises the robot's GeometryError when its motion fails."""
         ctl, sv = self.ctl, self.solver
         if self.kind == fz.EXTERNAL:
-            ctl.robot.step_motion_into(q, self.best, ctl.dt, self.dR, self.dp)
+            ctl.robot.step_motion_into(q, self.best, ctl.dt, self.dR, self.dp, self._now)
         out = fz.correct(self.P, self.W, self.off, q, self.legs, self.st, sv.upper, sv.lower, op)
         if out < 0:
             self._motion_error(q)

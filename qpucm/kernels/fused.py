@@ -37,7 +37,7 @@ FULL, MONITOR, BUILD, SOLVE = 0, 1, 2, 3
 # post's operations
 ACCEPT, ACCEPT_REFINE, NEEDS_CORRECTION, FORGET, RECORD = 0, 1, 2, 3, 4
 # correct's operations
-MOTION, ROUND = 0, 1
+MOTION, ROUND, ROUND_RECORD = 0, 1, 2
 
 # begin's codes (bits)
 NOT_THROUGH, JUMPED, LATERAL_LOW, STROKE_LOW, JACOBIAN_BAD, KIN_FAILED = 1, 2, 4, 8, 16, 32
@@ -333,9 +333,9 @@ def correct(
     op: int,
 ) -> int:
     """:data:`MOTION`: the snapshot after the step ``best`` (:func:`motion`). :data:`ROUND`:
-    then one correction round: the mismatch of ``best``, whether it settled (moved < 1e-5 mm
-    since the last: 1, else 0), and, when not, the rows corrected by it. A failure of the
-    hexapod's motion returns ``-status``."""
+    then a correction round: the mismatch of ``best``, settled (moved < 1e-5 mm since the
+    last: 1, else 0) or the rows corrected by it (:data:`ROUND_RECORD`: settled, the history
+    and the twist too). A failure of the hexapod's motion returns ``-status``."""
     status = motion(P, W, off, q, legs, st)
     if status:
         return -status
@@ -361,6 +361,9 @@ def correct(
         seen[1 + i] = mm[i]
     if not settled:
         set_rhs(P, W, off, upper, lower, True)
+    elif op == ROUND_RECORD:
+        record_history(W, off, True)
+        step_twist(P, W, off)
     return 1 if settled else 0
 
 
@@ -386,15 +389,8 @@ def record_history(W: np.ndarray, off: np.ndarray, keep: bool) -> None:
 # out: the last accepted solve (flag, iterations, residual), then the failed one; after a
 # FULL step that solved, its summary (:func:`summary`)
 OUT_FLAG, OUT_ITER, OUT_RES, FAIL_FLAG, FAIL_ITER, FAIL_RES = range(6)
-OUT_S, OUT_AT_END, OUT_TIP, OUT_LATERAL, OUT_ENTERED, OUT_BEGUN, OUT_SOLVE_S = (
-    6,
-    7,
-    8,
-    11,
-    12,
-    13,
-    14,
-)
+OUT_S, OUT_AT_END, OUT_TIP, OUT_LATERAL = 6, 7, 8, 11  # the tip: 3
+OUT_ENTERED, OUT_BEGUN, OUT_SOLVE_S = 12, 13, 14
 OUT_SIZE = 15
 # solve_step's results
 NOT_FOUND, SETTLED, UNSETTLED, NEEDS_ROUNDS, MOTION_FAILED = 0, 1, 2, 3, 4

@@ -142,8 +142,18 @@ class Robot(ABC):
         R[:, :], p[:] = pose.R, pose.p
         J[:, :] = self.jacobian(q)
 
-    def step_motion_into(self, q: Array, qdot: Array, dt: float, dR: Array, dp: Array) -> None:
-        """:meth:`step_motion` into ``dR`` (3, 3), ``dp`` (3,)."""
+    def step_motion_into(
+        self,
+        q: Array,
+        qdot: Array,
+        dt: float,
+        dR: Array,
+        dp: Array,
+        now: tuple[Array, Array] | None = None,
+    ) -> None:
+        """:meth:`step_motion` into ``dR`` (3, 3), ``dp`` (3,). ``now``: ``forward(q)`` as
+        (R (3, 3), p (3,)) when the caller has it (its own floats), which a robot may use
+        instead of computing it again."""
         motion = self.step_motion(q, qdot, dt)
         dR[:, :], dp[:] = motion.R, motion.p
 

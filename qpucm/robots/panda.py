@@ -158,12 +158,24 @@ class PandaArm(Robot):
         kse3.place(T.R, T.p, M.rotation, M.translation, R, p)  # the products in one call
         J[:, :] = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, pin.LOCAL)
 
-    def step_motion_into(self, q: Array, qdot: Array, dt: float, dR: Array, dp: Array) -> None:
-        """``forward(q)^-1 * forward(q + dt qdot)`` into ``dR``, ``dp`` (R_e now <- after)."""
-        T0 = self.forward(q)
+    def step_motion_into(
+        self,
+        q: Array,
+        qdot: Array,
+        dt: float,
+        dR: Array,
+        dp: Array,
+        now: tuple[Array, Array] | None = None,
+    ) -> None:
+        """``forward(q)^-1 * forward(q + dt qdot)`` into ``dR``, ``dp`` (R_e now <- after);
+        ``now``: ``forward(q)`` as (R, p), from :meth:`fk_jacobian_into` (the same floats)."""
+        if now is None:
+            T0 = self.forward(q)
+            now = (T0.R, T0.p)
+        R0, p0 = now
         M = self._placement(self.integrate(q, qdot, dt))
         T = self._T_wb
-        kse3.motion_to(T0.R, T0.p, T.R, T.p, M.rotation, M.translation, dR, dp)
+        kse3.motion_to(R0, p0, T.R, T.p, M.rotation, M.translation, dR, dp)
 
     def inverse(
         self,

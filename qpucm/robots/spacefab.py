@@ -274,10 +274,17 @@ class SpaceFab(Robot):
         return Pose(R, p)
 
     def step_motion_into(
-        self, q: Array, qdot: Array, dt: float, R_out: Array, p_out: Array
+        self,
+        q: Array,
+        qdot: Array,
+        dt: float,
+        R_out: Array,
+        p_out: Array,
+        now: tuple[Array, Array] | None = None,
     ) -> None:
         """:meth:`step_motion` into the caller's float64 C-contiguous R_out (3, 3) and
-        p_out (3,) (R_e now <- R_e after the step, m), in one kernel call."""
+        p_out (3,) (R_e now <- R_e after the step, m), in one kernel call (``now`` is not
+        needed: the kernel's cache holds the pose at q)."""
         if not _kernel_ready(qdot):
             self._check_q(q, "q")  # q's errors first, as before
         q = self._q_arg(q, "q")
