@@ -290,3 +290,12 @@ def _within(q: Array, qdot: Array, dt: float, lim: JointLimits) -> bool:
 
 def _f64(x: Array) -> Array:
     return np.ascontiguousarray(x, dtype=np.float64)
+
+
+def finite_vector(x: Array, n: int, field: str) -> Array:
+    """``x`` as a float64 C-contiguous (n,) array (itself when it already is one), or a
+    ConfigError naming ``field`` when its shape is not (n,) or an entry is not finite."""
+    arr = _f64(x)
+    if arr.shape != (n,) or not all_finite(arr):
+        raise ConfigError(field, f"expected {n} finite numbers, got shape {arr.shape}")
+    return arr

@@ -20,7 +20,7 @@ import pinocchio as pin
 from qpucm.exceptions import ConfigError, UnreachablePose
 from qpucm.geometry.se3 import Array, Pose
 from qpucm.kernels import se3 as kse3
-from qpucm.robots.base import JointLimits, Robot
+from qpucm.robots.base import JointLimits, Robot, finite_vector
 
 #: Default mount ``flange <- R_e``: rotation of +90 deg about the flange x axis (y_e = z_f).
 DEFAULT_MOUNT = Pose.from_rotvec(np.array([math.pi / 2, 0.0, 0.0]), np.zeros(3))
@@ -113,11 +113,7 @@ class PandaArm(Robot):
         self._fk = []
 
     def _check_q(self, q: Array, field: str = "q") -> Array:
-        arr = np.asarray(q, dtype=float)
-        # One finite sum means all seven are finite: ~1 us instead of np.isfinite's ~5.
-        if arr.shape != (7,) or not math.isfinite(float(arr.sum())):
-            raise ConfigError(field, f"expected 7 finite numbers, got shape {arr.shape}")
-        return arr
+        return finite_vector(q, 7, field)
 
     def _placement(self, q: Array) -> pin.SE3:
         """``panda_link0 <- R_e`` at ``q``."""
@@ -130,15 +126,23 @@ class PandaArm(Robot):
         read-only."""
         q = self._check_q(q)
         key = q.tobytes()
-        for k, pose in self._fk:
-            if k == key:
-                return pose
+        cached = self._cached_fk(key)
+        if cached is not None:
+            return cached
+        T, R, p = self._T_wb, np.empty((3, 3)), np.empty(3)
         M = self._placement(q)
-        pose = self._T_wb * Pose(M.rotation.copy(), M.translation.copy())
+        kse3.place(T.R, T.p, M.rotation, M.translation, R, p)  # T_wb * M, numpy's floats
+        pose = Pose(R, p)
         pose.R.flags.writeable = False
         pose.p.flags.writeable = False
         self._fk = [(key, pose), *self._fk[:1]]
         return pose
+
+    def _cached_fk(self, key: bytes) -> Pose | None:
+        for k, pose in self._fk:
+            if k == key:
+                return pose
+        return None
 
     def jacobian(self, q: Array) -> Array:
         """Body Jacobian (6, 7): ``xi_e = J @ qdot``, (v, omega) in R_e (LOCAL)."""
@@ -151,11 +155,15 @@ class PandaArm(Robot):
 
     def fk_jacobian_into(self, q: Array, R: Array, p: Array, J: Array) -> None:
         """``forward(q)`` and ``jacobian(q)`` into ``R``, ``p``, ``J`` without Poses (the
-        same operations as ``_T_wb * Pose(...)``, so the same values)."""
+        same operations as ``_T_wb * Pose(...)``, so the same values); the pose from
+        :meth:`forward`'s cache when it holds q (the simulator asked at q just before)."""
         q = self._check_q(q)
-        M = self._placement(q)
-        T = self._T_wb
-        kse3.place(T.R, T.p, M.rotation, M.translation, R, p)  # the products in one call
+        cached = self._cached_fk(q.tobytes())
+        if cached is not None:
+            R[:, :], p[:] = cached.R, cached.p
+        else:
+            T, M = self._T_wb, self._placement(q)
+            kse3.place(T.R, T.p, M.rotation, M.translation, R, p)  # the products in one call
         J[:, :] = pin.computeFrameJacobian(self.model, self.data, q, self.frame_id, pin.LOCAL)
 
     def step_motion_into(

@@ -30,8 +30,6 @@ The geometry and its parameter file are in :mod:`qpucm.robots.spacefab_geometry`
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from qpucm.exceptions import ConfigError, GeometryError, UnreachablePose
@@ -39,7 +37,7 @@ from qpucm.geometry.se3 import Array, Pose
 from qpucm.kernels import hexapod as hk
 from qpucm.kernels import hexapod_state as hs
 from qpucm.kernels.hexapod import FK_TOL_M, LEG_SINGULARITY_MIN
-from qpucm.robots.base import JointLimits, Robot, WorkspaceLimits
+from qpucm.robots.base import JointLimits, Robot, WorkspaceLimits, finite_vector
 from qpucm.robots.spacefab_geometry import HexapodGeometry
 
 __all__ = ["COND_MAX", "FK_TOL_M", "LEG_SINGULARITY_MIN", "HexapodGeometry", "SpaceFab"]
@@ -315,11 +313,7 @@ class SpaceFab(Robot):
         return np.array(self._check_q(q, field))
 
     def _check_q(self, q: Array, field: str) -> Array:
-        arr = np.asarray(q, dtype=float)
-        # One finite sum means all six are finite: ~1 us instead of np.isfinite's ~5.
-        if arr.shape != (6,) or not math.isfinite(float(arr.sum())):
-            raise ConfigError(field, f"expected 6 finite numbers, got shape {arr.shape}")
-        return arr
+        return finite_vector(q, 6, field)
 
     # ---- limits ------------------------------------------------------------------------
     def home(self) -> Array:
