@@ -25,13 +25,16 @@ RELATIVE = 1e-8
 
 
 def lockstep(
-    name: str, overrides: tuple[str, ...] = (), max_steps: int = 10**6
+    name: str, overrides: tuple[str, ...] = (), max_steps: int = 10**6, dt: float = 0.0
 ) -> tuple[float, int]:
-    """(worst relative difference of qdot, steps) over the scenario. With a ``sensing:``
-    section, both controllers see the same measured pose (from a third robot, so that the
-    two robots' own caches see the same calls)."""
+    """(worst relative difference of qdot, steps) over the scenario, the progress watches
+    checked to agree (the joint bounds each command reached). With a ``sensing:`` section,
+    both controllers see the same measured pose (from a third robot, so that the two robots'
+    own caches see the same calls). ``dt``: a period set after construction (s)."""
     ref, drive = prepare(load_scenario(name, [*overrides, "qp.engine=reference"]), "qp")
     cmp, _ = prepare(load_scenario(name, [*overrides, "qp.engine=compiled"]), "qp")
+    if dt:
+        ref.dt = cmp.dt = dt
     sc = load_scenario(name, list(overrides))
     eye, _ = prepare(sc, "qp")
     sensor = make_sensor(sc.sensing, sc.dt, sc.seed)
@@ -48,6 +51,7 @@ def lockstep(
         if a.done or a.stop:
             break
         q = drive.command(a.qdot, ref.dt, k).q
+    assert ref.progress_summary() == cmp.progress_summary()
     return worst, steps
 
 
@@ -71,6 +75,12 @@ def test_compiled_step_equals_the_reference_over_whole_scenarios(name, overrides
     worst, steps = lockstep(name, overrides)
     assert steps > 100
     assert worst <= RELATIVE, f"{name}: qdot differs by {worst:.3g} relative"
+
+
+def test_a_period_set_after_construction_is_followed():
+    """The simulator sets the controller's period after building it: both steps use it."""
+    worst, steps = lockstep("rcm-helix-6.2", ("robot=panda",), max_steps=300, dt=0.005)
+    assert steps == 300 and worst <= RELATIVE
 
 
 def test_a_changed_step_is_caught():

@@ -10,12 +10,9 @@ import numpy as np
 
 from qpucm.constraints.base import Bounds, Margin
 from qpucm.geometry.se3 import Array
-from qpucm.kernels.qpstep import limiter_codes
+from qpucm.kernels.qpstep import ACTIVE_FRACTION, limiter_codes
 from qpucm.robots.base import JointLimits
 from qpucm.tasks.state import State
-
-#: A joint velocity within this fraction of its bound counts as limited by it.
-ACTIVE_FRACTION = 1e-6
 
 
 def joint_velocity_bounds(
@@ -119,14 +116,14 @@ class LimiterWatch:
             np.ascontiguousarray(qdot, dtype=np.float64),
             *self._bounds, float(dt), ACTIVE_FRACTION, codes,
         )  # fmt: skip
-        return [_limiter(c) for c in codes[:n].tolist()] if n else []
+        return [limiter(c) for c in codes[:n].tolist()] if n else []
 
 
 _KINDS = (("speed", "upper"), ("speed", "lower"), ("stroke", "upper"), ("stroke", "lower"))
 
 
 @cache
-def _limiter(code: int) -> Limiter:
+def limiter(code: int) -> Limiter:
     """The :class:`Limiter` of a code ``4 j + c`` of :func:`qpucm.kernels.qpstep.limiter_codes`
     (built once: a step reports the same few every time)."""
     kind, side = _KINDS[code % 4]

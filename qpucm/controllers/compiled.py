@@ -39,6 +39,7 @@ import numpy as np
 
 from qpucm.constraints.base import Margin
 from qpucm.constraints.lateral import not_through_message
+from qpucm.constraints.limits import limiter
 from qpucm.constraints.monitor import SINGULAR_RCOND, jacobian_problem, jump_message
 from qpucm.controllers.base import Controller, StepRecord
 from qpucm.controllers.compiled_solver import DAQPModel, flag_status
@@ -116,7 +117,7 @@ class CompiledStep:
         self.truth, self.pp, self.hist, self.last = v("truth"), v("pp"), v("hist"), v("last")
         self.seen, self.prev, self.law, self.c = v("seen"), v("prev"), v("law"), v("c")
         self.q_shape = (robot.nq,)
-        self.out = np.zeros(fz.OUT_SIZE)
+        self.out = np.zeros(fz.out_size(nv))
         task = ctl.path_task
         kt = task.path.kernel_table() if task is not None else None
         self.path_args: tuple[Array, Array, Array, int] = (
@@ -136,7 +137,7 @@ class CompiledStep:
         st, q = self.st.copy(), np.ascontiguousarray(self.ctl.robot.neutral(), dtype=np.float64)
         x = np.zeros(self.ctl.robot.nv)
         ws = daqp_c.Workspace(H, f, A, up, lo, sv.sense.copy(), x, sv.n_box, {})
-        out = np.zeros(fz.OUT_SIZE)
+        out = np.zeros(fz.out_size(x.size))
         args = (ws.fn, ws.mem, ws.settings, ws.acc, out)
         path = (table, data, state.copy(), comp)
         fz.step(P, W, off, q, self.legs, st, *path, H, f, A, up, lo, x, *args, 0, 0, fz.MONITOR)
@@ -218,6 +219,7 @@ class CompiledStep:
             raise ConfigError("q", f"expected shape {self.q_shape}, got {q.shape}")
         P = self.P
         P[fz.COND_MAX] = spacefab.COND_MAX  # read at every step, as the robot itself does
+        P[fz.DT] = ctl.dt  # the loop may set the period after construction
         P[fz.MEASURED] = measured_pose is not None
         if measured_pose is not None:
             self.Rm[:, :], self.pm[:] = measured_pose.R, measured_pose.p
@@ -355,25 +357,28 @@ class CompiledStep:
 
     def _settled(self, q: Array, t0: float, k: int) -> StepRecord:
         """The record of the usual step (solved in the kernel call, the corrections settled),
-        from the kernel's summary in one ``tolist``: the same record as :meth:`_solved`'s."""
-        ctl = self.ctl
+        from the kernel's summary in one ``tolist``: the same record as :meth:`_solved`'s,
+        and the progress watch fed the joint bounds the kernel found."""
+        ctl, out = self.ctl, self.out
         task = ctl.path_task
         assert task is not None  # the inside phase has a path
         (flag, iterations, res, _, _, _, s, at_end, t0_, t1_, t2_, lateral, entered, begun,
-         solve_s) = self.out.tolist()  # fmt: skip
+         solve_s, n) = out[: fz.OUT_SIZE].tolist()  # fmt: skip
         task.s, task._last_tip = s, (t0_, t1_, t2_)
-        self.outcome = (_STATUS.get(flag) or flag_status(int(flag)), int(iterations), res)
+        status = _STATUS.get(flag) or flag_status(int(flag))
+        self.outcome = (status, int(iterations), res)
         t_end = perf_counter()
         # positional: a dataclass's keyword call costs 2 us more here
         rec = StepRecord(
             self.best.copy(), self.twist.copy(), ctl.phase, at_end != 0.0, False, "", lateral,
             "rcm" if self.rcm else ctl.ucm_region(lateral), math.nan, begun - t0,
-            t_end - begun - solve_s, solve_s, 0.0, self.outcome[0], int(iterations), res,
+            t_end - begun - solve_s, solve_s, 0.0, status, int(iterations), res,
         )  # fmt: skip
         if self.rcm and ctl.start_phase == "outside" and ctl._entry is None:
             ctl._entry = (ctl.steps, entered)  # as _entered notes it
         rec.margin = self._bound_mon - entered
-        rec = ctl._watch_progress(q, rec, k)
+        codes = out[fz.OUT_SIZE : fz.OUT_SIZE + int(n)].tolist() if n else ()
+        rec = ctl._progress(rec, k, [limiter(int(c)) for c in codes])
         rec.total_s = perf_counter() - t0
         return rec
 

@@ -24,6 +24,8 @@ from qpucm.kernels.jit import inline, njit
 from qpucm.kernels.paths import PROJECTION_SIZE
 from qpucm.kernels.se3 import se3_exp_scaled
 
+Arr = np.ndarray  # the kernels' arrays (float64, C order), for short signatures
+
 #: Robot kinds: kinematics from the caller (Python), the ideal robot, the SpaceFab kernels.
 EXTERNAL, IDEAL, HEXAPOD = 0, 1, 2
 
@@ -100,23 +102,9 @@ def _m(A: np.ndarray, off: np.ndarray, i: int, r: int, c: int) -> np.ndarray:
 
 @inline
 def begin(
-    P: np.ndarray,
-    W: np.ndarray,
-    off: np.ndarray,
-    q: np.ndarray,
-    legs: np.ndarray,
-    st: np.ndarray,
-    table: np.ndarray,
-    data: np.ndarray,
-    state: np.ndarray,
-    composite: int,
-    H: np.ndarray,
-    f: np.ndarray,
-    A: np.ndarray,
-    upper: np.ndarray,
-    lower: np.ndarray,
-    mode: int,
-) -> int:
+    P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr, st: Arr, table: Arr, data: Arr, state: Arr,
+    composite: int, H: Arr, f: Arr, A: Arr, upper: Arr, lower: Arr, mode: int,
+) -> int:  # fmt: skip
     """Kinematics, the monitor at the reached pose, then (when nothing is wrong) the path
     target, the objective, the lateral rows with the seed, and the strokes' bounds.
 
@@ -178,20 +166,9 @@ def monitor(
 
 @inline
 def build(
-    P: np.ndarray,
-    W: np.ndarray,
-    off: np.ndarray,
-    q: np.ndarray,
-    table: np.ndarray,
-    data: np.ndarray,
-    state: np.ndarray,
-    composite: int,
-    H: np.ndarray,
-    f: np.ndarray,
-    A: np.ndarray,
-    upper: np.ndarray,
-    lower: np.ndarray,
-) -> int:
+    P: Arr, W: Arr, off: Arr, q: Arr, table: Arr, data: Arr, state: Arr, composite: int, H: Arr,
+    f: Arr, A: Arr, upper: Arr, lower: Arr,
+) -> int:  # fmt: skip
     """The path target, the objective, the lateral rows (right-hand side seeded), the
     bounds; 0, PATH_FAILED or THALES (the curvature-centre singularity)."""
     nv, k = int(P[NV]), int(P[K])
@@ -255,16 +232,8 @@ def set_rhs(
 
 @njit
 def post(
-    P: np.ndarray,
-    W: np.ndarray,
-    off: np.ndarray,
-    x: np.ndarray,
-    f: np.ndarray,
-    A: np.ndarray,
-    upper: np.ndarray,
-    lower: np.ndarray,
-    op: int,
-) -> float:
+    P: Arr, W: Arr, off: Arr, x: Arr, f: Arr, A: Arr, upper: Arr, lower: Arr, op: int,
+) -> float:  # fmt: skip
     """After a solve. :data:`ACCEPT`/:data:`ACCEPT_REFINE`: the residual of ``x`` (row units;
     +inf when not finite); within tolerance, ``best = x`` and, to refine, the next linear
     term ``f = c - low @ x``. :data:`NEEDS_CORRECTION`: 1.0 when the lateral rows need
@@ -322,16 +291,8 @@ def motion(
 
 @njit
 def correct(
-    P: np.ndarray,
-    W: np.ndarray,
-    off: np.ndarray,
-    q: np.ndarray,
-    legs: np.ndarray,
-    st: np.ndarray,
-    upper: np.ndarray,
-    lower: np.ndarray,
-    op: int,
-) -> int:
+    P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr, st: Arr, upper: Arr, lower: Arr, op: int,
+) -> int:  # fmt: skip
     """:data:`MOTION`: the snapshot after the step ``best`` (:func:`motion`). :data:`ROUND`:
     then a correction round: the mismatch of ``best``, settled (moved < 1e-5 mm since the
     last: 1, else 0) or the rows corrected by it (:data:`ROUND_RECORD`: settled, the history
@@ -390,31 +351,25 @@ def record_history(W: np.ndarray, off: np.ndarray, keep: bool) -> None:
 # FULL step that solved, its summary (:func:`summary`)
 OUT_FLAG, OUT_ITER, OUT_RES, FAIL_FLAG, FAIL_ITER, FAIL_RES = range(6)
 OUT_S, OUT_AT_END, OUT_TIP, OUT_LATERAL = 6, 7, 8, 11  # the tip: 3
-OUT_ENTERED, OUT_BEGUN, OUT_SOLVE_S = 12, 13, 14
-OUT_SIZE = 15
+OUT_ENTERED, OUT_BEGUN, OUT_SOLVE_S, OUT_LIMITERS = 12, 13, 14, 15
+OUT_SIZE = 16  # then the limiter codes (out_size)
+
+
+def out_size(nv: int) -> int:
+    """The length of ``out`` for ``nv`` joints: :data:`OUT_SIZE`, then up to 3 nv codes of
+    :func:`qpucm.kernels.qpstep.limiter_codes`."""
+    return OUT_SIZE + 3 * nv
+
+
 # solve_step's results
 NOT_FOUND, SETTLED, UNSETTLED, NEEDS_ROUNDS, MOTION_FAILED = 0, 1, 2, 3, 4
 
 
 @njit
 def group(
-    P: np.ndarray,
-    W: np.ndarray,
-    off: np.ndarray,
-    H: np.ndarray,
-    f: np.ndarray,
-    A: np.ndarray,
-    upper: np.ndarray,
-    lower: np.ndarray,
-    x: np.ndarray,
-    fn: np.ndarray,
-    mem: np.ndarray,
-    settings: np.ndarray,
-    acc: np.ndarray,
-    out: np.ndarray,
-    changed: int,
-    refinements: int,
-) -> bool:
+    P: Arr, W: Arr, off: Arr, H: Arr, f: Arr, A: Arr, upper: Arr, lower: Arr, x: Arr, fn: Arr,
+    mem: Arr, settings: Arr, acc: Arr, out: Arr, changed: int, refinements: int,
+) -> bool:  # fmt: skip
     """The weighted QP after ``changed`` data (:data:`qpucm.kernels.daqp_c.ALL`, ``BOUNDS``)
     and its ``refinements`` (:func:`qpucm.qp.weighted.solve_weighted`: the regulariser
     recentred on the last accepted solution, the linear term alone updated). ``out`` holds
@@ -431,22 +386,9 @@ def group(
 
 @inline
 def _accepted(
-    P: np.ndarray,
-    W: np.ndarray,
-    off: np.ndarray,
-    f: np.ndarray,
-    A: np.ndarray,
-    upper: np.ndarray,
-    lower: np.ndarray,
-    x: np.ndarray,
-    fn: np.ndarray,
-    mem: np.ndarray,
-    settings: np.ndarray,
-    acc: np.ndarray,
-    out: np.ndarray,
-    changed: int,
-    refine: bool,
-) -> bool:
+    P: Arr, W: Arr, off: Arr, f: Arr, A: Arr, upper: Arr, lower: Arr, x: Arr, fn: Arr, mem: Arr,
+    settings: Arr, acc: Arr, out: Arr, changed: int, refine: bool,
+) -> bool:  # fmt: skip
     """One solve, kept when DAQP found it within the residual tolerance
     (:func:`qpucm.qp.solved.accept`); a non-finite x drops the workspace."""
     flag = daqp_c.solve(fn, mem, settings, acc, changed)
@@ -466,26 +408,10 @@ def _accepted(
 
 @inline
 def solve_step(
-    P: np.ndarray,
-    W: np.ndarray,
-    off: np.ndarray,
-    q: np.ndarray,
-    legs: np.ndarray,
-    st: np.ndarray,
-    H: np.ndarray,
-    f: np.ndarray,
-    A: np.ndarray,
-    upper: np.ndarray,
-    lower: np.ndarray,
-    x: np.ndarray,
-    fn: np.ndarray,
-    mem: np.ndarray,
-    settings: np.ndarray,
-    acc: np.ndarray,
-    out: np.ndarray,
-    refinements: int,
+    P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr, st: Arr, H: Arr, f: Arr, A: Arr, upper: Arr,
+    lower: Arr, x: Arr, fn: Arr, mem: Arr, settings: Arr, acc: Arr, out: Arr, refinements: int,
     corrections: int,
-) -> int:
+) -> int:  # fmt: skip
     """The step's solves with second-order corrections of the lateral rows, seeded by the
     last two steps' mismatches (:meth:`qpucm.controllers.qp.QPController._solve`).
 
@@ -538,31 +464,10 @@ ACC_SOLVE, ACC_BEGUN = 0, 1
 
 @njit
 def step(
-    P: np.ndarray,
-    W: np.ndarray,
-    off: np.ndarray,
-    q: np.ndarray,
-    legs: np.ndarray,
-    st: np.ndarray,
-    table: np.ndarray,
-    data: np.ndarray,
-    state: np.ndarray,
-    composite: int,
-    H: np.ndarray,
-    f: np.ndarray,
-    A: np.ndarray,
-    upper: np.ndarray,
-    lower: np.ndarray,
-    x: np.ndarray,
-    fn: np.ndarray,
-    mem: np.ndarray,
-    settings: np.ndarray,
-    acc: np.ndarray,
-    out: np.ndarray,
-    refinements: int,
-    corrections: int,
-    mode: int,
-) -> int:
+    P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr, st: Arr, table: Arr, data: Arr, state: Arr,
+    composite: int, H: Arr, f: Arr, A: Arr, upper: Arr, lower: Arr, x: Arr, fn: Arr, mem: Arr,
+    settings: Arr, acc: Arr, out: Arr, refinements: int, corrections: int, mode: int,
+) -> int:  # fmt: skip
     """The step's one entry point. :data:`FULL`: :func:`begin` and, when it flags nothing,
     :func:`solve_step` in the same call; :data:`MONITOR` or :data:`BUILD`: begin alone;
     :data:`SOLVE`: solve_step alone. Returns begin's codes (nothing solved), or
@@ -578,17 +483,29 @@ def step(
     acc[ACC_SOLVE] = 0.0
     got = solve_step(P, W, off, q, legs, st, H, f, A, upper, lower, x, fn, mem, settings, acc,
                      out, refinements, corrections)  # fmt: skip
-    summary(P, W, off, acc, out)
+    summary(P, W, off, q, acc, out)
     return SOLVED | got
 
 
 @inline
-def summary(P, W, off, acc, out) -> None:  # type: ignore[no-untyped-def]
+def summary(P: Arr, W: Arr, off: Arr, q: Arr, acc: Arr, out: Arr) -> None:
     """The record's figures, in ``out`` (one ``tolist``): the path's s and at-end, the last tip
-    (world, m), the lateral distance seen and at the reached pose (m), begin's end, the solve s."""
+    (world, m), the lateral distance seen and at the reached pose (m), begin's end, the solve
+    seconds, and the joint bounds the command ``best`` reaches (their count, then the codes)."""
+    nv = int(P[NV])
     pp, last = _v(W, off, O_PP, PROJECTION_SIZE), _v(W, off, O_LAST, 4)
     snap = _v(W, off, O_SEEN if P[MEASURED] != 0.0 else O_TRUTH, kg.SNAP_SIZE)
     out[OUT_S], out[OUT_AT_END] = pp[0], pp[10]
     out[OUT_TIP : OUT_TIP + 3] = last[1:4]
     out[OUT_LATERAL], out[OUT_ENTERED] = snap[kg.LAT], W[off[O_FIG]]
     out[OUT_BEGUN], out[OUT_SOLVE_S] = acc[ACC_BEGUN], acc[ACC_SOLVE]
+    n = 0
+    if P[LIMITS] != 0.0:
+        codes = np.empty(3 * nv, dtype=np.int64)
+        n = kq.limiter_codes(
+            q, _v(W, off, O_BEST, nv), _v(P, off, O_QMIN, nv), _v(P, off, O_QMAX, nv),
+            _v(P, off, O_VMAX, nv), P[DT], kq.ACTIVE_FRACTION, codes,
+        )  # fmt: skip
+        for i in range(n):
+            out[OUT_SIZE + i] = codes[i]
+    out[OUT_LIMITERS] = n

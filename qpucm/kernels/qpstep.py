@@ -242,6 +242,11 @@ def stroke_margin(q: np.ndarray, q_min: np.ndarray, q_max: np.ndarray) -> float:
     return worst
 
 
+#: A joint velocity within this fraction of its bound counts as limited by it (a stroke:
+#: within this fraction of its length) (:func:`limiter_codes`).
+ACTIVE_FRACTION = 1e-6
+
+
 @njit
 def all_finite(x: np.ndarray) -> bool:
     """True when every entry of ``x`` (1-D) is finite (numpy's isfinite().all() costs ~5 us
