@@ -4,8 +4,10 @@ bit: the ideal robot's integration and the ground-truth probe."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from qpucm.geometry.se3 import so3_exp, so3_log
+from qpucm.exceptions import GeometryError
+from qpucm.geometry.se3 import Pose, so3_exp, so3_log
 from qpucm.robots.ideal import IdealRobot
 from qpucm.scenarios import load_scenario, prepare
 from qpucm.simulation.simulator import Probe
@@ -42,3 +44,17 @@ def test_the_probe_kernel_equals_the_snapshot_objects_bit_for_bit():
             assert np.array_equal(a.path_point, b.path_point, equal_nan=True)
             rec = ctrl.step(q)
             q = drive.command(rec.qdot + 1e-4 * rng.standard_normal(rec.qdot.shape), 0.01).q
+
+
+def test_the_probe_raises_the_paths_error_for_a_pose_it_cannot_project():
+    """A non-finite tip fails the kernel's projection: the path's own GeometryError, as the
+    Python objects raise it."""
+    ctrl, drive = prepare(load_scenario("ucm-word-6.3"), "paper")
+    pose = drive.robot.forward(drive.q)
+    bad = Pose(pose.R, np.array([np.nan, 0.0, 0.0]))
+    for kernel in (True, False):
+        probe = Probe(ctrl)
+        probe._kernel = kernel
+        assert probe.measure(bad, False).pf_error != probe.measure(bad, False).pf_error  # NaN
+        with pytest.raises(GeometryError):
+            probe.measure(bad, True)
