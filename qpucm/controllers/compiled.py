@@ -61,6 +61,11 @@ _NO_LEGS = np.zeros((3, 12))
 _STATUS = {1.0: flag_status(1)}  # the usual outcome's status, without the lookups
 
 
+def _status(flag: float) -> str:
+    """DAQP's status of an exit flag (as a float from ``out``)."""
+    return _STATUS.get(flag) or flag_status(int(flag))
+
+
 def unsupported(ctl: QPController) -> str:
     """Why the compiled step cannot run this controller (``""`` when it can)."""
     o = ctl.options
@@ -317,10 +322,15 @@ class CompiledStep:
     def _entered(self) -> float:
         """The lateral distance at the reached pose (m); the RCM entry allowance's first
         inside step is noted (:meth:`Controller.check_reached`)."""
-        ctl, lateral = self.ctl, float(self.fig[0])
+        lateral = float(self.fig[0])
+        self._note_entry(lateral)
+        return lateral
+
+    def _note_entry(self, lateral: float) -> None:
+        """Note the RCM entry allowance's first inside step, at ``lateral`` (m)."""
+        ctl = self.ctl
         if self.rcm and ctl.start_phase == "outside" and ctl._entry is None:
             ctl._entry = (ctl.steps, lateral)
-        return lateral
 
     def _must_stop(self, code: int, breaches: list[Margin], k: int) -> str:
         ctl = self.ctl
@@ -365,17 +375,9 @@ class CompiledStep:
         (flag, iterations, res, _, _, _, s, at_end, t0_, t1_, t2_, lateral, entered, begun,
          solve_s, n) = out[: fz.OUT_SIZE].tolist()  # fmt: skip
         task.s, task._last_tip = s, (t0_, t1_, t2_)
-        status = _STATUS.get(flag) or flag_status(int(flag))
-        self.outcome = (status, int(iterations), res)
-        t_end = perf_counter()
-        # positional: a dataclass's keyword call costs 2 us more here
-        rec = StepRecord(
-            self.best.copy(), self.twist.copy(), ctl.phase, at_end != 0.0, False, "", lateral,
-            "rcm" if self.rcm else ctl.ucm_region(lateral), math.nan, begun - t0,
-            t_end - begun - solve_s, solve_s, 0.0, status, int(iterations), res,
-        )  # fmt: skip
-        if self.rcm and ctl.start_phase == "outside" and ctl._entry is None:
-            ctl._entry = (ctl.steps, entered)  # as _entered notes it
+        self.outcome = (_status(flag), int(iterations), res)
+        rec = self._command(lateral, at_end != 0.0, t0, begun, solve_s)
+        self._note_entry(entered)
         rec.margin = self._bound_mon - entered
         codes = out[fz.OUT_SIZE : fz.OUT_SIZE + int(n)].tolist() if n else ()
         rec = ctl._progress(rec, k, [limiter(int(c)) for c in codes])
@@ -414,12 +416,23 @@ class CompiledStep:
             sol = SimpleNamespace(iterations=iterations, residual=residual)
             reason = f"QP {status} (solver {ctl.options.solver}); robot stopped"
             return ctl._stopped(reason, status, sol, t_geo - t0)  # type: ignore[arg-type]
-        x = self.best.copy()
         lateral = float((self.seen if self.P[fz.MEASURED] else self.truth)[kg.LAT])
-        solve_s = sv.solve_s
+        return self._command(lateral, bool(pp[10]), t0, t_geo, sv.solve_s, t_end)
+
+    def _command(
+        self, lateral: float, done: bool, t0: float, t_geo: float, solve_s: float,
+        t_end: float | None = None,
+    ) -> StepRecord:  # fmt: skip
+        """The record of a step that commands ``best`` (its ``outcome`` accepted): lateral
+        distance seen (m), path done, the step's start, the end of its first kernel call and
+        the solve seconds; ``t_end``, the end of its solves, is now unless given."""
+        ctl = self.ctl
+        status, iterations, residual = self.outcome
+        if t_end is None:
+            t_end = perf_counter()
         # positional: a dataclass's keyword call costs 2 us more here
         return StepRecord(
-            x, self.twist.copy(), ctl.phase, bool(pp[10]), False, "", lateral,
+            self.best.copy(), self.twist.copy(), ctl.phase, done, False, "", lateral,
             "rcm" if self.rcm else ctl.ucm_region(lateral), math.nan, t_geo - t0,
             t_end - t_geo - solve_s, solve_s, 0.0, status, iterations, residual,
         )  # fmt: skip
@@ -469,7 +482,7 @@ class CompiledStep:
         out = self.out
         if found:
             flag, iterations, res = out[: fz.FAIL_FLAG].tolist()
-            return _STATUS.get(flag) or flag_status(int(flag)), int(iterations), res
+            return _status(flag), int(iterations), res
         flag, res = int(out[fz.FAIL_FLAG]), float(out[fz.FAIL_RES])
         status = flag_status(flag)
         if flag > 0 and math.isinf(res):

@@ -152,8 +152,8 @@ def place(Rw, pw, MR, Mt, R_out, p_out) -> None:
 def motion_to(R0, p0, Rw, pw, MR, Mt, dR_out, dp_out) -> None:
     """The motion ``(R0, p0)^-1 * ((Rw, pw) * (MR, Mt))`` (now <- after) with numpy's
     products, as ``Pose.inverse() * Pose`` rounds them; shapes as :func:`place`."""
-    R1 = Rw @ MR
-    p1 = Rw @ Mt + pw
+    R1, p1 = np.empty((3, 3)), np.empty(3)
+    place(Rw, pw, MR, Mt, R1, p1)
     Rt = R0.T
     dR_out[:, :] = Rt @ R1
     dp_out[:] = Rt @ p1 + (-Rt) @ p0
