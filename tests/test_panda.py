@@ -85,6 +85,41 @@ def test_the_into_variants_give_the_pose_arithmetics_floats(panda: PandaArm) -> 
             assert np.array_equal(dR, motion.R) and np.array_equal(dp, motion.p)
 
 
+def test_the_pose_after_a_step_motion_is_cached_with_the_same_floats(panda: PandaArm) -> None:
+    """step_motion_into caches forward(q + dt qdot) (the drive's next q): a fresh arm's
+    forward and fk_jacobian_into there give the same bits, and the handed-out pose is
+    read-only."""
+    fresh = PandaArm()
+    fresh.place(HOME_POSE)
+    rng = np.random.default_rng(5)
+    R, p, J, dR, dp = np.empty((3, 3)), np.empty(3), np.empty((6, 7)), np.empty((3, 3)), np.empty(3)
+    for _ in range(10):
+        q, qdot = panda.home() + rng.uniform(-0.4, 0.4, 7), rng.normal(size=7)
+        panda.step_motion_into(q, qdot, 0.01, dR, dp)
+        after = q + 0.01 * qdot
+        assert panda._cached_fk(after.tobytes()) is not None
+        panda.fk_jacobian_into(after, R, p, J)
+        truth = fresh.forward(after.copy())
+        assert np.array_equal(R, truth.R) and np.array_equal(p, truth.p)
+        pose = panda.forward(after)
+        assert np.array_equal(pose.R, truth.R) and np.array_equal(pose.p, truth.p)
+        assert not pose.R.flags.writeable and not pose.p.flags.writeable
+        assert panda.forward(after) is pose  # one Pose per cached q
+
+
+def test_integrate_is_numpys_sum_and_names_the_bad_vector(panda: PandaArm) -> None:
+    rng = np.random.default_rng(6)
+    for _ in range(50):
+        q, qdot, dt = rng.normal(size=7), rng.normal(size=7) * 10.0 ** rng.integers(-6, 3), 1e-3
+        assert np.array_equal(panda.integrate(q, qdot, dt), q + dt * qdot)
+    good = panda.home()
+    for field, args in (("q", (good * np.nan, good)), ("qdot", (good, good * np.inf))):
+        with pytest.raises(ConfigError, match=f"^{field}:"):
+            panda.integrate(*args, 0.01)
+    with pytest.raises(ConfigError, match="^qdot:"):
+        panda.integrate(good, good[:6], 0.01)
+
+
 def test_inverse_round_trips_and_reports_unreachable(panda: PandaArm) -> None:
     rng = np.random.default_rng(1)
     for _ in range(5):

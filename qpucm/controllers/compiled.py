@@ -31,9 +31,10 @@ the reference step.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from time import perf_counter
 from types import SimpleNamespace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -55,6 +56,12 @@ from qpucm.tasks.path_following import MIN_ADVANCE, TRAVEL_FACTOR
 
 if TYPE_CHECKING:
     from qpucm.controllers.qp import QPController
+
+# The kernels that take bound arguments (CompiledStep._bind_kernel_arguments): mypy cannot
+# count the entries of the tuples that are unpacked into them.
+_STEP_KERNEL: Callable[..., int] = fz.step
+_GROUP_KERNEL: Callable[..., bool] = fz.group
+_CORRECT_KERNEL: Callable[..., int] = fz.correct
 
 _NO_STATE = np.zeros(1)
 _NO_LEGS = np.zeros((3, 12))
@@ -130,8 +137,24 @@ class CompiledStep:
             if kt is not None
             else (np.zeros((1, TABLE_WIDTH)), _NO_STATE, _NO_STATE, 0)  # no path: typing only
         )
+        self._bind_kernel_arguments()
         warm_up(self._dry_run)
         self.reset()
+
+    def _bind_kernel_arguments(self) -> None:
+        """The kernels' arguments around q and the mode, once: their arrays live as long as
+        the step (the solver's are updated in place), and the Python of a step then makes
+        no attribute lookup for them."""
+        sv, ws, o = self.solver, self.solver.ws, self.ctl.options
+        self._head: tuple[Any, ...] = (self.P, self.W, self.off)
+        solver = (sv.H, sv.f, sv.A, sv.upper, sv.lower, sv.x, ws.fn, ws.mem, ws.settings, ws.acc)
+        self._step_tail: tuple[Any, ...] = (
+            self.legs, self.st, *self.path_args, *solver, self.out, o.refinements, o.corrections,
+        )  # fmt: skip
+        self._correct_tail: tuple[Any, ...] = (
+            self.legs, self.st, sv.upper, sv.lower, ws.acc, self.out,
+        )  # fmt: skip
+        self._group_args: tuple[Any, ...] = (*self._head, *solver, self.out)
 
     def _dry_run(self) -> None:
         """Call each kernel of the step once, on copies of its data, so that they are
@@ -148,7 +171,7 @@ class CompiledStep:
         fz.step(P, W, off, q, self.legs, st, *path, H, f, A, up, lo, x, *args, 0, 0, fz.MONITOR)
         fz.post(P, W, off, x, f, A, up, lo, fz.FORGET)
         P[fz.KIND] = fz.EXTERNAL
-        fz.correct(P, W, off, q, self.legs, st, up, lo, fz.MOTION)
+        fz.correct(P, W, off, q, self.legs, st, up, lo, ws.acc, out, fz.MOTION)
         fz.group(P, W, off, H, f, A, up, lo, x, *args, daqp_c.ALL, 0)
         fz.step(P, W, off, q, self.legs, st, *path, H, f, A, up, lo, x, *args, 0, 0, fz.SOLVE)
         fz.step_twist(P, W, off)
@@ -237,7 +260,12 @@ class CompiledStep:
             if code == fz.SOLVED | fz.SETTLED:
                 return self._settled(q, t0, k)
             if code & fz.SOLVED:
-                rec = self._solved(q, code & ~fz.SOLVED, t0)
+                got = code & ~fz.SOLVED
+                if got == fz.NEEDS_ROUNDS:  # an EXTERNAL robot: its rounds, then as above
+                    got = self._rounds(q)
+                    if got == fz.SETTLED:
+                        return self._settled(q, t0, k)
+                rec = self._solved(q, got, t0)
                 rec.margin = float(self.P[fz.BOUND_MON]) - self._entered()
                 if not rec.stop:
                     rec = ctl._watch_progress(q, rec, k)
@@ -266,14 +294,7 @@ class CompiledStep:
 
     def _step_kernel(self, q: Array, mode: int = fz.FULL) -> int:
         """:func:`qpucm.kernels.fused.step` in ``mode``: its result."""
-        sv, ws, o = self.solver, self.solver.ws, self.ctl.options
-        return int(
-            fz.step(
-                self.P, self.W, self.off, q, self.legs, self.st, *self.path_args, sv.H, sv.f,
-                sv.A, sv.upper, sv.lower, sv.x, ws.fn, ws.mem, ws.settings, ws.acc, self.out,
-                o.refinements, o.corrections, mode,
-            )
-        )  # fmt: skip
+        return int(_STEP_KERNEL(*self._head, q, *self._step_tail, mode))
 
     def _external_kinematics(self, q: Array) -> str:
         """R, p (world <- R_e) and J at ``q`` from the robot; a Jacobian failure is returned,
@@ -366,9 +387,10 @@ class CompiledStep:
             return ctl._stopped(str(err), "geometry")
 
     def _settled(self, q: Array, t0: float, k: int) -> StepRecord:
-        """The record of the usual step (solved in the kernel call, the corrections settled),
-        from the kernel's summary in one ``tolist``: the same record as :meth:`_solved`'s,
-        and the progress watch fed the joint bounds the kernel found."""
+        """The record of the usual step (solved in the kernel call, or in an EXTERNAL robot's
+        rounds; the corrections settled), from the kernels' summary in one ``tolist``: the
+        same record as :meth:`_solved`'s, and the progress watch fed the joint bounds the
+        kernel found."""
         ctl, out = self.ctl, self.out
         task = ctl.path_task
         assert task is not None  # the inside phase has a path
@@ -439,13 +461,7 @@ class CompiledStep:
 
     def _group(self, changed: int) -> bool:
         """The weighted QP and its refinements (:func:`qpucm.kernels.fused.group`)."""
-        sv, ws = self.solver, self.solver.ws
-        return bool(
-            fz.group(
-                self.P, self.W, self.off, sv.H, sv.f, sv.A, sv.upper, sv.lower, sv.x, ws.fn,
-                ws.mem, ws.settings, ws.acc, self.out, changed, self.ctl.options.refinements,
-            )
-        )  # fmt: skip
+        return bool(_GROUP_KERNEL(*self._group_args, changed, self.ctl.options.refinements))
 
     def _corrected_solve(self, q: Array) -> tuple[bool, bool]:
         """The step's solves and corrections (:func:`qpucm.kernels.fused.solve_step`); for
@@ -465,7 +481,8 @@ class CompiledStep:
         return got != fz.NOT_FOUND, got == fz.SETTLED
 
     def _rounds(self, q: Array) -> int:
-        """The correction rounds of an EXTERNAL robot (as in ``solve_step``)."""
+        """The correction rounds of an EXTERNAL robot (as in ``solve_step``); settled, the
+        record's summary is in ``out`` (:func:`qpucm.kernels.fused.correct`)."""
         sv = self.solver
         for _ in range(self.ctl.options.corrections):
             if self._correct(q, fz.ROUND_RECORD) == 1:  # settled: history and twist done
@@ -498,10 +515,10 @@ class CompiledStep:
     def _correct(self, q: Array, op: int) -> int:
         """The snapshot after the step ``best`` and, for ROUND, a correction round (1:
         settled); raises the robot's GeometryError when its motion fails."""
-        ctl, sv = self.ctl, self.solver
+        ctl = self.ctl
         if self.kind == fz.EXTERNAL:
             ctl.robot.step_motion_into(q, self.best, ctl.dt, self.dR, self.dp, self._now)
-        out = fz.correct(self.P, self.W, self.off, q, self.legs, self.st, sv.upper, sv.lower, op)
+        out = _CORRECT_KERNEL(*self._head, q, *self._correct_tail, op)
         if out < 0:
             self._motion_error(q)
         return out

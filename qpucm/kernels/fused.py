@@ -291,12 +291,14 @@ def motion(
 
 @njit
 def correct(
-    P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr, st: Arr, upper: Arr, lower: Arr, op: int,
+    P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr, st: Arr, upper: Arr, lower: Arr, acc: Arr,
+    out: Arr, op: int,
 ) -> int:  # fmt: skip
     """:data:`MOTION`: the snapshot after the step ``best`` (:func:`motion`). :data:`ROUND`:
     then a correction round: the mismatch of ``best``, settled (moved < 1e-5 mm since the
-    last: 1, else 0) or the rows corrected by it (:data:`ROUND_RECORD`: settled, the history
-    and the twist too). A failure of the hexapod's motion returns ``-status``."""
+    last: 1, else 0) or the rows corrected by it (:data:`ROUND_RECORD`: settled, the history,
+    the twist and the record's :func:`summary` in ``out`` too, as a FULL step that settled
+    leaves them). A failure of the hexapod's motion returns ``-status``."""
     status = motion(P, W, off, q, legs, st)
     if status:
         return -status
@@ -325,6 +327,7 @@ def correct(
     elif op == ROUND_RECORD:
         record_history(W, off, True)
         step_twist(P, W, off)
+        summary(P, W, off, q, acc, out)
     return 1 if settled else 0
 
 
@@ -433,7 +436,7 @@ def solve_step(
     settled = False
     nv = int(P[NV])
     for _ in range(corrections):
-        status = correct(P, W, off, q, legs, st, upper, lower, ROUND)
+        status = correct(P, W, off, q, legs, st, upper, lower, acc, out, ROUND)
         if status < 0:
             return MOTION_FAILED
         settled = status == 1

@@ -258,6 +258,17 @@ def all_finite(x: np.ndarray) -> bool:
 
 
 @njit
+def advance(q: np.ndarray, qdot: np.ndarray, dt: float, out: np.ndarray) -> bool:
+    """``out = q + dt * qdot`` (1-D, numpy's floats, element by element) when every entry of
+    ``q`` and ``qdot`` is finite; False (``out`` untouched) when one is not."""
+    if not (all_finite(q) and all_finite(qdot)):
+        return False
+    for i in range(q.shape[0]):
+        out[i] = q[i] + dt * qdot[i]
+    return True
+
+
+@njit
 def within_limits(
     q: np.ndarray,
     qdot: np.ndarray,

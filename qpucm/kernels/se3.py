@@ -149,10 +149,10 @@ def place(Rw, pw, MR, Mt, R_out, p_out) -> None:
 
 
 @njit
-def motion_to(R0, p0, Rw, pw, MR, Mt, dR_out, dp_out) -> None:
-    """The motion ``(R0, p0)^-1 * ((Rw, pw) * (MR, Mt))`` (now <- after) with numpy's
-    products, as ``Pose.inverse() * Pose`` rounds them; shapes as :func:`place`."""
-    R1, p1 = np.empty((3, 3)), np.empty(3)
+def motion_to(R0, p0, Rw, pw, MR, Mt, R1, p1, dR_out, dp_out) -> None:
+    """The pose after, ``(R1, p1) = (Rw, pw) * (MR, Mt)`` (:func:`place`), and the motion
+    ``(R0, p0)^-1 * (R1, p1)`` (now <- after), with numpy's products, as
+    ``Pose.inverse() * Pose`` rounds them; shapes as :func:`place`."""
     place(Rw, pw, MR, Mt, R1, p1)
     Rt = R0.T
     dR_out[:, :] = Rt @ R1

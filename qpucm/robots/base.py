@@ -24,7 +24,7 @@ import numpy as np
 
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.se3 import Array, Pose
-from qpucm.kernels.qpstep import all_finite, within_limits
+from qpucm.kernels.qpstep import advance, all_finite, within_limits
 
 #: The drive lets a speed pass its limit by this fraction, and a stroke by this many m (rad
 #: for a revolute joint), before it steps in: the rounding of a command at its bound.
@@ -299,3 +299,15 @@ def finite_vector(x: Array, n: int, field: str) -> Array:
     if arr.shape != (n,) or not all_finite(arr):
         raise ConfigError(field, f"expected {n} finite numbers, got shape {arr.shape}")
     return arr
+
+
+def integrate_vectors(q: Array, qdot: Array, dt: float, n: int) -> Array:
+    """``q + dt * qdot`` for two (n,) vectors (numpy's floats, in one kernel call), or the
+    ConfigError of :func:`finite_vector` naming ``q`` or ``qdot``."""
+    a, b = _f64(q), _f64(qdot)
+    out = np.empty(n)
+    if a.shape == (n,) and b.shape == (n,) and advance(a, b, float(dt), out):
+        return out
+    finite_vector(q, n, "q")
+    finite_vector(qdot, n, "qdot")
+    raise AssertionError("unreachable: one of q, qdot is not finite")  # pragma: no cover

@@ -13,6 +13,7 @@ from __future__ import annotations
 import importlib.metadata
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -20,7 +21,7 @@ import pinocchio as pin
 from qpucm.exceptions import ConfigError, UnreachablePose
 from qpucm.geometry.se3 import Array, Pose
 from qpucm.kernels import se3 as kse3
-from qpucm.robots.base import JointLimits, Robot, finite_vector
+from qpucm.robots.base import JointLimits, Robot, finite_vector, integrate_vectors
 
 #: Default mount ``flange <- R_e``: rotation of +90 deg about the flange x axis (y_e = z_f).
 DEFAULT_MOUNT = Pose.from_rotvec(np.array([math.pi / 2, 0.0, 0.0]), np.zeros(3))
@@ -82,7 +83,7 @@ class PandaArm(Robot):
         self.model, self.frame_id = build_panda_model(mount)
         self.data = self.model.createData()
         self._T_wb = Pose.identity()
-        self._fk: list[tuple[bytes, Pose]] = []  # the last forward(q)s: (q bytes, pose)
+        self._fk: list[list[Any]] = []  # the last forward(q)s: [q bytes, R, p, Pose | None]
         self._limits = JointLimits(
             self.model.lowerPositionLimit.copy(),
             self.model.upperPositionLimit.copy(),
@@ -126,22 +127,31 @@ class PandaArm(Robot):
         read-only."""
         q = self._check_q(q)
         key = q.tobytes()
-        cached = self._cached_fk(key)
-        if cached is not None:
-            return cached
-        T, R, p = self._T_wb, np.empty((3, 3)), np.empty(3)
-        M = self._placement(q)
-        kse3.place(T.R, T.p, M.rotation, M.translation, R, p)  # T_wb * M, numpy's floats
-        pose = Pose(R, p)
-        pose.R.flags.writeable = False
-        pose.p.flags.writeable = False
-        self._fk = [(key, pose), *self._fk[:1]]
+        entry = self._cached_fk(key)
+        if entry is None:
+            T, R, p = self._T_wb, np.empty((3, 3)), np.empty(3)
+            M = self._placement(q)
+            kse3.place(T.R, T.p, M.rotation, M.translation, R, p)  # T_wb * M, numpy's floats
+            entry = self._remember(key, R, p)
+        if entry[3] is None:  # handed out from now on: read-only
+            R, p = entry[1], entry[2]
+            R.flags.writeable = False
+            p.flags.writeable = False
+            entry[3] = Pose(R, p)
+        pose: Pose = entry[3]
         return pose
 
-    def _cached_fk(self, key: bytes) -> Pose | None:
-        for k, pose in self._fk:
-            if k == key:
-                return pose
+    def _remember(self, key: bytes, R: Array, p: Array) -> list[Any]:
+        """Cache ``forward`` at the q whose bytes are ``key`` as (R, p); its Pose is made
+        when :meth:`forward` hands it out (the controller's own calls copy R and p)."""
+        entry = [key, R, p, None]
+        self._fk = [entry, *self._fk[:1]]
+        return entry
+
+    def _cached_fk(self, key: bytes) -> list[Any] | None:
+        for entry in self._fk:
+            if entry[0] == key:
+                return entry
         return None
 
     def jacobian(self, q: Array) -> Array:
@@ -151,7 +161,7 @@ class PandaArm(Robot):
         return np.array(J)
 
     def integrate(self, q: Array, qdot: Array, dt: float) -> Array:
-        return self._check_q(q) + dt * self._check_q(qdot, "qdot")
+        return integrate_vectors(q, qdot, dt, 7)
 
     def fk_jacobian_into(self, q: Array, R: Array, p: Array, J: Array) -> None:
         """``forward(q)`` and ``jacobian(q)`` into ``R``, ``p``, ``J`` without Poses (the
@@ -160,7 +170,7 @@ class PandaArm(Robot):
         q = self._check_q(q)
         cached = self._cached_fk(q.tobytes())
         if cached is not None:
-            R[:, :], p[:] = cached.R, cached.p
+            R[:, :], p[:] = cached[1], cached[2]
         else:
             T, M = self._T_wb, self._placement(q)
             kse3.place(T.R, T.p, M.rotation, M.translation, R, p)  # the products in one call
@@ -176,14 +186,18 @@ class PandaArm(Robot):
         now: tuple[Array, Array] | None = None,
     ) -> None:
         """``forward(q)^-1 * forward(q + dt qdot)`` into ``dR``, ``dp`` (R_e now <- after);
-        ``now``: ``forward(q)`` as (R, p), from :meth:`fk_jacobian_into` (the same floats)."""
+        ``now``: ``forward(q)`` as (R, p), from :meth:`fk_jacobian_into` (the same floats).
+        ``forward(q + dt qdot)`` is cached: the drive moves the arm to that q (the same
+        floats), where the next step asks for it."""
         if now is None:
             T0 = self.forward(q)
             now = (T0.R, T0.p)
         R0, p0 = now
-        M = self._placement(self.integrate(q, qdot, dt))
-        T = self._T_wb
-        kse3.motion_to(R0, p0, T.R, T.p, M.rotation, M.translation, dR, dp)
+        after = self.integrate(q, qdot, dt)
+        M = self._placement(after)
+        T, R1, p1 = self._T_wb, np.empty((3, 3)), np.empty(3)
+        kse3.motion_to(R0, p0, T.R, T.p, M.rotation, M.translation, R1, p1, dR, dp)
+        self._remember(after.tobytes(), R1, p1)
 
     def inverse(
         self,

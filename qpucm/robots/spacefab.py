@@ -37,7 +37,13 @@ from qpucm.geometry.se3 import Array, Pose
 from qpucm.kernels import hexapod as hk
 from qpucm.kernels import hexapod_state as hs
 from qpucm.kernels.hexapod import FK_TOL_M, LEG_SINGULARITY_MIN
-from qpucm.robots.base import JointLimits, Robot, WorkspaceLimits, finite_vector
+from qpucm.robots.base import (
+    JointLimits,
+    Robot,
+    WorkspaceLimits,
+    finite_vector,
+    integrate_vectors,
+)
 from qpucm.robots.spacefab_geometry import HexapodGeometry
 
 __all__ = ["COND_MAX", "FK_TOL_M", "LEG_SINGULARITY_MIN", "HexapodGeometry", "SpaceFab"]
@@ -251,7 +257,7 @@ class SpaceFab(Robot):
         self._check(hs.fk_jacobian(self._legs, q, self._st, R_out, p_out, J_out, COND_MAX), q)
 
     def integrate(self, q: Array, qdot: Array, dt: float) -> Array:
-        return self._check_q(q, "q") + dt * self._check_q(qdot, "qdot")
+        return integrate_vectors(q, qdot, dt, 6)
 
     def step_motion(self, q: Array, qdot: Array, dt: float) -> Pose:
         """``forward(q)^-1 * forward(q + dt qdot)``: R_e now <- R_e after one period.
