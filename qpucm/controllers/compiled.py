@@ -267,10 +267,7 @@ class CompiledStep:
                         return self._settled(q, t0, k)
                 rec = self._solved(q, got, t0)
                 rec.margin = float(self.P[fz.BOUND_MON]) - self._entered()
-                if not rec.stop:
-                    rec = ctl._watch_progress(q, rec, k)
-                rec.total_s = perf_counter() - t0
-                return rec
+                return self._closed(q, rec, k, t0)
         else:
             code = self._step_kernel(q, fz.MONITOR)
         if code & fz.KIN_FAILED:
@@ -287,8 +284,12 @@ class CompiledStep:
                 code = self._step_kernel(q, fz.BUILD)  # flagged, yet no stop: build now
             rec = self._inside(q, code, t0)
         rec.margin, rec.breaches = margin, breaches
+        return self._closed(q, rec, k, t0)
+
+    def _closed(self, q: Array, rec: StepRecord, k: int, t0: float) -> StepRecord:
+        """``rec`` after the progress watch (a step that did not stop), with its total time."""
         if not rec.stop:
-            rec = ctl._watch_progress(q, rec, k)
+            rec = self.ctl._watch_progress(q, rec, k)
         rec.total_s = perf_counter() - t0
         return rec
 
