@@ -159,8 +159,8 @@ def _mode_line(out: dict[str, Any]) -> str:
 
 PER_STEP_HEAD = [
     "| scene | controller | engine | solver | run | steps | step median | p90 | p99 | "
-    "solve share | solve | geometry | build | iterations (median / p90) | worst residual "
-    "(mm) | UCM viol. | failures | wall (s) |",
+    "solve share | solve | geometry | build | last solve's iterations (median / p90) | "
+    "worst residual (mm) | UCM viol. | failures | wall (s) |",
     "|" + "---|" * 18,
 ]
 
@@ -183,8 +183,8 @@ def _ranked(rows: list[dict[str, Any]], keep: Callable[[dict[str, Any]], bool]) 
     for r in got:
         flag = f" [{r['run']}]" if r.get("outcome") in SHORT else ""
         parts.append(
-            f"{r['solver']} {_med(r):.0f} us ({_its(r['iterations'])} iterations median, "
-            f"solve {_f(r['solve_share'], '.0%')} of the step){flag}"
+            f"{r['solver']} {_med(r):.0f} us ({_its(r['iterations'])} iterations in the step's "
+            f"last solve, median; solve {_f(r['solve_share'], '.0%')} of the step){flag}"
         )
     return " < ".join(parts) if parts else "no row ran"
 
@@ -210,7 +210,10 @@ def render_markdown(out: dict[str, Any]) -> str:
     lines += [
         "Solve share: median over the steps of solve time / step time. Every QP row solves "
         "the same problem (the scenario's `qp:` section); paper has no QP (its solve is "
-        "its own velocity law). Iterations n/a: the qpsolvers adapters do not report them. "
+        "its own velocity law). Iterations: those of the step's last solve (a step solves "
+        "once, then its refinements and corrections, warm-started: the first solves of a "
+        "step can take many more, `benchmarks/README.md` shows ProxQP's); n/a: the "
+        "qpsolvers adapters do not report them. "
         "Run: how the row ended (end of path, the time limit, a stop, or the cap).",
         "",
         *PER_STEP_HEAD,
