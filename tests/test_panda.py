@@ -107,6 +107,19 @@ def test_the_pose_after_a_step_motion_is_cached_with_the_same_floats(panda: Pand
         assert panda.forward(after) is pose  # one Pose per cached q
 
 
+def test_the_placement_is_framesForwardKinematics_floats(panda: PandaArm) -> None:
+    """R_e's placement alone (forwardKinematics + updateFramePlacement) gives the bits of
+    framesForwardKinematics, which places every frame."""
+    data = panda.model.createData()
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        q = rng.uniform(panda.limits.q_min, panda.limits.q_max)
+        pin.framesForwardKinematics(panda.model, data, q)
+        M = panda._placement(q)
+        assert np.array_equal(M.rotation, data.oMf[panda.frame_id].rotation)
+        assert np.array_equal(M.translation, data.oMf[panda.frame_id].translation)
+
+
 def test_integrate_is_numpys_sum_and_names_the_bad_vector(panda: PandaArm) -> None:
     rng = np.random.default_rng(6)
     for _ in range(50):
