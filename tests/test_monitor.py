@@ -152,9 +152,9 @@ def test_limiter_watch_follows_a_change_of_limits():
     q, qdot = np.array([0.5, 0.999, 0.5]), np.array([0.1, 0.1, 0.01])
     wide = JointLimits(np.full(3, -9.0), np.full(3, 9.0), np.full(3, 9.0))
     narrow = JointLimits(np.zeros(3), np.ones(3), np.full(3, 0.1))
-    assert watch(q, qdot, wide, 0.01) == []
-    assert watch(q, qdot, narrow, 0.01) == limiting_joints(q, qdot, narrow, 0.01) != []
-    assert watch(q, qdot, wide, 0.01) == []
+    assert watch(q, qdot, wide, 0.01) == ()
+    assert list(watch(q, qdot, narrow, 0.01)) == limiting_joints(q, qdot, narrow, 0.01) != []
+    assert watch(q, qdot, wide, 0.01) == ()
 
 
 def test_progress_watch_stops_a_stall_and_names_what_limits_it():
@@ -165,6 +165,26 @@ def test_progress_watch_stops_a_stall_and_names_what_limits_it():
     assert first == 100  # 1 s at 0.01 s a step
     assert reasons[first].startswith("no progress for 1.0 s at s = 0.100 mm of 50.000 mm")
     assert "the stroke of joint 4 (upper) in 100 % of the steps" in reasons[first]
+
+
+def test_progress_watch_counts_each_limiter_over_the_steps_that_reached_it():
+    """Steps are counted by their set of limiters; a reason counts each limiter over every
+    set it is in: since the last progress (the first step), joint 1 in 3 of 4 steps and
+    joint 2 in 2; over the whole phase 4 and 2 of 5. Joint 3's one step is third."""
+    w = ProgressWatch(no_progress_s=0.04, v_tis=2e-3, path_length=0.05)
+    a, b = Limiter(1, "speed", "upper"), Limiter(2, "stroke", "lower")
+    c = Limiter(3, "speed", "lower")
+    steps = [(a,), (a, b), [a], (c, b), (a,)]
+    reasons = [w.update(1e-4, 0.01 * k, lims) for k, lims in enumerate(steps)]
+    assert reasons[:4] == ["", "", "", ""]
+    assert reasons[4].endswith(
+        "limited by the speed of joint 1 (upper) in 75 % of the steps, "
+        "then the stroke of joint 2 (lower) in 50 % of the steps"
+    )
+    assert w.summary() == (
+        "limited by the speed of joint 1 (upper) in 80 % of the steps, "
+        "then the stroke of joint 2 (lower) in 40 % of the steps"
+    )
 
 
 def test_progress_watch_is_quiet_while_the_path_advances():

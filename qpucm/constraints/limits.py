@@ -89,7 +89,7 @@ def limiting_joints(q: Array, qdot: Array, limits: JointLimits, dt: float) -> li
 
     For the QP's solution these are its active bounds; for a controller without limits,
     the bounds the drive will saturate."""
-    return LimiterWatch()(q, qdot, limits, dt)
+    return list(LimiterWatch()(q, qdot, limits, dt))
 
 
 class LimiterWatch:
@@ -101,7 +101,9 @@ class LimiterWatch:
         self._bounds: tuple[Array, Array, Array] = (np.zeros(0), np.zeros(0), np.zeros(0))
         self._codes = np.zeros(0, dtype=np.int64)
 
-    def __call__(self, q: Array, qdot: Array, limits: JointLimits, dt: float) -> list[Limiter]:
+    def __call__(
+        self, q: Array, qdot: Array, limits: JointLimits, dt: float
+    ) -> tuple[Limiter, ...]:
         if limits is not self._limits:
             self._limits = limits
             q_min, q_max, v_max = (
@@ -116,7 +118,7 @@ class LimiterWatch:
             np.ascontiguousarray(qdot, dtype=np.float64),
             *self._bounds, float(dt), ACTIVE_FRACTION, codes,
         )  # fmt: skip
-        return [limiter(c) for c in codes[:n].tolist()] if n else []
+        return limiters_of(tuple(codes[:n].tolist())) if n else ()
 
 
 _KINDS = (("speed", "upper"), ("speed", "lower"), ("stroke", "upper"), ("stroke", "lower"))
@@ -128,3 +130,9 @@ def limiter(code: int) -> Limiter:
     (built once: a step reports the same few every time)."""
     kind, side = _KINDS[code % 4]
     return Limiter(code // 4, kind, side)
+
+
+@cache
+def limiters_of(codes: tuple[int, ...]) -> tuple[Limiter, ...]:
+    """The :class:`Limiter` of each code (built once a set: a step reaches the same few)."""
+    return tuple(limiter(int(c)) for c in codes)

@@ -301,10 +301,10 @@ class Controller(ABC):
 
     def _watch_progress(self, q: Array, rec: StepRecord, k: int) -> StepRecord:
         limits = self.robot.limits
-        limiters = self._limiters(q, rec.qdot, limits, self.dt) if limits is not None else []
+        limiters = self._limiters(q, rec.qdot, limits, self.dt) if limits is not None else ()
         return self._progress(rec, k, limiters)
 
-    def _progress(self, rec: StepRecord, k: int, limiters: list[Limiter]) -> StepRecord:
+    def _progress(self, rec: StepRecord, k: int, limiters: tuple[Limiter, ...]) -> StepRecord:
         """``rec``, or a stop when the path progress has stalled (``limiters``: the joint
         bounds this step's command reached)."""
         assert self.path_task is not None  # checked by the caller

@@ -40,7 +40,7 @@ import numpy as np
 
 from qpucm.constraints.base import Margin
 from qpucm.constraints.lateral import not_through_message
-from qpucm.constraints.limits import limiter
+from qpucm.constraints.limits import limiters_of
 from qpucm.constraints.monitor import SINGULAR_RCOND, jacobian_problem, jump_message
 from qpucm.controllers.base import Controller, StepRecord
 from qpucm.controllers.compiled_solver import DAQPModel, flag_status
@@ -402,8 +402,8 @@ class CompiledStep:
         rec = self._command(lateral, at_end != 0.0, t0, begun, solve_s)
         self._note_entry(entered)
         rec.margin = self._bound_mon - entered
-        codes = out[fz.OUT_SIZE : fz.OUT_SIZE + int(n)].tolist() if n else ()
-        rec = ctl._progress(rec, k, [limiter(int(c)) for c in codes])
+        codes = tuple(out[fz.OUT_SIZE : fz.OUT_SIZE + int(n)].tolist()) if n else ()
+        rec = ctl._progress(rec, k, limiters_of(codes) if n else ())
         rec.total_s = perf_counter() - t0
         return rec
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Sequence
 
 from qpucm.constraints.limits import Limiter
 
@@ -29,25 +30,28 @@ class ProgressWatch:
     def reset(self) -> None:
         self._best = 0.0
         self._since = 0.0  # time of the last progress, s
-        self._stall: Counter[Limiter] = Counter()  # limiters seen since the last progress
+        # Steps counted by the tuple of limiters they reached (one dict update a step, where
+        # counting each limiter cost 1.2 us a step more); _limited_by counts the limiters.
+        self._stall: Counter[tuple[Limiter, ...]] = Counter()  # since the last progress
         self._stall_steps = 0
-        self._run: Counter[Limiter] = Counter()  # limiters seen in the whole inside phase
+        self._run: Counter[tuple[Limiter, ...]] = Counter()  # the whole inside phase
         self._run_steps = 0
 
-    def update(self, s: float, t: float, limiters: list[Limiter]) -> str:
+    def update(self, s: float, t: float, limiters: Sequence[Limiter]) -> str:
         """Record the progress ``s`` (m) at time ``t`` (s) and the joint bounds that limited
         this step's command; returns ``""`` or the reason to stop."""
         self._run_steps += 1
-        if limiters:  # Counter.update costs 1 us even with nothing to count
-            self._run.update(limiters)
+        seen = limiters if isinstance(limiters, tuple) else tuple(limiters)
+        if seen:
+            self._run[seen] += 1
         if s > self._best + self.eps:
             self._best, self._since = s, t
             if self._stall_steps:
                 self._stall.clear()
                 self._stall_steps = 0
             return ""
-        if limiters:
-            self._stall.update(limiters)
+        if seen:
+            self._stall[seen] += 1
         self._stall_steps += 1
         if t - self._since < self.no_progress_s:
             return ""
@@ -66,7 +70,11 @@ class ProgressWatch:
         return self._limited_by(self._run, self._run_steps)
 
     @staticmethod
-    def _limited_by(seen: Counter[Limiter], steps: int) -> str:
+    def _limited_by(sets: Counter[tuple[Limiter, ...]], steps: int) -> str:
+        seen: Counter[Limiter] = Counter()
+        for limiters, n in sets.items():  # in the order first seen, as the steps came
+            for lim in limiters:
+                seen[lim] += n
         if not seen or steps == 0:
             return "no joint limit was active (the path may be out of the tool's reach)"
         top = seen.most_common(2)

@@ -116,11 +116,15 @@ class StraightTool(Tool):
         return np.zeros(3)
 
     def closest_point(self, x: Array) -> ToolPoint:
-        return _kernel_closest(self.kernel_params, x)
+        return _kernel_closest(self._kernel_array, x)
 
     @cached_property
     def kernel_params(self) -> Array:
         """The tool as the parameter vector of :mod:`qpucm.kernels.geometry` (read-only)."""
+        return _read_only(self._kernel_array)
+
+    @cached_property
+    def _kernel_array(self) -> Array:
         return _params(kg.STRAIGHT, self.length)
 
 
@@ -181,11 +185,15 @@ class ArcTool(Tool):
         """The nearer of the shaft's projection and the arc's (:func:`qpucm.kernels.geometry.
         closest_point`); on the circle's axis every arc point ties with the shaft's end, and
         the arc is reported so that 1 - d.kappa = 0 flags the singularity (notes item 7)."""
-        return _kernel_closest(self.kernel_params, x)
+        return _kernel_closest(self._kernel_array, x)
 
     @cached_property
     def kernel_params(self) -> Array:
         """The tool as the parameter vector of :mod:`qpucm.kernels.geometry` (read-only)."""
+        return _read_only(self._kernel_array)
+
+    @cached_property
+    def _kernel_array(self) -> Array:
         return _params(
             kg.ARC,
             self.length,
@@ -202,8 +210,15 @@ def _params(kind: float, length: float, *rest: float) -> Array:
     out = np.zeros(kg.TOOL_SIZE)
     out[0], out[1] = kind, length
     out[2 : 2 + len(rest)] = rest
-    out.flags.writeable = False
     return out
+
+
+def _read_only(a: Array) -> Array:
+    """A read-only view of ``a``. The kernels get ``a`` itself: a read-only array is another
+    numba type, so passing both kinds would compile each kernel twice."""
+    view = a.view()
+    view.flags.writeable = False
+    return view
 
 
 def _kernel_closest(params: Array, x: Array) -> ToolPoint:

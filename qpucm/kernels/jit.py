@@ -14,8 +14,9 @@ it); later processes load the cache. A kernel's cache is stale as soon as any fi
 ``qpucm/kernels`` changes (:data:`SOURCES_DIGEST`), not only its own: numba links a
 kernel's callees into its compiled code, and its own stamp covers the function's file
 alone, so an edited callee in another file would otherwise run in its old form. On this
-project's 2-core machine the first process of a hexapod QP run compiles for about a minute;
-a later one loads in under a second (``qpucm bench`` measures both).
+project's 2-core machine the first process of a QP run compiles for 1.5 to 2 minutes (one
+kernel covers every robot kind); a later one loads in under a second (``qpucm bench``
+measures both).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from typing import Any, TypeVar, cast
 
 import numba
 import numba.core.caching
+from numba.core import types
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -111,9 +113,31 @@ numba.core.event.register("numba:compile", _CompileNotice())
 
 
 def njit(func: F) -> F:
-    """Compile ``func`` with numba (nopython, cached, releasing the GIL)."""
+    """Compile ``func`` with numba (nopython, cached, releasing the GIL), one specialisation
+    per argument *type*: a call from another kernel with a constant (``correct(..., ROUND)``,
+    ``leg_ik(..., True)``) is typed as the constant's type, not as numba's literal of it, so
+    it does not compile the kernel again for that constant (:func:`_typed_calls`)."""
     compiled: Any = numba.njit(cache=True, nogil=True)(func)
+    _typed_calls(compiled)
     return cast(F, compiled)
+
+
+def _typed_calls(dispatcher: Any) -> None:
+    """Type the calls of ``dispatcher`` from compiled code by their arguments' non-literal
+    types. numba otherwise compiles a specialisation for every literal argument it is called
+    with (each a full compile of the kernel and its callees: seconds on a cold start), where
+    LLVM already folds the constant once the callee is linked into its caller."""
+    template = getattr(dispatcher, "get_call_template", None)
+    if template is None:  # NUMBA_DISABLE_JIT=1: a plain function
+        return
+
+    def get_call_template(args: tuple[Any, ...], kws: dict[str, Any]) -> Any:
+        return template(
+            tuple(types.unliteral(a) for a in args),
+            {k: types.unliteral(v) for k, v in kws.items()},
+        )
+
+    dispatcher.get_call_template = get_call_template
 
 
 def inline(func: F) -> F:

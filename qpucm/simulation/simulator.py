@@ -65,9 +65,11 @@ class Probe:
         params = getattr(self.tool, "kernel_params", None)
         table = path.kernel_table() if path is not None else None
         self._kernel = params is not None and (path is None or table is not None)
-        self._params = None if params is None else np.ascontiguousarray(params, np.float64)
-        self._tip = np.ascontiguousarray(self.tool.tip, dtype=np.float64)
-        self._centre = np.ascontiguousarray(self.incision.centre, dtype=np.float64)
+        # Writable copies: the compiled step passes writable arrays to the same kernels, and
+        # a read-only array is another numba type (another compile of each kernel).
+        self._params = None if params is None else np.array(params, np.float64)
+        self._tip = np.array(self.tool.tip, dtype=np.float64)
+        self._centre = np.array(self.incision.centre, dtype=np.float64)
         self._snap = np.zeros(kg.SNAP_SIZE)
         self._path_args: tuple[np.ndarray, np.ndarray, np.ndarray, int] = (
             (table.table, table.data, table.state, table.composite)
