@@ -28,7 +28,8 @@ def lockstep(
     name: str, overrides: tuple[str, ...] = (), max_steps: int = 10**6, dt: float = 0.0
 ) -> tuple[float, int]:
     """(worst relative difference of qdot, steps) over the scenario, the progress watches
-    checked to agree (the joint bounds each command reached). With a ``sensing:`` section,
+    checked to agree (the joint bounds each command reached), and each step's solves and
+    their iterations. With a ``sensing:`` section,
     both controllers see the same measured pose (from a third robot, so that the two robots'
     own caches see the same calls). ``dt``: a period set after construction (s)."""
     ref, drive = prepare(load_scenario(name, [*overrides, "qp.engine=reference"]), "qp")
@@ -45,6 +46,7 @@ def lockstep(
         a, b = ref.step(q, seen), cmp.step(q, seen)
         assert (a.stop, a.reason, a.done, a.phase) == (b.stop, b.reason, b.done, b.phase), k
         assert [m.constraint for m in a.breaches] == [m.constraint for m in b.breaches], k
+        assert (a.solves, a.iterations_total) == (b.solves, b.iterations_total), k
         scale = max(float(np.abs(a.qdot).max()), 1e-12)
         worst = max(worst, float(np.abs(a.qdot - b.qdot).max()) / scale)
         steps += 1

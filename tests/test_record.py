@@ -33,7 +33,24 @@ def test_save_and_load_round_trip(tmp_path):
     assert back.scenario == rec.scenario and back.reason == rec.reason
     np.testing.assert_array_equal(back.lateral_m, rec.lateral_m)
     np.testing.assert_array_equal(back.region, rec.region)
+    np.testing.assert_array_equal(back.solves, rec.solves)
+    np.testing.assert_array_equal(back.iterations_total, rec.iterations_total)
     assert back.metrics() == rec.metrics()
+
+
+@pytest.mark.parametrize("engine", ["reference", "compiled"])
+def test_each_step_records_its_solves_and_all_their_iterations(engine):
+    """A QP step solves at least once; its corrections add solves (the word's run has
+    steps of 2 and more), and the iterations of all of them are at least the last one's."""
+    sc = load_scenario("ucm-word-6.3", ["max_time_s=4", f"qp.engine={engine}"])
+    rec = run_scenario(sc, "qp", "daqp")
+    assert rec.solves.shape == (rec.steps,)
+    assert (rec.solves >= 1).all()
+    assert (rec.solves >= 2).any()
+    assert (rec.iterations_total >= rec.iterations).all()
+    assert (rec.iterations_total > rec.iterations).any()
+    paper = run_scenario(load_scenario("ucm-word-6.3", ["max_time_s=1"]), "paper")
+    assert not paper.solves.any() and not paper.iterations_total.any()
 
 
 # --- path_skipped: the longest stretch of path the tip never came near ------------------------

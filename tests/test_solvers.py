@@ -376,3 +376,17 @@ def test_random_sizes_match_the_reference(n, n_eq, n_in, box, seed):
     problem, x_star = factories.feasible_qp(n, n_eq, n_in, seed, box=box)
     for name in FAST:
         assert_matches(make_solver(name).solve(problem), x_star)
+
+
+@pytest.mark.parametrize("name", SOLVERS)
+def test_a_solver_counts_its_solves_and_their_iterations(name):
+    """Every ``solve`` counts once, a failure and its retry included; the iterations add
+    up those the backend reported (a backend that reports none is counted apart)."""
+    solver = make_solver(name)
+    problem, _ = factories.qp_n6_e2_i16(0)
+    got = [solver.solve(problem) for _ in range(3)]
+    got.append(solver.solve(INFEASIBLE[0](0)))
+    assert solver.solves == 4
+    reported = [s.iterations for s in got if s.iterations >= 0]
+    assert solver.iterations_total == sum(reported)
+    assert solver.unreported == len(got) - len(reported)

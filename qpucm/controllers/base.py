@@ -108,6 +108,9 @@ class StepRecord:
         margin: the true margin of the lateral constraint at the pose the robot reached
             when the step began, m (NaN outside); see :mod:`qpucm.constraints.monitor`.
         breaches: the hard constraints breached at that pose (each a ``Margin``).
+        solves, iterations_total: the QP solves of the step (its refinements, corrections
+            and a backend's retry included) and their iterations summed (-1 when the
+            backend does not report them); ``iterations`` is the last solve's alone.
     """
 
     qdot: Array
@@ -129,6 +132,8 @@ class StepRecord:
     slack: float = 0.0
     margin: float = math.nan
     breaches: list[Margin] = field(default_factory=list)
+    solves: int = 0
+    iterations_total: int = 0
 
 
 class Controller(ABC):

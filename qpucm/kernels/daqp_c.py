@@ -73,6 +73,10 @@ N_FN = 7
 # mem: addresses and state of one workspace
 (M_WORK, M_QP, M_RES, M_SENSE, M_TIMESPEC, M_SETUP_T, M_HAS_MODEL, M_ITER) = range(8)
 N_MEM = 8
+# acc, the caller's accumulators: the solve seconds, a time stamp the caller may keep, the
+# solves and their iterations (floats, summed by :func:`solve`)
+ACC_SECONDS, ACC_STAMP, ACC_SOLVES, ACC_ITERS = range(4)
+ACC_SIZE = 4
 _CLOCK_MONOTONIC = 1
 
 
@@ -337,29 +341,40 @@ def solve(
     :class:`qpucm.solvers.daqp_.DAQPSolver` does with ``daqp.Model``: an
     update and a solve of the workspace; a failure that reused it is retried once from a
     fresh one; a failure drops it. Returns DAQP's exit flag (1: optimal) or
-    :data:`SETUP_FAILED`; the iterations in ``mem[M_ITER]``; adds the seconds to ``acc[0]``.
+    :data:`SETUP_FAILED`; the iterations in ``mem[M_ITER]``. Adds the seconds to
+    ``acc[ACC_SECONDS]``, 1 to ``acc[ACC_SOLVES]`` and the iterations to ``acc[ACC_ITERS]``
+    (a retry's included, as :class:`qpucm.solvers.problem.QPSolver` counts them).
     """
     t = now_s(fn, mem)
+    flag = _update_or_setup_and_solve(fn, mem, settings, changed)
+    acc[ACC_SECONDS] += now_s(fn, mem) - t
+    acc[ACC_SOLVES] += 1.0
+    acc[ACC_ITERS] += mem[M_ITER]
+    return flag
+
+
+@njit
+def _update_or_setup_and_solve(
+    fn: np.ndarray, mem: np.ndarray, settings: np.ndarray, changed: int
+) -> int:
+    """:func:`solve`'s update and solve, or its fresh setup and solve (see there)."""
     first = 0
     if mem[M_HAS_MODEL] != 0:
         flag = _update(fn, mem, changed)
         if flag >= 0:
             flag = _solve_once(fn, mem)
             if flag > 0:
-                acc[0] += now_s(fn, mem) - t
                 return flag
             first = mem[M_ITER]
         drop(fn, mem)
     flag = _setup(fn, mem, settings)
     if flag < 0:
         mem[M_ITER] = first
-        acc[0] += now_s(fn, mem) - t
         return SETUP_FAILED
     flag = _solve_once(fn, mem)
     mem[M_ITER] += first
     if flag <= 0:
         drop(fn, mem)
-    acc[0] += now_s(fn, mem) - t
     return flag
 
 
@@ -461,7 +476,7 @@ class Workspace:
         self.mem[M_TIMESPEC] = self.timespec.ctypes.data
         self.mem[M_SETUP_T] = self.setup_t.ctypes.data
         self.settings = settings_vector(options)
-        self.acc = np.zeros(2)  # the solve seconds, then a time stamp the caller may keep
+        self.acc = np.zeros(ACC_SIZE)  # see ACC_SECONDS
 
     def solve(self, changed: int) -> int:
         """:func:`solve` on this workspace."""

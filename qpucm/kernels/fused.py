@@ -355,7 +355,8 @@ def record_history(W: np.ndarray, off: np.ndarray, keep: bool) -> None:
 OUT_FLAG, OUT_ITER, OUT_RES, FAIL_FLAG, FAIL_ITER, FAIL_RES = range(6)
 OUT_S, OUT_AT_END, OUT_TIP, OUT_LATERAL = 6, 7, 8, 11  # the tip: 3
 OUT_ENTERED, OUT_BEGUN, OUT_SOLVE_S, OUT_LIMITERS = 12, 13, 14, 15
-OUT_SIZE = 16  # then the limiter codes (out_size)
+OUT_SOLVES, OUT_ITERS = 16, 17  # the step's solves and their iterations
+OUT_SIZE = 18  # then the limiter codes (out_size)
 
 
 def out_size(nv: int) -> int:
@@ -461,8 +462,9 @@ def step_twist(P: np.ndarray, W: np.ndarray, off: np.ndarray) -> None:
 
 #: step's result when it solved: SOLVED | solve_step's result; else begin's codes
 SOLVED = 1 << 10
-# acc: the solve seconds (daqp_c.solve adds to acc[0]), then the end of the first part
-ACC_SOLVE, ACC_BEGUN = 0, 1
+# acc (daqp_c.ACC_*): the solve seconds, the end of the first part, the solves and their
+# iterations (daqp_c.solve adds to all but the second)
+ACC_SOLVE, ACC_BEGUN = daqp_c.ACC_SECONDS, daqp_c.ACC_STAMP
 
 
 @njit
@@ -475,9 +477,11 @@ def step(
     :func:`solve_step` in the same call; :data:`MONITOR` or :data:`BUILD`: begin alone;
     :data:`SOLVE`: solve_step alone. Returns begin's codes (nothing solved), or
     :data:`SOLVED` | solve_step's result; ``acc[ACC_BEGUN]`` is when begin ended (the clock
-    of ``time.perf_counter``), ``acc[ACC_SOLVE]`` the solve seconds. One entry point, so
-    that numba compiles and optimises the call graph once."""
+    of ``time.perf_counter``), ``acc[ACC_SOLVE]`` the solve seconds, and the step's solves
+    and iterations (zeroed by any mode but SOLVE, which follows a BUILD). One entry point,
+    so that numba compiles and optimises the call graph once."""
     if mode != SOLVE:
+        acc[daqp_c.ACC_SOLVES] = acc[daqp_c.ACC_ITERS] = 0.0
         code = begin(P, W, off, q, legs, st, table, data, state, composite, H, f, A, upper,
                      lower, mode)  # fmt: skip
         acc[ACC_BEGUN] = daqp_c.now_s(fn, mem)
@@ -502,6 +506,7 @@ def summary(P: Arr, W: Arr, off: Arr, q: Arr, acc: Arr, out: Arr) -> None:
     out[OUT_TIP : OUT_TIP + 3] = last[1:4]
     out[OUT_LATERAL], out[OUT_ENTERED] = snap[kg.LAT], W[off[O_FIG]]
     out[OUT_BEGUN], out[OUT_SOLVE_S] = acc[ACC_BEGUN], acc[ACC_SOLVE]
+    out[OUT_SOLVES], out[OUT_ITERS] = acc[daqp_c.ACC_SOLVES], acc[daqp_c.ACC_ITERS]
     n = 0
     if P[LIMITS] != 0.0:
         codes = np.empty(3 * nv, dtype=np.int64)

@@ -160,8 +160,9 @@ def _mode_line(out: dict[str, Any]) -> str:
 PER_STEP_HEAD = [
     "| scene | controller | engine | solver | run | steps | step median | p90 | p99 | "
     "solve share | solve | geometry | build | last solve's iterations (median / p90) | "
+    "solves a step (median / p90) | all its solves' iterations (median / p90) | "
     "worst residual (mm) | UCM viol. | failures | wall (s) |",
-    "|" + "---|" * 18,
+    "|" + "---|" * 20,
 ]
 
 
@@ -172,6 +173,8 @@ def _per_step_line(r: dict[str, Any]) -> str:
         f"{r['run']} | {r['steps']} | {_f(s['median'])} | {_f(s['p90'])} | {_f(s['p99'])} | "
         f"{_f(r['solve_share'], '.0%')} | {_f(r['solve_us'])} | {_f(r['geometry_us'])} | "
         f"{_f(r['build_us'])} | {_its(r['iterations'])} / {_its(r['iterations_p90'])} | "
+        f"{_its(r.get('solves'))} / {_its(r.get('solves_p90'))} | "
+        f"{_its(r.get('iterations_total'))} / {_its(r.get('iterations_total_p90'))} | "
         f"{_f(r['residual_max'], '.1e')} | {r['ucm_violations']} | {r['failures']} | "
         f"{_f(r['wall_s'], '.2f')} |"
     )
@@ -184,7 +187,9 @@ def _ranked(rows: list[dict[str, Any]], keep: Callable[[dict[str, Any]], bool]) 
         flag = f" [{r['run']}]" if r.get("outcome") in SHORT else ""
         parts.append(
             f"{r['solver']} {_med(r):.0f} us ({_its(r['iterations'])} iterations in the step's "
-            f"last solve, median; solve {_f(r['solve_share'], '.0%')} of the step){flag}"
+            f"last solve, {_its(r.get('iterations_total'))} in its "
+            f"{_its(r.get('solves'))} solves, medians; solve {_f(r['solve_share'], '.0%')} "
+            f"of the step){flag}"
         )
     return " < ".join(parts) if parts else "no row ran"
 
@@ -212,8 +217,9 @@ def render_markdown(out: dict[str, Any]) -> str:
         "the same problem (the scenario's `qp:` section); paper has no QP (its solve is "
         "its own velocity law). Iterations: those of the step's last solve (a step solves "
         "once, then its refinements and corrections, warm-started: the first solves of a "
-        "step can take many more, `benchmarks/README.md` shows ProxQP's); n/a: the "
-        "qpsolvers adapters do not report them. "
+        "step can take many more), then the step's solves (a backend's retry counts in the "
+        "solve it retries) and their iterations summed; n/a: the qpsolvers adapters do not "
+        "report iterations. "
         "Run: how the row ended (end of path, the time limit, a stop, or the cap).",
         "",
         *PER_STEP_HEAD,

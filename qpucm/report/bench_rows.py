@@ -206,11 +206,20 @@ def figures(rec: RunRecord) -> dict[str, Any]:
         "build_us": 1e6 * float(np.median(rec.build_s)),
         "iterations": float(np.median(rec.iterations)),
         "iterations_p90": float(np.percentile(rec.iterations, 90)),
+        **_per_step_counts("solves", rec.solves, n),
+        **_per_step_counts("iterations_total", rec.iterations_total, n),
         "residual_max": float(np.max(rec.residual)),
         "ucm_violations": int(rec.ucm_violation_mask().sum()),
         "failures": sum(1 for e in rec.events if e["kind"] == "stop"),
         "samples_us": (1e6 * st[:: max(1, n // 400)]).tolist(),
     }
+
+
+def _per_step_counts(name: str, counts: np.ndarray, n: int) -> dict[str, float]:
+    """Median and p90 of a per-step count (NaN for a record without it)."""
+    if len(counts) != n:
+        return {name: math.nan, f"{name}_p90": math.nan}
+    return {name: float(np.median(counts)), f"{name}_p90": float(np.percentile(counts, 90))}
 
 
 def empty_figures() -> dict[str, Any]:
@@ -224,6 +233,10 @@ def empty_figures() -> dict[str, Any]:
         "build_us": nan,
         "iterations": nan,
         "iterations_p90": nan,
+        "solves": nan,
+        "solves_p90": nan,
+        "iterations_total": nan,
+        "iterations_total_p90": nan,
         "residual_max": nan,
         "ucm_violations": 0,
         "failures": 1,

@@ -58,7 +58,10 @@ class RunRecord:
         pose (N, 4, 4): world <- R_e.
         alpha_obs (N,), region (N,) str: the paper's spring and UCM region.
         step_time_s, geometry_s, build_s, solve_s (N,): timings of the controller step.
-        iterations (N,), residual (N,), slack (N,): solver data (0 for the paper).
+        iterations (N,), residual (N,), slack (N,): solver data (0 for the paper);
+            ``iterations`` is the step's last solve's.
+        solves (N,), iterations_total (N,): the QP solves of each step and their iterations
+            summed (-1: the backend does not report them; 0 for the paper).
         limit_events (N,): how many drive limit interventions happened at that step.
         margin_m (N,): true margin of the lateral constraint at the pose reached when the
             step began (RCM: ``-lateral``; UCM: ``d_max - lateral``), m; NaN outside.
@@ -99,6 +102,8 @@ class RunRecord:
     build_s: Array = field(default_factory=lambda: np.zeros(0))
     solve_s: Array = field(default_factory=lambda: np.zeros(0))
     iterations: Array = field(default_factory=lambda: np.zeros(0, np.int32))
+    solves: Array = field(default_factory=lambda: np.zeros(0, np.int32))
+    iterations_total: Array = field(default_factory=lambda: np.zeros(0, np.int32))
     residual: Array = field(default_factory=lambda: np.zeros(0))
     slack: Array = field(default_factory=lambda: np.zeros(0))
     limit_events: Array = field(default_factory=lambda: np.zeros(0, np.int32))
@@ -128,6 +133,8 @@ class RunRecord:
         "build_s",
         "solve_s",
         "iterations",
+        "solves",
+        "iterations_total",
         "residual",
         "slack",
         "limit_events",

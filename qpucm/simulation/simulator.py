@@ -148,6 +148,8 @@ class _Buffers:
     twist: np.ndarray
     region: np.ndarray
     iterations: np.ndarray
+    solves: np.ndarray
+    iterations_total: np.ndarray
     limit_events: np.ndarray
     breach: np.ndarray
 
@@ -167,11 +169,14 @@ class _Buffers:
             "twist": np.zeros((n, 6)),
             "region": np.zeros(n, dtype="<U10"),
             "iterations": np.zeros(n, np.int32),
+            "solves": np.zeros(n, np.int32),
+            "iterations_total": np.zeros(n, np.int32),
             "limit_events": np.zeros(n, np.int32),
             "breach": np.zeros(n, bool),
         }
         for name in ("phase", "tip_world_m", "path_point_m", "q", "qdot_cmd", "qdot", "twist",
-                     "region", "iterations", "limit_events", "breach"):  # fmt: skip
+                     "region", "iterations", "solves", "iterations_total", "limit_events",
+                     "breach"):  # fmt: skip
             setattr(self, name, self.cols[name])
         for i, name in enumerate(self.SCALARS):
             self.cols[name] = self.scalars[:, i]
@@ -445,6 +450,8 @@ def _store(
     buf.twist[k] = rec.twist
     buf.region[k] = rec.region
     buf.iterations[k] = rec.iterations
+    buf.solves[k] = rec.solves
+    buf.iterations_total[k] = rec.iterations_total
     buf.limit_events[k] = len(ds.events)
     buf.breach[k] = bool(rec.breaches)
     buf.n = k + 1

@@ -289,6 +289,8 @@ class QPSolver(ABC):
         supports_cones: True if problems may hold second-order cones.
         warm_start: True if successive solves start from the previous solution.
         options: the backend settings in force (defaults merged with the caller's).
+        solves, iterations_total, unreported: since construction, the ``solve`` calls,
+            the iterations they reported (summed) and how many reported none.
     """
 
     name: str = ""
@@ -298,6 +300,7 @@ class QPSolver(ABC):
     def __init__(self) -> None:
         self.options: dict[str, object] = {}
         self._reused = False  # set by _solve: did this attempt reuse the backend's state?
+        self.solves = self.iterations_total = self.unreported = 0
 
     def solve(self, problem: QPProblem) -> QPSolution:
         """Solve ``problem``; returns found=False with the backend's status on failure.
@@ -305,6 +308,15 @@ class QPSolver(ABC):
         Raises:
             ConfigError: if the problem holds cones and this solver does not support them.
         """
+        sol = self._solve_or_retry(problem)
+        self.solves += 1
+        if sol.iterations >= 0:
+            self.iterations_total += sol.iterations
+        else:
+            self.unreported += 1
+        return sol
+
+    def _solve_or_retry(self, problem: QPProblem) -> QPSolution:
         if problem.cones and not self.supports_cones:
             raise ConfigError(
                 "solver",
