@@ -29,9 +29,9 @@ def lockstep(
 ) -> tuple[float, int]:
     """(worst relative difference of qdot, steps) over the scenario, the progress watches
     checked to agree (the joint bounds each command reached), and each step's solves and
-    their iterations. With a ``sensing:`` section,
-    both controllers see the same measured pose (from a third robot, so that the two robots'
-    own caches see the same calls). ``dt``: a period set after construction (s)."""
+    their iterations. With a ``sensing:`` section, both controllers see the same measured
+    pose (from a third robot, so that the two robots' own caches see the same calls).
+    ``dt``: a period set after construction (s)."""
     ref, drive = prepare(load_scenario(name, [*overrides, "qp.engine=reference"]), "qp")
     cmp, _ = prepare(load_scenario(name, [*overrides, "qp.engine=compiled"]), "qp")
     if dt:
@@ -68,6 +68,8 @@ CASES = [
     ("outside-6.1", ()),  # the approach runs the reference step, then hands over
     # a noisy camera: the rows and the target on the measured pose, the monitor on the truth
     ("ucm-spiral-curved-7.3", ("sensing.noise_position_mm=0.01", "sensing.noise_angle_deg=0.01")),
+    # a spiral the hexapod cannot reach: both stop on the stalled progress, at the same step
+    ("ucm-spiral-straight-7.3", ("path.r_max_mm=12", "max_time_s=30")),
 ]
 
 

@@ -319,6 +319,7 @@ class Controller(ABC):
         stopped = self._halt(why)
         stopped.lateral, stopped.region = rec.lateral, rec.region
         stopped.margin, stopped.breaches = rec.margin, rec.breaches
+        stopped.solves, stopped.iterations_total = rec.solves, rec.iterations_total
         return stopped
 
     def progress_summary(self) -> str:
