@@ -290,10 +290,9 @@ class CompiledStep:
 
     def _closed(self, q: Array, rec: StepRecord, k: int, t0: float) -> StepRecord:
         """``rec`` after the progress watch (a step that did not stop), with its total time
-        and its solves."""
-        if rec.solves == 0:  # a stop's record, made without them
-            solves, total = self._solve_counts()
-            rec.solves, rec.iterations_total = int(solves), int(total)
+        and its solves and their iterations (the kernels' counts)."""
+        acc = self.solver.ws.acc
+        rec.solves, rec.iterations_total = int(acc[daqp_c.ACC_SOLVES]), int(acc[daqp_c.ACC_ITERS])
         if not rec.stop:
             rec = self.ctl._watch_progress(q, rec, k)
         rec.total_s = perf_counter() - t0
@@ -408,8 +407,8 @@ class CompiledStep:
         rec = self._command(lateral, at_end != 0.0, t0, begun, solve_s, None, solves, total)
         self._note_entry(entered)
         rec.margin = self._bound_mon - entered
-        codes = tuple(out[fz.OUT_SIZE : fz.OUT_SIZE + int(n)].tolist()) if n else ()
-        rec = ctl._progress(rec, k, limiters_of(codes) if n else ())
+        codes = out[fz.OUT_SIZE : fz.OUT_SIZE + int(n)]
+        rec = ctl._progress(rec, k, limiters_of(tuple(codes.tolist())) if n else ())
         rec.total_s = perf_counter() - t0
         return rec
 
@@ -450,18 +449,17 @@ class CompiledStep:
 
     def _command(
         self, lateral: float, done: bool, t0: float, t_geo: float, solve_s: float,
-        t_end: float | None = None, solves: float = -1.0, total: float = 0.0,
+        t_end: float | None = None, solves: float = 0.0, total: float = 0.0,
     ) -> StepRecord:  # fmt: skip
         """The record of a step that commands ``best`` (its ``outcome`` accepted): lateral
         distance seen (m), path done, the step's start, the end of its first kernel call and
         the solve seconds; ``t_end``, the end of its solves, is now unless given; the step's
-        solves and their iterations, the solver's counts unless given."""
+        solves and their iterations (a step that does not settle gets them in
+        :meth:`_closed`)."""
         ctl = self.ctl
         status, iterations, residual = self.outcome
         if t_end is None:
             t_end = perf_counter()
-        if solves < 0.0:
-            solves, total = self._solve_counts()
         # positional: a dataclass's keyword call costs 2 us more here
         return StepRecord(
             self.best.copy(), self.twist.copy(), ctl.phase, done, False, "", lateral,
@@ -469,11 +467,6 @@ class CompiledStep:
             t_end - t_geo - solve_s, solve_s, 0.0, status, iterations, residual, 0.0,
             math.nan, [], int(solves), int(total),
         )  # fmt: skip
-
-    def _solve_counts(self) -> tuple[float, float]:
-        """The step's solves and their iterations so far (the kernels' counts)."""
-        acc = self.solver.ws.acc
-        return float(acc[daqp_c.ACC_SOLVES]), float(acc[daqp_c.ACC_ITERS])
 
     def _group(self, changed: int) -> bool:
         """The weighted QP and its refinements (:func:`qpucm.kernels.fused.group`)."""

@@ -173,8 +173,8 @@ def _per_step_line(r: dict[str, Any]) -> str:
         f"{r['run']} | {r['steps']} | {_f(s['median'])} | {_f(s['p90'])} | {_f(s['p99'])} | "
         f"{_f(r['solve_share'], '.0%')} | {_f(r['solve_us'])} | {_f(r['geometry_us'])} | "
         f"{_f(r['build_us'])} | {_its(r['iterations'])} / {_its(r['iterations_p90'])} | "
-        f"{_its(r.get('solves'))} / {_its(r.get('solves_p90'))} | "
-        f"{_its(r.get('iterations_total'))} / {_its(r.get('iterations_total_p90'))} | "
+        f"{_its(r['solves'])} / {_its(r['solves_p90'])} | "
+        f"{_its(r['iterations_total'])} / {_its(r['iterations_total_p90'])} | "
         f"{_f(r['residual_max'], '.1e')} | {r['ucm_violations']} | {r['failures']} | "
         f"{_f(r['wall_s'], '.2f')} |"
     )
@@ -187,8 +187,8 @@ def _ranked(rows: list[dict[str, Any]], keep: Callable[[dict[str, Any]], bool]) 
         flag = f" [{r['run']}]" if r.get("outcome") in SHORT else ""
         parts.append(
             f"{r['solver']} {_med(r):.0f} us ({_its(r['iterations'])} iterations in the step's "
-            f"last solve, {_its(r.get('iterations_total'))} in its "
-            f"{_its(r.get('solves'))} solves, medians; solve {_f(r['solve_share'], '.0%')} "
+            f"last solve, {_its(r['iterations_total'])} in its "
+            f"{_its(r['solves'])} solves, medians; solve {_f(r['solve_share'], '.0%')} "
             f"of the step){flag}"
         )
     return " < ".join(parts) if parts else "no row ran"
