@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Literal, Protocol
 import numpy as np
 
 from qpucm.geometry.se3 import Array
+from qpucm.kernels.linalg import dot
 
 if TYPE_CHECKING:
     from qpucm.tasks.state import State
@@ -71,9 +72,10 @@ class Rows:
             return self
         if self.kind == "cone":
             return Rows(
-                self.kind, self.M, self.v + self.shift @ m, self.radius, self.name, self.shift
+                self.kind, self.M, self.v + dot(self.shift, m), self.radius, self.name, self.shift
             )
-        return Rows(self.kind, self.M, self.v - self.shift @ m, self.radius, self.name, self.shift)
+        shifted = self.v - dot(self.shift, m)  # the kernels' loops (qpucm.kernels.linalg)
+        return Rows(self.kind, self.M, shifted, self.radius, self.name, self.shift)
 
 
 @dataclass(frozen=True)

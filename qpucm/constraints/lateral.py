@@ -17,6 +17,7 @@ from qpucm.constraints.base import Margin, Rows
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
+from qpucm.kernels.linalg import dot
 from qpucm.tasks.geometry import Snapshot
 from qpucm.tasks.state import State
 from qpucm.units import MM_PER_M
@@ -40,9 +41,9 @@ def predicted_mismatch(
         the current R_e frame and plane basis; and ``m_norm``, mm: the true ``||d||`` minus
         its linear prediction ``||d|| + Te g J x`` (what the damper row bounds).
     """
-    xi = J @ x
-    d_next = snap.pose.R.T @ (nxt.pose.R @ nxt.d)  # in R_e(now)
-    m = snap.plane_basis @ d_next - (snap.plane_d + dt * (snap.plane_rate @ xi))
+    xi = dot(J, x)  # the products in the kernels' loops (qpucm.kernels.linalg)
+    d_next = dot(snap.pose.R.T, dot(nxt.pose.R, nxt.d))  # in R_e(now)
+    m = dot(snap.plane_basis, d_next) - (snap.plane_d + dt * dot(snap.plane_rate, xi))
     m_norm = nxt.lateral - (snap.lateral + dt * float(snap.norm_rate @ xi))
     return MM * m, MM * m_norm
 
@@ -98,7 +99,7 @@ class LateralConstraint:
         """(snapshot, B d (2,), B L_d J (2, nv)): d_rcm and its rate in the plane
         orthogonal to the tool at p_t'."""
         snap = state.snapshot(self.incision)
-        return snap, snap.plane_d, snap.plane_rate @ state.main.J
+        return snap, snap.plane_d, dot(snap.plane_rate, state.main.J)
 
     def mismatch(self, state: State, x: Array, after: State) -> Array:
         """``(m0, m1, m_norm)``, mm: the linearisation error of the step ``x`` (the true
@@ -126,7 +127,8 @@ class LateralConstraint:
         if self.bound == 0.0:
             return True
         snap = state.snapshot(self.incision)
-        d0, d1, d2 = (snap.d + state.dt * (snap.lateral_jacobian @ (state.main.J @ x))).tolist()
+        rate = dot(snap.lateral_jacobian, dot(state.main.J, x))
+        d0, d1, d2 = (snap.d + state.dt * rate).tolist()
         return math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) >= 0.9 * self.bound
 
     def margin(self, state: State) -> Margin:

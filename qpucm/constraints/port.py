@@ -17,6 +17,7 @@ from qpucm.constraints.lateral import lateral_margin, polygon_normals, through_p
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
+from qpucm.kernels.linalg import dot
 from qpucm.tasks.geometry import Snapshot
 from qpucm.tasks.state import State
 from qpucm.units import MM_PER_M
@@ -40,7 +41,7 @@ def body_mismatch(snap: Snapshot, after: Snapshot, xi: Array, dt: float) -> tupl
         ``m`` (2,), mm: true in-plane lateral vector minus ``B (d + Te L xi)``; and
         ``m_norm``, mm: true ``||d||`` minus its linear prediction ``||d|| + Te g xi``.
     """
-    m = snap.plane_basis @ after.d - (snap.plane_d + dt * (snap.plane_rate @ xi))
+    m = dot(snap.plane_basis, after.d) - (snap.plane_d + dt * dot(snap.plane_rate, xi))
     m_norm = after.lateral - (snap.lateral + dt * float(snap.norm_rate @ xi))
     return MM * m, MM * m_norm
 
@@ -98,8 +99,8 @@ class UCMPort:
         snap = self.snapshot(state)
         J = state.instruments[self.instrument].J
         N = self.normals
-        M = MM * state.dt * (N @ (snap.plane_rate @ J))
-        v = MM * (self.rho - N @ snap.plane_d)
+        M = MM * state.dt * dot(N, dot(snap.plane_rate, J))  # linalg's loops, as UCM's rows
+        v = MM * (self.rho - dot(N, snap.plane_d))
         return Rows("ineq", state.widen(M, self.instrument), v, name=self.name, shift=N)
 
     def margin(self, state: State) -> Margin:

@@ -11,6 +11,7 @@ from qpucm.constraints.base import Rows
 from qpucm.constraints.lateral import _EYE2, MM, LateralConstraint, polygon_normals
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
+from qpucm.kernels.linalg import dot
 from qpucm.tasks.lateral import LateralTask
 from qpucm.tasks.state import State
 
@@ -34,8 +35,8 @@ class UCMPolyhedral(LateralConstraint):
     def rows(self, state: State) -> Rows:
         _, d2, M2 = self._plane(state)
         N = self.normals
-        M = state.widen(MM * state.dt * (N @ M2))
-        return Rows("ineq", M, MM * (self.rho - N @ d2), name=self.name, shift=N)
+        M = state.widen(MM * state.dt * dot(N, M2))  # the kernels' loops
+        return Rows("ineq", M, MM * (self.rho - dot(N, d2)), name=self.name, shift=N)
 
 
 class UCMDamper(LateralConstraint):

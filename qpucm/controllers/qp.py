@@ -49,6 +49,7 @@ from qpucm.exceptions import ConfigError, GeometryError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array, Pose
 from qpucm.geometry.tools import Tool
+from qpucm.kernels.linalg import dot
 from qpucm.qp.assemble import ShapeCache
 from qpucm.qp.builder import BuildOptions, ConstraintRows
 from qpucm.qp.corrections import Corrector, MismatchHistory, correctable
@@ -327,7 +328,7 @@ class QPController(Controller):
         build = t_rows + got.build_s
         return StepRecord(
             x,
-            J @ x,
+            dot(J, x),
             self.phase,
             done=done,
             lateral=snap.lateral,

@@ -21,6 +21,7 @@ from qpucm.kernels import geometry as kg
 from qpucm.kernels import hexapod_state as hs
 from qpucm.kernels import qpstep as kq
 from qpucm.kernels.jit import inline, njit
+from qpucm.kernels.linalg import mat_vec
 from qpucm.kernels.paths import PROJECTION_SIZE
 from qpucm.kernels.se3 import se3_exp_scaled
 
@@ -254,8 +255,11 @@ def post(
     res = kq.residual(A, upper, lower, n_box, x)
     if res <= P[RES_TOL]:
         _v(W, off, O_BEST, nv)[:] = x
-        if op == ACCEPT_REFINE:
-            f[:] = _v(W, off, O_C, nv) - _m(W, off, O_LOW, nv, nv) @ x
+        if op == ACCEPT_REFINE:  # c - low x, low x summed in order (linalg.mat_vec)
+            c, low, pulled = _v(W, off, O_C, nv), _m(W, off, O_LOW, nv, nv), np.empty(nv)
+            mat_vec(low, x, pulled)
+            for i in range(nv):
+                f[i] = c[i] - pulled[i]
     return res
 
 
@@ -454,10 +458,10 @@ def solve_step(
 
 @njit
 def step_twist(P: np.ndarray, W: np.ndarray, off: np.ndarray) -> None:
-    """``twist = J @ best`` (6,), the body twist of the step (numpy's product, as the
-    reference step takes it)."""
+    """``twist = J @ best`` (6,), the body twist of the step (:func:`qpucm.kernels.linalg.
+    mat_vec`, as the reference step takes it)."""
     nv = int(P[NV])
-    _v(W, off, O_TWIST, 6)[:] = _m(W, off, O_J, 6, nv) @ _v(W, off, O_BEST, nv)
+    mat_vec(_m(W, off, O_J, 6, nv), _v(W, off, O_BEST, nv), _v(W, off, O_TWIST, 6))
 
 
 #: step's result when it solved: SOLVED | solve_step's result; else begin's codes

@@ -1,13 +1,24 @@
 """Small dense linear algebra in loops, for the kernels: LAPACK's calls cost more than the
-work on a 6 x 6 or 6 x 7 matrix (an SVD through numba's LAPACK binding: about 15 us)."""
+work on a 6 x 6 or 6 x 7 matrix (an SVD through numba's LAPACK binding: about 15 us).
+
+The products of the QP's rows and objective (:func:`mat_mul`, :func:`mat_vec`,
+:func:`gram_into`) are loops too, and the reference objects take the same products through
+:func:`dot` and :func:`gram`, so that both engines compute the same floats. numba's ``@``
+calls BLAS, whose sums (fused multiply-adds, in its own order) differ from a loop's in the
+last bits, and costs more in the step: with these products in BLAS the hexapod's compiled
+step took 46 us, with them in loops 37 (2026-12-21, this project's 2-core machine). Each
+output is one sum in index order, without fused multiply-adds (numba does not contract
+``a * b + c`` without ``fastmath``), so the compiled loops, the same loops as plain Python
+(``NUMBA_DISABLE_JIT=1``) and :func:`dot` give the same floats."""
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
-from qpucm.kernels.jit import njit
+from qpucm.kernels.jit import inline, njit
 
 #: One-sided Jacobi stops when every pair of columns is orthogonal to this (cosine).
 JACOBI_TOL = 1e-15
@@ -54,3 +65,83 @@ def singular_range(A) -> tuple[float, float]:
         sigma = math.sqrt(n2)
         big, small = max(big, sigma), min(small, sigma)
     return big, small
+
+
+@inline
+def mat_mul(A, B, out) -> None:
+    """``out = A @ B`` (A (m, k), B (k, n), out (m, n)), each entry summed over k in order;
+    ``out`` aliases neither."""
+    for i in range(A.shape[0]):
+        for j in range(B.shape[1]):
+            s = 0.0
+            for k in range(A.shape[1]):
+                s += A[i, k] * B[k, j]
+            out[i, j] = s
+
+
+@inline
+def mat_vec(A, x, out) -> None:
+    """``out = A @ x`` (A (m, n), x (n,), out (m,)), each entry summed over n in order;
+    ``out`` does not alias ``x``."""
+    for i in range(A.shape[0]):
+        s = 0.0
+        for j in range(A.shape[1]):
+            s += A[i, j] * x[j]
+        out[i] = s
+
+
+@inline
+def gram_into(A, out) -> None:
+    """``out = A' A`` (A (m, n), out (n, n)), each entry summed over m in order; the
+    product of two floats does not depend on their order, so ``out`` is exactly
+    symmetric."""
+    n = A.shape[1]
+    for i in range(n):
+        for j in range(i, n):
+            s = 0.0
+            for r in range(A.shape[0]):
+                s += A[r, i] * A[r, j]
+            out[i, j] = s
+            out[j, i] = s
+
+
+@njit
+def _mat_mul(A, B):
+    out = np.empty((A.shape[0], B.shape[1]))
+    mat_mul(A, B, out)
+    return out
+
+
+@njit
+def _mat_vec(A, x):
+    out = np.empty(A.shape[0])
+    mat_vec(A, x, out)
+    return out
+
+
+@njit
+def _gram(A):
+    out = np.empty((A.shape[1], A.shape[1]))
+    gram_into(A, out)
+    return out
+
+
+def _float_c(a: Any) -> Any:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def dot(A: Any, B: Any) -> Any:
+    """``A @ B`` for the reference objects, with the kernels' loops (:func:`mat_mul` when
+    B is 2-D, :func:`mat_vec` when 1-D): A (m, k), B (k, n) or (k,); a new float64 array."""
+    a, b = _float_c(A), _float_c(B)
+    if a.ndim != 2 or b.ndim not in (1, 2) or a.shape[1] != b.shape[0]:
+        raise ValueError(f"dot: shapes {a.shape} and {b.shape} do not multiply")
+    return _mat_mul(a, b) if b.ndim == 2 else _mat_vec(a, b)
+
+
+def gram(A: Any) -> Any:
+    """``A' A`` (n, n) of A (m, n), with the kernels' loops (:func:`gram_into`)."""
+    a = _float_c(A)
+    if a.ndim != 2:
+        raise ValueError(f"gram: expected a 2-D array, got shape {a.shape}")
+    return _gram(a)

@@ -5,7 +5,10 @@ They compute what :mod:`qpucm.tasks.objectives`, :mod:`qpucm.constraints.rcm`,
 :mod:`qpucm.constraints.ucm`, :mod:`qpucm.qp.corrections` and
 :mod:`qpucm.constraints.monitor` compute on objects, in the same order of operations, so
 that the compiled step's ``qdot`` equals the reference step's (the lock-step test,
-``tests/test_compiled_step.py``). Units: the objective's rows are in mm/s, the lateral rows
+``tests/test_compiled_step.py``). The matrix products of the rows, the objective, the
+corrections and the residual are the loops of :mod:`qpucm.kernels.linalg`, which the
+objects also call (``linalg.dot``, ``linalg.gram``): numba's ``@`` calls BLAS, which costs
+more in the step and rounds otherwise. Units: the objective's rows are in mm/s, the lateral rows
 in mm of motion over the step (``mm`` = 1e3 per metre), everything else SI. ``J`` is the body
 Jacobian (6, nv) of R_e; ``snap`` a snapshot vector of :mod:`qpucm.kernels.geometry`.
 """
@@ -20,7 +23,7 @@ from qpucm.kernels import geometry as kg
 from qpucm.kernels import paths as kpaths
 from qpucm.kernels.geometry import CP, D_, LAT, R_, THALES, TIP_W, lateral_jacobian, plane_basis
 from qpucm.kernels.jit import njit
-from qpucm.kernels.linalg import singular_range
+from qpucm.kernels.linalg import gram_into, mat_mul, mat_vec, singular_range
 
 TO_MM = 1e3
 #: The closest point's arc length may change by at most this factor times the first-order
@@ -58,17 +61,28 @@ def objective(
     Lpf[0, 4], Lpf[0, 5] = t2, -t1
     Lpf[1, 3], Lpf[1, 5] = -t2, t0
     Lpf[2, 3], Lpf[2, 4] = t1, -t0
-    A = TO_MM * (Lpf @ J)
-    b = TO_MM * v_t
+    A = np.empty((3, nv))
+    mat_mul(Lpf, J, A)
+    for i in range(3):
+        for j in range(nv):
+            A[i, j] = TO_MM * A[i, j]
+    b0, b1, b2 = TO_MM * v_t[0], TO_MM * v_t[1], TO_MM * v_t[2]
     DJ = np.empty((6, nv))
     for i in range(6):
         for j in range(nv):
             DJ[i, j] = D[i] * J[i, j]
-    lower[:, :] = eps_twist * (DJ.T @ DJ)
+    gram_into(DJ, lower)
+    for i in range(nv):
+        for j in range(nv):
+            lower[i, j] = eps_twist * lower[i, j]
     for j in range(nv):
         lower[j, j] += eps_joint * TO_MM * TO_MM
-    H[:, :] = A.T @ A + lower
-    f[:] = -(A.T @ b)
+    gram_into(A, H)
+    for i in range(nv):
+        for j in range(nv):
+            H[i, j] = H[i, j] + lower[i, j]
+    for j in range(nv):  # -(A' b): numpy sums a transposed product of 3 rows in order
+        f[j] = -(A[0, j] * b0 + A[1, j] * b1 + A[2, j] * b2)
 
 
 @njit
@@ -92,8 +106,10 @@ def lateral_rows(
     Otherwise UCM's m facet rows ``1e3 Te N B L J x <= 1e3 (rho - N B d)``. Also writes
     ``L`` (3, 6) (the interaction matrix of d_rcm), ``BL = B L`` (2, 6), ``pd = B d`` (2,),
     m, and ``g`` (6,), the rate of ``||d||`` (zeros at ``||d|| = 0``). The products are
-    taken in the order of the reference objects (:class:`qpucm.tasks.geometry.Snapshot`,
-    :mod:`qpucm.constraints.rcm`, :mod:`qpucm.constraints.ucm`), so that both round alike.
+    :mod:`qpucm.kernels.linalg`'s loops, in the order of the reference objects
+    (:class:`qpucm.tasks.geometry.Snapshot`, :mod:`qpucm.constraints.rcm`,
+    :mod:`qpucm.constraints.ucm`, which take them through ``linalg.dot``), so that both
+    round alike.
 
     Returns 1 at the curvature-centre singularity (``1 - d.kappa`` < 1e-6, the closest point
     not clamped), 0 otherwise.
@@ -103,10 +119,11 @@ def lateral_rows(
     lateral_jacobian(snap, L)
     B = np.empty((2, 3))
     plane_basis(snap[CP + 4], snap[CP + 5], snap[CP + 6], B)
-    BL[:, :] = B @ L
-    M2 = BL @ J
+    mat_mul(B, L, BL)
+    M2 = np.empty((2, J.shape[1]))
+    mat_mul(BL, J, M2)
     d = snap[D_ : D_ + 3].copy()
-    pd[:] = B @ d
+    mat_vec(B, d, pd)
     lat = snap[LAT]
     if lat < 1e-15:
         g[:] = 0.0
@@ -118,13 +135,21 @@ def lateral_rows(
         W[0, 4], W[0, 5] = -r2, r1
         W[1, 3], W[1, 5] = r2, -r0
         W[2, 3], W[2, 4] = -r1, r0
-        g[:] = (d / lat) @ W
+        u0, u1, u2 = d[0] / lat, d[1] / lat, d[2] / lat
+        for c in range(6):  # (d / ||d||) W: numpy sums a vector-matrix product in order
+            g[c] = u0 * W[0, c] + u1 * W[1, c] + u2 * W[2, c]
     if normals.shape[0] == 0:
         A[:, :] = TO_MM * dt * M2
         v[:] = -TO_MM * lam * dt * pd
     else:
-        A[:, :] = TO_MM * dt * (normals @ M2)
-        v[:] = TO_MM * (rho - normals @ pd)
+        mat_mul(normals, M2, A)
+        Npd = np.empty(normals.shape[0])
+        mat_vec(normals, pd, Npd)
+        scale = TO_MM * dt
+        for i in range(normals.shape[0]):
+            v[i] = TO_MM * (rho - Npd[i])
+            for j in range(J.shape[1]):
+                A[i, j] = scale * A[i, j]
     return 0
 
 
@@ -136,9 +161,8 @@ def corrected_rhs(v_base: np.ndarray, normals: np.ndarray, m: np.ndarray, out: n
         out[0] = v_base[0] - m[0]
         out[1] = v_base[1] - m[1]
     else:
-        s = normals @ m[:2]
-        for i in range(normals.shape[0]):
-            out[i] = v_base[i] - s[i]
+        for i in range(normals.shape[0]):  # N m, summed in order as linalg.dot
+            out[i] = v_base[i] - (normals[i, 0] * m[0] + normals[i, 1] * m[1])
 
 
 @njit
@@ -149,8 +173,10 @@ def needs_correction(
     reaches 90 % of the bound (:meth:`LateralConstraint.needs_correction`)."""
     if bound == 0.0:
         return True
-    p = snap[D_ : D_ + 3] + dt * (L @ (J @ x))
-    d0, d1, d2 = p[0], p[1], p[2]
+    xi, rate = np.empty(6), np.empty(3)
+    mat_vec(J, x, xi)
+    mat_vec(L, xi, rate)
+    d0, d1, d2 = snap[D_] + dt * rate[0], snap[D_ + 1] + dt * rate[1], snap[D_ + 2] + dt * rate[2]
     return math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) >= 0.9 * bound
 
 
@@ -174,12 +200,17 @@ def mismatch(
     predicted_mismatch`, the same products in the same order)."""
     B = np.empty((2, 3))
     plane_basis(snap[CP + 4], snap[CP + 5], snap[CP + 6], B)
-    xi = J @ x
-    d_next = R.T @ (Rn @ nxt[D_ : D_ + 3].copy())
-    m = B @ d_next - (pd + dt * (BL @ xi))
-    m_norm = nxt[LAT] - (snap[LAT] + dt * (g @ xi))
-    out[0] = TO_MM * m[0]
-    out[1] = TO_MM * m[1]
+    xi, world, d_next = np.empty(6), np.empty(3), np.empty(3)
+    mat_vec(J, x, xi)
+    mat_vec(Rn, nxt[D_ : D_ + 3], world)
+    for i in range(3):  # R' (Rn d), summed in order as linalg.dot of R'
+        d_next[i] = R[0, i] * world[0] + R[1, i] * world[1] + R[2, i] * world[2]
+    seen, rate = np.empty(2), np.empty(2)
+    mat_vec(B, d_next, seen)
+    mat_vec(BL, xi, rate)
+    m_norm = nxt[LAT] - (snap[LAT] + dt * (g @ xi))  # a dot product: numpy's BLAS, as there
+    out[0] = TO_MM * (seen[0] - (pd[0] + dt * rate[0]))
+    out[1] = TO_MM * (seen[1] - (pd[1] + dt * rate[1]))
     out[2] = TO_MM * m_norm
 
 
@@ -203,7 +234,8 @@ def residual(
     worst = 0.0
     for j in range(n_box):
         worst = max(worst, lower[j] - x[j], x[j] - upper[j])
-    Ax = A @ x
+    Ax = np.empty(A.shape[0])
+    mat_vec(A, x, Ax)  # as QPProblem.residual takes it (linalg.dot)
     for i in range(A.shape[0]):
         worst = max(worst, Ax[i] - upper[n_box + i])
         lo = lower[n_box + i]
@@ -426,10 +458,15 @@ def path_target(
     if status:
         return status
     last[0], last[1], last[2], last[3] = 1.0, x[0], x[1], x[2]
-    d_pf = x - pp[1:4]
-    v_ret = law[3] * d_pf
-    n2 = v_ret @ v_ret
+    # numpy's floats in loops: its dot product of 3 and its transposed 3 x 3 product sum
+    # in order (checked on 2,000 random cases, 2026-12-21)
+    v_ret = np.empty(3)
+    for i in range(3):
+        v_ret[i] = law[3] * (x[i] - pp[1 + i])
+    n2 = v_ret[0] * v_ret[0] + v_ret[1] * v_ret[1] + v_ret[2] * v_ret[2]
     v2 = law[4] ** 2
     alpha = math.sqrt(v2 - n2) if n2 < v2 else 0.0
-    v_t[:] = R.T @ (alpha * pp[4:7] + v_ret)
+    y0, y1, y2 = alpha * pp[4] + v_ret[0], alpha * pp[5] + v_ret[1], alpha * pp[6] + v_ret[2]
+    for i in range(3):
+        v_t[i] = R[0, i] * y0 + R[1, i] * y1 + R[2, i] * y2
     return 0

@@ -7,6 +7,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from qpucm.geometry.se3 import Array
+from qpucm.kernels.linalg import gram
 from qpucm.tasks.objectives import Task
 from qpucm.tasks.state import State
 
@@ -21,9 +22,9 @@ def task_cost(task: Task, state: State) -> tuple[Array, Array]:
     A = task.jacobian(state)
     b = task.target(state)
     At = A.T
-    if task.weight == 1.0:
-        return At @ A, -(At @ b)
-    return task.weight * (At @ A), -task.weight * (At @ b)
+    if task.weight == 1.0:  # A'A in the kernels' loops: the compiled step's floats
+        return gram(A), -(At @ b)
+    return task.weight * gram(A), -task.weight * (At @ b)
 
 
 def objective(tasks: Sequence[Task], state: State, tiny: float = 0.0) -> tuple[Array, Array]:

@@ -6,6 +6,7 @@ from __future__ import annotations
 from time import perf_counter
 
 from qpucm.geometry.se3 import Array
+from qpucm.kernels.linalg import dot
 from qpucm.qp.assemble import ShapeCache
 from qpucm.qp.builder import BuildOptions, ConstraintRows, assemble_build
 from qpucm.qp.solved import Solved, accept
@@ -53,7 +54,8 @@ def solve_weighted(
     for _ in range(refinements):
         if got.x is None:
             break
-        again = solve_once(solver, (P, c - lower @ got.x), rows, options, residual_tolerance, cache)
+        recentred = c - dot(lower, got.x)  # the kernels' loops (qpucm.kernels.linalg)
+        again = solve_once(solver, (P, recentred), rows, options, residual_tolerance, cache)
         again.build_s += got.build_s
         if again.x is None:  # keep the regularised step rather than stop on a refinement
             break

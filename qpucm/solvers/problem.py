@@ -32,6 +32,7 @@ import numpy as np
 
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.se3 import Array
+from qpucm.kernels.linalg import dot
 
 
 @contextlib.contextmanager
@@ -205,11 +206,11 @@ class QPProblem:
             return math.inf
         worst = 0.0
         if self.G is not None and self.h is not None and self.h.shape[0]:
-            r = np.dot(self.G, x)
+            r = dot(self.G, x)  # the kernels' loops, as the compiled step's residual
             r -= self.h
             worst = max(r.tolist())
         if self.A is not None and self.b is not None and self.b.shape[0]:
-            e = np.dot(self.A, x)
+            e = dot(self.A, x)
             e -= self.b
             es = e.tolist()
             worst = max(worst, max(es), -min(es))

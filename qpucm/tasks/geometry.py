@@ -17,6 +17,7 @@ from qpucm.exceptions import GeometryError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array, Pose, orthogonal_basis
 from qpucm.geometry.tools import Tool, ToolPoint
+from qpucm.kernels.linalg import dot
 
 #: Below this value of 1 - d.kappa the incision point is (numerically) at the tool's centre
 #: of curvature: the closest point is not unique and its rate is unbounded (notes item 7).
@@ -128,13 +129,13 @@ class Snapshot:
     @_cached
     def plane_d(self) -> Array:
         """(2,) d_rcm in the plane basis: ``plane_basis @ d``, m."""
-        return self.plane_basis @ self.d
+        return dot(self.plane_basis, self.d)  # the kernels' loops (qpucm.kernels.linalg)
 
     @_cached
     def plane_rate(self) -> Array:
         """(2, 6) rate of :attr:`plane_d` under the body twist (basis held fixed):
         ``plane_basis @ lateral_jacobian``."""
-        return self.plane_basis @ self.lateral_jacobian
+        return dot(self.plane_basis, self.lateral_jacobian)
 
     @_cached
     def norm_rate(self) -> Array:

@@ -21,6 +21,7 @@ import numpy as np
 
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
+from qpucm.kernels.linalg import dot, gram
 from qpucm.tasks.path_following import ApproachTask, PathFollowingTask, PathTarget
 from qpucm.tasks.state import State
 from qpucm.units import MM_PER_M
@@ -87,7 +88,7 @@ class PathFollowingObjective:
     def jacobian(self, state: State) -> Array:
         """(3, nx) ``1e3 L_pf J``: tip velocity in R_e, mm/s."""
         snap = state.snapshot(self.incision)
-        return state.widen(TO_MM * (PathFollowingTask.jacobian(snap) @ state.main.J))
+        return state.widen(TO_MM * dot(PathFollowingTask.jacobian(snap), state.main.J))
 
     def target(self, state: State) -> Array:
         """(3,) ``1e3 v_t``, mm/s, R_e."""
@@ -166,7 +167,7 @@ class Regularisation:
         key = J.tobytes()
         if self._cached is None or self._cached[0] != key:
             DJ = self.D[:, None] * J
-            P = self.eps_twist * (DJ.T @ DJ)
+            P = self.eps_twist * gram(DJ)  # the kernels' loops (qpucm.kernels.linalg)
             P.flat[:: J.shape[1] + 1] += self.eps_joint * TO_MM * TO_MM
             self._cached = (key, P)
         return self._cached[1], np.zeros(J.shape[1])
