@@ -47,7 +47,7 @@ from qpucm.controllers.base import Controller, Gains, Phase, StepRecord
 from qpucm.controllers.compiled import CompiledStep, unsupported
 from qpucm.exceptions import ConfigError, GeometryError
 from qpucm.geometry.incision import Incision
-from qpucm.geometry.se3 import Array, Pose
+from qpucm.geometry.se3 import Array, Pose, se3_exp
 from qpucm.geometry.tools import Tool
 from qpucm.kernels.linalg import dot
 from qpucm.qp.assemble import ShapeCache
@@ -432,9 +432,12 @@ class QPController(Controller):
         """The state at the pose the joint velocity ``x`` reaches after one period."""
         pose = state.main.pose
         if self.robot.name == "ideal":  # the ideal robot integrates the twist exactly
-            nxt = pose.moved(x, self.dt)
+            dR, dp = se3_exp(np.asarray(x, float) * self.dt)
         else:  # the model's motion over the step, applied to the pose the controller sees
-            nxt = pose * self.robot.step_motion(q, x, self.dt)
+            motion = self.robot.step_motion(q, x, self.dt)
+            dR, dp = motion.R, motion.p
+        # pose * motion in the kernels' loops, as the compiled step's motion takes it
+        nxt = Pose(dot(pose.R, dR), dot(pose.R, dp) + pose.p)
         return self.state(q, nxt)
 
     def _predicted_breach(self, state: State, q: Array, x: Array) -> Margin | None:

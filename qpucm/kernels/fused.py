@@ -21,7 +21,7 @@ from qpucm.kernels import geometry as kg
 from qpucm.kernels import hexapod_state as hs
 from qpucm.kernels import qpstep as kq
 from qpucm.kernels.jit import inline, njit
-from qpucm.kernels.linalg import mat_vec
+from qpucm.kernels.linalg import mat_mul, mat_vec
 from qpucm.kernels.paths import PROJECTION_SIZE
 from qpucm.kernels.se3 import se3_exp_scaled
 
@@ -284,8 +284,10 @@ def motion(
     R = _m(W, off, O_RM if measured else O_R, 3, 3)
     p = _v(W, off, O_PM if measured else O_P, 3)
     Rn, pn = _m(W, off, O_RN, 3, 3), _v(W, off, O_PN, 3)
-    Rn[:, :] = R @ dR
-    pn[:] = R @ dp + p
+    mat_mul(R, dR, Rn)  # (R, p) (dR, dp) in loops, as QPController._after takes it
+    mat_vec(R, dp, pn)
+    for i in range(3):
+        pn[i] += p[i]
     kg.snapshot(
         Rn, pn, _v(P, off, O_TOOL, kg.TOOL_SIZE), _v(P, off, O_TIP, 3), _v(P, off, O_CENTRE, 3),
         _v(W, off, O_NXT, kg.SNAP_SIZE),
