@@ -289,7 +289,9 @@ def _startup(out: dict[str, Any]) -> list[str]:
         "",
         f"Each process imports qpucm and runs {st['scenario']} for {st['steps']} steps; "
         "NUMBA_CACHE_DIR is a new empty folder for the cold one, the same folder for the "
-        "warm one and the baseline (reference engine).",
+        "warm one and the baseline (reference engine), which runs after an untimed "
+        "reference process (the reference objects' own few kernels, linalg's products, "
+        "then cached).",
         "",
         '| process | engine | wall (s) | ok | stderr said "compiling kernels" |',
         "|---|---|---|---|---|",

@@ -3,7 +3,10 @@
 Three processes each import qpucm and run ``ucm-word-6.3`` for a hundred steps: (1) with
 ``qp.engine: compiled`` and ``NUMBA_CACHE_DIR`` a new empty folder (cold: compiling
 included), (2) the same again (warm: the cache filled by the first), (3) with the reference
-engine (the baseline). "warm minus baseline" is what loading the cache adds to a start.
+engine (the baseline), after an untimed reference process: the reference objects call a few
+kernels too (the products of :mod:`qpucm.kernels.linalg`), which the first reference
+process compiles; the baseline is a later one, as the warm process is. "warm minus
+baseline" is what loading the compiled step's cache adds to a start.
 """
 
 from __future__ import annotations
@@ -67,6 +70,7 @@ def startup_rows(timeout_s: float = 300.0) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="qpucm-numba-") as cache:
         cold = _process("compiled", cache, timeout_s)
         warm = _process("compiled", cache, timeout_s)
+        _process("reference", cache, timeout_s)  # its own kernels compiled, untimed
         base = _process("reference", cache, timeout_s)
     return {
         "scenario": STARTUP_SCENARIO,
