@@ -3,7 +3,7 @@ command."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cache
 
 import numpy as np
@@ -77,6 +77,14 @@ class Limiter:
     joint: int
     kind: str
     side: str
+    _hash: int = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        # the progress watch counts sets of limiters every step: a hash computed once
+        object.__setattr__(self, "_hash", hash((self.joint, self.kind, self.side)))
+
+    def __hash__(self) -> int:
+        return self._hash
 
     def __str__(self) -> str:
         return f"the {self.kind} of joint {self.joint} ({self.side})"

@@ -407,8 +407,8 @@ class CompiledStep:
         rec = self._command(lateral, at_end != 0.0, t0, begun, solve_s, None, solves, total)
         self._note_entry(entered)
         rec.margin = self._bound_mon - entered
-        codes = out[fz.OUT_SIZE : fz.OUT_SIZE + int(n)]
-        rec = ctl._progress(rec, k, limiters_of(tuple(codes.tolist())) if n else ())
+        limiters = limiters_of(tuple(out[fz.OUT_SIZE : fz.OUT_SIZE + int(n)].tolist())) if n else ()
+        rec = ctl._progress(rec, k, limiters)
         rec.total_s = perf_counter() - t0
         return rec
 
