@@ -6,7 +6,8 @@ The products of the QP's rows and objective (:func:`mat_mul`, :func:`mat_vec`,
 :func:`dot` and :func:`gram`, so that both engines compute the same floats. numba's ``@``
 calls BLAS, whose sums (fused multiply-adds, in its own order) differ from a loop's in the
 last bits, and costs more in the step: with these products in BLAS the hexapod's compiled
-step took 46 us, with them in loops 37 (2026-12-21, this project's 2-core machine). Each
+step took 47.6-53.0 us, with them in loops 39.7-41.9 (three alternating runs of each,
+2026-12-21, this project's 2-core machine). Each
 output is one sum in index order, without fused multiply-adds (numba does not contract
 ``a * b + c`` without ``fastmath``), so the compiled loops, the same loops as plain Python
 (``NUMBA_DISABLE_JIT=1``) and :func:`dot` give the same floats."""

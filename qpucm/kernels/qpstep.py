@@ -63,24 +63,18 @@ def objective(
     Lpf[2, 3], Lpf[2, 4] = t1, -t0
     A = np.empty((3, nv))
     mat_mul(Lpf, J, A)
-    for i in range(3):
-        for j in range(nv):
-            A[i, j] = TO_MM * A[i, j]
+    A *= TO_MM  # in place, entry by entry: the objects' TO_MM * dot(Lpf, J)
     b0, b1, b2 = TO_MM * v_t[0], TO_MM * v_t[1], TO_MM * v_t[2]
     DJ = np.empty((6, nv))
     for i in range(6):
         for j in range(nv):
             DJ[i, j] = D[i] * J[i, j]
     gram_into(DJ, lower)
-    for i in range(nv):
-        for j in range(nv):
-            lower[i, j] = eps_twist * lower[i, j]
+    lower *= eps_twist
     for j in range(nv):
         lower[j, j] += eps_joint * TO_MM * TO_MM
     gram_into(A, H)
-    for i in range(nv):
-        for j in range(nv):
-            H[i, j] = H[i, j] + lower[i, j]
+    H += lower
     for j in range(nv):  # -(A' b): numpy sums a transposed product of 3 rows in order
         f[j] = -(A[0, j] * b0 + A[1, j] * b1 + A[2, j] * b2)
 
@@ -143,13 +137,11 @@ def lateral_rows(
         v[:] = -TO_MM * lam * dt * pd
     else:
         mat_mul(normals, M2, A)
+        A *= TO_MM * dt
         Npd = np.empty(normals.shape[0])
         mat_vec(normals, pd, Npd)
-        scale = TO_MM * dt
         for i in range(normals.shape[0]):
             v[i] = TO_MM * (rho - Npd[i])
-            for j in range(J.shape[1]):
-                A[i, j] = scale * A[i, j]
     return 0
 
 
