@@ -523,3 +523,18 @@ def test_condition_number_and_inverse_loops_match_lapack() -> None:
     singular[:, 3] = 0.0
     assert condition_number6(singular) == np.inf
     assert not inverse6(np.zeros((6, 6)), out)
+
+
+def test_inverse_is_solve6_column_by_column_bit_for_bit() -> None:
+    """inverse6 factors once and replays the factors on each unit vector: the same floats
+    as solve6 (a factorisation per column), pivoting rows included."""
+    from qpucm.kernels.hexapod import inverse6, solve6
+
+    rng = np.random.default_rng(5)
+    out, x, LU = np.empty((6, 6)), np.empty(6), np.empty((6, 6))
+    for k in range(200):
+        A = rng.standard_normal((6, 6)) * np.logspace(0, -(k % 7), 6)
+        assert inverse6(A, out)
+        for j in range(6):
+            assert solve6(A, np.eye(6)[j], x, LU)
+            assert np.array_equal(out[:, j], x)

@@ -187,6 +187,33 @@ def test_progress_watch_counts_each_limiter_over_the_steps_that_reached_it():
     )
 
 
+def test_progress_watch_reports_equal_counts_in_the_order_first_seen():
+    """Over the phase two limiters in as many steps: the one seen first is named first, as
+    a Counter of the steps' sets ranked them; the stall (after the first step's progress)
+    counts its own steps. A reset empties the counts in place (the compiled step holds the
+    watch's vector)."""
+    w = ProgressWatch(no_progress_s=0.02, v_tis=2e-3, path_length=0.05, joints=6)
+    a, b = Limiter(5, "speed", "lower"), Limiter(0, "stroke", "upper")
+    reasons = [w.update(1e-4, 0.01 * k, lims) for k, lims in enumerate([(a,), (b,), (b, a)])]
+    assert reasons[2].endswith(
+        "limited by the stroke of joint 0 (upper) in 100 % of the steps, "
+        "then the speed of joint 5 (lower) in 50 % of the steps"
+    )
+    assert w.summary() == (
+        "limited by the speed of joint 5 (lower) in 67 % of the steps, "
+        "then the stroke of joint 0 (upper) in 67 % of the steps"
+    )
+    state = w.state
+    w.reset()
+    assert w.state is state and w.summary().startswith("no joint limit was active")
+
+
+def test_progress_watch_refuses_a_joint_it_does_not_have():
+    w = ProgressWatch(no_progress_s=1.0, v_tis=2e-3, path_length=0.05, joints=3)
+    with pytest.raises(ConfigError, match=r"^limiters: the speed of joint 3 \(upper\) is not"):
+        w.update(0.0, 0.0, [Limiter(3, "speed", "upper")])
+
+
 def test_progress_watch_is_quiet_while_the_path_advances():
     w = ProgressWatch(no_progress_s=0.5, v_tis=2e-3, path_length=0.05)
     assert not any(w.update(2e-3 * 0.01 * k, 0.01 * k, []) for k in range(300))

@@ -3,8 +3,8 @@ command."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from functools import cache
+from typing import NamedTuple
 
 import numpy as np
 
@@ -69,22 +69,18 @@ class JointStrokes:
         )  # fmt: skip
 
 
-@dataclass(frozen=True)
-class Limiter:
+class Limiter(NamedTuple):
     """A joint bound that limits a command: ``kind`` is ``"speed"`` or ``"stroke"``,
-    ``side`` ``"upper"`` or ``"lower"``."""
+    ``side`` ``"upper"`` or ``"lower"``.
+
+    A named tuple, not a dataclass: the progress watch counts the sets of limiters of
+    every step, and a tuple of these hashes and compares in C (a dataclass's ``__hash__``
+    is a Python call per limiter, several a step: 2-3 us of the compiled hexapod step,
+    measured in the loop on 2026-12-22)."""
 
     joint: int
     kind: str
     side: str
-    _hash: int = field(init=False, repr=False, compare=False)
-
-    def __post_init__(self) -> None:
-        # the progress watch counts sets of limiters every step: a hash computed once
-        object.__setattr__(self, "_hash", hash((self.joint, self.kind, self.side)))
-
-    def __hash__(self) -> int:
-        return self._hash
 
     def __str__(self) -> str:
         return f"the {self.kind} of joint {self.joint} ({self.side})"
@@ -138,6 +134,11 @@ def limiter(code: int) -> Limiter:
     (built once: a step reports the same few every time)."""
     kind, side = _KINDS[code % 4]
     return Limiter(code // 4, kind, side)
+
+
+def code_of(lim: Limiter) -> int:
+    """The code ``4 j + c`` of a :class:`Limiter` (the inverse of :func:`limiter`)."""
+    return 4 * lim.joint + _KINDS.index((lim.kind, lim.side))
 
 
 @cache

@@ -210,7 +210,7 @@ class Controller(ABC):
             self.gains.approach_tolerance,
         )
         length = self.path.length if self.path is not None else 0.0
-        self.progress = ProgressWatch(safety.no_progress_s, self.gains.v_tis, length)
+        self.progress = ProgressWatch(safety.no_progress_s, self.gains.v_tis, length, self.robot.nv)
         self._limiters = LimiterWatch()  # the joint bounds each command reached
         self._entry: tuple[int, float] | None = None  # (step, lateral) entering the hole
 
@@ -314,8 +314,10 @@ class Controller(ABC):
         bounds this step's command reached)."""
         assert self.path_task is not None  # checked by the caller
         why = self.progress.update(self.path_task.s, k * self.dt, limiters)
-        if not why:
-            return rec
+        return self._stalled(rec, why) if why else rec
+
+    def _stalled(self, rec: StepRecord, why: str) -> StepRecord:
+        """The stop that replaces ``rec`` when the progress watch said ``why``."""
         stopped = self._halt(why)
         stopped.lateral, stopped.region = rec.lateral, rec.region
         stopped.margin, stopped.breaches = rec.margin, rec.breaches

@@ -44,11 +44,13 @@ from qpucm.constraints.limits import limiters_of
 from qpucm.constraints.monitor import SINGULAR_RCOND, jacobian_problem, jump_message
 from qpucm.controllers.base import Controller, StepRecord
 from qpucm.controllers.compiled_solver import DAQPModel, flag_status
+from qpucm.controllers.compiled_warmup import dry_run
 from qpucm.exceptions import ConfigError, GeometryError
 from qpucm.geometry.se3 import Array, Pose
 from qpucm.kernels import daqp_c
 from qpucm.kernels import fused as fz
 from qpucm.kernels import geometry as kg
+from qpucm.kernels.jit import entry_point
 from qpucm.kernels.paths import TABLE_WIDTH
 from qpucm.kernels.warmup import warm_up
 from qpucm.robots import spacefab
@@ -56,6 +58,7 @@ from qpucm.tasks.path_following import MIN_ADVANCE, TRAVEL_FACTOR
 
 if TYPE_CHECKING:
     from qpucm.controllers.qp import QPController
+    from qpucm.tasks.path_following import PathFollowingTask
 
 # The kernels that take bound arguments (CompiledStep._bind_kernel_arguments): mypy cannot
 # count the entries of the tuples that are unpacked into them.
@@ -66,6 +69,7 @@ _CORRECT_KERNEL: Callable[..., int] = fz.correct
 _NO_STATE = np.zeros(1)
 _NO_LEGS = np.zeros((3, 12))
 _STATUS = {1.0: flag_status(1)}  # the usual outcome's status, without the lookups
+_SOLVED_SETTLED = fz.SOLVED | fz.SETTLED  # the usual step's result
 
 
 def _status(flag: float) -> str:
@@ -138,7 +142,13 @@ class CompiledStep:
             else (np.zeros((1, TABLE_WIDTH)), _NO_STATE, _NO_STATE, 0)  # no path: typing only
         )
         self._bind_kernel_arguments()
-        warm_up(self._dry_run)
+        warm_up(lambda: dry_run(self))
+        self._kernel = entry_point(
+            _STEP_KERNEL, (*self._head, np.zeros(robot.nq), *self._step_tail, fz.FULL)
+        )
+        inc = ctl.incision
+        self._regions = (inc.d_min, inc.d_max, inc.d_cri)
+        self._watch_entry = self.rcm and ctl.start_phase == "outside"
         self.reset()
 
     def _bind_kernel_arguments(self) -> None:
@@ -149,37 +159,13 @@ class CompiledStep:
         self._head: tuple[Any, ...] = (self.P, self.W, self.off)
         solver = (sv.H, sv.f, sv.A, sv.upper, sv.lower, sv.x, ws.fn, ws.mem, ws.settings, ws.acc)
         self._step_tail: tuple[Any, ...] = (
-            self.legs, self.st, *self.path_args, *solver, self.out, o.refinements, o.corrections,
+            self.legs, self.st, *self.path_args, *solver, self.out, self.ctl.progress.state,
+            o.refinements, o.corrections,
         )  # fmt: skip
         self._correct_tail: tuple[Any, ...] = (
             self.legs, self.st, sv.upper, sv.lower, ws.acc, self.out,
         )  # fmt: skip
         self._group_args: tuple[Any, ...] = (*self._head, *solver, self.out)
-
-    def _dry_run(self) -> None:
-        """Call each kernel of the step once, on copies of its data, so that they are
-        compiled (or loaded from the cache) before the first step, not during it."""
-        P, W, off, sv = self.P.copy(), self.W.copy(), self.off, self.solver
-        H, f, A, up, lo = (a.copy() for a in (sv.H, sv.f, sv.A, sv.upper, sv.lower))
-        table, data, state, comp = self.path_args
-        st, q = self.st.copy(), np.ascontiguousarray(self.ctl.robot.neutral(), dtype=np.float64)
-        x = np.zeros(self.ctl.robot.nv)
-        ws = daqp_c.Workspace(H, f, A, up, lo, sv.sense.copy(), x, sv.n_box, {})
-        out = np.zeros(fz.out_size(x.size))
-        args = (ws.fn, ws.mem, ws.settings, ws.acc, out)
-        path = (table, data, state.copy(), comp)
-        fz.step(P, W, off, q, self.legs, st, *path, H, f, A, up, lo, x, *args, 0, 0, fz.MONITOR)
-        fz.post(P, W, off, x, f, A, up, lo, fz.FORGET)
-        P[fz.KIND] = fz.EXTERNAL
-        fz.correct(P, W, off, q, self.legs, st, up, lo, ws.acc, out, fz.MOTION)
-        fz.group(P, W, off, H, f, A, up, lo, x, *args, daqp_c.ALL, 0)
-        fz.step(P, W, off, q, self.legs, st, *path, H, f, A, up, lo, x, *args, 0, 0, fz.SOLVE)
-        fz.step_twist(P, W, off)
-        ws.drop()
-        if self.kind == fz.EXTERNAL:  # a robot's own kernels (the Panda's products)
-            R, p, J = np.empty((3, 3)), np.empty(3), np.empty((6, x.size))
-            self.ctl.robot.fk_jacobian_into(q, R, p, J)
-            self.ctl.robot.step_motion_into(q, x, self.ctl.dt, R, p)
 
     def view(self, name: str) -> Array:
         """The numpy view of ``name`` in P or W (see :class:`qpucm.kernels.fused.Layout`)."""
@@ -243,7 +229,7 @@ class CompiledStep:
             return rec
         t0 = perf_counter()
         k = ctl.steps
-        ctl.steps += 1
+        ctl.steps = k + 1
         q = np.ascontiguousarray(q, dtype=np.float64)
         if q.shape != self.q_shape:  # the kernels index q without bounds checks
             raise ConfigError("q", f"expected shape {self.q_shape}, got {q.shape}")
@@ -251,6 +237,7 @@ class CompiledStep:
         P[fz.COND_MAX] = spacefab.COND_MAX  # read at every step, as the robot itself does
         P[fz.DT] = ctl.dt  # the loop may set the period after construction
         P[fz.MEASURED] = measured_pose is not None
+        P[fz.T_NOW] = k * ctl.dt  # the progress watch's clock (s)
         if measured_pose is not None:
             self.Rm[:, :], self.pm[:] = measured_pose.R, measured_pose.p
         task = ctl.path_task
@@ -258,15 +245,15 @@ class CompiledStep:
         self.law[0] = task.s
         why = self._external_kinematics(q) if self.kind == fz.EXTERNAL else ""
         if not why:  # the usual step: begin and the solves in one call
-            code = self._step_kernel(q)
-            if code == fz.SOLVED | fz.SETTLED:
-                return self._settled(q, t0, k)
+            code = self._kernel(*self._head, q, *self._step_tail, fz.FULL)
+            if code == _SOLVED_SETTLED:
+                return self._settled(t0, k, task)
             if code & fz.SOLVED:
                 got = code & ~fz.SOLVED
                 if got == fz.NEEDS_ROUNDS:  # an EXTERNAL robot: its rounds, then as above
                     got = self._rounds(q)
                     if got == fz.SETTLED:
-                        return self._settled(q, t0, k)
+                        return self._settled(t0, k, task)
                 rec = self._solved(q, got, t0)
                 rec.margin = float(self.P[fz.BOUND_MON]) - self._entered()
                 return self._closed(q, rec, k, t0)
@@ -300,7 +287,7 @@ class CompiledStep:
 
     def _step_kernel(self, q: Array, mode: int = fz.FULL) -> int:
         """:func:`qpucm.kernels.fused.step` in ``mode``: its result."""
-        return int(_STEP_KERNEL(*self._head, q, *self._step_tail, mode))
+        return int(self._kernel(*self._head, q, *self._step_tail, mode))
 
     def _external_kinematics(self, q: Array) -> str:
         """R, p (world <- R_e) and J at ``q`` from the robot; a Jacobian failure is returned,
@@ -392,23 +379,45 @@ class CompiledStep:
         except GeometryError as err:
             return ctl._stopped(str(err), "geometry")
 
-    def _settled(self, q: Array, t0: float, k: int) -> StepRecord:
+    def _settled(self, t0: float, k: int, task: PathFollowingTask) -> StepRecord:
         """The record of the usual step (solved in the kernel call, or in an EXTERNAL robot's
         rounds; the corrections settled), from the kernels' summary in one ``tolist``: the
-        same record as :meth:`_solved`'s, and the progress watch fed the joint bounds the
-        kernel found."""
+        same record as :meth:`_solved` and :meth:`_command` make; the progress watch was
+        updated in the kernel call (or is here, after an EXTERNAL robot's rounds), its
+        counts in the watch's own vector. One function on purpose: at a 30 us step,
+        each Python call and attribute lookup here is a visible share (it runs with the
+        caches cold after the kernel)."""
         ctl, out = self.ctl, self.out
-        task = ctl.path_task
-        assert task is not None  # the inside phase has a path
         (flag, iterations, res, _, _, _, s, at_end, t0_, t1_, t2_, lateral, entered, begun,
-         solve_s, n, solves, total) = out[: fz.OUT_SIZE].tolist()  # fmt: skip
+         solve_s, n, solves, total, stalled) = out[: fz.OUT_SIZE].tolist()  # fmt: skip
         task.s, task._last_tip = s, (t0_, t1_, t2_)
-        self.outcome = (_status(flag), int(iterations), res)
-        rec = self._command(lateral, at_end != 0.0, t0, begun, solve_s, None, solves, total)
-        self._note_entry(entered)
-        rec.margin = self._bound_mon - entered
-        limiters = limiters_of(tuple(out[fz.OUT_SIZE : fz.OUT_SIZE + int(n)].tolist())) if n else ()
-        rec = ctl._progress(rec, k, limiters)
+        status = _STATUS.get(flag) or flag_status(int(flag))
+        self.outcome = (status, int(iterations), res)
+        if self._watch_entry:
+            self._note_entry(entered)
+        if self.rcm:
+            region = "rcm"
+        else:
+            d_min, d_max, d_cri = self._regions  # ucm_region's thresholds (a frozen incision)
+            region = "free" if lateral <= d_min else "safe" if lateral <= d_max else (
+                "critical" if lateral <= d_cri else "dangerous"
+            )  # fmt: skip
+        # positional: a dataclass's keyword call costs 2 us more here
+        rec = StepRecord(
+            self.best.copy(), self.twist.copy(), ctl.phase, at_end != 0.0, False, "", lateral,
+            region, math.nan, begun - t0, perf_counter() - begun - solve_s, solve_s, 0.0,
+            status, int(iterations), res, 0.0, self._bound_mon - entered, [], int(solves),
+            int(total),
+        )  # fmt: skip
+        if stalled:  # the kernel updated the watch (1.0: stalled), or left it to us (-1.0)
+            watch = ctl.progress
+            if stalled > 0.0:
+                why = watch.reason(s, k * ctl.dt)
+            else:
+                codes = tuple(out[fz.OUT_SIZE : fz.OUT_SIZE + int(n)].tolist())
+                why = watch.update(s, k * ctl.dt, limiters_of(codes) if n else ())
+            if why:
+                rec = ctl._stalled(rec, why)
         rec.total_s = perf_counter() - t0
         return rec
 
@@ -448,24 +457,18 @@ class CompiledStep:
         return self._command(lateral, bool(pp[10]), t0, t_geo, sv.solve_s, t_end)
 
     def _command(
-        self, lateral: float, done: bool, t0: float, t_geo: float, solve_s: float,
-        t_end: float | None = None, solves: float = 0.0, total: float = 0.0,
-    ) -> StepRecord:  # fmt: skip
-        """The record of a step that commands ``best`` (its ``outcome`` accepted): lateral
-        distance seen (m), path done, the step's start, the end of its first kernel call and
-        the solve seconds; ``t_end``, the end of its solves, is now unless given; the step's
-        solves and their iterations (a step that does not settle gets them in
-        :meth:`_closed`)."""
+        self, lateral: float, done: bool, t0: float, t_geo: float, solve_s: float, t_end: float
+    ) -> StepRecord:
+        """The record of a step that commands ``best`` (its ``outcome`` accepted) and did not
+        settle: lateral distance seen (m), path done, the step's start, the end of its first
+        kernel call, the solve seconds and the end of its solves (its solves and their
+        iterations come in :meth:`_closed`; :meth:`_settled` makes the settled step's)."""
         ctl = self.ctl
         status, iterations, residual = self.outcome
-        if t_end is None:
-            t_end = perf_counter()
-        # positional: a dataclass's keyword call costs 2 us more here
         return StepRecord(
             self.best.copy(), self.twist.copy(), ctl.phase, done, False, "", lateral,
             "rcm" if self.rcm else ctl.ucm_region(lateral), math.nan, t_geo - t0,
             t_end - t_geo - solve_s, solve_s, 0.0, status, iterations, residual, 0.0,
-            math.nan, [], int(solves), int(total),
         )  # fmt: skip
 
     def _group(self, changed: int) -> bool:

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
-from collections import Counter
 from collections.abc import Sequence
 
-from qpucm.constraints.limits import Limiter
+import numpy as np
+
+from qpucm.constraints.limits import Limiter, code_of, limiter
+from qpucm.exceptions import ConfigError
+from qpucm.kernels import progress as kp
 
 #: Progress counts when ``s`` grows by this fraction of the travel expected in the window.
 PROGRESS_FRACTION = 0.01
@@ -14,50 +17,52 @@ PROGRESS_FRACTION = 0.01
 class ProgressWatch:
     """Watches the path progress ``s`` of the inside phase.
 
+    Its counts live in one vector, ``state`` (:mod:`qpucm.kernels.progress`), which the
+    compiled step updates in its kernel call; a reset empties it in place.
+
     Args:
         no_progress_s: how long ``s`` may stay put before the run is stopped, s.
         v_tis: the tip speed, m/s (progress counts when ``s`` grows by 1 % of
             ``v_tis * no_progress_s``).
         path_length: the path's length, m (for messages).
+        joints: the robot's joints (the limiters it can count are theirs).
     """
 
-    def __init__(self, no_progress_s: float, v_tis: float, path_length: float) -> None:
+    def __init__(
+        self, no_progress_s: float, v_tis: float, path_length: float, joints: int = 16
+    ) -> None:
         self.no_progress_s = no_progress_s
         self.eps = PROGRESS_FRACTION * v_tis * no_progress_s
         self.path_length = path_length
+        self.joints = joints
+        self.state = np.zeros(kp.state_size(4 * joints))
+        self._codes = np.zeros(4 * joints, dtype=np.int64)
         self.reset()
 
     def reset(self) -> None:
-        self._best = 0.0
-        self._since = 0.0  # time of the last progress, s
-        # Steps counted by the tuple of limiters they reached (one dict update a step, where
-        # counting each limiter cost 1.2 us a step more); _limited_by counts the limiters.
-        self._stall: Counter[tuple[Limiter, ...]] = Counter()  # since the last progress
-        self._stall_steps = 0
-        self._run: Counter[tuple[Limiter, ...]] = Counter()  # the whole inside phase
-        self._run_steps = 0
+        kp.reset(self.state, self.eps, self.no_progress_s)
 
     def update(self, s: float, t: float, limiters: Sequence[Limiter]) -> str:
         """Record the progress ``s`` (m) at time ``t`` (s) and the joint bounds that limited
         this step's command; returns ``""`` or the reason to stop."""
-        self._run_steps += 1
-        seen = limiters if isinstance(limiters, tuple) else tuple(limiters)
-        if seen:
-            self._run[seen] += 1
-        if s > self._best + self.eps:
-            self._best, self._since = s, t
-            if self._stall_steps:
-                self._stall.clear()
-                self._stall_steps = 0
-            return ""
-        if seen:
-            self._stall[seen] += 1
-        self._stall_steps += 1
-        if t - self._since < self.no_progress_s:
-            return ""
+        codes = self._codes
+        for i, lim in enumerate(limiters):
+            if not 0 <= lim.joint < self.joints:
+                raise ConfigError(
+                    "limiters", f"{lim} is not one of the watch's {self.joints} joints"
+                )
+            codes[i] = code_of(lim)
+        stalled = kp.update(self.state, s, t, codes, len(limiters))
+        return self.reason(s, t) if stalled else ""
+
+    def reason(self, s: float, t: float) -> str:
+        """Why a run stalled at progress ``s`` (m) and time ``t`` (s) stops."""
+        _, _, counts, ranks = kp.blocks(self.state)
+        since = float(self.state[kp.SINCE])
+        steps = int(self.state[kp.STALL_STEPS])
         return (
-            f"no progress for {t - self._since:.1f} s at {self.where(s)}; "
-            f"{self._limited_by(self._stall, self._stall_steps)}"
+            f"no progress for {t - since:.1f} s at {self.where(s)}; "
+            f"{self._limited_by(counts, ranks, steps)}"
         )
 
     def where(self, s: float) -> str:
@@ -67,16 +72,16 @@ class ProgressWatch:
 
     def summary(self) -> str:
         """What limited the commands over the whole inside phase, for a time-limit reason."""
-        return self._limited_by(self._run, self._run_steps)
+        counts, ranks, _, _ = kp.blocks(self.state)
+        return self._limited_by(counts, ranks, int(self.state[kp.RUN_STEPS]))
 
     @staticmethod
-    def _limited_by(sets: Counter[tuple[Limiter, ...]], steps: int) -> str:
-        seen: Counter[Limiter] = Counter()
-        for limiters, n in sets.items():  # in the order first seen, as the steps came
-            for lim in limiters:
-                seen[lim] += n
+    def _limited_by(counts: np.ndarray, ranks: np.ndarray, steps: int) -> str:
+        """The two limiters that most steps reached (equal counts: the first seen first)."""
+        seen = sorted(np.flatnonzero(counts), key=lambda c: (-counts[c], ranks[c]))
         if not seen or steps == 0:
             return "no joint limit was active (the path may be out of the tool's reach)"
-        top = seen.most_common(2)
-        parts = [f"{lim} in {100.0 * n / steps:.0f} % of the steps" for lim, n in top]
+        parts = [
+            f"{limiter(int(c))} in {100.0 * counts[c] / steps:.0f} % of the steps" for c in seen[:2]
+        ]
         return "limited by " + ", then ".join(parts)

@@ -19,6 +19,7 @@ import numpy as np
 from qpucm.kernels import daqp_c
 from qpucm.kernels import geometry as kg
 from qpucm.kernels import hexapod_state as hs
+from qpucm.kernels import progress as kp
 from qpucm.kernels import qpstep as kq
 from qpucm.kernels.jit import inline, njit
 from qpucm.kernels.linalg import mat_mul, mat_vec
@@ -32,8 +33,8 @@ EXTERNAL, IDEAL, HEXAPOD = 0, 1, 2
 
 # scalar slots at the start of P
 (EPS_T, EPS_J, DT, LAM, RHO, BOUND, BOUND_MON, THROUGH, STROKE_M, COND_MAX, RES_TOL,
- KIND, RCM, BOX, LIMITS, NV, K, CHECK_J, RCOND, MEASURED, TOL, SEED) = range(22)  # fmt: skip
-N_SCALARS = 22
+ KIND, RCM, BOX, LIMITS, NV, K, CHECK_J, RCOND, MEASURED, TOL, SEED, T_NOW) = range(23)  # fmt: skip
+N_SCALARS = 23
 
 # step's modes: begin's three, then the solves alone
 FULL, MONITOR, BUILD, SOLVE = 0, 1, 2, 3
@@ -362,7 +363,8 @@ OUT_FLAG, OUT_ITER, OUT_RES, FAIL_FLAG, FAIL_ITER, FAIL_RES = range(6)
 OUT_S, OUT_AT_END, OUT_TIP, OUT_LATERAL = 6, 7, 8, 11  # the tip: 3
 OUT_ENTERED, OUT_BEGUN, OUT_SOLVE_S, OUT_LIMITERS = 12, 13, 14, 15
 OUT_SOLVES, OUT_ITERS = 16, 17  # the step's solves and their iterations
-OUT_SIZE = 18  # then the limiter codes (out_size)
+OUT_STALLED = 18  # the progress watch: 1 stalled, 0 not, -1 not updated by the kernel
+OUT_SIZE = 19  # then the limiter codes (out_size)
 
 
 def out_size(nv: int) -> int:
@@ -477,15 +479,19 @@ ACC_SOLVE, ACC_BEGUN = daqp_c.ACC_SECONDS, daqp_c.ACC_STAMP
 def step(
     P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr, st: Arr, table: Arr, data: Arr, state: Arr,
     composite: int, H: Arr, f: Arr, A: Arr, upper: Arr, lower: Arr, x: Arr, fn: Arr, mem: Arr,
-    settings: Arr, acc: Arr, out: Arr, refinements: int, corrections: int, mode: int,
+    settings: Arr, acc: Arr, out: Arr, watch: Arr, refinements: int, corrections: int,
+    mode: int,
 ) -> int:  # fmt: skip
     """The step's one entry point. :data:`FULL`: :func:`begin` and, when it flags nothing,
     :func:`solve_step` in the same call; :data:`MONITOR` or :data:`BUILD`: begin alone;
     :data:`SOLVE`: solve_step alone. Returns begin's codes (nothing solved), or
     :data:`SOLVED` | solve_step's result; ``acc[ACC_BEGUN]`` is when begin ended (the clock
     of ``time.perf_counter``), ``acc[ACC_SOLVE]`` the solve seconds, and the step's solves
-    and iterations (zeroed by any mode but SOLVE, which follows a BUILD). One entry point,
-    so that numba compiles and optimises the call graph once."""
+    and iterations (zeroed by any mode but SOLVE, which follows a BUILD). A FULL step that
+    settled also counts itself in the progress watch ``watch`` (:mod:`qpucm.kernels.
+    progress`) at ``P[T_NOW]`` s: ``out[OUT_STALLED]`` 1.0 when stalled, else 0.0 (-1.0: the
+    caller counts the step). One entry point, so that numba compiles and optimises the call
+    graph once."""
     if mode != SOLVE:
         acc[daqp_c.ACC_SOLVES] = acc[daqp_c.ACC_ITERS] = 0.0
         code = begin(P, W, off, q, legs, st, table, data, state, composite, H, f, A, upper,
@@ -497,6 +503,10 @@ def step(
     got = solve_step(P, W, off, q, legs, st, H, f, A, upper, lower, x, fn, mem, settings, acc,
                      out, refinements, corrections)  # fmt: skip
     summary(P, W, off, q, acc, out)
+    if got == SETTLED and mode == FULL:  # the usual step: the watch too, at P[T_NOW] s
+        codes = out[OUT_SIZE:].astype(np.int64)
+        stalled = kp.update(watch, out[OUT_S], P[T_NOW], codes, int(out[OUT_LIMITERS]))
+        out[OUT_STALLED] = 1.0 if stalled else 0.0
     return SOLVED | got
 
 
@@ -513,6 +523,7 @@ def summary(P: Arr, W: Arr, off: Arr, q: Arr, acc: Arr, out: Arr) -> None:
     out[OUT_LATERAL], out[OUT_ENTERED] = snap[kg.LAT], W[off[O_FIG]]
     out[OUT_BEGUN], out[OUT_SOLVE_S] = acc[ACC_BEGUN], acc[ACC_SOLVE]
     out[OUT_SOLVES], out[OUT_ITERS] = acc[daqp_c.ACC_SOLVES], acc[daqp_c.ACC_ITERS]
+    out[OUT_STALLED] = -1.0
     n = 0
     if P[LIMITS] != 0.0:
         codes = np.empty(3 * nv, dtype=np.int64)

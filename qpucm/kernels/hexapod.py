@@ -152,11 +152,8 @@ def solve6(A, b, x_out, LU) -> bool:
     for k in range(n):
         x_out[k] = b[k]
     for k in range(n):
-        piv, big = k, abs(LU[k, k])
-        for i in range(k + 1, n):
-            if abs(LU[i, k]) > big:
-                piv, big = i, abs(LU[i, k])
-        if big == 0.0:
+        piv = _pivot6(LU, k)
+        if piv < 0:
             return False
         if piv != k:
             for j in range(n):
@@ -167,12 +164,28 @@ def solve6(A, b, x_out, LU) -> bool:
             for j in range(k + 1, n):
                 LU[i, j] -= f * LU[k, j]
             x_out[i] -= f * x_out[k]
-    for k in range(n - 1, -1, -1):
-        s = x_out[k]
-        for j in range(k + 1, n):
-            s -= LU[k, j] * x_out[j]
-        x_out[k] = s / LU[k, k]
+    _back_substitute6(LU, x_out)
     return True
+
+
+@njit
+def _pivot6(LU, k) -> int:
+    """The row (>= k) of the largest ``|LU[i, k]|``, the first of equals; -1 when it is 0."""
+    piv, big = k, abs(LU[k, k])
+    for i in range(k + 1, 6):
+        if abs(LU[i, k]) > big:
+            piv, big = i, abs(LU[i, k])
+    return -1 if big == 0.0 else piv
+
+
+@njit
+def _back_substitute6(LU, x) -> None:
+    """``x <- U^-1 x`` (6,), U the upper triangle of LU (6, 6)."""
+    for k in range(5, -1, -1):
+        s = x[k]
+        for j in range(k + 1, 6):
+            s -= LU[k, j] * x[j]
+        x[k] = s / LU[k, k]
 
 
 @njit
@@ -265,16 +278,57 @@ def condition_number6(A) -> float:
 
 @njit
 def inverse6(A, out) -> bool:
-    """``out = A^-1`` (6, 6), a column at a time by :func:`solve6`; False when a pivot is
-    exactly zero."""
-    e, x, LU = np.zeros(6), np.empty(6), np.empty((6, 6))
+    """``out = A^-1`` (6, 6), a column at a time, with the floats of :func:`solve6` on each
+    unit vector: the factorisation once (:func:`_factor6`), then its row swaps and
+    eliminations replayed on each column (:func:`_replay6`), in the order solve6 takes
+    them (six factorisations cost 1.1 us more a call); False when a pivot is exactly zero."""
+    LU, F, piv, x = np.empty((6, 6)), np.empty((6, 6)), np.empty(6, dtype=np.int64), np.empty(6)
+    if not _factor6(A, LU, F, piv):
+        return False
     for j in range(6):
-        e[:] = 0.0
-        e[j] = 1.0
-        if not solve6(A, e, x, LU):
-            return False
-        out[:, j] = x
+        x[:] = 0.0
+        x[j] = 1.0
+        _replay6(LU, F, piv, x)
+        for i in range(6):
+            out[i, j] = x[i]
     return True
+
+
+@njit
+def _factor6(A, LU, F, piv) -> bool:
+    """:func:`solve6`'s elimination of A (6, 6) without a right-hand side: U in LU's upper
+    triangle, the multiplier of row i at step k in ``F[i, k]`` (rows as they stood at that
+    step) and step k's pivot row in ``piv[k]``; False when a pivot is exactly zero."""
+    n = 6
+    LU[:, :] = A
+    for k in range(n):
+        p = _pivot6(LU, k)
+        if p < 0:
+            return False
+        piv[k] = p
+        if p != k:
+            for j in range(n):
+                LU[k, j], LU[p, j] = LU[p, j], LU[k, j]
+        for i in range(k + 1, n):
+            f = LU[i, k] / LU[k, k]
+            F[i, k] = f
+            for j in range(k + 1, n):
+                LU[i, j] -= f * LU[k, j]
+    return True
+
+
+@njit
+def _replay6(LU, F, piv, x) -> None:
+    """``x <- A^-1 x`` (6,) from :func:`_factor6`'s factors: solve6's swaps, eliminations and
+    back substitution, in its order."""
+    n = 6
+    for k in range(n):
+        p = piv[k]
+        if p != k:
+            x[k], x[p] = x[p], x[k]
+        for i in range(k + 1, n):
+            x[i] -= F[i, k] * x[k]
+    _back_substitute6(LU, x)
 
 
 @njit

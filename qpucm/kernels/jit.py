@@ -141,6 +141,21 @@ def _typed_calls(dispatcher: Any) -> None:
     dispatcher.get_call_template = get_call_template
 
 
+def entry_point(kernel: Callable[..., Any], args: tuple[Any, ...]) -> Callable[..., Any]:
+    """The compiled function of ``kernel`` for the types of ``args``, called without numba's
+    dispatcher, which resolves the types of every argument on every call (0.5 us of the
+    compiled step's 24-argument call, 2026-12-22); ``kernel`` itself when it has no such
+    compiled version (not compiled yet, or ``NUMBA_DISABLE_JIT=1``).
+
+    The caller promises to pass arguments of those same types ever after: the entry point
+    unboxes them as such without checking."""
+    overloads = getattr(kernel, "overloads", None)
+    if not overloads:
+        return kernel
+    compiled = overloads.get(tuple(numba.typeof(a) for a in args))
+    return kernel if compiled is None else cast(Callable[..., Any], compiled.entry_point)
+
+
 def inline(func: F) -> F:
     """A helper inlined into its callers at numba's IR level: no specialisation of its own
     (an accessor called with many constant offsets would otherwise compile once per

@@ -1,0 +1,43 @@
+"""The compiled step's dry run: each of its kernels called once, on copies of its data, so
+that they are compiled (or loaded from the cache) before the first step, not during it
+(:func:`qpucm.kernels.warmup.warm_up` runs it once per process)."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from qpucm.kernels import daqp_c
+from qpucm.kernels import fused as fz
+
+if TYPE_CHECKING:
+    from qpucm.controllers.compiled import CompiledStep
+
+
+def dry_run(cs: CompiledStep) -> None:
+    """Call every kernel that ``cs``'s steps call, with the same argument types, on copies
+    (``cs`` itself is left as it was)."""
+    robot = cs.ctl.robot
+    P, W, off, sv = cs.P.copy(), cs.W.copy(), cs.off, cs.solver
+    H, f, A, up, lo = (a.copy() for a in (sv.H, sv.f, sv.A, sv.upper, sv.lower))
+    table, data, state, comp = cs.path_args
+    st, q = cs.st.copy(), np.ascontiguousarray(robot.neutral(), dtype=np.float64)
+    x = np.zeros(robot.nv)
+    ws = daqp_c.Workspace(H, f, A, up, lo, sv.sense.copy(), x, sv.n_box, {})
+    out = np.zeros(fz.out_size(x.size))
+    args = (ws.fn, ws.mem, ws.settings, ws.acc, out)
+    path = (table, data, state.copy(), comp)
+    solver = (H, f, A, up, lo, x, *args, cs.ctl.progress.state.copy())
+    fz.step(P, W, off, q, cs.legs, st, *path, *solver, 0, 0, fz.MONITOR)
+    fz.post(P, W, off, x, f, A, up, lo, fz.FORGET)
+    P[fz.KIND] = fz.EXTERNAL
+    fz.correct(P, W, off, q, cs.legs, st, up, lo, ws.acc, out, fz.MOTION)
+    fz.group(P, W, off, H, f, A, up, lo, x, *args, daqp_c.ALL, 0)
+    fz.step(P, W, off, q, cs.legs, st, *path, *solver, 0, 0, fz.SOLVE)
+    fz.step_twist(P, W, off)
+    ws.drop()
+    if cs.kind == fz.EXTERNAL:  # a robot's own kernels (the Panda's products)
+        R, p, J = np.empty((3, 3)), np.empty(3), np.empty((6, x.size))
+        robot.fk_jacobian_into(q, R, p, J)
+        robot.step_motion_into(q, x, cs.ctl.dt, R, p)
