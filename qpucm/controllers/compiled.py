@@ -143,11 +143,12 @@ class CompiledStep:
         )
         self._bind_kernel_arguments()
         warm_up(lambda: dry_run(self))
+        self._inputs: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)  # see step
         self._kernel = entry_point(
-            _STEP_KERNEL, (*self._head, np.zeros(robot.nq), *self._step_tail, fz.FULL)
+            _STEP_KERNEL,
+            (*self._head, np.zeros(robot.nq), *self._step_tail, fz.FULL, *self._inputs),
         )
-        inc = ctl.incision
-        self._regions = (inc.d_min, inc.d_max, inc.d_cri)
+        self._external = self.kind == fz.EXTERNAL
         self._watch_entry = self.rcm and ctl.start_phase == "outside"
         self.reset()
 
@@ -187,6 +188,7 @@ class CompiledStep:
         P[fz.RHO] = 0.0 if self.rcm else lateral.rho  # type: ignore[attr-defined]
         P[fz.BOUND] = lateral.bound  # type: ignore[attr-defined]
         P[fz.BOUND_MON] = 0.0 if self.rcm else inc.d_max
+        P[fz.D_MIN], P[fz.D_CRI] = inc.d_min, inc.d_cri  # the UCM regions' other bounds
         P[fz.THROUGH], P[fz.TOL] = ctl.monitor.through_tolerance, ctl.monitor.tolerance
         P[fz.STROKE_M], P[fz.COND_MAX], P[fz.RES_TOL] = (
             o.stroke_margin,
@@ -233,19 +235,20 @@ class CompiledStep:
         q = np.ascontiguousarray(q, dtype=np.float64)
         if q.shape != self.q_shape:  # the kernels index q without bounds checks
             raise ConfigError("q", f"expected shape {self.q_shape}, got {q.shape}")
-        P = self.P
-        P[fz.COND_MAX] = spacefab.COND_MAX  # read at every step, as the robot itself does
-        P[fz.DT] = ctl.dt  # the loop may set the period after construction
-        P[fz.MEASURED] = measured_pose is not None
-        P[fz.T_NOW] = k * ctl.dt  # the progress watch's clock (s)
         if measured_pose is not None:
             self.Rm[:, :], self.pm[:] = measured_pose.R, measured_pose.p
         task = ctl.path_task
         assert task is not None  # the inside phase has a path
-        self.law[0] = task.s
-        why = self._external_kinematics(q) if self.kind == fz.EXTERNAL else ""
+        # the period (the loop may set it after construction), COND_MAX (read at every
+        # step, as the robot itself does), the progress watch's clock (s), the path's s
+        # (numbers: the entry point converts them as numba would, and refuses the rest)
+        dt = ctl.dt
+        self._inputs = inputs = (
+            dt, spacefab.COND_MAX, k * dt, 0.0 if measured_pose is None else 1.0, task.s
+        )  # fmt: skip
+        why = self._external_kinematics(q) if self._external else ""
         if not why:  # the usual step: begin and the solves in one call
-            code = self._kernel(*self._head, q, *self._step_tail, fz.FULL)
+            code = self._kernel(*self._head, q, *self._step_tail, fz.FULL, *inputs)
             if code == _SOLVED_SETTLED:
                 return self._settled(t0, k, task)
             if code & fz.SOLVED:
@@ -287,7 +290,7 @@ class CompiledStep:
 
     def _step_kernel(self, q: Array, mode: int = fz.FULL) -> int:
         """:func:`qpucm.kernels.fused.step` in ``mode``: its result."""
-        return int(self._kernel(*self._head, q, *self._step_tail, mode))
+        return int(self._kernel(*self._head, q, *self._step_tail, mode, *self._inputs))
 
     def _external_kinematics(self, q: Array) -> str:
         """R, p (world <- R_e) and J at ``q`` from the robot; a Jacobian failure is returned,
@@ -389,25 +392,17 @@ class CompiledStep:
         caches cold after the kernel)."""
         ctl, out = self.ctl, self.out
         (flag, iterations, res, _, _, _, s, at_end, t0_, t1_, t2_, lateral, entered, begun,
-         solve_s, n, solves, total, stalled) = out[: fz.OUT_SIZE].tolist()  # fmt: skip
+         solve_s, n, solves, total, stalled, region) = out[: fz.OUT_SIZE].tolist()  # fmt: skip
         task.s, task._last_tip = s, (t0_, t1_, t2_)
         status = _STATUS.get(flag) or flag_status(int(flag))
-        self.outcome = (status, int(iterations), res)
         if self._watch_entry:
             self._note_entry(entered)
-        if self.rcm:
-            region = "rcm"
-        else:
-            d_min, d_max, d_cri = self._regions  # ucm_region's thresholds (a frozen incision)
-            region = "free" if lateral <= d_min else "safe" if lateral <= d_max else (
-                "critical" if lateral <= d_cri else "dangerous"
-            )  # fmt: skip
         # positional: a dataclass's keyword call costs 2 us more here
         rec = StepRecord(
             self.best.copy(), self.twist.copy(), ctl.phase, at_end != 0.0, False, "", lateral,
-            region, math.nan, begun - t0, perf_counter() - begun - solve_s, solve_s, 0.0,
-            status, int(iterations), res, 0.0, self._bound_mon - entered, [], int(solves),
-            int(total),
+            fz.REGIONS[int(region)], math.nan, begun - t0, perf_counter() - begun - solve_s,
+            solve_s, 0.0, status, int(iterations), res, 0.0, self._bound_mon - entered, [],
+            int(solves), int(total),
         )  # fmt: skip
         if stalled:  # the kernel updated the watch (1.0: stalled), or left it to us (-1.0)
             watch = ctl.progress

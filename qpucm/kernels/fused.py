@@ -33,8 +33,9 @@ EXTERNAL, IDEAL, HEXAPOD = 0, 1, 2
 
 # scalar slots at the start of P
 (EPS_T, EPS_J, DT, LAM, RHO, BOUND, BOUND_MON, THROUGH, STROKE_M, COND_MAX, RES_TOL,
- KIND, RCM, BOX, LIMITS, NV, K, CHECK_J, RCOND, MEASURED, TOL, SEED, T_NOW) = range(23)  # fmt: skip
-N_SCALARS = 23
+ KIND, RCM, BOX, LIMITS, NV, K, CHECK_J, RCOND, MEASURED, TOL, SEED, T_NOW, D_MIN,
+ D_CRI) = range(25)  # fmt: skip
+N_SCALARS = 25
 
 # step's modes: begin's three, then the solves alone
 FULL, MONITOR, BUILD, SOLVE = 0, 1, 2, 3
@@ -364,7 +365,10 @@ OUT_S, OUT_AT_END, OUT_TIP, OUT_LATERAL = 6, 7, 8, 11  # the tip: 3
 OUT_ENTERED, OUT_BEGUN, OUT_SOLVE_S, OUT_LIMITERS = 12, 13, 14, 15
 OUT_SOLVES, OUT_ITERS = 16, 17  # the step's solves and their iterations
 OUT_STALLED = 18  # the progress watch: 1 stalled, 0 not, -1 not updated by the kernel
-OUT_SIZE = 19  # then the limiter codes (out_size)
+OUT_REGION = 19  # the UCM region of the lateral distance seen (REGIONS), or RCM
+OUT_SIZE = 20  # then the limiter codes (out_size)
+#: OUT_REGION's names (:meth:`qpucm.controllers.base.Controller.ucm_region`).
+REGIONS = ("free", "safe", "critical", "dangerous", "rcm")
 
 
 def out_size(nv: int) -> int:
@@ -480,7 +484,7 @@ def step(
     P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr, st: Arr, table: Arr, data: Arr, state: Arr,
     composite: int, H: Arr, f: Arr, A: Arr, upper: Arr, lower: Arr, x: Arr, fn: Arr, mem: Arr,
     settings: Arr, acc: Arr, out: Arr, watch: Arr, refinements: int, corrections: int,
-    mode: int,
+    mode: int, dt: float, cond_max: float, t_now: float, measured: float, s_prev: float,
 ) -> int:  # fmt: skip
     """The step's one entry point. :data:`FULL`: :func:`begin` and, when it flags nothing,
     :func:`solve_step` in the same call; :data:`MONITOR` or :data:`BUILD`: begin alone;
@@ -491,7 +495,12 @@ def step(
     settled also counts itself in the progress watch ``watch`` (:mod:`qpucm.kernels.
     progress`) at ``P[T_NOW]`` s: ``out[OUT_STALLED]`` 1.0 when stalled, else 0.0 (-1.0: the
     caller counts the step). One entry point, so that numba compiles and optimises the call
-    graph once."""
+    graph once. The step's inputs, written to ``P`` first (scalar arguments: cheaper from
+    Python than numpy's item assignments): the period ``dt`` (s), ``cond_max``, the time
+    ``t_now`` (s), ``measured`` (1.0: the measured pose ``Rm``, ``pm`` is in ``W``) and the
+    path's ``s_prev`` (m)."""
+    P[DT], P[COND_MAX], P[T_NOW], P[MEASURED] = dt, cond_max, t_now, measured
+    P[off[O_LAW]] = s_prev
     if mode != SOLVE:
         acc[daqp_c.ACC_SOLVES] = acc[daqp_c.ACC_ITERS] = 0.0
         code = begin(P, W, off, q, legs, st, table, data, state, composite, H, f, A, upper,
@@ -524,6 +533,14 @@ def summary(P: Arr, W: Arr, off: Arr, q: Arr, acc: Arr, out: Arr) -> None:
     out[OUT_BEGUN], out[OUT_SOLVE_S] = acc[ACC_BEGUN], acc[ACC_SOLVE]
     out[OUT_SOLVES], out[OUT_ITERS] = acc[daqp_c.ACC_SOLVES], acc[daqp_c.ACC_ITERS]
     out[OUT_STALLED] = -1.0
+    lat = snap[kg.LAT]
+    if P[RCM] != 0.0:
+        out[OUT_REGION] = 4.0
+    else:  # ucm_region's comparisons: NaN is "dangerous"
+        out[OUT_REGION] = (
+            0.0 if lat <= P[D_MIN] else (1.0 if lat <= P[BOUND_MON] else (
+                2.0 if lat <= P[D_CRI] else 3.0))
+        )  # fmt: skip
     n = 0
     if P[LIMITS] != 0.0:
         codes = np.empty(3 * nv, dtype=np.int64)
