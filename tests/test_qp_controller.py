@@ -212,3 +212,16 @@ def test_readme_example_runs():
     exec(block.group(1), scope)  # noqa: S102 - our own README
     rec = scope["rec"]
     assert rec.done and not rec.stop, rec.reason
+
+
+@pytest.mark.parametrize("bad", ["0.01", 0.0, -0.01, float("nan"), float("inf"), True, None])
+def test_a_period_that_is_not_a_positive_number_is_refused(bad):
+    """Both controllers' ``dt`` is checked when set (the compiled step hands it to its kernel
+    unchecked), with a one-line error that names the field."""
+    for controller in ("qp", "paper"):
+        ctl, _ = prepare(load_scenario("ucm-word-6.3"), controller)
+        with pytest.raises(ConfigError, match=r"^dt: must be a finite period > 0 s, got "):
+            ctl.dt = bad
+        assert ctl.dt == load_scenario("ucm-word-6.3").dt  # left as it was
+    ctl.dt = np.float32(0.005)
+    assert ctl.dt == pytest.approx(0.005) and type(ctl.dt) is float

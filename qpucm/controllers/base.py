@@ -13,6 +13,7 @@ one line.
 from __future__ import annotations
 
 import math
+import numbers
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -31,7 +32,7 @@ from qpucm.constraints.monitor import (
     jacobian_problem,
 )
 from qpucm.controllers.progress import ProgressWatch
-from qpucm.exceptions import ConfigError, GeometryError
+from qpucm.exceptions import ConfigError, GeometryError, quote
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array, Pose
 from qpucm.geometry.tools import Tool
@@ -221,6 +222,19 @@ class Controller(ABC):
         if snap is not None:
             st.main._snaps[id(self.incision)] = (self.incision, snap)
         return st
+
+    @property
+    def dt(self) -> float:
+        """The control period Te (s): the QP linearises its constraints over it, and the loop
+        that runs the controller sets it (:func:`qpucm.simulation.simulator.simulate`)."""
+        return self._dt
+
+    @dt.setter
+    def dt(self, value: float) -> None:
+        number = isinstance(value, numbers.Real) and not isinstance(value, bool)
+        if not number or not math.isfinite(value) or value <= 0.0:
+            raise ConfigError("dt", f"must be a finite period > 0 s, got {quote(value)}")
+        self._dt = float(value)
 
     @property
     def stop_on_breach(self) -> bool:

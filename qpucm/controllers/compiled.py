@@ -242,7 +242,7 @@ class CompiledStep:
         # the period (the loop may set it after construction), COND_MAX (read at every
         # step, as the robot itself does), the progress watch's clock (s), the path's s
         # (numbers: the entry point converts them as numba would, and refuses the rest)
-        dt = ctl.dt
+        dt = ctl._dt  # (the property's value: checked when it was set)
         self._inputs = inputs = (
             dt, spacefab.COND_MAX, k * dt, 0.0 if measured_pose is None else 1.0, task.s
         )  # fmt: skip

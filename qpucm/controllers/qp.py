@@ -229,7 +229,7 @@ class QPController(Controller):
             if incision.mode == "ucm" and o.pivot_weight > 0.0
             else None
         )
-        self.dt = float(dt)  # Te, s: the constraints linearise over one period
+        self.dt = dt  # Te, s: the constraints linearise over one period (checked)
         slack = o.slack_weight if o.on_infeasible == "slack" else None
         self._build_options = BuildOptions(slack_weight=slack)
         self._cache = ShapeCache()
