@@ -525,16 +525,41 @@ def test_condition_number_and_inverse_loops_match_lapack() -> None:
     assert not inverse6(np.zeros((6, 6)), out)
 
 
-def test_inverse_is_solve6_column_by_column_bit_for_bit() -> None:
-    """inverse6 factors once and replays the factors on each unit vector: the same floats
-    as solve6 (a factorisation per column), pivoting rows included."""
+def _eliminate(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """A^-1 b by Gaussian elimination with partial pivoting that carries b along (solve6 as
+    it was before it factored once), in plain Python: the floats to keep."""
+    LU, x = A.astype(float).copy(), b.astype(float).copy()
+    for k in range(6):
+        piv, big = k, abs(LU[k, k])
+        for i in range(k + 1, 6):
+            if abs(LU[i, k]) > big:
+                piv, big = i, abs(LU[i, k])
+        LU[[k, piv]], x[[k, piv]] = LU[[piv, k]], x[[piv, k]]
+        for i in range(k + 1, 6):
+            f = LU[i, k] / LU[k, k]
+            for j in range(k + 1, 6):
+                LU[i, j] -= f * LU[k, j]
+            x[i] -= f * x[k]
+    for k in range(5, -1, -1):
+        s = x[k]
+        for j in range(k + 1, 6):
+            s -= LU[k, j] * x[j]
+        x[k] = s / LU[k, k]
+    return x
+
+
+def test_solve6_and_inverse6_keep_the_floats_of_carrying_the_right_hand_side() -> None:
+    """Both factor once and replay the factors on a right-hand side: the same floats, bit for
+    bit, as the elimination that carries it along, pivoting rows included."""
     from qpucm.kernels.hexapod import inverse6, solve6
 
     rng = np.random.default_rng(5)
     out, x, LU = np.empty((6, 6)), np.empty(6), np.empty((6, 6))
     for k in range(200):
         A = rng.standard_normal((6, 6)) * np.logspace(0, -(k % 7), 6)
+        b = rng.standard_normal(6)
+        assert solve6(A, b, x, LU)
+        assert np.array_equal(x, _eliminate(A, b))
         assert inverse6(A, out)
         for j in range(6):
-            assert solve6(A, np.eye(6)[j], x, LU)
-            assert np.array_equal(out[:, j], x)
+            assert np.array_equal(out[:, j], _eliminate(A, np.eye(6)[j]))

@@ -40,7 +40,6 @@ import numpy as np
 
 from qpucm.constraints.base import Margin
 from qpucm.constraints.lateral import not_through_message
-from qpucm.constraints.limits import limiters_of
 from qpucm.constraints.monitor import SINGULAR_RCOND, jacobian_problem, jump_message
 from qpucm.controllers.base import Controller, StepRecord
 from qpucm.controllers.compiled_solver import DAQPModel, flag_status
@@ -164,7 +163,7 @@ class CompiledStep:
             o.refinements, o.corrections,
         )  # fmt: skip
         self._correct_tail: tuple[Any, ...] = (
-            self.legs, self.st, sv.upper, sv.lower, ws.acc, self.out,
+            self.legs, self.st, sv.upper, sv.lower, ws.acc, self.out, self.ctl.progress.state,
         )  # fmt: skip
         self._group_args: tuple[Any, ...] = (*self._head, *solver, self.out)
 
@@ -346,7 +345,7 @@ class CompiledStep:
     def _note_entry(self, lateral: float) -> None:
         """Note the RCM entry allowance's first inside step, at ``lateral`` (m)."""
         ctl = self.ctl
-        if self.rcm and ctl.start_phase == "outside" and ctl._entry is None:
+        if self._watch_entry and ctl._entry is None:
             ctl._entry = (ctl.steps, lateral)
 
     def _must_stop(self, code: int, breaches: list[Margin], k: int) -> str:
@@ -385,16 +384,16 @@ class CompiledStep:
     def _settled(self, t0: float, k: int, task: PathFollowingTask) -> StepRecord:
         """The record of the usual step (solved in the kernel call, or in an EXTERNAL robot's
         rounds; the corrections settled), from the kernels' summary in one ``tolist``: the
-        same record as :meth:`_solved` and :meth:`_command` make; the progress watch was
-        updated in the kernel call (or is here, after an EXTERNAL robot's rounds), its
-        counts in the watch's own vector. One function on purpose: at a 30 us step,
+        same record as :meth:`_solved` and :meth:`_command` make; the kernel counted the
+        step in the progress watch's own vector (only the reason of a stall is Python's).
+        One function on purpose: at a 30 us step,
         each Python call and attribute lookup here is a visible share (it runs with the
         caches cold after the kernel)."""
         ctl, out = self.ctl, self.out
         (flag, iterations, res, _, _, _, s, at_end, t0_, t1_, t2_, lateral, entered, begun,
-         solve_s, n, solves, total, stalled, region) = out[: fz.OUT_SIZE].tolist()  # fmt: skip
+         solve_s, _, solves, total, stalled, region) = out[: fz.OUT_SIZE].tolist()  # fmt: skip
         task.s, task._last_tip = s, (t0_, t1_, t2_)
-        status = _STATUS.get(flag) or flag_status(int(flag))
+        status = _status(flag)
         if self._watch_entry:
             self._note_entry(entered)
         # positional: a dataclass's keyword call costs 2 us more here
@@ -404,15 +403,8 @@ class CompiledStep:
             solve_s, 0.0, status, int(iterations), res, 0.0, self._bound_mon - entered, [],
             int(solves), int(total),
         )  # fmt: skip
-        if stalled:  # the kernel updated the watch (1.0: stalled), or left it to us (-1.0)
-            watch = ctl.progress
-            if stalled > 0.0:
-                why = watch.reason(s, k * ctl.dt)
-            else:
-                codes = tuple(out[fz.OUT_SIZE : fz.OUT_SIZE + int(n)].tolist())
-                why = watch.update(s, k * ctl.dt, limiters_of(codes) if n else ())
-            if why:
-                rec = ctl._stalled(rec, why)
+        if stalled:
+            rec = ctl._stalled(rec, ctl.progress.reason(s, k * ctl.dt))
         rec.total_s = perf_counter() - t0
         return rec
 

@@ -300,13 +300,14 @@ def motion(
 @njit
 def correct(
     P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr, st: Arr, upper: Arr, lower: Arr, acc: Arr,
-    out: Arr, op: int,
+    out: Arr, watch: Arr, op: int,
 ) -> int:  # fmt: skip
     """:data:`MOTION`: the snapshot after the step ``best`` (:func:`motion`). :data:`ROUND`:
     then a correction round: the mismatch of ``best``, settled (moved < 1e-5 mm since the
     last: 1, else 0) or the rows corrected by it (:data:`ROUND_RECORD`: settled, the history,
-    the twist and the record's :func:`summary` in ``out`` too, as a FULL step that settled
-    leaves them). A failure of the hexapod's motion returns ``-status``."""
+    the twist, the record's :func:`summary` in ``out`` and the step counted in the progress
+    watch ``watch`` too, as a FULL step that settled leaves them). A failure of the
+    hexapod's motion returns ``-status``."""
     status = motion(P, W, off, q, legs, st)
     if status:
         return -status
@@ -335,7 +336,7 @@ def correct(
     elif op == ROUND_RECORD:
         record_history(W, off, True)
         step_twist(P, W, off)
-        summary(P, W, off, q, acc, out)
+        summary(P, W, off, q, acc, out, watch, True)
     return 1 if settled else 0
 
 
@@ -364,7 +365,7 @@ OUT_FLAG, OUT_ITER, OUT_RES, FAIL_FLAG, FAIL_ITER, FAIL_RES = range(6)
 OUT_S, OUT_AT_END, OUT_TIP, OUT_LATERAL = 6, 7, 8, 11  # the tip: 3
 OUT_ENTERED, OUT_BEGUN, OUT_SOLVE_S, OUT_LIMITERS = 12, 13, 14, 15
 OUT_SOLVES, OUT_ITERS = 16, 17  # the step's solves and their iterations
-OUT_STALLED = 18  # the progress watch: 1 stalled, 0 not, -1 not updated by the kernel
+OUT_STALLED = 18  # 1.0 when the step that summary counted in the progress watch stalled
 OUT_REGION = 19  # the UCM region of the lateral distance seen (REGIONS), or RCM
 OUT_SIZE = 20  # then the limiter codes (out_size)
 #: OUT_REGION's names (:meth:`qpucm.controllers.base.Controller.ucm_region`).
@@ -425,8 +426,8 @@ def _accepted(
 @inline
 def solve_step(
     P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr, st: Arr, H: Arr, f: Arr, A: Arr, upper: Arr,
-    lower: Arr, x: Arr, fn: Arr, mem: Arr, settings: Arr, acc: Arr, out: Arr, refinements: int,
-    corrections: int,
+    lower: Arr, x: Arr, fn: Arr, mem: Arr, settings: Arr, acc: Arr, out: Arr, watch: Arr,
+    refinements: int, corrections: int,
 ) -> int:  # fmt: skip
     """The step's solves with second-order corrections of the lateral rows, seeded by the
     last two steps' mismatches (:meth:`qpucm.controllers.qp.QPController._solve`).
@@ -449,7 +450,7 @@ def solve_step(
     settled = False
     nv = int(P[NV])
     for _ in range(corrections):
-        status = correct(P, W, off, q, legs, st, upper, lower, acc, out, ROUND)
+        status = correct(P, W, off, q, legs, st, upper, lower, acc, out, watch, ROUND)
         if status < 0:
             return MOTION_FAILED
         settled = status == 1
@@ -492,9 +493,8 @@ def step(
     :data:`SOLVED` | solve_step's result; ``acc[ACC_BEGUN]`` is when begin ended (the clock
     of ``time.perf_counter``), ``acc[ACC_SOLVE]`` the solve seconds, and the step's solves
     and iterations (zeroed by any mode but SOLVE, which follows a BUILD). A FULL step that
-    settled also counts itself in the progress watch ``watch`` (:mod:`qpucm.kernels.
-    progress`) at ``P[T_NOW]`` s: ``out[OUT_STALLED]`` 1.0 when stalled, else 0.0 (-1.0: the
-    caller counts the step). One entry point, so that numba compiles and optimises the call
+    settled also counts itself in the progress watch ``watch`` (:func:`summary`). One entry
+    point, so that numba compiles and optimises the call
     graph once. The step's inputs, written to ``P`` first (scalar arguments: cheaper from
     Python than numpy's item assignments): the period ``dt`` (s), ``cond_max``, the time
     ``t_now`` (s), ``measured`` (1.0: the measured pose ``Rm``, ``pm`` is in ``W``) and the
@@ -510,20 +510,21 @@ def step(
             return code
     acc[ACC_SOLVE] = 0.0
     got = solve_step(P, W, off, q, legs, st, H, f, A, upper, lower, x, fn, mem, settings, acc,
-                     out, refinements, corrections)  # fmt: skip
-    summary(P, W, off, q, acc, out)
-    if got == SETTLED and mode == FULL:  # the usual step: the watch too, at P[T_NOW] s
-        codes = out[OUT_SIZE:].astype(np.int64)
-        stalled = kp.update(watch, out[OUT_S], P[T_NOW], codes, int(out[OUT_LIMITERS]))
-        out[OUT_STALLED] = 1.0 if stalled else 0.0
+                     out, watch, refinements, corrections)  # fmt: skip
+    summary(P, W, off, q, acc, out, watch, got == SETTLED and mode == FULL)
     return SOLVED | got
 
 
 @inline
-def summary(P: Arr, W: Arr, off: Arr, q: Arr, acc: Arr, out: Arr) -> None:
+def summary(
+    P: Arr, W: Arr, off: Arr, q: Arr, acc: Arr, out: Arr, watch: Arr, count: bool
+) -> None:  # fmt: skip
     """The record's figures, in ``out`` (one ``tolist``): the path's s and at-end, the last tip
     (world, m), the lateral distance seen and at the reached pose (m), begin's end, the solve
-    seconds, and the joint bounds the command ``best`` reaches (their count, then the codes)."""
+    seconds, the UCM region, and the joint bounds the command ``best`` reaches (their count,
+    then the codes). With ``count`` (a step that settled), the step is counted in the
+    progress watch ``watch`` (:mod:`qpucm.kernels.progress`) at ``P[T_NOW]`` s, and
+    ``out[OUT_STALLED]`` says whether it stalled."""
     nv = int(P[NV])
     pp, last = _v(W, off, O_PP, PROJECTION_SIZE), _v(W, off, O_LAST, 4)
     snap = _v(W, off, O_SEEN if P[MEASURED] != 0.0 else O_TRUTH, kg.SNAP_SIZE)
@@ -532,7 +533,6 @@ def summary(P: Arr, W: Arr, off: Arr, q: Arr, acc: Arr, out: Arr) -> None:
     out[OUT_LATERAL], out[OUT_ENTERED] = snap[kg.LAT], W[off[O_FIG]]
     out[OUT_BEGUN], out[OUT_SOLVE_S] = acc[ACC_BEGUN], acc[ACC_SOLVE]
     out[OUT_SOLVES], out[OUT_ITERS] = acc[daqp_c.ACC_SOLVES], acc[daqp_c.ACC_ITERS]
-    out[OUT_STALLED] = -1.0
     lat = snap[kg.LAT]
     if P[RCM] != 0.0:
         out[OUT_REGION] = 4.0
@@ -542,8 +542,8 @@ def summary(P: Arr, W: Arr, off: Arr, q: Arr, acc: Arr, out: Arr) -> None:
                 2.0 if lat <= P[D_CRI] else 3.0))
         )  # fmt: skip
     n = 0
+    codes = np.empty(3 * nv, dtype=np.int64)
     if P[LIMITS] != 0.0:
-        codes = np.empty(3 * nv, dtype=np.int64)
         n = kq.limiter_codes(
             q, _v(W, off, O_BEST, nv), _v(P, off, O_QMIN, nv), _v(P, off, O_QMAX, nv),
             _v(P, off, O_VMAX, nv), P[DT], kq.ACTIVE_FRACTION, codes,
@@ -551,3 +551,5 @@ def summary(P: Arr, W: Arr, off: Arr, q: Arr, acc: Arr, out: Arr) -> None:
         for i in range(n):
             out[OUT_SIZE + i] = codes[i]
     out[OUT_LIMITERS] = n
+    stalled = kp.update(watch, pp[0], P[T_NOW], codes, n) if count else False
+    out[OUT_STALLED] = 1.0 if stalled else 0.0

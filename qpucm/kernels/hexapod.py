@@ -146,46 +146,15 @@ def _leg_rows(legs, i, R, p, dbx, dby, dbz, Sx, Sy, m11, m12, m21, m22, Ja_out):
 @njit
 def solve6(A, b, x_out, LU) -> bool:
     """``x_out = A^-1 b`` (A (6, 6), b (6,)) by LU with partial pivoting in the scratch ``LU``
-    (6, 6); False, as LAPACK's gesv, when a pivot is exactly zero."""
-    n = 6
-    LU[:, :] = A
-    for k in range(n):
+    (6, 6) (:func:`_factor6`, then :func:`_replay6` on ``b``); False, as LAPACK's gesv, when a
+    pivot is exactly zero."""
+    F, piv = np.empty((6, 6)), np.empty(6, dtype=np.int64)
+    if not _factor6(A, LU, F, piv):
+        return False
+    for k in range(6):
         x_out[k] = b[k]
-    for k in range(n):
-        piv = _pivot6(LU, k)
-        if piv < 0:
-            return False
-        if piv != k:
-            for j in range(n):
-                LU[k, j], LU[piv, j] = LU[piv, j], LU[k, j]
-            x_out[k], x_out[piv] = x_out[piv], x_out[k]
-        for i in range(k + 1, n):
-            f = LU[i, k] / LU[k, k]
-            for j in range(k + 1, n):
-                LU[i, j] -= f * LU[k, j]
-            x_out[i] -= f * x_out[k]
-    _back_substitute6(LU, x_out)
+    _replay6(LU, F, piv, x_out)
     return True
-
-
-@njit
-def _pivot6(LU, k) -> int:
-    """The row (>= k) of the largest ``|LU[i, k]|``, the first of equals; -1 when it is 0."""
-    piv, big = k, abs(LU[k, k])
-    for i in range(k + 1, 6):
-        if abs(LU[i, k]) > big:
-            piv, big = i, abs(LU[i, k])
-    return -1 if big == 0.0 else piv
-
-
-@njit
-def _back_substitute6(LU, x) -> None:
-    """``x <- U^-1 x`` (6,), U the upper triangle of LU (6, 6)."""
-    for k in range(5, -1, -1):
-        s = x[k]
-        for j in range(k + 1, 6):
-            s -= LU[k, j] * x[j]
-        x[k] = s / LU[k, k]
 
 
 @njit
@@ -278,10 +247,10 @@ def condition_number6(A) -> float:
 
 @njit
 def inverse6(A, out) -> bool:
-    """``out = A^-1`` (6, 6), a column at a time, with the floats of :func:`solve6` on each
-    unit vector: the factorisation once (:func:`_factor6`), then its row swaps and
-    eliminations replayed on each column (:func:`_replay6`), in the order solve6 takes
-    them (six factorisations cost 1.1 us more a call); False when a pivot is exactly zero."""
+    """``out = A^-1`` (6, 6), a column at a time: the factorisation once (:func:`_factor6`),
+    then its row swaps and eliminations replayed on each unit vector (:func:`_replay6`), the
+    floats of :func:`solve6` on each (a factorisation per column cost 1.1 us more a call);
+    False when a pivot is exactly zero."""
     LU, F, piv, x = np.empty((6, 6)), np.empty((6, 6)), np.empty(6, dtype=np.int64), np.empty(6)
     if not _factor6(A, LU, F, piv):
         return False
@@ -296,14 +265,18 @@ def inverse6(A, out) -> bool:
 
 @njit
 def _factor6(A, LU, F, piv) -> bool:
-    """:func:`solve6`'s elimination of A (6, 6) without a right-hand side: U in LU's upper
-    triangle, the multiplier of row i at step k in ``F[i, k]`` (rows as they stood at that
-    step) and step k's pivot row in ``piv[k]``; False when a pivot is exactly zero."""
+    """Gaussian elimination of A (6, 6) with partial pivoting, without a right-hand side: U
+    in LU's upper triangle, the multiplier of row i at step k in ``F[i, k]`` (rows as they
+    stood at that step) and step k's pivot row in ``piv[k]``; False when a pivot is exactly
+    zero."""
     n = 6
     LU[:, :] = A
     for k in range(n):
-        p = _pivot6(LU, k)
-        if p < 0:
+        p, big = k, abs(LU[k, k])
+        for i in range(k + 1, n):
+            if abs(LU[i, k]) > big:
+                p, big = i, abs(LU[i, k])
+        if big == 0.0:
             return False
         piv[k] = p
         if p != k:
@@ -319,8 +292,9 @@ def _factor6(A, LU, F, piv) -> bool:
 
 @njit
 def _replay6(LU, F, piv, x) -> None:
-    """``x <- A^-1 x`` (6,) from :func:`_factor6`'s factors: solve6's swaps, eliminations and
-    back substitution, in its order."""
+    """``x <- A^-1 x`` (6,) from :func:`_factor6`'s factors: its row swaps and eliminations
+    in the order it took them (the floats of an elimination that carries ``x`` along), then
+    the back substitution."""
     n = 6
     for k in range(n):
         p = piv[k]
@@ -328,7 +302,11 @@ def _replay6(LU, F, piv, x) -> None:
             x[k], x[p] = x[p], x[k]
         for i in range(k + 1, n):
             x[i] -= F[i, k] * x[k]
-    _back_substitute6(LU, x)
+    for k in range(n - 1, -1, -1):
+        s = x[k]
+        for j in range(k + 1, n):
+            s -= LU[k, j] * x[j]
+        x[k] = s / LU[k, k]
 
 
 @njit

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from qpucm.kernels.jit import njit
+from qpucm.kernels.jit import inline, njit
 
 RUN_STEPS, BEST, SINCE, STALL_STEPS, RUN_NEXT, STALL_NEXT, EPS, NO_PROGRESS_S = range(8)
 HEAD = 8
@@ -38,6 +38,9 @@ def n_codes(state: np.ndarray) -> int:
     return (state.shape[0] - HEAD) // 4
 
 
+_n_codes = inline(n_codes)  # the same, inside the kernels
+
+
 def blocks(state: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Views of (phase counts, phase ranks, stall counts, stall ranks), each (n_codes,)."""
     n = n_codes(state)
@@ -45,20 +48,27 @@ def blocks(state: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
     return tuple(state[at[i] : at[i + 1]] for i in range(4))  # type: ignore[return-value]
 
 
+@inline
+def _clear(state: np.ndarray, block: int) -> None:
+    """Empty the counts at ``block`` (0: the phase's, 2: the stall's) and their ranks."""
+    n = _n_codes(state)
+    for i in range(n):
+        state[HEAD + block * n + i] = 0.0
+        state[HEAD + (block + 1) * n + i] = -1.0
+
+
 @njit
 def reset(state: np.ndarray, eps: float, no_progress_s: float) -> None:
     """Empty counts (in place: the compiled step holds the vector)."""
-    n = (state.shape[0] - HEAD) // 4
     state[:] = 0.0
     state[EPS], state[NO_PROGRESS_S] = eps, no_progress_s
-    for block in (1, 3):
-        for i in range(n):
-            state[HEAD + block * n + i] = -1.0
+    _clear(state, 0)
+    _clear(state, 2)
 
 
 @njit
 def _count(state: np.ndarray, block: int, next_at: int, code: int) -> None:
-    n = (state.shape[0] - HEAD) // 4
+    n = _n_codes(state)
     counts, ranks = HEAD + block * n, HEAD + (block + 1) * n
     if state[ranks + code] < 0.0:
         state[ranks + code] = state[next_at]
@@ -77,10 +87,7 @@ def update(state: np.ndarray, s: float, t: float, codes: np.ndarray, n: int) -> 
     if s > state[BEST] + state[EPS]:
         state[BEST], state[SINCE] = s, t
         if state[STALL_STEPS] != 0.0:
-            m = (state.shape[0] - HEAD) // 4
-            for i in range(m):
-                state[HEAD + 2 * m + i] = 0.0
-                state[HEAD + 3 * m + i] = -1.0
+            _clear(state, 2)
             state[STALL_NEXT] = 0.0
             state[STALL_STEPS] = 0.0
         return False
