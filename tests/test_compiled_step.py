@@ -187,3 +187,29 @@ def test_a_configuration_of_the_wrong_shape_is_a_clear_error():
         with pytest.raises(ConfigError, match="q"):
             ctrl.step(np.concatenate([drive.q, [0.0]]))
         assert not ctrl.step(drive.q).stop  # and the controller still works
+
+
+def _linked_functions(kernel, legs_is_none: bool) -> list[str]:
+    """The names of the functions in ``kernel``'s compiled code (its own and its callees',
+    which numba links in) for the specialisation whose ``legs`` argument is None or not."""
+    from numba.core import types
+
+    for sig, cres in kernel.overloads.items():
+        if isinstance(sig[4], types.NoneType) == legs_is_none:
+            return [f.name for f in cres.library._get_module_for_linking().functions]
+    raise AssertionError(f"no specialisation with legs {'None' if legs_is_none else 'given'}")
+
+
+@pytest.mark.skipif(os.environ.get("NUMBA_DISABLE_JIT") == "1", reason="no compiled code")
+def test_only_the_hexapods_step_compiles_the_hexapods_kinematics():
+    """The ideal robot's (and the Panda's) step is a specialisation without the hexapod's
+    kinematics, which is about 30 % of a first run's compiling; the hexapod's has them."""
+    from qpucm.kernels import fused
+
+    for name in ("ucm-word-6.3", "ucm-spiral-curved-7.3"):
+        prepare(load_scenario(name, ["qp.engine=compiled"]), "qp")  # compiles (or loads)
+    for kernel, kinematics in ((fused.step, "fk_jacobian"), (fused.correct, "step_motion")):
+        ideal, hexapod = _linked_functions(kernel, True), _linked_functions(kernel, False)
+        assert any("fused" in n for n in ideal)
+        assert not any("hexapod_state" in n for n in ideal)
+        assert any("hexapod_state" in n and kinematics in n for n in hexapod)

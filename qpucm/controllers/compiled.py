@@ -66,7 +66,6 @@ _GROUP_KERNEL: Callable[..., bool] = fz.group
 _CORRECT_KERNEL: Callable[..., int] = fz.correct
 
 _NO_STATE = np.zeros(1)
-_NO_LEGS = np.zeros((3, 12))
 _STATUS = {1.0: flag_status(1)}  # the usual outcome's status, without the lookups
 _SOLVED_SETTLED = fz.SOLVED | fz.SETTLED  # the usual step's result
 
@@ -119,7 +118,8 @@ class CompiledStep:
         self.kind = fz.IDEAL if robot.name == "ideal" else (
             fz.HEXAPOD if getattr(robot, "_st", None) is not None else fz.EXTERNAL
         )  # fmt: skip
-        self.legs = robot._legs if self.kind == fz.HEXAPOD else _NO_LEGS  # type: ignore[attr-defined]
+        # None for the others: their kernels' specialisation has no hexapod code (fused)
+        self.legs = robot._legs if self.kind == fz.HEXAPOD else None  # type: ignore[attr-defined]
         self.st = robot._st if self.kind == fz.HEXAPOD else _NO_STATE  # type: ignore[attr-defined]
         self._fill_parameters(normals, box)
         self._bound_mon = float(self.P[fz.BOUND_MON])
@@ -141,7 +141,7 @@ class CompiledStep:
             else (np.zeros((1, TABLE_WIDTH)), _NO_STATE, _NO_STATE, 0)  # no path: typing only
         )
         self._bind_kernel_arguments()
-        warm_up(lambda: dry_run(self))
+        warm_up(lambda: dry_run(self), self.kind)
         self._inputs: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)  # see step
         self._kernel = entry_point(
             _STEP_KERNEL,

@@ -24,12 +24,19 @@ from qpucm.kernels import qpstep as kq
 from qpucm.kernels.jit import inline, njit
 from qpucm.kernels.linalg import mat_mul, mat_vec
 from qpucm.kernels.paths import PROJECTION_SIZE
+from qpucm.kernels.scratch import CAPACITY, scratch, scratch_int
 from qpucm.kernels.se3 import se3_exp_scaled
 
 Arr = np.ndarray  # the kernels' arrays (float64, C order), for short signatures
 
 #: Robot kinds: kinematics from the caller (Python), the ideal robot, the SpaceFab kernels.
 EXTERNAL, IDEAL, HEXAPOD = 0, 1, 2
+
+# _NO_HEXAPOD: ``legs`` is None for every robot but the hexapod, and numba prunes the
+# branches under ``legs is None`` for that argument type before typing them: the step of
+# the ideal robot or the Panda is its own specialisation of these kernels, which does not
+# compile the hexapod's kinematics (about 30 % of a first run's compiling). The hexapod
+# branches' ``legs is None`` exits are never taken (CompiledStep passes its legs).
 
 # scalar slots at the start of P
 (EPS_T, EPS_J, DT, LAM, RHO, BOUND, BOUND_MON, THROUGH, STROKE_M, COND_MAX, RES_TOL,
@@ -105,7 +112,7 @@ def _m(A: np.ndarray, off: np.ndarray, i: int, r: int, c: int) -> np.ndarray:
 
 @inline
 def begin(
-    P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr, st: Arr, table: Arr, data: Arr, state: Arr,
+    P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr | None, st: Arr, table: Arr, data: Arr, state: Arr,
     composite: int, H: Arr, f: Arr, A: Arr, upper: Arr, lower: Arr, mode: int,
 ) -> int:  # fmt: skip
     """Kinematics, the monitor at the reached pose, then (when nothing is wrong) the path
@@ -128,7 +135,7 @@ def monitor(
     W: np.ndarray,
     off: np.ndarray,
     q: np.ndarray,
-    legs: np.ndarray,
+    legs: np.ndarray | None,
     st: np.ndarray,
     kinematics: bool,
 ) -> int:
@@ -141,6 +148,8 @@ def monitor(
         p[:] = q[:3]
         J[:, :] = np.eye(6)
     elif kind == HEXAPOD:
+        if legs is None:  # see _NO_HEXAPOD
+            return KIN_FAILED
         status = hs.fk_jacobian(legs, q, st, R, p, J, P[COND_MAX])
         if status != hs.OK:
             W[off[O_DIAG]] = status
@@ -258,7 +267,8 @@ def post(
     if res <= P[RES_TOL]:
         _v(W, off, O_BEST, nv)[:] = x
         if op == ACCEPT_REFINE:  # c - low x, low x summed in order (linalg.mat_vec)
-            c, low, pulled = _v(W, off, O_C, nv), _m(W, off, O_LOW, nv, nv), np.empty(nv)
+            c, low = _v(W, off, O_C, nv), _m(W, off, O_LOW, nv, nv)
+            pulled = scratch(CAPACITY)[:nv] if nv <= CAPACITY else np.empty(nv)
             mat_vec(low, x, pulled)
             for i in range(nv):
                 f[i] = c[i] - pulled[i]
@@ -267,7 +277,7 @@ def post(
 
 @inline
 def motion(
-    P: np.ndarray, W: np.ndarray, off: np.ndarray, q: np.ndarray, legs: np.ndarray, st: np.ndarray
+    P: np.ndarray, W: np.ndarray, off: np.ndarray, q: np.ndarray, legs: Arr | None, st: Arr
 ) -> int:
     """The snapshot ``nxt`` at the pose the step ``best`` reaches (dR, dp: R_e now <- after;
     from the caller for EXTERNAL robots); the hexapod's status."""
@@ -278,6 +288,8 @@ def motion(
     if kind == IDEAL:
         se3_exp_scaled(x, P[DT], dR, dp)
     elif kind == HEXAPOD:
+        if legs is None:  # see _NO_HEXAPOD
+            return hs.BAD_Q
         status = hs.step_motion(legs, q, x, P[DT], st, dR, dp, P[COND_MAX])
         if status != hs.OK:
             W[off[O_DIAG]] = status
@@ -299,7 +311,7 @@ def motion(
 
 @njit
 def correct(
-    P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr, st: Arr, upper: Arr, lower: Arr, acc: Arr,
+    P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr | None, st: Arr, upper: Arr, lower: Arr, acc: Arr,
     out: Arr, watch: Arr, op: int,
 ) -> int:  # fmt: skip
     """:data:`MOTION`: the snapshot after the step ``best`` (:func:`motion`). :data:`ROUND`:
@@ -425,7 +437,7 @@ def _accepted(
 
 @inline
 def solve_step(
-    P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr, st: Arr, H: Arr, f: Arr, A: Arr, upper: Arr,
+    P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr | None, st: Arr, H: Arr, f: Arr, A: Arr, upper: Arr,
     lower: Arr, x: Arr, fn: Arr, mem: Arr, settings: Arr, acc: Arr, out: Arr, watch: Arr,
     refinements: int, corrections: int,
 ) -> int:  # fmt: skip
@@ -482,7 +494,7 @@ ACC_SOLVE, ACC_BEGUN = daqp_c.ACC_SECONDS, daqp_c.ACC_STAMP
 
 @njit
 def step(
-    P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr, st: Arr, table: Arr, data: Arr, state: Arr,
+    P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr | None, st: Arr, table: Arr, data: Arr, state: Arr,
     composite: int, H: Arr, f: Arr, A: Arr, upper: Arr, lower: Arr, x: Arr, fn: Arr, mem: Arr,
     settings: Arr, acc: Arr, out: Arr, watch: Arr, refinements: int, corrections: int,
     mode: int, dt: float, cond_max: float, t_now: float, measured: float, s_prev: float,
@@ -542,7 +554,9 @@ def summary(
                 2.0 if lat <= P[D_CRI] else 3.0))
         )  # fmt: skip
     n = 0
-    codes = np.empty(3 * nv, dtype=np.int64)
+    codes = (
+        scratch_int(CAPACITY)[: 3 * nv] if 3 * nv <= CAPACITY else np.empty(3 * nv, dtype=np.int64)
+    )
     if P[LIMITS] != 0.0:
         n = kq.limiter_codes(
             q, _v(W, off, O_BEST, nv), _v(P, off, O_QMIN, nv), _v(P, off, O_QMAX, nv),

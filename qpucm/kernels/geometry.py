@@ -24,6 +24,7 @@ import math
 import numpy as np
 
 from qpucm.kernels.jit import njit
+from qpucm.kernels.scratch import scratch2
 
 STRAIGHT = 0.0
 ARC = 1.0
@@ -176,7 +177,7 @@ def lateral_jacobian(snap: np.ndarray, L: np.ndarray) -> None:
     (:attr:`qpucm.tasks.geometry.Snapshot.lateral_jacobian`; the caller checks
     ``1 - d.kappa``)."""
     r0, r1, r2 = snap[R_], snap[R_ + 1], snap[R_ + 2]
-    P = np.empty((3, 3))
+    P = scratch2(3, 3)
     if snap[CP + 10] != 0.0:
         for i in range(3):
             for j in range(3):

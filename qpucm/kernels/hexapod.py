@@ -23,6 +23,7 @@ import numpy as np
 
 from qpucm.kernels.jit import njit
 from qpucm.kernels.linalg import singular_range
+from qpucm.kernels.scratch import scratch, scratch2, scratch_int
 from qpucm.kernels.se3 import compose, se3_exp, se3_exp_scaled
 
 #: Below this value of sin(angle between a strut and the stage normal, measured in the
@@ -148,7 +149,7 @@ def solve6(A, b, x_out, LU) -> bool:
     """``x_out = A^-1 b`` (A (6, 6), b (6,)) by LU with partial pivoting in the scratch ``LU``
     (6, 6) (:func:`_factor6`, then :func:`_replay6` on ``b``); False, as LAPACK's gesv, when a
     pivot is exactly zero."""
-    F, piv = np.empty((6, 6)), np.empty(6, dtype=np.int64)
+    F, piv = scratch2(6, 6), scratch_int(6)
     if not _factor6(A, LU, F, piv):
         return False
     for k in range(6):
@@ -173,8 +174,8 @@ def newton_fk(legs, q, R0, p0, R_out, p_out, Ja_out) -> int:
     ``(R0, p0)``, to every actuator within FK_TOL_M, and J_a there (Ja_out). Each step
     ``J_a^-1 r`` is scaled down to at most 2 cm and 0.2 rad. FAILED when an IK fails, J_a is
     singular, or FK_MAX_IT iterations do not converge (the outputs are then garbage)."""
-    qk, r, xi = np.empty(6), np.empty(6), np.empty(6)
-    LU = np.empty((6, 6))
+    qk, r, xi = scratch(6), scratch(6), scratch(6)
+    LU = scratch2(6, 6)
     R_out[:, :] = R0
     p_out[:] = p0
     for _ in range(FK_MAX_IT):
@@ -194,7 +195,7 @@ def newton_fk(legs, q, R0, p0, R_out, p_out, Ja_out) -> int:
 @njit
 def _move(R, p, xi, dt) -> None:
     """``(R, p) <- (R, p) * exp(dt * xi)`` in place."""
-    dR, dp = np.empty((3, 3)), np.empty(3)
+    dR, dp = scratch2(3, 3), scratch(3)
     se3_exp_scaled(xi, dt, dR, dp)
     compose(R, p, dR, dp, R, p)
 
@@ -251,7 +252,7 @@ def inverse6(A, out) -> bool:
     then its row swaps and eliminations replayed on each unit vector (:func:`_replay6`), the
     floats of :func:`solve6` on each (a factorisation per column cost 1.1 us more a call);
     False when a pivot is exactly zero."""
-    LU, F, piv, x = np.empty((6, 6)), np.empty((6, 6)), np.empty(6, dtype=np.int64), np.empty(6)
+    LU, F, piv, x = scratch2(6, 6), scratch2(6, 6), scratch_int(6), scratch(6)
     if not _factor6(A, LU, F, piv):
         return False
     for j in range(6):
@@ -316,8 +317,8 @@ def chord(legs, q1, R_start, p_start, xi, J, R_out, p_out, fix_out, q_at_out) ->
     actuator within FK_TOL_M: ``fix_out`` (6,) sums the corrections added to ``xi`` and
     ``q_at_out`` (6,) is the IK of the pose found. FAILED after CHORD_MAX_IT iterations or
     a failed IK (the caller then falls back to :func:`newton_fk`)."""
-    dR, dp = np.empty((3, 3)), np.empty(3)
-    r, step = np.empty(6), np.empty(6)
+    dR, dp = scratch2(3, 3), scratch(3)
+    r, step = scratch(6), scratch(6)
     se3_exp(xi, dR, dp)
     compose(R_start, p_start, dR, dp, R_out, p_out)
     fix_out[:] = 0.0

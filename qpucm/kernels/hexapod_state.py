@@ -36,6 +36,7 @@ from qpucm.kernels.hexapod import (
     newton_fk,
 )
 from qpucm.kernels.jit import njit
+from qpucm.kernels.scratch import scratch, scratch2
 from qpucm.kernels.se3 import compose, inverse_compose
 
 WARM, HOME, WB, BW = 0, 12, 24, 36
@@ -108,7 +109,7 @@ def _fk_cached(legs, q, st) -> int:
     when it fails)."""
     if _matches(st, FK_KEY, q):
         return OK
-    R, p, Ja = np.empty((3, 3)), np.empty(3), np.empty((6, 6))
+    R, p, Ja = scratch2(3, 3), scratch(3), scratch2(6, 6)
     if _fk_base(legs, q, st, R, p, Ja) != OK:
         return FK_FAILED
     rot(st, FK_POSE)[:, :] = R
@@ -205,7 +206,7 @@ def step_motion(legs, q, qdot, dt, st, R_out, p_out, cond_max) -> int:
         return BAD_Q
     if not _finite_sum(qdot):
         return BAD_QDOT
-    q1 = np.empty(6)
+    q1 = scratch(6)
     for k in range(6):
         q1[k] = q[k] + dt * qdot[k]
     status = _fk_cached(legs, q, st)  # FK_POSE at q (the Jacobian's cache may skip it)
@@ -214,8 +215,10 @@ def step_motion(legs, q, qdot, dt, st, R_out, p_out, cond_max) -> int:
     if status != OK:
         return status
     J = mat6(st, JAC)
-    R1, p1, Ja = np.empty((3, 3)), np.empty(3), np.empty((6, 6))
-    xi, fix, q_at = np.zeros(6), np.empty(6), np.empty(6)
+    R1, p1, Ja = scratch2(3, 3), scratch(3), scratch2(6, 6)
+    xi, fix, q_at = scratch(6), scratch(6), scratch(6)
+    for k in range(6):
+        xi[k] = 0.0
     again = _matches(st, LM_KEY, q)  # a correction of the QP asks again from the same q
     if again:
         _matvec_diff(J, q1, st[LM_Q : LM_Q + 6], xi)

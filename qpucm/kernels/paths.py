@@ -30,6 +30,7 @@ import math
 import numpy as np
 
 from qpucm.kernels.jit import njit
+from qpucm.kernels.scratch import CAPACITY, scratch
 
 KIND_LINE = 0
 KIND_HELIX = 1
@@ -180,10 +181,11 @@ def _argmin(kind, prm, lo, hi):  # type: ignore[no-untyped-def]
         return lo, _curve(kind, prm, lo)[0]
     n = int((hi - lo) / SAMPLE_STEP) + 1
     h = (hi - lo) / n
-    ts = np.empty(n + 1)
-    fs = np.empty(n + 1)
-    gs = np.empty(n + 1)
-    ggs = np.empty(n + 1)
+    if n + 1 <= CAPACITY:  # the samples (see qpucm.kernels.scratch)
+        ts, fs = scratch(CAPACITY)[: n + 1], scratch(CAPACITY)[: n + 1]
+        gs, ggs = scratch(CAPACITY)[: n + 1], scratch(CAPACITY)[: n + 1]
+    else:
+        ts, fs, gs, ggs = np.empty(n + 1), np.empty(n + 1), np.empty(n + 1), np.empty(n + 1)
     for i in range(n + 1):
         t = lo + i * h if i < n else hi
         ts[i] = t

@@ -24,6 +24,7 @@ from qpucm.kernels import paths as kpaths
 from qpucm.kernels.geometry import CP, D_, LAT, R_, THALES, TIP_W, lateral_jacobian, plane_basis
 from qpucm.kernels.jit import njit
 from qpucm.kernels.linalg import gram_into, mat_mul, mat_vec, singular_range
+from qpucm.kernels.scratch import CAPACITY, scratch, scratch2
 
 TO_MM = 1e3
 #: The closest point's arc length may change by at most this factor times the first-order
@@ -56,16 +57,19 @@ def objective(
     """
     nv = J.shape[1]
     t0, t1, t2 = tip[0], tip[1], tip[2]
-    Lpf = np.zeros((3, 6))
+    Lpf = scratch2(3, 6)
+    for i in range(3):
+        for j in range(6):
+            Lpf[i, j] = 0.0
     Lpf[0, 0] = Lpf[1, 1] = Lpf[2, 2] = 1.0
     Lpf[0, 4], Lpf[0, 5] = t2, -t1
     Lpf[1, 3], Lpf[1, 5] = -t2, t0
     Lpf[2, 3], Lpf[2, 4] = t1, -t0
-    A = np.empty((3, nv))
+    A = scratch(CAPACITY)[: 3 * nv].reshape((3, nv)) if 3 * nv <= CAPACITY else np.empty((3, nv))
     mat_mul(Lpf, J, A)
     A *= TO_MM  # in place, entry by entry: the objects' TO_MM * dot(Lpf, J)
     b0, b1, b2 = TO_MM * v_t[0], TO_MM * v_t[1], TO_MM * v_t[2]
-    DJ = np.empty((6, nv))
+    DJ = scratch(CAPACITY)[: 6 * nv].reshape((6, nv)) if 6 * nv <= CAPACITY else np.empty((6, nv))
     for i in range(6):
         for j in range(nv):
             DJ[i, j] = D[i] * J[i, j]
@@ -111,12 +115,13 @@ def lateral_rows(
     if snap[CP + 10] == 0.0 and snap[THALES] < 1e-6:
         return 1
     lateral_jacobian(snap, L)
-    B = np.empty((2, 3))
+    B = scratch2(2, 3)
     plane_basis(snap[CP + 4], snap[CP + 5], snap[CP + 6], B)
     mat_mul(B, L, BL)
-    M2 = np.empty((2, J.shape[1]))
+    nv = J.shape[1]
+    M2 = scratch(CAPACITY)[: 2 * nv].reshape((2, nv)) if 2 * nv <= CAPACITY else np.empty((2, nv))
     mat_mul(BL, J, M2)
-    d = snap[D_ : D_ + 3].copy()
+    d = snap[D_ : D_ + 3]
     mat_vec(B, d, pd)
     lat = snap[LAT]
     if lat < 1e-15:
@@ -124,7 +129,10 @@ def lateral_rows(
     else:
         # (d / ||d||) @ -(I, -[r]_x): world_point_rate_matrix
         r0, r1, r2 = snap[R_], snap[R_ + 1], snap[R_ + 2]
-        W = np.zeros((3, 6))
+        W = scratch2(3, 6)
+        for i in range(3):
+            for j in range(6):
+                W[i, j] = 0.0
         W[0, 0] = W[1, 1] = W[2, 2] = -1.0
         W[0, 4], W[0, 5] = -r2, r1
         W[1, 3], W[1, 5] = r2, -r0
@@ -138,7 +146,8 @@ def lateral_rows(
     else:
         mat_mul(normals, M2, A)
         A *= TO_MM * dt
-        Npd = np.empty(normals.shape[0])
+        m = normals.shape[0]
+        Npd = scratch(CAPACITY)[:m] if m <= CAPACITY else np.empty(m)
         mat_vec(normals, pd, Npd)
         for i in range(normals.shape[0]):
             v[i] = TO_MM * (rho - Npd[i])
@@ -165,7 +174,7 @@ def needs_correction(
     reaches 90 % of the bound (:meth:`LateralConstraint.needs_correction`)."""
     if bound == 0.0:
         return True
-    xi, rate = np.empty(6), np.empty(3)
+    xi, rate = scratch(6), scratch(3)
     mat_vec(J, x, xi)
     mat_vec(L, xi, rate)
     d0, d1, d2 = snap[D_] + dt * rate[0], snap[D_ + 1] + dt * rate[1], snap[D_ + 2] + dt * rate[2]
@@ -190,14 +199,14 @@ def mismatch(
     snapshot ``nxt`` after the step minus their linear predictions, in the current R_e
     (``R``, ``Rn``: world <- R_e now and after) (:func:`qpucm.constraints.lateral.
     predicted_mismatch`, the same products in the same order)."""
-    B = np.empty((2, 3))
+    B = scratch2(2, 3)
     plane_basis(snap[CP + 4], snap[CP + 5], snap[CP + 6], B)
-    xi, world, d_next = np.empty(6), np.empty(3), np.empty(3)
+    xi, world, d_next = scratch(6), scratch(3), scratch(3)
     mat_vec(J, x, xi)
     mat_vec(Rn, nxt[D_ : D_ + 3], world)
     for i in range(3):  # R' (Rn d), summed in order as linalg.dot of R'
         d_next[i] = R[0, i] * world[0] + R[1, i] * world[1] + R[2, i] * world[2]
-    seen, rate = np.empty(2), np.empty(2)
+    seen, rate = scratch(2), scratch(2)
     mat_vec(B, d_next, seen)
     mat_vec(BL, xi, rate)
     m_norm = nxt[LAT] - (snap[LAT] + dt * (g @ xi))  # a dot product: numpy's BLAS, as there
@@ -226,7 +235,8 @@ def residual(
     worst = 0.0
     for j in range(n_box):
         worst = max(worst, lower[j] - x[j], x[j] - upper[j])
-    Ax = np.empty(A.shape[0])
+    k = A.shape[0]
+    Ax = scratch(CAPACITY)[:k] if k <= CAPACITY else np.empty(k)
     mat_vec(A, x, Ax)  # as QPProblem.residual takes it (linalg.dot)
     for i in range(A.shape[0]):
         worst = max(worst, Ax[i] - upper[n_box + i])
@@ -440,7 +450,9 @@ def path_target(
     receives the projection (:data:`qpucm.kernels.paths.PROJECTION_SIZE`). Returns the
     projection's status (0: found).
     """
-    x = snap[TIP_W : TIP_W + 3].copy()
+    x = scratch(3)
+    for i in range(3):
+        x[i] = snap[TIP_W + i]
     window = law[1]
     if last[0] != 0.0:
         d0, d1, d2 = x[0] - last[1], x[1] - last[2], x[2] - last[3]
@@ -452,7 +464,7 @@ def path_target(
     last[0], last[1], last[2], last[3] = 1.0, x[0], x[1], x[2]
     # numpy's floats in loops: its dot product of 3 and its transposed 3 x 3 product sum
     # in order (checked on 2,000 random cases, 2026-12-21)
-    v_ret = np.empty(3)
+    v_ret = scratch(3)
     for i in range(3):
         v_ret[i] = law[3] * (x[i] - pp[1 + i])
     n2 = v_ret[0] * v_ret[0] + v_ret[1] * v_ret[1] + v_ret[2] * v_ret[2]
