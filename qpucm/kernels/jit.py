@@ -14,9 +14,10 @@ it); later processes load the cache. A kernel's cache is stale as soon as any fi
 ``qpucm/kernels`` changes (:data:`SOURCES_DIGEST`), not only its own: numba links a
 kernel's callees into its compiled code, and its own stamp covers the function's file
 alone, so an edited callee in another file would otherwise run in its old form. On this
-project's 2-core machine the first process of a QP run compiles for 1 to 2 minutes (65-131 s
-measured on 2026-12-21: one kernel covers every robot kind, and the ideal robot's run spent
-about 31 % of it on the hexapod's code); a later one loads in under a second (``qpucm
+project's 2-core machine the first process of a QP run compiles for about a minute on the
+ideal robot (52-65 s measured on 2026-12-22) and a minute and a half on the hexapod (80-93 s:
+the ideal robot's and the Panda's kernels are a specialisation without the hexapod's
+kinematics, see :mod:`qpucm.kernels.fused`); a later one loads in under a second (``qpucm
 bench`` measures both).
 """
 
