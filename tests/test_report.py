@@ -396,3 +396,11 @@ def test_a_scenario_with_its_own_constraints_says_the_paper_has_no_equivalent():
         and "canal" in _extra_note("ucm-canal")[0]
     )
     assert _extra_note("ucm-word-6.3") == []
+
+
+def test_a_rows_turn_medians_split_its_steps_where_its_turns_ended():
+    from qpucm.report.bench_rows import turn_medians_us
+
+    steps_s = np.array([1e-6, 3e-6, 2e-6, 10e-6, 30e-6, 20e-6, 5e-6])
+    assert turn_medians_us(steps_s, [3, 6, 7, 7]) == pytest.approx([2.0, 20.0, 5.0])
+    assert turn_medians_us(steps_s, [100]) == pytest.approx([5.0])  # clamped to the steps

@@ -106,10 +106,20 @@ def _run_note(row: dict[str, Any] | None, quick: bool) -> str:
     return " (quick window)" if quick else ""
 
 
+def _turns(row: dict[str, Any] | None) -> str:
+    """The spread of a row's per-turn medians (its steps run in turns with the other rows')."""
+    turns = (row or {}).get("turn_medians_us") or []
+    if len(turns) < 2:
+        return ""
+    return f"; the medians of its {len(turns)} turns: {min(turns):.1f}-{max(turns):.1f} us"
+
+
 def targets(out: dict[str, Any], res: dict[str, Any]) -> list[dict[str, Any]]:
     rows, quick = out["per_step"], bool(out.get("quick"))
     hexa = _row(rows, robot="spacefab", controller="qp", solver="daqp", engine="compiled")
-    got = [_check("hexapod_compiled_daqp_us", _med(hexa), "", _run_note(hexa, quick))]
+    got = [
+        _check("hexapod_compiled_daqp_us", _med(hexa), "", _run_note(hexa, quick) + _turns(hexa))
+    ]
     pink = res.get("pink_over_qp_panda", {}).get("compiled", math.nan)
     got.append(_check("pink_over_qp", pink, "", " (quick window)" if quick else ""))
     wall = _row(out.get("wall_6000_steps") or [], solver="daqp", engine="compiled")

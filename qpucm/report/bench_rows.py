@@ -111,6 +111,7 @@ class RowRun:
         self.capped = False
         self.error: str | None = None
         self.loop: Loop | None = None
+        self.turn_ends: list[int] = []  # the steps run after each turn
         try:
             self._start()
         except QpucmError as err:
@@ -143,6 +144,7 @@ class RowRun:
         t1 = perf_counter()
         self.wall += t1 - t0
         self.capped = not loop.ended and self.wall > self.budget.cap_s
+        self.turn_ends.append(loop.k)
 
     def result(self) -> dict[str, Any]:
         s = self.spec
@@ -158,7 +160,8 @@ class RowRun:
         if self.loop is None:
             return {**head, **empty_figures(), "run": f"not run: {self.error}", "outcome": "error"}
         rec = self.loop.finish()
-        return {**head, **figures(rec), "wall_s": self.wall, **self._run(rec)}
+        turns = {"turn_medians_us": turn_medians_us(rec.step_time_s, self.turn_ends)}
+        return {**head, **figures(rec), "wall_s": self.wall, **turns, **self._run(rec)}
 
     def _run(self, rec: RunRecord) -> dict[str, Any]:
         n, whole = rec.steps, self.loop.n_max if self.loop else 0
@@ -183,6 +186,18 @@ class RowRun:
             "completed": rec.completed,
             "limit": whole,
         }
+
+
+def turn_medians_us(step_time_s: np.ndarray, turn_ends: list[int]) -> list[float]:
+    """The median step (us) of each turn of a row (the steps between consecutive
+    ``turn_ends``): how far the machine's state moves one row's figure within a run."""
+    out, start = [], 0
+    for end in turn_ends:
+        end = min(end, len(step_time_s))
+        if end > start:
+            out.append(1e6 * float(np.median(step_time_s[start:end])))
+        start = end
+    return out
 
 
 def _short(reason: str, width: int = 90) -> str:
