@@ -506,11 +506,10 @@ def step(
     of ``time.perf_counter``), ``acc[ACC_SOLVE]`` the solve seconds, and the step's solves
     and iterations (zeroed by any mode but SOLVE, which follows a BUILD). A FULL step that
     settled also counts itself in the progress watch ``watch`` (:func:`summary`). One entry
-    point, so that numba compiles and optimises the call
-    graph once. The step's inputs, written to ``P`` first (scalar arguments: cheaper from
-    Python than numpy's item assignments): the period ``dt`` (s), ``cond_max``, the time
-    ``t_now`` (s), ``measured`` (1.0: the measured pose ``Rm``, ``pm`` is in ``W``) and the
-    path's ``s_prev`` (m)."""
+    point, so that numba compiles and optimises the call graph once. The step's inputs,
+    written to ``P`` first (scalar arguments: cheaper from Python than numpy's item
+    assignments): the period ``dt`` (s), ``cond_max``, the time ``t_now`` (s), ``measured``
+    (1.0: the measured pose ``Rm``, ``pm`` is in ``W``) and the path's ``s_prev`` (m)."""
     P[DT], P[COND_MAX], P[T_NOW], P[MEASURED] = dt, cond_max, t_now, measured
     P[off[O_LAW]] = s_prev
     if mode != SOLVE:

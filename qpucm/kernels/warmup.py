@@ -13,7 +13,7 @@ from qpucm.kernels.jit import JIT_ENABLED
 _done: set[Hashable] = set()
 
 
-def warm_up(dry_run: Callable[[], None], kind: Hashable = None) -> float:
+def warm_up(dry_run: Callable[[], None], kind: Hashable) -> float:
     """Run ``dry_run`` (a caller's call of each of its kernels, on copies of its data) once
     per process and ``kind``: the kernels' argument types are the same for every controller
     of one kind (the compiled step's robot kind: the hexapod's kernels have a specialisation
