@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from qpucm.kernels import daqp_c
+from qpucm.kernels import daqp_c, precompile
 from qpucm.kernels import fused as fz
 
 if TYPE_CHECKING:
@@ -31,13 +31,25 @@ def dry_run(cs: CompiledStep) -> None:
     watch = cs.ctl.progress.state.copy()
     solver = (H, f, A, up, lo, x, *args, watch)
     inputs = (float(P[fz.DT]), float(P[fz.COND_MAX]), 0.0, 0.0, 0.0)
-    fz.step(P, W, off, q, cs.legs, st, *path, *solver, 0, 0, fz.MONITOR, *inputs)
-    fz.post(P, W, off, x, f, A, up, lo, fz.FORGET)
-    P[fz.KIND] = fz.EXTERNAL
-    fz.correct(P, W, off, q, cs.legs, st, up, lo, ws.acc, out, watch, fz.MOTION)
-    fz.group(P, W, off, H, f, A, up, lo, x, *args, daqp_c.ALL, 0)
-    fz.step(P, W, off, q, cs.legs, st, *path, *solver, 0, 0, fz.SOLVE, *inputs)
-    fz.step_twist(P, W, off)
+    step = (P, W, off, q, cs.legs, st, *path, *solver, 0, 0, fz.MONITOR, *inputs)
+    post = (P, W, off, x, f, A, up, lo, fz.FORGET)
+    correct = (P, W, off, q, cs.legs, st, up, lo, ws.acc, out, watch, fz.MOTION)
+    group = (P, W, off, H, f, A, up, lo, x, *args, daqp_c.ALL, 0)
+    # the kernels step's compile reaches last, compiled meanwhile by a second process
+    helper = precompile.start(
+        [(fz.correct, correct), (fz.group, group), (fz.post, post)], unless=(fz.step, step)
+    )
+    try:
+        fz.step(*step)
+        fz.post(*post)
+        P[fz.KIND] = fz.EXTERNAL
+        fz.correct(*correct)
+        fz.group(*group)
+        fz.step(P, W, off, q, cs.legs, st, *path, *solver, 0, 0, fz.SOLVE, *inputs)
+        fz.step_twist(P, W, off)
+    finally:
+        if helper is not None:
+            helper.finish()
     ws.drop()
     if cs.kind == fz.EXTERNAL:  # a robot's own kernels (the Panda's products)
         R, p, J = np.empty((3, 3)), np.empty(3), np.empty((6, x.size))

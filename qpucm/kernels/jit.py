@@ -14,11 +14,12 @@ it); later processes load the cache. A kernel's cache is stale as soon as any fi
 ``qpucm/kernels`` changes (:data:`SOURCES_DIGEST`), not only its own: numba links a
 kernel's callees into its compiled code, and its own stamp covers the function's file
 alone, so an edited callee in another file would otherwise run in its old form. On this
-project's 2-core machine the first process of a QP run compiles for about a minute on the
-ideal robot (52-65 s measured on 2026-12-22) and a minute and a half on the hexapod (80-93 s:
-the ideal robot's and the Panda's kernels are a specialisation without the hexapod's
-kinematics, see :mod:`qpucm.kernels.fused`); a later one loads in under a second (``qpucm
-bench`` measures both).
+project's 2-core machine the first process of a QP run compiles for 42-45 s on the ideal
+robot and about a minute on the hexapod (60 s), with a second process compiling the solves'
+kernels meanwhile (:mod:`qpucm.kernels.precompile`; 54-55 s and 87 s without it, measured
+on 2026-12-22; the ideal robot's and the Panda's kernels are a specialisation without the
+hexapod's kinematics, see :mod:`qpucm.kernels.fused`); a later one loads in under a second
+(``qpucm bench`` measures both).
 """
 
 from __future__ import annotations

@@ -56,13 +56,18 @@ def dask_client(scheduler: str | None = None, workers: int = 0) -> Iterator[Any]
         return
     if workers < 0:
         raise ConfigError("--workers", f"must be >= 0 (0: one per core), got {workers}")
+    from qpucm.kernels.precompile import ENV_SWITCH
+
+    n_workers = workers or cores()
     cluster = LocalCluster(
-        n_workers=workers or cores(),
+        n_workers=n_workers,
         threads_per_worker=1,
         processes=True,
         host="127.0.0.1",
         dashboard_address=None,
         silence_logs=logging.ERROR,
+        # several workers use the cores already: no compile helper beside each of them
+        env={ENV_SWITCH: "0"} if n_workers > 1 else {},
     )
     client = Client(cluster, timeout=CONNECT_TIMEOUT_S)
     try:

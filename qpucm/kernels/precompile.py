@@ -1,0 +1,153 @@
+"""A second process that compiles some kernels into the cache while this one compiles the
+rest: a first run uses both cores.
+
+numba compiles in one thread. The compiled step's dry run
+(:mod:`qpucm.controllers.compiled_warmup`) first calls ``fused.step``, whose compile walks
+its whole call graph in source order: the problem's build first, the solves and their
+correction rounds last. A helper started just before it compiles those last kernels
+(``fused.correct``, ``fused.group``, ``fused.post``) for the same argument types and saves
+them in the same numba cache; when this process's compile reaches them, numba loads them
+from the cache instead of compiling them again. On this project's 2-core machine that took
+a cold first run on the ideal robot from 54-59 s to 43-45 s (2026-12-22, see ``qpucm
+bench`` for the committed figure).
+
+The helper is started only when the first kernel of the dry run is neither compiled in
+this process nor in the cache (a cold start), and only with a second core; it compiles,
+saves and exits by itself (its list is fixed). Whatever happens to it, this process
+compiles what it needs itself: the helper can only save work, never change a result (the
+cache holds what this process would have compiled from the same source, stamped with the
+same :data:`qpucm.kernels.jit.SOURCES_DIGEST`, which it checks). ``QPUCM_COMPILE_HELPER=0``
+turns it off.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import os
+import pickle
+import signal
+import subprocess
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numba
+
+from qpucm.kernels.jit import JIT_ENABLED, SOURCES_DIGEST
+
+#: The environment variable that turns the helper off (``0``).
+ENV_SWITCH = "QPUCM_COMPILE_HELPER"
+
+#: A kernel and the arguments of one of its calls from Python.
+Call = tuple[Callable[..., Any], tuple[Any, ...]]
+
+
+def signature(kernel: Any, args: tuple[Any, ...]) -> tuple[Any, ...]:
+    """The argument types numba compiles ``kernel`` for when Python calls it with ``args``."""
+    return tuple(kernel.typeof_pyval(a) for a in args)
+
+
+def is_compiled_or_cached(kernel: Any, args: tuple[Any, ...]) -> bool:
+    """Whether ``kernel`` for the types of ``args`` is compiled in this process or in numba's
+    cache (True too when that cannot be told: then no helper is started)."""
+    try:
+        sig = signature(kernel, args)
+        if sig in kernel.overloads:
+            return True
+        cache = kernel._cache
+        key = cache._index_key(sig, kernel.targetctx.codegen())
+        return key in cache._cache_file._load_index()
+    except Exception:  # numba's private cache API changed: behave as before the helper
+        return True
+
+
+def _cores() -> int:
+    affinity = getattr(os, "sched_getaffinity", None)
+    return len(affinity(0)) if affinity is not None else (os.cpu_count() or 1)
+
+
+class Helper:
+    """The helper process (see the module); :meth:`finish` ends it."""
+
+    def __init__(self, process: subprocess.Popen[bytes]) -> None:
+        self.process = process
+
+    def finish(self, wait: bool = False, timeout_s: float = 120.0) -> int | None:
+        """Wait for the helper (``wait``), or stop it if it is still compiling (this process
+        then compiled its kernels already). Its exit code: 0 when it compiled them all;
+        None when it was stopped."""
+        if not wait and self.process.poll() is None:
+            self.process.send_signal(signal.SIGTERM)  # it removes a half-written file
+        try:
+            code = self.process.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+            return None
+        return None if code in (_STOPPED, -signal.SIGTERM) else code
+
+
+def start(jobs: Sequence[Call], unless: Call) -> Helper | None:
+    """Start a helper that compiles each kernel of ``jobs`` for its arguments' types, unless
+    the kernel of ``unless`` is compiled or cached for its arguments (a warm start), the
+    JIT is off, ``QPUCM_COMPILE_HELPER=0``, this process has one core or is a frozen
+    application."""
+    if not JIT_ENABLED or os.environ.get(ENV_SWITCH, "1") == "0" or _cores() < 2:
+        return None
+    if getattr(sys, "frozen", False):  # sys.executable is the application, not Python
+        return None
+    if is_compiled_or_cached(*unless):
+        return None
+    kernels = [(k.__module__, k.__name__, signature(k, a)) for k, a in jobs]
+    env = dict(os.environ)
+    configured = getattr(numba.config, "CACHE_DIR", "")
+    if configured:
+        env["NUMBA_CACHE_DIR"] = str(configured)
+    # the same qpucm as this process, whatever put it on sys.path
+    root = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
+    process = subprocess.Popen(
+        [sys.executable, "-m", "qpucm.kernels.precompile"],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=env,
+    )
+    assert process.stdin is not None
+    with contextlib.suppress(BrokenPipeError):
+        process.stdin.write(pickle.dumps({"digest": SOURCES_DIGEST, "kernels": kernels}))
+        process.stdin.close()
+    return Helper(process)
+
+
+#: The helper's exit code when it was stopped (SIGTERM) mid-compile.
+_STOPPED = 3
+
+
+class _Stop(Exception):
+    """Raised in the helper by SIGTERM: an ``Exception``, so that numba's cache writer
+    removes its temporary file before it propagates."""
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    raise _Stop
+
+
+def main() -> int:
+    """The helper: compile the kernels it was sent (stdin, pickled) into the cache."""
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        jobs = pickle.loads(sys.stdin.buffer.read())
+        if jobs["digest"] != SOURCES_DIGEST:  # another qpucm's sources: its cache differs
+            return 2
+        for module, name, sig in jobs["kernels"]:
+            getattr(importlib.import_module(module), name).compile(sig)
+    except _Stop:
+        return _STOPPED
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

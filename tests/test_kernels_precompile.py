@@ -1,0 +1,104 @@
+"""The compile helper: a second process that compiles kernels into the shared numba cache
+(qpucm.kernels.precompile). Each test that compiles runs in a fresh interpreter with an
+empty cache folder of its own."""
+
+from __future__ import annotations
+
+import os
+import pickle
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qpucm.kernels import jit, linalg, precompile
+
+pytestmark = pytest.mark.skipif(not jit.JIT_ENABLED, reason="NUMBA_DISABLE_JIT=1: no compiling")
+
+
+def _fresh(code: str, cache: Path, **env: str) -> subprocess.CompletedProcess[str]:
+    """Run ``code`` in a new interpreter whose numba cache is ``cache``."""
+    full_env = {**os.environ, "NUMBA_CACHE_DIR": str(cache), **env}
+    return subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(code)],
+        env=full_env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+
+
+_HELPED = """
+import numpy as np
+from qpucm.kernels import jit, linalg, precompile
+args = (np.eye(3),)
+print("before", precompile.is_compiled_or_cached(linalg.singular_range, args))
+helper = precompile.start([(linalg.singular_range, args)], unless=(linalg.singular_range, args))
+print("started", helper is not None)
+if helper is not None:
+    print("exit", helper.finish(wait=True))
+print("cached", precompile.is_compiled_or_cached(linalg.singular_range, args))
+linalg.singular_range(*args)
+print("compiled here", jit._announced)
+"""
+
+
+def test_the_helper_compiles_into_the_cache_and_this_process_loads_it(tmp_path: Path):
+    done = _fresh(_HELPED, tmp_path)
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.split("\n")
+    assert "before False" in lines
+    if "started False" in lines:  # one core: no helper (precompile._cores)
+        pytest.skip("this machine gives the process one core: the helper is not started")
+    assert "exit 0" in lines
+    assert "cached True" in lines
+    assert "compiled here False" in lines  # loaded from the cache: no compile notice
+    assert not list(tmp_path.rglob("*.tmp.*"))
+
+
+def test_the_switch_turns_the_helper_off(tmp_path: Path):
+    done = _fresh(_HELPED, tmp_path, **{precompile.ENV_SWITCH: "0"})
+    assert done.returncode == 0, done.stderr
+    assert "started False" in done.stdout.split("\n")
+    assert "compiled here True" in done.stdout.split("\n")
+
+
+def test_no_helper_once_the_kernel_is_compiled_in_this_process():
+    args = (np.eye(3),)
+    linalg.singular_range(*args)
+    assert precompile.is_compiled_or_cached(linalg.singular_range, args)
+    job = (linalg.singular_range, args)
+    assert precompile.start([job], unless=job) is None
+
+
+def test_a_helper_of_other_sources_compiles_nothing():
+    """A helper that imported another qpucm (another digest) would stamp the cache with
+    its sources: it refuses instead (exit 2)."""
+    jobs = {"digest": b"another qpucm", "kernels": [("qpucm.kernels.linalg", "singular_range", ())]}
+    done = subprocess.run(
+        [sys.executable, "-m", "qpucm.kernels.precompile"],
+        input=pickle.dumps(jobs),
+        capture_output=True,
+        timeout=120,
+        check=False,
+    )
+    assert done.returncode == 2, done.stderr
+
+
+def test_a_stopped_helper_leaves_no_temporary_file(tmp_path: Path):
+    code = """
+    import numpy as np
+    from qpucm.kernels import fused, precompile
+    P, W, off = np.zeros(400), np.zeros(400), np.zeros(60, dtype=np.int64)
+    job = (fused.step_twist, (P, W, off))
+    helper = precompile.start([job], unless=job)
+    print("stopped", helper is not None and helper.finish() in (None, 0))
+    """
+    done = _fresh(code, tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "stopped" in done.stdout
+    assert not list(tmp_path.rglob("*.tmp.*"))
