@@ -30,7 +30,6 @@ import signal
 import subprocess
 import sys
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from typing import Any
 
 import numba
@@ -39,6 +38,15 @@ from qpucm.kernels.jit import JIT_ENABLED, SOURCES_DIGEST
 
 #: The environment variable that turns the helper off (``0``).
 ENV_SWITCH = "QPUCM_COMPILE_HELPER"
+
+#: The helper's command: the parent's sys.path (the first pickle on stdin), then :func:`main`.
+_BOOT = (
+    "import pickle, sys; sys.path[:] = pickle.load(sys.stdin.buffer); "
+    "from qpucm.kernels.precompile import main; sys.exit(main())"
+)
+
+#: The helper's exit code when it was stopped (SIGTERM) mid-compile.
+_STOPPED = 3
 
 #: A kernel and the arguments of one of its calls from Python.
 Call = tuple[Callable[..., Any], tuple[Any, ...]]
@@ -105,11 +113,8 @@ def start(jobs: Sequence[Call], unless: Call) -> Helper | None:
     configured = getattr(numba.config, "CACHE_DIR", "")
     if configured:
         env["NUMBA_CACHE_DIR"] = str(configured)
-    # the same qpucm as this process, whatever put it on sys.path
-    root = str(Path(__file__).resolve().parents[2])
-    env["PYTHONPATH"] = os.pathsep.join([root, *filter(None, [env.get("PYTHONPATH")])])
     process = subprocess.Popen(
-        [sys.executable, "-m", "qpucm.kernels.precompile"],
+        [sys.executable, "-c", _BOOT],
         stdin=subprocess.PIPE,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -117,13 +122,11 @@ def start(jobs: Sequence[Call], unless: Call) -> Helper | None:
     )
     assert process.stdin is not None
     with contextlib.suppress(BrokenPipeError):
+        # this process's sys.path first: the helper imports the same qpucm and numba
+        process.stdin.write(pickle.dumps(list(sys.path)))
         process.stdin.write(pickle.dumps({"digest": SOURCES_DIGEST, "kernels": kernels}))
         process.stdin.close()
     return Helper(process)
-
-
-#: The helper's exit code when it was stopped (SIGTERM) mid-compile.
-_STOPPED = 3
 
 
 class _Stop(Exception):
@@ -136,10 +139,11 @@ def _on_sigterm(signum: int, frame: Any) -> None:
 
 
 def main() -> int:
-    """The helper: compile the kernels it was sent (stdin, pickled) into the cache."""
+    """The helper: compile the kernels it was sent (the next pickle on stdin) into the
+    cache."""
     signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        jobs = pickle.loads(sys.stdin.buffer.read())
+        jobs = pickle.load(sys.stdin.buffer)
         if jobs["digest"] != SOURCES_DIGEST:  # another qpucm's sources: its cache differs
             return 2
         for module, name, sig in jobs["kernels"]:
