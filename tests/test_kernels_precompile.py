@@ -52,7 +52,7 @@ def test_the_helper_compiles_into_the_cache_and_this_process_loads_it(tmp_path: 
     assert done.returncode == 0, done.stderr
     lines = done.stdout.split("\n")
     assert "before False" in lines
-    if "started False" in lines:  # one core: no helper (precompile._cores)
+    if "started False" in lines:  # one core: no helper (precompile.cores)
         pytest.skip("this machine gives the process one core: the helper is not started")
     assert "exit 0" in lines
     assert "cached True" in lines

@@ -71,9 +71,13 @@ def is_compiled_or_cached(kernel: Any, args: tuple[Any, ...]) -> bool:
         return True
 
 
-def _cores() -> int:
-    affinity = getattr(os, "sched_getaffinity", None)
-    return len(affinity(0)) if affinity is not None else (os.cpu_count() or 1)
+def cores() -> int:
+    """The cores this process may use (the helper's condition, and the default number of
+    workers of :func:`qpucm.sweep.engine.dask_client`)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
 
 
 class Helper:
@@ -102,7 +106,7 @@ def start(jobs: Sequence[Call], unless: Call) -> Helper | None:
     the kernel of ``unless`` is compiled or cached for its arguments (a warm start), the
     JIT is off, ``QPUCM_COMPILE_HELPER=0``, this process has one core or is a frozen
     application."""
-    if not JIT_ENABLED or os.environ.get(ENV_SWITCH, "1") == "0" or _cores() < 2:
+    if not JIT_ENABLED or os.environ.get(ENV_SWITCH, "1") == "0" or cores() < 2:
         return None
     if getattr(sys, "frozen", False):  # sys.executable is the application, not Python
         return None

@@ -10,7 +10,6 @@ tasks of a worker that dies. Ctrl-C cancels the futures and closes the cluster.
 from __future__ import annotations
 
 import logging
-import os
 import time
 import uuid
 from collections.abc import Callable, Generator, Iterator, Sequence
@@ -26,14 +25,6 @@ RETRIES = 2
 RESUBMITS = 3
 #: Seconds to wait for a cluster to answer or to start.
 CONNECT_TIMEOUT_S = 30
-
-
-def cores() -> int:
-    """The cores this process may use."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - not Linux
-        return os.cpu_count() or 1
 
 
 @contextmanager
@@ -56,7 +47,7 @@ def dask_client(scheduler: str | None = None, workers: int = 0) -> Iterator[Any]
         return
     if workers < 0:
         raise ConfigError("--workers", f"must be >= 0 (0: one per core), got {workers}")
-    from qpucm.kernels.precompile import ENV_SWITCH
+    from qpucm.kernels.precompile import ENV_SWITCH, cores
 
     n_workers = workers or cores()
     cluster = LocalCluster(
