@@ -8,7 +8,8 @@ The public API, importable from here (loaded on first use, so ``import qpucm`` s
     sc = qpucm.load_scenario("ucm-word-6.3")
     ctrl, drive = qpucm.prepare(sc, controller="qp", constraints=[my_constraint])
     while not ((rec := ctrl.step(drive.q)).done or rec.stop):
-        drive.command(rec.qdot, sc.dt)
+        if drive.command(rec.qdot, sc.dt).stopped:  # a limit or a non-finite command
+            break
 
 and, to build and solve one QP yourself, ``qpucm.build_qp(state, tasks, constraints)`` and
 ``qpucm.solve(state, tasks, constraints, dt, solver="daqp")``.

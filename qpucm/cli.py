@@ -1,7 +1,9 @@
 """The ``qpucm`` command line: scenarios, run, compare, bench, sweep.
 
-Errors print one line on stderr and exit with status 2 (1 for a run that stopped short,
-130 after Ctrl-C); no traceback.
+Errors print one line on stderr and exit with status 2; ``qpucm run`` exits 0 only when the
+task completed with no breach, 1 when it stopped short, 3 when its record holds a breach of
+a hard constraint or a UCM violation at any pose reached (the final one included), 130
+after Ctrl-C; no traceback.
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ import argparse
 import json
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, NoReturn
 
 from qpucm.exceptions import ConfigError, QpucmError
@@ -22,8 +24,18 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
+DESCRIPTION = (
+    "Steer a robot-held surgical tool through an incision (RCM or UCM) while its tip follows "
+    "a 3D path: the paper's null-space controller and a per-step QP. Commands: scenarios "
+    "(list the built-in scenarios), run (one scenario), compare (every controller on the "
+    "built-in scenarios), bench (steps and QP solvers), sweep (parameter studies on Dask), "
+    "serve (a simulated robot over TCP)."
+)
+"""``qpucm --help``'s text: plain words, no reStructuredText markup, every command named."""
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="qpucm", description=__doc__.splitlines()[0] if __doc__ else "")
+    p = _Parser(prog="qpucm", description=DESCRIPTION)
     from qpucm import __version__
 
     p.add_argument("--version", action="version", version=f"qpucm {__version__}")
@@ -176,20 +188,15 @@ def _scenarios() -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from qpucm.io import check_output_file, check_output_folder
     from qpucm.scenarios import load_scenario
     from qpucm.scenarios.runner import prepare, run_prepared
 
-    files = {"--json": None if args.json == "-" else args.json, "--save": args.save}
-    files["--html"] = args.html
-    for flag, file in files.items():
-        if file:
-            check_output_file(file, flag)
-    if args.plot:
-        check_output_folder(args.plot, "--plot")
-    _check_distinct(files)
+    _check_run_outputs(args)  # before any work: a run's results are never lost to a typo
     sc = load_scenario(args.scenario, args.set)
     ctrl, drive = prepare(sc, args.controller, args.solver)  # every check before the bar
+    warning = sc.safety.warning()  # lowering safety is said aloud, before anything runs
+    if warning:
+        print(f"qpucm: warning: {warning}", file=sys.stderr)
     if args.check:
         print(f"{sc.name}: valid ({ctrl.__class__.__name__}, robot {sc.robot}); not run")
         return 0
@@ -216,34 +223,66 @@ def _run(args: argparse.Namespace) -> int:
         print(run_summary(metrics))
     if record.reason.startswith("interrupted"):
         return 130
-    return 0 if record.completed else 1
+    from qpucm.simulation.record import exit_status
+
+    return exit_status(record)  # 0 completed, 1 stopped short, 3 any breach
+
+
+def _check_run_outputs(args: argparse.Namespace) -> None:
+    from qpucm.io import check_output_file, check_output_folder
+
+    files = {"--json": args.json, "--save": args.save, "--html": args.html}
+    for flag, file in files.items():
+        if file is not None:  # "" is a name too, and refused
+            check_output_file(file, flag, stdout=flag == "--json")
+    if args.plot is not None:
+        check_output_folder(args.plot, "--plot")
+    _check_distinct(files)
 
 
 def _write_outputs(args: argparse.Namespace, record: Any, metrics: dict, sc: Any) -> None:
-    from qpucm.io import atomic_write_text
+    """Write every output asked for; a failed one does not stop the others."""
+    from qpucm.io import write_each
 
-    if args.json == "-":
-        print(json.dumps(metrics, indent=2))
-    elif args.json:
-        atomic_write_text(args.json, json.dumps(metrics, indent=2) + "\n")
-    if args.save:
-        record.save(args.save)
-    if args.plot:
-        from qpucm.viz.plots import plot_run
+    write_each(_output_writers(args, record, metrics, sc))
 
-        os.makedirs(args.plot, exist_ok=True)  # the named folder only: its parent was checked
-        plot_run(record, args.plot, path=sc.path, scenario=sc)
-    if args.html:
+
+def _output_writers(
+    args: argparse.Namespace, record: Any, metrics: dict, sc: Any
+) -> list[tuple[str, str, Callable[[], object]]]:
+    """(option, path, write()) of each output asked for, in the order they are written."""
+    from qpucm.io import write_output
+
+    writers: list[tuple[str, str, Callable[[], object]]] = []
+    if args.json is not None:
+        text = json.dumps(metrics, indent=2) + "\n"
+        writers.append(("--json", args.json, lambda: write_output(args.json, text, "--json")))
+    if args.save is not None:
+        writers.append(("--save", args.save, lambda: record.save(args.save)))
+    if args.plot is not None:
+        writers.append(("--plot", args.plot, lambda: _write_plots(args.plot, record, sc)))
+    if args.html is not None:
         from qpucm.viz.replay import write_replay_html
 
-        write_replay_html(record, sc, args.html)
+        writers.append(("--html", args.html, lambda: write_replay_html(record, sc, args.html)))
+    return writers
+
+
+def _write_plots(folder: str, record: Any, sc: Any) -> None:
+    from qpucm.viz.plots import plot_run
+
+    os.makedirs(folder, exist_ok=True)  # the named folder only: its parent was checked
+    plot_run(record, folder, path=sc.path, scenario=sc)
 
 
 def _check_distinct(files: dict[str, str | None]) -> None:
-    """Two outputs into one file would overwrite each other: refuse."""
+    """Two outputs into one file would overwrite each other: refuse. A device, a FIFO or
+    stdout takes several outputs one after the other."""
+    from qpucm.io import is_regular_output
+
     seen: dict[str, str] = {}
     for flag, file in files.items():
-        if not file:
+        if not file or not is_regular_output(file):
             continue
         key = os.path.realpath(file)
         if key in seen:

@@ -7,6 +7,7 @@ input also derive from :class:`ValueError` (or :class:`LookupError`), so that a 
 
 from __future__ import annotations
 
+import os
 import reprlib
 from typing import Any
 
@@ -45,6 +46,23 @@ class ConfigError(QpucmError, ValueError):
         self.field = field
         shown = field if len(field) <= QUOTE_CHARS else field[: QUOTE_CHARS - 3] + "..."
         super().__init__(f"{shown}: {message}" if field else message)
+
+
+class CommandError(QpucmError, ValueError):
+    """A command does not fit what receives it: e.g. a joint velocity of the wrong shape given
+    to :meth:`qpucm.robots.base.Drive.command` (a programming error, raised at once rather
+    than stopping the robot silently).
+
+    Attributes:
+        expected: the shape expected, e.g. ``(12,)``. got: the shape given.
+    """
+
+    def __init__(
+        self, message: str, expected: tuple[int, ...] = (), got: tuple[int, ...] = ()
+    ) -> None:
+        self.expected = expected
+        self.got = got
+        super().__init__(message)
 
 
 class GeometryError(QpucmError, ValueError):
@@ -99,3 +117,26 @@ class UnreachablePose(QpucmError, ValueError):
 
 class LinkError(QpucmError, RuntimeError):
     """A controller-robot link failed (bad message, timeout, closed socket)."""
+
+
+class OutputError(QpucmError, OSError):
+    """An output could not be written: names the option and the path, and why.
+
+    Attributes:
+        option: the command-line option (e.g. ``"--json"``), or ``""``.
+        path: the path as given.
+    """
+
+    def __init__(self, option: str, path: str | os.PathLike[str], err: OSError) -> None:
+        super().__init__(err.errno, err.strerror)
+        self.option, self.path = option, str(path)
+        why = err.strerror or str(err)
+        where = "stdout" if self.path == "-" else quote(self.path)
+        self.message = f"{option + ': ' if option else ''}cannot write {where}: {why}"
+
+    def __str__(self) -> str:
+        return self.message
+
+
+class FolderBusy(QpucmError, RuntimeError):
+    """Another sweep is writing the result folder (it holds the folder's lock)."""

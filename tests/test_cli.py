@@ -43,7 +43,10 @@ def test_run_json_to_stdout_has_the_stable_keys(tmp_path):
 BAD_INPUT = [
     (["run", "no-such-scenario"], "unknown scenario 'no-such-scenario'"),
     (["run", "ucm-word-6.3", "--set", "bogus=1"], "bogus: unknown key"),
-    (["run", "ucm-word-6.3", "--set", "tool.radius_mm=-1"], "tool.radius_mm: must be > 0"),
+    (
+        ["run", "ucm-word-6.3", "--set", "tool.radius_mm=-1"],
+        "tool.radius_mm: must be >= 1",
+    ),
     (["run", "ucm-word-6.3", "--set", "incision.d_min_mm=3"], "incision.d_min_mm"),
     (["run", "ucm-word-6.3", "--set", "path.type=line", "--set", "path.length_mm=0"], "path"),
     (
@@ -141,3 +144,15 @@ def test_check_validates_without_running(tmp_path, capsys):
     js = tmp_path / "m.json"
     assert main(["run", "ucm-word-6.3", "--check", "--json", str(js)]) == 0
     assert "valid" in capsys.readouterr().out and not js.exists()
+
+
+def test_help_is_plain_text_and_names_every_command(capsys):
+    """Issue 26 item 10: no reStructuredText markup, and the description names each
+    subcommand (serve included)."""
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    out = capsys.readouterr().out
+    assert "``" not in out and ":class:" not in out
+    description = out.split("positional arguments")[0]
+    for command in ("scenarios", "run", "compare", "bench", "sweep", "serve"):
+        assert f"{command} (" in " ".join(description.split()), command

@@ -68,7 +68,7 @@ BAD_FILES = [
     ("unknown sub-key", {"tool__colour": "red"}, "tool.colour: unknown key"),
     ("wrong type", {"Te_s": "fast"}, "Te_s: must be a number"),
     ("wrong type in a list", {"incision__centre_mm": [0, "x", 0]}, "incision.centre_mm"),
-    ("negative radius", {"tool__radius_mm": -1}, "tool.radius_mm: must be > 0"),
+    ("negative radius", {"tool__radius_mm": -1}, "tool.radius_mm: must be >= 1"),
     ("d_min > d_max", {"incision__d_min_mm": 2}, "incision.d_min_mm"),
     ("d_max > d_cri", {"incision__d_max_mm": 1.6}, "incision.d_cri_mm"),
     ("zero-length path", {"path": {"type": "line", "length_mm": 0}}, "path.length_mm"),
@@ -402,7 +402,7 @@ def _alias_bomb(levels: int) -> str:
 
 
 ISSUE_10_FILES = [
-    ("v_tis 1e308", {"gains__v_tis_mm_s": "1e308"}, "gains.v_tis_mm_s: must be in (0, 1000] mm/s"),
+    ("v_tis 1e308", {"gains__v_tis_mm_s": "1e308"}, "gains.v_tis_mm_s: must be in (0, 100] mm/s"),
     ("Te 1e308", {"Te_s": "1e308"}, "Te_s: must be in (0, 1] s"),
     ("400-digit integer", {"Te_s": "9" * 400}, "Te_s: must be finite"),
     ("400-digit entry", {"path__entry_mm": "9" * 400}, "path.entry_mm: must be finite"),
@@ -417,7 +417,7 @@ ISSUE_10_FILES = [
     ("recursive alias", {"name": "&r [*r]"}, "refers to a value that contains it"),
     ("long string", {"name": "[" + "'x' ," * 10_000 + "]"}, "name: must be a string"),
     ("gamma above 1/Te", {"gains__gamma": "101"}, "gains.gamma: must be in (0, 100]"),
-    ("huge tool", {"tool__radius_mm": "1e9"}, "tool.radius_mm: must be in (0, 5000] mm"),
+    ("huge tool", {"tool__radius_mm": "1e9"}, "tool.radius_mm: must be in [1, 2000] mm"),
     ("huge turns", {"path": "{type: helix, turns: 1e6}"}, "path.turns: must be in (0, 100]"),
 ]
 

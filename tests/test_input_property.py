@@ -6,6 +6,12 @@ The examples are arbitrary YAML trees, numbers (huge, tiny, NaN, inf, 400-digit 
 number-like strings (``-e5``, ``1e-``, ``0x10``, ``.inf``), deep nesting and alias bombs,
 placed at any field of a built-in scenario, in a file or through ``--set``. Only the loader
 path runs (``--check`` builds the robot, the start pose and the controller, never a run).
+
+A second property (issue 24) gives bad *files*: a FIFO, a zero or urandom device (made with
+``mknod`` in a temporary folder, as root only), a symbolic link to one of them or to itself,
+a folder, a sparse file of a huge declared size, a document with a key given twice, or huge
+declared sizes in the text (steps of a run, runs of a sweep), as the scenario, as its CSV
+path or as a sweep spec (``sweep --list``): each is refused in one line, at once.
 """
 
 from __future__ import annotations
@@ -14,7 +20,10 @@ import contextlib
 import io
 import math
 import os
+import signal
+import stat
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -181,3 +190,133 @@ def test_every_input_is_accepted_or_refused_in_one_line(case):
     assert err.count("\n") == 1 and err.endswith("\n"), err[:500]
     assert len(err.rstrip("\n")) <= MAX_LINE, err[:500]
     assert err.startswith("qpucm: error:") and "Traceback" not in err, err[:500]
+
+
+# -- files (issue 24): devices, FIFOs, symlinks, folders, huge sizes, duplicate keys ------------
+
+ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
+SPECIAL = ("fifo", "folder", "sparse", "link-fifo", "link-loop") + (
+    ("zero", "urandom", "link-zero") if ROOT else ()
+)
+EXPECT = {
+    "fifo": "is a FIFO",
+    "folder": "is a folder",
+    "sparse": "is larger than",
+    "link-fifo": "is a FIFO",
+    "link-loop": "cannot read",
+    "zero": "is a character device",
+    "urandom": "is a character device",
+    "link-zero": "is a character device",
+}
+SPEC_TEXT = "name: p\nscenario: outside-6.1\naxes:\n  gains.lambda: [0.5, 1.0]\n"
+SCENARIO_TEXT = yaml.safe_dump(load_spec("outside-6.1"), width=10**6)
+
+
+def _special(folder: Path, kind: str, name: str, size: int) -> Path:
+    """Make a file of ``kind`` named ``name`` in ``folder`` (never anything in /dev)."""
+    p = folder / name
+    if kind == "fifo":
+        os.mkfifo(p)
+    elif kind == "folder":
+        p.mkdir()
+    elif kind == "sparse":
+        with open(p, "wb") as f:
+            f.truncate(size)
+    elif kind in ("zero", "urandom"):
+        os.mknod(p, stat.S_IFCHR | 0o666, os.makedev(1, 5 if kind == "zero" else 9))
+    elif kind == "link-loop":
+        p.symlink_to(p)
+    else:  # link-fifo, link-zero: a symbolic link to the target kind
+        target = _special(folder, kind.removeprefix("link-"), name + ".target", size)
+        p.symlink_to(target)
+    return p
+
+
+class _Hang(Exception):
+    pass
+
+
+@contextlib.contextmanager
+def _alarm(seconds: int):
+    """Raise :class:`_Hang` in the main thread after ``seconds`` (POSIX; no guard elsewhere)."""
+    if not hasattr(signal, "SIGALRM"):
+        yield
+        return
+
+    def hang(signum, frame):
+        raise _Hang(f"still running after {seconds} s")
+
+    old = signal.signal(signal.SIGALRM, hang)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+
+
+def _duplicated(text: str, key: str) -> str:
+    """``text`` (block YAML) with the top-level ``key`` given once more at the end."""
+    value = yaml.safe_load(text)[key]
+    return text + yaml.safe_dump({key: value}, width=10**6)
+
+
+huge = st.integers(min_value=257 * 1024, max_value=2**42)
+file_cases = st.one_of(
+    st.tuples(
+        st.just("special"), st.sampled_from(SPECIAL), st.sampled_from(("run", "csv", "sweep")), huge
+    ),
+    st.tuples(
+        st.just("duplicate"),
+        st.sampled_from(sorted(load_spec("outside-6.1"))),
+        st.sampled_from(("run", "sweep")),
+        st.just(0),
+    ),
+    st.tuples(
+        st.just("steps"), st.floats(1e-320, 1e-4), st.just("run"), st.floats(1e4 + 1, 86_400)
+    ),
+    st.tuples(st.just("samples"), st.integers(100_001, 10**30), st.just("sweep"), st.just(0)),
+)
+
+
+@settings(max_examples=40, deadline=None, derandomize=True, database=None)
+@given(case=file_cases)
+def test_every_bad_file_is_refused_in_one_line_at_once(case):
+    what, detail, role, size = case
+    folder = Path(tempfile.mkdtemp(dir=_TMP))
+    expect = ""
+    if what == "special":
+        target = _special(folder, detail, "input", size)
+        expect = EXPECT[detail]
+        if role == "csv":
+            text = SCENARIO_TEXT.replace("path: null", "path: {type: csv, file: input}")
+            target = folder / "s.yaml"
+            target.write_text(text, encoding="utf-8")
+            expect = "path.file: " if detail != "sparse" else "is larger than 512 KiB"
+    elif what == "duplicate":
+        base = SCENARIO_TEXT if role == "run" else SPEC_TEXT
+        key = detail if role == "run" else "axes"
+        target = folder / "d.yaml"
+        target.write_text(_duplicated(base, key), encoding="utf-8")
+        expect = f"key '{key}' is given twice (lines "
+    elif what == "steps":  # at least 1e8 steps: refused by the step bound before anything
+        spec = yaml.safe_load(SCENARIO_TEXT)
+        spec.update(Te_s=detail, max_time_s=size)
+        target = folder / "s.yaml"
+        target.write_text(yaml.safe_dump(spec, width=10**6), encoding="utf-8")
+        expect = "max_time_s: "
+    else:
+        target = folder / "w.yaml"
+        spec = SPEC_TEXT.replace("[0.5, 1.0]", "{uniform: [0.1, 1]}")
+        target.write_text(spec + f"combine: random\nsamples: {detail}\n", encoding="utf-8")
+        expect = "samples: must be <= 100000"
+    argv = ["run", str(target), "--check"] if role != "sweep" else ["sweep", str(target), "--list"]
+    t0 = time.monotonic()
+    with _alarm(30):  # a blocking open of a FIFO would otherwise hang the suite
+        code, err = _run(argv)
+    event(f"{what} {detail if what == 'special' else ''} {role}: exit {code}")
+    assert time.monotonic() - t0 < 20, argv
+    assert code == 2, (code, err)
+    assert err.count("\n") == 1 and err.startswith("qpucm: error:"), err[:500]
+    assert "Traceback" not in err and len(err.rstrip("\n")) <= MAX_LINE, err[:500]
+    assert expect in err, (expect, err)

@@ -307,7 +307,9 @@ def test_the_paper_controller_records_its_breaches_and_goes_on():
     assert m["breaches"]["by_constraint"].get("ucm", 0) > 0
     # the monitor and the record's own test of the true lateral agree, step by step
     ucm_steps = rec.breach & rec.inside & (rec.lateral_m > rec.d_max_m + 1e-6)
-    assert np.count_nonzero(ucm_steps) == m["inside"]["ucm_violations"]
+    fin = rec.meta.get("final_pose") or {}  # the pose after the last command counts too
+    final = fin.get("phase") == "inside" and fin["lateral_m"] > rec.d_max_m + 1e-6
+    assert np.count_nonzero(ucm_steps) + final == m["inside"]["ucm_violations"]
     assert "breached" not in m["reason"]
 
 

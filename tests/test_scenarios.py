@@ -32,7 +32,7 @@ def test_builtin_scenarios_load_in_si_units(name):
 
 BAD = [
     ({"unknown_key": 1}, "unknown_key: unknown key"),
-    ({"tool.radius_mm": -16}, r"tool.radius_mm: must be > 0"),
+    ({"tool.radius_mm": -16}, r"tool.radius_mm: must be >= 1"),
     ({"tool.radius_mm": "'big'"}, r"tool.radius_mm: must be a number"),
     ({"incision.d_min_mm": 2.0}, r"incision.d_min_mm: d_min \(2 mm\) must be below d_max"),
     ({"incision.d_cri_mm": 1.0}, r"incision.d_cri_mm"),

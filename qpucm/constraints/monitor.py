@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -33,6 +34,8 @@ from qpucm.tasks.state import State
 BREACH_TOLERANCE = 1e-6
 #: A Jacobian whose smallest singular value is below this fraction of its largest is singular.
 SINGULAR_RCOND = 1e-9
+#: A breach tolerance above this (0.01 mm) lowers safety: it is said aloud, m.
+LOWERED_TOLERANCE = 1e-5
 
 
 @dataclass(frozen=True)
@@ -64,6 +67,40 @@ class SafetyOptions:
             raise ConfigError(
                 "safety.no_progress_s", f"must be in (0, 3600] s, got {self.no_progress_s!r}"
             )
+
+    def lowered(self) -> list[str]:
+        """How these options lower safety, one phrase each (empty: they do not).
+
+        Said aloud: an explicit ``stop_on_breach`` false (None, a controller's own default,
+        is not a lowering: the paper's controller records its breaches by design), a
+        ``breach_tolerance`` above :data:`LOWERED_TOLERANCE` (0.01 mm), and
+        ``check_jacobian`` false."""
+        out = []
+        if self.stop_on_breach is False:
+            out.append("stop_on_breach is false (breaches are recorded, the run goes on)")
+        if self.breach_tolerance > LOWERED_TOLERANCE:
+            out.append(
+                f"breach_tolerance_mm is {1e3 * self.breach_tolerance:g} (above "
+                f"{1e3 * LOWERED_TOLERANCE:g} mm: a constraint passed by less is not a breach)"
+            )
+        if not self.check_jacobian:
+            out.append("check_jacobian is false (a singular Jacobian does not stop the robot)")
+        return out
+
+    def warning(self) -> str:
+        """``"safety lowered: ..."`` (the phrases of :meth:`lowered`, one line), or ``""``."""
+        lowered = self.lowered()
+        return f"safety lowered: {'; '.join(lowered)}" if lowered else ""
+
+    def summary(self, stops: bool) -> dict[str, Any]:
+        """What a run's record keeps of these options (JSON-ready; tolerance in mm):
+        ``stops`` is whether a breach stops the robot (the controller's default applied)."""
+        return {
+            "lowered": self.lowered(),
+            "breach_tolerance_mm": 1e3 * self.breach_tolerance,
+            "stop_on_breach": bool(stops),
+            "check_jacobian": bool(self.check_jacobian),
+        }
 
 
 @dataclass

@@ -35,7 +35,7 @@ from qpucm.controllers.progress import ProgressWatch
 from qpucm.exceptions import ConfigError, GeometryError, quote
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array, Pose
-from qpucm.geometry.tools import Tool
+from qpucm.geometry.tools import Tool, si_number
 from qpucm.robots.base import Robot
 from qpucm.tasks.alignment import AlignmentTask
 from qpucm.tasks.geometry import Snapshot, snapshot
@@ -53,12 +53,18 @@ class Gains:
     """Controller gains, SI units.
 
     Attributes:
-        lam: lambda, gain of the alignment / lateral task, 1/s.
-        gamma: gamma, gain of the approach task (outside phase), 1/s.
-        v_tis: tool tip speed along the path, m/s.
+        lam: lambda, gain of the alignment / lateral task, 1/s, > 0.
+        gamma: gamma, gain of the approach task (outside phase), 1/s, > 0.
+        v_tis: tool tip speed along the path, m/s, up to 0.1 m/s (:data:`V_TIS_MAX_M_S`).
         beta: return gain of the path-following law, 1/s (negative).
-        approach_tolerance: the outside phase ends when the tip is this close to O_r, m.
-        window: how far ahead of its progress the path projection may look, m.
+        approach_tolerance: the outside phase ends when the tip is this close to O_r, m,
+            up to 10 mm.
+        window: how far ahead of its progress the path projection may look, m, up to 0.1 m.
+
+    Raises:
+        ConfigError: naming the argument (``Gains.v_tis``...) and its SI unit, for a value
+            that is not a number or not plausible (``Gains(v_tis=2.0)`` asks for 2 m/s); the
+            scenario loader checks its own keys (``gains.v_tis_mm_s``...) first.
     """
 
     lam: float = 1.0
@@ -69,23 +75,82 @@ class Gains:
     window: float = 1e-3
 
     def __post_init__(self) -> None:
-        for name in ("lam", "gamma", "v_tis", "approach_tolerance", "window"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"gains.{_edge_name(name)}", f"must be > 0, got {v!r}")
-        if not (math.isfinite(self.beta) and self.beta < 0):
+        for name, hi, what, unit in _GAIN_RANGES:
+            v = si_number(f"Gains.{name}", getattr(self, name), 0.0, hi, what, unit, lo_open=True)
+            object.__setattr__(self, name, v)
+        beta = self.beta
+        if isinstance(beta, bool) or not isinstance(beta, numbers.Real):
+            raise ConfigError("Gains.beta", f"must be a number in 1/s, got {quote(beta)}")
+        if not (math.isfinite(beta) and beta < 0):
             raise ConfigError(
-                "gains.beta", f"must be < 0 (it points back to the path), got {self.beta!r}"
+                "Gains.beta", f"must be < 0 1/s (it points back to the path), got {beta!r}"
             )
+        object.__setattr__(self, "beta", float(beta))
 
 
-def _edge_name(name: str) -> str:
-    return {
-        "lam": "lambda",
-        "v_tis": "v_tis_mm_s",
-        "approach_tolerance": "approach_tolerance_mm",
-        "window": "window_mm",
-    }.get(name, name)
+#: Plausible tip speed ``Gains.v_tis``, m/s: at most 0.1 m/s (100 mm/s).
+V_TIS_MAX_M_S = 0.1
+#: (argument, largest plausible value, what it is, SI unit) of the positive gains.
+_GAIN_RANGES = (
+    ("lam", math.inf, "gain lambda", "1/s"),
+    ("gamma", math.inf, "gain gamma", "1/s"),
+    ("v_tis", V_TIS_MAX_M_S, "tip speed", "m/s"),
+    ("approach_tolerance", 1e-2, "approach tolerance", "m"),
+    ("window", 0.1, "projection window", "m"),
+)
+#: The largest plausible value of each positive gain, SI (the scenario reader's mm ranges).
+GAIN_MAX_SI = {name: hi for name, hi, _what, _unit in _GAIN_RANGES}
+
+
+def _constraint_label(k: int, c: object) -> str:
+    """``constraints[k] (its repr)``, for messages."""
+    name = getattr(c, "name", None)
+    shown = repr(name) if isinstance(name, str) and name else quote(c, 60)
+    return f"constraints[{k}] ({shown})"
+
+
+def check_constraints(constraints: Sequence[Constraint]) -> list[Constraint]:
+    """``constraints`` as a list, each checked to have the members of the
+    :class:`~qpucm.constraints.base.Constraint` protocol: ``name`` (a str), ``rows(state)``
+    and ``margin(state)`` (callables).
+
+    Raises:
+        ConfigError: naming ``constraints[k]`` (and the object) and the missing member.
+    """
+    if isinstance(constraints, (str, bytes)) or not hasattr(constraints, "__iter__"):
+        raise ConfigError("constraints", f"must be a list of constraints, got {quote(constraints)}")
+    out = list(constraints)
+    need = "a constraint needs name (a str), rows(state) and margin(state) (see qpucm.Constraint)"
+    for k, c in enumerate(out):
+        missing = [m for m in ("name", "rows", "margin") if not hasattr(c, m)]
+        if missing:
+            raise ConfigError(_constraint_label(k, c), f"has no {', '.join(missing)}; {need}")
+        if not isinstance(c.name, str):
+            raise ConfigError(
+                _constraint_label(k, c), f"name must be a str, got {quote(c.name)}; {need}"
+            )
+        for member in ("rows", "margin"):
+            if not callable(getattr(c, member)):
+                raise ConfigError(_constraint_label(k, c), f"{member} is not callable; {need}")
+    return out
+
+
+def check_margins(constraints: Sequence[Constraint], state: State) -> None:
+    """Evaluate each constraint's ``margin(state)`` once and check that it is a
+    :class:`~qpucm.constraints.base.Margin` (the first inside step does it, so that a
+    ``margin()`` returning a float fails with its name, not an AttributeError later).
+
+    Raises:
+        ConfigError: naming ``constraints[k]`` and the type it returned.
+    """
+    for k, c in enumerate(constraints):
+        m = c.margin(state)
+        if not isinstance(m, Margin):
+            raise ConfigError(
+                f"{_constraint_label(k, c)}.margin",
+                f"returned {type(m).__name__} {quote(m, 40)}; it must return a qpucm.Margin("
+                "constraint, quantity, value, bound, margin), SI, margin >= 0 when it holds",
+            )
 
 
 @dataclass
@@ -151,13 +216,16 @@ class Controller(ABC):
             (:class:`~qpucm.constraints.monitor.SafetyOptions`).
         constraints: hard constraints of the inside phase besides the incision's own (a
             second wall, a canal, a cone of directions, your own): the QP holds them, and
-            the monitor grades them for every controller.
+            the monitor grades them for every controller. Each must have ``name`` (a str),
+            ``rows(state)`` and ``margin(state)``: checked here (ConfigError naming
+            ``constraints[k]``), and ``margin``'s result (a ``Margin``) at its first use.
 
     Every step first grades the pose the robot reached (``forward(q)``): the true margins of
     the hard constraints, the tool through the hole, a usable Jacobian. A breach stops the
     robot when ``stop_on_breach`` (the QP's default) and is recorded either way; a failed
     precondition always stops it. In the inside phase, a path progress that stalls for
-    ``safety.no_progress_s`` stops the robot with what limited it.
+    ``safety.no_progress_s`` stops the robot with what limited it (counted from the start of
+    the inside phase: an approach before it does not count).
     """
 
     name = "controller"
@@ -190,7 +258,8 @@ class Controller(ABC):
         )
         self.dt = 0.01  # Te, s; the simulator sets the loop's period
         self.steps = 0  # steps since the last reset
-        self.extra_constraints: list[Constraint] = list(constraints)
+        self.extra_constraints: list[Constraint] = check_constraints(constraints)
+        self._margins_checked = False  # the extra constraints' margin() types, at first use
         limits = robot.limits
         self.strokes = JointStrokes(limits, robot.joint_unit) if limits is not None else None
         self.configure_safety(safety or SafetyOptions())
@@ -283,6 +352,9 @@ class Controller(ABC):
         pose = truth.pose if truth is not None else self.robot.forward(q)
         state = self.state(q, pose, truth)
         inside = self.phase == "inside"
+        if inside and not self._margins_checked:
+            check_margins(self.extra_constraints, state)
+            self._margins_checked = True
         v = self.monitor.check(state, inside)
         if inside and self.incision.mode == "rcm" and self.start_phase == "outside":
             if self._entry is None:
@@ -354,11 +426,15 @@ class Controller(ABC):
         return float(np.sqrt(e @ e)) <= self.gains.approach_tolerance
 
     def _advance_phase(self, snap: Snapshot) -> bool:
-        """Switch outside -> inside when the tip reached O_r; True if the task is done."""
+        """Switch outside -> inside when the tip reached O_r; True if the task is done.
+
+        The progress watch restarts then: the approach's time does not count against the
+        path's progress (``safety.no_progress_s`` applies to the path alone)."""
         if self.phase == "outside" and self._approach_done(snap):
             if self.path_task is None:
                 return True
             self.phase = "inside"
+            self.progress.restart((self.steps - 1) * self.dt)  # this step's time, s
         return False
 
     def _path_target(self, snap: Snapshot) -> PathTarget:

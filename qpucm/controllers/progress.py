@@ -15,7 +15,8 @@ PROGRESS_FRACTION = 0.01
 
 
 class ProgressWatch:
-    """Watches the path progress ``s`` of the inside phase.
+    """Watches the path progress ``s`` of the inside phase (from its start: an approach
+    before it does not count, :meth:`restart`).
 
     Its counts live in one vector, ``state`` (:mod:`qpucm.kernels.progress`), which the
     compiled step updates in its kernel call; a reset empties it in place.
@@ -40,7 +41,16 @@ class ProgressWatch:
         self.reset()
 
     def reset(self) -> None:
+        """Empty the counts (in place), the clock at 0 s."""
         kp.reset(self.state, self.eps, self.no_progress_s)
+
+    def restart(self, t: float) -> None:
+        """Watch afresh from time ``t`` (s, the run's clock): empty the counts and count the
+        stall from ``t``, not from 0. The controllers call it when the inside phase begins,
+        so that the approach of an outside start does not count against the path's progress
+        (in place: the compiled step holds the vector)."""
+        self.reset()
+        self.state[kp.SINCE] = float(t)
 
     def update(self, s: float, t: float, limiters: Sequence[Limiter]) -> str:
         """Record the progress ``s`` (m) at time ``t`` (s) and the joint bounds that limited

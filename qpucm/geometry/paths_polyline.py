@@ -19,8 +19,11 @@ from qpucm.exceptions import ConfigError
 from qpucm.geometry import word as _word
 from qpucm.geometry.paths_base import _ZERO3, Path, Vec3, _frozen, _positive, _vec3
 from qpucm.geometry.se3 import Array
+from qpucm.inputs import read_bounded
 from qpucm.kernels import paths as _kp
 
+MAX_CSV_BYTES = 512 * 1024
+"""Largest CSV file read by :func:`polyline_from_csv`, bytes (about 10,000 points)."""
 _MIN_SEGMENT = 1e-12  # m: shorter polyline segments (duplicate points) are dropped
 _VERTEX_SNAP = _kp.VERTEX_SNAP  # m
 
@@ -42,12 +45,16 @@ class PolylinePath(Path):
 
     def __init__(self, points: Any, *, field: str = "points") -> None:
         pts = _polyline_points(points, field)
-        seg = np.diff(pts, axis=0)
-        lens = np.linalg.norm(seg, axis=1)
+        with np.errstate(over="ignore", invalid="ignore"):
+            seg = np.diff(pts, axis=0)
+            lens = np.linalg.norm(seg, axis=1)
+            total = float(lens.sum())
+        if not math.isfinite(total):
+            raise ConfigError(field, "points are too far apart: the length overflows")
         dirs = seg / lens[:, None]
         self.points: Array = pts
         self.points.flags.writeable = False
-        self.length = float(lens.sum())
+        self.length = total
         self._n = len(lens)
         self._cum: list[float] = [0.0, *np.cumsum(lens).tolist()]
         self._cum[-1] = self.length
@@ -132,9 +139,10 @@ def _polyline_points(points: Any, field: str) -> Array:
         bad = int(np.argwhere(~np.isfinite(pts))[0, 0])
         raise ConfigError(field, f"point {bad} is not finite: {pts[bad].tolist()}")
     keep = [0]
-    for i in range(1, len(pts)):
-        if np.linalg.norm(pts[i] - pts[keep[-1]]) > _MIN_SEGMENT:
-            keep.append(i)
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow is refused by the caller
+        for i in range(1, len(pts)):
+            if not np.linalg.norm(pts[i] - pts[keep[-1]]) <= _MIN_SEGMENT:
+                keep.append(i)
     if len(keep) < 2:
         raise ConfigError(field, "zero length: all points coincide")
     return pts[keep]
@@ -187,7 +195,11 @@ _UNITS = {"mm": 1e-3, "m": 1.0}
 
 
 def polyline_from_csv(
-    file: str | os.PathLike[str] | IO[str], units: str = "mm", *, field: str = "csv"
+    file: str | os.PathLike[str] | IO[str],
+    units: str = "mm",
+    *,
+    field: str = "csv",
+    max_bytes: int = MAX_CSV_BYTES,
 ) -> PolylinePath:
     """Load a user polyline (e.g. a curve drawn by the surgeon) from a CSV file.
 
@@ -200,32 +212,52 @@ def polyline_from_csv(
         file: a path or an open text file.
         units: ``"mm"`` (default) or ``"m"``.
         field: name used in error messages (the scenario reader passes ``"path.file"``).
+        max_bytes: the largest file accepted (a file must be a regular file, checked on the
+            opened file: a FIFO or a device is refused without being read).
 
     Returns:
         The polyline, in metres.
 
     Raises:
-        ConfigError: unreadable file, unknown units, a bad header or cell, a non-finite value,
-            fewer than 2 points, or zero length.
+        ConfigError: unreadable, oversized or non-regular file, unknown units, a bad header or
+            cell, a non-finite value, fewer than 2 points, or zero length.
     """
+    return PolylinePath(csv_points(file, units, field=field, max_bytes=max_bytes), field=field)
+
+
+def csv_points(
+    file: str | os.PathLike[str] | IO[str],
+    units: str = "mm",
+    *,
+    field: str = "csv",
+    max_bytes: int = MAX_CSV_BYTES,
+) -> Array:
+    """The points (n, 3), m, of a CSV file in the format of :func:`polyline_from_csv`, each
+    finite (n >= 2), not yet checked as a path."""
     if units not in _UNITS:
         raise ConfigError(field, f"unknown units {units!r}; allowed: {', '.join(_UNITS)}")
-    name, text = _read_text(file, field)
+    name, text = _read_text(file, field, max_bytes)
     rows = _csv_rows(text, f"{field} ({name})")
     pts = np.array(rows, dtype=float).reshape(-1, 3) * _UNITS[units]
     if len(pts) < 2:
         raise ConfigError(field, f"{name}: needs at least 2 points, got {len(pts)}")
-    return PolylinePath(pts, field=field)
+    return pts
 
 
-def _read_text(file: str | os.PathLike[str] | IO[str], field: str) -> tuple[str, str]:
+def _read_text(
+    file: str | os.PathLike[str] | IO[str], field: str, max_bytes: int
+) -> tuple[str, str]:
     if hasattr(file, "read"):
-        return str(getattr(file, "name", "<stream>")), str(file.read())
+        name = str(getattr(file, "name", "<stream>"))
+        text = str(file.read(max_bytes + 1))
+        if len(text) > max_bytes:
+            raise ConfigError(field, f"{name!r} is larger than {max_bytes} characters")
+        return name, text
+    data = read_bounded(file, max_bytes, field)
     try:
-        with open(file, encoding="utf-8-sig") as fh:
-            return str(file), fh.read()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(field, f"cannot read {str(file)!r}: {exc}") from None
+        return str(file), data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(field, f"cannot read {str(file)!r}: not UTF-8 ({exc.reason})") from None
 
 
 def _csv_rows(text: str, where: str) -> list[list[float]]:

@@ -13,13 +13,15 @@ point of the tool to a point (:meth:`Tool.closest_point`), clamped at the tool's
 from __future__ import annotations
 
 import math
+import numbers
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 
-from qpucm.exceptions import ConfigError
+from qpucm.exceptions import ConfigError, quote
 from qpucm.geometry.se3 import Array, Pose, cross3, look_rotation
 from qpucm.kernels import geometry as kg
 
@@ -92,19 +94,99 @@ class Tool(ABC):
         return ToolPoint(s, self.point(s), self.tangent(s), self.curvature(s), clamped)
 
 
-def _positive(field: str, value: float) -> float:
-    value = float(value)
-    if not math.isfinite(value) or value <= 0.0:
-        raise ConfigError(field, f"must be a positive finite number, got {value!r}")
-    return value
+#: Plausible tool lengths (total arc length, a shaft, an arc's radius), m: 1 mm to 2 m.
+TOOL_LENGTH_M = (1e-3, 2.0)
+#: Plausible tool diameters, m: 10 um to 50 mm.
+TOOL_DIAMETER_M = (1e-5, 5e-2)
+#: An angle above this (rad) was surely given in degrees.
+MAX_ANGLE_RAD = 2.0 * math.pi
+
+_HINT = {
+    "m": "the Python API takes metres, not mm",
+    "m/s": "the Python API takes m/s, not mm/s",
+    "rad": "the Python API takes radians, not degrees",
+    "1/s": "",
+}
+
+
+def si_text(value: float, unit: str) -> str:
+    """``value`` (SI) for a message: a length in um, mm or m as fits, else ``value unit``
+    (``0.1 m/s``, ``6.28319 rad``)."""
+    if unit == "m" and value != 0.0 and math.isfinite(value):
+        if abs(value) < 1e-3:
+            return f"{value * 1e6:g} um"
+        if abs(value) < 1.0:
+            return f"{value * 1e3:g} mm"
+    return f"{value:g} {unit}"
+
+
+def si_number(
+    field: str,
+    value: Any,
+    lo: float,
+    hi: float,
+    what: str,
+    unit: str = "m",
+    *,
+    lo_open: bool = False,
+) -> float:
+    """``value`` as a float in the plausible SI range ``[lo, hi]`` (``(lo, hi]`` when
+    ``lo_open``), in ``unit`` (``"m"``, ``"m/s"``, ``"rad"``, ``"1/s"``).
+
+    Raises:
+        ConfigError: naming ``field`` (the Python argument, e.g. ``"StraightTool.length"``),
+            the value, the range and its unit, when ``value`` is not a finite real number or
+            lies outside the range (a value in mm, or in degrees, given by mistake).
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ConfigError(field, f"must be a number in {unit}, got {quote(value)}")
+    x = float(value)
+    if not math.isfinite(x):
+        raise ConfigError(field, f"must be a finite number in {unit}, got {x!r}")
+    if x < lo or x > hi or (lo_open and x == lo):
+        low, high = si_text(lo, unit), si_text(hi, unit)
+        span = f"above {low}, up to {high}" if lo_open else f"{low} to {high}"
+        if math.isinf(hi):
+            span = f"above {low}" if lo_open else f"at least {low}"
+        hint = _HINT.get(unit, "")
+        raise ConfigError(
+            field,
+            f"{x:g} {unit} is not a plausible {what} ({span}{'; ' + hint if hint else ''})",
+        )
+    return x
+
+
+def _degrees_check(field: str, value: Any) -> None:
+    """A ConfigError naming ``field`` when the angle ``value`` exceeds 2 pi rad (degrees?)."""
+    if isinstance(value, numbers.Real) and not isinstance(value, bool):
+        x = float(value)
+        if math.isfinite(x) and abs(x) > MAX_ANGLE_RAD:
+            raise ConfigError(
+                field,
+                f"{x:g} rad is above 2 pi rad: degrees? (the Python API takes radians; "
+                f"{x:g} deg is {math.radians(x):.6g} rad)",
+            )
+
+
+def _diameter(field: str, value: Any) -> float:
+    return si_number(field, value, *TOOL_DIAMETER_M, "tool diameter")
 
 
 class StraightTool(Tool):
-    """A straight tool of ``length`` m along R_e's +y axis (paper Sec. 3.3)."""
+    """A straight tool of ``length`` m along R_e's +y axis (paper Sec. 3.3).
+
+    Args:
+        length: m, 1 mm to 2 m (:data:`TOOL_LENGTH_M`).
+        diameter: m, 10 um to 50 mm (:data:`TOOL_DIAMETER_M`).
+
+    Raises:
+        ConfigError: naming ``StraightTool.length`` or ``StraightTool.diameter`` when a value
+            is not a plausible length in metres (``StraightTool(45)`` is a 45 m tool).
+    """
 
     def __init__(self, length: float, diameter: float = 0.5e-3) -> None:
-        self.length = _positive("tool.length_mm", length)
-        self.diameter = _positive("tool.diameter_mm", diameter)
+        self.length = si_number("StraightTool.length", length, *TOOL_LENGTH_M, "tool length")
+        self.diameter = _diameter("StraightTool.diameter", diameter)
 
     def point(self, s: float) -> Array:
         return np.array([0.0, s, 0.0])
@@ -135,6 +217,14 @@ class ArcTool(Tool):
     the unit direction ``bend`` (R_e, orthogonal to y) on a circle of radius ``radius`` m
     through ``arc_angle`` rad. The centre of curvature is ``shaft_length * y + radius * bend``.
     The closest point is analytic: the nearer of the shaft's projection and the arc's.
+
+    Args:
+        shaft_length: m, 0 to 2 m. radius: m, 1 mm to 2 m (the whole tool, shaft plus arc,
+            1 mm to 2 m long). arc_angle: rad, in (0, pi); an angle above 2 pi is refused
+            as degrees. bend: direction in R_e. diameter: m, 10 um to 50 mm.
+
+    Raises:
+        ConfigError: naming the argument (``ArcTool.radius``...) and its SI unit.
     """
 
     def __init__(
@@ -145,20 +235,33 @@ class ArcTool(Tool):
         bend: Array | None = None,
         diameter: float = 1.0e-3,
     ) -> None:
-        self.shaft_length = float(shaft_length)
-        if not math.isfinite(self.shaft_length) or self.shaft_length < 0.0:
-            raise ConfigError("tool.shaft_length_mm", f"must be >= 0, got {shaft_length!r}")
-        self.radius = _positive("tool.radius_mm", radius)
-        self.arc_angle = _positive("tool.arc_angle_deg", arc_angle)
+        self.shaft_length = si_number(
+            "ArcTool.shaft_length", shaft_length, 0.0, TOOL_LENGTH_M[1], "shaft length"
+        )
+        self.radius = si_number("ArcTool.radius", radius, *TOOL_LENGTH_M, "arc radius")
+        _degrees_check("ArcTool.arc_angle", arc_angle)
+        self.arc_angle = si_number(
+            "ArcTool.arc_angle", arc_angle, 0.0, MAX_ANGLE_RAD, "arc angle", "rad", lo_open=True
+        )
         if self.arc_angle >= math.pi:
-            raise ConfigError("tool.arc_angle_deg", "must be below 180 deg")
-        b = np.array([0.0, 0.0, 1.0]) if bend is None else np.asarray(bend, float)
+            raise ConfigError(
+                "ArcTool.arc_angle",
+                f"must be in (0, pi) rad, i.e. (0, 180) deg (less than a half turn), got "
+                f"{self.arc_angle:g} rad ({math.degrees(self.arc_angle):g} deg)",
+            )
+        b = np.array([0.0, 0.0, 1.0]) if bend is None else _vector3("ArcTool.bend", bend)
         b = b - (b @ _Y) * _Y
         if np.linalg.norm(b) < 1e-9:
-            raise ConfigError("tool.bend", "must not be parallel to the shaft (R_e y axis)")
+            raise ConfigError("ArcTool.bend", "must not be parallel to the shaft (R_e y axis)")
         self.bend = b / np.linalg.norm(b)
-        self.diameter = _positive("tool.diameter_mm", diameter)
+        self.diameter = _diameter("ArcTool.diameter", diameter)
         self.length = self.shaft_length + self.radius * self.arc_angle
+        if self.length > TOOL_LENGTH_M[1]:
+            raise ConfigError(
+                "ArcTool",
+                f"shaft_length + radius * arc_angle = {self.length:g} m is not a plausible "
+                f"tool length (1 mm to 2 m; {_HINT['m']})",
+            )
         self.centre = self.shaft_length * _Y + self.radius * self.bend
         self.normal = cross3(_Y, self.bend)  # normal of the plane of the arc
 
@@ -213,6 +316,17 @@ def _params(kind: float, length: float, *rest: float) -> Array:
     return out
 
 
+def _vector3(field: str, value: Any) -> Array:
+    """``value`` as a finite (3,) float array, or a ConfigError naming ``field``."""
+    try:
+        v = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(field, f"must be 3 finite numbers, got {quote(value)}") from None
+    if v.shape != (3,) or not np.isfinite(v).all():
+        raise ConfigError(field, f"must be 3 finite numbers, got {quote(value)}")
+    return v
+
+
 def _read_only(a: Array) -> Array:
     """A read-only view of ``a``. The kernels get ``a`` itself: a read-only array is another
     numba type, so passing both kinds would compile each kernel twice."""
@@ -232,22 +346,37 @@ class SplineTool(Tool):
     """A general curved tool given by sample points in R_e (a cubic spline through them).
 
     Args:
-        points: (N, 3) points in R_e, m, N >= 2, starting at O_e = (0, 0, 0). The first
-            segment should leave along +y (checked loosely: the spline is used as given).
+        points: (N, 3) points in R_e, m, N >= 2, starting at O_e = (0, 0, 0); the tool they
+            make is 1 mm to 2 m long. The first segment should leave along +y (checked
+            loosely: the spline is used as given).
+        diameter: m, 10 um to 50 mm.
         samples: number of points of the arc-length table used for the closest-point search.
+
+    Raises:
+        ConfigError: naming ``SplineTool.points`` (or ``.diameter``) and the unit, metres.
     """
 
     def __init__(self, points: Array, diameter: float = 1.0e-3, samples: int = 200) -> None:
         from scipy.interpolate import CubicSpline
 
-        pts = np.asarray(points, float)
+        bad = "must be a list of at least 2 finite [x, y, z] in m"
+        try:
+            pts = np.asarray(points, float)
+        except (TypeError, ValueError):
+            raise ConfigError("SplineTool.points", bad) from None
         if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 2 or not np.isfinite(pts).all():
-            raise ConfigError("tool.points_mm", "must be a list of at least 2 finite [x, y, z]")
+            raise ConfigError("SplineTool.points", bad)
         if np.linalg.norm(pts[0]) > 1e-9:
-            raise ConfigError("tool.points_mm", "the first point must be O_e = [0, 0, 0]")
+            raise ConfigError("SplineTool.points", "the first point must be O_e = [0, 0, 0]")
         chord = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
         if np.any(np.diff(chord) <= 0.0):
-            raise ConfigError("tool.points_mm", "consecutive points must differ")
+            raise ConfigError("SplineTool.points", "consecutive points must differ")
+        if not TOOL_LENGTH_M[0] <= chord[-1] <= TOOL_LENGTH_M[1]:
+            raise ConfigError(
+                "SplineTool.points",
+                f"make a tool about {chord[-1]:g} m long, not a plausible tool length "
+                f"(1 mm to 2 m; {_HINT['m']})",
+            )
         self._spline = CubicSpline(chord, pts, bc_type="natural")
         self._d1 = self._spline.derivative(1)
         self._d2 = self._spline.derivative(2)
@@ -257,7 +386,7 @@ class SplineTool(Tool):
         self._u_tab, self._s_tab = u, s_tab
         self._pts_tab = self._spline(u)
         self.length = float(s_tab[-1])
-        self.diameter = _positive("tool.diameter_mm", diameter)
+        self.diameter = _diameter("SplineTool.diameter", diameter)
 
     def _u(self, s: float) -> float:
         return float(np.interp(s, self._s_tab, self._u_tab))

@@ -22,7 +22,7 @@ from urllib.parse import urlsplit
 
 import numpy as np
 
-from qpucm.exceptions import ConfigError, LinkError
+from qpucm.exceptions import CommandError, ConfigError, LinkError
 from qpucm.geometry.se3 import Array, Pose
 from qpucm.link import protocol as P
 from qpucm.robots.base import DriveStep, LimitEvent, LimitPolicy, Robot
@@ -184,10 +184,15 @@ class RemoteDrive:
         qdot = np.asarray(qdot, dtype=float)
         if self.stopped:
             return self._still()
-        if qdot.shape != (self.robot.nv,) or not np.all(np.isfinite(qdot)):
-            return self.halt(
-                f"invalid command (shape {qdot.shape}, finite={np.isfinite(qdot).all()})"
+        if qdot.shape != (self.robot.nv,):  # a programming error: raise, as Drive does
+            raise CommandError(
+                f"RemoteDrive.command: qdot must have shape ({self.robot.nv},), got shape "
+                f"{qdot.shape}",
+                (self.robot.nv,),
+                qdot.shape,
             )
+        if not np.all(np.isfinite(qdot)):
+            return self.halt("invalid command: qdot not finite")
         self._pace()
         try:
             reply = self.client.request(

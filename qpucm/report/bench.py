@@ -10,13 +10,15 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from qpucm.io import atomic_write_text
+from qpucm.exceptions import ConfigError
+from qpucm.io import check_output_file, is_regular_output, write_output
 from qpucm.report.bench_report import ratios, render_markdown
 from qpucm.report.bench_rows import SCENES, Budget, RowRun, RowSpec, Scene, plan_rows
 from qpucm.report.markdown import machine_line
@@ -159,7 +161,20 @@ def _clean(x: Any) -> Any:
     return x
 
 
+def check_bench_outputs(args: Any) -> None:
+    """Raise ConfigError naming the option unless ``--out`` and ``--json`` can be written:
+    checked before minutes of timing."""
+    if args.out is not None:
+        check_output_file(args.out, "--out")
+    if args.json is not None:
+        check_output_file(args.json, "--json", stdout=True)
+    both = args.out and args.json and args.json != "-" and is_regular_output(args.out)
+    if both and os.path.realpath(args.out) == os.path.realpath(args.json):
+        raise ConfigError("--json", "writes the same file as --out")
+
+
 def bench_main(args: Any) -> int:
+    check_bench_outputs(args)
     only = getattr(args, "only", None) or ()
     out = bench_all(
         args.quick,
@@ -170,12 +185,12 @@ def bench_main(args: Any) -> int:
     )
     md = render_markdown(out)
     text = json.dumps(_clean(out), indent=2)
-    if args.out:
-        atomic_write_text(args.out, md)
+    if args.out is not None:
+        write_output(args.out, md, "--out")
     if args.json == "-":
-        print(text)
+        write_output("-", text + "\n", "--json")
     else:
         print(md)
-        if args.json:
-            atomic_write_text(args.json, text + "\n")
+        if args.json is not None:
+            write_output(args.json, text + "\n", "--json")
     return 0

@@ -7,6 +7,7 @@ job) and ``plots/<scenario>.png`` (error time series in the style of Figs. 12-14
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict
@@ -16,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from qpucm.exceptions import UnknownNameError
-from qpucm.io import atomic_write_json, atomic_write_text
+from qpucm.io import atomic_write_text, check_output_file, check_output_folder, write_each
 from qpucm.report.markdown import by_scenario, collapse, headline, render_report
 from qpucm.report.results import Job, JobResult
 from qpucm.report.variants import QUICK, plan_jobs
@@ -87,6 +88,7 @@ def run_jobs(jobs: list[Job], n_jobs: int = 0, progress: bool = True) -> list[Jo
 def compare_main(args: Any, plot: PlotComparison | None = None) -> int:
     """Entry point of ``qpucm compare``: writes the report folder (with ``plots/`` when
     ``plot`` is given), prints the headline table and the report's path."""
+    check_report_folder(args.out, plots=plot is not None)  # before minutes of runs
     names = scenario_names(args.scenario, args.quick)
     jobs, dropped = plan_jobs(names, args.quick)
     t0 = time.perf_counter()
@@ -94,16 +96,32 @@ def compare_main(args: Any, plot: PlotComparison | None = None) -> int:
     wall = time.perf_counter() - t0
     out = FsPath(args.out)
     report = render_report(results, wall, args.quick, dropped, plots=plot is not None)
+    metrics = json.dumps([_result_json(r) for r in results], indent=2) + "\n"
+    writers: list[tuple[str, FsPath, Callable[[], object]]] = [
+        ("--out", out / "metrics.json", lambda: atomic_write_text(out / "metrics.json", metrics)),
+        ("--out", out / "report.md", lambda: atomic_write_text(out / "report.md", report)),
+    ]
     if plot is not None:
-        _write_plots(results, out / "plots", plot)
-    atomic_write_json(out / "metrics.json", [_result_json(r) for r in results])
-    atomic_write_text(out / "report.md", report)
+        writers.append(("--out", out / "plots", lambda: _write_plots(results, out / "plots", plot)))
+    write_each(writers)  # each is tried: a failed plot keeps the report
     failed = [r for r in results if r.error]
     print("\n".join(headline(results, dropped)))
     if failed:
         print(f"\n{len(failed)} runs could not start: see the report's last section")
     print(f"\nreport: {out / 'report.md'} ({len(results)} runs, {wall:.1f} s)")
     return 1 if failed else 0
+
+
+def check_report_folder(folder: str, plots: bool) -> None:
+    """Raise ConfigError naming ``--out`` unless the report can be written into
+    ``folder`` (created with its parents): a file where a folder is needed, an empty name
+    or an unwritable place is refused before any run."""
+    check_output_folder(folder, "--out", parents=True)
+    out = FsPath(folder)
+    if plots:
+        check_output_folder(out / "plots", "--out", parents=True)
+    for name in ("metrics.json", "report.md"):
+        check_output_file(out / name, "--out", parents=True)
 
 
 def scenario_names(patterns: list[str], quick: bool) -> list[str]:

@@ -29,8 +29,25 @@ def run_summary(m: dict[str, Any]) -> str:
         )
     st = m["step_time_us"]
     lines.append(
-        f"UCM violations {ins['ucm_violations']} | joint-limit violations "
-        f"{ins['joint_limit_violations']} | step time median {_f(st['median'], 3)} us, "
-        f"p99 {_f(st['p99'], 3)} us"
+        f"UCM violations {ins['ucm_violations']} | {breaches_cell(m)} | joint-limit "
+        f"violations {ins['joint_limit_violations']} | step time median "
+        f"{_f(st['median'], 3)} us, p99 {_f(st['p99'], 3)} us"
     )
+    first = (m.get("breaches") or {}).get("first")
+    if first:
+        lines.append(f"first breach: {first}")
+    lowered = (m.get("safety") or {}).get("lowered")
+    if lowered:
+        lines.append(f"safety lowered: {'; '.join(lowered)}")
     return "\n".join(lines)
+
+
+def breaches_cell(m: dict[str, Any]) -> str:
+    """``breaches N`` with the count per constraint (``breaches 765 (membrane 765)``): the
+    poses reached in breach of a hard constraint, for any controller; ``breaches -`` when
+    the metrics do not say."""
+    b = m.get("breaches")
+    if not b:
+        return "breaches -"
+    per = ", ".join(f"{k} {v}" for k, v in b.get("by_constraint", {}).items())
+    return f"breaches {b['total']}" + (f" ({per})" if per else "")

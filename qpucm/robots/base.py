@@ -22,7 +22,7 @@ from typing import Literal
 
 import numpy as np
 
-from qpucm.exceptions import ConfigError
+from qpucm.exceptions import CommandError, ConfigError, quote
 from qpucm.geometry.se3 import Array, Pose
 from qpucm.kernels.qpstep import advance, all_finite, within_limits
 
@@ -225,14 +225,38 @@ class Drive:
         self.reason = ""
 
     def command(self, qdot: Array, dt: float, step: int = -1) -> DriveStep:
-        """Apply ``qdot`` (nv,) for ``dt`` s; returns what happened."""
-        qdot = np.asarray(qdot, dtype=float)
-        if self.stopped:
-            return DriveStep(self.q.copy(), np.zeros(self.robot.nv), [], True, self.reason)
-        if qdot.shape != (self.robot.nv,) or not all_finite(_f64(qdot)):
-            return self._stop(
-                f"invalid command (shape {qdot.shape}, finite={np.isfinite(qdot).all()})"
+        """Apply ``qdot`` (nv,), m/s or rad/s, for ``dt`` s; returns what happened.
+
+        Check the returned :attr:`DriveStep.stopped` (and ``reason``): a command with a
+        non-finite entry, or one that passes a limit under the ``stop`` policy, stops the
+        robot (zero velocity from then on), as a real drive would; every later command
+        returns ``stopped`` too.
+
+        Raises:
+            CommandError: ``qdot`` does not have the shape ``(nv,)`` (a programming error:
+                the drive raises and keeps its state, it does not stop the robot).
+        """
+        nv = self.robot.nv
+        try:
+            qdot = np.asarray(qdot, dtype=float)
+        except (TypeError, ValueError):
+            raise CommandError(
+                f"Drive.command: qdot must be {nv} joint velocities, shape ({nv},); got "
+                f"{quote(qdot)}",
+                (nv,),
+            ) from None
+        if qdot.shape != (nv,):
+            raise CommandError(
+                f"Drive.command: qdot must have shape ({nv},) (one velocity per joint of "
+                f"{self.robot.name}), got shape {qdot.shape}",
+                (nv,),
+                qdot.shape,
             )
+        if self.stopped:
+            return DriveStep(self.q.copy(), np.zeros(nv), [], True, self.reason)
+        if not all_finite(_f64(qdot)):
+            bad = np.flatnonzero(~np.isfinite(qdot)).tolist()
+            return self._stop(f"invalid command: qdot not finite at joints {bad[:8]}")
         lim = self.robot.limits
         events: list[LimitEvent] = []
         if lim is not None:

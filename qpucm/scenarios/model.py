@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import math
+import os
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path as FsPath
@@ -17,11 +18,24 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from qpucm.constraints.monitor import SafetyOptions
-from qpucm.controllers.base import Gains
+from qpucm.controllers.base import GAIN_MAX_SI, Gains
 from qpucm.exceptions import ConfigError, UnknownNameError, quote
 from qpucm.fields import REQUIRED, Fields
-from qpucm.geometry.incision import Incision
-from qpucm.geometry.tools import ArcTool, SplineTool, StraightTool, Tool
+from qpucm.geometry.incision import (
+    D_CRI_MAX_M,
+    D_MAX_M,
+    HOLE_RADIUS_MAX_M,
+    Incision,
+    ucm_order_problem,
+)
+from qpucm.geometry.tools import (
+    TOOL_DIAMETER_M,
+    TOOL_LENGTH_M,
+    ArcTool,
+    SplineTool,
+    StraightTool,
+    Tool,
+)
 from qpucm.robots import ROBOT_NAMES
 from qpucm.scenarios.yaml_input import MAX_DEPTH, parse_yaml, read_yaml_file
 from qpucm.units import M_PER_MM, MM_PER_M, RAD_PER_DEG
@@ -30,7 +44,14 @@ if TYPE_CHECKING:
     from qpucm.geometry.paths import Path
 
 CONTROLLERS = ("paper", "qp")
-MAX_STEPS = 1e7  # 1e7 steps of records is about 5 GB: beyond it, a typo rather than a plan
+MAX_STEPS = 1_000_000
+"""Most control steps of a run, ``ceil(max_time_s / Te_s)``. The simulator preallocates its
+record, about 550 bytes a step (ideal robot: 12 joints), and copies it once at the end
+(about 680 bytes a step more): at most about 1.2 GB, checked at load (so by ``--check``)
+before anything is allocated. E.g. 10000 s at the default Te_s = 0.01 s."""
+OUTSIDE_MARGIN_MM = 0.001
+"""An outside start's tip may be at most this far under the skin plane (the plane of the
+incision centre, normal to ``incision.normal``): an outside tool has not entered yet."""
 
 # Physical ranges of the scenario keys, in the key's unit (beyond them, surely a typo). Every
 # number is checked against one of them before it is converted to SI.
@@ -42,15 +63,30 @@ MAX_SEED = 2**32 - 1
 """``seed`` in 0 .. 2**32 - 1."""
 MAX_LENGTH_MM = 5_000.0
 """Tool lengths and radii, incision centre coordinates, points: (0, 5000] mm."""
-MAX_DIAMETER_MM = 50.0
-"""``tool.diameter_mm`` and ``incision.tool_radius_mm`` in (0, 50] mm."""
-MAX_HOLE_MM = 100.0
-"""``d_min_mm`` [0, 100], ``d_max_mm``, ``d_cri_mm``, ``hole_radius_mm``,
-``approach_tolerance_mm`` (0, 100] mm."""
+# The YAML ranges of the tool, the incision and the gains are the Python API's plausible SI
+# ranges, in mm: a value outside them is refused here, naming the YAML key, before the
+# constructor would refuse it naming its Python argument.
+TOOL_LENGTH_MM = (TOOL_LENGTH_M[0] * MM_PER_M, TOOL_LENGTH_M[1] * MM_PER_M)
+"""``tool.length_mm``, ``radius_mm`` in [1, 2000] mm; ``shaft_length_mm`` in [0, 2000]."""
+TOOL_DIAMETER_MM = (TOOL_DIAMETER_M[0] * MM_PER_M, TOOL_DIAMETER_M[1] * MM_PER_M)
+"""``tool.diameter_mm`` and ``incision.tool_radius_mm`` in [0.01, 50] mm."""
+MAX_DIAMETER_MM = TOOL_DIAMETER_MM[1]
+D_MAX_MM = (D_MAX_M[0] * MM_PER_M, D_MAX_M[1] * MM_PER_M)
+"""``incision.d_max_mm`` in [0.01, 20] mm."""
+MAX_HOLE_MM = D_CRI_MAX_M * MM_PER_M
+"""``d_min_mm`` in [0, 50], ``d_cri_mm`` in (0, 50] mm."""
+MAX_HOLE_RADIUS_MM = HOLE_RADIUS_MAX_M * MM_PER_M
+"""``incision.hole_radius_mm`` in (0, 25] mm."""
 MAX_OFFSET_MM = 1_000.0
 """``start.tip_offset_mm`` components in [-1000, 1000] mm."""
-MAX_SPEED_MM_S = 1_000.0
-"""``gains.v_tis_mm_s`` in (0, 1000] mm/s."""
+MAX_ARC_ANGLE_DEG = 180.0
+"""``tool.arc_angle_deg`` in (0, 180) deg (open: less than a half turn)."""
+MAX_SPEED_MM_S = GAIN_MAX_SI["v_tis"] * MM_PER_M
+"""``gains.v_tis_mm_s`` in (0, 100] mm/s."""
+MAX_APPROACH_TOLERANCE_MM = GAIN_MAX_SI["approach_tolerance"] * MM_PER_M
+"""``gains.approach_tolerance_mm`` in (0, 10] mm."""
+MAX_WINDOW_MM = GAIN_MAX_SI["window"] * MM_PER_M
+"""``gains.window_mm`` in (0, 100] mm."""
 MAX_DIRECTION = 1e6
 """Components of direction vectors (``normal``, ``bend``): non-zero, in [-1e6, 1e6]."""
 MAX_POINTS = 100_000
@@ -132,11 +168,15 @@ def builtin_names() -> list[str]:
 
 
 def load_spec(name_or_file: str) -> dict[str, Any]:
-    """The raw mapping of a built-in scenario name or a YAML file path."""
-    path = builtin_dir() / f"{name_or_file}.yaml"
-    if not path.exists():
+    """The raw mapping of a built-in scenario name or a YAML file path.
+
+    A name is a built-in only if it is one of :func:`builtin_names` (so it holds no path
+    separator and no ``..``); anything else is a file name, which must exist."""
+    if name_or_file in builtin_names():
+        path = builtin_dir() / f"{name_or_file}.yaml"
+    else:
         path = FsPath(name_or_file)
-        if not path.exists():
+        if not os.path.lexists(path) or "\x00" in name_or_file:
             raise UnknownNameError("scenario", name_or_file, builtin_names() + ["<file.yaml>"])
     spec = read_yaml_file(path)
     if not isinstance(spec, dict):
@@ -186,10 +226,12 @@ def parse_scenario(spec: dict[str, Any], base_dir: FsPath | None = None) -> Scen
     top = Fields(spec, "")
     name = top.string("name")
     dt = top.number("Te_s", 0.01, positive=True, maximum=MAX_TE_S, unit="s")
+    max_time = top.number("max_time_s", 120.0, positive=True, maximum=MAX_TIME_S, unit="s")
+    check_steps(max_time, dt)
     tool = _tool(top.section("tool"))
     incision = _incision(top.section("incision"), tool)
     path = _path(top.raw("path", None), base_dir, incision.centre)
-    start = _start(top.section("start", {}), path)
+    start = _start(top.section("start", {}), path, incision)
     gains = _gains(top.section("gains", {}), dt)
     sc = Scenario(
         name=name,
@@ -197,7 +239,7 @@ def parse_scenario(spec: dict[str, Any], base_dir: FsPath | None = None) -> Scen
         robot=top.string("robot", "ideal", ROBOT_NAMES),
         controller=top.string("controller", "paper", CONTROLLERS),
         dt=dt,
-        max_time=top.number("max_time_s", 120.0, positive=True, maximum=MAX_TIME_S, unit="s"),
+        max_time=max_time,
         seed=top.integer("seed", 0, minimum=0, maximum=MAX_SEED),
         limit_policy=top.string("limit_policy", "saturate", ("saturate", "stop")),
         tool=tool,
@@ -213,15 +255,25 @@ def parse_scenario(spec: dict[str, Any], base_dir: FsPath | None = None) -> Scen
         constraints=_constraint_specs(top.raw("constraints", []), incision),
     )
     top.done()
-    if sc.max_time / sc.dt > MAX_STEPS:
-        raise ConfigError(
-            "max_time_s",
-            f"{sc.max_time:g} s at Te_s = {sc.dt:g} s is {sc.max_time / sc.dt:.3g} steps; "
-            f"at most {MAX_STEPS:g} are allowed",
-        )
     _check_reach(sc)
     _check_controller_sections(sc)
     return sc
+
+
+def check_steps(max_time: float, dt: float) -> int:
+    """The number of steps of a run, ``ceil(max_time / dt)``; ConfigError naming
+    ``max_time_s`` beyond :data:`MAX_STEPS`."""
+    ratio = max_time / dt  # inf when Te_s is tiny: refused below, never converted
+    if not ratio - 1e-9 <= MAX_STEPS:
+        raise ConfigError(
+            "max_time_s",
+            f"{max_time:g} s at Te_s = {dt:g} s is "
+            f"{f'{math.ceil(ratio):,}' if math.isfinite(ratio) else 'too many'} steps; "
+            f"at most {MAX_STEPS:,} "
+            f"steps are allowed (a run's record is kept in memory): shorten max_time_s "
+            f"to at most {MAX_STEPS * dt:g} s or raise Te_s",
+        )
+    return max(1, math.ceil(ratio - 1e-9))
 
 
 def _check_controller_sections(sc: Scenario) -> None:
@@ -235,15 +287,15 @@ def _check_controller_sections(sc: Scenario) -> None:
 
 def _tool(f: Fields) -> Tool:
     kind = f.string("type", choices=("straight", "arc", "spline"))
-    diameter = _mm(f, "diameter_mm", 1.0, MAX_DIAMETER_MM)
+    diameter = _mm(f, "diameter_mm", 1.0, TOOL_DIAMETER_MM[1], TOOL_DIAMETER_MM[0])
     tool: Tool
     if kind == "straight":
-        tool = StraightTool(_mm(f, "length_mm", REQUIRED, MAX_LENGTH_MM), diameter)
+        tool = StraightTool(_mm(f, "length_mm", REQUIRED, *_LENGTH), diameter)
     elif kind == "arc":
         tool = ArcTool(
-            f.number("shaft_length_mm", minimum=0.0, maximum=MAX_LENGTH_MM, unit="mm") * M_PER_MM,
-            _mm(f, "radius_mm", REQUIRED, MAX_LENGTH_MM),
-            f.number("arc_angle_deg", positive=True, maximum=360.0, unit="deg") * RAD_PER_DEG,
+            f.number("shaft_length_mm", minimum=0.0, maximum=_LENGTH[0], unit="mm") * M_PER_MM,
+            _mm(f, "radius_mm", REQUIRED, *_LENGTH),
+            _arc_angle(f) * RAD_PER_DEG,
             f.vector("bend", [0.0, 0.0, 1.0], bound=MAX_DIRECTION, nonzero=True),
             diameter,
         )
@@ -255,8 +307,28 @@ def _tool(f: Fields) -> Tool:
     return tool
 
 
-def _mm(f: Fields, key: str, default: Any, maximum: float) -> float:
-    """A length in (0, maximum] mm, in metres."""
+def _arc_angle(f: Fields) -> float:
+    """``arc_angle_deg`` in (0, 180) deg: an arc tool bends by less than a half turn."""
+    try:
+        deg = f.number("arc_angle_deg", positive=True, maximum=MAX_ARC_ANGLE_DEG, unit="deg")
+    except ConfigError:
+        deg = MAX_ARC_ANGLE_DEG  # refused below, with the open range
+    if deg >= MAX_ARC_ANGLE_DEG:
+        raise ConfigError(
+            f.name("arc_angle_deg"),
+            f"must be a number in (0, {MAX_ARC_ANGLE_DEG:g}) deg (less than a half turn), "
+            f"got {quote(f.raw('arc_angle_deg'))}",
+        )
+    return deg
+
+
+_LENGTH = (TOOL_LENGTH_MM[1], TOOL_LENGTH_MM[0])  # (maximum, minimum), _mm's order
+
+
+def _mm(f: Fields, key: str, default: Any, maximum: float, minimum: float = 0.0) -> float:
+    """A length in (0, maximum] mm, or [minimum, maximum] when ``minimum`` > 0, in metres."""
+    if minimum > 0.0:
+        return f.number(key, default, minimum=minimum, maximum=maximum, unit="mm") * M_PER_MM
     return f.number(key, default, positive=True, maximum=maximum, unit="mm") * M_PER_MM
 
 
@@ -268,15 +340,24 @@ def _incision(f: Fields, tool: Tool) -> Incision:
         f.done()
         return Incision(centre, normal, "rcm")
     if f.has("hole_radius_mm"):
-        hole = _mm(f, "hole_radius_mm", REQUIRED, MAX_HOLE_MM)
+        hole = _mm(f, "hole_radius_mm", REQUIRED, MAX_HOLE_RADIUS_MM)
         tool_r = _mm(f, "tool_radius_mm", tool.diameter / 2 * MM_PER_M, MAX_DIAMETER_MM)
+        if hole <= tool_r:  # checked here to name the keys (Incision names its arguments)
+            raise ConfigError(
+                f.name("hole_radius_mm"),
+                f"the hole ({hole * MM_PER_M:g} mm) must be wider than the tool "
+                f"({tool_r * MM_PER_M:g} mm radius)",
+            )
         inc = Incision.from_hole(centre, normal, hole, tool_r)
         f.done()
         return inc
     d_min = f.number("d_min_mm", minimum=0.0, maximum=MAX_HOLE_MM, unit="mm") * M_PER_MM
-    d_max = _mm(f, "d_max_mm", REQUIRED, MAX_HOLE_MM)
+    d_max = _mm(f, "d_max_mm", REQUIRED, D_MAX_MM[1], D_MAX_MM[0])
     d_cri = _mm(f, "d_cri_mm", REQUIRED, MAX_HOLE_MM)
     f.done()
+    why = ucm_order_problem(d_min, d_max, d_cri)  # here to name the keys, not Incision's
+    if why:
+        raise ConfigError(f.name(f"{why[0]}_mm"), why[1])
     return Incision(centre, normal, "ucm", d_min, d_max, d_cri)
 
 
@@ -288,7 +369,7 @@ def _path(spec: Any, base_dir: FsPath | None, origin: np.ndarray) -> Path | None
     return path_from_spec(spec, "path", base_dir=base_dir, origin=origin)
 
 
-def _start(f: Fields, path: Path | None) -> StartSpec:
+def _start(f: Fields, path: Path | None, incision: Incision) -> StartSpec:
     phase = f.string("phase", "inside" if path is not None else "outside", ("outside", "inside"))
     if phase == "inside" and path is None:
         raise ConfigError(f.name("phase"), "an inside start needs a path")
@@ -299,7 +380,26 @@ def _start(f: Fields, path: Path | None) -> StartSpec:
         f.number("roll_deg", 0.0, minimum=-360.0, maximum=360.0, unit="deg") * RAD_PER_DEG,
     )
     f.done()
+    check_outside_start(spec, incision, f.name("tip_offset_mm"))
     return spec
+
+
+def check_outside_start(start: StartSpec, incision: Incision, where: str = "start") -> None:
+    """An outside start's tip must not be under the skin: at most :data:`OUTSIDE_MARGIN_MM`
+    beyond the plane of the incision centre along ``incision.normal`` (which points into
+    the body). A tip there but beside the hole would already have pierced the tissue."""
+    if start.phase != "outside":
+        return
+    depth = float(np.dot(start.tip_offset, incision.normal))  # > 0: under the skin
+    if depth > OUTSIDE_MARGIN_MM * M_PER_MM:
+        lateral = start.tip_offset - depth * incision.normal
+        raise ConfigError(
+            where,
+            f"an outside start puts the tip {depth * MM_PER_M:.6g} mm under the skin "
+            f"({float(np.linalg.norm(lateral)) * MM_PER_M:.6g} mm from the incision centre): "
+            "the tip must be on the outer side of the incision plane (tip_offset_mm . normal "
+            f"<= {OUTSIDE_MARGIN_MM:g} mm); use phase: inside for a tool already in",
+        )
 
 
 def _gains(f: Fields, dt: float) -> Gains:
@@ -312,8 +412,8 @@ def _gains(f: Fields, dt: float) -> Gains:
         v_tis=f.number("v_tis_mm_s", 2.0, positive=True, maximum=MAX_SPEED_MM_S, unit="mm/s")
         * M_PER_MM,
         beta=f.number("beta", -3.0, minimum=-rate, negative=True, unit=per_te),
-        approach_tolerance=_mm(f, "approach_tolerance_mm", 0.05, MAX_HOLE_MM),
-        window=_mm(f, "window_mm", 1.0, MAX_LENGTH_MM),
+        approach_tolerance=_mm(f, "approach_tolerance_mm", 0.05, MAX_APPROACH_TOLERANCE_MM),
+        window=_mm(f, "window_mm", 1.0, MAX_WINDOW_MM),
     )
     f.done()
     return g

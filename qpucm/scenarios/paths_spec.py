@@ -32,9 +32,9 @@ from qpucm.geometry.paths import (
     Path,
     PolylinePath,
     SpiralPath,
-    polyline_from_csv,
     word_path,
 )
+from qpucm.geometry.paths_polyline import MAX_CSV_BYTES, csv_points
 from qpucm.geometry.se3 import Array
 from qpucm.units import M_PER_MM, RAD_PER_DEG
 
@@ -48,7 +48,6 @@ MAX_RADIUS_MM = 1_000.0
 MAX_TURNS = 100.0
 MAX_END_TOLERANCE_MM = 10.0
 MAX_POINTS = 100_000
-MAX_CSV_BYTES = 512 * 1024
 MAX_PATH_LENGTH_MM = 10_000.0
 MAX_DIRECTION = 1e6
 
@@ -290,17 +289,10 @@ def _csv(f: Fields, start: Vec3 | None, base_dir: BaseDir) -> Path:
     file = FsPath(name)
     if base_dir is not None and not file.is_absolute():
         file = FsPath(base_dir) / file
-    try:
-        size = file.stat().st_size if file.is_file() else 0
-    except OSError:
-        size = 0  # the reader reports what is wrong with it
-    if size > MAX_CSV_BYTES:
-        raise ConfigError(
-            f.name("file"), f"is larger than {MAX_CSV_BYTES // 1024} KiB: {quote(name)}"
-        )
-    path = polyline_from_csv(file, units, field=f.name("file"))
-    pts = np.array(path.points)
-    if len(pts) > MAX_POINTS or float(np.max(np.abs(pts))) > MAX_LENGTH_MM * M_PER_MM:
+    # a regular file of at most MAX_CSV_BYTES, checked on the opened file (never a FIFO or
+    # a device); the points are bounded before any arithmetic on them (no overflow warning)
+    pts = csv_points(file, units, field=f.name("file"), max_bytes=MAX_CSV_BYTES)
+    if len(pts) > MAX_POINTS or not float(np.max(np.abs(pts))) <= MAX_LENGTH_MM * M_PER_MM:
         raise ConfigError(
             f.name("file"),
             f"must hold at most {MAX_POINTS} points with coordinates in "

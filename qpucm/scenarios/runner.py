@@ -16,7 +16,7 @@ from qpucm.geometry.poses import aligned_pose
 from qpucm.geometry.se3 import Array, Pose, so3_exp
 from qpucm.geometry.tools import Tool
 from qpucm.robots import Drive, Robot, load_robot
-from qpucm.scenarios.model import CONTROLLERS, Scenario
+from qpucm.scenarios.model import CONTROLLERS, Scenario, check_outside_start
 from qpucm.simulation.record import RunRecord
 from qpucm.simulation.simulator import Progress, Sensor, simulate
 from qpucm.tasks.geometry import snapshot
@@ -136,7 +136,9 @@ def prepare(
 
 def check_start(sc: Scenario, ctrl: Controller, q0: Array) -> None:
     """Refuse a start that already breaks a hard constraint (an outside start is free: it
-    approaches the hole first). Raises ConfigError naming ``start`` and the constraint."""
+    approaches the hole first, but from above the skin: :func:`check_outside_start`).
+    Raises ConfigError naming ``start`` and the constraint."""
+    check_outside_start(sc.start, sc.incision, "start.tip_offset_mm")
     verdict = ctrl.check_reached(q0)
     where = f"start (phase {sc.start.phase}, tip_offset_mm {_mm(sc.start.tip_offset)})"
     if verdict.precondition:

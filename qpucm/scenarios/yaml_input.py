@@ -11,9 +11,24 @@ constructed:
   bomb of any depth is refused when its size passes the bound, in time linear in the text),
   and no alias refers to its own ancestor.
 
-Scalars follow YAML 1.1 as PyYAML reads it, except that ``1e-4`` (no dot) is a number, and a
-scalar that looks like a number but is not one (``-e5``, ``0b_``, ``2001-13-45``) stays a
+The document must also be unambiguous:
+
+* a key given twice in one mapping is refused, naming the key and both lines (YAML says keys
+  are unique; PyYAML silently keeps the last value);
+* plain scalars whose meaning differs between YAML 1.1 (what PyYAML implements) and YAML 1.2
+  are refused with a message saying what to write instead, rather than read either way:
+  integers with a leading zero (``010`` is 8 in 1.1, 10 in 1.2), ``0o10`` and ``0b10``,
+  sexagesimal numbers (``1:30`` is 90 in 1.1), digits with underscores (``1_000``) and the
+  booleans ``yes``/``no``/``on``/``off`` (strings in 1.2). Quote such a value to have the
+  string. ``true``/``false``, ``null``/``~``, decimal numbers, ``.inf``/``.nan`` and hex
+  (``0x1F``, the same in both) are read as usual.
+
+Other scalars follow YAML 1.1 as PyYAML reads it, except that ``1e-4`` (no dot) is a number,
+and a scalar that looks like a number but is not one (``-e5``, ``2001-13-45``) stays a
 string, so the field that reads it reports a type error instead of a crash.
+
+Files are read by :func:`qpucm.inputs.read_bounded`: a regular file (a FIFO, a device or a
+folder is refused), of at most :data:`MAX_FILE_BYTES` bytes, checked on the opened file.
 """
 
 from __future__ import annotations
@@ -23,9 +38,10 @@ from pathlib import Path as FsPath
 from typing import Any
 
 import yaml
-from yaml.nodes import MappingNode, Node, SequenceNode
+from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
-from qpucm.exceptions import ConfigError
+from qpucm.exceptions import ConfigError, quote
+from qpucm.inputs import read_bounded
 
 MAX_FILE_BYTES = 256 * 1024
 """Largest scenario text, bytes (long paths belong in a CSV file: ``path.type: csv``)."""
@@ -37,6 +53,49 @@ MAX_NODES = 20_000
 
 class InputBoundError(yaml.YAMLError):
     """A document passes one of the bounds of this module."""
+
+
+class AmbiguousInputError(yaml.YAMLError):
+    """A document gives a key twice or a YAML 1.1-only scalar (the message says which)."""
+
+
+_INT = "tag:yaml.org,2002:int"
+_FLOAT = "tag:yaml.org,2002:float"
+_BOOL = "tag:yaml.org,2002:bool"
+_LEADING_ZERO = re.compile(r"^[-+]?0[0-9_]+$")
+_OCTAL_12 = re.compile(r"^[-+]?0o[0-7]+$")
+_BINARY = re.compile(r"^[-+]?0b[01_]+$")
+
+
+def yaml11_only(tag: str, value: str) -> str | None:
+    """Why the plain scalar ``value`` (resolved to ``tag``) is refused, or None.
+
+    Refused: the scalars that YAML 1.1 and YAML 1.2 read differently (see the module
+    docstring)."""
+    text = quote(value)
+    if tag == _BOOL and value.lower() not in ("true", "false"):
+        return (
+            f"{text} is a YAML 1.1 boolean (a string in YAML 1.2); write true or false, or quote it"
+        )
+    if _LEADING_ZERO.match(value) and (tag == _INT or value.lstrip("+-0").isdigit()):
+        return (
+            f"{text} has a leading zero (octal in YAML 1.1, decimal in YAML 1.2); write the "
+            "number without it, or quote it"
+        )
+    if _OCTAL_12.match(value) or _BINARY.match(value):
+        return f"{text} is an octal or binary number; write it in decimal, or quote it"
+    if tag in (_INT, _FLOAT) and ":" in value:
+        return (
+            f"{text} is a YAML 1.1 sexagesimal (base 60) number; write it in decimal, or quote it"
+        )
+    if tag in (_INT, _FLOAT) and "_" in value:
+        return f"{text} has digit separators (_), which YAML 1.2 does not read; remove them"
+    return None
+
+
+def _line(node: Node) -> str:
+    mark = node.start_mark
+    return f"line {mark.line + 1}" if mark is not None else "?"
 
 
 try:  # libyaml: events parsed in C, 10x faster than PyYAML's scanner
@@ -84,6 +143,52 @@ class BoundedLoader(_SafeEvents):
             return super().compose_node(parent, index)
         finally:
             self._depth -= 1
+
+    def compose_scalar_node(self, anchor: Any) -> ScalarNode:  # type: ignore[override]
+        event: Any = self.peek_event()  # a ScalarEvent: its tag, implicit and style
+        plain = event.tag is None and event.implicit[0] and not event.style
+        node: ScalarNode = super().compose_scalar_node(anchor)
+        if plain:
+            why = yaml11_only(node.tag, node.value)
+            if why is not None and node.tag in (_INT, _FLOAT):
+                try:  # a 1.1 number that does not convert (``0b_``) stays a plain string
+                    yaml.SafeLoader.yaml_constructors[node.tag](self, node)
+                except (ValueError, OverflowError, TypeError):
+                    why = None
+            if why is not None:
+                raise AmbiguousInputError(f"{_line(node)}: {why}")
+        return node
+
+    def compose_mapping_node(self, anchor: Any) -> MappingNode:  # type: ignore[override]
+        node: MappingNode = super().compose_mapping_node(anchor)
+        seen: dict[Any, Node] = {}
+        for key, _ in node.value:
+            if not isinstance(key, ScalarNode) or key.tag == "tag:yaml.org,2002:merge":
+                continue
+            first = seen.setdefault(self._key_identity(key), key)
+            if first is not key:
+                a, b = first.start_mark, key.start_mark
+                at = (
+                    f"lines {a.line + 1} and {b.line + 1}"
+                    if a.line != b.line
+                    else f"line {a.line + 1}, columns {a.column + 1} and {b.column + 1}"
+                )
+                raise AmbiguousInputError(
+                    f"key {quote(key.value)} is given twice ({at}); give each key once"
+                )
+        return node
+
+    def _key_identity(self, key: ScalarNode) -> Any:
+        """What ``key`` is as a Python dict key (``1``, ``1.0`` and ``true`` are one key)."""
+        construct = yaml.SafeLoader.yaml_constructors.get(key.tag)
+        if construct is not None and key.tag != "tag:yaml.org,2002:str":
+            try:
+                value = construct(self, key)
+                hash(value)
+                return value
+            except (ValueError, OverflowError, TypeError, yaml.YAMLError):
+                pass
+        return key.value
 
     def _where(self) -> str:
         event = self.peek_event()
@@ -163,6 +268,8 @@ def parse_yaml(text: str, where: str) -> Any:
         return loader.get_single_data()
     except InputBoundError as err:
         raise ConfigError(where, f"is refused: {err}") from None
+    except AmbiguousInputError as err:
+        raise ConfigError(where, str(err)) from None
     except yaml.YAMLError as err:
         raise ConfigError(where, f"is not valid YAML: {str(err).splitlines()[0]}") from None
     finally:
@@ -170,20 +277,13 @@ def parse_yaml(text: str, where: str) -> Any:
             loader.dispose()
 
 
-def read_yaml_file(path: FsPath) -> Any:
+def read_yaml_file(path: FsPath, field: str = "") -> Any:
     """The value of a YAML file, read only if it is a regular file of at most
-    :data:`MAX_FILE_BYTES` bytes of UTF-8."""
-    where = str(path)
-    if not path.is_file():
-        raise ConfigError(where, "is not a file")
-    with open(path, "rb") as f:
-        data = f.read(MAX_FILE_BYTES + 1)
-    if len(data) > MAX_FILE_BYTES:
-        raise ConfigError(
-            where,
-            f"is larger than {MAX_FILE_BYTES // 1024} KiB; put long paths in a CSV file "
-            "(path.type: csv)",
-        )
+    :data:`MAX_FILE_BYTES` bytes of UTF-8 (``field``: what named the file, for messages)."""
+    where = field or str(path)
+    data = read_bounded(
+        path, MAX_FILE_BYTES, field, "put long paths in a CSV file (path.type: csv)"
+    )
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as err:

@@ -23,6 +23,12 @@ if TYPE_CHECKING:
 #: A step counts as a UCM violation when the lateral distance passes d_max by more than this.
 UCM_VIOLATION_TOLERANCE_M = 1e-6
 
+#: Exit statuses of a run (``qpucm run``; :func:`exit_status`): the task completed with no
+#: breach; the run stopped short of it (a stop, the time limit) with no breach; the record
+#: holds a breach (a hard constraint past the monitor's tolerance, or a UCM violation, at
+#: any pose reached, the final one included), completed or not.
+EXIT_COMPLETED, EXIT_STOPPED, EXIT_BREACH = 0, 1, 3
+
 PHASES = ("outside", "inside")
 
 #: A point of the path counts as visited when the tip's trace passes within this distance, m.
@@ -69,7 +75,11 @@ class RunRecord:
             more than the monitor's tolerance (see :mod:`qpucm.constraints.monitor`).
         events: list of dicts (limit events, stops, solver failures, the first step of each
             breach episode with ``kind == "breach"``), in order.
-        meta: free-form metadata (scenario spec, versions).
+        meta: free-form metadata (scenario spec, versions). The simulator adds
+            ``final_pose`` (the pose reached after the last command, which no row holds:
+            ``step``, ``phase``, true ``lateral_m``, the constraints it ``breaches``; absent
+            when the robot stopped, its last row then being its final pose) and ``safety``
+            (:meth:`qpucm.constraints.monitor.SafetyOptions.summary`).
     """
 
     scenario: str
@@ -171,9 +181,40 @@ class RunRecord:
             self.inside, self.lateral_m > self.d_max_m + UCM_VIOLATION_TOLERANCE_M
         )
 
+    def final_lateral_over(self) -> float | None:
+        """The true lateral distance (m) of the pose reached after the last command (which
+        no step's row holds) when that pose, in the inside phase, passed the lateral bound:
+        a UCM violation (above d_max by more than :data:`UCM_VIOLATION_TOLERANCE_M`) or a
+        breach of the incision's constraint by the monitor; None otherwise (also when the
+        robot stopped, as its last row is then its final pose)."""
+        fin = self.meta.get("final_pose")
+        if not fin or fin.get("phase") != "inside":
+            return None
+        lateral = float(fin["lateral_m"])
+        violation = self.mode == "ucm" and lateral > self.d_max_m + UCM_VIOLATION_TOLERANCE_M
+        return lateral if violation or self.mode in fin.get("breaches", ()) else None
+
+    def ucm_violations(self) -> int:
+        """The poses reached in the inside phase with lateral > d_max + 1e-3 mm (UCM only):
+        the steps of :meth:`ucm_violation_mask`, and the final pose."""
+        n = int(self.ucm_violation_mask().sum())
+        fin = self.final_lateral_over()
+        return n + int(fin is not None and fin > self.d_max_m + UCM_VIOLATION_TOLERANCE_M)
+
     def metrics(self) -> dict[str, Any]:
-        """The stable ``--json`` metrics of the foundation issue (inside phase only)."""
+        """The stable ``--json`` metrics of the foundation issue (inside phase only).
+
+        The lateral max and ``ucm_violations`` cover the same poses as ``breaches``: the
+        inside steps, and the pose reached after the last command when it passed the bound
+        (:meth:`final_lateral_over`); the lateral median, mean and std stay those of the
+        steps, sampled at the period. ``safety``: the record's safety options and how they
+        lower safety (:meth:`qpucm.constraints.monitor.SafetyOptions.summary`; None when
+        the record does not say)."""
         m = self.inside
+        lateral = _stats(1e3 * self.lateral_m[m])
+        fin = self.final_lateral_over()
+        if fin is not None:
+            lateral["max"] = _num(max(1e3 * fin, lateral["max"] or -math.inf))
         return {
             "scenario": self.scenario,
             "controller": self.controller,
@@ -184,9 +225,9 @@ class RunRecord:
             "dt_s": float(self.dt_s),
             "inside": {
                 "rcm_angle_deg": _stats(self.rcm_angle_deg[m]),
-                "lateral_mm": _stats(1e3 * self.lateral_m[m]),
+                "lateral_mm": lateral,
                 "pf_error_mm": _stats(1e3 * self.pf_error_m[m]),
-                "ucm_violations": int(self.ucm_violation_mask().sum()),
+                "ucm_violations": self.ucm_violations(),
                 "joint_limit_violations": int(self.limit_events[m].sum()),
                 "path_skipped_mm": _num(1e3 * self.meta.get("path_skipped_m", math.nan)),
             },
@@ -197,6 +238,7 @@ class RunRecord:
             "joint_limit_events_total": int(self.limit_events.sum()),
             "breaches": self.breach_summary(),
             "path_progress": _num(self.meta.get("path_progress", math.nan)),
+            "safety": self.meta.get("safety"),
         }
 
     def breach_summary(self) -> dict[str, Any]:
@@ -235,6 +277,17 @@ class RunRecord:
             arrays = {k: data[k] for k in cls._ARRAYS if k in data}
         scalars = {k: header[k] for k in cls._SCALARS}
         return cls(**scalars, **arrays, events=header["events"], meta=header["meta"])
+
+
+def exit_status(record: RunRecord) -> int:
+    """How a run ended, for a script: :data:`EXIT_BREACH` (3) when its record holds any
+    breach or UCM violation, at any pose reached (the final one included), whether the run
+    completed or stopped; else :data:`EXIT_COMPLETED` (0) when it completed, and
+    :data:`EXIT_STOPPED` (1) when it stopped short. Exit 0 so means: done, and no hard
+    constraint passed."""
+    if record.breach_summary()["total"] or record.ucm_violations():
+        return EXIT_BREACH
+    return EXIT_COMPLETED if record.completed else EXIT_STOPPED
 
 
 def sample_path(path: Path, spacing: float = PATH_SAMPLE_SPACING_M) -> Array:

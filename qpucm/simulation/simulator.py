@@ -307,7 +307,8 @@ class Loop:
                 if self.ended
                 else f"not run to the end: {self.k} of {self.n_max} steps"
             )
-        _check_final_pose(controller, self.drive, buf.n, record)
+        _check_final_pose(controller, self.drive, buf.n, record, self.probe)
+        record.meta["safety"] = controller.safety.summary(controller.stop_on_breach)
         buf.into(record)
         if controller.path is not None and record.steps:
             record.meta["path_progress"] = float(record.s_path_m.max() / controller.path.length)
@@ -324,12 +325,25 @@ def _time_limit_reason(controller: Controller, max_time: float) -> str:
     return f"time limit {max_time:g} s reached" + (f" at {where}" if where else "")
 
 
-def _check_final_pose(controller: Controller, drive: Drive, k: int, record: RunRecord) -> None:
+def _check_final_pose(
+    controller: Controller, drive: Drive, k: int, record: RunRecord, probe: Probe
+) -> None:
     """The monitor's verdict at the last pose reached, which no step graded (a stopped
-    drive did not move after its last graded step)."""
-    if not drive.stopped:
-        verdict = controller.check_reached(drive.q)
-        _count_breaches(k, verdict.breaches, controller, record, opens=True, final=True)
+    drive did not move after its last graded step): its breaches are counted as a step's,
+    and ``record.meta["final_pose"]`` keeps the pose's phase, true lateral distance (m)
+    and breached constraints, for the metrics that summarise every pose reached
+    (:meth:`RunRecord.metrics`)."""
+    if drive.stopped:
+        return
+    verdict = controller.check_reached(drive.q)
+    _count_breaches(k, verdict.breaches, controller, record, opens=True, final=True)
+    figures = probe.measure_into(drive.robot.forward(drive.q), False)
+    record.meta["final_pose"] = {
+        "step": k,
+        "phase": controller.phase,
+        "lateral_m": float(figures[kp.LATERAL]),
+        "breaches": [m.constraint for m in verdict.breaches],
+    }
 
 
 def _breach_event(k: int, m: Margin, controller: Controller, final: bool = False) -> dict:

@@ -22,11 +22,20 @@ def add_sweep_parser(sub: argparse._SubParsersAction) -> None:
     )
     s.add_argument("--list", action="store_true", help="print the runs' commands, run nothing")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.add_argument(
+        "--dashboard",
+        action="store_true",
+        help="serve the embedded cluster's Dask dashboard on 127.0.0.1:8787 (needs bokeh)",
+    )
 
 
 def sweep_main(args: argparse.Namespace) -> int:
+    from qpucm.exceptions import ConfigError
+    from qpucm.io import check_output_folder
     from qpucm.sweep.spec import load_sweep_spec
 
+    if args.out == "":
+        raise ConfigError("--out", "an empty name; give a folder name (default: sweeps/<name>)")
     spec = load_sweep_spec(args.spec)
     out = Path(args.out or Path("sweeps") / spec.name)
     if args.list:
@@ -35,6 +44,7 @@ def sweep_main(args: argparse.Namespace) -> int:
         for rc in expand(spec):
             print(f"{rc.hash}  {rc.command()}")
         return 0
+    check_output_folder(out, "--out", parents=True)  # the results land there: checked first
     if args.report:
         from qpucm.sweep.report import write_report
 
@@ -44,7 +54,9 @@ def sweep_main(args: argparse.Namespace) -> int:
     from qpucm.sweep.store import ResultStore
     from qpucm.sweep.sweep import run_sweep
 
-    res = run_sweep(spec, out, args.scheduler, args.workers, progress=not args.quiet)
+    res = run_sweep(
+        spec, out, args.scheduler, args.workers, progress=not args.quiet, dashboard=args.dashboard
+    )
     for line in res.failures[:10]:
         print(f"qpucm: failed: {line}", file=sys.stderr)
     size_kb = ResultStore(out).size_bytes() / 1e3

@@ -1,6 +1,13 @@
 """Running many independent tasks on Dask: an embedded ``LocalCluster`` (one
-single-threaded worker process per core, loopback only, no dashboard) or an existing
-cluster (``tcp://HOST:PORT``, started with ``dask scheduler`` and ``dask worker``).
+single-threaded worker process per core) or an existing cluster (``tcp://HOST:PORT``,
+started with ``dask scheduler`` and ``dask worker``).
+
+The embedded cluster is private to its client: the scheduler, the nannies and the workers
+listen on 127.0.0.1 only and speak TLS with credentials made for this cluster alone
+(``Security.temporary()``, mutual certificates), so another local process cannot connect to
+it and run code in the workers. It serves no HTTP at all unless a dashboard is asked for
+(distributed starts the scheduler's HTTP server, on 8787, and one per worker even without a
+dashboard: they are stopped as the cluster starts).
 
 Results come back in completion order (``as_completed``), so the caller stores each one as
 it finishes. A task that raises is retried (``RETRIES``); the scheduler resubmits the
@@ -9,6 +16,7 @@ tasks of a worker that dies. Ctrl-C cancels the futures and closes the cluster.
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 import uuid
@@ -27,10 +35,21 @@ RESUBMITS = 3
 CONNECT_TIMEOUT_S = 30
 
 
+#: Where the embedded cluster listens, and its dashboard's port when one is asked for.
+LOOPBACK = "127.0.0.1"
+DASHBOARD_PORT = 8787
+
+
 @contextmanager
-def dask_client(scheduler: str | None = None, workers: int = 0) -> Iterator[Any]:
+def dask_client(
+    scheduler: str | None = None, workers: int = 0, dashboard: bool = False
+) -> Iterator[Any]:
     """A ``distributed.Client`` on ``scheduler``, or on an embedded ``LocalCluster`` of
-    ``workers`` processes (default: one per core); closed (cluster included) on exit."""
+    ``workers`` processes (default: one per core); closed (cluster included) on exit.
+
+    The embedded cluster accepts only this client (TLS, temporary credentials) and serves
+    no HTTP unless ``dashboard`` (then its dashboard is on 127.0.0.1:8787, or the next free
+    port)."""
     from distributed import Client, LocalCluster
 
     if scheduler:
@@ -47,25 +66,74 @@ def dask_client(scheduler: str | None = None, workers: int = 0) -> Iterator[Any]
         return
     if workers < 0:
         raise ConfigError("--workers", f"must be >= 0 (0: one per core), got {workers}")
+    from distributed.security import Security
+
     from qpucm.kernels.precompile import ENV_SWITCH, cores
 
     n_workers = workers or cores()
+    security = Security.temporary()  # in memory only; sent to the workers with their spec
     cluster = LocalCluster(
         n_workers=n_workers,
         threads_per_worker=1,
         processes=True,
-        host="127.0.0.1",
-        dashboard_address=None,
+        host=LOOPBACK,
+        protocol="tls://",
+        security=security,
+        # distributed starts the scheduler's HTTP server even with dashboard=False, on 8787
+        # unless told otherwise: a free loopback port, and the server is stopped below
+        scheduler_kwargs={
+            "dashboard": dashboard,
+            "dashboard_address": f"{LOOPBACK}:{DASHBOARD_PORT if dashboard else 0}",
+        },
         silence_logs=logging.ERROR,
         # several workers use the cores already: no compile helper beside each of them
         env={ENV_SWITCH: "0"} if n_workers > 1 else {},
     )
-    client = Client(cluster, timeout=CONNECT_TIMEOUT_S)
     try:
+        client = Client(cluster, security=security, timeout=CONNECT_TIMEOUT_S)
+    except BaseException:
+        cluster.close()
+        raise
+    try:
+        client.register_plugin(_no_http_server_plugin())  # workers, restarted ones too
+        if not dashboard:
+            client.run_on_scheduler(_stop_http_server)
         yield client
     finally:
         client.close()
         cluster.close()
+
+
+def _stop_http_server(dask_scheduler: Any = None, dask_worker: Any = None) -> None:
+    """Stop the HTTP server (dashboard, /metrics, /health, /json) of a scheduler or a worker;
+    run in its event loop (``run_on_scheduler``, a worker plugin's ``setup``)."""
+    server = dask_scheduler if dask_scheduler is not None else dask_worker
+    http = getattr(server, "http_server", None)
+    if http is not None:
+        http.stop()
+        server.services.pop("dashboard", None)
+
+
+@functools.cache
+def _no_http_server_class() -> type:
+    # defined on first use, so that importing this module does not import distributed;
+    # Dask sends it to the workers by value (cloudpickle)
+    from distributed.diagnostics.plugin import WorkerPlugin
+
+    class NoHttpServer(WorkerPlugin):
+        """Stop the worker's HTTP server (a worker has one even without a dashboard)."""
+
+        name = "qpucm-no-http-server"
+        idempotent = True
+
+        def setup(self, worker: Any) -> None:
+            _stop_http_server(dask_worker=worker)
+
+    return NoHttpServer
+
+
+def _no_http_server_plugin() -> Any:
+    return _no_http_server_class()()
 
 
 @dataclass

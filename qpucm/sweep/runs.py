@@ -20,10 +20,15 @@ import numpy as np
 
 from qpucm.exceptions import ConfigError, QpucmError
 from qpucm.scenarios.model import CONTROLLERS, apply_overrides, load_spec, parse_scenario
-from qpucm.sweep.spec import MAX_RUNS, Axis, SweepSpec
+from qpucm.sweep.spec import MAX_RUNS, Axis, SweepSpec, run_count
 
 #: Significant digits kept of a value drawn by ``combine: random`` (stable hashes).
 DRAW_DIGITS = 12
+MAX_RESOLVED_VALUES = 10_000_000
+"""Most values (scalars, lists, mappings) of all the resolved scenario mappings of a sweep:
+each run holds its own copy (about 100 bytes a value), so a large base scenario (a long
+inline path) allows fewer runs than :data:`qpucm.sweep.spec.MAX_RUNS`. Checked by
+:func:`expand` (so by ``--list``) before any run is built."""
 
 
 @dataclass(frozen=True)
@@ -159,11 +164,35 @@ def expand(spec: SweepSpec) -> list[RunConfig]:
     """The distinct runs of ``spec`` (first occurrence of each hash kept), validated."""
     resolver = _Resolver(spec)
     validate(spec, resolver)
+    _check_size(spec, resolver)
     runs: dict[str, RunConfig] = {}
     for a in assignments(spec):
         rc = resolver.run(a)
         runs.setdefault(rc.hash, rc)
     return list(runs.values())
+
+
+def _values(obj: Any) -> int:
+    """Values in a parsed YAML tree (bounded by the loader: at most 20,000)."""
+    if isinstance(obj, dict):
+        return 1 + sum(_values(v) for v in obj.values()) + len(obj)
+    if isinstance(obj, list):
+        return 1 + sum(_values(v) for v in obj)
+    return 1
+
+
+def _check_size(spec: SweepSpec, resolver: _Resolver) -> None:
+    """ConfigError when the runs' resolved mappings would pass :data:`MAX_RESOLVED_VALUES`
+    (the bases were read by :func:`validate`)."""
+    per_run = max((_values(b) for b in resolver._bases.values()), default=1)
+    runs = run_count(spec.axes, spec.combine, spec.samples)
+    if runs * per_run > MAX_RESOLVED_VALUES:
+        raise ConfigError(
+            "axes",
+            f"{runs:,} runs of a scenario of {per_run:,} values hold {runs * per_run:,} values; "
+            f"at most {MAX_RESOLVED_VALUES:,} are allowed (fewer runs, or a shorter scenario: "
+            "put long paths in a CSV file)",
+        )
 
 
 def validate(spec: SweepSpec, resolver: _Resolver | None = None) -> None:

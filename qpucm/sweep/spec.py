@@ -23,6 +23,7 @@ column of the results) and gives, per label, a mapping of such keys.
 
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
@@ -36,8 +37,13 @@ from qpucm.scenarios.yaml_input import read_yaml_file
 COMBINE = ("grid", "zip", "random")
 RUN_KEYS = ("scenario", "controller", "solver")
 NAME_RE = re.compile(r"^[A-Za-z0-9._-]+$")
-#: More runs than this in one spec is a typo rather than a plan.
-MAX_RUNS = 1_000_000
+MAX_RUNS = 100_000
+"""Most runs of one spec (the grid's product, the zip's length or ``samples``), checked when
+the spec is read, so by ``qpucm sweep --list`` too, before any run is built. Each run is
+resolved on the client (its whole scenario mapping, a few kB) before it is shipped: 100,000
+runs stay well under 1 GB, and more is a typo rather than a plan."""
+MAX_SEED = 2**32 - 1
+"""``sample_seed`` in 0 .. 2**32 - 1."""
 
 
 @dataclass(frozen=True)
@@ -85,15 +91,19 @@ def predefined_names() -> list[str]:
 
 
 def load_sweep_spec(name_or_file: str) -> SweepSpec:
-    """Read and validate a predefined spec name or a YAML file."""
-    path = specs_dir() / f"{name_or_file}.yaml"
-    if not path.exists():
+    """Read and validate a predefined spec name or a YAML file.
+
+    A name is predefined only if it is one of :func:`predefined_names` (no path separator,
+    no ``..``); anything else is a file name, which must exist."""
+    if name_or_file in predefined_names():
+        path = specs_dir() / f"{name_or_file}.yaml"
+    else:
         path = FsPath(name_or_file)
-        if not path.is_file():
+        if "\x00" in name_or_file or not os.path.lexists(path):
             from qpucm.exceptions import UnknownNameError
 
             raise UnknownNameError("sweep spec", name_or_file, predefined_names() + ["<file>"])
-    raw = read_yaml_file(path)  # bounded, like a scenario file
+    raw = read_yaml_file(path)  # bounded, like a scenario file (a regular file only)
     base = None if path.parent == specs_dir() else path.parent.resolve()
     return parse_sweep_spec(raw, base)
 
@@ -115,9 +125,14 @@ def parse_sweep_spec(raw: Any, base_dir: FsPath | None = None) -> SweepSpec:
     combine = top.string("combine", "grid", COMBINE)
     axes = _axes(top.section("axes", {}), combine)
     samples = top.integer("samples", 0, minimum=0)
-    sample_seed = top.integer("sample_seed", 0, minimum=0)
+    if samples > MAX_RUNS:
+        raise ConfigError(
+            "samples", f"must be <= {MAX_RUNS} (the most runs of one sweep), got {samples}"
+        )
+    sample_seed = top.integer("sample_seed", 0, minimum=0, maximum=MAX_SEED)
     if combine == "random" and samples < 1:
         raise ConfigError("samples", "combine: random needs samples >= 1")
+    check_run_count(axes, combine, samples)
     spec = SweepSpec(
         name=name,
         description=top.string("description", ""),
@@ -135,6 +150,30 @@ def parse_sweep_spec(raw: Any, base_dir: FsPath | None = None) -> SweepSpec:
     top.done()
     _check_report(spec)
     return spec
+
+
+def run_count(axes: tuple[Axis, ...], combine: str, samples: int) -> int:
+    """How many runs the axes give (before duplicates are merged), without building any."""
+    if not axes:
+        return 1
+    if combine == "random":
+        return samples
+    if combine == "zip":
+        return len(axes[0].values)
+    total = 1
+    for a in axes:
+        total *= len(a.values)  # exact: Python integers do not overflow
+    return total
+
+
+def check_run_count(axes: tuple[Axis, ...], combine: str, samples: int) -> None:
+    """ConfigError naming the axes when they give more than :data:`MAX_RUNS` runs."""
+    total = run_count(axes, combine, samples)
+    if total > MAX_RUNS:
+        what = "samples" if combine == "random" else "axes"
+        raise ConfigError(
+            what, f"the {combine} gives {total:,} runs; at most {MAX_RUNS:,} runs are allowed"
+        )
 
 
 def _optional_string(f: Fields, key: str) -> str | None:
@@ -198,9 +237,15 @@ def _range(where: str, bounds: Any) -> range:
     if not ok:
         raise ConfigError(where, f"must be [stop], [start, stop] or [start, stop, step] integers, "
                           f"got {bounds!r}")  # fmt: skip
+    if len(bounds) == 3 and bounds[2] == 0:
+        raise ConfigError(where, "step must not be 0")
     r = range(*bounds)
-    if len(r) == 0 or len(r) > MAX_RUNS:
-        raise ConfigError(where, f"must give 1 to {MAX_RUNS} values, got {len(r)}")
+    try:
+        n = len(r)
+    except OverflowError:  # more values than a C size: far beyond the bound
+        n = MAX_RUNS + 1
+    if n == 0 or n > MAX_RUNS:
+        raise ConfigError(where, f"must give 1 to {MAX_RUNS:,} values, got {n:,}")
     return r
 
 

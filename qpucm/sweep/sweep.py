@@ -1,8 +1,13 @@
 """A whole sweep: expand the spec, skip the runs already stored, run the rest on Dask and
-store each row as it finishes. Running the same spec again runs only what is missing."""
+store each row as it finishes. Running the same spec again runs only what is missing.
+
+A sweep holds its folder's lock from start to end (a second sweep into the folder is
+refused with :class:`~qpucm.sweep.store.FolderBusy`); an unreadable part file is moved
+aside with a warning, and its runs are run again."""
 
 from __future__ import annotations
 
+import sys
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -12,7 +17,7 @@ from typing import Any
 
 from qpucm.sweep.engine import Counts, Outcome, ProgressBar, dask_client, map_completed
 from qpucm.sweep.execute import ERROR, HASH, run_one
-from qpucm.sweep.runs import expand
+from qpucm.sweep.runs import RunConfig, expand
 from qpucm.sweep.spec import SweepSpec
 from qpucm.sweep.store import ResultStore
 
@@ -33,6 +38,7 @@ class SweepResult:
         interrupted: Ctrl-C (or a callback's KeyboardInterrupt) stopped the session.
         wall_s: wall time of the session, s. workers: workers of the cluster at its start.
         failures: one line per failed run.
+        moved_aside: unreadable part files moved to ``runs/corrupt/`` (their runs re-run).
     """
 
     total: int
@@ -46,6 +52,7 @@ class SweepResult:
     wall_s: float = 0.0
     workers: int = 0
     failures: list[str] = field(default_factory=list)
+    moved_aside: list[str] = field(default_factory=list)
 
     @property
     def missing(self) -> int:
@@ -60,30 +67,53 @@ def run_sweep(
     progress: bool = True,
     on_result: Callable[[Counts], None] | None = None,
     client: Any = None,
+    dashboard: bool = False,
 ) -> SweepResult:
     """Run the runs of ``spec`` missing from the store in ``out``.
 
     The runs go to ``client`` (a ``distributed.Client``) when given, else to ``scheduler``
-    or to an embedded cluster of ``workers`` processes (0: one per core).
+    or to an embedded cluster of ``workers`` processes (0: one per core; with its dashboard
+    on 127.0.0.1 if ``dashboard``).
     ``on_result`` is called after each finished run (a test may raise KeyboardInterrupt
     from it). Ctrl-C cancels the runs in flight and keeps every row already written.
+    Raises :class:`~qpucm.sweep.store.FolderBusy` if another sweep is writing ``out``.
     """
-    t0 = time.perf_counter()
     runs = expand(spec)
     store = ResultStore(out)
+    with store.lock():
+        return _run_locked(
+            spec, runs, store, scheduler, workers, progress, on_result, client, dashboard
+        )
+
+
+def _run_locked(
+    spec: SweepSpec,
+    runs: list[RunConfig],
+    store: ResultStore,
+    scheduler: str | None,
+    workers: int,
+    progress: bool,
+    on_result: Callable[[Counts], None] | None,
+    client: Any,
+    dashboard: bool,
+) -> SweepResult:
+    t0 = time.perf_counter()
     if len(store.parts()) > COMPACT_ABOVE:
         store.compact()
     stored = store.hashes()
     todo = [r for r in runs if r.hash not in stored]
     result = SweepResult(total=len(runs), stored_before=len(runs) - len(todo))
+    result.moved_aside = [str(p) for p in store.moved_aside]
     if not todo:
         return result
     counts = Counts(total=len(todo), started_at=time.perf_counter())
     bar = ProgressBar(len(todo), spec.name, enabled=progress)
     try:
-        with _client(client, scheduler, workers) as client:
+        with _client(client, scheduler, workers, dashboard) as client:
             result.submitted = len(todo)
             result.workers = len(client.scheduler_info()["workers"])
+            if dashboard and scheduler is None:
+                print(f"qpucm: dashboard: {client.dashboard_link}", file=sys.stderr, flush=True)
             outcomes = map_completed(client, run_one, todo, [f"qpucm-run-{r.hash}" for r in todo])
             try:
                 for batch in outcomes:
@@ -101,6 +131,7 @@ def run_sweep(
         bar.close()
     if not result.interrupted:
         store.compact()
+    result.moved_aside = [str(p) for p in store.moved_aside]
     result.wall_s = time.perf_counter() - t0
     store.log_session(_session(spec, result, scheduler))
     return result
@@ -122,11 +153,11 @@ def _session(spec: SweepSpec, result: SweepResult, scheduler: str | None) -> dic
 
 
 @contextmanager
-def _client(client: Any, scheduler: str | None, workers: int) -> Iterator[Any]:
+def _client(client: Any, scheduler: str | None, workers: int, dashboard: bool) -> Iterator[Any]:
     if client is not None:
         yield client
         return
-    with dask_client(scheduler, workers) as own:
+    with dask_client(scheduler, workers, dashboard) as own:
         yield own
 
 
