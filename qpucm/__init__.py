@@ -63,6 +63,7 @@ _EXPORTS = {
     "Pose": "qpucm.geometry.se3",
     "Drive": "qpucm.robots.base",
     "IdealRobot": "qpucm.robots.ideal",
+    "PinocchioRobot": "qpucm.robots.pinocchio_robot",
 }
 
 __all__ = [
@@ -103,6 +104,7 @@ __all__ = [
     "Pose",
     "Drive",
     "IdealRobot",
+    "PinocchioRobot",
 ]
 
 
@@ -137,6 +139,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time the names load on f
     from qpucm.qp.solve import solve
     from qpucm.robots.base import Drive
     from qpucm.robots.ideal import IdealRobot
+    from qpucm.robots.pinocchio_robot import PinocchioRobot
     from qpucm.scenarios.model import Scenario, load_scenario
     from qpucm.scenarios.runner import prepare, run_scenario
     from qpucm.simulation.record import RunRecord

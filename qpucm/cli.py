@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from collections.abc import Callable, Sequence
@@ -79,6 +80,24 @@ def _add_run(r: argparse.ArgumentParser) -> None:
         "--link",
         metavar="tcp://127.0.0.1:PORT",
         help="drive a robot served by 'qpucm serve' instead of a local one",
+    )
+    r.add_argument(
+        "--live",
+        action="store_true",
+        help="show the run in a meshcat viewer on 127.0.0.1 as it is computed (its URL on "
+        "stderr); the command still exits when the run ends",
+    )
+    r.add_argument(
+        "--speed",
+        type=float,
+        metavar="X",
+        help="with --live: play at X times real time (default 1; 0: as fast as it computes)",
+    )
+    r.add_argument(
+        "--live-hold",
+        type=float,
+        metavar="S",
+        help="with --live: keep the viewer open S seconds after the run (default 0)",
     )
 
 
@@ -192,6 +211,7 @@ def _run(args: argparse.Namespace) -> int:
     from qpucm.scenarios.runner import prepare, run_prepared
 
     _check_run_outputs(args)  # before any work: a run's results are never lost to a typo
+    _check_live_options(args)
     sc = load_scenario(args.scenario, args.set)
     ctrl, drive = prepare(sc, args.controller, args.solver)  # every check before the bar
     warning = sc.safety.warning()  # lowering safety is said aloud, before anything runs
@@ -207,10 +227,17 @@ def _run(args: argparse.Namespace) -> int:
         home, _ = start_poses(sc)
         policy: Any = sc.limit_policy
         drive = link_drive(args.link, drive.robot, drive.q, home, sc.dt, policy)  # type: ignore[assignment]
+    viewer = _open_live(sc, drive) if args.live else None  # its URL before the bar
     progress = None if args.quiet or args.json == "-" else _Bar()
     try:
-        record = run_prepared(sc, ctrl, drive, progress=progress)
+        live = None if viewer is None else _live_player(viewer, sc, drive, args.speed, progress)
+        record = run_prepared(sc, ctrl, drive, progress=live or progress)
+        if live is not None:
+            live.finish()
+            _hold_live(args.live_hold)
     finally:
+        if viewer is not None:
+            viewer.close()
         if progress is not None:
             progress.close()
         if args.link:
@@ -226,6 +253,58 @@ def _run(args: argparse.Namespace) -> int:
     from qpucm.simulation.record import exit_status
 
     return exit_status(record)  # 0 completed, 1 stopped short, 3 any breach
+
+
+def _check_live_options(args: argparse.Namespace) -> None:
+    """--speed and --live-hold: finite numbers >= 0, and only with --live."""
+    from qpucm.viz.live import check_speed
+
+    if not args.live:
+        for flag, value in (("--speed", args.speed), ("--live-hold", args.live_hold)):
+            if value is not None:
+                raise ConfigError(flag, "needs --live")
+        return
+    args.speed = check_speed(1.0 if args.speed is None else args.speed, "--speed")
+    hold = 0.0 if args.live_hold is None else args.live_hold
+    if not (math.isfinite(hold) and hold >= 0.0):
+        raise ConfigError("--live-hold", f"must be a finite number of seconds >= 0, got {hold!r}")
+    args.live_hold = hold
+
+
+def _open_live(sc: Any, drive: Any) -> Any:
+    """Open the live viewer (:class:`~qpucm.viz.live.LiveViewer`) of ``drive``'s robot and
+    say its URL on stderr, in one line."""
+    from qpucm.viz.live import LiveViewer
+
+    viewer = LiveViewer(sc, robot=drive.robot)
+    url = viewer.start()
+    print(f"qpucm: live view at {url} (Ctrl-C stops)", file=sys.stderr, flush=True)
+    return viewer
+
+
+def _live_player(viewer: Any, sc: Any, drive: Any, speed: float, bar: Any) -> Any:
+    """The simulator's progress callback that calls ``bar`` (or None), then shows the pose
+    reached in ``viewer`` and paces the run at ``speed`` times real time."""
+    from qpucm.viz.live import LivePlayer
+
+    return LivePlayer(viewer, drive, sc.dt, speed, bar, warn=_warn_live_lost)
+
+
+def _warn_live_lost(reason: str) -> None:
+    print(_one_line(f"qpucm: warning: {reason}; the run goes on"), file=sys.stderr)
+
+
+def _hold_live(seconds: float) -> None:
+    """Keep the viewer open ``seconds`` after the run; Ctrl-C ends the wait, not the run."""
+    if seconds <= 0.0:
+        return
+    import time
+
+    print(f"qpucm: live view held {seconds:g} s (Ctrl-C ends it)", file=sys.stderr, flush=True)
+    try:
+        time.sleep(seconds)
+    except KeyboardInterrupt:
+        pass
 
 
 def _check_run_outputs(args: argparse.Namespace) -> None:

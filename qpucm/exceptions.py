@@ -48,6 +48,32 @@ class ConfigError(QpucmError, ValueError):
         super().__init__(f"{shown}: {message}" if field else message)
 
 
+class RowsError(ConfigError):
+    """A constraint's rows cannot enter a QP: a kind outside the closed set, a wrong shape, a
+    value that is not finite, or an object that is not rows at all. The QP controller stops
+    the step with this message; :func:`qpucm.build_qp` and :func:`qpucm.solve` raise it.
+
+    Attributes:
+        constraint: the constraint's name (``""`` while unknown, e.g. in ``Rows(...)``).
+        kind: the kind of the rows as given (any object, quoted in the message).
+        fault: what is wrong, e.g. ``"v holds nan at row 2"``.
+    """
+
+    def __init__(self, constraint: str, kind: object, fault: str) -> None:
+        self.constraint, self.kind, self.fault = constraint, kind, fault
+        if kind is None:  # not rows at all
+            what = "rows(state)"
+        elif isinstance(kind, str) and kind == "bounds":
+            what = "bounds"
+        else:
+            what = f"rows of kind {quote(kind, 40)}"
+        super().__init__(f"constraint {constraint!r}" if constraint else "Rows", f"{what}: {fault}")
+
+    def naming(self, constraint: str) -> RowsError:
+        """The same error naming ``constraint`` (where the rows were read from it)."""
+        return RowsError(constraint, self.kind, self.fault)
+
+
 class CommandError(QpucmError, ValueError):
     """A command does not fit what receives it: e.g. a joint velocity of the wrong shape given
     to :meth:`qpucm.robots.base.Drive.command` (a programming error, raised at once rather

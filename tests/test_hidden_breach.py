@@ -268,3 +268,17 @@ def test_a_default_qp_run_records_its_safety_unlowered():
     m = run_prepared(sc, ctrl, drive).metrics()
     assert m["safety"] == {"lowered": [], "breach_tolerance_mm": pytest.approx(1e-3),
                            "stop_on_breach": True, "check_jacobian": True}  # fmt: skip
+
+
+def test_an_rcm_final_breach_is_a_breach_not_a_ucm_violation():
+    """An RCM incision's bound is 0 (Incision(..., "rcm").d_max): a final pose 2 mm off the
+    centre raises the lateral max and is a breach (exit 3), but no UCM violation (the steps'
+    count for RCM is 0 too)."""
+    from qpucm.geometry.incision import Incision
+
+    rec = _record([0.0, 1e-4], final=(2.0, ["rcm"]), mode="rcm")
+    rec.d_max_m = Incision(np.zeros(3), np.array([0.0, 0.0, -1.0]), "rcm").d_max
+    m = rec.metrics()["inside"]
+    assert m["lateral_mm"]["max"] == pytest.approx(2.0)
+    assert m["ucm_violations"] == 0
+    assert exit_status(rec) == EXIT_BREACH

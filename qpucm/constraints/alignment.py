@@ -19,6 +19,7 @@ class AlignmentEquality:
     (the QP counterpart of the primary task of eq. 46), in milliradians per period."""
 
     name = "alignment"
+    row_unit = "mrad over one step"  # for printouts (QPBuild): not the lateral rows' mm
 
     def __init__(self, incision: Incision, lam: float) -> None:
         self.incision = incision

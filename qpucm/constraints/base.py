@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal, Protocol
+from typing import TYPE_CHECKING, Literal, Protocol, get_args
 
 import numpy as np
 
+from qpucm.exceptions import RowsError
 from qpucm.geometry.se3 import Array
 from qpucm.kernels.linalg import dot
 
@@ -15,19 +16,28 @@ if TYPE_CHECKING:
     from qpucm.tasks.state import State
 
 RowKind = Literal["eq", "ineq", "cone"]
+#: The kinds of rows, a closed set: anything else is refused (never dropped from the QP).
+ROW_KINDS: tuple[RowKind, ...] = get_args(RowKind)
+KIND_FAULT = f"not a kind of row (allowed: {', '.join(ROW_KINDS)})"
 
 
 @dataclass(frozen=True)
 class Rows:
-    """Constraint rows on the joint velocity x (nv,).
+    """Constraint rows on the decision vector x (nx,): the joint velocity (nv,), m/s or
+    rad/s, for one instrument.
 
     * ``eq``: ``M @ x == v``;
     * ``ineq``: ``M @ x <= v``;
     * ``cone``: ``||M @ x + v|| <= radius``.
 
+    A row bounds where something will be after one period Te. qpucm's lateral rows (RCM,
+    UCM, walls, canals) are in millimetres of motion over that step: ``M`` in mm per unit of
+    x (Te included), ``v`` and ``radius`` in mm, so a solver's tolerance reads in mm.
+
     Attributes:
         kind: which of the three.
-        M: (k, nv). v: (k,). radius: cone radius (same units as ``M @ x + v``).
+        M: (k, nx), row units per unit of x. v: (k,), row units. radius: cone radius
+            (same units as ``M @ x + v``).
         name: the constraint's name, for records.
         shift: (k, 2) or None. Lateral rows are affine in the predicted in-plane lateral
             vector ``p(x) = B (d + Te L J x)`` (mm). When the true prediction differs from the
@@ -42,6 +52,45 @@ class Rows:
     name: str = ""
     shift: Array | None = None
     norm_shift: bool = False
+
+    def __post_init__(self) -> None:
+        if not _is_kind(self.kind):  # the earliest place: the shapes are checked per step
+            raise RowsError(self.name, self.kind, KIND_FAULT)
+
+    def fault(self, nx: int, base: Rows | None = None) -> str:
+        """Why these rows cannot enter a QP over ``x`` (nx,), or ``""``: a kind outside
+        :data:`ROW_KINDS`, ``M`` not (k, nx), ``v`` not (k,), ``shift`` not (k, 2), a value
+        that is not finite (a row holds a number: an infinite one is refused too), a cone
+        radius < 0 or infinite. ``base``: rows already checked of which these are a
+        correction; when they share its ``M``, kind, radius and ``shift``, only ``v`` is
+        checked (a correction moves ``v`` alone: the per-step cost stays one array)."""
+        if not _is_kind(self.kind):  # built by hand, past the constructor
+            return KIND_FAULT
+        M, v, shift = self.M, self.v, self.shift
+        same = (
+            base is not None
+            and M is base.M
+            and shift is base.shift
+            and self.kind == base.kind
+            and self.radius == base.radius
+        )
+        if not same:
+            if not _numeric(M) or M.ndim != 2 or M.shape[1] != nx:
+                return f"{_described('M', M)}, expected a (k, {nx}) float array (k rows on x)"
+            k = M.shape[0]
+            if shift is not None and (not _numeric(shift) or shift.shape != (k, 2)):
+                return f"{_described('shift', shift)}, expected ({k}, 2) or None"
+        k = M.shape[0]
+        if not _numeric(v) or v.shape != (k,):
+            return f"{_described('v', v)}, expected ({k},): one per row of M"
+        for label, a in (("v", v),) if same else (("M", M), ("v", v), ("shift", shift)):
+            bad = _first_not_finite(a)
+            if bad:
+                return f"{label} holds {bad}"
+        r = self.radius
+        if not same and self.kind == "cone" and not (_real(r) and 0.0 <= float(r) < math.inf):
+            return f"radius is {r!r}, expected a finite number >= 0"
+        return ""
 
     @property
     def A(self) -> Array:
@@ -114,6 +163,25 @@ class Margin:
         )
 
 
+def margin_fault(constraint: str, m: object) -> str:
+    """Why ``m``, what ``constraint``'s ``margin(state)`` returned, cannot be graded, or
+    ``""``: not a :class:`Margin`, or a margin, value or bound that is NaN (or not a number).
+    An infinite margin is allowed (a bound that is never near, such as alignment's)."""
+    if not isinstance(m, Margin):
+        return (
+            f"constraint {constraint!r}: margin(state) returned {type(m).__name__}; it must "
+            "return a qpucm.Margin(constraint, quantity, value, bound, margin), SI"
+        )
+    for label in ("margin", "value", "bound"):
+        x = getattr(m, label)
+        if not _real(x) or math.isnan(x):
+            return (
+                f"constraint {constraint!r}: margin(state) returned {label} {x!r}, expected a "
+                "number (SI); the constraint cannot be graded"
+            )
+    return ""
+
+
 @dataclass(frozen=True)
 class Bounds:
     """Box rows ``lb <= x <= ub`` on the decision vector (nx,), in x's own units."""
@@ -121,6 +189,67 @@ class Bounds:
     lb: Array
     ub: Array
     name: str = "bounds"
+
+    def fault(self, nx: int) -> str:
+        """Why this box cannot enter a QP over ``x`` (nx,), or ``""``: ``lb`` or ``ub`` not
+        (nx,), or holding NaN (an infinite bound is no bound, and allowed)."""
+        for label, a in (("lb", self.lb), ("ub", self.ub)):
+            if not _numeric(a) or a.shape != (nx,):
+                return f"{_described(label, a)}, expected ({nx},): one per variable"
+            if np.isnan(a).any():
+                return f"{label} holds nan at entry {int(np.flatnonzero(np.isnan(a))[0])}"
+        return ""
+
+
+def checked(rows: object, nx: int, constraint: str, base: Rows | None = None) -> Rows | Bounds:
+    """``rows`` (what ``constraint``'s ``rows(state)`` returned, or its correction of the
+    checked rows ``base``) when they can enter a QP over ``x`` (nx,).
+
+    Raises:
+        RowsError: naming the constraint, the kind and the fault; an object that is neither
+            :class:`Rows` nor :class:`Bounds` is refused too (it would be dropped).
+    """
+    if not isinstance(rows, (Rows, Bounds)):
+        fault = (
+            f"returned {type(rows).__name__}; it must return a qpucm.Rows(kind, M, v) "
+            f"(kinds: {', '.join(ROW_KINDS)}) or a qpucm.Bounds(lb, ub)"
+        )
+        raise RowsError(constraint, None, fault)
+    fault = rows.fault(nx) if isinstance(rows, Bounds) else rows.fault(nx, base)
+    if fault:
+        raise RowsError(constraint, "bounds" if isinstance(rows, Bounds) else rows.kind, fault)
+    return rows
+
+
+def _is_kind(kind: object) -> bool:
+    return isinstance(kind, str) and kind in ROW_KINDS
+
+
+def _real(x: object) -> bool:
+    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
+
+
+def _numeric(a: object) -> bool:
+    """``a`` is an ndarray of floats or integers (what a solver can take without guessing)."""
+    return isinstance(a, np.ndarray) and a.dtype.kind in "fiu"
+
+
+def _described(label: str, a: object) -> str:
+    """``a``'s shape and dtype for a message (``"M has shape (3, 5) float64"``), or its
+    type (``"M is a list"``)."""
+    if isinstance(a, np.ndarray):
+        return f"{label} has shape {a.shape} {a.dtype}"
+    return f"{label} is a {type(a).__name__}"
+
+
+def _first_not_finite(a: Array | None) -> str:
+    """``"nan at row 2"`` (``"... column 1"`` for a matrix) of ``a``'s first value that is
+    not finite, or ``""``."""
+    if a is None or a.dtype.kind != "f" or np.isfinite(a).all():
+        return ""
+    where = np.argwhere(~np.isfinite(a))[0]
+    cell = f"row {where[0]}" + (f", column {where[1]}" if len(where) > 1 else "")
+    return f"{a[tuple(where)]} at {cell}"
 
 
 class Constraint(Protocol):
@@ -135,8 +264,14 @@ class Constraint(Protocol):
 
     A constraint may also define ``corrected(rows, state, x, after) -> Rows``: the same rows
     with their linearisation error at the step ``x`` removed, ``after`` being the state at
-    the pose ``x`` leads to (the QP's second-order correction); and ``active(state) -> bool``
-    for a constraint that applies only in some phase.
+    the pose ``x`` leads to (the QP's second-order correction); ``active(state) -> bool``
+    for a constraint that applies only in some phase; and ``row_unit`` (str), the unit of
+    its rows in ``print(build)`` (default: mm of motion over one step).
+
+    Both controllers check what they read, every inside step: rows of a kind outside
+    :data:`ROW_KINDS`, of a wrong shape or holding a value that is not finite, or a margin
+    that is not a :class:`Margin` or is NaN, stop the run with a reason that names the
+    constraint (see :meth:`Rows.fault`, :func:`margin_fault`).
     """
 
     name: str

@@ -67,6 +67,8 @@ class DirectionCone:
         instrument: which instrument of the :class:`State`.
     """
 
+    row_unit = "mrad over one step"  # 1e3 B_n u after the step (QPBuild's printout)
+
     def __init__(
         self,
         incision: Incision,

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from qpucm.constraints.base import Constraint, Margin
+from qpucm.constraints.base import Constraint, Margin, margin_fault
 from qpucm.constraints.lateral import through_precondition
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
@@ -166,8 +166,12 @@ class ConstraintMonitor:
     def check(self, state: State, inside: bool) -> Verdict:
         """The verdict at ``state`` (built from the reached pose ``forward(q)``)."""
         v = Verdict()
+        fault = ""  # a margin that cannot be graded (NaN, not a Margin) stops the robot
         for c in (*self.inside, *self.always) if inside else self.always:
             m = c.margin(state)
+            fault = fault or margin_fault(c.name, m)
+            if not isinstance(m, Margin):  # one margin a constraint, still: NaN, ungraded
+                m = Margin(c.name, "margin", math.nan, math.nan, math.nan)
             v.margins.append(m)
             if m.margin < -self.tolerance:
                 v.breaches.append(m)
@@ -175,6 +179,7 @@ class ConstraintMonitor:
             v.precondition = self._preconditions(state)
         else:
             self._prev = None
+        v.precondition = fault or v.precondition
         return v
 
     def _preconditions(self, state: State) -> str:

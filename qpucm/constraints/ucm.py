@@ -1,5 +1,10 @@
 """UCM: the tool may move inside the hole but never past its wall, ``||d_rcm|| <= d_max``,
-in three forms: polyhedral facets, a velocity damper, the exact second-order cone."""
+in three forms: polyhedral facets, a velocity damper, the exact second-order cone.
+
+Each form reads ``d`` = d_rcm (3,) in R_e, m, and its in-plane part ``B d`` (2,) from the
+state's snapshot of its incision; its rows are in mm of motion over one period Te (see
+:class:`~qpucm.constraints.base.Rows`) and its margin, ``d_max - ||d_rcm||``, in m.
+"""
 
 from __future__ import annotations
 
@@ -20,7 +25,12 @@ UCM_FORMS = ("polyhedral", "damper", "soc")
 
 class UCMPolyhedral(LateralConstraint):
     """UCM (a): ``n_i . (d + Te dd/dt) <= rho`` for the m facets of the polygon inscribed
-    in the circle of radius ``d_max - margin`` in the plane orthogonal to the tool."""
+    in the circle of radius ``d_max - margin`` in the plane orthogonal to the tool.
+
+    Args:
+        incision: the hole (its ``d_max``, m). facets: m, sides of the polygon, >= 3.
+        margin: how far inside d_max the polygon's circle lies, m (for sensing noise).
+    """
 
     name = "ucm-polyhedral"
 
@@ -41,7 +51,13 @@ class UCMPolyhedral(LateralConstraint):
 
 class UCMDamper(LateralConstraint):
     """UCM (b), a velocity damper / discrete barrier on ``||d||``:
-    ``d||d||/dt <= xi (d_max - margin - ||d||) / Te`` once ``||d||`` passes ``influence``."""
+    ``d||d||/dt <= xi (d_max - margin - ||d||) / Te`` once ``||d||`` passes ``influence``.
+
+    Args:
+        incision: the hole (its ``d_max``, m). influence: the distance ``||d||`` from which
+            the row applies, m. xi: the fraction of the remaining margin allowed per step,
+            in (0, 1]. margin: kept inside d_max, m.
+    """
 
     name = "ucm-damper"
 
@@ -68,7 +84,11 @@ class UCMDamper(LateralConstraint):
 
 
 class UCMCone(LateralConstraint):
-    """UCM (c), the exact second-order cone ``||B (d + Te dd/dt)|| <= d_max - margin``."""
+    """UCM (c), the exact second-order cone ``||B (d + Te dd/dt)|| <= d_max - margin``.
+
+    Args:
+        incision: the hole (its ``d_max``, m). margin: kept inside d_max, m.
+    """
 
     name = "ucm-soc"
 

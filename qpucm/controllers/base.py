@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import numbers
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from time import perf_counter
 from typing import TYPE_CHECKING, Literal
@@ -31,6 +31,7 @@ from qpucm.constraints.monitor import (
     Verdict,
     jacobian_problem,
 )
+from qpucm.controllers.margins import MarginKeys, binding_rows
 from qpucm.controllers.progress import ProgressWatch
 from qpucm.exceptions import ConfigError, GeometryError, quote
 from qpucm.geometry.incision import Incision
@@ -177,6 +178,11 @@ class StepRecord:
         solves, iterations_total: the QP solves of the step (its refinements, corrections
             and a backend's retry included) and their iterations summed (-1 when the
             backend does not report them); ``iterations`` is the last solve's alone.
+        margins: every hard constraint the monitor graded at that pose, ``{name: signed
+            margin}``, SI (m, or rad for an angle or a revolute stroke; negative when
+            breached): the lateral one (``rcm`` or ``ucm``) and the extra ones in the
+            inside phase, the strokes (``stroke``) in both (names of
+            :class:`~qpucm.controllers.margins.MarginKeys`).
     """
 
     qdot: Array
@@ -200,6 +206,7 @@ class StepRecord:
     breaches: list[Margin] = field(default_factory=list)
     solves: int = 0
     iterations_total: int = 0
+    margins: dict[str, float] = field(default_factory=dict)
 
 
 class Controller(ABC):
@@ -279,6 +286,7 @@ class Controller(ABC):
             safety.breach_tolerance,
             self.gains.approach_tolerance,
         )
+        self.margin_keys = MarginKeys.of_monitor(self.monitor, self.incision.mode)
         length = self.path.length if self.path is not None else 0.0
         self.progress = ProgressWatch(safety.no_progress_s, self.gains.v_tis, length, self.robot.nv)
         self._limiters = LimiterWatch()  # the joint bounds each command reached
@@ -342,6 +350,7 @@ class Controller(ABC):
         rec = self._halt(why) if why else self._step(q, snap, t0, J)
         rec.margin = verdict.lateral_margin
         rec.breaches = verdict.breaches
+        rec.margins = self.margin_keys.of(verdict)
         if not rec.stop and rec.phase == "inside" and self.path_task is not None:
             rec = self._watch_progress(q, rec, k)
         rec.total_s = perf_counter() - t0
@@ -393,20 +402,35 @@ class Controller(ABC):
     def _watch_progress(self, q: Array, rec: StepRecord, k: int) -> StepRecord:
         limits = self.robot.limits
         limiters = self._limiters(q, rec.qdot, limits, self.dt) if limits is not None else ()
-        return self._progress(rec, k, limiters)
+        return self._progress(rec, k, limiters, q)
 
-    def _progress(self, rec: StepRecord, k: int, limiters: tuple[Limiter, ...]) -> StepRecord:
+    def _progress(
+        self, rec: StepRecord, k: int, limiters: tuple[Limiter, ...], q: Array | None = None
+    ) -> StepRecord:
         """``rec``, or a stop when the path progress has stalled (``limiters``: the joint
-        bounds this step's command reached)."""
+        bounds this step's command reached; at a stall, the constraints near their bound
+        or whose rows bound the command at ``q`` are named)."""
         assert self.path_task is not None  # checked by the caller
-        why = self.progress.update(self.path_task.s, k * self.dt, limiters)
+
+        def active(margins: Mapping[str, float]) -> list[str]:  # called only at a stall
+            return self.margin_keys.active(margins, self._binding(q, rec.qdot))
+
+        why = self.progress.update(self.path_task.s, k * self.dt, limiters, rec.margins, active)
         return self._stalled(rec, why) if why else rec
+
+    def _binding(self, q: Array | None, qdot: Array) -> list[str]:
+        """The extra constraints whose rows at ``q`` bind the command ``qdot``."""
+        if q is None or not self.extra_constraints:
+            return []
+        state = self.state(q, self.robot.forward(q))
+        keys = self.margin_keys
+        return binding_rows(self.extra_constraints, keys.extra, state, qdot)
 
     def _stalled(self, rec: StepRecord, why: str) -> StepRecord:
         """The stop that replaces ``rec`` when the progress watch said ``why``."""
         stopped = self._halt(why)
         stopped.lateral, stopped.region = rec.lateral, rec.region
-        stopped.margin, stopped.breaches = rec.margin, rec.breaches
+        stopped.margin, stopped.breaches, stopped.margins = rec.margin, rec.breaches, rec.margins
         stopped.solves, stopped.iterations_total = rec.solves, rec.iterations_total
         return stopped
 

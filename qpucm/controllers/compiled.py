@@ -8,7 +8,7 @@ vectors allocated once, with one persistent DAQP workspace updated in place (a r
 updates the linear term, a correction the bounds), which the kernels solve through DAQP's
 C functions (:mod:`qpucm.kernels.daqp_c`). A step makes two kernel calls: one before the
 first solve, and one for the solves, refinements and correction rounds (for a robot whose
-kinematics is Python's, the Panda's, each round is a call after its motion). It allocates
+kinematics is Python's, a Pinocchio arm's, each round is a call after its motion). It allocates
 the :class:`StepRecord` and the command, and builds Python objects (margins, messages) only
 when something is wrong.
 
@@ -22,10 +22,10 @@ between the solves and the Python around them).
 
 What it covers: the inside phase of the weighted hierarchy with RCM or the polyhedral UCM,
 the joint strokes, DAQP, a straight or arc tool, a built-in path, and any robot (the
-SpaceFab and the ideal robot run in the kernels; others, the Panda among them, are called
-through ``fk_jacobian_into`` and ``step_motion_into``). Anything else is refused at
-construction with the reason (:func:`unsupported`); the outside phase (the approach) runs
-the reference step.
+SpaceFab and the ideal robot run in the kernels; others, any Pinocchio arm among them, are
+called through ``fk_jacobian_into`` and ``step_motion_into``: :func:`robot_kind`).
+Anything else is refused at construction with the reason (:func:`unsupported`); the
+outside phase (the approach) runs the reference step.
 """
 
 from __future__ import annotations
@@ -52,7 +52,8 @@ from qpucm.kernels import geometry as kg
 from qpucm.kernels.jit import entry_point
 from qpucm.kernels.paths import TABLE_WIDTH
 from qpucm.kernels.warmup import warm_up
-from qpucm.robots import spacefab
+from qpucm.robots import Robot, spacefab
+from qpucm.robots.ideal import IdealRobot
 from qpucm.tasks.path_following import MIN_ADVANCE, TRAVEL_FACTOR
 
 if TYPE_CHECKING:
@@ -96,6 +97,18 @@ def unsupported(ctl: QPController) -> str:
     return daqp_c.availability()
 
 
+def robot_kind(robot: Robot) -> int:
+    """The kernels' kind of ``robot``, by its class (never its name): the ideal robot and
+    the SpaceFAB run their kinematics in the kernels; any other robot (a
+    :class:`~qpucm.robots.pinocchio_robot.PinocchioRobot`, the Panda, your own) is
+    ``EXTERNAL``: called from Python through ``fk_jacobian_into`` and ``step_motion_into``."""
+    if isinstance(robot, IdealRobot):
+        return fz.IDEAL
+    if isinstance(robot, spacefab.SpaceFab):
+        return fz.HEXAPOD
+    return fz.EXTERNAL
+
+
 class CompiledStep:
     """The compiled inside-phase step of one :class:`QPController` (see the module)."""
 
@@ -115,9 +128,7 @@ class CompiledStep:
         self.P, self.W, self.off = np.zeros(lay.P_size), np.zeros(lay.W_size), lay.off
         box = o.joint_limits and ctl.strokes is not None
         self.solver = DAQPModel(nv, k, self.rcm, box)
-        self.kind = fz.IDEAL if robot.name == "ideal" else (
-            fz.HEXAPOD if getattr(robot, "_st", None) is not None else fz.EXTERNAL
-        )  # fmt: skip
+        self.kind = robot_kind(robot)
         # None for the others: their kernels' specialisation has no hexapod code (fused)
         self.legs = robot._legs if self.kind == fz.HEXAPOD else None  # type: ignore[attr-defined]
         self.st = robot._st if self.kind == fz.HEXAPOD else _NO_STATE  # type: ignore[attr-defined]
@@ -149,6 +160,9 @@ class CompiledStep:
         )
         self._external = self.kind == fz.EXTERNAL
         self._watch_entry = self.rcm and ctl.start_phase == "outside"
+        # the record's names of the kernel monitor's two margins (no extra constraints here)
+        names = ctl.margin_keys.names
+        self._margin_keys = (names[0], names[1] if ctl.strokes is not None else None)
         self.reset()
 
     def _bind_kernel_arguments(self) -> None:
@@ -258,6 +272,7 @@ class CompiledStep:
                         return self._settled(t0, k, task)
                 rec = self._solved(q, got, t0)
                 rec.margin = float(self.P[fz.BOUND_MON]) - self._entered()
+                rec.margins = self._margin_map(rec.margin)
                 return self._closed(q, rec, k, t0)
         else:
             code = self._step_kernel(q, fz.MONITOR)
@@ -274,8 +289,17 @@ class CompiledStep:
             ):
                 code = self._step_kernel(q, fz.BUILD)  # flagged, yet no stop: build now
             rec = self._inside(q, code, t0)
-        rec.margin, rec.breaches = margin, breaches
+        rec.margin, rec.breaches, rec.margins = margin, breaches, self._margin_map(margin)
         return self._closed(q, rec, k, t0)
+
+    def _margin_map(self, lateral: float) -> dict[str, float]:
+        """The step's ``{name: margin}`` (SI) from the kernel's monitor: the lateral margin
+        (m) and the strokes' worst (``fig[1]``, m or rad), as the reference monitor grades
+        them (:meth:`qpucm.controllers.margins.MarginKeys.of`)."""
+        lateral_key, stroke_key = self._margin_keys
+        if stroke_key is None:
+            return {lateral_key: lateral}
+        return {lateral_key: lateral, stroke_key: float(self.fig[1])}
 
     def _closed(self, q: Array, rec: StepRecord, k: int, t0: float) -> StepRecord:
         """``rec`` after the progress watch (a step that did not stop), with its total time
@@ -401,10 +425,11 @@ class CompiledStep:
             self.best.copy(), self.twist.copy(), ctl.phase, at_end != 0.0, False, "", lateral,
             fz.REGIONS[int(region)], math.nan, begun - t0, perf_counter() - begun - solve_s,
             solve_s, 0.0, status, int(iterations), res, 0.0, self._bound_mon - entered, [],
-            int(solves), int(total),
+            int(solves), int(total), self._margin_map(self._bound_mon - entered),
         )  # fmt: skip
         if stalled:
-            rec = ctl._stalled(rec, ctl.progress.reason(s, k * ctl.dt))
+            held = ctl.margin_keys.active(rec.margins)
+            rec = ctl._stalled(rec, ctl.progress.reason(s, k * ctl.dt, held))
         rec.total_s = perf_counter() - t0
         return rec
 

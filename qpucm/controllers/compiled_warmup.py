@@ -51,7 +51,7 @@ def dry_run(cs: CompiledStep) -> None:
         if helper is not None:
             helper.finish()
     ws.drop()
-    if cs.kind == fz.EXTERNAL:  # a robot's own kernels (the Panda's products)
+    if cs.kind == fz.EXTERNAL:  # a robot's own kernels (a Pinocchio arm's products)
         R, p, J = np.empty((3, 3)), np.empty(3), np.empty((6, x.size))
         robot.fk_jacobian_into(q, R, p, J)
         robot.step_motion_into(q, x, cs.ctl.dt, R, p)

@@ -33,10 +33,11 @@ import numpy as np
 
 from qpucm.constraints.base import Constraint
 from qpucm.constraints.monitor import SafetyOptions
-from qpucm.exceptions import ConfigError, GeometryError
+from qpucm.exceptions import ConfigError, GeometryError, RowsError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
 from qpucm.geometry.tools import Tool
+from qpucm.qp.builder import ConstraintRows
 from qpucm.robots.base import Robot
 from qpucm.tasks.geometry import Snapshot
 from qpucm.tasks.path_following import PathFollowingTask
@@ -86,7 +87,11 @@ class PaperController(Controller):
         rcond: relative truncation of the pseudo-inverses.
         safety: the monitor's options; by default breaches are recorded, not stopped.
         constraints: extra hard constraints: the paper's scheme has no way to hold them,
-            but the monitor grades (and records) them, for a fair comparison.
+            but the monitor grades (and records) them, for a fair comparison. What it reads
+            of them is checked every inside step, as the QP checks it: their margins (a NaN
+            one stops the run, naming the constraint) and their rows (a kind outside the
+            closed set, a wrong shape, a value not finite: the run stops), although it does
+            not use the rows.
     """
 
     name = "paper"
@@ -120,6 +125,10 @@ class PaperController(Controller):
     def _step(self, q: Array, snap: Snapshot, t0: float, J: Array) -> StepRecord:
         try:
             done = self._advance_phase(snap)
+            bad = self._rows_fault(q, snap, J) if self.phase == "inside" else ""
+            if bad:
+                zero = np.zeros(self.robot.nv)
+                return StepRecord(zero, np.zeros(6), self.phase, stop=True, reason=bad)
             e = self.alignment.error(snap)
             L_e = self.alignment.jacobian(snap)
             t_geo = perf_counter()
@@ -143,6 +152,25 @@ class PaperController(Controller):
             geometry_s=t_geo - t0,
             solve_s=t_end - t_geo,
         )
+
+    def _rows_fault(self, q: Array, snap: Snapshot, J: Array) -> str:
+        """Why an extra constraint's rows at this step could not enter a QP, or ``""``.
+
+        The paper's law cannot hold them, yet they are checked as the QP checks them (kind,
+        shape, finite values), so that a constraint is valid or not whichever controller
+        runs it. A GeometryError is not a fault: the rows are undefined at this pose, which
+        matters only to a controller that uses them (the monitor grades the margins)."""
+        if not self.extra_constraints:
+            return ""
+        state = self.state(q, snap.pose, snap)
+        state.main._J = J
+        try:
+            ConstraintRows.of(state, self.extra_constraints)
+        except RowsError as err:
+            return f"{err} at step {self.steps - 1}; robot stopped"
+        except GeometryError:
+            pass
+        return ""
 
     def _outside(self, snap: Snapshot, e: Array, L_e: Array) -> Array:
         """Eq. 46: alignment first, approach second."""

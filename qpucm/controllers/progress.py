@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -52,9 +52,18 @@ class ProgressWatch:
         self.reset()
         self.state[kp.SINCE] = float(t)
 
-    def update(self, s: float, t: float, limiters: Sequence[Limiter]) -> str:
+    def update(
+        self,
+        s: float,
+        t: float,
+        limiters: Sequence[Limiter],
+        margins: Mapping[str, float] | None = None,
+        active: Callable[[Mapping[str, float]], Sequence[str]] | None = None,
+    ) -> str:
         """Record the progress ``s`` (m) at time ``t`` (s) and the joint bounds that limited
-        this step's command; returns ``""`` or the reason to stop."""
+        this step's command; returns ``""`` or the reason to stop. At a stall, ``active``
+        (e.g. :meth:`~qpucm.controllers.margins.MarginKeys.active`) names the constraints
+        that hold the tool from the step's ``margins`` (``{name: margin}``, SI)."""
         codes = self._codes
         for i, lim in enumerate(limiters):
             if not 0 <= lim.joint < self.joints:
@@ -63,16 +72,22 @@ class ProgressWatch:
                 )
             codes[i] = code_of(lim)
         stalled = kp.update(self.state, s, t, codes, len(limiters))
-        return self.reason(s, t) if stalled else ""
+        if not stalled:
+            return ""
+        held = active(margins) if active is not None and margins is not None else ()
+        return self.reason(s, t, held)
 
-    def reason(self, s: float, t: float) -> str:
-        """Why a run stalled at progress ``s`` (m) and time ``t`` (s) stops."""
+    def reason(self, s: float, t: float, active: Sequence[str] = ()) -> str:
+        """Why a run stalled at progress ``s`` (m) and time ``t`` (s) stops; ``active``: the
+        constraints that held the tool when it stopped (``organ (margin 0.0010 mm)``), named
+        first: a path blocked by a constraint is not a path out of reach."""
         _, _, counts, ranks = kp.blocks(self.state)
         since = float(self.state[kp.SINCE])
         steps = int(self.state[kp.STALL_STEPS])
-        return (
-            f"no progress for {t - since:.1f} s at {self.where(s)}; "
-            f"{self._limited_by(counts, ranks, steps)}"
+        limited = self._limited_by(counts, ranks, steps, blocked=bool(active))
+        held = f"held by the constraint{'s' if len(active) > 1 else ''} {', '.join(active)}; "
+        return f"no progress for {t - since:.1f} s at {self.where(s)}; " + (
+            held + limited if active else limited
         )
 
     def where(self, s: float) -> str:
@@ -86,10 +101,15 @@ class ProgressWatch:
         return self._limited_by(counts, ranks, int(self.state[kp.RUN_STEPS]))
 
     @staticmethod
-    def _limited_by(counts: np.ndarray, ranks: np.ndarray, steps: int) -> str:
-        """The two limiters that most steps reached (equal counts: the first seen first)."""
+    def _limited_by(
+        counts: np.ndarray, ranks: np.ndarray, steps: int, blocked: bool = False
+    ) -> str:
+        """The two limiters that most steps reached (equal counts: the first seen first);
+        ``blocked``: a constraint held the tool (then no limiter is no hint of reach)."""
         seen = sorted(np.flatnonzero(counts), key=lambda c: (-counts[c], ranks[c]))
         if not seen or steps == 0:
+            if blocked:
+                return "no joint limit was active"
             return "no joint limit was active (the path may be out of the tool's reach)"
         parts = [
             f"{limiter(int(c))} in {100.0 * counts[c] / steps:.0f} % of the steps" for c in seen[:2]

@@ -24,6 +24,9 @@ in R_e and mapped through the robot's body Jacobian J (6, nv).
   the hole, alignment is the constraint and the approach the objective (eq. 46's QP form).
 * **Lexicographic mode**: level 1 the hard constraints, level 2 path following, level 3
   regularisation, as a sequence of QPs: level 3 keeps level 2's optimal tip velocity.
+* **Rows are checked** where they enter the QP, every step (:meth:`ConstraintRows.of`,
+  the corrections): a kind outside the closed set, a wrong shape or a value that is not
+  finite stops the robot with a reason naming the constraint, the kind and the fault.
 * **Infeasibility is never silent**: with ``on_infeasible="stop"`` (default) an infeasible
   QP or a solver failure stops the robot with the solver's status; with ``"slack"`` the
   lateral rows get slack variables priced at ``slack_weight`` and the slack's size is
@@ -45,7 +48,7 @@ from qpucm.constraints.base import Constraint, Margin
 from qpucm.constraints.monitor import SafetyOptions
 from qpucm.controllers.base import Controller, Gains, Phase, StepRecord
 from qpucm.controllers.compiled import CompiledStep, unsupported
-from qpucm.exceptions import ConfigError, GeometryError
+from qpucm.exceptions import ConfigError, GeometryError, RowsError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array, Pose, se3_exp
 from qpucm.geometry.tools import Tool
@@ -315,6 +318,8 @@ class QPController(Controller):
             got = self._solve(state, tasks, rows, q)
         except GeometryError as err:
             return self._stopped(str(err), "geometry")
+        except RowsError as err:  # never dropped, never solved: the robot stops
+            return self._stopped(f"{err} at step {self.steps - 1}; robot stopped", "bad rows")
         t_end = perf_counter()
         sol = got.solution
         if got.x is None:

@@ -24,8 +24,9 @@ from numpy.typing import NDArray
 
 from qpucm.kernels.geometry import plane_basis
 
-# Float arrays; the dtype is float64 by construction, but numpy's stubs widen it on most
-# linear-algebra results, so the alias does not pin it.
+#: A numpy array of floats (the shape and unit are in each docstring). The dtype is float64
+#: by construction, but numpy's stubs widen it on most linear-algebra results, so the alias
+#: does not pin it.
 Array = NDArray[Any]
 
 

@@ -1,7 +1,8 @@
 """Stacking constraint rows into a :class:`~qpucm.solvers.QPProblem`, optionally with slack.
 
 Rows of kind ``eq`` become ``A x = b``, ``ineq`` ``G x <= h``, ``cone`` second-order cones,
-and :class:`~qpucm.constraints.base.Bounds` the box. With slack, every hard row (not the
+and :class:`~qpucm.constraints.base.Bounds` the box; a row of any other kind is refused
+(:class:`~qpucm.exceptions.RowsError`), never dropped. With slack, every hard row (not the
 ``keep-`` rows that hold a higher level's optimum) gets a slack variable priced at
 ``slack_weight`` per unit squared.
 """
@@ -13,7 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qpucm.constraints.base import Bounds, Rows
+from qpucm.constraints.base import KIND_FAULT, ROW_KINDS, Bounds, Rows
+from qpucm.exceptions import RowsError
 from qpucm.geometry.se3 import Array
 from qpucm.qp.slack import with_slack
 from qpucm.solvers import QPProblem, SecondOrderCone
@@ -57,6 +59,9 @@ def assemble(
     eq = [r for r in rows if r.kind == "eq"]
     ineq = [r for r in rows if r.kind == "ineq"]
     cones = [SecondOrderCone(r.M, r.v, r.radius) for r in rows if r.kind == "cone"]
+    if len(eq) + len(ineq) + len(cones) != len(rows):  # rows built past every check
+        bad = next(r for r in rows if not (isinstance(r.kind, str) and r.kind in ROW_KINDS))
+        raise RowsError(bad.name, bad.kind, KIND_FAULT)
     if slack_weight is None:
         return _plain(P, c, eq, ineq, lb, ub, cones, cache), 0
     n_eq = sum(len(r.v) for r in eq if not r.name.startswith(KEEP_PREFIX))

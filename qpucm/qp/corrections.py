@@ -11,7 +11,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from qpucm.constraints.base import Rows
+from qpucm.constraints.base import Constraint, Rows, checked
+from qpucm.exceptions import RowsError
 from qpucm.geometry.se3 import Array
 from qpucm.kernels.qpstep import SETTLED_MM
 from qpucm.qp.builder import ConstraintRows
@@ -43,8 +44,8 @@ class Corrector:
         self.base = base
         seed = seed or {}
         self.seen: list[Array | None] = [seed.get(id(c)) for c in base.sources]
-        self.current = [
-            _apply(c, r, m) if m is not None else r
+        self.current = [  # the seeded rows, checked as a round's are
+            self._checked(_apply(c, r, m), c, r) if m is not None else r
             for r, c, m in zip(base.rows, base.sources, self.seen, strict=True)
         ]
 
@@ -63,24 +64,43 @@ class Corrector:
         out: list[Rows] = []
         settled = True
         for i, (r, c) in enumerate(zip(self.base.rows, self.base.sources, strict=True)):
-            mismatch = getattr(c, "mismatch", None)
-            apply = getattr(c, "apply_mismatch", None)
-            if mismatch is not None and apply is not None:
-                mm = mismatch(state, x, after)
-                prev = self.seen[i]
-                moved = np.abs(mm - prev) if prev is not None else np.abs(mm)
-                if float(np.max(moved)) >= SETTLED_MM:
-                    settled = False
-                self.seen[i] = mm
-                out.append(apply(r, mm))
-                continue
-            fix: Callable[..., Rows] | None = getattr(c, "corrected", None)
-            new = fix(r, state, x, after) if fix is not None else r
-            now = self.current[i]
-            if new is not now and len(new.v) and float(np.max(np.abs(new.v - now.v))) >= SETTLED_MM:
-                settled = False
+            try:
+                new, moved = self._corrected(i, r, c, state, x, after)
+            except RowsError as err:  # a correction's Rows(...) refused its kind
+                raise err.naming(c.name) from err
+            settled = settled and not moved
             out.append(new)
         return out, settled
+
+    def _corrected(
+        self, i: int, r: Rows, c: Constraint, state: State, x: Array, after: State
+    ) -> tuple[Rows, bool]:
+        """(constraint ``c``'s base rows ``r`` corrected for the step, checked; whether they
+        moved by :data:`SETTLED_MM` or more since the last round)."""
+        mismatch = getattr(c, "mismatch", None)
+        apply = getattr(c, "apply_mismatch", None)
+        if mismatch is not None and apply is not None:
+            mm = mismatch(state, x, after)
+            prev = self.seen[i]
+            moved = np.abs(mm - prev) if prev is not None else np.abs(mm)
+            self.seen[i] = mm
+            return self._checked(apply(r, mm), c, r), bool(float(np.max(moved)) >= SETTLED_MM)
+        fix: Callable[..., Rows] | None = getattr(c, "corrected", None)
+        new = self._checked(fix(r, state, x, after), c, r) if fix is not None else r
+        now = self.current[i]
+        return new, bool(
+            new is not now and len(new.v) and float(np.max(np.abs(new.v - now.v))) >= SETTLED_MM
+        )
+
+    def _checked(self, rows: Rows, c: Constraint, base: Rows) -> Rows:
+        """``rows``, a correction of ``c``'s ``base`` rows, when they still fit the QP."""
+        nx = self.base.nx
+        if nx is None:  # rows assembled by hand: nothing to check them against
+            return rows
+        got = checked(rows, nx, c.name, base)
+        if not isinstance(got, Rows):
+            raise RowsError(c.name, "bounds", "a correction must return Rows, not Bounds")
+        return got
 
     def accept(self, rows: list[Rows]) -> None:
         """The rows of the round whose solve was kept."""

@@ -72,7 +72,7 @@ def run_jobs(jobs: list[Job], n_jobs: int = 0, progress: bool = True) -> list[Jo
                 counts.done += 1
                 bar.update(counts)
         else:
-            with dask_client(None, n_jobs) as client:
+            with dask_client(None, n_jobs, compile_first=lambda: compile_jobs(jobs)) as client:
                 for batch in map_completed(client, run_job, jobs):
                     for oc in batch:
                         if oc.error is not None:
@@ -83,6 +83,22 @@ def run_jobs(jobs: list[Job], n_jobs: int = 0, progress: bool = True) -> list[Jo
     finally:
         bar.close()
     return [results[i] for i in range(len(jobs))]
+
+
+def compile_jobs(jobs: Sequence[Job]) -> int:
+    """Compile in this process the kernels of every kind of job (the first job of each:
+    :func:`qpucm.scenarios.compile_plan.compile_runs`), before the cluster's workers start;
+    the number of jobs prepared."""
+    from qpucm.scenarios import load_scenario
+    from qpucm.scenarios.compile_plan import compile_runs, spec_kind
+
+    def planned(job: Job) -> Any:
+        sets = [item.partition("=") for item in job.overrides]
+        kind = (job.scenario, job.controller, job.solver, spec_kind({k: v for k, _, v in sets}))
+        overrides = [f"gains.lambda={job.lam}", *job.overrides]
+        return kind, lambda: (load_scenario(job.scenario, overrides), job.controller, job.solver)
+
+    return compile_runs(planned(job) for job in jobs)
 
 
 def compare_main(args: Any, plot: PlotComparison | None = None) -> int:

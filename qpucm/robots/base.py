@@ -210,7 +210,7 @@ class Drive:
 
     Args:
         robot: the kinematic model.
-        q0: initial configuration (nq,).
+        q0: initial configuration (nq,), m or rad (the robot's own coordinates).
         policy: ``"saturate"`` clips speeds and keeps positions inside the strokes;
             ``"stop"`` refuses a command that would pass a limit and stops the robot.
     """

@@ -36,7 +36,7 @@ from qpucm.geometry.tools import (
     StraightTool,
     Tool,
 )
-from qpucm.robots import ROBOT_NAMES
+from qpucm.robots.spec import RobotSpec, parse_robot
 from qpucm.scenarios.yaml_input import MAX_DEPTH, parse_yaml, read_yaml_file
 from qpucm.units import M_PER_MM, MM_PER_M, RAD_PER_DEG
 
@@ -135,7 +135,24 @@ class StartSpec:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A validated scenario (SI units). Build it with :func:`load_scenario`."""
+    """A validated scenario (SI units). Build it with :func:`load_scenario`.
+
+    Attributes:
+        name, description: the file's ``name`` and ``description``.
+        robot, controller: the robot's name (``ideal``, ``spacefab``, ``panda`` or a declared
+            arm) and the default controller (``paper`` or ``qp``).
+        dt: the control period Te, s (the file's ``Te_s``). max_time: the time limit, s.
+        seed: seeds the camera noise of ``sensing``.
+        limit_policy: the drive's ``saturate`` or ``stop`` at a joint limit.
+        tool: the tool, a curve in R_e, m. incision: the hole, world frame, m.
+        path: the tip's path, world frame, m (None: an approach only).
+        start: where the run starts. gains: the controllers' gains, SI.
+        paper, qp, sensing: those sections as written, in the file's units (``margin_mm``,
+            ``noise_position_mm``): the runner converts them when it builds the parts.
+        spec: the validated mapping as read (mm and degrees, the file's units).
+        safety: the monitor's options, SI. constraints: the extra constraints' entries, in
+            the file's units.
+    """
 
     name: str
     description: str
@@ -156,6 +173,8 @@ class Scenario:
     spec: dict[str, Any] = field(repr=False)
     safety: SafetyOptions = field(default_factory=SafetyOptions)
     constraints: tuple[dict[str, Any], ...] = ()
+    #: the ``robot:`` entry in full (``robot`` is its name); None: the built-in ``robot``
+    robot_spec: RobotSpec | None = None
 
 
 def builtin_dir() -> FsPath:
@@ -209,7 +228,14 @@ def apply_overrides(spec: dict[str, Any], overrides: list[str] | tuple[str, ...]
 
 
 def load_scenario(name_or_file: str, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
-    """Load, override and validate a scenario (a built-in name or a YAML file)."""
+    """Load, override and validate a scenario (a built-in name or a YAML file).
+
+    ``overrides`` are ``--set`` items, ``"key=value"`` in the file's units (mm, degrees):
+    ``"gains.lambda=10"``, ``"incision.d_max_mm=1.5"``. The returned scenario is SI.
+
+    Raises:
+        ConfigError: naming the key and what it allows.
+    """
     spec = apply_overrides(load_spec(name_or_file), overrides)
     file = FsPath(name_or_file)
     base = file.parent if file.suffix in (".yaml", ".yml") and file.exists() else None
@@ -233,10 +259,12 @@ def parse_scenario(spec: dict[str, Any], base_dir: FsPath | None = None) -> Scen
     path = _path(top.raw("path", None), base_dir, incision.centre)
     start = _start(top.section("start", {}), path, incision)
     gains = _gains(top.section("gains", {}), dt)
+    robot = parse_robot(top.raw("robot", "ideal"), base_dir)
     sc = Scenario(
         name=name,
         description=top.string("description", ""),
-        robot=top.string("robot", "ideal", ROBOT_NAMES),
+        robot=robot.name,
+        robot_spec=robot,
         controller=top.string("controller", "paper", CONTROLLERS),
         dt=dt,
         max_time=max_time,

@@ -16,6 +16,7 @@ from qpucm.geometry.poses import aligned_pose
 from qpucm.geometry.se3 import Array, Pose, so3_exp
 from qpucm.geometry.tools import Tool
 from qpucm.robots import Drive, Robot, load_robot
+from qpucm.scenarios.dry_run import Builders, RunSpec, warm_up_run
 from qpucm.scenarios.model import CONTROLLERS, Scenario, check_outside_start
 from qpucm.simulation.record import RunRecord
 from qpucm.simulation.simulator import Progress, Sensor, simulate
@@ -116,14 +117,24 @@ def prepare(
     *,
     constraints: Sequence[Constraint] = (),
     valid_start: bool = True,
+    robot: Robot | None = None,
 ) -> tuple[Controller, Drive]:
     """Build the robot (placed on the task), its drive at the start pose, and the controller.
 
+    ``robot``: a robot of your own (any :class:`qpucm.robots.Robot`, e.g. a
+    :class:`qpucm.PinocchioRobot`) instead of the scenario's; it is placed on the task too
+    (:meth:`Robot.place`: its home configuration at the scenario's home pose).
     ``constraints`` are hard constraints of your own for the inside phase (the QP holds
     them; every controller's monitor grades them).
     The start is checked by :func:`check_start` unless ``valid_start`` is False (to study
     what a controller does from a start that already breaks a constraint)."""
-    robot = load_robot(sc.robot)
+    if robot is None:
+        robot = scenario_robot(sc)
+    elif not isinstance(robot, Robot):
+        raise ConfigError(
+            "robot",
+            f"must be a qpucm.robots.Robot (e.g. qpucm.PinocchioRobot), got {type(robot).__name__}",
+        )
     home, start = start_poses(sc)
     robot.place(home)
     q0 = robot.inverse(start, robot.home())
@@ -131,7 +142,15 @@ def prepare(
     ctrl = make_controller(sc, robot, controller, solver, constraints)
     if valid_start:
         check_start(sc, ctrl, q0)
+    # every kernel of the loop compiled now, not in the caller's first step (on copies)
+    builders = Builders(make_controller, start_poses)
+    warm_up_run(RunSpec(sc, robot, q0, controller, solver, constraints, builders), ctrl)
     return ctrl, drive
+
+
+def scenario_robot(sc: Scenario) -> Robot:
+    """A new robot of the scenario's ``robot:`` entry (unplaced)."""
+    return sc.robot_spec.build() if sc.robot_spec is not None else load_robot(sc.robot)
 
 
 def check_start(sc: Scenario, ctrl: Controller, q0: Array) -> None:
@@ -158,9 +177,12 @@ def run_scenario(
     solver: str | None = None,
     sensor: Sensor | None = None,
     progress: Progress | None = None,
+    *,
+    robot: Robot | None = None,
 ) -> RunRecord:
-    """Run ``sc`` (optionally with another controller or solver) and return its record."""
-    ctrl, drive = prepare(sc, controller, solver)
+    """Run ``sc`` (optionally with another controller, solver or robot: see :func:`prepare`)
+    and return its record."""
+    ctrl, drive = prepare(sc, controller, solver, robot=robot)
     return run_prepared(sc, ctrl, drive, sensor, progress)
 
 
@@ -187,7 +209,7 @@ def run_metadata(sc: Scenario, ctrl: Controller) -> dict[str, Any]:
     from qpucm import __version__
 
     return {
-        "robot": sc.robot,
+        "robot": ctrl.robot.name,
         "seed": sc.seed,
         "spec": sc.spec,
         "lambda": sc.gains.lam,

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from qpucm.exceptions import ConfigError
 from qpucm.geometry.se3 import Array
 from qpucm.io import atomic_write_bytes
 
@@ -73,11 +74,19 @@ class RunRecord:
             step began (RCM: ``-lateral``; UCM: ``d_max - lateral``), m; NaN outside.
         breach (N,) bool: a hard constraint (lateral or stroke) was breached at that pose by
             more than the monitor's tolerance (see :mod:`qpucm.constraints.monitor`).
+        constraint_margins (N, C): every hard constraint's true signed margin at the pose
+            reached when the step began, SI (the unit of column j is ``margin_units[j]``: m,
+            or rad for an angle or a revolute stroke), negative when breached; NaN where the
+            monitor did not grade it (an inside constraint in the outside phase). Column j
+            is the constraint ``margin_names[j]`` (:meth:`margin_series` by name).
+        margin_names (C,), margin_units (C,): the constraints' names (``ucm``/``rcm``, the
+            extra ones, ``stroke``) and units (``"m"`` or ``"rad"``).
         events: list of dicts (limit events, stops, solver failures, the first step of each
             breach episode with ``kind == "breach"``), in order.
         meta: free-form metadata (scenario spec, versions). The simulator adds
             ``final_pose`` (the pose reached after the last command, which no row holds:
-            ``step``, ``phase``, true ``lateral_m``, the constraints it ``breaches``; absent
+            ``step``, ``phase``, true ``lateral_m``, the constraints it ``breaches``, its
+            ``margins`` ``{name: margin}`` (SI); absent
             when the robot stopped, its last row then being its final pose) and ``safety``
             (:meth:`qpucm.constraints.monitor.SafetyOptions.summary`).
     """
@@ -119,6 +128,9 @@ class RunRecord:
     limit_events: Array = field(default_factory=lambda: np.zeros(0, np.int32))
     margin_m: Array = field(default_factory=lambda: np.zeros(0))
     breach: Array = field(default_factory=lambda: np.zeros(0, bool))
+    constraint_margins: Array = field(default_factory=lambda: np.zeros((0, 0)))
+    margin_names: list[str] = field(default_factory=list)
+    margin_units: list[str] = field(default_factory=list)
     events: list[dict[str, Any]] = field(default_factory=list)
     meta: dict[str, Any] = field(default_factory=dict)
 
@@ -150,7 +162,10 @@ class RunRecord:
         "limit_events",
         "margin_m",
         "breach",
+        "constraint_margins",
     )
+    #: Lists of the header that a record written before them does not hold (then empty).
+    _LISTS = ("margin_names", "margin_units")
     _SCALARS = (
         "scenario",
         "controller",
@@ -198,6 +213,8 @@ class RunRecord:
         """The poses reached in the inside phase with lateral > d_max + 1e-3 mm (UCM only):
         the steps of :meth:`ucm_violation_mask`, and the final pose."""
         n = int(self.ucm_violation_mask().sum())
+        if self.mode != "ucm":  # an RCM breach is a breach, not a UCM violation
+            return n
         fin = self.final_lateral_over()
         return n + int(fin is not None and fin > self.d_max_m + UCM_VIOLATION_TOLERANCE_M)
 
@@ -239,7 +256,41 @@ class RunRecord:
             "breaches": self.breach_summary(),
             "path_progress": _num(self.meta.get("path_progress", math.nan)),
             "safety": self.meta.get("safety"),
+            "margins": self.margin_summary(),
         }
+
+    def margin_series(self, name: str) -> Array:
+        """(N,) the margin of the constraint ``name`` at every step, SI (NaN: not graded).
+
+        Raises:
+            ConfigError: naming the constraints the record holds.
+        """
+        if name not in self.margin_names:
+            held = ", ".join(self.margin_names) or "none"
+            raise ConfigError("margin", f"no constraint {name!r} in the record; it has: {held}")
+        return self.constraint_margins[:, self.margin_names.index(name)]
+
+    def margin_summary(self) -> dict[str, dict[str, float | int | None]]:
+        """Each constraint's smallest margin over every pose the monitor graded (the steps
+        of both phases, and the final pose, :meth:`final_lateral_over`'s): ``{name:
+        {"min_mm": ..., "step": k}}``, ``min_deg`` for a constraint in rad; None when it
+        was never graded. ``step`` is the first step at the minimum (the final pose's is
+        :attr:`steps`)."""
+        final = (self.meta.get("final_pose") or {}).get("margins", {})
+        out: dict[str, dict[str, float | int | None]] = {}
+        for j, name in enumerate(self.margin_names):
+            series = np.asarray(self.constraint_margins[:, j], float)
+            if name in final:
+                series = np.append(series, float(final[name]))
+            graded = ~np.isnan(series)
+            k = int(np.flatnonzero(graded)[np.argmin(series[graded])]) if graded.any() else -1
+            rad = self.margin_units[j] == "rad" if j < len(self.margin_units) else False
+            scale, key = (180.0 / math.pi, "min_deg") if rad else (1e3, "min_mm")
+            out[name] = {
+                key: _num(scale * series[k]) if k >= 0 else None,
+                "step": k if k >= 0 else None,
+            }
+        return out
 
     def breach_summary(self) -> dict[str, Any]:
         """Steps in breach of a hard constraint at the reached pose: ``total`` (steps with
@@ -252,7 +303,7 @@ class RunRecord:
 
     def header(self) -> dict[str, Any]:
         """The scalar fields, events and metadata, JSON-serialisable."""
-        head = {k: getattr(self, k) for k in self._SCALARS}
+        head = {k: getattr(self, k) for k in (*self._SCALARS, *self._LISTS)}
         head["events"] = self.events
         head["meta"] = self.meta
         return head
@@ -276,7 +327,12 @@ class RunRecord:
             header = json.loads(str(data["__header__"]))
             arrays = {k: data[k] for k in cls._ARRAYS if k in data}
         scalars = {k: header[k] for k in cls._SCALARS}
-        return cls(**scalars, **arrays, events=header["events"], meta=header["meta"])
+        if "constraint_margins" not in arrays:  # a record of before the margins
+            arrays["constraint_margins"] = np.zeros((len(arrays["t_s"]), 0))
+        rec = cls(**scalars, **arrays, events=header["events"], meta=header["meta"])
+        for k in cls._LISTS:
+            setattr(rec, k, [str(v) for v in header.get(k, [])])
+        return rec
 
 
 def exit_status(record: RunRecord) -> int:

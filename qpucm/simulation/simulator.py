@@ -8,7 +8,7 @@ itself.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from time import perf_counter
 from typing import TYPE_CHECKING
@@ -71,6 +71,7 @@ class Probe:
         self._tip = np.array(self.tool.tip, dtype=np.float64)
         self._centre = np.array(self.incision.centre, dtype=np.float64)
         self._snap = np.zeros(kg.SNAP_SIZE)
+        self._R, self._p = np.zeros((3, 3)), np.zeros(3)  # the measured pose, world <- R_e
         self._path_args: tuple[np.ndarray, np.ndarray, np.ndarray, int] = (
             (table.table, table.data, table.state, table.composite)
             if table is not None
@@ -97,9 +98,13 @@ class Probe:
         law, params = self._law, self._params
         assert params is not None  # with self._kernel
         law[0] = 1.0 if inside and self.path_task is not None else 0.0
+        # Into writable buffers: a robot may hand out read-only pose arrays (the Pinocchio
+        # arms' cached poses), another numba type, so another compile of the kernel.
+        self._R[...] = pose.R
+        self._p[...] = pose.p
         status = kp.measure(
-            np.ascontiguousarray(pose.R, dtype=np.float64),
-            np.ascontiguousarray(pose.p, dtype=np.float64),
+            self._R,
+            self._p,
             params, self._tip, self._centre, self._snap, *self._path_args, law, self._last,
             self._pp, self.figures,
         )  # fmt: skip
@@ -153,9 +158,13 @@ class _Buffers:
     limit_events: np.ndarray
     breach: np.ndarray
 
-    def __init__(self, n: int, nq: int, nv: int) -> None:
+    def __init__(self, n: int, nq: int, nv: int, margin_names: Sequence[str] = ()) -> None:
         self.n = 0
         self.scalars = np.zeros((n, len(self.SCALARS)))
+        # every constraint's margin (SI), one column each; NaN where it was not graded
+        self.margin_names = list(margin_names)
+        self.margin_column = {name: j for j, name in enumerate(self.margin_names)}
+        self.margins = np.full((n, len(self.margin_names)), np.nan)
         # the probe's path point and tip, side by side as in its figures: one assignment
         self.points = np.zeros((n, 6))
         self.pose_R, self.pose_p = np.zeros((n, 3, 3)), np.zeros((n, 3))
@@ -186,9 +195,17 @@ class _Buffers:
         self.pose_R[k] = pose.R
         self.pose_p[k] = pose.p
 
+    def put_margins(self, k: int, margins: Mapping[str, float]) -> None:
+        """Row k of the margins: ``{name: margin}`` of a step record (SI)."""
+        row, column = self.margins[k], self.margin_column
+        for name, value in margins.items():
+            row[column[name]] = value
+
     def into(self, record: RunRecord) -> None:
         for name, arr in self.cols.items():
             setattr(record, name, arr[: self.n].copy())
+        record.constraint_margins = self.margins[: self.n].copy()
+        record.margin_names = list(self.margin_names)
         pose = np.zeros((self.n, 4, 4))
         pose[:, :3, :3], pose[:, :3, 3], pose[:, 3, 3] = (
             self.pose_R[: self.n],
@@ -259,7 +276,8 @@ class Loop:
         self.controller, self.drive, self.dt, self.max_time = controller, drive, dt, max_time
         self.sensor, self.progress = sensor, progress
         self.n_max = max(1, int(math.ceil(max_time / dt)))
-        self.buf = _Buffers(self.n_max, drive.robot.nq, drive.robot.nv)
+        names = controller.margin_keys.names
+        self.buf = _Buffers(self.n_max, drive.robot.nq, drive.robot.nv, names)
         self.probe = Probe(controller)
         self.k = 0  # steps run
         self.ended = False  # done, stopped or out of time
@@ -310,6 +328,8 @@ class Loop:
         _check_final_pose(controller, self.drive, buf.n, record, self.probe)
         record.meta["safety"] = controller.safety.summary(controller.stop_on_breach)
         buf.into(record)
+        units = controller.margin_keys.units  # filled as the monitor graded them
+        record.margin_units = [units.get(name, "m") for name in record.margin_names]
         if controller.path is not None and record.steps:
             record.meta["path_progress"] = float(record.s_path_m.max() / controller.path.length)
             tips = record.tip_world_m[record.inside]
@@ -343,6 +363,7 @@ def _check_final_pose(
         "phase": controller.phase,
         "lateral_m": float(figures[kp.LATERAL]),
         "breaches": [m.constraint for m in verdict.breaches],
+        "margins": controller.margin_keys.of(verdict),
     }
 
 
@@ -468,5 +489,6 @@ def _store(
     buf.iterations_total[k] = rec.iterations_total
     buf.limit_events[k] = len(ds.events)
     buf.breach[k] = bool(rec.breaches)
+    buf.put_margins(k, rec.margins)
     buf.n = k + 1
     buf.put_pose(k, pose)

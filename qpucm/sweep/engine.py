@@ -42,14 +42,20 @@ DASHBOARD_PORT = 8787
 
 @contextmanager
 def dask_client(
-    scheduler: str | None = None, workers: int = 0, dashboard: bool = False
+    scheduler: str | None = None,
+    workers: int = 0,
+    dashboard: bool = False,
+    compile_first: Callable[[], object] | None = None,
 ) -> Iterator[Any]:
     """A ``distributed.Client`` on ``scheduler``, or on an embedded ``LocalCluster`` of
     ``workers`` processes (default: one per core); closed (cluster included) on exit.
 
     The embedded cluster accepts only this client (TLS, temporary credentials) and serves
     no HTTP unless ``dashboard`` (then its dashboard is on 127.0.0.1:8787, or the next free
-    port)."""
+    port). ``compile_first`` (e.g. :func:`qpucm.scenarios.compile_plan.compile_runs` of the
+    tasks) runs in this process before the embedded cluster's workers start: they share
+    numba's cache on disk, and so load the kernels it compiled instead of each compiling
+    them side by side (another scheduler's workers may not share this cache: not run)."""
     from distributed import Client, LocalCluster
 
     if scheduler:
@@ -70,6 +76,8 @@ def dask_client(
 
     from qpucm.kernels.precompile import ENV_SWITCH, cores
 
+    if compile_first is not None:
+        compile_first()
     n_workers = workers or cores()
     security = Security.temporary()  # in memory only; sent to the workers with their spec
     cluster = LocalCluster(
@@ -102,6 +110,22 @@ def dask_client(
     finally:
         client.close()
         cluster.close()
+
+
+def compile_sweep_runs(runs: Sequence[Any]) -> int:
+    """``compile_first`` of a sweep's :class:`qpucm.sweep.runs.RunConfig` list: the first
+    run of each kind prepared here (:func:`qpucm.scenarios.compile_plan.compile_runs`)."""
+    from pathlib import Path
+
+    from qpucm.scenarios import parse_scenario
+    from qpucm.scenarios.compile_plan import compile_runs, spec_kind
+
+    def planned(rc: Any) -> Any:
+        kind = (rc.controller, rc.solver, rc.base_dir, spec_kind(rc.spec))
+        base = None if rc.base_dir is None else Path(rc.base_dir)
+        return kind, lambda: (parse_scenario(rc.spec, base), rc.controller, rc.solver or None)
+
+    return compile_runs(planned(rc) for rc in runs)
 
 
 def _stop_http_server(dask_scheduler: Any = None, dask_worker: Any = None) -> None:

@@ -15,7 +15,14 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from qpucm.sweep.engine import Counts, Outcome, ProgressBar, dask_client, map_completed
+from qpucm.sweep.engine import (
+    Counts,
+    Outcome,
+    ProgressBar,
+    compile_sweep_runs,
+    dask_client,
+    map_completed,
+)
 from qpucm.sweep.execute import ERROR, HASH, run_one
 from qpucm.sweep.runs import RunConfig, expand
 from qpucm.sweep.spec import SweepSpec
@@ -109,7 +116,7 @@ def _run_locked(
     counts = Counts(total=len(todo), started_at=time.perf_counter())
     bar = ProgressBar(len(todo), spec.name, enabled=progress)
     try:
-        with _client(client, scheduler, workers, dashboard) as client:
+        with _client(client, scheduler, workers, dashboard, todo) as client:
             result.submitted = len(todo)
             result.workers = len(client.scheduler_info()["workers"])
             if dashboard and scheduler is None:
@@ -153,11 +160,14 @@ def _session(spec: SweepSpec, result: SweepResult, scheduler: str | None) -> dic
 
 
 @contextmanager
-def _client(client: Any, scheduler: str | None, workers: int, dashboard: bool) -> Iterator[Any]:
+def _client(
+    client: Any, scheduler: str | None, workers: int, dashboard: bool, todo: list[RunConfig]
+) -> Iterator[Any]:
     if client is not None:
         yield client
         return
-    with dask_client(scheduler, workers, dashboard) as own:
+    # the kernels compiled once here, before the workers start (they load the cache)
+    with dask_client(scheduler, workers, dashboard, lambda: compile_sweep_runs(todo)) as own:
         yield own
 
 

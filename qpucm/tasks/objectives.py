@@ -30,7 +30,17 @@ TO_MM = MM_PER_M  # objective rows in mm/s
 
 
 class Task(Protocol):
-    """A term of the QP's objective (see the module docstring)."""
+    """A term of the QP's objective (see the module docstring): rows ``A x ~ b`` on the
+    decision vector x (nx,), priced ``weight * ||A x - b||^2``.
+
+    qpucm's own tasks are velocities in mm/s (the tip's, in R_e, for path following), so
+    the objective is in (mm/s)^2 and ``weight`` is dimensionless; a task of your own should
+    be priced in the same currency.
+
+    Attributes:
+        name: for records. weight: cost per task unit squared. priority: the lexicographic
+            level (1 right after the hard constraints, 2 after that).
+    """
 
     name: str
     weight: float

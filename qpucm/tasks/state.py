@@ -29,7 +29,8 @@ class InstrumentState:
 
     Attributes:
         tool: the tool, in R_e.
-        q: configuration (nq,).
+        q: configuration (nq,), m or rad (the ideal robot's holds a pose: see
+            :class:`~qpucm.robots.ideal.IdealRobot`).
         pose: ``world <- R_e``: what the controller sees (a measured pose, or ``forward(q)``).
         jacobian: ``q -> J`` (6, nv), the body Jacobian of R_e (evaluated once, lazily).
         columns: this instrument's joint velocities in the decision vector ``x``.

@@ -1,14 +1,22 @@
-"""How each robot is drawn in the meshcat scene, picked by the robot's ``name``.
+"""How each robot is drawn in the meshcat scene, picked by the robot's ``name``, and the
+shapes a constraint may offer to be drawn (:class:`Plane`, :class:`Sphere`).
 
 A drawing creates the robot's static objects once (under the ``qpucm/robot`` node) and then
 gives the world poses of its moving bodies at each configuration. :data:`DRAWINGS` maps a
 robot name to the factory of its drawing; :func:`register_drawing` adds one for a new robot
 without touching the scene. A robot with no entry is drawn as the ideal end effector.
+
+A constraint with a ``drawing()`` method (optional, see
+:class:`~qpucm.constraints.base.Constraint`) returns a :class:`Plane` or a :class:`Sphere`
+(world frame, m), or None; the scene draws it under ``qpucm/constraints/<name>``
+(:func:`constraint_shape` checks it).
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
@@ -207,3 +215,106 @@ def robot_drawing(robot: Robot | None, meshes: str = "visual") -> RobotDrawing:
         return factory(robot, meshes)
     except (ImportError, ConfigError, OSError, ValueError, RuntimeError):
         return IdealDrawing()
+
+
+# -- the shapes of constraints ------------------------------------------------------------------
+
+#: Colour and opacity of a constraint's shape in the scene (a see-through green).
+CONSTRAINT_COLOUR, CONSTRAINT_OPACITY = 0x00A060, 0.35
+
+
+def _finite_vector(field: str, v: Any, nonzero: bool = False) -> Array:
+    a = np.asarray(v, dtype=float) if not isinstance(v, str) else np.zeros(0)
+    if a.shape != (3,) or not np.isfinite(a).all() or (nonzero and not np.any(a)):
+        what = "a finite non-zero 3-vector" if nonzero else "a finite 3-vector"
+        raise ConfigError(field, f"must be {what} (world frame, m), got {v!r}")
+    return a
+
+
+def _positive(field: str, v: Any, allow_zero: bool = False) -> float:
+    ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+    if not ok or v < 0.0 or (v == 0.0 and not allow_zero):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise ConfigError(field, f"must be a finite number {bound} m, got {v!r}")
+    return float(v)
+
+
+@dataclass(frozen=True)
+class Plane:
+    """A plane a constraint offers to be drawn: through ``point`` (3,), its unit normal
+    ``normal`` (3,) pointing to the side the constraint allows, world frame, m; drawn as a
+    square ``size`` m wide about ``point`` (0: as wide as the scene's wall plate).
+
+    Raises:
+        ConfigError: a point or a normal that is not a finite 3-vector (the normal non-zero;
+            it is normalised), or a negative size.
+    """
+
+    point: Array
+    normal: Array
+    size: float = 0.0
+
+    def __post_init__(self) -> None:
+        n = _finite_vector("Plane.normal", self.normal, nonzero=True)
+        object.__setattr__(self, "point", _finite_vector("Plane.point", self.point))
+        object.__setattr__(self, "normal", n / np.linalg.norm(n))
+        object.__setattr__(self, "size", _positive("Plane.size", self.size, allow_zero=True))
+
+    def frame(self) -> Array:
+        """world <- plane (4, 4): origin ``point``, z along ``normal``."""
+        z = self.normal
+        x = np.cross([0.0, 1.0, 0.0], z) if abs(z[1]) < 0.9 else np.cross([1.0, 0.0, 0.0], z)
+        x /= np.linalg.norm(x)
+        return matrix(np.column_stack([x, np.cross(z, x), z]), self.point)
+
+
+@dataclass(frozen=True)
+class Sphere:
+    """A sphere a constraint offers to be drawn: ``centre`` (3,) world frame, m, and
+    ``radius`` m.
+
+    Raises:
+        ConfigError: a centre that is not a finite 3-vector or a radius not > 0.
+    """
+
+    centre: Array
+    radius: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "centre", _finite_vector("Sphere.centre", self.centre))
+        object.__setattr__(self, "radius", _positive("Sphere.radius", self.radius))
+
+
+def constraint_shape(constraint: Any, field: str) -> Plane | Sphere | None:
+    """The shape ``constraint.drawing()`` offers, or None (no such method, or it returned
+    None).
+
+    Raises:
+        ConfigError: naming ``field.drawing`` when it returns anything else.
+    """
+    drawing = getattr(constraint, "drawing", None)
+    if drawing is None:
+        return None
+    shape = drawing() if callable(drawing) else drawing
+    if shape is None or isinstance(shape, (Plane, Sphere)):
+        return shape
+    raise ConfigError(
+        f"{field}.drawing",
+        f"returned {type(shape).__name__}; allowed: qpucm.viz.drawings.Plane, "
+        "qpucm.viz.drawings.Sphere or None",
+    )
+
+
+def draw_constraint_shape(vis: Any, shape: Plane | Sphere, plate: float) -> None:
+    """Draw ``shape`` at the node ``vis`` (its transform set here); ``plate``: the wall
+    plate's radius, m (a plane's default size)."""
+    import meshcat.geometry as g
+
+    material = g.MeshLambertMaterial(color=CONSTRAINT_COLOUR, opacity=CONSTRAINT_OPACITY)
+    if isinstance(shape, Sphere):
+        vis.set_object(g.Sphere(shape.radius), material)
+        vis.set_transform(matrix(None, shape.centre))
+        return
+    side = shape.size or 2.0 * plate
+    vis.set_object(g.Box([side, side, 1e-3 * side]), material)
+    vis.set_transform(shape.frame())

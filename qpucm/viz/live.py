@@ -16,17 +16,27 @@ a reference to its arguments: it costs a fraction of a microsecond, so the call 
 loop that is timed or run in CI. An open viewer redraws at most ``max_rate_hz`` times a second
 and skips the other calls just as cheaply. :meth:`LiveViewer.html` writes the latest state as a
 self-contained page in either case.
+
+The server a viewer starts (:mod:`qpucm.viz.meshcat_server`) listens on 127.0.0.1 only, both
+its ZeroMQ port and its web port. :class:`LivePlayer` plays a simulated run in a viewer while
+it is computed, at real time or a multiple of it: ``qpucm run SCENARIO --live [--speed X]``.
 """
 
 from __future__ import annotations
 
+import contextlib
+import io
+import math
+import subprocess
 import time
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.se3 import Array, Pose
+from qpucm.viz.meshcat_server import ViewerServerError, start_server, stop_process
 from qpucm.viz.scene import REGIONS, ROOT, Scene, SceneParts, SceneRecorder, Style, region_name
 
 if TYPE_CHECKING:
@@ -35,8 +45,8 @@ if TYPE_CHECKING:
 
 #: Trace points gathered before they are drawn as one more chunk.
 TRACE_CHUNK = 24
-#: Seconds given to a meshcat server to exit on close before it is killed.
-CLOSE_TIMEOUT_S = 5.0
+#: Seconds a drawing command waits for the meshcat server's reply before the view is lost.
+REPLY_TIMEOUT_S = 5.0
 
 
 class LiveViewer:
@@ -46,7 +56,8 @@ class LiveViewer:
         source: a :class:`~qpucm.scenarios.model.Scenario` or :class:`SceneParts`.
         open: start a meshcat server now (else call :meth:`start` later, or never).
         zmq_url: connect to a running meshcat server (``tcp://127.0.0.1:6000``) instead of
-            starting one; such a server is left running on :meth:`close`.
+            starting one (:mod:`qpucm.viz.meshcat_server`, listening on 127.0.0.1 only);
+            such a server is left running on :meth:`close`.
         robot: the placed robot whose configurations :meth:`update` receives (default: the
             scenario's, placed as :func:`qpucm.scenarios.runner.prepare` places it). It is used
             for ``robot.forward(q)`` and for drawing its bodies.
@@ -84,7 +95,7 @@ class LiveViewer:
         self.zmq_url = zmq_url
         self._scene: Scene | None = None
         self._vis: Any = None
-        self._own_server = False
+        self._server: subprocess.Popen | None = None  # the meshcat server we started
         self._last_draw = -float("inf")
         self._latest: tuple[Any, Any] | None = None
         self._region = ""
@@ -109,9 +120,7 @@ class LiveViewer:
     @property
     def server_process(self) -> Any:
         """The ``subprocess.Popen`` of the meshcat server this viewer started, or None."""
-        if self._vis is None or not self._own_server:
-            return None
-        return self._vis.window.server_proc
+        return self._server if self._vis is not None else None
 
     @property
     def scene(self) -> Scene:
@@ -125,31 +134,48 @@ class LiveViewer:
         if self._vis is None:
             import meshcat
 
-            self._vis = meshcat.Visualizer(zmq_url=self.zmq_url)
-            self._own_server = self.zmq_url is None
-            self.scene.draw(self._vis)
+            zmq_url = self.zmq_url
+            if zmq_url is None:  # our own server, on the loopback interface only
+                self._server, zmq_url, _ = start_server()
+            try:
+                with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL;
+                    self._vis = meshcat.Visualizer(zmq_url=zmq_url)  # the caller says it
+            except BaseException:
+                server, self._server = self._server, None
+                stop_process(server)
+                raise
+            _bound_replies(self._vis.window.zmq_socket)
             self._region = ""
+            self._draw_or_lose(self.scene.draw, self._vis)
             if self._latest is not None:
-                self._draw(*self._latest)
+                self._draw_or_lose(self._draw, *self._latest)
         return str(self._vis.url())
+
+    def _draw_or_lose(self, draw: Callable[..., None], *args: Any) -> None:
+        """``draw(*args)``; a server that stopped answering closes the viewer and raises
+        :class:`~qpucm.viz.meshcat_server.ViewerServerError` (meshcat's request would wait
+        for its reply forever)."""
+        import zmq
+
+        try:
+            draw(*args)
+        except zmq.ZMQError as err:
+            self.close()
+            raise ViewerServerError(
+                f"the meshcat server stopped answering ({err}); the live view is closed"
+            ) from None
 
     def close(self) -> None:
         """Stop the meshcat server this viewer started (by its own process handle)."""
         vis, self._vis = self._vis, None
         if vis is None:
             return
-        proc = vis.window.server_proc if self._own_server else None
+        proc, self._server = self._server, None
         try:
             vis.window.zmq_socket.close(linger=0)
         except Exception:  # noqa: BLE001 - closing a socket must not hide the shutdown
             pass
-        if proc is not None and proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(CLOSE_TIMEOUT_S)
-            except Exception:  # noqa: BLE001 - subprocess.TimeoutExpired
-                proc.kill()
-                proc.wait(CLOSE_TIMEOUT_S)
+        stop_process(proc)
 
     def __enter__(self) -> LiveViewer:
         return self
@@ -170,7 +196,9 @@ class LiveViewer:
 
         ``record_step`` (a controller's :class:`~qpucm.controllers.base.StepRecord`) gives the
         region for the colour cue; without it the region is computed from the geometry.
-        Cheap when no viewer is open, and between redraws of an open one.
+        Cheap when no viewer is open, and between redraws of an open one. Raises
+        :class:`~qpucm.viz.meshcat_server.ViewerServerError` (and closes the viewer) when
+        the server has not answered within :data:`REPLY_TIMEOUT_S`.
         """
         self.updates += 1
         self._latest = (q_or_pose, record_step)
@@ -180,7 +208,17 @@ class LiveViewer:
         if now - self._last_draw < self.period_s:
             return
         self._last_draw = now
-        self._draw(q_or_pose, record_step)
+        self._draw_or_lose(self._draw, q_or_pose, record_step)
+
+    def flush(self) -> None:
+        """Draw the latest :meth:`update` now, whatever the rate, with the whole trace so far
+        (the end of a run, which the rate limit may have skipped)."""
+        if self._vis is None or self._latest is None:
+            return
+        self._last_draw = time.perf_counter()
+        self._draw_or_lose(self._draw, *self._latest)
+        if self.trace_enabled and self._vis is not None:
+            self._draw_or_lose(self._flush_trace)
 
     def _pose_and_q(self, q_or_pose: Any) -> tuple[Pose, Array | None]:
         if isinstance(q_or_pose, Pose):
@@ -254,3 +292,116 @@ class LiveViewer:
             region = region_name(given) if given else self.region_of(pose)
             vis[ROOT]["cue"][region].set_property("visible", True)
         return rec.static_html(title="qpucm live")
+
+
+def _bound_replies(socket: Any) -> None:
+    """Make meshcat's request socket give up after :data:`REPLY_TIMEOUT_S` instead of
+    waiting forever for a server that has gone."""
+    import zmq
+
+    ms = int(REPLY_TIMEOUT_S * 1000)
+    socket.setsockopt(zmq.RCVTIMEO, ms)
+    socket.setsockopt(zmq.SNDTIMEO, ms)
+
+
+# ---- a run played as it is computed ------------------------------------------------------
+#: Ahead of the clock by less than this, a step does not sleep (s): a sleep that short
+#: costs more than it paces.
+MIN_SLEEP_S = 0.002
+#: Behind the clock by more than this (s: a slow step, a compile), the clock is restarted
+#: at the step reached instead of racing to catch up.
+MAX_LAG_S = 0.25
+
+
+def check_speed(speed: float, field: str = "speed") -> float:
+    """``speed`` as a float: a finite number >= 0 (1 real time, 4 four times faster, 0 as
+    fast as the run computes); else ConfigError naming ``field``."""
+    try:
+        value = float(speed)
+    except (TypeError, ValueError):
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0.0):
+        raise ConfigError(
+            field,
+            f"must be a finite number >= 0 (1: real time, 4: four times faster, 0: as fast "
+            f"as it computes), got {speed!r}",
+        )
+    return value
+
+
+class LivePlayer:
+    """Plays a run in a :class:`LiveViewer` while the simulator computes it.
+
+    An instance is the simulator's ``progress(step, path_fraction)`` callback
+    (:data:`qpucm.simulation.simulator.Progress`), called after each step: it shows the
+    drive's configuration ``drive.q`` (nq,) and, at ``speed`` > 0, sleeps until the wall
+    clock has run ``step * dt / speed`` seconds since the first step, so that the run plays
+    at ``speed`` times real time. A run that computes slower than that plays as fast as it
+    computes. ``progress`` (another callback, e.g. a progress bar) is called first.
+
+    Args:
+        viewer: an open (or closed: nothing is drawn) :class:`LiveViewer` of the drive's robot.
+        drive: the drive the simulator commands (anything with ``q``).
+        dt: the control period Te, s.
+        speed: a multiple of real time; 0 does not wait.
+        progress: a callback to chain, or None.
+        warn: called once with the reason if the view is lost (the run goes on without it).
+        clock, sleep: the time source and the sleep (for tests).
+    """
+
+    def __init__(
+        self,
+        viewer: LiveViewer,
+        drive: Any,
+        dt: float,
+        speed: float = 1.0,
+        progress: Callable[[int, float], None] | None = None,
+        *,
+        warn: Callable[[str], None] | None = None,
+        clock: Callable[[], float] = time.perf_counter,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ConfigError("dt", f"must be a finite number > 0, got {dt!r}")
+        self.viewer, self.drive, self.dt = viewer, drive, dt
+        self.speed = check_speed(speed)
+        self.progress = progress
+        self.warn = warn
+        self.lost = ""  # why the view was lost, if it was
+        self._clock, self._sleep = clock, sleep
+        self._t0: float | None = None  # the wall time of sim time 0, s
+        self.slept_s = 0.0  # total time slept, s
+
+    def __call__(self, step: int, fraction: float) -> None:
+        if self.progress is not None:
+            self.progress(step, fraction)
+        self._show(self.viewer.update, self.drive.q)
+        if self.speed > 0.0:
+            self._pace(step * self.dt / self.speed)
+
+    def _show(self, draw: Callable[..., None], *args: Any) -> None:
+        """A lost view is said once (``warn``) and the run goes on: it is the run that
+        matters, and its record is complete either way."""
+        try:
+            draw(*args)
+        except ViewerServerError as err:
+            if not self.lost:
+                self.lost = str(err)
+                if self.warn is not None:
+                    self.warn(self.lost)
+
+    def _pace(self, wall_s: float) -> None:
+        """Wait until ``wall_s`` seconds of wall clock have passed since sim time 0."""
+        now = self._clock()
+        if self._t0 is None or now - (self._t0 + wall_s) > MAX_LAG_S:
+            self._t0 = now - wall_s  # the first step, or far behind: play on from here
+            return
+        ahead = self._t0 + wall_s - now
+        if ahead >= MIN_SLEEP_S:
+            self._sleep(ahead)
+            self.slept_s += ahead
+
+    def finish(self) -> None:
+        """Show the last pose reached and the whole trace (the run has ended)."""
+        self._show(self.viewer.update, self.drive.q)
+        self._show(self.viewer.flush)

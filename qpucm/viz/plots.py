@@ -174,31 +174,66 @@ def _region_strip(ax: Any, t: np.ndarray, region: np.ndarray) -> None:
 
 
 def _errors(record: RunRecord, file: FsPath) -> FsPath:
+    return _save(errors_figure(record), file)
+
+
+#: The margins panel's y axis is linear within this distance of the bound (mm or deg) and
+#: logarithmic beyond: the approach to 0 stays readable next to a stroke's metres of room.
+MARGIN_LINEAR_MM = 0.01
+
+
+def errors_figure(record: RunRecord) -> Any:
+    """The figure of ``errors.png`` (not written): the region strip, e_rcm, ||d_rcm||,
+    ||d_pf|| and, when the record holds any, every constraint's margin (one panel, titled
+    ``constraint margins``, one line a constraint, labelled by its name; 0 is its bound)."""
     plt = _pyplot()
+    panels = 5 if record.margin_names else 4
     fig, axes = plt.subplots(
-        4, 1, figsize=(8, 7.6), sharex=True, gridspec_kw={"height_ratios": [0.18, 1, 1, 1]}
-    )
+        panels, 1, figsize=(8, 1.9 * panels), sharex=True,
+        gridspec_kw={"height_ratios": [0.18, *([1] * (panels - 1))]},
+    )  # fmt: skip
     t = record.t_s
     _region_strip(axes[0], t, record.region)
     axes[1].plot(t, record.rcm_angle_deg, lw=0.9)
     axes[2].plot(t, 1e3 * record.lateral_m, lw=0.9)
     axes[3].plot(t, 1e3 * record.pf_error_m, lw=0.9)
-    for ax, label in zip(axes[1:], ("e_rcm (deg)", "||d_rcm|| (mm)", "||d_pf|| (mm)"), strict=True):
+    labels = ("e_rcm (deg)", "||d_rcm|| (mm)", "||d_pf|| (mm)")
+    for ax, label in zip(axes[1:4], labels, strict=True):
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     if record.mode == "ucm":
         _bands(axes[2], [1e3 * record.d_min_m, 1e3 * record.d_max_m, 1e3 * record.d_cri_m])
+    if record.margin_names:
+        _margins(axes[4], record)
     if record.steps and np.any(record.phase == 0) and np.any(record.phase == 1):
         t_in = float(t[np.argmax(record.phase == 1)])
         for ax in axes[1:]:
             ax.axvline(t_in, color="k", lw=0.6, ls=":")
-    axes[3].set_xlabel("time (s)")
+    axes[-1].set_xlabel("time (s)")
     fig.suptitle(
         f"{record.scenario} · {record.controller}"
         + (f" ({record.solver})" if record.solver else ""),
         y=0.995,
     )
-    return _save(fig, file)
+    return fig
+
+
+def _margins(ax: Any, record: RunRecord) -> None:
+    """Every constraint's margin over time: mm, or degrees for one in rad (the unit in its
+    label); the zero line is the bound, below it a breach."""
+    t = record.t_s
+    for j, name in enumerate(record.margin_names):
+        rad = j < len(record.margin_units) and record.margin_units[j] == "rad"
+        scale, unit = (180.0 / np.pi, "deg") if rad else (1e3, "mm")
+        ax.plot(t, scale * record.constraint_margins[:, j], lw=0.9, label=f"{name} ({unit})")
+    ax.axhline(0.0, color="#c00000", lw=0.8, ls="--")
+    ax.text(0.995, 0.0, "bound", transform=ax.get_yaxis_transform(), ha="right",
+            va="bottom", fontsize=7, color="#c00000")  # fmt: skip
+    ax.set_yscale("symlog", linthresh=MARGIN_LINEAR_MM)
+    ax.set_ylabel("margin (mm | deg)")
+    ax.set_title("constraint margins (0 = the bound)", fontsize=9)
+    ax.legend(fontsize=7, ncol=min(4, len(record.margin_names)), loc="upper right")
+    ax.grid(alpha=0.3)
 
 
 def wall_points(record: RunRecord, tool: Tool, incision: Incision) -> np.ndarray:

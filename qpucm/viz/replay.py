@@ -5,6 +5,10 @@ from disk in any browser with WebGL. The animation plays in real time (one secon
 per second) and loops; the tip's trace grows as the tool moves, and the collar at the wall
 takes the colour of the UCM region.
 
+The text box at the bottom left charts every constraint's margin over the run (the zero
+line is the bound; its data, in mm or degrees, are in the page as JSON, ``#qpucm-margins``),
+and a constraint that offers a shape (``drawing()``: a plane, a sphere) is in the scene.
+
 URL fragments select a still frame, for screenshots and tests::
 
     replay.html#end          the last frame, paused
@@ -17,11 +21,13 @@ from __future__ import annotations
 
 import dataclasses
 import html
+import json
 import math
 import shutil
 import subprocess
 import sys
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path as FsPath
 from typing import TYPE_CHECKING, Any
 
@@ -112,6 +118,7 @@ def build_replay(
     fps: float = FPS,
     meshes: str = "visual",
     view: str = "task",
+    constraints: Sequence[Any] = (),
 ) -> tuple[SceneRecorder, Scene, float]:
     """The recorded scene of a run, with its animation.
 
@@ -126,6 +133,8 @@ def build_replay(
         meshes: ``"visual"`` or ``"collision"`` meshes for an arm.
         view: ``"task"`` frames the incision and the path (the robot drawn see-through);
             ``"robot"`` frames the whole robot too.
+        constraints: constraints of your own (the scenario's are in its parts); those that
+            offer a shape (``drawing()``: a plane, a sphere) are drawn.
 
     Returns:
         ``(recorder, scene, duration_s)``: the scene tree, the scene, and the length of the
@@ -141,7 +150,9 @@ def build_replay(
     if parts is None:
         if scenario is None:
             raise ConfigError("replay", "needs a scenario or the scene parts")
-        parts = SceneParts.from_scenario(scenario, robot)
+        parts = SceneParts.from_scenario(scenario, robot, constraints)
+    elif constraints:
+        parts = dataclasses.replace(parts, constraints=[*parts.constraints, *constraints])
     poses = np.asarray(record.pose, float)
     if poses.ndim != 3 or poses.shape[1:] != (4, 4) or len(poses) != record.steps:
         raise ConfigError("record.pose", f"expected ({record.steps}, 4, 4), got {poses.shape}")
@@ -246,7 +257,90 @@ def replay_html(record: RunRecord, scenario: Scenario | None = None, **kwargs: A
         "collar at the wall: free green, safe yellow, critical orange, dangerous red"
     )
     script = _SCRIPT % {"last": max(0.0, duration - 1e-3)}
-    return rec.static_html(title=title, overlay=legend, script=script)
+    return rec.static_html(title=title, overlay=legend + margin_chart(record), script=script)
+
+
+#: Points of each line of the margins chart (the run is sampled evenly).
+CHART_POINTS = 400
+#: The chart's size in pixels, and its lines' colours (one a constraint, in turn: those of
+#: matplotlib's cycle, so that a constraint has the colour of its line in ``errors.png``).
+CHART_SIZE = (320, 110)
+CHART_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#17becf")
+
+
+def margin_data(record: RunRecord, points: int = CHART_POINTS) -> dict[str, Any]:
+    """Every constraint's margin, sampled at ``points`` steps at most, at the edge units:
+    ``{"t_s": [...], "margins": {name: [...]}, "units": {name: "mm" | "deg"}}`` (None
+    where the monitor did not grade it)."""
+    rows = np.unique(np.linspace(0, record.steps - 1, min(points, record.steps)).astype(int))
+    out: dict[str, Any] = {"t_s": [round(float(t), 4) for t in record.t_s[rows]]}
+    out["margins"], out["units"] = {}, {}
+    for j, name in enumerate(record.margin_names):
+        rad = j < len(record.margin_units) and record.margin_units[j] == "rad"
+        scale, unit = (180.0 / math.pi, "deg") if rad else (1e3, "mm")
+        values = scale * np.asarray(record.constraint_margins[rows, j], float)
+        out["margins"][name] = [None if math.isnan(v) else round(v, 6) for v in values.tolist()]
+        out["units"][name] = unit
+    return out
+
+
+def margin_chart(record: RunRecord) -> str:
+    """The overlay's chart of every constraint's margin over time (inline SVG, each line a
+    constraint, the dashed red zero line its bound), its legend with each one's minimum,
+    and its data as JSON (``#qpucm-margins``); ``""`` when the record holds no margin."""
+    if not record.margin_names or record.steps == 0:
+        return ""
+    data = margin_data(record)
+    series = {n: np.array([np.nan if v is None else v for v in vs], float)
+              for n, vs in data["margins"].items()}  # fmt: skip
+    legend, lows = [], record.margin_summary()
+    for j, name in enumerate(series):
+        unit = data["units"][name]
+        low = lows[name]["min_deg" if unit == "deg" else "min_mm"]
+        shown = "not graded" if low is None else f"min {low:.4f} {unit}"
+        colour = CHART_COLOURS[j % len(CHART_COLOURS)]
+        legend.append(f'<span style="color:{colour}">&#9632;</span> {html.escape(name)} {shown}')
+    text = json.dumps(data).replace("</", "<\\/")  # no early end of the script
+    return (
+        "<br><b>constraint margins</b> (0 = the bound)<br>"
+        + _chart_svg(np.asarray(data["t_s"], float), list(series.values()))
+        + "<br>" + "; ".join(legend)
+        + f'<script type="application/json" id="qpucm-margins">{text}</script>'
+    )  # fmt: skip
+
+
+def _symlog(v: np.ndarray) -> np.ndarray:
+    """The chart's y: linear within 0.01 (mm or deg) of the bound, logarithmic beyond, as
+    the plots' margins panel (:data:`qpucm.viz.plots.MARGIN_LINEAR_MM`)."""
+    return np.sign(v) * np.log10(1.0 + np.abs(v) / 0.01)
+
+
+def _chart_svg(t: np.ndarray, series: list[np.ndarray]) -> str:
+    """An SVG of :data:`CHART_SIZE` with one polyline a series (NaN: not drawn) against
+    ``t`` (s), and the dashed zero line."""
+    w, h = CHART_SIZE
+    ys = np.concatenate([_symlog(v[~np.isnan(v)]) for v in series] + [np.zeros(1)])
+    lo, hi = float(ys.min()), float(ys.max())
+    hi = hi if hi > lo else lo + 1.0
+    span = max(float(t[-1] - t[0]), 1e-9)
+
+    def row(y: float) -> float:  # pixels from the top
+        return 4.0 + (h - 8.0) * (hi - y) / (hi - lo)
+
+    parts = [f'<line x1="0" x2="{w}" y1="{row(0.0):.1f}" y2="{row(0.0):.1f}" '
+             'stroke="#c00000" stroke-dasharray="4 3" stroke-width="1"/>']  # fmt: skip
+    for j, v in enumerate(series):
+        ok = ~np.isnan(v)
+        if ok.sum() < 2:
+            continue
+        px = 4.0 + (w - 8.0) * (t[ok] - t[0]) / span
+        pts = " ".join(f"{a:.1f},{row(b):.1f}" for a, b in zip(px, _symlog(v[ok]), strict=True))
+        colour = CHART_COLOURS[j % len(CHART_COLOURS)]
+        parts.append(f'<polyline fill="none" stroke="{colour}" stroke-width="1.2" points="{pts}"/>')
+    return (
+        f'<svg id="qpucm-margin-chart" width="{w}" height="{h}" style="background:#fff">'
+        + "".join(parts) + "</svg>"
+    )  # fmt: skip
 
 
 def write_replay_html(

@@ -18,6 +18,7 @@ Node tree (paths relative to ``/meshcat``)::
     qpucm/cue                translation to the tool's point nearest O_r (moves)
     qpucm/cue/<region>       one collar per region; only the current region's is visible
     qpucm/robot/...          the robot's bodies (hexapod, arm), world <- body (move)
+    qpucm/constraints/<name> the shape a constraint offers (``drawing()``: a plane, a sphere)
 
 The colours of the tool, the wall and the path are distinct hues (:class:`Style`) so that a
 screenshot can be checked by pixel colour (``tests/test_browser.py``).
@@ -32,20 +33,25 @@ re-exported here.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from qpucm.controllers.margins import unique_names
 from qpucm.geometry.se3 import Array, Pose
-from qpucm.robots import load_robot
-from qpucm.scenarios.runner import start_poses
+from qpucm.scenarios.runner import extra_constraints, scenario_robot, start_poses
 from qpucm.viz.drawings import (
     DRAWINGS,
     ArmDrawing,
     HexapodDrawing,
     IdealDrawing,
+    Plane,
     RobotDrawing,
+    Sphere,
+    constraint_shape,
+    draw_constraint_shape,
     register_drawing,
     robot_drawing,
 )
@@ -67,10 +73,12 @@ __all__ = [
     "ArmDrawing",
     "HexapodDrawing",
     "IdealDrawing",
+    "Plane",
     "RobotDrawing",
     "Scene",
     "SceneParts",
     "SceneRecorder",
+    "Sphere",
     "Style",
     "annulus_mesh",
     "incision_frame",
@@ -92,21 +100,27 @@ class SceneParts:
     """What the scene shows: a tool (in R_e), an incision and a path (world), and a robot.
 
     ``robot`` must be placed (``robot.place(home)``) as it was for the run; None draws the
-    ideal end effector.
+    ideal end effector. ``constraints``: hard constraints; those that offer a shape
+    (``drawing()``, :func:`~qpucm.viz.drawings.constraint_shape`) are drawn.
     """
 
     tool: Tool
     incision: Incision
     path: Path | None = None
     robot: Robot | None = None
+    constraints: Sequence[Any] = ()
 
     @staticmethod
-    def from_scenario(sc: Scenario, robot: Robot | None = None) -> SceneParts:
-        """The parts of a scenario; the robot is built and placed as ``prepare`` does."""
+    def from_scenario(
+        sc: Scenario, robot: Robot | None = None, constraints: Sequence[Any] = ()
+    ) -> SceneParts:
+        """The parts of a scenario, its own constraints then ``constraints``; the robot is
+        built and placed as ``prepare`` does."""
         if robot is None:
-            robot = load_robot(sc.robot)
+            robot = scenario_robot(sc)
             robot.place(start_poses(sc)[0])
-        return SceneParts(sc.tool, sc.incision, sc.path, robot)
+        held = [*extra_constraints(sc), *constraints]
+        return SceneParts(sc.tool, sc.incision, sc.path, robot, held)
 
 
 class Scene:
@@ -134,6 +148,15 @@ class Scene:
         self.focus, self.extent = self._frame_of_interest()
         self.task_extent = self.extent
         self.wall_frame = incision_frame(inc)
+        self.shapes = self._constraint_shapes()
+
+    def _constraint_shapes(self) -> dict[str, Plane | Sphere]:
+        """``{node name: shape}`` of the constraints that offer one (checked here)."""
+        cs = list(self.parts.constraints)
+        names = unique_names([str(getattr(c, "name", "constraint")) for c in cs])
+        shapes = {n: constraint_shape(c, f"constraints[{k}]") for k, (n, c) in
+                  enumerate(zip(names, cs, strict=True))}  # fmt: skip
+        return {n: s for n, s in shapes.items() if s is not None}
 
     # ---- layout ----------------------------------------------------------------------------
     def _frame_of_interest(self) -> tuple[Array, float]:
@@ -224,6 +247,9 @@ class Scene:
             cue[name].set_property("visible", False)
         # The robot.
         self.drawing.draw(root["robot"], st)
+        # The shapes the constraints offer.
+        for name, shape in self.shapes.items():
+            draw_constraint_shape(root["constraints"][name], shape, self.plate_radius())
         # The viewer's own furniture: white background, no grid or axes.
         rgb = [((st.background >> s) & 0xFF) / 255.0 for s in (16, 8, 0)]
         vis["/Background"].set_property("top_color", rgb)
