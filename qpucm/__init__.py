@@ -58,6 +58,7 @@ _EXPORTS = {
     "Canal": "qpucm.constraints.canal",
     "DirectionCone": "qpucm.constraints.cone",
     "JointStrokes": "qpucm.constraints.limits",
+    "KernelConstraint": "qpucm.constraints.kernel",
     # geometry and robots
     "Incision": "qpucm.geometry.incision",
     "Pose": "qpucm.geometry.se3",
@@ -100,6 +101,7 @@ __all__ = [
     "Canal",
     "DirectionCone",
     "JointStrokes",
+    "KernelConstraint",
     "Incision",
     "Pose",
     "Drive",
@@ -125,6 +127,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time the names load on f
     from qpucm.constraints.base import Bounds, Constraint, Margin, Rows
     from qpucm.constraints.canal import Canal
     from qpucm.constraints.cone import DirectionCone
+    from qpucm.constraints.kernel import KernelConstraint
     from qpucm.constraints.limits import JointStrokes
     from qpucm.constraints.monitor import SafetyOptions
     from qpucm.constraints.port import UCMPort

@@ -48,9 +48,10 @@ def build_parser() -> argparse.ArgumentParser:
     from qpucm.sweep.cli import add_sweep_parser
 
     add_sweep_parser(sub)
-    from qpucm.link.cli import add_serve_parser
+    from qpucm.link.cli import add_keys_parser, add_serve_parser
 
     add_serve_parser(sub)
+    add_keys_parser(sub)
     return p
 
 
@@ -139,6 +140,15 @@ def _add_bench(b: argparse.ArgumentParser) -> None:
     b.add_argument(
         "--no-startup", action="store_true", help="skip the cold/warm start-up processes"
     )
+    b.add_argument(
+        "--loop",
+        action="store_true",
+        help="instead: the QP at 1 kHz against a robot served by another process, through "
+        "the link on loopback (period error, missed deadlines, step share, GC pauses)",
+    )
+    b.add_argument(
+        "--loop-s", type=float, default=60.0, metavar="S", help="with --loop: seconds (60)"
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -178,6 +188,10 @@ def _dispatch(args: argparse.Namespace) -> int:
         return _scenarios()
     if args.command == "run":
         return _run(args)
+    if args.command == "keys":
+        from qpucm.link.cli import keys_main
+
+        return keys_main(args)
     if args.command == "serve":
         from qpucm.link.cli import serve_main
 
@@ -191,9 +205,38 @@ def _dispatch(args: argparse.Namespace) -> int:
         from qpucm.viz.plots import plot_comparison  # report and viz meet here, in the CLI
 
         return compare_main(args, plot=plot_comparison)
+    if args.loop:
+        return _bench_loop(args)
     from qpucm.report.bench import bench_main
 
     return bench_main(args)
+
+
+def _bench_loop(args: argparse.Namespace) -> int:
+    """``qpucm bench --loop``: the 1 kHz loop through the link (:mod:`qpucm.link.loop_bench`);
+    report and link meet here, in the CLI."""
+    import json
+
+    from qpucm.io import check_output_file, write_output
+    from qpucm.link.loop_bench import render_loop, run_loop
+    from qpucm.report.markdown import machine_line
+
+    for flag, value in (("--out", args.out), ("--json", args.json)):
+        if value is not None:
+            check_output_file(value, flag, stdout=flag == "--json")
+    if not 0.0 < args.loop_s <= 3600.0:
+        raise ConfigError("--loop-s", f"must be in (0, 3600] s, got {args.loop_s:g}")
+    machine = machine_line()
+    loop = run_loop(duration_s=args.loop_s)
+    md = render_loop(loop, machine)
+    if args.out is not None:
+        write_output(args.out, md, "--out")
+    if args.json is not None:
+        write_output(args.json, json.dumps({"machine": machine, "loop": loop}, indent=2) + "\n",
+                     "--json")  # fmt: skip
+    if args.json != "-":
+        print(md)
+    return 0
 
 
 def _scenarios() -> int:
@@ -217,9 +260,16 @@ def _run(args: argparse.Namespace) -> int:
     warning = sc.safety.warning()  # lowering safety is said aloud, before anything runs
     if warning:
         print(f"qpucm: warning: {warning}", file=sys.stderr)
+    gcs = sc.robot_spec.gcs if sc.robot_spec is not None else None
     if args.check:
         print(f"{sc.name}: valid ({ctrl.__class__.__name__}, robot {sc.robot}); not run")
         return 0
+    if gcs is not None and args.link:
+        raise ConfigError("--link", "a robot of type pi-gcs is driven by its own controller")
+    if gcs is not None:  # a PI controller over GCS, through PIPython
+        from qpucm.gcs.backend import scenario_drive
+
+        drive = scenario_drive(sc, drive, gcs)  # type: ignore[assignment]
     if args.link:
         from qpucm.link.cli import link_drive
         from qpucm.scenarios.runner import start_poses
@@ -240,7 +290,7 @@ def _run(args: argparse.Namespace) -> int:
             viewer.close()
         if progress is not None:
             progress.close()
-        if args.link:
+        if args.link or gcs is not None:
             drive.close()  # type: ignore[attr-defined]
     metrics = record.metrics()
     _write_outputs(args, record, metrics, sc)

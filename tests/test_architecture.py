@@ -45,9 +45,17 @@ MAX_LINES = 600
 LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     (
         "base",
-        ("qpucm", "qpucm.exceptions", "qpucm.io", "qpucm.units", "qpucm.fields", "qpucm.kernels"),
+        (
+            "qpucm",
+            "qpucm.exceptions",
+            "qpucm.io",
+            "qpucm.units",
+            "qpucm.fields",
+            "qpucm.kernels",
+            "qpucm.gcs.options",
+        ),
     ),
-    ("geometry", ("qpucm.geometry", "qpucm.robots")),
+    ("geometry", ("qpucm.geometry", "qpucm.robots", "qpucm.anatomy")),
     ("tasks", ("qpucm.tasks",)),
     ("constraints", ("qpucm.constraints",)),
     ("qp", ("qpucm.qp", "qpucm.solvers")),
@@ -56,7 +64,15 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("configuration", ("qpucm.scenarios",)),
     (
         "front ends",
-        ("qpucm.report", "qpucm.viz", "qpucm.link", "qpucm.cli", "qpucm.scenes", "qpucm.sweep"),
+        (
+            "qpucm.report",
+            "qpucm.viz",
+            "qpucm.link",
+            "qpucm.gcs",
+            "qpucm.cli",
+            "qpucm.scenes",
+            "qpucm.sweep",
+        ),
     ),
 )
 

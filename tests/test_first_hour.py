@@ -317,7 +317,9 @@ def test_a_remote_drive_raises_on_a_wrong_shape_too(tmp_path):
 
     robot = IdealRobot()
     with ServerProcess(log=tmp_path / "server.log") as proc:
-        with link_drive(proc.url, robot, robot.neutral(), None, 0.01, watchdog_s=5.0) as remote:
+        with link_drive(
+            proc.url, robot, robot.neutral(), None, 0.01, watchdog_s=5.0, keys=proc.client_keys
+        ) as remote:
             with pytest.raises(CommandError, match=r"shape \(6,\), got shape \(5,\)"):
                 remote.command(np.zeros(5), 0.01)
             assert not remote.stopped

@@ -1,9 +1,16 @@
-"""The controller-robot link: protocol, server rules, remote runs, the watchdog, shutdown."""
+"""The controller-robot link: protocol, server rules, remote runs, the watchdog, shutdown.
+
+Keys, refusals, idle and trickling connections: tests/test_link_security.py; the fuzzer:
+tests/test_link_fuzz.py. Everything talks to 127.0.0.1 only.
+"""
 
 from __future__ import annotations
 
 import json
+import logging
+import os
 import signal
+import socket
 import subprocess
 import sys
 import textwrap
@@ -16,18 +23,23 @@ import pytest
 from qpucm.exceptions import ConfigError, LinkError
 from qpucm.link import protocol as P
 from qpucm.link.cli import link_drive, serve_cli
-from qpucm.link.client import LinkClient, RemoteDrive, parse_url
-from qpucm.link.server import WATCHDOG_GUARD_FRACTION, RobotServer, ServerProcess
+from qpucm.link.client import KEY_ENV, SERVER_KEY_ENV, LinkClient, RemoteDrive, parse_url
+from qpucm.link.server import (
+    RELEASE_GRACE_S,
+    WATCHDOG_GUARD_FRACTION,
+    RobotServer,
+    ServerProcess,
+)
 from qpucm.robots import IdealRobot
 from qpucm.scenarios import load_scenario
-from qpucm.scenarios.runner import prepare, run_prepared, start_poses
+from qpucm.scenarios.runner import prepare, run_prepared, run_scenario, start_poses
 from qpucm.simulation.simulator import simulate
 
 TE = 0.05
 
 
 def _req(op: str, rid: int = 1, **fields) -> bytes:
-    return json.dumps({"v": 1, "id": rid, "op": op, **fields}).encode()
+    return json.dumps({"v": P.VERSION, "id": rid, "op": op, **fields}).encode()
 
 
 def _ideal_init(**extra) -> dict:
@@ -37,18 +49,19 @@ def _ideal_init(**extra) -> dict:
 # -- protocol -----------------------------------------------------------------------------
 
 
-def test_frames_round_trip_and_reject_nan():
-    msg = {"v": 1, "id": 3, "op": "ping", "x": [0.1, 1e-300, -2.5]}
-    data = P.frame(msg)
-    assert P.frame_length(data[:4]) == len(data) - 4
-    assert P.decode(data[4:]) == msg
+def test_messages_round_trip_and_reject_nan_and_oversize():
+    msg = {"v": 2, "id": 3, "op": "ping", "x": [0.1, 1e-300, -2.5]}
+    assert P.decode(P.encode(msg)) == msg
     with pytest.raises(ValueError):
-        P.frame({"x": float("nan")})
+        P.encode({"x": float("nan")})
+    with pytest.raises(P.ProtocolError, match="at most 65536"):
+        P.encode({"x": "a" * P.MAX_FRAME})
 
 
 @pytest.mark.parametrize(
     "payload,code",
     [
+        (b"", P.MALFORMED),
         (b"\xff\xfe", P.MALFORMED),
         (b"{", P.MALFORMED),
         (b"[1, 2]", P.MALFORMED),
@@ -67,38 +80,29 @@ def test_decode_is_strict(payload, code):
     assert err.value.code == code
 
 
-def test_oversized_and_empty_headers():
-    with pytest.raises(P.ProtocolError) as err:
-        P.frame_length(P.HEADER.pack(P.MAX_FRAME + 1))
-    assert err.value.code == P.OVERSIZED
-    with pytest.raises(P.ProtocolError) as err:
-        P.frame_length(P.HEADER.pack(0))
-    assert err.value.code == P.MALFORMED
-
-
 @pytest.mark.parametrize(
     "msg,code,text",
     [
-        ({"id": 1, "op": "ping"}, P.VERSION_MISMATCH, "version 1 expected"),
-        ({"v": 2, "id": 1, "op": "ping"}, P.VERSION_MISMATCH, "got 2"),
+        ({"id": 1, "op": "ping"}, P.VERSION_MISMATCH, "version 2 expected"),
+        ({"v": 1, "id": 1, "op": "ping"}, P.VERSION_MISMATCH, "got 1"),
         ({"v": True, "id": 1, "op": "ping"}, P.VERSION_MISMATCH, ""),
-        ({"v": 1, "id": 1, "op": "fly"}, P.BAD_OP, "unknown op 'fly'"),
-        ({"v": 1, "op": "ping"}, P.INVALID, "id: is required"),
-        ({"v": 1, "id": -4, "op": "ping"}, P.INVALID, "id: must be >= 0"),
-        ({"v": 1, "id": 1, "op": "ping", "extra": 0}, P.INVALID, "extra: unknown key"),
-        ({"v": 1, "id": 1, "op": "command", "qdot": [0.0], "dt": -1}, P.INVALID, "dt"),
-        ({"v": 1, "id": 1, "op": "command", "qdot": [1e4], "dt": 0.1}, P.INVALID, "qdot[0]"),
-        ({"v": 1, "id": 1, "op": "command", "qdot": "fast", "dt": 0.1}, P.INVALID, "qdot"),
-        ({"v": 1, "id": 1, "op": "command", "qdot": [True], "dt": 0.1}, P.INVALID, "qdot"),
-        ({"v": 1, "id": 1, "op": "command", "qdot": [0], "dt": 0.1, "step": -2}, P.INVALID, "step"),
+        ({"v": 2, "id": 1, "op": "fly"}, P.BAD_OP, "unknown op 'fly'"),
+        ({"v": 2, "op": "ping"}, P.INVALID, "id: is required"),
+        ({"v": 2, "id": -4, "op": "ping"}, P.INVALID, "id: must be >= 0"),
+        ({"v": 2, "id": 1, "op": "ping", "extra": 0}, P.INVALID, "extra: unknown key"),
+        ({"v": 2, "id": 1, "op": "command", "qdot": [0.0], "dt": -1}, P.INVALID, "dt"),
+        ({"v": 2, "id": 1, "op": "command", "qdot": [1e4], "dt": 0.1}, P.INVALID, "qdot[0]"),
+        ({"v": 2, "id": 1, "op": "command", "qdot": "fast", "dt": 0.1}, P.INVALID, "qdot"),
+        ({"v": 2, "id": 1, "op": "command", "qdot": [True], "dt": 0.1}, P.INVALID, "qdot"),
+        ({"v": 2, "id": 1, "op": "command", "qdot": [0], "dt": 0.1, "step": -2}, P.INVALID, "step"),
         (
-            {"v": 1, "id": 1, "op": "init", "robot": "ideal", "q0": [0], "dt": 99},
+            {"v": 2, "id": 1, "op": "init", "robot": "ideal", "q0": [0], "dt": 99},
             P.INVALID,
             "dt: must be <= 10",
         ),
         (
             {
-                "v": 1,
+                "v": 2,
                 "id": 1,
                 "op": "init",
                 "robot": "ideal",
@@ -111,7 +115,7 @@ def test_oversized_and_empty_headers():
         ),
         (
             {
-                "v": 1,
+                "v": 2,
                 "id": 1,
                 "op": "init",
                 "robot": "ideal",
@@ -142,7 +146,7 @@ def test_parse_url():
 
 @pytest.fixture()
 def server():
-    srv = RobotServer()
+    srv = RobotServer(insecure=True)
     try:
         yield srv
     finally:
@@ -267,14 +271,24 @@ def test_a_remote_run_reproduces_the_local_one_bit_for_bit(served, name, over):
     # Unpaced (faster than real time): a long watchdog, so that a scheduling pause of the
     # loaded test machine cannot stop the run; the watchdog has tests of its own.
     with link_drive(
-        served.url, drive.robot, drive.q, home, sc.dt, "saturate", watchdog_s=5.0
+        served.url,
+        drive.robot,
+        drive.q,
+        home,
+        sc.dt,
+        "saturate",
+        watchdog_s=5.0,
+        keys=served.client_keys,
     ) as remote:
         rec = run_prepared(sc, ctrl, remote)
         state = remote.state()
+        remote.release()
+        released = remote.state()
     assert rec.steps == local.steps > 10
     np.testing.assert_array_equal(rec.q, local.q)
     assert rec.metrics()["inside"] == local.metrics()["inside"]
     np.testing.assert_array_equal(state["q"], local_drive.q)
+    assert released["stopped"] and released["last_stop"]["cause"] == "release"
 
 
 def test_interrupted_remote_run_stops_the_remote_robot_and_keeps_the_data(served):
@@ -285,27 +299,43 @@ def test_interrupted_remote_run_stops_the_remote_robot_and_keeps_the_data(served
             raise KeyboardInterrupt
         return pose
 
-    with link_drive(served.url, drive.robot, drive.q, home, sc.dt, watchdog_s=5.0) as remote:
+    with link_drive(
+        served.url, drive.robot, drive.q, home, sc.dt, watchdog_s=5.0, keys=served.client_keys
+    ) as remote:
         rec = simulate(ctrl, remote, sc.dt, sc.max_time, sc.name, sensor=ctrl_c)
         state = remote.state()
     assert rec.steps == 30 and not rec.completed and rec.reason.startswith("interrupted")
     assert state["stopped"] and state["reason"] == "interrupted"
 
 
+def _free_port() -> int:
+    with socket.socket() as s:  # bind one and close it: nothing listens there
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
 def test_refused_init_and_missing_server_are_link_errors(served):
     with pytest.raises(LinkError, match="refused init: invalid: q0"):
-        RemoteDrive(served.url, IdealRobot(), np.zeros(3), None, TE)
-    with LinkClient(served.url) as c:  # a free port: bind one and close it
-        port = int(c.sock.getsockname()[1])
-    with pytest.raises(LinkError, match="cannot connect"):
-        RemoteDrive(f"tcp://127.0.0.1:{port}", IdealRobot(), IdealRobot().neutral(), None, TE)
+        RemoteDrive(served.url, IdealRobot(), np.zeros(3), None, TE, keys=served.client_keys)
+    url = f"tcp://127.0.0.1:{_free_port()}"
+    t0 = time.monotonic()
+    with pytest.raises(LinkError, match="cannot connect .* connection refused"):
+        RemoteDrive(url, IdealRobot(), IdealRobot().neutral(), None, TE, keys=served.client_keys)
+    assert time.monotonic() - t0 < 1.0  # refused at once, not after the reply timeout
 
 
 def test_a_server_that_dies_ends_the_run_with_the_reason(tmp_path):
     sc, ctrl, drive, home = _scenario("ucm-spiral-straight-7.3")
     with ServerProcess(log=tmp_path / "s.log") as proc:
         remote = RemoteDrive(
-            proc.url, drive.robot, drive.q, home, sc.dt, timeout_s=1.0, watchdog_s=5.0
+            proc.url,
+            drive.robot,
+            drive.q,
+            home,
+            sc.dt,
+            timeout_s=1.0,
+            watchdog_s=5.0,
+            keys=proc.client_keys,
         )
 
         def kill_server(step: int, pose):
@@ -324,9 +354,12 @@ CLIENT = textwrap.dedent(
     import sys
     import numpy as np
     from qpucm.link.client import RemoteDrive
+    from qpucm.link.keys import ClientKeys
     from qpucm.robots import load_robot
     robot = load_robot("spacefab")
-    d = RemoteDrive(sys.argv[1], robot, np.zeros(6), None, float(sys.argv[2]), realtime=True)
+    keys = ClientKeys.from_files(sys.argv[3], sys.argv[4])
+    dt = float(sys.argv[2])
+    d = RemoteDrive(sys.argv[1], robot, np.zeros(6), None, dt, realtime=True, keys=keys)
     print("ready", flush=True)
     for k in range(100000):
         d.command(np.full(6, 1e-4 * (-1) ** (k // 50)), d.dt, k)
@@ -336,12 +369,12 @@ CLIENT = textwrap.dedent(
 
 def _kill_test(served, sig: int) -> dict:
     """Start a real-time client process, stop it with ``sig``, return the server's last_stop."""
-    client = subprocess.Popen(
-        [sys.executable, "-c", CLIENT, served.url, str(TE)], stdout=subprocess.PIPE, text=True
-    )
+    keys = served.keys
+    args = [CLIENT, served.url, str(TE), str(keys.client_key()), str(keys.server_public)]
+    client = subprocess.Popen([sys.executable, "-c", *args], stdout=subprocess.PIPE, text=True)
     try:
         assert client.stdout is not None and client.stdout.readline().strip() == "ready"
-        with LinkClient(served.url) as mon:
+        with LinkClient(served.url, keys=served.client_keys) as mon:
             t_end = time.monotonic() + 10
             while not mon.request("state")["armed"] and time.monotonic() < t_end:
                 time.sleep(0.01)
@@ -379,6 +412,11 @@ def test_a_frozen_client_is_stopped_by_the_watchdog_within_2_te(served):
     )
     assert last["cause"] == "watchdog"
     assert (1 - WATCHDOG_GUARD_FRACTION) * 2 * TE <= last["latency_s"] <= 2 * TE
+    # no release follows: the stop is warned once the grace is over
+    t_end = time.monotonic() + RELEASE_GRACE_S + 2.0
+    while "WARNING robot stopped (watchdog)" not in served.log.read_text():
+        assert time.monotonic() < t_end, served.log.read_text()
+        time.sleep(0.05)
 
 
 def test_serve_cli_rejects_bad_options_in_one_line(capsys):
@@ -396,3 +434,92 @@ def test_a_server_whose_parent_dies_shuts_down(tmp_path):
         assert "parent process gone" in (tmp_path / "s.log").read_text()
     finally:
         proc.stop()
+
+
+# -- the clean end of a run: release ---------------------------------------------------------
+
+
+def test_release_is_the_owners_and_stops_the_robot_quietly(server, caplog):
+    srv = server
+    caplog.set_level(logging.INFO, "qpucm.link.server")
+    assert _reply(srv, 1, _req("release"))["error"]["code"] == P.NOT_READY
+    assert _reply(srv, 1, _req("init", **_ideal_init()))["ok"]
+    assert _reply(srv, 1, _req("command", qdot=[0.0] * 6, dt=TE))["ok"]
+    assert _reply(srv, 2, _req("release"))["error"]["code"] == P.NOT_OWNER
+    r = _reply(srv, 1, _req("release", reason="end of path"))
+    assert r["ok"] and r["stopped"] and "end of path" in r["reason"]
+    assert srv.last_stop is not None and srv.last_stop["cause"] == "release"
+    assert not [x for x in caplog.records if x.levelno >= logging.WARNING], caplog.text
+    st = _reply(srv, 1, _req("command", qdot=[0.0] * 6, dt=TE))
+    assert st["error"]["code"] == P.STOPPED  # a released robot waits for the next init
+
+
+def _trip(srv: RobotServer) -> None:
+    """Init and command from connection 1, then let the watchdog stop the robot."""
+    assert _reply(srv, 1, _req("init", **_ideal_init()))["ok"]
+    assert _reply(srv, 1, _req("command", qdot=[0.0] * 6, dt=TE))["ok"]
+    t_end = time.monotonic() + 10 * TE
+    while not srv.robot.drive.stopped:
+        assert time.monotonic() < t_end
+        srv.poll(srv.next_timeout())
+    assert srv.last_stop["cause"] == "watchdog"
+
+
+def _warnings(caplog) -> list[str]:
+    return [x.getMessage() for x in caplog.records if x.levelno >= logging.WARNING]
+
+
+def test_a_release_after_a_watchdog_stop_is_the_end_of_a_run_not_a_warning(server, caplog):
+    """The simulator's bookkeeping after its last step can outlast 2 Te: the watchdog stops
+    the robot on time, and the release that follows says the run ended."""
+    srv = server
+    _trip(srv)
+    assert _reply(srv, 1, _req("release"))["ok"]
+    t_end = time.monotonic() + RELEASE_GRACE_S + 0.2
+    while time.monotonic() < t_end:
+        srv.poll(0.05)
+    assert _warnings(caplog) == [] and srv.stats["released_after_watchdog"] == 1
+
+
+@pytest.mark.parametrize("then", ["command", "nothing", "halt"])
+def test_a_watchdog_stop_without_a_release_is_warned(server, caplog, then):
+    srv = server
+    _trip(srv)
+    t0 = time.monotonic()
+    if then != "nothing":
+        _reply(srv, 1, _req(then, qdot=[0.0] * 6, dt=TE) if then == "command" else _req(then))
+    while not _warnings(caplog):
+        assert time.monotonic() < t0 + RELEASE_GRACE_S + 0.5
+        srv.poll(srv.next_timeout())
+    waited = time.monotonic() - t0
+    assert _warnings(caplog)[0].startswith("robot stopped (watchdog): watchdog: no valid command")
+    # at once after a command or a halt (the run was not over); after the grace otherwise
+    assert waited < 0.05 if then != "nothing" else waited >= RELEASE_GRACE_S - 0.05
+
+
+def test_a_clean_qpucm_run_over_the_link_ends_with_no_watchdog_warning(tmp_path):
+    """``qpucm run --link`` as a user runs it (keys from the environment): it completes and
+    the server logs its release, and no warning."""
+    # The same run in process first: a cold kernel cache compiles here, not in the middle
+    # of the linked run (where the watchdog would rightly stop the robot).
+    assert run_scenario(load_scenario("ucm-cone", ["Te_s=0.05"])).completed
+    log = tmp_path / "server.log"
+    with ServerProcess(log=log, extra=("--verbose",)) as proc:
+        keys = proc.keys
+        env = {
+            **os.environ,
+            KEY_ENV: str(keys.client_key()),
+            SERVER_KEY_ENV: str(keys.server_public),
+        }
+        run = subprocess.run(
+            [sys.executable, "-c", "import sys; from qpucm.cli import main; sys.exit(main())"]
+            + ["run", "ucm-cone", "--set", "Te_s=0.05", "--link", proc.url, "--quiet"],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+    text = log.read_text()
+    assert run.returncode == 0, (run.stdout, run.stderr, text)
+    assert "released" in text, text
+    assert " WARNING " not in text, text

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import re
 from types import SimpleNamespace
 
@@ -404,3 +405,25 @@ def test_a_rows_turn_medians_split_its_steps_where_its_turns_ended():
     steps_s = np.array([1e-6, 3e-6, 2e-6, 10e-6, 30e-6, 20e-6, 5e-6])
     assert turn_medians_us(steps_s, [3, 6, 7, 7]) == pytest.approx([2.0, 20.0, 5.0])
     assert turn_medians_us(steps_s, [100]) == pytest.approx([5.0])  # clamped to the steps
+
+
+def test_the_open_engine_rows_time_a_user_constraint_on_the_compiled_step():
+    from qpucm.report.bench import open_rows
+
+    rows = open_rows(Budget(window=20, cap_s=60.0, warmup=1), chunk=7)
+    assert [r["constraint"] for r in rows] == [
+        "", "python half-space", "kernel half-space", "python half-space"
+    ]  # fmt: skip
+    assert [r["engine_used"] for r in rows] == ["compiled"] * 3 + ["reference"]
+    assert all(r["steps"] == 20 and r["failures"] == 0 for r in rows)
+    assert rows[1]["constraint_own_us"] > 0 and math.isnan(rows[2]["constraint_own_us"])
+    assert all(0 < r["rest_us"] <= r["step_us"]["median"] * 1.5 for r in rows)
+    out = _bench_out([], open_engine=rows)
+    py = out["ratios"]["python_constraint_us"]
+    assert py["extra"] == pytest.approx(
+        py["step_with"] - py["step_without"] - py["own_rows_margin"]
+    )
+    md = render_markdown(out)
+    assert "## The open engine" in md and "qp daqp (compiled) + kernel half-space" in md
+    said = [t["target"] for t in out["ratios"]["targets"]]
+    assert any("plain-Python half-space" in t for t in said)

@@ -2,10 +2,11 @@
 
 A constraint of the user's that turns bad after a few steps (a kind outside the closed set,
 NaN in M or v, a wrong shape, a box with NaN, a NaN margin...) stops the run with a reason
-naming the constraint, the kind and the fault: in the QP controller (its reference engine;
-``auto`` runs a user's constraint there, ``compiled`` refuses one at construction), and in
-the paper's controller, which checks what it reads of a constraint (its rows and its margin)
-as the QP does. Never dropped, never solved.
+naming the constraint, the kind and the fault: in the QP controller (its reference engine,
+and its compiled one, which ``auto`` picks for a user's plain constraint: the rows are
+Python's, the rest of the step the kernels'), and in the paper's controller, which checks
+what it reads of a constraint (its rows and its margin) as the QP does. Never dropped, never
+solved.
 """
 
 from __future__ import annotations
@@ -131,8 +132,9 @@ def _run(constraint, controller: str, engine: str = "reference", steps: int = 40
         over.append(f"qp.engine={engine}")
     sc = qpucm.load_scenario(SCENARIO, over)
     ctrl, drive = qpucm.prepare(sc, constraints=[constraint])
-    if controller == "qp":
-        assert ctrl.engine == "reference"  # type: ignore[attr-defined]  # auto: a user's row
+    if controller == "qp":  # auto: the compiled step, with the user's rows from Python
+        want = "reference" if engine == "reference" else "compiled"
+        assert ctrl.engine == want  # type: ignore[attr-defined]
     rec = None
     for _ in range(steps):
         rec = ctrl.step(drive.q)
@@ -143,7 +145,7 @@ def _run(constraint, controller: str, engine: str = "reference", steps: int = 40
     return rec
 
 
-CONTROLLERS = [("qp", "reference"), ("qp", "auto"), ("paper", "")]
+CONTROLLERS = [("qp", "reference"), ("qp", "auto"), ("qp", "compiled"), ("paper", "")]
 
 
 @pytest.mark.parametrize(("controller", "engine"), CONTROLLERS)
@@ -181,12 +183,55 @@ def test_a_margin_that_cannot_be_graded_stops_the_run(controller, engine, bad_ma
     assert rec.stop and f"constraint '{NAME}'" in rec.reason and what in rec.reason, rec.reason
 
 
-def test_the_compiled_engine_refuses_a_users_constraint_at_construction():
-    """The compiled step holds only the built-in rows (made by its kernels): a user's
-    constraint never reaches it, so its rows cannot be dropped there either."""
+class Corrected(TurnsBad):
+    """A user's constraint with a second-order correction of its own."""
+
+    def corrected(self, rows: Rows, state: State, x: np.ndarray, after: State) -> Rows:
+        return rows
+
+
+def test_the_compiled_engine_refuses_a_constraint_with_a_correction_naming_it():
+    """Corrections run in the reference step's rounds: ``compiled`` refuses such a
+    constraint at construction (``auto`` runs the reference step)."""
     sc = qpucm.load_scenario(SCENARIO, ["controller=qp", "qp.engine=compiled"])
-    with pytest.raises(ConfigError, match="extra constraints"):
-        qpucm.prepare(sc, constraints=[TurnsBad(_nan_in_M)])
+    with pytest.raises(ConfigError, match="constraint 'organ' .*corrected"):
+        qpucm.prepare(sc, constraints=[Corrected(_valid_rows)])
+    sc = qpucm.load_scenario(SCENARIO, ["controller=qp"])
+    auto, _ = qpucm.prepare(sc, constraints=[Corrected(_valid_rows)])
+    assert auto.engine == "reference"  # type: ignore[attr-defined]
+
+
+def _box(state: State) -> Bounds:
+    return Bounds(-np.full(state.nx, 1e3), np.full(state.nx, 1e3), NAME)
+
+
+def test_auto_hands_a_box_constraint_over_to_the_reference_step():
+    """A box has no place in the compiled step's problem: at the first inside step ``auto``
+    hands over to the reference step, which runs; ``compiled`` stops, saying why."""
+    c = BoxFromStart()
+    sc = qpucm.load_scenario(SCENARIO, ["controller=qp", "max_time_s=1"])
+    ctrl, drive = qpucm.prepare(sc, constraints=[c])
+    assert ctrl.engine == "compiled"  # type: ignore[attr-defined]
+    for _ in range(10):
+        rec = ctrl.step(drive.q)
+        assert not rec.stop, rec.reason
+        drive.command(rec.qdot, sc.dt)
+    assert ctrl.engine == "reference" and "bounds" in ctrl.handover  # type: ignore[attr-defined]
+    assert ctrl.steps == 10
+    rec = _run(BoxFromStart(), "qp", "compiled")
+    assert rec.stop and "need qp.engine: reference" in rec.reason, rec.reason
+    assert f"constraint '{NAME}'" in rec.reason
+
+
+class BoxFromStart(TurnsBad):
+    """Valid box rows from the first call."""
+
+    def __init__(self) -> None:
+        super().__init__(_box)
+
+    def rows(self, state: State):
+        self.calls += 1
+        return _box(state)
 
 
 # -- the pieces -----------------------------------------------------------------------------

@@ -11,6 +11,7 @@ import numpy as np
 from qpucm.exceptions import RowsError
 from qpucm.geometry.se3 import Array
 from qpucm.kernels.linalg import dot
+from qpucm.kernels.qpstep import all_finite
 
 if TYPE_CHECKING:
     from qpucm.tasks.state import State
@@ -245,7 +246,11 @@ def _described(label: str, a: object) -> str:
 def _first_not_finite(a: Array | None) -> str:
     """``"nan at row 2"`` (``"... column 1"`` for a matrix) of ``a``'s first value that is
     not finite, or ``""``."""
-    if a is None or a.dtype.kind != "f" or np.isfinite(a).all():
+    if a is None or a.dtype.kind != "f":
+        return ""
+    if a.dtype == np.float64 and all_finite(a.ravel()):  # numpy's isfinite().all(): 4x
+        return ""
+    if np.isfinite(a).all():
         return ""
     where = np.argwhere(~np.isfinite(a))[0]
     cell = f"row {where[0]}" + (f", column {where[1]}" if len(where) > 1 else "")

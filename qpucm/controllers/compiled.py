@@ -17,15 +17,21 @@ path target *and* the problem's objective and rows: one call), ``solve_s`` the t
 DAQP's update and solve calls (measured in the kernel), ``build_s`` the rest (the kernels
 between the solves and the Python around them).
 
-``tests/test_compiled_step.py`` runs both steps in lock step over whole scenarios: their
-``qdot`` agree bit for bit on the built-in scenarios (the test allows 1e-8 relative).
+``tests/test_compiled_step.py`` runs both steps in lock step over whole scenarios (the test
+allows 1e-8 relative between their ``qdot``; they were seen equal bit for bit on the
+built-in scenarios); ``tests/test_compiled_open.py`` and ``tests/test_kernel_constraint.py``
+do the same with user constraints and other solvers (1e-12 and 1e-9 relative).
 
 What it covers: the inside phase of the weighted hierarchy with RCM or the polyhedral UCM,
-the joint strokes, DAQP, a straight or arc tool, a built-in path, and any robot (the
-SpaceFab and the ideal robot run in the kernels; others, any Pinocchio arm among them, are
-called through ``fk_jacobian_into`` and ``step_motion_into``: :func:`robot_kind`).
-Anything else is refused at construction with the reason (:func:`unsupported`); the
-outside phase (the approach) runs the reference step.
+the joint strokes, a straight or arc tool, a built-in path, any robot (the SpaceFab and the
+ideal robot run in the kernels; others, any Pinocchio arm among them, are called through
+``fk_jacobian_into`` and ``step_motion_into``: :func:`robot_kind`), any solver (DAQP in the
+kernels; the others on the step's arrays:
+:class:`~qpucm.controllers.compiled_solver.SolverBackend`), and extra constraints that are
+plug-ins (:class:`~qpucm.constraints.kernel.KernelConstraint`, called from the kernels) or
+plain Python without a second-order correction (called between the step's two kernel calls:
+:mod:`qpucm.controllers.compiled_extras`). Anything else is refused at construction with the
+reason (:func:`unsupported`); the outside phase (the approach) runs the reference step.
 """
 
 from __future__ import annotations
@@ -34,27 +40,31 @@ import math
 from collections.abc import Callable
 from time import perf_counter
 from types import SimpleNamespace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from qpucm.constraints.base import Margin
+from qpucm.constraints.kernel import KernelConstraint, plug_table
 from qpucm.constraints.lateral import not_through_message
-from qpucm.constraints.monitor import SINGULAR_RCOND, jacobian_problem, jump_message
+from qpucm.constraints.monitor import jacobian_problem, jump_message
 from qpucm.controllers.base import Controller, StepRecord
-from qpucm.controllers.compiled_solver import DAQPModel, flag_status
+from qpucm.controllers.compiled_extras import ExtraSteps
+from qpucm.controllers.compiled_setup import StepSetup, robot_kind, unsupported
+from qpucm.controllers.compiled_solver import SolverBackend, flag_status
 from qpucm.controllers.compiled_warmup import dry_run
+from qpucm.controllers.python_rows import PythonRows
 from qpucm.exceptions import ConfigError, GeometryError
 from qpucm.geometry.se3 import Array, Pose
 from qpucm.kernels import daqp_c
 from qpucm.kernels import fused as fz
 from qpucm.kernels import geometry as kg
+from qpucm.kernels import plugins as kplug
 from qpucm.kernels.jit import entry_point
 from qpucm.kernels.paths import TABLE_WIDTH
 from qpucm.kernels.warmup import warm_up
-from qpucm.robots import Robot, spacefab
-from qpucm.robots.ideal import IdealRobot
-from qpucm.tasks.path_following import MIN_ADVANCE, TRAVEL_FACTOR
+from qpucm.robots import spacefab
+from qpucm.tasks.state import State
 
 if TYPE_CHECKING:
     from qpucm.controllers.qp import QPController
@@ -76,40 +86,7 @@ def _status(flag: float) -> str:
     return _STATUS.get(flag) or flag_status(int(flag))
 
 
-def unsupported(ctl: QPController) -> str:
-    """Why the compiled step cannot run this controller (``""`` when it can)."""
-    o = ctl.options
-    path = ctl.path_task.path if ctl.path_task is not None else None
-    checks = (
-        (o.hierarchy != "weighted", f"hierarchy {o.hierarchy}"),
-        (ctl.incision.mode == "ucm" and o.ucm_form != "polyhedral", f"ucm_form {o.ucm_form}"),
-        (o.on_infeasible != "stop", f"on_infeasible {o.on_infeasible}"),
-        (o.solver != "daqp", f"solver {o.solver}"),
-        (ctl.pivot is not None, "pivot_weight > 0"),
-        (o.feedforward, "feedforward"),
-        (bool(ctl.extra_constraints), "extra constraints"),
-        (getattr(ctl.tool, "kernel_params", None) is None, f"tool {type(ctl.tool).__name__}"),
-        (path is not None and path.kernel_table() is None, f"path {type(path).__name__}"),
-    )
-    for bad, what in checks:
-        if bad:
-            return what
-    return daqp_c.availability()
-
-
-def robot_kind(robot: Robot) -> int:
-    """The kernels' kind of ``robot``, by its class (never its name): the ideal robot and
-    the SpaceFAB run their kinematics in the kernels; any other robot (a
-    :class:`~qpucm.robots.pinocchio_robot.PinocchioRobot`, the Panda, your own) is
-    ``EXTERNAL``: called from Python through ``fk_jacobian_into`` and ``step_motion_into``."""
-    if isinstance(robot, IdealRobot):
-        return fz.IDEAL
-    if isinstance(robot, spacefab.SpaceFab):
-        return fz.HEXAPOD
-    return fz.EXTERNAL
-
-
-class CompiledStep:
+class CompiledStep(StepSetup, ExtraSteps):
     """The compiled inside-phase step of one :class:`QPController` (see the module)."""
 
     def __init__(self, ctl: QPController) -> None:
@@ -127,7 +104,19 @@ class CompiledStep:
         self.lay = lay = fz.Layout(nv, k, normals.shape[0])
         self.P, self.W, self.off = np.zeros(lay.P_size), np.zeros(lay.W_size), lay.off
         box = o.joint_limits and ctl.strokes is not None
-        self.solver = DAQPModel(nv, k, self.rcm, box)
+        self._k, self._box = k, box
+        # the extra constraints: plug-ins (compiled functions the kernels call) and a user's
+        # plain-Python ones (their block sized at the first inside step)
+        extra = ctl.extra_constraints
+        self.plugs = [c for c in extra if isinstance(c, KernelConstraint)]
+        plain = [c for c in extra if not isinstance(c, KernelConstraint)]
+        self.python = PythonRows(plain, self.rcm) if plain else None
+        self.plug, self.pio = plug_table(self.plugs, nv, robot.nq, [0] * len(self.plugs))
+        self._arrange_block(0, 0)
+        # another solver than DAQP: the kernels build, it solves (on the model's arrays)
+        name = o.solver
+        self.backend = None if name == "daqp" else SolverBackend(ctl._solvers[0])
+        self._bind_backend(self._first)
         self.kind = robot_kind(robot)
         # None for the others: their kernels' specialisation has no hexapod code (fused)
         self.legs = robot._legs if self.kind == fz.HEXAPOD else None  # type: ignore[attr-defined]
@@ -159,74 +148,28 @@ class CompiledStep:
             (*self._head, np.zeros(robot.nq), *self._step_tail, fz.FULL, *self._inputs),
         )
         self._external = self.kind == fz.EXTERNAL
+        self._whole = self.python is None and self.backend is None  # one kernel call a step
+        self._graded_at = -1  # the step whose plain-Python margins were graded
+        self._cols = slice(0, robot.nv)  # the instrument's columns of x
+        self._state: State | None = None  # the state they were graded at
+        self._python_why = ""  # why they stop this step (a fault; breaches are graded)
+        self.outcome: tuple[str, int, float] = ("", 0, 0.0)  # the last accepted solve's
         self._watch_entry = self.rcm and ctl.start_phase == "outside"
-        # the record's names of the kernel monitor's two margins (no extra constraints here)
+        # the record's names of the kernel monitor's two margins, and the extras' between
         names = ctl.margin_keys.names
-        self._margin_keys = (names[0], names[1] if ctl.strokes is not None else None)
+        self._margin_keys = (names[0], names[-1] if ctl.strokes is not None else None)
+        self._extra_keys = ctl.margin_keys.extra
+        self._extra_is_plug = [isinstance(c, KernelConstraint) for c in ctl.extra_constraints]
+        self._plug_margin_at = np.array(
+            [int(self.plug[i, kplug.PL_AT]) + kplug.io_offsets(nv, robot.nq, c.n_rows)[2]
+             for i, c in enumerate(self.plugs)], dtype=np.int64,
+        )  # fmt: skip
         self.reset()
-
-    def _bind_kernel_arguments(self) -> None:
-        """The kernels' arguments around q and the mode, once: their arrays live as long as
-        the step (the solver's are updated in place), and the Python of a step then makes
-        no attribute lookup for them."""
-        sv, ws, o = self.solver, self.solver.ws, self.ctl.options
-        self._head: tuple[Any, ...] = (self.P, self.W, self.off)
-        solver = (sv.H, sv.f, sv.A, sv.upper, sv.lower, sv.x, ws.fn, ws.mem, ws.settings, ws.acc)
-        self._step_tail: tuple[Any, ...] = (
-            self.legs, self.st, *self.path_args, *solver, self.out, self.ctl.progress.state,
-            o.refinements, o.corrections,
-        )  # fmt: skip
-        self._correct_tail: tuple[Any, ...] = (
-            self.legs, self.st, sv.upper, sv.lower, ws.acc, self.out, self.ctl.progress.state,
-        )  # fmt: skip
-        self._group_args: tuple[Any, ...] = (*self._head, *solver, self.out)
-
-    def view(self, name: str) -> Array:
-        """The numpy view of ``name`` in P or W (see :class:`qpucm.kernels.fused.Layout`)."""
-        lay = self.lay
-        i = lay.index[name]
-        vec = self.P if i < len(lay.P_FIELDS) else self.W
-        return vec[lay.off[i] : lay.off[i] + lay.sizes[name]]
-
-    def _fill_parameters(self, normals: Array, box: bool) -> None:
-        ctl, P = self.ctl, self.P
-        o, inc = ctl.options, ctl.incision
-        lateral = ctl.lateral
-        P[fz.EPS_T], P[fz.EPS_J], P[fz.DT], P[fz.LAM] = (
-            o.eps_twist,
-            o.eps_joint,
-            ctl.dt,
-            ctl.gains.lam,
-        )
-        P[fz.RHO] = 0.0 if self.rcm else lateral.rho  # type: ignore[attr-defined]
-        P[fz.BOUND] = lateral.bound  # type: ignore[attr-defined]
-        P[fz.BOUND_MON] = 0.0 if self.rcm else inc.d_max
-        P[fz.D_MIN], P[fz.D_CRI] = inc.d_min, inc.d_cri  # the UCM regions' other bounds
-        P[fz.THROUGH], P[fz.TOL] = ctl.monitor.through_tolerance, ctl.monitor.tolerance
-        P[fz.STROKE_M], P[fz.COND_MAX], P[fz.RES_TOL] = (
-            o.stroke_margin,
-            spacefab.COND_MAX,
-            o.residual_tolerance,
-        )
-        P[fz.KIND], P[fz.RCM], P[fz.BOX] = self.kind, self.rcm, box
-        P[fz.NV], P[fz.K], P[fz.RCOND] = ctl.robot.nv, self.lay.sizes["v_base"], SINGULAR_RCOND
-        P[fz.CHECK_J] = ctl.safety.check_jacobian and not ctl.robot.jacobian_conditioned
-        P[fz.SEED] = o.corrections > 0 and o.seed_corrections
-        limits = ctl.robot.limits
-        P[fz.LIMITS] = limits is not None
-        v = self.view
-        v("tool")[:] = ctl.tool.kernel_params  # type: ignore[attr-defined]
-        v("tip")[:], v("centre")[:] = ctl.tool.tip, inc.centre
-        v("D")[:], v("normals")[:] = ctl.regularisation.D, normals.ravel()
-        if limits is not None:
-            v("q_min")[:], v("q_max")[:], v("v_max")[:] = limits.q_min, limits.q_max, limits.v_max
-        task = ctl.path_task
-        if task is not None:
-            end = task.path.end_tolerance
-            v("law")[1:] = (task.window, end, task.beta, task.v_tis, TRAVEL_FACTOR, MIN_ADVANCE)
 
     def reset(self) -> None:
         self.solver.reset()
+        if self.backend is not None:
+            self.backend.reset()
         self.prev[0] = 0.0
         self.hist[0] = 0.0
         self.last[0] = 0.0
@@ -260,32 +203,44 @@ class CompiledStep:
             dt, spacefab.COND_MAX, k * dt, 0.0 if measured_pose is None else 1.0, task.s
         )  # fmt: skip
         why = self._external_kinematics(q) if self._external else ""
+        self._python_why = ""
         if not why:  # the usual step: begin and the solves in one call
-            code = self._kernel(*self._head, q, *self._step_tail, fz.FULL, *inputs)
-            if code == _SOLVED_SETTLED:
-                return self._settled(t0, k, task)
+            if self._whole:
+                code = self._kernel(*self._head, q, *self._step_tail, fz.FULL, *inputs)
+            else:
+                code = self._split_step(q, k)
+            if code == _SOLVED_SETTLED and self.backend is None:
+                return self._settled(q, t0, k, task)
             if code & fz.SOLVED:
                 got = code & ~fz.SOLVED
                 if got == fz.NEEDS_ROUNDS:  # an EXTERNAL robot: its rounds, then as above
                     got = self._rounds(q)
                     if got == fz.SETTLED:
-                        return self._settled(t0, k, task)
+                        return self._settled(q, t0, k, task)
                 rec = self._solved(q, got, t0)
                 rec.margin = float(self.P[fz.BOUND_MON]) - self._entered()
                 rec.margins = self._margin_map(rec.margin)
+                rec.breaches = self._python_breaches()
                 return self._closed(q, rec, k, t0)
         else:
             code = self._step_kernel(q, fz.MONITOR)
         if code & fz.KIN_FAILED:
             why = self._kinematics_failure(q)
             code = self._step_kernel(q, fz.MONITOR)
+        if self.python is not None and self._graded_at != k:
+            code |= self._python_grade(q, k)
         margin, breaches = self._margins(code, q)
         why = why or self._must_stop(code, breaches, k)
         if why:
             rec = ctl._halt(why)
         else:
             if code & (
-                fz.NOT_THROUGH | fz.JUMPED | fz.LATERAL_LOW | fz.STROKE_LOW | fz.JACOBIAN_BAD
+                fz.NOT_THROUGH
+                | fz.JUMPED
+                | fz.LATERAL_LOW
+                | fz.STROKE_LOW
+                | fz.JACOBIAN_BAD
+                | fz.PLUG_LOW
             ):
                 code = self._step_kernel(q, fz.BUILD)  # flagged, yet no stop: build now
             rec = self._inside(q, code, t0)
@@ -294,12 +249,16 @@ class CompiledStep:
 
     def _margin_map(self, lateral: float) -> dict[str, float]:
         """The step's ``{name: margin}`` (SI) from the kernel's monitor: the lateral margin
-        (m) and the strokes' worst (``fig[1]``, m or rad), as the reference monitor grades
-        them (:meth:`qpucm.controllers.margins.MarginKeys.of`)."""
+        (m), the plain-Python constraints' (their units) and the strokes' worst
+        (``fig[1]``, m or rad), as the reference monitor grades them
+        (:meth:`qpucm.controllers.margins.MarginKeys.of`)."""
         lateral_key, stroke_key = self._margin_keys
-        if stroke_key is None:
-            return {lateral_key: lateral}
-        return {lateral_key: lateral, stroke_key: float(self.fig[1])}
+        out = {lateral_key: lateral}
+        if self._extra_keys:
+            out.update(zip(self._extra_keys, self._extra_values(), strict=True))
+        if stroke_key is not None:
+            out[stroke_key] = float(self.fig[1])
+        return out
 
     def _closed(self, q: Array, rec: StepRecord, k: int, t0: float) -> StepRecord:
         """``rec`` after the progress watch (a step that did not stop), with its total time
@@ -353,6 +312,9 @@ class CompiledStep:
             )
             if ctl.breached(m):
                 breaches.append(m)
+        breaches += self._python_breaches()
+        if code & fz.PLUG_LOW:
+            breaches += self._plug_breaches(self.ctl.steps - 1)
         if code & fz.STROKE_LOW and ctl.strokes is not None:
             m = ctl.strokes.margin_at(q)
             if ctl.breached(m):
@@ -374,6 +336,8 @@ class CompiledStep:
 
     def _must_stop(self, code: int, breaches: list[Margin], k: int) -> str:
         ctl = self.ctl
+        if self._python_why:  # a margin that cannot be graded, rows that cannot enter
+            return self._python_why
         if code & fz.NOT_THROUGH:
             why = not_through_message(
                 float(self.truth[kg.CP]), float(self.fig[0]), "the incision", "O_r"
@@ -397,6 +361,10 @@ class CompiledStep:
             assert task is not None
             task.path.project(self.truth[kg.TIP_W : kg.TIP_W + 3], task.s, task.window)
             raise GeometryError("the path projection failed")  # pragma: no cover
+        if code & fz.BAD_PLUG:
+            return self._bad_plug_rows(ctl.steps - 1)
+        if self.python is not None and self._python_rows(q, ctl.steps - 1):
+            return ctl._stopped(self._python_why, "bad rows")
         self._sync_path()
         if code & fz.THALES:
             return self._geometry_stop()
@@ -405,7 +373,7 @@ class CompiledStep:
         except GeometryError as err:
             return ctl._stopped(str(err), "geometry")
 
-    def _settled(self, t0: float, k: int, task: PathFollowingTask) -> StepRecord:
+    def _settled(self, q: Array, t0: float, k: int, task: PathFollowingTask) -> StepRecord:
         """The record of the usual step (solved in the kernel call, or in an EXTERNAL robot's
         rounds; the corrections settled), from the kernels' summary in one ``tolist``: the
         same record as :meth:`_solved` and :meth:`_command` make; the kernel counted the
@@ -424,22 +392,27 @@ class CompiledStep:
         rec = StepRecord(
             self.best.copy(), self.twist.copy(), ctl.phase, at_end != 0.0, False, "", lateral,
             fz.REGIONS[int(region)], math.nan, begun - t0, perf_counter() - begun - solve_s,
-            solve_s, 0.0, status, int(iterations), res, 0.0, self._bound_mon - entered, [],
+            solve_s, 0.0, status, int(iterations), res, 0.0, self._bound_mon - entered,
+            self._python_breaches() if self.python is not None else [],
             int(solves), int(total), self._margin_map(self._bound_mon - entered),
         )  # fmt: skip
         if stalled:
-            held = ctl.margin_keys.active(rec.margins)
+            held = ctl.margin_keys.active(rec.margins, ctl._binding(q, rec.qdot))
             rec = ctl._stalled(rec, ctl.progress.reason(s, k * ctl.dt, held))
         rec.total_s = perf_counter() - t0
         return rec
 
     def _solved(self, q: Array, got: int, t0: float) -> StepRecord:
-        """The record of a step whose solves ran in :func:`qpucm.kernels.fused.step`."""
+        """The record of a step whose solves ran in :func:`qpucm.kernels.fused.step` (or
+        in the backend's, ``outcome`` set)."""
         self._sync_path()
         try:
-            return self._record(
-                q, self._after_solve_step(q, got), t0, float(self.solver.ws.acc[fz.ACC_BEGUN])
+            solved = (
+                (got != fz.NOT_FOUND, got == fz.SETTLED)
+                if self.backend is not None
+                else self._after_solve_step(q, got)
             )
+            return self._record(q, solved, t0, float(self.solver.ws.acc[fz.ACC_BEGUN]))
         except GeometryError as err:
             return self.ctl._stopped(str(err), "geometry")
 
@@ -491,6 +464,9 @@ class CompiledStep:
         """The step's solves and corrections (:func:`qpucm.kernels.fused.solve_step`); for
         an EXTERNAL robot, the correction rounds here, its kinematics giving each motion;
         (found, settled). ``outcome`` is the last accepted solve, or the failed one."""
+        if self.backend is not None:
+            got = self._backend_solve(q)
+            return got != fz.NOT_FOUND, got == fz.SETTLED
         got = self._step_kernel(q, fz.SOLVE) & ~fz.SOLVED
         return self._after_solve_step(q, got)
 
@@ -561,8 +537,10 @@ class CompiledStep:
         lateral = float(self.nxt[kg.LAT])
         bound = float(self.P[fz.BOUND_MON])
         name = "bound" if self.rcm else "d_max"
-        m = Margin(ctl.lateral.kind, "lateral", lateral, bound, bound - lateral, "m", name)  # type: ignore[attr-defined]
-        if not ctl.breached(m):
+        kind = ctl.lateral.kind  # type: ignore[attr-defined]
+        here = Margin(kind, "lateral", lateral, bound, bound - lateral, "m", name)
+        m = here if ctl.breached(here) else self._python_ahead(q)
+        if m is None:
             return True
         what = m.describe(None, ctl.monitor.tolerance).replace("breached", "would be breached")
         status, iterations, residual = self.outcome

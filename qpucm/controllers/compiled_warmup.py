@@ -27,7 +27,8 @@ def dry_run(cs: CompiledStep) -> None:
     ws = daqp_c.Workspace(H, f, A, up, lo, sv.sense.copy(), x, sv.n_box, {})
     out = np.zeros(fz.out_size(x.size))
     args = (ws.fn, ws.mem, ws.settings, ws.acc, out)
-    path = (table, data, state.copy(), comp)
+    plug = np.zeros((0, cs.plug.shape[1]), dtype=np.int64)  # the user's: never called here
+    path = (table, data, state.copy(), comp, plug, cs.pio.copy())
     watch = cs.ctl.progress.state.copy()
     solver = (H, f, A, up, lo, x, *args, watch)
     inputs = (float(P[fz.DT]), float(P[fz.COND_MAX]), 0.0, 0.0, 0.0)

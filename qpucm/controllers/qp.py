@@ -48,6 +48,7 @@ from qpucm.constraints.base import Constraint, Margin
 from qpucm.constraints.monitor import SafetyOptions
 from qpucm.controllers.base import Controller, Gains, Phase, StepRecord
 from qpucm.controllers.compiled import CompiledStep, unsupported
+from qpucm.controllers.compiled_extras import EngineHandover
 from qpucm.exceptions import ConfigError, GeometryError, RowsError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array, Pose, se3_exp
@@ -239,6 +240,8 @@ class QPController(Controller):
         self._cost: tuple[Array, Array] | None = None  # this step's weighted objective
         self._lower: Array | None = None
         self._history = MismatchHistory()  # seeds each step's corrections
+        #: why the ``auto`` engine handed over to the reference step mid-run ("": it did not)
+        self.handover = ""
         self.compiled = self._compiled_step()
 
     def _compiled_step(self) -> CompiledStep | None:
@@ -255,7 +258,11 @@ class QPController(Controller):
 
     def step(self, q: Array, measured_pose: Pose | None = None) -> StepRecord:
         if self.compiled is not None:
-            return self.compiled.step(q, measured_pose)
+            try:
+                return self.compiled.step(q, measured_pose)
+            except EngineHandover as why:  # auto: rows the compiled step cannot take
+                self.compiled = None
+                self.handover = str(why)
         before = self.solve_counts()
         rec = super().step(q, measured_pose)
         self.count_solves(rec, before)

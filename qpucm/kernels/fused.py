@@ -19,6 +19,7 @@ import numpy as np
 from qpucm.kernels import daqp_c
 from qpucm.kernels import geometry as kg
 from qpucm.kernels import hexapod_state as hs
+from qpucm.kernels import plugins as kplug
 from qpucm.kernels import progress as kp
 from qpucm.kernels import qpstep as kq
 from qpucm.kernels.jit import inline, njit
@@ -44,8 +45,10 @@ EXTERNAL, IDEAL, HEXAPOD = 0, 1, 2
  D_CRI) = range(25)  # fmt: skip
 N_SCALARS = 25
 
-# step's modes: begin's three, then the solves alone
-FULL, MONITOR, BUILD, SOLVE = 0, 1, 2, 3
+# step's modes: begin's three, then the solves alone; then the two halves of a FULL step
+# around the Python of constraints that have no kernel (:class:`qpucm.controllers.
+# python_rows.PythonRows`): the kinematics and the monitor, then the problem and its solves
+FULL, MONITOR, BUILD, SOLVE, SENSE, BUILD_SOLVE = 0, 1, 2, 3, 4, 5
 # post's operations
 ACCEPT, ACCEPT_REFINE, NEEDS_CORRECTION, FORGET, RECORD = 0, 1, 2, 3, 4
 # correct's operations
@@ -54,6 +57,9 @@ MOTION, ROUND, ROUND_RECORD = 0, 1, 2
 # begin's codes (bits)
 NOT_THROUGH, JUMPED, LATERAL_LOW, STROKE_LOW, JACOBIAN_BAD, KIN_FAILED = 1, 2, 4, 8, 16, 32
 PATH_FAILED, THALES = 64, 128
+#: a plug-in's margin below its tolerance (or NaN); a plug-in's rows not finite (its index
+#: in ``W[off[O_DIAG] + 1]``) (:mod:`qpucm.kernels.plugins`)
+PLUG_LOW, BAD_PLUG = 256, 512
 
 
 class Layout:
@@ -113,20 +119,21 @@ def _m(A: np.ndarray, off: np.ndarray, i: int, r: int, c: int) -> np.ndarray:
 @inline
 def begin(
     P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr | None, st: Arr, table: Arr, data: Arr, state: Arr,
-    composite: int, H: Arr, f: Arr, A: Arr, upper: Arr, lower: Arr, mode: int,
+    composite: int, plug: Arr, pio: Arr, H: Arr, f: Arr, A: Arr, upper: Arr, lower: Arr, mode: int,
 ) -> int:  # fmt: skip
     """Kinematics, the monitor at the reached pose, then (when nothing is wrong) the path
     target, the objective, the lateral rows with the seed, and the strokes' bounds.
 
     ``mode`` :data:`FULL`; :data:`MONITOR` (kinematics as given, no problem built); or
     :data:`BUILD` (the problem alone, after a monitor code that did not stop the robot).
-    One entry point for the three, so that numba compiles the call graph once. Returns 0,
+    :data:`SENSE` is FULL's kinematics and monitor alone, :data:`BUILD_SOLVE` FULL's rest.
+    One entry point for them, so that numba compiles the call graph once. Returns 0,
     or the codes (bits) of what the caller must look at."""
-    if mode != BUILD:
-        out = monitor(P, W, off, q, legs, st, mode == FULL)
-        if out or mode == MONITOR:
+    if mode != BUILD and mode != BUILD_SOLVE:
+        out = monitor(P, W, off, q, legs, st, mode == FULL or mode == SENSE, plug, pio)
+        if out or mode == MONITOR or mode == SENSE:
             return out
-    return build(P, W, off, q, table, data, state, composite, H, f, A, upper, lower)
+    return build(P, W, off, q, table, data, state, composite, plug, pio, H, f, A, upper, lower)
 
 
 @inline
@@ -138,8 +145,11 @@ def monitor(
     legs: np.ndarray | None,
     st: np.ndarray,
     kinematics: bool,
+    plug: np.ndarray,
+    pio: np.ndarray,
 ) -> int:
-    """Kinematics (unless given) and the monitor's codes at the reached pose."""
+    """Kinematics (unless given) and the monitor's codes at the reached pose (the
+    plug-ins' margins too)."""
     nv = int(P[NV])
     R, p, J = _m(W, off, O_R, 3, 3), _v(W, off, O_P, 3), _m(W, off, O_J, 6, nv)
     kind = int(P[KIND]) if kinematics else EXTERNAL
@@ -168,6 +178,8 @@ def monitor(
         out |= STROKE_LOW
     if P[CHECK_J] != 0.0 and kq.jacobian_ok(J, P[RCOND]) != 0:
         out |= JACOBIAN_BAD
+    if plug.shape[0] and kplug.margins_low(plug, pio, R, p, J, q, P[DT], P[TOL]):
+        out |= PLUG_LOW
     if P[MEASURED] != 0.0:
         kg.snapshot(
             _m(W, off, O_RM, 3, 3), _v(W, off, O_PM, 3), _v(P, off, O_TOOL, kg.TOOL_SIZE),
@@ -178,11 +190,12 @@ def monitor(
 
 @inline
 def build(
-    P: Arr, W: Arr, off: Arr, q: Arr, table: Arr, data: Arr, state: Arr, composite: int, H: Arr,
-    f: Arr, A: Arr, upper: Arr, lower: Arr,
+    P: Arr, W: Arr, off: Arr, q: Arr, table: Arr, data: Arr, state: Arr, composite: int,
+    plug: Arr, pio: Arr, H: Arr, f: Arr, A: Arr, upper: Arr, lower: Arr,
 ) -> int:  # fmt: skip
     """The path target, the objective, the lateral rows (right-hand side seeded), the
-    bounds; 0, PATH_FAILED or THALES (the curvature-centre singularity)."""
+    plug-ins' rows, the bounds; 0, PATH_FAILED, THALES (the curvature-centre singularity)
+    or BAD_PLUG. ``A``, ``upper``, ``lower``: all the QP's rows (the lateral ones first)."""
     nv, k = int(P[NV]), int(P[K])
     J = _m(W, off, O_J, 6, nv)
     snap = _v(W, off, O_SEEN if P[MEASURED] != 0.0 else O_TRUTH, kg.SNAP_SIZE)
@@ -202,10 +215,16 @@ def build(
     v_base = _v(W, off, O_VBASE, k)
     if kq.lateral_rows(
         snap, J, P[DT], P[LAM], normals, P[RHO], _m(W, off, O_L, 3, 6), _m(W, off, O_BL, 2, 6),
-        _v(W, off, O_G, 6), _v(W, off, O_PD, 2), A, v_base,
+        _v(W, off, O_G, 6), _v(W, off, O_PD, 2), A[:k], v_base,
     ):  # fmt: skip
         return THALES
     n_box = nv if P[BOX] != 0.0 else 0
+    if plug.shape[0]:
+        ps = _v(W, off, O_PM if P[MEASURED] != 0.0 else O_P, 3)
+        bad = kplug.write_rows(plug, pio, Rs, ps, J, q, P[DT], A, upper, lower, n_box)
+        if bad >= 0:
+            W[off[O_DIAG] + 1] = bad
+            return BAD_PLUG
     if n_box:
         kq.stroke_bounds(
             q, _v(P, off, O_QMIN, nv), _v(P, off, O_QMAX, nv), _v(P, off, O_VMAX, nv), P[DT],
@@ -232,14 +251,14 @@ def set_rhs(
     nv, k = int(P[NV]), int(P[K])
     n_box = nv if P[BOX] != 0.0 else 0
     v_base = _v(W, off, O_VBASE, k)
-    rows = upper[n_box:]
+    rows = upper[n_box : n_box + k]
     if fix:
         m = 0 if P[RCM] != 0.0 else k
         kq.corrected_rhs(v_base, _m(P, off, O_NORMALS, m, 2), _v(W, off, O_SEENM, 4)[1:4], rows)
     else:
         rows[:] = v_base
     if P[RCM] != 0.0:
-        lower[n_box:] = rows
+        lower[n_box : n_box + k] = rows
 
 
 @njit
@@ -495,7 +514,8 @@ ACC_SOLVE, ACC_BEGUN = daqp_c.ACC_SECONDS, daqp_c.ACC_STAMP
 @njit
 def step(
     P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr | None, st: Arr, table: Arr, data: Arr, state: Arr,
-    composite: int, H: Arr, f: Arr, A: Arr, upper: Arr, lower: Arr, x: Arr, fn: Arr, mem: Arr,
+    composite: int, plug: Arr, pio: Arr, H: Arr, f: Arr, A: Arr, upper: Arr, lower: Arr, x: Arr,
+    fn: Arr, mem: Arr,
     settings: Arr, acc: Arr, out: Arr, watch: Arr, refinements: int, corrections: int,
     mode: int, dt: float, cond_max: float, t_now: float, measured: float, s_prev: float,
 ) -> int:  # fmt: skip
@@ -506,7 +526,8 @@ def step(
     of ``time.perf_counter``), ``acc[ACC_SOLVE]`` the solve seconds, and the step's solves
     and iterations (zeroed by any mode but SOLVE, which follows a BUILD). A FULL step that
     settled also counts itself in the progress watch ``watch`` (:func:`summary`). One entry
-    point, so that numba compiles and optimises the call graph once. The step's inputs,
+    point, so that numba compiles and optimises the call graph once. :data:`SENSE` then
+    :data:`BUILD_SOLVE` make a FULL step in two calls. The step's inputs,
     written to ``P`` first (scalar arguments: cheaper from Python than numpy's item
     assignments): the period ``dt`` (s), ``cond_max``, the time ``t_now`` (s), ``measured``
     (1.0: the measured pose ``Rm``, ``pm`` is in ``W``) and the path's ``s_prev`` (m)."""
@@ -514,15 +535,15 @@ def step(
     P[off[O_LAW]] = s_prev
     if mode != SOLVE:
         acc[daqp_c.ACC_SOLVES] = acc[daqp_c.ACC_ITERS] = 0.0
-        code = begin(P, W, off, q, legs, st, table, data, state, composite, H, f, A, upper,
-                     lower, mode)  # fmt: skip
+        code = begin(P, W, off, q, legs, st, table, data, state, composite, plug, pio, H, f, A,
+                     upper, lower, mode)  # fmt: skip
         acc[ACC_BEGUN] = daqp_c.now_s(fn, mem)
-        if code != 0 or mode != FULL:
+        if code != 0 or (mode != FULL and mode != BUILD_SOLVE):
             return code
     acc[ACC_SOLVE] = 0.0
     got = solve_step(P, W, off, q, legs, st, H, f, A, upper, lower, x, fn, mem, settings, acc,
                      out, watch, refinements, corrections)  # fmt: skip
-    summary(P, W, off, q, acc, out, watch, got == SETTLED and mode == FULL)
+    summary(P, W, off, q, acc, out, watch, got == SETTLED and mode != SOLVE)
     return SOLVED | got
 
 

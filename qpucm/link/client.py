@@ -1,4 +1,4 @@
-"""The controller side of the link: a client, and :class:`RemoteDrive`, a drive over a socket.
+"""The controller side of the link: a client, and :class:`RemoteDrive`, a drive over the link.
 
 :class:`RemoteDrive` has the interface of :class:`qpucm.robots.base.Drive` (attributes
 ``robot``, ``q``, ``policy``, ``stopped``, ``reason``; methods ``command(qdot, dt, step)``
@@ -13,19 +13,25 @@ the run and keeps its record.
 
 from __future__ import annotations
 
-import contextlib
 import math
-import socket
+import os
 import time
 from typing import Any
 from urllib.parse import urlsplit
 
 import numpy as np
+import zmq
 
 from qpucm.exceptions import CommandError, ConfigError, LinkError
 from qpucm.geometry.se3 import Array, Pose
 from qpucm.link import protocol as P
+from qpucm.link import transport as T
+from qpucm.link.keys import ClientKeys
 from qpucm.robots.base import DriveStep, LimitEvent, LimitPolicy, Robot
+
+#: The environment variables ``qpucm run --link`` reads its keys from: the client's key pair
+#: file and the server's public key file (``qpucm keys``).
+KEY_ENV, SERVER_KEY_ENV = "QPUCM_LINK_KEY", "QPUCM_LINK_SERVER_KEY"
 
 
 def parse_url(url: str) -> tuple[str, int]:
@@ -40,24 +46,91 @@ def parse_url(url: str) -> tuple[str, int]:
     return parts.hostname, port
 
 
+def keys_from_environment() -> ClientKeys | None:
+    """The client keys named by ``QPUCM_LINK_KEY`` and ``QPUCM_LINK_SERVER_KEY``; None when
+    neither is set (a client without keys, for a server run with ``--insecure-no-keys``).
+
+    Raises:
+        ConfigError: only one of them set, or a file that is not a key file.
+    """
+    key, server = os.environ.get(KEY_ENV), os.environ.get(SERVER_KEY_ENV)
+    if not key and not server:
+        return None
+    if not key or not server:
+        missing = KEY_ENV if not key else SERVER_KEY_ENV
+        raise ConfigError(missing, f"set both {KEY_ENV} and {SERVER_KEY_ENV}, or neither")
+    return ClientKeys.from_files(key, server)
+
+
+_CLIENT_REFUSALS = {
+    zmq.EVENT_HANDSHAKE_FAILED_AUTH: "the server refused this client's key (not in its clients)",
+    zmq.EVENT_HANDSHAKE_FAILED_PROTOCOL: "the handshake failed: the two ends differ in security",
+    zmq.EVENT_HANDSHAKE_FAILED_NO_DETAIL: (
+        "the server ended the handshake: a client without a key, or with a wrong server public key"
+    ),
+    zmq.EVENT_DISCONNECTED: "the server closed the connection during the handshake",
+}
+
+
 class LinkClient:
-    """A blocking request/reply client of the link protocol.
+    """A blocking request/reply client of the link protocol (a ZeroMQ DEALER socket).
+
+    The constructor waits for the connection and its handshake, so that a refused key or
+    a missing server is a :class:`~qpucm.exceptions.LinkError` here, not a silent wait.
 
     Args:
         url: ``tcp://HOST:PORT``.
         timeout: s to connect and to wait for each reply.
+        keys: the client's key pair and the server's public key; None for a server
+            without keys.
     """
 
-    def __init__(self, url: str, timeout: float = 2.0) -> None:
+    def __init__(self, url: str, timeout: float = 2.0, keys: ClientKeys | None = None) -> None:
         self.url = url
         self.timeout = timeout
         host, port = parse_url(url)
-        try:
-            self.sock = socket.create_connection((host, port), timeout=timeout)
-        except OSError as err:
-            raise LinkError(f"cannot connect to the robot server at {url}: {err}") from None
-        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.sock = T.client_socket(zmq.Context.instance(), keys)
+        self._poller = zmq.Poller()  # one for every reply: Socket.poll() makes one per call
+        self._poller.register(self.sock, zmq.POLLIN)
         self._next_id = 1
+        try:
+            self._connect(f"tcp://{host}:{port}", keys is not None)
+        except BaseException:
+            self.close()
+            raise
+
+    def _connect(self, endpoint: str, keyed: bool) -> None:
+        monitor = T.watch(self.sock)
+        try:
+            self.sock.connect(endpoint)
+            why = self._handshake(monitor)
+        finally:
+            self.sock.disable_monitor()
+            monitor.close(0)
+        if why:
+            refused = why.startswith(("the server", "the handshake"))
+            hint = f" (this client has no key: set {KEY_ENV} and {SERVER_KEY_ENV})"
+            hint = hint if refused and not keyed else ""
+            raise LinkError(f"cannot connect to the robot server at {self.url}: {why}{hint}")
+
+    def _handshake(self, monitor: zmq.Socket[Any]) -> str:
+        """The empty string once the handshake succeeded, else why it did not."""
+        deadline = time.monotonic() + self.timeout
+        while (left := deadline - time.monotonic()) > 0:
+            if not monitor.poll(max(1, round(left * 1e3))):
+                break
+            event = T.next_event(monitor)
+            if event is None:
+                continue
+            kind = event["event"]
+            if kind == zmq.EVENT_HANDSHAKE_SUCCEEDED:
+                return ""
+            if kind == zmq.EVENT_CONNECT_RETRIED:
+                return "connection refused (no server listens there)"
+            why = _CLIENT_REFUSALS.get(kind)
+            if why is not None:
+                return why
+        return f"no handshake within {self.timeout:g} s"
 
     def request(self, op: str, **fields: Any) -> dict[str, Any]:
         """Send one request and return its reply (``ok`` true or false).
@@ -67,41 +140,34 @@ class LinkClient:
         """
         rid = self._next_id
         self._next_id += 1
-        self.send_raw(P.frame({"v": P.VERSION, "id": rid, "op": op, **fields}))
+        self.send_raw(P.encode({"v": P.VERSION, "id": rid, "op": op, **fields}))
         reply = self.receive()
         if reply.get("id") != rid:
             raise LinkError(f"reply {reply.get('id')!r} does not answer request {rid}")
         return reply
 
-    def send_raw(self, data: bytes) -> None:
-        """Send bytes as they are (for tests and fuzzing)."""
+    def send_raw(self, *frames: bytes) -> None:
+        """Send one message of these frames as they are (for tests and fuzzing)."""
         try:
-            self.sock.sendall(data)
-        except OSError as err:
+            self.sock.send_multipart(list(frames), zmq.NOBLOCK)
+        except zmq.ZMQError as err:  # Again: no connection (IMMEDIATE) or a full queue
             raise LinkError(f"link to {self.url} lost while sending: {err}") from None
 
-    def receive(self) -> dict[str, Any]:
-        """Read one reply frame."""
-        n = P.frame_length(self._exactly(P.HEADER.size))
-        return P.decode(self._exactly(n))
-
-    def _exactly(self, n: int) -> bytes:
-        buf = bytearray()
-        while len(buf) < n:
-            try:
-                chunk = self.sock.recv(n - len(buf))
-            except TimeoutError:
-                raise LinkError(f"no reply from {self.url} within {self.timeout:g} s") from None
-            except OSError as err:
-                raise LinkError(f"link to {self.url} lost: {err}") from None
-            if not chunk:
-                raise LinkError(f"the robot server at {self.url} closed the connection")
-            buf += chunk
-        return bytes(buf)
+    def receive(self, timeout: float | None = None) -> dict[str, Any]:
+        """Read one reply (waiting up to ``timeout`` s, default the client's)."""
+        wait = self.timeout if timeout is None else timeout
+        try:
+            if not T.readable(self.sock) and not self._poller.poll(max(1, round(wait * 1e3))):
+                raise LinkError(f"no reply from {self.url} within {wait:g} s")
+            frames = self.sock.recv_multipart(zmq.NOBLOCK)
+        except zmq.ZMQError as err:
+            raise LinkError(f"link to {self.url} lost: {err}") from None
+        if len(frames) != 1:
+            raise LinkError(f"a reply of {len(frames)} frames from {self.url}")
+        return P.decode(frames[0])
 
     def close(self) -> None:
-        with contextlib.suppress(OSError):
-            self.sock.close()
+        self.sock.close(0)
 
     def __enter__(self) -> LinkClient:
         return self
@@ -126,6 +192,8 @@ class RemoteDrive:
         timeout_s: s to wait for each reply before the link counts as lost.
         realtime: send command k no earlier than ``k * dt`` after the first (wall clock),
             as a real controller would; otherwise lockstep, as fast as the link goes.
+        keys: the client's key pair and the server's public key (None: a server without
+            keys).
 
     Raises:
         LinkError: cannot connect, or the server refused the init (its message says why).
@@ -142,6 +210,7 @@ class RemoteDrive:
         watchdog_s: float | None = None,
         timeout_s: float = 2.0,
         realtime: bool = False,
+        keys: ClientKeys | None = None,
     ) -> None:
         self.robot = robot
         self.policy = policy
@@ -149,7 +218,7 @@ class RemoteDrive:
         self.realtime = realtime
         self.stopped = False
         self.reason = ""
-        self.client = LinkClient(url, timeout_s)
+        self.client = LinkClient(url, timeout_s, keys)
         init: dict[str, Any] = {
             "robot": robot.name,
             "q0": np.asarray(q0, float).tolist(),
@@ -230,10 +299,22 @@ class RemoteDrive:
         """The server's ``state`` reply (q, stopped, reason, last_stop)."""
         return self.client.request("state")
 
+    def release(self, reason: str = "run finished") -> None:
+        """End the run cleanly: the server stops the robot without a watchdog trip or a
+        warning (the ``release`` message). A failed release leaves the watchdog to stop it."""
+        if self.stopped:
+            return
+        try:
+            reply = self.client.request("release", reason=reason[:200])
+            if reply.get("ok"):
+                self.q = np.array(reply["q"], dtype=float)
+        except LinkError:
+            pass  # the server's watchdog or its owner check stops the robot
+        self._latch(reason)
+
     def close(self, reason: str = "controller finished") -> None:
-        """Halt the robot (if it still runs) and close the link."""
-        if not self.stopped:
-            self.halt(reason)
+        """Release the robot (if it still runs) and close the link."""
+        self.release(reason)
         self.client.close()
 
     def __enter__(self) -> RemoteDrive:

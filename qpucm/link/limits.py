@@ -42,7 +42,15 @@ def build_drive(init: P.Init) -> Drive:
     pose = robot.forward(init.q0)
     if np.max(np.abs(pose.R.T @ pose.R - np.eye(3))) > 1e-6:
         raise ConfigError("q0", "is not a valid configuration (its rotation is not orthonormal)")
+    _first_step(robot, init)
     return Drive(robot, init.q0, policy=init.policy)  # type: ignore[arg-type]
+
+
+def _first_step(robot: Robot, init: P.Init) -> None:
+    """One zero-velocity step on a throwaway drive: the model's first calls (loading its
+    compiled kernels) happen during ``init``, not during the first command, which the
+    watchdog would then have to wait for."""
+    Drive(robot, init.q0.copy(), policy=init.policy).command(np.zeros(robot.nv), init.dt)  # type: ignore[arg-type]
 
 
 def limits_wire(robot: Robot) -> dict[str, Any] | None:

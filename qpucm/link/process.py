@@ -2,6 +2,8 @@
 
 The child gets ``--exit-with-parent`` and a pipe on its stdin, so it stops its robot and exits
 when this process dies, even by SIGKILL (:meth:`qpucm.link.server.RobotServer.exit_with_parent`).
+Unless told ``insecure=True``, the server has keys: a fresh set in a temporary folder, or the
+:class:`~qpucm.link.keys.KeyFolder` given; :attr:`ServerProcess.client_keys` lets a client in.
 """
 
 from __future__ import annotations
@@ -9,12 +11,15 @@ from __future__ import annotations
 import contextlib
 import os
 import select
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 from qpucm.exceptions import LinkError
+from qpucm.link.keys import ClientKeys, KeyFolder
 
 
 class ServerProcess:
@@ -27,6 +32,16 @@ class ServerProcess:
             kernels before it listens; the first one on a machine compiles them (about
             half a minute on 2 cores), later ones load them in about a second.
         extra: more ``qpucm serve`` arguments.
+        keys: the key folder to serve with (default: a new one in a temporary folder,
+            deleted by :meth:`stop`, with one client named ``client``).
+        insecure: serve without keys (``--insecure-no-keys``); ``keys`` is then ignored.
+        client_name: the client of the key folder whose keys :attr:`client_keys` holds.
+
+    Attributes:
+        url: ``tcp://127.0.0.1:PORT``.
+        log: the log file (None: discarded).
+        keys: the key folder (None when insecure).
+        client_keys: the keys of the client ``client_name`` (None when insecure).
     """
 
     def __init__(
@@ -35,9 +50,27 @@ class ServerProcess:
         log: str | os.PathLike[str] | None = None,
         start_timeout: float = 120.0,
         extra: tuple[str, ...] = (),
+        keys: KeyFolder | None = None,
+        insecure: bool = False,
+        client_name: str = "client",
     ) -> None:
+        self._temp: Path | None = None
+        self.log = None if log is None else Path(log)
+        self.keys: KeyFolder | None = None
+        if not insecure:
+            if keys is None:
+                self._temp = Path(tempfile.mkdtemp(prefix="qpucm-link-keys-"))
+                keys = KeyFolder.create(self._temp / "keys")
+            self.keys = keys
+        self.client_keys: ClientKeys | None = (
+            None if self.keys is None else self.keys.client_keys(client_name)
+        )
         code = "import sys; from qpucm.link.cli import serve_cli; sys.exit(serve_cli())"
         args = [sys.executable, "-c", code, "--port", str(port), "--exit-with-parent", *extra]
+        if self.keys is None:
+            args.append("--insecure-no-keys")
+        else:
+            args += ["--keys", str(self.keys.server_key), "--clients", str(self.keys.clients)]
         if log is not None:
             args += ["--log", str(Path(log))]
         self.proc = subprocess.Popen(
@@ -71,7 +104,8 @@ class ServerProcess:
         return self.proc.poll() is None
 
     def stop(self, timeout: float = 5.0) -> int | None:
-        """SIGTERM (the server stops its robot and exits), then SIGKILL if needed."""
+        """SIGTERM (the server stops its robot and exits), then SIGKILL if needed; deletes
+        a temporary key folder."""
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
             try:
@@ -83,6 +117,9 @@ class ServerProcess:
             if pipe is not None:
                 with contextlib.suppress(OSError):
                     pipe.close()
+        if self._temp is not None:
+            shutil.rmtree(self._temp, ignore_errors=True)
+            self._temp = None
         return self.proc.returncode
 
     def __enter__(self) -> ServerProcess:

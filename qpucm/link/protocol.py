@@ -1,12 +1,10 @@
-"""The qpucm link protocol, version 1: length-prefixed JSON over TCP (docs/link-protocol.md).
+"""The qpucm link protocol, version 2: one JSON object per ZeroMQ message (docs/link-protocol.md).
 
-A *frame* is a 4-byte big-endian unsigned length ``N`` (1 <= N <= :data:`MAX_FRAME`)
-followed by ``N`` bytes of UTF-8 JSON encoding one object. Every request carries
-``"v": 1``, an ``"id"`` (integer, echoed in the reply) and an ``"op"``. Every request gets
-exactly one reply frame ``{"v": 1, "id": ..., "ok": true, ...}`` or
-``{"v": 1, "id": ..., "ok": false, "error": {"code": ..., "message": ...}}``; a frame
-announcing more than :data:`MAX_FRAME` bytes gets an ``oversized`` error and the connection
-is closed (the stream cannot be resynchronised).
+ZeroMQ frames the messages (:mod:`qpucm.link.transport`); a request is a message of one frame
+of 1 to :data:`MAX_FRAME` bytes of UTF-8 JSON encoding one object. Every request carries
+``"v": 2``, an ``"id"`` (integer, echoed in the reply) and an ``"op"``. Every request gets
+exactly one reply ``{"v": 2, "id": ..., "ok": true, ...}`` or
+``{"v": 2, "id": ..., "ok": false, "error": {"code": ..., "message": ...}}``.
 
 Numbers are SI (m, rad, s). The decoder is strict: no NaN/Infinity literals, no float that
 overflows to infinity, integers within +-2^63, no duplicate keys, nesting at most
@@ -17,7 +15,6 @@ from __future__ import annotations
 
 import json
 import math
-import struct
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -28,8 +25,9 @@ from qpucm.exceptions import ConfigError, LinkError
 from qpucm.fields import Fields
 from qpucm.geometry.se3 import Array, Pose
 
-VERSION = 1
-#: Largest payload of a frame, bytes.
+VERSION = 2
+#: Largest message, bytes (ZeroMQ's ZMQ_MAXMSGSIZE on the server: a larger one closes the
+#: connection that sent it).
 MAX_FRAME = 65536
 #: Deepest nesting of JSON arrays/objects accepted.
 MAX_DEPTH = 8
@@ -39,18 +37,16 @@ MAX_ABS_QDOT = 1e3
 #: Largest control period a command may span, s.
 MAX_DT = 10.0
 MAX_INT = 2**63
-HEADER = struct.Struct(">I")
-OPS = ("ping", "init", "command", "halt", "state", "stats")
+OPS = ("ping", "init", "command", "halt", "release", "state", "stats")
 POLICIES = ("saturate", "stop")
 
 # Error codes of the replies (docs/link-protocol.md lists them).
-MALFORMED = "malformed"  # not UTF-8 JSON, NaN, duplicate key, too deep, not an object
-OVERSIZED = "oversized"  # length prefix beyond MAX_FRAME (connection closed)
-VERSION_MISMATCH = "version"  # "v" absent or not 1
+MALFORMED = "malformed"  # not one frame of UTF-8 JSON; NaN, duplicate key, too deep, not an object
+VERSION_MISMATCH = "version"  # "v" absent or not VERSION
 BAD_OP = "bad_op"  # unknown op
 INVALID = "invalid"  # a field missing, of the wrong type, unknown, or out of range
 NOT_READY = "not_initialised"  # command/halt before a successful init
-NOT_OWNER = "not_owner"  # command from a connection other than the one that sent init
+NOT_OWNER = "not_owner"  # command or release from a connection that did not send the init
 BUSY = "busy"  # init while another connection drives a moving robot
 STOPPED = "stopped"  # the robot is stopped (halt, watchdog, limit stop); init again
 INTERNAL = "internal"  # a bug in the server (logged with its traceback)
@@ -65,25 +61,19 @@ class ProtocolError(LinkError):
         self.detail = message
 
 
-# -- framing ------------------------------------------------------------------------------
+# -- encoding -----------------------------------------------------------------------------
 
 
-def frame(obj: Mapping[str, Any]) -> bytes:
-    """One frame carrying ``obj`` (strict JSON: a NaN raises ValueError)."""
+def encode(obj: Mapping[str, Any]) -> bytes:
+    """The message carrying ``obj``: strict JSON, UTF-8 (a NaN raises ValueError).
+
+    Raises:
+        ProtocolError: (``malformed``) more than :data:`MAX_FRAME` bytes.
+    """
     payload = json.dumps(obj, allow_nan=False, separators=(",", ":")).encode("utf-8")
     if len(payload) > MAX_FRAME:
-        raise ProtocolError(OVERSIZED, f"{len(payload)} bytes > {MAX_FRAME}")
-    return HEADER.pack(len(payload)) + payload
-
-
-def frame_length(header: bytes) -> int:
-    """The payload length announced by a 4-byte header; ProtocolError if 0 or too large."""
-    (n,) = HEADER.unpack(header)
-    if n > MAX_FRAME:
-        raise ProtocolError(OVERSIZED, f"frame of {n} bytes announced; at most {MAX_FRAME}")
-    if n == 0:
-        raise ProtocolError(MALFORMED, "empty frame")
-    return int(n)
+        raise ProtocolError(MALFORMED, f"message of {len(payload)} bytes; at most {MAX_FRAME}")
+    return payload
 
 
 def _reject_constant(name: str) -> Any:
@@ -131,7 +121,9 @@ def _too_deep(obj: Any, limit: int) -> bool:
 
 
 def decode(payload: bytes) -> dict[str, Any]:
-    """The JSON object of a frame's payload; ProtocolError(``malformed``) otherwise."""
+    """The JSON object of a message; ProtocolError(``malformed``) otherwise."""
+    if not payload:
+        raise ProtocolError(MALFORMED, "empty message")
     try:
         text = payload.decode("utf-8")
         obj = json.loads(
@@ -188,7 +180,8 @@ class Command:
 
 @dataclass(frozen=True)
 class Request:
-    """A validated request: its id, op and, for init/command/halt, its body."""
+    """A validated request: its id, op and, for init/command/halt/release, its body (a
+    halt's or a release's body is its reason)."""
 
     id: int
     op: str
@@ -268,10 +261,16 @@ def _halt(f: Fields) -> str:
     return reason[:200]
 
 
+def _release(f: Fields) -> str:
+    reason = f.string("reason", "run finished")
+    return reason[:200]
+
+
 _BODIES: dict[str, Callable[[Fields], Init | Command | str]] = {
     "init": _init,
     "command": _command,
     "halt": _halt,
+    "release": _release,
 }
 
 

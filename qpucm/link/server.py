@@ -1,25 +1,34 @@
-"""The robot server: a simulated robot and its :class:`~qpucm.robots.base.Drive` behind a socket.
+"""The robot server: a simulated robot and its :class:`~qpucm.robots.base.Drive` behind a link.
 
 One :class:`RobotServer` serves one robot over the link protocol
-(:mod:`qpucm.link.protocol`, docs/link-protocol.md). It is a single-threaded ``selectors``
-loop, so the drive, the watchdog and every connection share one thread and no lock.
+(:mod:`qpucm.link.protocol`, docs/link-protocol.md) on a ZeroMQ ROUTER socket
+(:mod:`qpucm.link.transport`). It is one thread: one poll loop serves the messages, the key
+check, the connection events and the watchdog, so they share no lock.
 
 Safety, on the robot side:
 
+* **keys**: with :class:`~qpucm.link.keys.ServerKeys`, only a client whose CURVE public key
+  is listed connects at all; any other is refused during the handshake, with one log line
+  naming the reason. Without keys (``insecure=True``) any process on the machine may drive
+  the robot, and the server says so in its log;
 * **limits on every command**: an ``init`` and a command are checked against the robot
   (:mod:`qpucm.link.limits`), then each command goes through the drive, which saturates or
   stops at the strokes and speeds (the ``init`` message's policy);
 * **the watchdog**: once the robot has been commanded, it is stopped when no *valid*
-  command arrives for ``watchdog_s`` (default ``2 * Te``); the stop lands no later than
-  ``watchdog_s`` after the last valid command (it fires :data:`WATCHDOG_GUARD_FRACTION`
-  of the timeout early to absorb scheduling delays). Invalid messages do not feed it;
-* **the owner**: the connection that sent ``init`` owns the robot; only it may command it,
-  and the robot stops as soon as that connection closes (a killed controller). Any
-  connection may ``halt`` (an emergency stop). A stopped robot stays stopped until a new
-  ``init``;
-* **never crashes**: every message gets one reply (an error code for a bad one), every
+  command arrives for ``watchdog_s`` (default ``2 * Te``) after the last one was executed;
+  the stop lands no later than ``watchdog_s`` after the last valid command (it fires
+  :data:`WATCHDOG_GUARD_FRACTION` of the timeout early to absorb scheduling delays).
+  Invalid messages do not feed it. A ``release`` from the owner ends a run cleanly: the
+  robot stops and the watchdog is off;
+* **the owner**: the connection that sent ``init`` owns the robot; only it may command or
+  release it, and the robot stops as soon as that connection closes (a killed controller).
+  Any connection may ``halt`` (an emergency stop): ZeroMQ queues every connection apart and
+  the loop serves them in turn, so no connection, idle or busy, can hold up a ``halt``. A
+  stopped robot stays stopped until a new ``init``;
+* **never crashes**: every request gets one reply (an error code for a bad one), every
   rejection is logged, a bug in a handler is logged with its traceback and answered
-  ``internal``; connections are bounded in number, in buffered bytes and in idle time.
+  ``internal``. ZeroMQ bounds the rest: messages of at most ``MAX_FRAME`` bytes,
+  handshakes within :data:`~qpucm.link.transport.HANDSHAKE_S`, heartbeats.
 
 It binds to 127.0.0.1 by default. :class:`~qpucm.link.process.ServerProcess` runs one in a
 child process (re-exported here, like :func:`~qpucm.link.limits.build_drive`).
@@ -31,26 +40,28 @@ import contextlib
 import logging
 import math
 import os
-import selectors
 import socket
 import time
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import zmq
 
 from qpucm import __version__
-from qpucm.exceptions import LinkError, QpucmError
+from qpucm.exceptions import ConfigError, LinkError, QpucmError
 from qpucm.link import protocol as P
+from qpucm.link import transport as T
+from qpucm.link.keys import ServerKeys
 from qpucm.link.limits import build_drive, check_command, limits_wire
 from qpucm.link.process import ServerProcess
 from qpucm.robots import Drive
 
 __all__ = [
     "LOOPBACK",
-    "MAX_PENDING_OUT",
-    "RECV_CHUNK",
+    "MESSAGES_PER_TURN",
+    "RELEASE_GRACE_S",
     "WATCHDOG_GUARD_FRACTION",
     "RobotServer",
     "ServerProcess",
@@ -63,22 +74,34 @@ LOOPBACK = "127.0.0.1"
 #: scheduling delay (a Python loop on a loaded 2-core machine: seen up to 12 ms) still
 #: lands the stop inside the timeout: with Te = 50 ms it fires 80 ms after the last command.
 WATCHDOG_GUARD_FRACTION = 0.2
-#: A connection whose unsent replies exceed this many bytes is dropped (it does not read).
-MAX_PENDING_OUT = 1 << 20
-RECV_CHUNK = 1 << 16
+#: A watchdog stop is warned this long (s) after it, unless the owner's next message is a
+#: ``release``: a run whose bookkeeping outlasted the watchdog (the simulator's last step,
+#: then its record: 40-90 ms) ended; it did not go silent. The stop itself is not delayed.
+RELEASE_GRACE_S = 1.0
+#: Requests served in one turn of the loop before the watchdog and the events are checked.
+MESSAGES_PER_TURN = 256
 
 
 @dataclass
-class _Conn:
-    """One client connection and its buffers."""
+class _Peer:
+    """One client connection: ``cid`` numbers it in the log and the owner rule, ``rid`` is its
+    ZeroMQ routing id, ``fd`` the server's socket descriptor (which the connection events
+    name), ``name`` its key's name in the allowed clients ("" without keys)."""
 
-    sock: socket.socket
     cid: int
-    peer: str
-    rbuf: bytearray = field(default_factory=bytearray)
-    wbuf: bytearray = field(default_factory=bytearray)
-    last_activity: float = 0.0
-    closing: bool = False  # close once wbuf is flushed (after an oversized frame)
+    rid: bytes
+    fd: int
+    name: str
+
+
+@dataclass
+class _Notice:
+    """A watchdog stop not yet warned: the owner ``owner`` may still release the robot
+    (the end of its run) until ``due`` (time.monotonic(), s); ``text`` is the warning."""
+
+    owner: int
+    due: float
+    text: str
 
 
 @dataclass
@@ -94,39 +117,59 @@ class _Robot:
 
 
 class RobotServer:
-    """Serve one simulated robot over TCP (see the module docstring).
+    """Serve one simulated robot over ZeroMQ (see the module docstring).
 
     Args:
         host: address to bind; 127.0.0.1 by default (loopback only).
         port: TCP port; 0 picks a free one (read :attr:`port` / :attr:`url`).
-        max_connections: further connections are accepted and closed at once.
-        idle_timeout: a connection silent this long (s) with a partial frame is closed.
+        keys: the server's key pair and the allowed clients' public keys.
+        insecure: serve without keys (any local process may drive the robot); only on
+            loopback.
+
+    Raises:
+        ConfigError: (``keys``) neither keys nor ``insecure``; ``insecure`` off loopback.
     """
 
     def __init__(
         self,
         host: str = LOOPBACK,
         port: int = 0,
-        max_connections: int = 16,
-        idle_timeout: float = 10.0,
+        keys: ServerKeys | None = None,
+        insecure: bool = False,
     ) -> None:
-        self.max_connections = max_connections
-        self.idle_timeout = idle_timeout
-        self.listener = socket.create_server((host, port), backlog=64, reuse_port=False)
-        self.listener.setblocking(False)
-        self.host, self.port = self.listener.getsockname()[:2]
-        self.sel = selectors.DefaultSelector()
-        self.sel.register(self.listener, selectors.EVENT_READ, None)
+        if keys is None and not insecure:
+            raise ConfigError("keys", "a robot server needs its key pair and the allowed clients")
+        if keys is None and host not in (LOOPBACK, "localhost"):
+            raise ConfigError("host", f"a server without keys binds 127.0.0.1 only, not {host}")
+        self.ctx: zmq.Context[Any] = zmq.Context(io_threads=1)
+        self.check = None if keys is None else T.KeyCheck(self.ctx, keys.allowed, LOG)
+        self.sock, self.port = T.server_socket(self.ctx, host, port, keys)
+        self.host = host
+        self.monitor = T.watch(self.sock)
         self._wake_r, self._wake_w = socket.socketpair()
-        self._wake_r.setblocking(False)
-        self._wake_w.setblocking(False)
-        self.sel.register(self._wake_r, selectors.EVENT_READ, "wake")
-        self.conns: dict[int, _Conn] = {}
+        for s in (self._wake_r, self._wake_w):
+            s.setblocking(False)
+        self.poller = zmq.Poller()
+        for item in (self.sock, self.monitor, self._wake_r.fileno()):
+            self.poller.register(item, zmq.POLLIN)
+        if self.check is not None:
+            self.poller.register(self.check.sock, zmq.POLLIN)
+        self._parent_fd: int | None = None
+        self.conns: dict[int, _Peer] = {}
+        self._by_rid: dict[bytes, int] = {}
+        self._by_fd: dict[int, int] = {}
         self._next_cid = 1
         self.robot: _Robot | None = None
         self.stats: Counter[str] = Counter()
         self.last_stop: dict[str, Any] | None = None
+        self._notice: _Notice | None = None
         self._closing = False
+        self._closed = False
+        if keys is None:
+            LOG.warning(
+                "serving without keys: any process on this machine may halt, init and "
+                "drive the robot"
+            )
 
     @property
     def url(self) -> str:
@@ -144,25 +187,27 @@ class RobotServer:
 
     def poll(self, timeout: float) -> None:
         """One turn of the loop: wait up to ``timeout`` s, serve what is ready, check timers."""
-        for key, mask in self.sel.select(timeout):
-            if key.data is None:
-                self._accept()
-            elif key.data == "wake":
-                with contextlib.suppress(OSError):
-                    self._wake_r.recv(4096)
-            elif key.data == "parent":
-                self._parent_readable(key.fd)
-            else:
-                self._service(key.data, mask)
-        now = time.monotonic()
-        self._check_watchdog(now)
-        self._check_idle(now)
+        ready = dict(self.poller.poll(max(0, round(timeout * 1e3))))
+        if self._wake_r.fileno() in ready:
+            with contextlib.suppress(OSError):
+                self._wake_r.recv(4096)
+        if self.check is not None:
+            self.check.serve_pending()
+        # Events before messages: a connection's close is seen before a newer connection
+        # that reuses its descriptor sends anything (the owner rule relies on it).
+        self._connection_events()
+        if self.sock in ready:
+            self._serve_requests()
+        if self._parent_fd is not None and self._parent_fd in ready:
+            self._parent_readable(self._parent_fd)
+        self._check_watchdog(time.monotonic())
 
     def exit_with_parent(self, fd: int) -> None:
         """Shut down when ``fd`` (the read end of a pipe the parent holds) reaches EOF:
         a server started by a process that dies does not outlive it."""
         os.set_blocking(fd, False)
-        self.sel.register(fd, selectors.EVENT_READ, "parent")
+        self._parent_fd = fd
+        self.poller.register(fd, zmq.POLLIN)
 
     def _parent_readable(self, fd: int) -> None:
         try:
@@ -173,7 +218,8 @@ class RobotServer:
             data = b""
         if not data:
             LOG.warning("parent process gone: shutting down")
-            self.sel.unregister(fd)
+            self.poller.unregister(fd)
+            self._parent_fd = None
             self.shutdown()
 
     def shutdown(self) -> None:
@@ -184,23 +230,33 @@ class RobotServer:
 
     def close(self) -> None:
         """Stop the robot and close every socket (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._warn_watchdog()
         if self.robot is not None and not self.robot.drive.stopped:
             self._stop("server shutting down", "shutdown")
-        for conn in list(self.conns.values()):
-            self._drop(conn, "server shutting down")
-        for s in (self.listener, self._wake_r, self._wake_w):
-            with contextlib.suppress(KeyError, ValueError, OSError):
-                self.sel.unregister(s)
-            s.close()
-        self.sel.close()
+        self.conns.clear()
+        with contextlib.suppress(zmq.ZMQError):
+            self.sock.disable_monitor()
+        for s in (self.monitor, self.sock):
+            s.close(0)
+        if self.check is not None:
+            self.check.close()
+        self.ctx.term()
+        for w in (self._wake_r, self._wake_w):
+            w.close()
 
     def next_timeout(self) -> float:
-        """How long (s) the loop may wait: until the watchdog's deadline, at most 0.5 s."""
+        """How long (s) the loop may wait: until the watchdog's deadline or a pending
+        warning's, at most 0.5 s."""
+        deadlines = [time.monotonic() + 0.5]
         r = self.robot
-        if r is None or not r.armed:
-            return 0.5
-        deadline = r.last_command + r.watchdog - self._guard(r)
-        return min(0.5, max(0.0, deadline - time.monotonic()))
+        if r is not None and r.armed:
+            deadlines.append(r.last_command + r.watchdog - self._guard(r))
+        if self._notice is not None:
+            deadlines.append(self._notice.due)
+        return max(0.0, min(deadlines) - time.monotonic())
 
     @staticmethod
     def _guard(r: _Robot) -> float:
@@ -208,131 +264,128 @@ class RobotServer:
 
     # -- connections ----------------------------------------------------------------------
 
-    def _accept(self) -> None:
-        try:
-            sock, addr = self.listener.accept()
-        except (BlockingIOError, InterruptedError):
-            return
-        except OSError as err:
-            LOG.error("accept failed: %s", err)
-            return
-        if len(self.conns) >= self.max_connections:
-            LOG.warning("refused %s: %d connections open", addr, len(self.conns))
-            self.stats["refused"] += 1
-            sock.close()
-            return
-        sock.setblocking(False)
-        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        conn = _Conn(sock, self._next_cid, f"{addr[0]}:{addr[1]}", last_activity=time.monotonic())
-        self._next_cid += 1
-        self.conns[conn.cid] = conn
-        self.sel.register(sock, selectors.EVENT_READ, conn)
-        self.stats["connections"] += 1
-        LOG.info("conn %d from %s", conn.cid, conn.peer)
+    def _connection_events(self) -> None:
+        while (event := T.next_event(self.monitor)) is not None:
+            kind = event["event"]
+            if kind == zmq.EVENT_ACCEPTED:
+                self.stats["connections"] += 1
+            elif kind == zmq.EVENT_DISCONNECTED:
+                self.stats["disconnects"] += 1
+                cid = self._by_fd.pop(int(event["value"]), None)
+                if cid is not None:
+                    self._drop(cid, "disconnected")
+            elif (why := T.refusal(event)) is not None:
+                self._refused(event, why)
 
-    def _service(self, conn: _Conn, mask: int) -> None:
-        if conn.cid not in self.conns:
+    def _refused(self, event: dict[str, Any], why: str) -> None:
+        """One log line per failed handshake (a refusal is a WARNING)."""
+        if T.hung_up(event):
+            self.stats["hung_up"] += 1
+            LOG.info("a connection ended during its handshake: %s", why)
             return
-        if mask & selectors.EVENT_WRITE:
-            self._flush(conn)
-        if mask & selectors.EVENT_READ and conn.cid in self.conns and not conn.closing:
-            self._read(conn)
+        self.stats["refused"] += 1
+        if event["event"] == zmq.EVENT_HANDSHAKE_FAILED_AUTH:
+            LOG.info("handshake ended: %s", why)  # the key check logged the key
+        else:
+            LOG.warning("refused a connection: %s", why)
 
-    def _read(self, conn: _Conn) -> None:
-        try:
-            data = conn.sock.recv(RECV_CHUNK)
-        except (BlockingIOError, InterruptedError):
-            return
-        except OSError as err:
-            self._drop(conn, f"receive failed: {err}")
-            return
-        if not data:
-            if conn.rbuf:
-                self.stats["truncated"] += 1
-                LOG.warning("conn %d: closed inside a frame (%d bytes)", conn.cid, len(conn.rbuf))
-            self._drop(conn, "closed by the peer")
-            return
-        conn.last_activity = time.monotonic()
-        conn.rbuf += data
-        self._frames(conn)
-
-    def _frames(self, conn: _Conn) -> None:
-        """Handle every complete frame in the read buffer."""
-        while len(conn.rbuf) >= P.HEADER.size and not conn.closing and conn.cid in self.conns:
-            try:
-                n = P.frame_length(bytes(conn.rbuf[: P.HEADER.size]))
-            except P.ProtocolError as err:
-                self._reject(conn, None, err)
-                if err.code == P.OVERSIZED:
-                    conn.closing = True  # cannot resynchronise: reply, then close
-                    conn.rbuf.clear()
-                else:
-                    del conn.rbuf[: P.HEADER.size]
-                continue
-            if len(conn.rbuf) < P.HEADER.size + n:
+    def _serve_requests(self) -> None:
+        for _ in range(MESSAGES_PER_TURN):
+            if not T.readable(self.sock):
                 return
-            payload = bytes(conn.rbuf[P.HEADER.size : P.HEADER.size + n])
-            del conn.rbuf[: P.HEADER.size + n]
-            self._send(conn, self.handle(conn.cid, payload))
-        if conn.closing and not conn.wbuf:
-            self._drop(conn, "oversized frame")
+            frames = self.sock.recv_multipart(zmq.NOBLOCK, copy=False)
+            self._connection_events()  # a close before this message must be seen first
+            peer = self._peer(frames[0].bytes, frames[1])
+            if len(frames) != 2:
+                self.stats["received"] += 1
+                reply = self._rejected(
+                    peer.cid,
+                    None,
+                    P.MALFORMED,
+                    f"a request is one frame, got {len(frames) - 1}",
+                    b"",
+                )
+            else:
+                reply = self.handle(peer.cid, frames[1].bytes)
+            self._send(peer, reply)
 
-    def _send(self, conn: _Conn, reply: dict[str, Any]) -> None:
+    def _peer(self, rid: bytes, first: zmq.Frame) -> _Peer:
+        """The connection a message came from (a new one on its first message)."""
+        cid = self._by_rid.get(rid)
+        if cid is not None and cid in self.conns:
+            return self.conns[cid]
+        fd = int(first.get(zmq.SRCFD))
+        stale = self._by_fd.get(fd)
+        if stale is not None:  # its close event was missed: it is gone (never seen so far)
+            self._drop(stale, "its descriptor was reused")
+        peer = _Peer(self._next_cid, rid, fd, _user_id(first))
+        self._next_cid += 1
+        self.conns[peer.cid] = peer
+        self._by_rid[rid] = peer.cid
+        self._by_fd[fd] = peer.cid
+        LOG.info("conn %d: %s", peer.cid, peer.name or "(no key)")
+        return peer
+
+    def _send(self, peer: _Peer, reply: dict[str, Any]) -> None:
         try:
-            conn.wbuf += P.frame(reply)
+            payload = P.encode(reply)
         except (ValueError, P.ProtocolError) as err:  # a bug: a reply that is not strict JSON
-            LOG.error("conn %d: unencodable reply %r: %s", conn.cid, reply.get("id"), err)
-            conn.wbuf += P.frame(P.error_reply(reply.get("id"), P.INTERNAL, "unencodable reply"))
-        self._flush(conn)
-
-    def _flush(self, conn: _Conn) -> None:
+            LOG.error("conn %d: unencodable reply %r: %s", peer.cid, reply.get("id"), err)
+            payload = P.encode(P.error_reply(reply.get("id"), P.INTERNAL, "unencodable reply"))
         try:
-            sent = conn.sock.send(conn.wbuf) if conn.wbuf else 0
-        except (BlockingIOError, InterruptedError):
-            sent = 0
-        except OSError as err:
-            self._drop(conn, f"send failed: {err}")
-            return
-        del conn.wbuf[:sent]
-        if len(conn.wbuf) > MAX_PENDING_OUT:
-            self._drop(conn, "does not read its replies")
-            return
-        events = selectors.EVENT_READ | (selectors.EVENT_WRITE if conn.wbuf else 0)
-        self.sel.modify(conn.sock, events, conn)
-        if conn.closing and not conn.wbuf:
-            self._drop(conn, "oversized frame")
+            self.sock.send_multipart([peer.rid, payload], zmq.NOBLOCK)
+        except zmq.Again:  # its queue is full: it does not read its replies
+            self.stats["replies_dropped"] += 1
+            LOG.warning("conn %d: does not read its replies; reply dropped", peer.cid)
+        except zmq.ZMQError as err:  # EHOSTUNREACH: gone since its request
+            self._drop(peer.cid, f"gone before its reply ({err})")
 
-    def _drop(self, conn: _Conn, why: str) -> None:
-        if self.conns.pop(conn.cid, None) is None:
+    def _drop(self, cid: int, why: str) -> None:
+        peer = self.conns.pop(cid, None)
+        if peer is None:
             return
-        with contextlib.suppress(KeyError, ValueError, OSError):
-            self.sel.unregister(conn.sock)
-        conn.sock.close()
-        LOG.info("conn %d closed: %s", conn.cid, why)
+        self._by_rid.pop(peer.rid, None)
+        if self._by_fd.get(peer.fd) == cid:
+            del self._by_fd[peer.fd]
+        LOG.info("conn %d closed: %s", cid, why)
+        self._owner_spoke(cid)
         r = self.robot
-        if r is not None and r.owner == conn.cid and not r.drive.stopped and not self._closing:
+        if r is not None and r.owner == cid and not r.drive.stopped and not self._closing:
             self._stop(f"owner connection lost ({why})", "connection")
-
-    def _check_idle(self, now: float) -> None:
-        for conn in list(self.conns.values()):
-            if conn.rbuf and now - conn.last_activity > self.idle_timeout:
-                self.stats["truncated"] += 1
-                LOG.warning("conn %d: partial frame idle for %.1f s", conn.cid, self.idle_timeout)
-                self._drop(conn, "idle inside a frame")
 
     # -- the watchdog ---------------------------------------------------------------------
 
     def _check_watchdog(self, now: float) -> None:
+        if self._notice is not None and now >= self._notice.due:
+            self._warn_watchdog()
         r = self.robot
         if r is None or not r.armed or r.drive.stopped:
             return
         if now >= r.last_command + r.watchdog - self._guard(r):
-            self._stop(f"watchdog: no valid command for {r.watchdog * 1e3:.1f} ms", "watchdog")
+            text = self._stop(
+                f"watchdog: no valid command for {r.watchdog * 1e3:.1f} ms",
+                "watchdog",
+                logging.INFO,
+            )
+            self._notice = _Notice(r.owner, now + RELEASE_GRACE_S, text)
 
-    def _stop(self, reason: str, cause: str) -> None:
+    def _warn_watchdog(self) -> None:
+        """The watchdog stop was not the end of a run: say so (a WARNING)."""
+        if self._notice is not None:
+            LOG.warning("%s", self._notice.text)
+            self._notice = None
+
+    def _owner_spoke(self, cid: int) -> None:
+        """Any message but ``release`` from the owner after a watchdog stop shows that the
+        run was not over: the stop is warned at once."""
+        if self._notice is not None and self._notice.owner == cid:
+            self._warn_watchdog()
+
+    def _stop(self, reason: str, cause: str, level: int = logging.WARNING) -> str:
+        """Stop the robot; log it at ``level``; returns the log line."""
         r = self.robot
         if r is None:
-            return
+            return ""
         now = time.monotonic()
         r.drive.halt(reason)
         r.armed = False
@@ -346,12 +399,14 @@ class RobotServer:
         }
         self.stats[f"stop_{cause}"] += 1
         lat = "-" if latency is None else f"{latency * 1e3:.2f} ms"
-        LOG.warning("robot stopped (%s): %s; %s after the last valid command", cause, reason, lat)
+        text = f"robot stopped ({cause}): {reason}; {lat} after the last valid command"
+        LOG.log(level, "%s", text)
+        return text
 
     # -- messages -------------------------------------------------------------------------
 
     def handle(self, cid: int, payload: bytes) -> dict[str, Any]:
-        """The reply to one frame's payload from connection ``cid``; never raises."""
+        """The reply to one request (a message's bytes) from connection ``cid``; never raises."""
         self.stats["received"] += 1
         rid: int | None = None
         try:
@@ -378,11 +433,9 @@ class RobotServer:
         )
         return P.error_reply(rid, code, message)
 
-    def _reject(self, conn: _Conn, rid: int | None, err: P.ProtocolError) -> None:
-        self.stats["received"] += 1
-        self._send(conn, self._rejected(conn.cid, rid, err.code, err.detail, b""))
-
     def _dispatch(self, cid: int, req: P.Request) -> dict[str, Any]:
+        if req.op not in ("release", "ping", "state", "stats"):
+            self._owner_spoke(cid)
         if req.op == "ping":
             return P.ok_reply(req.id, server="qpucm", protocol=P.VERSION, qpucm=__version__)
         if req.op == "stats":
@@ -395,6 +448,8 @@ class RobotServer:
             return self._command(cid, req.id, req.body)
         if req.op == "halt" and isinstance(req.body, str):
             return self._halt(req.id, req.body)
+        if req.op == "release" and isinstance(req.body, str):
+            return self._release(cid, req.id, req.body)
         raise LinkError(f"no handler for op {req.op!r}")  # pragma: no cover
 
     def _state(self) -> dict[str, Any]:
@@ -448,11 +503,14 @@ class RobotServer:
         if d.stopped:
             return P.error_reply(rid, P.STOPPED, d.reason or "stopped")
         check_command(cmd, d.robot)
-        r.last_command = time.monotonic()
         try:
             ds = d.command(cmd.qdot, cmd.dt, cmd.step)
         except QpucmError as err:  # the model refused the step (e.g. singular pose)
             ds = d.halt(f"robot model: {err}")
+        # The watchdog counts from the command's execution: a step of the model that takes
+        # long (a first call) is not the controller's silence, and the controller cannot
+        # send its next command before this reply.
+        r.last_command = time.monotonic()
         if not np.all(np.isfinite(d.q)):  # pragma: no cover - a model bug
             ds = d.halt("non-finite configuration after the step")
         if ds.stopped:
@@ -475,6 +533,30 @@ class RobotServer:
         if not r.drive.stopped:
             self._stop(reason, "halt")
         return P.ok_reply(rid, q=r.drive.q.tolist(), stopped=True, reason=r.drive.reason)
+
+    def _release(self, cid: int, rid: int, reason: str) -> dict[str, Any]:
+        """The owner's clean end of a run: the robot stops, without a warning, and waits
+        for the next ``init`` (from any connection)."""
+        r = self.robot
+        if r is None:
+            return P.error_reply(rid, P.NOT_READY, "send init first")
+        if r.owner != cid:
+            return P.error_reply(rid, P.NOT_OWNER, f"connection {r.owner} drives the robot")
+        if self._notice is not None and self._notice.owner == cid:
+            self._notice = None  # the end of its run, not a silent controller
+            self.stats["released_after_watchdog"] += 1
+            LOG.info("conn %d: released the robot the watchdog had stopped: %s", cid, reason)
+        elif not r.drive.stopped:
+            self._stop(f"released by its controller: {reason}", "release", logging.INFO)
+        return P.ok_reply(rid, q=r.drive.q.tolist(), stopped=True, reason=r.drive.reason)
+
+
+def _user_id(frame: zmq.Frame) -> str:
+    """The key's name the key check gave the connection ("" without keys)."""
+    try:
+        return str(frame.get("User-Id"))
+    except zmq.ZMQError:
+        return ""
 
 
 def _ascii(text: str) -> str:

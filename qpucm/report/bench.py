@@ -56,14 +56,19 @@ def _matches(spec: RowSpec, only: Sequence[str]) -> bool:
 
 
 def per_step_rows(
-    budget: Budget, only: Sequence[str] = (), progress: bool = True, chunk: int = CHUNK
+    budget: Budget,
+    only: Sequence[str] = (),
+    progress: bool = True,
+    chunk: int = CHUNK,
+    compiled_all: bool = True,
 ) -> list[dict[str, Any]]:
     """Every scene x controller x backend (x engine); ``only``: rows whose "scene label"
-    text contains one of the patterns."""
+    text contains one of the patterns; ``compiled_all`` False: the compiled engine for
+    DAQP only."""
     solvers = available_solvers()
     rows = []
     for scene in SCENES:
-        specs = [s for s in plan_rows(scene, solvers) if _matches(s, only)]
+        specs = [s for s in plan_rows(scene, solvers, compiled_all) if _matches(s, only)]
         rows += run_group(specs, budget, chunk, progress)
     return rows
 
@@ -102,13 +107,29 @@ def wall_rows(quick: bool, cap_s: float, chunk: int = CHUNK) -> list[dict[str, A
     return run_group(specs, budget, chunk, progress=False)
 
 
+#: The open engine's rows (issue 25): the hexapod's curved UCM run, compiled, without and
+#: with one user constraint in each form (and the reference step with the Python one).
+OPEN_SCENE = Scene("spacefab", "ucm-spiral-curved-7.3")
+
+
+def open_rows(budget: Budget, chunk: int = CHUNK) -> list[dict[str, Any]]:
+    """The open engine's rows (:data:`OPEN_SCENE`), in turns."""
+    specs = [
+        RowSpec(OPEN_SCENE, "qp", "daqp", "compiled"),
+        RowSpec(OPEN_SCENE, "qp", "daqp", "compiled", constraint="python half-space"),
+        RowSpec(OPEN_SCENE, "qp", "daqp", "compiled", constraint="kernel half-space"),
+        RowSpec(OPEN_SCENE, "qp", "daqp", "reference", constraint="python half-space"),
+    ]
+    return run_group(specs, budget, chunk, progress=False)
+
+
 def run_bench(quick: bool = False, progress: bool = True) -> list[dict[str, Any]]:
     """The per-step rows (a list of dicts with ``robot``, ``controller``, ``solver``,
     ``engine``, ``step_us`` {median, p90, p99}, ``samples_us`` ...), as the notebooks use
     them; ``quick``: a window of :data:`NOTEBOOK_WINDOW` steps a row (ProxQP starts to crawl
     on the hexapod after about 250 steps)."""
     budget = Budget(NOTEBOOK_WINDOW, QUICK_CAP_S) if quick else _budget(False, None)
-    return per_step_rows(budget, progress=progress)
+    return per_step_rows(budget, progress=progress, compiled_all=not quick)
 
 
 def _budget(quick: bool, cap_s: float | None) -> Budget:
@@ -139,6 +160,8 @@ def bench_all(
         "interleave": TURNS_NOTE.format(chunk=chunk),
     }
     out["per_step"] = per_step_rows(budget, only, progress, chunk)
+    wants_open = extras or any("open" in p for p in only)
+    out["open_engine"] = open_rows(budget, chunk) if wants_open else []
     out["scaling"] = scaling_rows(budget, chunk) if extras else []
     out["wall_6000_steps"] = wall_rows(quick, budget.cap_s, chunk) if extras else []
     out["pink"] = pink_rows(budget.window, chunk, budget.cap_s) if extras else []

@@ -19,6 +19,21 @@ TARGETS = {
         3.0,
     ),
     "cold_start_s": ("cold start, compiled engine, wall (s)", 20.0),
+    "python_constraint_extra_us": (
+        "hexapod curved UCM, compiled: step with a plain-Python half-space minus the step "
+        "without it minus the constraint's own rows+margin time (us)",
+        5.0,
+    ),
+    "kernel_constraint_ratio": (
+        "hexapod curved UCM, compiled: step with the half-space as a KernelConstraint / "
+        "the step without it, medians",
+        1.2,
+    ),
+    "solver_rest_over_daqp_us": (
+        "every backend on the compiled step: (step - solver time) minus DAQP's, the worst "
+        "scene and backend (us)",
+        10.0,
+    ),
     "warm_minus_baseline_s": ("warm start minus baseline (s)", 1.0),
 }
 #: Outcomes of a row whose figures are over part of its run only: said beside them.
@@ -60,6 +75,34 @@ def scene_ratios(rows: list[dict[str, Any]], scene: str) -> dict[str, Any]:
     return out
 
 
+def open_ratios(out: dict[str, Any]) -> dict[str, Any]:
+    """The open engine's figures (issue 25): a user constraint's cost on the compiled step,
+    and each backend's engine share against DAQP's, all from rows of this run."""
+    res: dict[str, Any] = {}
+    rows = out.get("open_engine") or []
+    base = _row(rows, engine="compiled", constraint="")
+    python = _row(rows, engine="compiled", constraint="python half-space")
+    kernel = _row(rows, engine="compiled", constraint="kernel half-space")
+    if base and python:
+        own = float(python["constraint_own_us"])
+        res["python_constraint_us"] = {
+            "step_without": _med(base), "step_with": _med(python), "own_rows_margin": own,
+            "extra": _med(python) - _med(base) - own, "engine_used": python["engine_used"],
+        }  # fmt: skip
+    if base and kernel:
+        res["kernel_constraint_ratio"] = _med(kernel) / _med(base)
+    rest: dict[str, float] = {}
+    for r in out.get("per_step", []):
+        if r["controller"] != "qp" or r["engine"] != "compiled" or not r.get("steps"):
+            continue
+        daqp = _row(out["per_step"], scene=r["scene"], solver="daqp", engine="compiled")
+        if daqp and r["solver"] != "daqp":
+            rest[f"{r['scene']}: {r['solver']}"] = float(r["rest_us"]) - float(daqp["rest_us"])
+    if rest:
+        res["solver_rest_over_daqp_us"] = rest
+    return res
+
+
 def ratios(out: dict[str, Any]) -> dict[str, Any]:
     """The ratios the targets are stated in, all from rows of this run."""
     rows = out["per_step"]
@@ -70,6 +113,7 @@ def ratios(out: dict[str, Any]) -> dict[str, Any]:
             "reference": pink[0]["step_us"]["median"] / pink[1]["step_us"]["median"],
             "compiled": pink[0]["step_us"]["median"] / pink[2]["step_us"]["median"],
         }
+    res.update(open_ratios(out))
     res["wall_6000_steps_s"] = {
         f"{r['label']}": r["wall_s"] for r in out.get("wall_6000_steps") or []
     }
@@ -134,10 +178,45 @@ def targets(out: dict[str, Any], res: dict[str, Any]) -> list[dict[str, Any]]:
         osqp = r["qpsolvers_over_native"].get("osqp (reference)", math.nan)
         native = _row(rows, scene=scene, solver="osqp", engine="reference")
         got.append(_check("qpsolvers_over_native_osqp", osqp, scene, _run_note(native, quick)))
+    got += _open_targets(res)
     st = res.get("startup_s", {})
     got.append(_check("cold_start_s", st.get("cold", math.nan)))
     got.append(_check("warm_minus_baseline_s", st.get("warm_minus_baseline", math.nan)))
     return got
+
+
+def _open_targets(res: dict[str, Any]) -> list[dict[str, Any]]:
+    """The open engine's targets (issue 25), from :func:`open_ratios`."""
+    py = res.get("python_constraint_us", {})
+    got = [
+        _check("python_constraint_extra_us", py.get("extra", math.nan)),
+        _check("kernel_constraint_ratio", res.get("kernel_constraint_ratio", math.nan)),
+    ]
+    rest = res.get("solver_rest_over_daqp_us", {})
+    if rest:
+        worst = max(rest, key=lambda k: rest[k])
+        got.append(_check("solver_rest_over_daqp_us", rest[worst], worst))
+    return got
+
+
+def _open_engine(out: dict[str, Any]) -> list[str]:
+    """The open engine's rows (issue 25)."""
+    rows = out.get("open_engine") or []
+    if not rows:
+        return []
+    lines = ["## The open engine: a user constraint on the compiled step (us)", "",
+             "The hexapod's curved UCM run; the half-space lies 200 mm below the incision (its "
+             "row is in every QP and never binds). Own: the Python constraint's rows + margin "
+             "per step, timed inside the row.", "",
+             "| row | engine used | run | step median | p99 | step - solve | own |",
+             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in rows:
+        lines.append(
+            f"| {r['label']} | {r.get('engine_used') or '-'} | {r['run']} | "
+            f"{_f(r['step_us']['median'], '.1f')} | {_f(r['step_us']['p99'], '.1f')} | "
+            f"{_f(r.get('rest_us'), '.1f')} | {_f(r.get('constraint_own_us'), '.1f')} |"
+        )
+    return [*lines, ""]
 
 
 # -- markdown ------------------------------------------------------------------------------
@@ -169,10 +248,11 @@ def _mode_line(out: dict[str, Any]) -> str:
 
 PER_STEP_HEAD = [
     "| scene | controller | engine | solver | run | steps | step median | p90 | p99 | "
-    "solve share | solve | geometry | build | last solve's iterations (median / p90) | "
+    "solve share | solve | step - solve | geometry | build | "
+    "last solve's iterations (median / p90) | "
     "solves a step (median / p90) | all its solves' iterations (median / p90) | "
     "worst residual (mm) | UCM viol. | failures | wall (s) |",
-    "|" + "---|" * 20,
+    "|" + "---|" * 21,
 ]
 
 
@@ -181,7 +261,8 @@ def _per_step_line(r: dict[str, Any]) -> str:
     return (
         f"| {r['scene']} | {r['controller']} | {r['engine'] or '-'} | {r['solver'] or '-'} | "
         f"{r['run']} | {r['steps']} | {_f(s['median'])} | {_f(s['p90'])} | {_f(s['p99'])} | "
-        f"{_f(r['solve_share'], '.0%')} | {_f(r['solve_us'])} | {_f(r['geometry_us'])} | "
+        f"{_f(r['solve_share'], '.0%')} | {_f(r['solve_us'])} | {_f(r.get('rest_us'), '.1f')} | "
+        f"{_f(r['geometry_us'])} | "
         f"{_f(r['build_us'])} | {_its(r['iterations'])} / {_its(r['iterations_p90'])} | "
         f"{_its(r['solves'])} / {_its(r['solves_p90'])} | "
         f"{_its(r['iterations_total'])} / {_its(r['iterations_total_p90'])} | "
@@ -236,7 +317,7 @@ def render_markdown(out: dict[str, Any]) -> str:
     ]
     lines += [_per_step_line(r) for r in out["per_step"]]
     lines += ["", *order_paragraph(out["per_step"])]
-    lines += _scaling(out) + _walls(out) + _pink(out) + _startup(out)
+    lines += _open_engine(out) + _scaling(out) + _walls(out) + _pink(out) + _startup(out)
     lines += ["## Targets", ""]
     lines += [f"- {t['target']}: {t['text']}" for t in out["ratios"]["targets"]]
     shown = {k: v for k, v in out["ratios"].items() if k != "targets"}

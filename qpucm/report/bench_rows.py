@@ -45,10 +45,10 @@ SCENES: tuple[Scene, ...] = (
     Scene("panda", "ucm-word-6.3", ("robot=panda",)),
 )
 
-#: Native backends timed with both engines (the compiled step runs DAQP), then those timed
-#: with the reference engine only.
-BOTH_ENGINES = ("daqp",)
-REFERENCE_ONLY = (
+#: The backends, each timed with both engines (the compiled step builds the problem in its
+#: kernels; DAQP solves there, the others on its arrays).
+BOTH_ENGINES = (
+    "daqp",
     "osqp",
     "proxqp",
     "clarabel",
@@ -57,6 +57,7 @@ REFERENCE_ONLY = (
     "qpsolvers:proxqp",
     "qpsolvers:clarabel",
 )
+REFERENCE_ONLY: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -68,25 +69,28 @@ class RowSpec:
     solver: str | None = None
     engine: str | None = None
     extra: tuple[str, ...] = ()  # more overrides (scaling rows)
+    constraint: str = ""  # a user constraint (qpucm.report.bench_constraints.KINDS)
 
     @property
     def label(self) -> str:
         if self.controller == "paper":
             return "paper"
-        return f"qp {self.solver} ({self.engine})"
+        with_c = f" + {self.constraint}" if self.constraint else ""
+        return f"qp {self.solver} ({self.engine}){with_c}"
 
     def overrides(self) -> tuple[str, ...]:
         engine = (f"qp.engine={self.engine}",) if self.engine else ()
         return (*self.scene.overrides, *self.extra, *engine)
 
 
-def plan_rows(scene: Scene, solvers: list[str]) -> list[RowSpec]:
-    """paper; qp with both engines for daqp; the reference engine for the rest (only the
-    installed backends)."""
+def plan_rows(scene: Scene, solvers: list[str], compiled_all: bool = True) -> list[RowSpec]:
+    """paper; qp with both engines for every backend (only the installed ones); with
+    ``compiled_all`` False, the compiled engine for daqp only (the notebooks' quick rows)."""
     rows = [RowSpec(scene, "paper")]
     for s in BOTH_ENGINES:
         if s in solvers:
-            rows += [RowSpec(scene, "qp", s, e) for e in ("reference", "compiled")]
+            both = compiled_all or s == "daqp"
+            rows += [RowSpec(scene, "qp", s, e) for e in ("reference", "compiled")[: 1 + both]]
     rows += [RowSpec(scene, "qp", s, "reference") for s in REFERENCE_ONLY if s in solvers]
     return rows
 
@@ -112,6 +116,8 @@ class RowRun:
         self.error: str | None = None
         self.loop: Loop | None = None
         self.turn_ends: list[int] = []  # the steps run after each turn
+        self.constraints: list[Any] = []
+        self.engine_used = ""
         try:
             self._start()
         except QpucmError as err:
@@ -121,15 +127,24 @@ class RowRun:
         s = self.spec
         sc = scenario_for(s.scene.scenario, s.overrides(), self.budget.window)
         if self.budget.warmup:
-            ctrl, drive = prepare(sc, s.controller, s.solver)
+            ctrl, drive = prepare(sc, s.controller, s.solver, constraints=self._constraints(sc))
             for _ in range(self.budget.warmup):
                 rec = ctrl.step(drive.q)
                 if rec.stop:
                     break
                 drive.command(rec.qdot, sc.dt)
-        ctrl, drive = prepare(sc, s.controller, s.solver)
+        self.constraints = self._constraints(sc)
+        ctrl, drive = prepare(sc, s.controller, s.solver, constraints=self.constraints)
+        self.engine_used = getattr(ctrl, "engine", "")
         sensor = make_sensor(sc.sensing, sc.dt, sc.seed)
         self.loop = Loop(ctrl, drive, sc.dt, sc.max_time, sc.name, sensor)
+
+    def _constraints(self, sc: Any) -> list[Any]:
+        if not self.spec.constraint:
+            return []
+        from qpucm.report.bench_constraints import bench_constraint
+
+        return [bench_constraint(self.spec.constraint, sc)]
 
     @property
     def done(self) -> bool:
@@ -161,6 +176,10 @@ class RowRun:
             return {**head, **empty_figures(), "run": f"not run: {self.error}", "outcome": "error"}
         rec = self.loop.finish()
         turns = {"turn_medians_us": turn_medians_us(rec.step_time_s, self.turn_ends)}
+        own = [c.own_s / max(c.calls, 1) for c in self.constraints if hasattr(c, "own_s")]
+        head["engine_used"] = self.engine_used
+        head["constraint"] = s.constraint
+        head["constraint_own_us"] = 1e6 * own[0] if own else math.nan
         return {**head, **figures(rec), "wall_s": self.wall, **turns, **self._run(rec)}
 
     def _run(self, rec: RunRecord) -> dict[str, Any]:
@@ -217,6 +236,8 @@ def figures(rec: RunRecord) -> dict[str, Any]:
         "step_us": percentiles_us(st),
         "solve_share": float(np.median(share)) if share.size else math.nan,
         "solve_us": 1e6 * float(np.median(rec.solve_s)),
+        # the step less the solver's own time, median over the steps: the engine's share
+        "rest_us": 1e6 * float(np.median(st - rec.solve_s)),
         "geometry_us": 1e6 * float(np.median(rec.geometry_s)),
         "build_us": 1e6 * float(np.median(rec.build_s)),
         "iterations": float(np.median(rec.iterations)),
@@ -244,6 +265,7 @@ def empty_figures() -> dict[str, Any]:
         "step_us": percentiles_us([]),
         "solve_share": nan,
         "solve_us": nan,
+        "rest_us": nan,
         "geometry_us": nan,
         "build_us": nan,
         "iterations": nan,

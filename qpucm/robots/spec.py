@@ -1,4 +1,5 @@
-"""A scenario's ``robot:``: a built-in name, or a mapping that declares any Pinocchio arm.
+"""A scenario's ``robot:``: a built-in name, a mapping that declares any Pinocchio arm, or a
+PI hexapod controller (``{type: pi-gcs, host, port}``: :mod:`qpucm.gcs`).
 
 ::
 
@@ -33,6 +34,7 @@ import numpy as np
 
 from qpucm.exceptions import ConfigError, quote
 from qpucm.fields import Fields
+from qpucm.gcs.options import PI_GCS_TYPE, PIGCSOptions, parse_pi_gcs
 from qpucm.geometry.se3 import Pose
 from qpucm.robots import ROBOT_NAMES, load_robot
 from qpucm.units import M_PER_MM, RAD_PER_DEG
@@ -41,7 +43,7 @@ if TYPE_CHECKING:
     from qpucm.robots.base import Robot
 
 BUILTIN_ROBOTS = ROBOT_NAMES
-ROBOT_TYPES = ("pinocchio",)
+ROBOT_TYPES = ("pinocchio", PI_GCS_TYPE)
 #: Mount translations and limits of a prismatic joint: ``|x| <= 10 m``; angles: ``|x| <= 3600 deg``.
 MAX_MOUNT_MM, MAX_ANGLE_DEG = 10_000.0, 3600.0
 MAX_SPEED_DEG_S, MAX_SPEED_MM_S = 36_000.0, 10_000.0
@@ -77,6 +79,8 @@ class RobotSpec:
     limits: tuple[tuple[str, float | None, float | None, float | None], ...] = ()
     #: ``{joint: "revolute" | "prismatic"}``: the units the YAML gave its limits in
     limit_units: dict[str, str] = field(default_factory=dict, compare=False, hash=False)
+    #: ``type: pi-gcs``: the PI controller that drives the SpaceFAB model's hexapod
+    gcs: PIGCSOptions | None = None
 
     def build(self, field: str = "robot") -> Robot:
         """A new robot of this spec (unplaced); errors name ``field``'s keys."""
@@ -117,6 +121,8 @@ def parse_robot(raw: Any, base_dir: Path | None = None, field: str = "robot") ->
             f"must be {', '.join(BUILTIN_ROBOTS)} or a mapping {{type: pinocchio, model, "
             f"frame}}, got {quote(raw)}",
         )
+    if raw.get("type") == PI_GCS_TYPE:  # the SpaceFAB, driven through PI's controller
+        return RobotSpec("spacefab", gcs=parse_pi_gcs(raw, field))
     f = Fields(raw, field)
     f.string("type", choices=ROBOT_TYPES)
     model = _model_file(f.string("model"), base_dir)

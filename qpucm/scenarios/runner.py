@@ -1,4 +1,8 @@
-"""From a scenario to a run: place the robot, find the start pose, build the controller."""
+"""From a scenario to a run: place the robot, find the start pose, build the controller.
+
+The start poses are geometry (:mod:`qpucm.geometry.start`); the scenario's robot, extra
+constraints and start poses are built by :mod:`qpucm.scenarios.parts` (re-exported here, so
+``from qpucm.scenarios.runner import start_poses`` keeps working)."""
 
 from __future__ import annotations
 
@@ -11,67 +15,35 @@ import numpy as np
 from qpucm.constraints.base import Constraint
 from qpucm.controllers.base import Controller, Phase
 from qpucm.controllers.paper import PaperController
-from qpucm.exceptions import ConfigError, GeometryError, UnknownNameError
-from qpucm.geometry.poses import aligned_pose
-from qpucm.geometry.se3 import Array, Pose, so3_exp
-from qpucm.geometry.tools import Tool
-from qpucm.robots import Drive, Robot, load_robot
+from qpucm.exceptions import ConfigError, UnknownNameError
+from qpucm.geometry import start as geometry_start
+from qpucm.geometry.se3 import Array, Pose
+from qpucm.robots import Drive, Robot
 from qpucm.scenarios.dry_run import Builders, RunSpec, warm_up_run
 from qpucm.scenarios.model import CONTROLLERS, Scenario, check_outside_start
+from qpucm.scenarios.parts import extra_constraints, robot_constraints, scenario_robot, start_poses
 from qpucm.simulation.record import RunRecord
 from qpucm.simulation.simulator import Progress, Sensor, simulate
-from qpucm.tasks.geometry import snapshot
-from qpucm.tasks.lateral import LateralTask
-from qpucm.tasks.path_following import PathFollowingTask
+
+__all__ = [
+    "check_start",
+    "extra_constraints",
+    "make_controller",
+    "prepare",
+    "run_metadata",
+    "run_prepared",
+    "run_scenario",
+    "scenario_robot",
+    "start_poses",
+    "through_hole_pose",
+]
 
 
 def through_hole_pose(sc: Scenario, tip_world: Array, guess: Pose) -> Pose:
-    """Refine ``guess`` so the tip is at ``tip_world`` and the tool passes through O_r.
-
-    Gauss-Newton on the 5 conditions (tip position, 2 lateral rows) with the tasks' own
-    interaction matrices; the sixth direction keeps the guess's roll.
-    """
-    pose = guess
-    lateral = LateralTask()
-    for _ in range(200):
-        snap = snapshot(pose, sc.tool, sc.incision)
-        B = LateralTask.plane_basis(snap)
-        rhs = np.concatenate([pose.R.T @ (tip_world - snap.tip_world), -B @ snap.d])
-        if np.linalg.norm(rhs) < 1e-13:
-            return pose
-        J = np.vstack([PathFollowingTask.jacobian(snap), B @ lateral.jacobian(snap)])
-        xi = np.linalg.lstsq(J, rhs, rcond=None)[0]
-        scale = min(1.0, 0.2 / max(1e-12, float(np.linalg.norm(xi[3:]))))  # <= 0.2 rad a step
-        pose = pose.moved(xi * scale, 1.0)
-    raise GeometryError(
-        f"no start pose puts the tip at {np.round(tip_world * 1e3, 3).tolist()} mm with the "
-        "tool through the incision centre; check start.tip_offset_mm and the tool"
-    )
-
-
-def start_poses(sc: Scenario) -> tuple[Pose, Pose]:
-    """(home pose, start pose), both world <- R_e.
-
-    The home pose centres a limited robot's workspace: the tool aligned with the insertion
-    direction and passing through O_r, with the tip at the start of the path (inside
-    starts) or at O_r (outside starts). An outside start then offsets and tilts the tip.
-    """
-    inc, st = sc.incision, sc.start
-    if st.phase == "inside" and sc.path is not None:
-        tip = sc.path.start() + st.tip_offset
-        guess = aligned_pose(sc.tool, inc.normal, tip, st.roll)
-        home = through_hole_pose(sc, tip, guess)
-        start = Pose(so3_exp(st.tilt) @ home.R, home.p)
-        return home, _keep_tip(start, home, sc.tool)
-    home = aligned_pose(sc.tool, inc.normal, inc.centre, st.roll)
-    R = so3_exp(st.tilt) @ home.R
-    tip = inc.centre + st.tip_offset
-    return home, Pose(R, tip - R @ sc.tool.tip)
-
-
-def _keep_tip(pose: Pose, ref: Pose, tool: Tool) -> Pose:
-    """``pose`` translated so that its tip is where ``ref``'s tip is."""
-    return Pose(pose.R, ref.act(tool.tip) - pose.R @ tool.tip)
+    """Refine ``guess`` (world <- R_e) so the tip is at ``tip_world`` (3,), world, m, and the
+    scenario's tool passes through its incision centre O_r
+    (:func:`qpucm.geometry.start.through_hole_pose`)."""
+    return geometry_start.through_hole_pose(sc.tool, sc.incision, tip_world, guess)
 
 
 def make_controller(
@@ -86,7 +58,7 @@ def make_controller(
     name = name or sc.controller
     args = (robot, sc.tool, sc.incision, sc.path, sc.gains)
     phase: Phase = "inside" if sc.start.phase == "inside" else "outside"
-    extra = [*extra_constraints(sc), *constraints]
+    extra = [*extra_constraints(sc), *robot_constraints(sc, robot), *constraints]
     if name == "paper":
         return PaperController(*args, phase=phase, safety=sc.safety, constraints=extra, **sc.paper)
     if name == "qp":
@@ -98,16 +70,6 @@ def make_controller(
             *args, phase=phase, options=opts, dt=sc.dt, safety=sc.safety, constraints=extra
         )
     raise UnknownNameError("controller", name, CONTROLLERS)
-
-
-def extra_constraints(sc: Scenario) -> list[Constraint]:
-    """The scenario's ``constraints:`` entries as constraint objects (new ones per call)."""
-    from qpucm.scenarios.extra_constraints import make_extra_constraint
-
-    return [
-        make_extra_constraint(spec, f"constraints[{k}]", sc.incision)
-        for k, spec in enumerate(sc.constraints)
-    ]
 
 
 def prepare(
@@ -146,11 +108,6 @@ def prepare(
     builders = Builders(make_controller, start_poses)
     warm_up_run(RunSpec(sc, robot, q0, controller, solver, constraints, builders), ctrl)
     return ctrl, drive
-
-
-def scenario_robot(sc: Scenario) -> Robot:
-    """A new robot of the scenario's ``robot:`` entry (unplaced)."""
-    return sc.robot_spec.build() if sc.robot_spec is not None else load_robot(sc.robot)
 
 
 def check_start(sc: Scenario, ctrl: Controller, q0: Array) -> None:

@@ -129,6 +129,9 @@ class QPProblem:
     lb: Array | None = None
     ub: Array | None = None
     cones: list[SecondOrderCone] = field(default_factory=list)
+    #: The solutions' ``residual`` is this problem's (False: 0.0 for any finite x, for a
+    #: caller that checks the rows itself, as the compiled step does in its kernels).
+    checks_residual: bool = True
 
     def __post_init__(self) -> None:
         self.P = _as_float_array(self.P, "P", 2)
@@ -172,6 +175,7 @@ class QPProblem:
         self = cls.__new__(cls)
         self.P, self.q, self.G, self.h, self.A, self.b = P, q, G, h, A, b
         self.lb, self.ub, self.cones = lb, ub, cones
+        self.checks_residual = True
         return self
 
     @property
@@ -260,7 +264,12 @@ class QPSolution:
         Args:
             times: (setup_time_s, solve_time_s).
         """
-        residual = problem.residual(x) if ok and x is not None else math.inf
+        if not ok or x is None:
+            residual = math.inf
+        elif problem.checks_residual:
+            residual = problem.residual(x)
+        else:  # the caller checks the rows itself: only a non-finite x is refused here
+            residual = 0.0 if math.isfinite(float(np.sum(x))) else math.inf
         found = ok and math.isfinite(residual)
         if ok and not found:
             status = f"{status} (x not finite)"

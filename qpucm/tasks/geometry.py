@@ -16,6 +16,7 @@ import numpy as np
 from qpucm.exceptions import GeometryError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array, Pose, orthogonal_basis
+from qpucm.geometry.start import lateral_interaction_matrix
 from qpucm.geometry.tools import Tool, ToolPoint
 from qpucm.kernels.linalg import dot
 
@@ -104,26 +105,13 @@ class Snapshot:
 
         ``L = W - C = P W`` with ``W = (-I, [r]_x)`` (:func:`world_point_rate_matrix`),
         ``C`` of :func:`closest_point_rate_matrix` and ``P = I - t t' / (1 - d.kappa)``
-        (``P = I`` when p_t' is clamped); row i is ``(-P_i, P_i x r)``. On floats.
+        (``P = I`` when p_t' is clamped); row i is ``(-P_i, P_i x r)``
+        (:func:`qpucm.geometry.start.lateral_interaction_matrix`).
         """
-        r0, r1, r2 = self.r.tolist()
-        if self.closest.clamped:
-            P = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
-        else:
+        if not self.closest.clamped:
             _check_thales(self)
-            t0, t1, t2 = self.closest.tangent.tolist()
-            k = 1.0 / self.thales
-            u0, u1, u2 = t0 * k, t1 * k, t2 * k
-            P = (
-                (1.0 - t0 * u0, -t0 * u1, -t0 * u2),
-                (-t1 * u0, 1.0 - t1 * u1, -t1 * u2),
-                (-t2 * u0, -t2 * u1, 1.0 - t2 * u2),
-            )
-        return np.array(
-            [
-                [-p0, -p1, -p2, p1 * r2 - p2 * r1, p2 * r0 - p0 * r2, p0 * r1 - p1 * r0]
-                for p0, p1, p2 in P
-            ]
+        return lateral_interaction_matrix(
+            self.r, self.closest.tangent, self.closest.clamped, self.thales
         )
 
     @_cached

@@ -41,7 +41,7 @@ import numpy as np
 
 from qpucm.controllers.margins import unique_names
 from qpucm.geometry.se3 import Array, Pose
-from qpucm.scenarios.runner import extra_constraints, scenario_robot, start_poses
+from qpucm.scenarios.parts import extra_constraints, scenario_robot, start_poses
 from qpucm.viz.drawings import (
     DRAWINGS,
     ArmDrawing,

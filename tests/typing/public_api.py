@@ -11,6 +11,19 @@ import qpucm
 from qpucm.geometry.se3 import Array
 
 
+def _floor_rows(
+    R: Array, p: Array, J: Array, q: Array, dt: float, params: Array, M: Array, v: Array
+) -> None:
+    """A KernelConstraint's rows (numba compiles it): ``p_z + dt v_z >= z0``, in mm."""
+    for j in range(J.shape[1]):
+        M[0, j] = -1e3 * dt * (R[2, 0] * J[0, j] + R[2, 1] * J[1, j] + R[2, 2] * J[2, j])
+    v[0] = 1e3 * (p[2] - params[0] - params[1])
+
+
+def _floor_margin(R: Array, p: Array, q: Array, params: Array) -> float:
+    return float(p[2] - params[0])
+
+
 class AboveSurface:
     """A constraint of the user's own, as in docs/guides/own_constraint.md: the protocol
     must accept a plain class."""
@@ -67,6 +80,7 @@ def from_parts() -> Array:
         qpucm.UCMPort(incision),
         qpucm.Canal(np.zeros((2, 3)), np.array([1e-3, 1e-3])),
         qpucm.DirectionCone(incision, 0.3),
+        qpucm.KernelConstraint("floor", "ineq", 1, _floor_rows, _floor_margin, [0.0, 1e-6]),
     ]
     assert robot.limits is not None  # the ideal robot has none: typed as optional
     strokes = qpucm.JointStrokes(robot.limits)

@@ -1,0 +1,218 @@
+"""A constraint written as two numba functions, which the compiled step calls from its
+kernels (at the built-ins' speed) and every other controller calls from Python.
+
+Write the rows and the true margin as plain functions that numba can compile::
+
+    def organ_rows(R, p, J, q, dt, params, M, v):
+        ...  # fill M (k, nv) and v (k,): the rows M @ qdot <= v (or ==)
+
+    def organ_margin(R, p, q, params):
+        return ...  # the true signed margin at the pose (R, p), SI: >= 0 holds
+
+    organ = qpucm.KernelConstraint("organ", "ineq", 1, organ_rows, organ_margin, params)
+
+Arguments, all float64: ``R`` (3, 3) and ``p`` (3,), the pose ``world <- R_e`` of the tool
+frame (m); ``J`` (6, nv), the body Jacobian of R_e at ``q`` (twist ``(v, omega)`` in R_e
+per unit of qdot); ``q`` (nq,), the joint values; ``dt``, the period Te (s); ``params``
+(n,), the constraint's parameters (SI; the values given at construction, read-only to it);
+``M`` (k, nv) and ``v`` (k,), written by the rows function. The rows follow qpucm's
+convention: millimetres of motion over one step (``M`` in mm per unit of qdot, Te
+included; ``v`` in mm), so that solver tolerances read in mm (:mod:`qpucm.constraints`).
+
+Any function they call must be a numba function too (``@numba.njit``). The functions are
+compiled once per process when the first controller uses the constraint
+(a few seconds; they are not cached on disk): the compiled step then calls them through a
+C entry point (:mod:`qpucm.kernels.plugins`) and does not compile itself again. Their rows
+are checked every step as every constraint's are (finite values; the kind and shape are
+fixed here), and their margin is graded at the pose the robot reached.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING, Any
+
+import numba
+import numpy as np
+from numba import types
+
+from qpucm.constraints.base import Margin, Rows
+from qpucm.exceptions import ConfigError
+from qpucm.kernels import plugins as kp
+
+if TYPE_CHECKING:
+    from qpucm.geometry.se3 import Array
+    from qpucm.tasks.state import State
+
+_ENTRY = types.int32(
+    types.CPointer(types.float64), types.CPointer(types.float64),
+    types.CPointer(types.int64), types.int32,
+)  # fmt: skip
+KINDS = ("eq", "ineq")
+
+
+class KernelConstraint:
+    """A hard constraint from two numba-compilable functions (see the module).
+
+    Args:
+        name: the constraint's name (records, messages).
+        kind: ``"ineq"`` (``M x <= v``) or ``"eq"`` (``M x == v``).
+        n_rows: k, the rows it writes every step (>= 1).
+        rows: ``rows(R, p, J, q, dt, params, M, v) -> None``.
+        margin: ``margin(R, p, q, params) -> float``, SI (m, or rad for an angle).
+        params: its parameters (n,), SI, finite; copied.
+        quantity: what the margin measures, for messages (``"clearance"``).
+        unit: the margin's unit, ``"m"`` or ``"rad"``.
+
+    Raises:
+        ConfigError: naming the argument (``KernelConstraint.kind``...) and what is allowed.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        kind: str,
+        n_rows: int,
+        rows: Callable[..., None],
+        margin: Callable[..., float],
+        params: Sequence[float] | Array = (),
+        quantity: str = "margin",
+        unit: str = "m",
+    ) -> None:
+        if not isinstance(name, str) or not name:
+            raise ConfigError("KernelConstraint.name", f"must be a non-empty str, got {name!r}")
+        if kind not in KINDS:
+            raise ConfigError("KernelConstraint.kind", f"{kind!r}; allowed: {', '.join(KINDS)}")
+        if isinstance(n_rows, bool) or not isinstance(n_rows, int) or n_rows < 1:
+            raise ConfigError("KernelConstraint.n_rows", f"must be an int >= 1, got {n_rows!r}")
+        if unit not in ("m", "rad"):
+            raise ConfigError("KernelConstraint.unit", f"{unit!r}; allowed: m, rad")
+        for label, fn in (("rows", rows), ("margin", margin)):
+            if not callable(fn):
+                raise ConfigError(f"KernelConstraint.{label}", "must be a function")
+        values = np.array(params, dtype=np.float64).ravel()
+        if not np.isfinite(values).all():
+            raise ConfigError("KernelConstraint.params", "must be finite numbers (SI)")
+        self.name, self.kind, self.n_rows = name, kind, n_rows
+        self.quantity, self.unit = quantity, unit
+        # at least one slot: a C array of no entries is no array
+        self.params = values if values.size else np.zeros(1)
+        self.params.flags.writeable = False
+        self.n_params = values.size
+        self._rows = _jitted(rows)
+        self._margin = _jitted(margin)
+        self._entry: Any = None
+
+    # -- the Constraint protocol (the reference step, the paper's controller) --------------
+
+    def rows(self, state: State) -> Rows:
+        """Its rows at ``state`` (one instrument), from its rows function."""
+        inst = state.main
+        nv = inst.J.shape[1]
+        M, v = np.zeros((self.n_rows, nv)), np.zeros(self.n_rows)
+        q = np.ascontiguousarray(inst.q, dtype=np.float64)
+        R, p = _c(inst.pose.R), _c(inst.pose.p)
+        self._rows(R, p, _c(inst.J), q, float(state.dt), self.params, M, v)
+        return Rows(self.kind, state.widen(M) if state.nx != nv else M, v, name=self.name)  # type: ignore[arg-type]
+
+    def margin(self, state: State) -> Margin:
+        """Its true margin at ``state``'s pose, from its margin function."""
+        inst = state.main
+        return self.margin_at(inst.pose.R, inst.pose.p, inst.q)
+
+    def margin_at(self, R: Array, p: Array, q: Array) -> Margin:
+        """Its true margin at the pose ``world <- R_e = (R, p)`` and joint values ``q``."""
+        q64 = np.ascontiguousarray(q, dtype=np.float64)
+        m = float(self._margin(_c(R), _c(p), q64, self.params))
+        return Margin(self.name, self.quantity, m, 0.0, m, self.unit, "0")
+
+    # -- the compiled step ----------------------------------------------------------------
+
+    def address(self) -> int:
+        """The address of its C entry point (:mod:`qpucm.kernels.plugins`), compiled at the
+        first call."""
+        if self._entry is None:
+            self._entry = _entry_point(self._rows, self._margin)
+        return int(self._entry.address)
+
+
+def _c(a: Array) -> Array:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+def _jitted(fn: Callable[..., Any]) -> Any:
+    """``fn`` as a numba dispatcher (itself when it is one already)."""
+    if isinstance(fn, numba.core.registry.CPUDispatcher):
+        return fn
+    return numba.njit(fn)
+
+
+def _entry_point(rows: Any, margin: Any) -> Any:
+    """The ``numba.cfunc`` ``int f(double *io, double *params, int64 *dims, int op)`` that
+    calls ``rows`` (OP_ROWS) or ``margin`` (OP_MARGIN) on views of ``io``."""
+    from numba import carray as c_array
+
+    j0 = kp.IO_J
+
+    @numba.cfunc(_ENTRY)  # type: ignore[misc]
+    def entry(io: Any, params: Any, dims: Any, op: int) -> int:
+        nv, nq, k, n_par = dims[0], dims[1], dims[2], dims[3]
+        oq = j0 + 6 * nv
+        om = oq + nq + 2
+        ov = om + k * nv
+        buf = c_array(io, (ov + k,))
+        par = c_array(params, (max(n_par, 1),))[:n_par]
+        R = buf[0:9].reshape((3, 3))
+        p = buf[9:12]
+        q = buf[oq : oq + nq]
+        if op == 1:
+            buf[oq + nq + 1] = margin(R, p, q, par)
+            return 0
+        J = buf[j0:oq].reshape((6, nv))
+        rows(R, p, J, q, buf[oq + nq], par, buf[om:ov].reshape((k, nv)), buf[ov : ov + k])
+        return 0
+
+    return entry
+
+
+def plug_table(
+    plugs: Sequence[KernelConstraint], nv: int, nq: int, rows_at: Sequence[int]
+) -> tuple[Array, Array]:
+    """The kernels' table of ``plugs`` and its float64 buffer (:mod:`qpucm.kernels.plugins`),
+    the rows of plug-in ``i`` starting at row ``rows_at[i]`` of the QP's rows ``A`` (the
+    lateral rows are its first)."""
+    sizes = [kp.io_offsets(nv, nq, c.n_rows)[-1] for c in plugs]
+    total = sum(sizes) + sum(c.params.size for c in plugs)
+    pio = np.zeros(max(total, 1))
+    plug = np.zeros((len(plugs), kp.WIDTH), dtype=np.int64)
+    at = 0
+    for i, c in enumerate(plugs):
+        io_at, par_at = at, at + sizes[i]
+        pio[par_at : par_at + c.params.size] = c.params
+        at = par_at + c.params.size
+        plug[i, kp.PL_NV : kp.PL_NPAR + 1] = (nv, nq, c.n_rows, c.n_params)
+        plug[i, kp.PL_AT], plug[i, kp.PL_ROW], plug[i, kp.PL_K] = io_at, rows_at[i], c.n_rows
+        plug[i, kp.PL_EQ] = c.kind == "eq"
+        plug[i, kp.PL_FN] = c.address()
+    base = pio.ctypes.data
+    for i in range(len(plugs)):
+        plug[i, kp.PL_IO] = base + 8 * plug[i, kp.PL_AT]
+        plug[i, kp.PL_PAR] = base + 8 * (plug[i, kp.PL_AT] + sizes[i])
+        plug[i, kp.PL_DIMS] = plug.ctypes.data + 8 * (i * kp.WIDTH + kp.PL_NV)
+    return plug, pio
+
+
+def not_finite_fault(c: KernelConstraint, pio: Array, plug_row: Array) -> str:
+    """Why plug-in ``c``'s last rows (in ``pio``) cannot enter the QP: the first value that
+    is not finite, named as :meth:`qpucm.constraints.base.Rows.fault` names it."""
+    nv, nq, k = int(plug_row[kp.PL_NV]), int(plug_row[kp.PL_NQ]), int(plug_row[kp.PL_K])
+    _, _, _, om, ov, end = kp.io_offsets(nv, nq, k)
+    at = int(plug_row[kp.PL_AT])
+    M, v = pio[at + om : at + ov].reshape(k, nv), pio[at + ov : at + end]
+    for label, a in (("M", M), ("v", v)):
+        bad = np.argwhere(~np.isfinite(a))
+        if bad.size:
+            where = bad[0]
+            cell = f"row {where[0]}" + (f", column {where[1]}" if len(where) > 1 else "")
+            return f"{label} holds {a[tuple(where)]} at {cell}"
+    return "a value that is not finite"  # pragma: no cover - the kernel saw one

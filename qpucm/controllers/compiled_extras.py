@@ -1,0 +1,281 @@
+"""The compiled step's extra constraints and other solvers: the parts of a step that are
+Python's (:class:`qpucm.controllers.compiled.CompiledStep` inherits them).
+
+* A user's plain-Python constraints (:class:`~qpucm.controllers.python_rows.PythonRows`):
+  graded at the reached pose and their rows written between the step's two kernel calls.
+* Plug-ins (:class:`~qpucm.constraints.kernel.KernelConstraint`): the kernels call them; here
+  only their margins for the record, their breaches and their faults become Python objects.
+* Another solver than DAQP (:class:`~qpucm.controllers.compiled_solver.SolverBackend`): the
+  kernels build the problem, the backend solves it; the refinements and the correction
+  rounds are the kernels' own (``post``, ``correct``), called around each solve.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+from qpucm.constraints.base import Margin
+from qpucm.constraints.kernel import KernelConstraint, not_finite_fault
+from qpucm.controllers.base import StepRecord, check_margins
+from qpucm.controllers.python_rows import PythonRows
+from qpucm.exceptions import QpucmError, RowsError
+from qpucm.geometry.se3 import Array, Pose
+from qpucm.kernels import daqp_c
+from qpucm.kernels import fused as fz
+from qpucm.tasks.state import InstrumentState, State
+
+if TYPE_CHECKING:
+    from qpucm.controllers.compiled_solver import DAQPModel, SolverBackend
+    from qpucm.controllers.qp import QPController
+
+#: A step's code (beyond the kernels' bits) when the plain-Python constraints stop it.
+PYTHON_STOP = 1 << 20
+
+
+class EngineHandover(QpucmError):
+    """The compiled step cannot go on with this controller's constraints: the ``auto``
+    engine runs the reference step from this step on (caught by the controller)."""
+
+
+def _jacobian(q: Array) -> Array:  # pragma: no cover - the states hold their J
+    raise AssertionError("a compiled step's state holds its Jacobian")
+
+
+class ExtraSteps:
+    """The Python parts of a compiled step (see the module): methods of
+    :class:`~qpucm.controllers.compiled.CompiledStep`, on its attributes."""
+
+    ctl: QPController
+    solver: DAQPModel
+    backend: SolverBackend | None
+    python: PythonRows | None
+    plugs: list[KernelConstraint]
+    plug: Array
+    pio: Array
+    P: Array
+    W: Array
+    off: Array
+    R: Array
+    p: Array
+    J: Array
+    Rm: Array
+    pm: Array
+    c: Array
+    outcome: tuple[str, int, float]
+    rcm: bool
+    _cols: slice
+    _state: State | None
+    _graded_at: int
+    _python_why: str
+    _first: int
+    _py_rows: tuple[Array, Array, Array]
+    _extra_is_plug: list[bool]
+    _plug_margin_at: Array
+
+    if TYPE_CHECKING:  # CompiledStep's and StepSetup's
+
+        def _step_kernel(self, q: Array, mode: int = fz.FULL) -> int: ...
+        def _post(self, op: int) -> float: ...
+        def _correct(self, q: Array, op: int) -> int: ...
+        def view(self, name: str) -> Array: ...
+        def _arrange_block(self, n_eq: int, n_in: int) -> None: ...
+        def _bind_kernel_arguments(self) -> None: ...
+        def _bind_backend(self, first: int) -> None: ...
+
+    def _split_step(self, q: Array, k: int) -> int:
+        """A FULL step in two kernel calls around Python: the kinematics and the monitor;
+        the plain-Python constraints' margins at the reached pose and their rows; the
+        problem and its solves (in the kernels with DAQP, else the problem in the kernels
+        and the backend's solves). Returns what a FULL call returns, or the monitor's
+        codes, with :data:`PYTHON_STOP` when these constraints stop the robot."""
+        code = self._step_kernel(q, fz.SENSE)
+        if code:  # flagged: graded on the caller's path, which may still build and solve
+            return code
+        if self.python is not None:
+            stop = self._python_grade(q, k)
+            if stop:
+                return stop
+            if self._python_rows(q, k):
+                return PYTHON_STOP
+        if self.backend is None:
+            return self._step_kernel(q, fz.BUILD_SOLVE)
+        code = self._step_kernel(q, fz.BUILD)
+        return code or fz.SOLVED | self._backend_solve(q)
+
+    def _backend_solve(self, q: Array) -> int:
+        """The step's solves with the backend (as :func:`qpucm.kernels.fused.solve_step`
+        makes them with DAQP: the refinements, the seeded corrections, each round's motion
+        and mismatch in the kernels); ``outcome`` set. Returns NOT_FOUND, SETTLED or
+        UNSETTLED."""
+        acc = self.solver.ws.acc
+        acc[daqp_c.ACC_SECONDS] = acc[daqp_c.ACC_SOLVES] = acc[daqp_c.ACC_ITERS] = 0.0
+        o = self.ctl.options
+        if not self._backend_group(o.refinements):
+            self._post(fz.FORGET)
+            return fz.NOT_FOUND
+        if o.corrections <= 0 or self._post(fz.NEEDS_CORRECTION) == 0.0:
+            self._post(fz.FORGET)
+            fz.step_twist(self.P, self.W, self.off)
+            return fz.SETTLED
+        settled = False
+        for _ in range(o.corrections):
+            settled = self._correct(q, fz.ROUND) == 1
+            if settled:
+                break
+            self.solver.f[:] = self.c
+            if not self._backend_group(o.refinements):
+                break
+        self._post(fz.RECORD)
+        fz.step_twist(self.P, self.W, self.off)
+        return fz.SETTLED if settled else fz.UNSETTLED
+
+    def _backend_group(self, refinements: int) -> bool:
+        """A solve and its ``refinements`` (:func:`qpucm.kernels.fused.group`): True when
+        the first was accepted (``outcome`` the last accepted; else the failed one)."""
+        for i in range(refinements + 1):
+            if not self._backend_accepted(i < refinements):
+                return i > 0
+        return True
+
+    def _backend_accepted(self, refine: bool) -> bool:
+        """One backend solve, kept when found within the residual tolerance of the rows the
+        kernels built (:func:`qpucm.kernels.fused.post`); the solver's own time (its
+        ``setup_time_s + solve_time_s``) and iterations go to the step's counts."""
+        backend, sv = self.backend, self.solver
+        assert backend is not None
+        sol = backend.solve()
+        acc = sv.ws.acc
+        acc[daqp_c.ACC_SECONDS] += sol.setup_time_s + sol.solve_time_s
+        acc[daqp_c.ACC_SOLVES] += 1.0
+        acc[daqp_c.ACC_ITERS] += max(sol.iterations, 0)
+        if sol.x is None:
+            self.outcome = (sol.status, sol.iterations, math.inf)
+            return False
+        sv.x[:] = sol.x
+        res = self._post(fz.ACCEPT_REFINE if refine else fz.ACCEPT)
+        if res > self.ctl.options.residual_tolerance:
+            self.outcome = (f"{sol.status} but residual {res:.3g} mm", sol.iterations, res)
+            return False
+        self.outcome = (sol.status, sol.iterations, res)
+        return True
+
+    def _python_state(self, q: Array, R: Array, p: Array) -> State:
+        """The state the plain-Python constraints read: the pose ``world <- R_e = (R, p)``
+        and the Jacobian at ``q``, copied (a constraint may keep what it is given)."""
+        ctl = self.ctl
+        J = self.J.copy()
+        inst = InstrumentState(ctl.tool, q, Pose(R.copy(), p.copy()), _jacobian, self._cols, _J=J)
+        return State((inst,), ctl.dt, J.shape[1])
+
+    def _python_grade(self, q: Array, k: int) -> int:
+        """Grade the plain-Python constraints at the reached pose (``forward(q)``, as the
+        reference monitor does); :data:`PYTHON_STOP` (the reason in ``_python_why``) for a
+        margin that cannot be graded, or a breach that stops the robot; else 0."""
+        ctl, py = self.ctl, self.python
+        assert py is not None
+        self._graded_at = k
+        self._state = state = self._python_state(q, self.R, self.p)
+        if not ctl._margins_checked:  # a margin() of the wrong type raises, naming it
+            check_margins(py.constraints, state)
+            ctl._margins_checked = True
+        fault = py.grade(state, ctl.monitor.tolerance)
+        if fault:
+            self._python_why = f"{fault} at step {k}"
+            return PYTHON_STOP
+        return PYTHON_STOP if py.breaches and ctl.stop_on_breach else 0
+
+    def _python_rows(self, q: Array, k: int) -> bool:
+        """The plain-Python constraints' rows at the pose the controller sees, checked and
+        written into the solver's extra block (made again when their layout changes);
+        True (the reason in ``_python_why``) when a row cannot enter the QP."""
+        py = self.python
+        assert py is not None
+        # the pose the controller sees: the graded one unless a sensor measured another
+        measured = self.P[fz.MEASURED] != 0.0
+        state = self._python_state(q, self.Rm, self.pm) if measured else self._state
+        assert state is not None  # graded first, every step
+        try:
+            rows = py.rows(state)
+        except RowsError as err:  # never dropped, never solved: the robot stops
+            self._hand_over(err, k)
+            self._python_why = f"{err} at step {k}; robot stopped"
+            return True
+        if not py.fits(rows):
+            self._resize(py.layout_of(rows))
+        py.write(rows, *self._py_rows)
+        return False
+
+    def _hand_over(self, err: RowsError, k: int) -> None:
+        """With ``qp.engine: auto``, a first inside step whose plain-Python rows the compiled
+        step cannot take (a cone, a box) hands the controller over to the reference step,
+        which runs this step again from its start (:class:`EngineHandover`; what ran of it
+        here touched the kernels' own state alone)."""
+        py, ctl = self.python, self.ctl
+        first = py is not None and py.layout is None
+        if first and ctl.options.engine == "auto" and err.kind in ("cone", "bounds"):
+            ctl.steps = k
+            raise EngineHandover(str(err)) from err
+
+    def _resize(self, layout: Any) -> None:
+        """A solver model with a Python block of ``layout`` (PythonRows.layout_of): cold."""
+        py = self.python
+        assert py is not None
+        n_eq, n_in = py.arrange(layout)
+        self._arrange_block(n_eq, n_in)
+        self._bind_kernel_arguments()
+        self._bind_backend(self._first)
+
+    def _python_breaches(self) -> list[Margin]:
+        """This step's breaches of the plain-Python constraints (they did not stop it)."""
+        return list(self.python.breaches) if self.python is not None else []
+
+    def _extra_values(self) -> list[float]:
+        """The extra constraints' margins of this step, in the controller's order: the
+        plug-ins' from the kernels' buffer, the plain-Python ones' from their grading."""
+        plugs = self.pio[self._plug_margin_at].tolist() if self.plugs else []
+        python = self.python.values if self.python is not None else []
+        ip = iq = 0
+        out = []
+        for is_plug in self._extra_is_plug:
+            if is_plug:
+                out.append(plugs[ip])
+                ip += 1
+            else:
+                out.append(python[iq])
+                iq += 1
+        return out
+
+    def _plug_breaches(self, k: int) -> list[Margin]:
+        """The plug-ins' margins below the tolerance at the reached pose (the kernels
+        flagged one); a margin that is not a number sets the reason to stop."""
+        tol = self.ctl.monitor.tolerance
+        out = []
+        for c, m in zip(self.plugs, self.pio[self._plug_margin_at].tolist(), strict=True):
+            if math.isnan(m):
+                self._python_why = self._python_why or (
+                    f"constraint {c.name!r}: margin(state) returned margin nan, expected a "
+                    f"number (SI); the constraint cannot be graded at step {k}"
+                )
+            elif m < -tol:
+                out.append(Margin(c.name, c.quantity, m, 0.0, m, c.unit, "0"))
+        return out
+
+    def _bad_plug_rows(self, k: int) -> StepRecord:
+        """The stop for a plug-in whose rows were not finite (the kernels' BAD_PLUG)."""
+        i = int(self.W[self.off[fz.O_DIAG] + 1])
+        c = self.plugs[i]
+        err = RowsError(c.name, c.kind, not_finite_fault(c, self.pio, self.plug[i]))
+        return self.ctl._stopped(f"{err} at step {k}; robot stopped", "bad rows")
+
+    def _python_ahead(self, q: Array) -> Margin | None:
+        """The first plain-Python constraint whose true margin at the pose ``best`` leads to
+        (``Rn``, ``pn``, after :meth:`_correct`'s MOTION) would be a breach, or None."""
+        Rn, pn = self.view("Rn").reshape(3, 3), self.view("pn")
+        ahead = [c.margin_at(Rn, pn, q) for c in self.plugs]
+        if self.python is not None:
+            ahead += self.python.margins_after(self._python_state(q, Rn, pn))
+        for m in ahead:
+            if isinstance(m, Margin) and self.ctl.breached(m):
+                return m
+        return None

@@ -1,0 +1,177 @@
+"""The compiled step's constraints that have no kernel: a user's plain-Python constraints.
+
+A constraint with the :class:`~qpucm.constraints.base.Constraint` protocol and no
+second-order correction (no ``corrected``) joins the compiled step as it is: once a step,
+its ``margin(state)`` is graded at the pose the robot reached and its ``rows(state)`` are
+checked and written into the solver's rows after the built-ins' ones; the rest of the step
+stays in the kernels. Its cost is its own Python time plus the bookkeeping here (the
+benchmark ``qpucm bench``'s user-constraint rows measure both).
+
+Rows are ``eq`` or ``ineq`` (:class:`~qpucm.constraints.base.Rows`); a cone or a box
+(:class:`~qpucm.constraints.base.Bounds`) has no place in the compiled step's problem:
+:meth:`PythonRows.layout` says so, and the ``auto`` engine then runs the reference step.
+The block keeps one kind together (the built-ins' kind first), so that a solver that takes
+equalities and inequalities apart gets each as one slice of the stacked arrays.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+from qpucm.constraints.base import Constraint, Margin, Rows, checked, margin_fault
+from qpucm.exceptions import RowsError
+
+if TYPE_CHECKING:
+    from qpucm.geometry.se3 import Array
+    from qpucm.tasks.state import State
+
+#: A layout: each constraint's kind and row count, in the order of the constraints.
+Layout = tuple[tuple[str, int], ...]
+
+
+def needs_reference(constraints: Sequence[Constraint]) -> str:
+    """Why these constraints cannot join the compiled step (``""`` when they can): a
+    second-order correction (``corrected``) needs the reference step's correction rounds."""
+    for c in constraints:
+        if callable(getattr(c, "corrected", None)):
+            return f"constraint {c.name!r} (it has a second-order correction, corrected())"
+    return ""
+
+
+class PythonRows:
+    """The plain-Python constraints of one compiled step (see the module).
+
+    Args:
+        constraints: the extra constraints, in the controller's order.
+        equality_first: the built-in rows before this block are equalities (RCM): this
+            block's equalities come first, then its inequalities (UCM: the other way).
+
+    Attributes:
+        layout: the kinds and row counts the solver's block was made for (None before the
+            first inside step).
+        values: each constraint's last graded margin (SI; NaN before the first).
+        breaches: the margins of the last grading that are breaches.
+    """
+
+    def __init__(self, constraints: Sequence[Constraint], equality_first: bool) -> None:
+        self.constraints = list(constraints)
+        self.names = [c.name for c in self.constraints]
+        self.equality_first = equality_first
+        self.layout: Layout | None = None
+        self.values = [math.nan] * len(self.constraints)
+        self.breaches: list[Margin] = []
+        self._order: list[int] = []  # the constraints in block order
+        self._starts: list[int] = []  # each constraint's first row in the block
+
+    # -- the rows ---------------------------------------------------------------------
+
+    def rows(self, state: State) -> list[Rows]:
+        """Each constraint's rows at ``state``, checked (kind, shapes, finiteness).
+
+        Raises:
+            RowsError: naming the constraint, the kind and the fault; a cone or a box
+                cannot enter the compiled step's problem (see :meth:`fault`).
+        """
+        out = []
+        for c in self.constraints:
+            try:
+                r = checked(c.rows(state), state.nx, c.name)
+            except RowsError as err:  # Rows(...) refused a kind before the name was known
+                raise err.naming(c.name) from err
+            if not isinstance(r, Rows) or r.kind == "cone":
+                kind = "bounds" if not isinstance(r, Rows) else "cone"
+                raise RowsError(c.name, kind, self.fault(kind))
+            out.append(r)
+        return out
+
+    @staticmethod
+    def fault(kind: str) -> str:
+        """Why rows of ``kind`` cannot enter the compiled step."""
+        return f"the compiled step takes eq and ineq rows; {kind} rows need qp.engine: reference"
+
+    def layout_of(self, rows: Sequence[Rows]) -> Layout:
+        """The layout of ``rows`` (one per constraint)."""
+        return tuple((r.kind, int(r.M.shape[0])) for r in rows)
+
+    def fits(self, rows: Sequence[Rows]) -> bool:
+        """``rows`` have the block's layout (kinds and row counts)."""
+        layout = self.layout
+        if layout is None:
+            return False
+        for r, (kind, n) in zip(rows, layout, strict=True):
+            if r.kind != kind or r.v.shape[0] != n:
+                return False
+        return True
+
+    def arrange(self, layout: Layout) -> tuple[int, int]:
+        """Take ``layout`` as the block's: the constraints' block order and first rows;
+        returns (equality rows, inequality rows) of the block."""
+        first = "eq" if self.equality_first else "ineq"
+        self._order = sorted(range(len(layout)), key=lambda i: layout[i][0] != first)
+        self._starts = [0] * len(layout)
+        at = 0
+        for i in self._order:
+            self._starts[i] = at
+            at += layout[i][1]
+        self.layout = layout
+        n_eq = sum(n for kind, n in layout if kind == "eq")
+        return n_eq, at - n_eq
+
+    def senses(self) -> list[bool]:
+        """For each row of the block, in block order: True for an equality."""
+        assert self.layout is not None
+        return [self.layout[i][0] == "eq" for i in self._order for _ in range(self.layout[i][1])]
+
+    def write(self, rows: Sequence[Rows], A: Array, upper: Array, lower: Array) -> None:
+        """``rows`` (of the block's layout) into the block: ``A`` (k, nx) its rows' matrix,
+        ``upper``, ``lower`` (k,) their bounds (an inequality's lower bound stays -inf)."""
+        for i, r in enumerate(rows):
+            at = self._starts[i]
+            n = r.v.shape[0]
+            A[at : at + n] = r.M
+            upper[at : at + n] = r.v
+            if r.kind == "eq":
+                lower[at : at + n] = r.v
+
+    # -- the margins ------------------------------------------------------------------
+
+    def grade(self, state: State, tolerance: float) -> str:
+        """Each constraint's true margin at ``state`` (the reached pose): ``values`` and
+        ``breaches`` (below ``-tolerance``); the reason to stop when a margin cannot be
+        graded (not a :class:`Margin`, or NaN), else ``""``. A constraint's own
+        ``precondition(state)``, when it has one, is asked too."""
+        self.breaches = breaches = []
+        values = self.values
+        for i, c in enumerate(self.constraints):
+            m = c.margin(state)
+            if not _plain(m):
+                fault = margin_fault(c.name, m)
+                if fault:
+                    values[i] = math.nan
+                    return fault
+            values[i] = v = float(m.margin)
+            if v < -tolerance:
+                breaches.append(m)
+        for c in self.constraints:
+            check = getattr(c, "precondition", None)
+            why = check(state) if check is not None else ""
+            if why:
+                return str(why)
+        return ""
+
+    def margins_after(self, state: State) -> list[Margin]:
+        """Each constraint's true margin at ``state`` (a predicted pose)."""
+        return [c.margin(state) for c in self.constraints]
+
+
+def _plain(m: object) -> bool:
+    """``m`` is a :class:`Margin` of three finite-or-infinite floats (the usual case, without
+    :func:`margin_fault`'s general checks)."""
+    if type(m) is not Margin:
+        return False
+    a, b, c = m.margin, m.value, m.bound
+    return (
+        type(a) is float and type(b) is float and type(c) is float and a == a and b == b and c == c
+    )

@@ -1,0 +1,95 @@
+"""The compiled step, open (issue 25 items 2 and 3): a user's plain-Python constraint and
+every solver run on it, with the rest of the step in the kernels.
+
+* A user's half-space (``test_margins.Floor``) that blocks the word: the compiled step's
+  commands are the reference step's (to 1e-12 relative: the same numbers in the same order,
+  seen equal bit for bit here), and the floor's true margin, recomputed from the recorded
+  poses, never goes below -1e-9 m while it does reach its bound.
+* Every native solver and a ``qpsolvers:`` name on the compiled step: the kernels build the
+  problem, the solver solves it on the step's own arrays; the commands are the reference
+  step's to 1e-9 relative (the solvers see the same problem; their warm starts follow the
+  same sequence), and their solves and times are counted.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_margins import FLOOR_BLOCKING_M, Floor
+
+import qpucm
+from qpucm.controllers.base import StepRecord
+from qpucm.scenarios.runner import run_prepared
+from qpucm.simulation.record import RunRecord
+from qpucm.solvers import available_solvers
+
+
+def _run(
+    name: str, overrides: list[str], solver: str | None = None, constraints: tuple = ()
+) -> tuple[qpucm.Controller, list[StepRecord], RunRecord]:
+    sc = qpucm.load_scenario(name, overrides)
+    ctrl, drive = qpucm.prepare(sc, "qp", solver, constraints=list(constraints))
+    steps: list[StepRecord] = []
+    step = ctrl.step
+
+    def recorded(q: np.ndarray, pose: object = None) -> StepRecord:
+        rec = step(q, pose)
+        steps.append(rec)
+        return rec
+
+    ctrl.step = recorded  # type: ignore[method-assign]
+    return ctrl, steps, run_prepared(sc, ctrl, drive)
+
+
+def _commands(steps: list[StepRecord]) -> np.ndarray:
+    return np.array([s.qdot for s in steps])
+
+
+@pytest.fixture(scope="module")
+def floor_runs() -> dict[str, tuple]:
+    out = {}
+    for engine in ("reference", "compiled"):
+        floor = Floor([0.0, 0.0, FLOOR_BLOCKING_M], [0.0, 0.0, 1.0])
+        over = ["max_time_s=8", f"qp.engine={engine}"]
+        out[engine] = (*_run("ucm-word-6.3", over, constraints=(floor,)), floor)
+    return out
+
+
+def test_a_users_plain_constraint_runs_on_the_compiled_step(floor_runs):
+    ctrl, steps, record, _ = floor_runs["compiled"]
+    assert ctrl.engine == "compiled"  # type: ignore[attr-defined]
+    ref = _commands(floor_runs["reference"][1])
+    got = _commands(steps)
+    assert got.shape == ref.shape
+    scale = np.abs(ref).max()
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12 * scale)
+
+
+def test_the_floor_holds_at_every_recorded_pose_and_binds(floor_runs):
+    ctrl, steps, record, floor = floor_runs["compiled"]
+    tip = ctrl.tool.tip
+    R, p = record.pose[:, :3, :3], record.pose[:, :3, 3]
+    height = (R @ tip + p)[:, 2] - FLOOR_BLOCKING_M  # from the poses, afresh
+    assert height.min() >= -1e-9
+    assert height.min() <= 1e-5  # it held the tool: the rows were in the QP
+    inside = [s for s in steps if s.phase == "inside"]
+    assert all("floor" in s.margins for s in inside)
+    np.testing.assert_allclose(record.margin_series("floor"), height, rtol=0, atol=1e-12)
+
+
+SOLVERS = [s for s in ("osqp", "proxqp", "clarabel", "qpsolvers:daqp") if s in available_solvers()]
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+def test_every_solver_runs_on_the_compiled_step(solver):
+    over = ["max_time_s=1.5"]
+    ctrl, steps, _ = _run("rcm-helix-6.2", [*over, "qp.engine=compiled"], solver)
+    assert ctrl.engine == "compiled"  # type: ignore[attr-defined]
+    _, ref_steps, _ = _run("rcm-helix-6.2", [*over, "qp.engine=reference"], solver)
+    assert len(steps) == len(ref_steps)
+    assert not any(s.stop for s in steps), steps[-1].reason
+    ref, got = _commands(ref_steps), _commands(steps)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-9 * np.abs(ref).max())
+    inside = [s for s in steps if s.phase == "inside"]
+    assert all(s.solves >= 1 and s.solve_s > 0.0 for s in inside)
+    assert [s.solves for s in inside] == [s.solves for s in ref_steps if s.phase == "inside"]
