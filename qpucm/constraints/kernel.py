@@ -123,7 +123,10 @@ class KernelConstraint:
     def margin_at(self, R: Array, p: Array, q: Array) -> Margin:
         """Its true margin at the pose ``world <- R_e = (R, p)`` and joint values ``q``."""
         q64 = np.ascontiguousarray(q, dtype=np.float64)
-        m = float(self._margin(_c(R), _c(p), q64, self.params))
+        return self.graded(float(self._margin(_c(R), _c(p), q64, self.params)))
+
+    def graded(self, m: float) -> Margin:
+        """The :class:`Margin` of the margin function's value ``m`` (SI; the bound is 0)."""
         return Margin(self.name, self.quantity, m, 0.0, m, self.unit, "0")
 
     # -- the compiled step ----------------------------------------------------------------

@@ -195,12 +195,18 @@ class ConstraintMonitor:
             allowed = CONTINUITY_FACTOR * dr / max(min(thales0, snap.thales), 1e-6)
             if abs(cp.s - s0) > allowed + CONTINUITY_SLACK:
                 return jump_message(s0, cp.s)
-        for c in self.inside:
-            check = getattr(c, "precondition", None)
-            why = check(state) if check is not None else ""
-            if why:
-                return str(why)
-        return ""
+        return first_precondition(self.inside, state)
+
+
+def first_precondition(constraints: Sequence[Constraint], state: State) -> str:
+    """Why the first of ``constraints`` that has a ``precondition(state)`` refuses ``state``,
+    or ``""``."""
+    for c in constraints:
+        check = getattr(c, "precondition", None)
+        why = check(state) if check is not None else ""
+        if why:
+            return str(why)
+    return ""
 
 
 def jump_message(s0: float, s1: float) -> str:

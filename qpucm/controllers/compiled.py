@@ -393,7 +393,7 @@ class CompiledStep(StepSetup, ExtraSteps):
             self.best.copy(), self.twist.copy(), ctl.phase, at_end != 0.0, False, "", lateral,
             fz.REGIONS[int(region)], math.nan, begun - t0, perf_counter() - begun - solve_s,
             solve_s, 0.0, status, int(iterations), res, 0.0, self._bound_mon - entered,
-            self._python_breaches() if self.python is not None else [],
+            self._python_breaches(),
             int(solves), int(total), self._margin_map(self._bound_mon - entered),
         )  # fmt: skip
         if stalled:

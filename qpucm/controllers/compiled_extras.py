@@ -258,7 +258,7 @@ class ExtraSteps:
                     f"number (SI); the constraint cannot be graded at step {k}"
                 )
             elif m < -tol:
-                out.append(Margin(c.name, c.quantity, m, 0.0, m, c.unit, "0"))
+                out.append(c.graded(m))
         return out
 
     def _bad_plug_rows(self, k: int) -> StepRecord:

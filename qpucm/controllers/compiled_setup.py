@@ -27,13 +27,14 @@ def unsupported(ctl: QPController) -> str:
     """Why the compiled step cannot run this controller (``""`` when it can)."""
     o = ctl.options
     path = ctl.path_task.path if ctl.path_task is not None else None
+    extra = needs_reference(ctl.extra_constraints)
     checks = (
         (o.hierarchy != "weighted", f"hierarchy {o.hierarchy}"),
         (ctl.incision.mode == "ucm" and o.ucm_form != "polyhedral", f"ucm_form {o.ucm_form}"),
         (o.on_infeasible != "stop", f"on_infeasible {o.on_infeasible}"),
         (ctl.pivot is not None, "pivot_weight > 0"),
         (o.feedforward, "feedforward"),
-        (bool(needs_reference(ctl.extra_constraints)), needs_reference(ctl.extra_constraints)),
+        (bool(extra), extra),
         (getattr(ctl.tool, "kernel_params", None) is None, f"tool {type(ctl.tool).__name__}"),
         (path is not None and path.kernel_table() is None, f"path {type(path).__name__}"),
     )

@@ -21,6 +21,7 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 from qpucm.constraints.base import Constraint, Margin, Rows, checked, margin_fault
+from qpucm.constraints.monitor import first_precondition
 from qpucm.exceptions import RowsError
 
 if TYPE_CHECKING:
@@ -154,12 +155,7 @@ class PythonRows:
             values[i] = v = float(m.margin)
             if v < -tolerance:
                 breaches.append(m)
-        for c in self.constraints:
-            check = getattr(c, "precondition", None)
-            why = check(state) if check is not None else ""
-            if why:
-                return str(why)
-        return ""
+        return first_precondition(self.constraints, state)
 
     def margins_after(self, state: State) -> list[Margin]:
         """Each constraint's true margin at ``state`` (a predicted pose)."""
