@@ -59,6 +59,13 @@ _EXPORTS = {
     "DirectionCone": "qpucm.constraints.cone",
     "JointStrokes": "qpucm.constraints.limits",
     "KernelConstraint": "qpucm.constraints.kernel",
+    "ToolClearance": "qpucm.constraints.clearance",
+    "ObstacleClearance": "qpucm.constraints.clearance",
+    # several instruments
+    "MultiScenario": "qpucm.scenarios.instruments",
+    "load_multi_scenario": "qpucm.scenarios.instruments",
+    "run_instruments": "qpucm.instruments.run",
+    "MultiRunRecord": "qpucm.instruments.record",
     # geometry and robots
     "Incision": "qpucm.geometry.incision",
     "Pose": "qpucm.geometry.se3",
@@ -102,6 +109,12 @@ __all__ = [
     "DirectionCone",
     "JointStrokes",
     "KernelConstraint",
+    "ToolClearance",
+    "ObstacleClearance",
+    "MultiScenario",
+    "load_multi_scenario",
+    "run_instruments",
+    "MultiRunRecord",
     "Incision",
     "Pose",
     "Drive",
@@ -126,6 +139,7 @@ def __dir__() -> list[str]:
 if TYPE_CHECKING:  # for type checkers and IDEs; at run time the names load on first use
     from qpucm.constraints.base import Bounds, Constraint, Margin, Rows
     from qpucm.constraints.canal import Canal
+    from qpucm.constraints.clearance import ObstacleClearance, ToolClearance
     from qpucm.constraints.cone import DirectionCone
     from qpucm.constraints.kernel import KernelConstraint
     from qpucm.constraints.limits import JointStrokes
@@ -138,11 +152,14 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time the names load on f
     from qpucm.controllers.qp import QPController, QPOptions
     from qpucm.geometry.incision import Incision
     from qpucm.geometry.se3 import Pose
+    from qpucm.instruments.record import MultiRunRecord
+    from qpucm.instruments.run import run_instruments
     from qpucm.qp.builder import build_qp
     from qpucm.qp.solve import solve
     from qpucm.robots.base import Drive
     from qpucm.robots.ideal import IdealRobot
     from qpucm.robots.pinocchio_robot import PinocchioRobot
+    from qpucm.scenarios.instruments import MultiScenario, load_multi_scenario
     from qpucm.scenarios.model import Scenario, load_scenario
     from qpucm.scenarios.runner import prepare, run_scenario
     from qpucm.simulation.record import RunRecord

@@ -141,6 +141,13 @@ def _add_bench(b: argparse.ArgumentParser) -> None:
         "--no-startup", action="store_true", help="skip the cold/warm start-up processes"
     )
     b.add_argument(
+        "--instruments",
+        action="store_true",
+        help="instead: only the rows of several instruments and the anatomy (endonasal-2's "
+        "coupled step against one instrument's, anatomy-vessel with and without its mesh, "
+        "coal's distance query), with issue 27's speed targets",
+    )
+    b.add_argument(
         "--loop",
         action="store_true",
         help="instead: the QP at 1 kHz against a robot served by another process, through "
@@ -255,6 +262,8 @@ def _run(args: argparse.Namespace) -> int:
 
     _check_run_outputs(args)  # before any work: a run's results are never lost to a typo
     _check_live_options(args)
+    if _several_instruments(args.scenario):
+        return _run_instruments(args)
     sc = load_scenario(args.scenario, args.set)
     ctrl, drive = prepare(sc, args.controller, args.solver)  # every check before the bar
     warning = sc.safety.warning()  # lowering safety is said aloud, before anything runs
@@ -303,6 +312,53 @@ def _run(args: argparse.Namespace) -> int:
     from qpucm.simulation.record import exit_status
 
     return exit_status(record)  # 0 completed, 1 stopped short, 3 any breach
+
+
+def _several_instruments(name: str) -> bool:
+    """Whether the scenario ``name`` (a built-in or a file) has ``instruments:`` or
+    ``obstacles:`` (:mod:`qpucm.scenarios.instruments`)."""
+    from qpucm.scenarios import builtin_names
+    from qpucm.scenarios.instruments import instrument_scenario_names, is_multi
+    from qpucm.scenarios.model import load_spec
+
+    if name in instrument_scenario_names():
+        return True
+    return name not in builtin_names() and is_multi(load_spec(name))
+
+
+#: ``qpucm run`` options that a run of several instruments does not take (yet).
+_SINGLE_ONLY = (("--link", "link"), ("--live", "live"), ("--plot", "plot"))
+
+
+def _run_instruments(args: argparse.Namespace) -> int:
+    """``qpucm run`` of a scenario with several instruments, or one among obstacles."""
+    from qpucm.instruments.record import multi_exit_status
+    from qpucm.instruments.run import run_instruments
+    from qpucm.report.tables import multi_summary
+    from qpucm.scenarios.instruments import load_multi_scenario
+
+    for flag, attr in _SINGLE_ONLY:
+        if getattr(args, attr):
+            raise ConfigError(flag, "is not available for a scenario with several instruments")
+    ms = load_multi_scenario(args.scenario, args.set)
+    mode = "paper" if args.controller == "paper" else None
+    if args.controller not in (None, "paper", "qp"):
+        raise ConfigError("--controller", f"{args.controller!r}; allowed: paper, qp")
+    if args.check:
+        names = ", ".join(i.name for i in ms.instruments)
+        print(f"{ms.name}: valid ({len(ms.instruments)} instruments: {names}); not run")
+        return 0
+    progress = None if args.quiet or args.json == "-" else _Bar()
+    try:
+        record = run_instruments(ms, mode, args.solver, progress)
+    finally:
+        if progress is not None:
+            progress.close()
+    metrics = record.metrics()
+    _write_outputs(args, record, metrics, ms)
+    if not args.quiet and args.json != "-":
+        print(multi_summary(metrics))
+    return multi_exit_status(record)
 
 
 def _check_live_options(args: argparse.Namespace) -> None:
@@ -391,10 +447,21 @@ def _output_writers(
     if args.plot is not None:
         writers.append(("--plot", args.plot, lambda: _write_plots(args.plot, record, sc)))
     if args.html is not None:
-        from qpucm.viz.replay import write_replay_html
-
-        writers.append(("--html", args.html, lambda: write_replay_html(record, sc, args.html)))
+        writers.append(("--html", args.html, lambda: _write_html(args.html, record, sc)))
     return writers
+
+
+def _write_html(path: str, record: Any, sc: Any) -> None:
+    """The replay page of a run, of one instrument or of several."""
+    if hasattr(record, "pairs"):  # a MultiRunRecord
+        from qpucm.viz.instruments import write_multi_replay_html
+
+        scenarios = [inst.scenario for inst in sc.instruments]
+        write_multi_replay_html(record, scenarios, sc.obstacles, path)
+        return
+    from qpucm.viz.replay import write_replay_html
+
+    write_replay_html(record, sc, path)
 
 
 def _write_plots(folder: str, record: Any, sc: Any) -> None:

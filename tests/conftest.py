@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -18,3 +21,16 @@ def tools() -> dict[str, Tool]:
 @pytest.fixture()
 def incision() -> Incision:
     return Incision(np.zeros(3), np.array([0.0, 0.0, -1.0]), "ucm", 1e-3, 1.25e-3, 1.5e-3)
+
+
+@pytest.fixture()
+def short_tmp() -> Iterator[Path]:
+    """A temporary folder with a short path, for tests that compare a message holding a
+    path: messages shorten long paths, and pytest's own (``tmp_path``) grows under
+    pytest-xdist (``.../popen-gw0/...``). Removed after the test."""
+    import shutil
+    import tempfile
+
+    folder = Path(tempfile.mkdtemp(prefix="q"))
+    yield folder
+    shutil.rmtree(folder, ignore_errors=True)

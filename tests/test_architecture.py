@@ -62,6 +62,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("controllers", ("qpucm.controllers",)),
     ("simulation", ("qpucm.simulation", "qpucm.sensing")),
     ("configuration", ("qpucm.scenarios",)),
+    ("instruments", ("qpucm.instruments",)),  # several instruments: a run of runs
     (
         "front ends",
         (

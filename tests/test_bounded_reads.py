@@ -130,8 +130,8 @@ def test_a_device_as_the_csv_is_refused_without_reading_it(capsys, tmp_path, min
 
 
 @needs_root
-def test_a_device_as_the_scenario_or_the_spec_is_refused(capsys, tmp_path):
-    dev = str(_zero_device(tmp_path / "zero.yaml"))
+def test_a_device_as_the_scenario_or_the_spec_is_refused(capsys, short_tmp):
+    dev = str(_zero_device(short_tmp / "zero.yaml"))
     assert "zero.yaml: the file is a character device" in _cli(capsys, ["run", dev, "--check"])
     assert "is a character device" in _cli(capsys, ["sweep", dev, "--list"])
 

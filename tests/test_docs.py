@@ -27,7 +27,9 @@ AREAS = (
     "qp",
     "robots",
     "geometry",
+    "anatomy",
     "simulation",
+    "instruments",
 )
 
 

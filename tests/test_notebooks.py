@@ -15,7 +15,13 @@ from pathlib import Path
 import pytest
 
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
-NAMES = ("compare_controllers", "benchmark_solvers", "embed_controller", "sweep_noise_margin")
+NAMES = (
+    "compare_controllers",
+    "benchmark_solvers",
+    "embed_controller",
+    "sweep_noise_margin",
+    "two_instruments",
+)
 CELL_TIMEOUT_S = 180
 
 

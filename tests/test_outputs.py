@@ -319,7 +319,7 @@ def test_a_socket_is_refused(tmp_path):
 
 
 @root_only
-def test_compare_into_a_full_device_names_out_and_the_file(tmp_path, monkeypatch):
+def test_compare_into_a_full_device_names_out_and_the_file(short_tmp, monkeypatch):
     import qpucm.report.compare as compare
     from qpucm.report.results import JobResult
 
@@ -327,13 +327,13 @@ def test_compare_into_a_full_device_names_out_and_the_file(tmp_path, monkeypatch
         return [JobResult(job, {}, error="not run") for job in jobs]
 
     monkeypatch.setattr(compare, "run_jobs", not_run)
-    full = _device(tmp_path / "metrics.json", 7)
-    args = SimpleNamespace(scenario=["ucm-word-6.3"], quick=True, out=str(tmp_path), jobs=1)
+    full = _device(short_tmp / "metrics.json", 7)
+    args = SimpleNamespace(scenario=["ucm-word-6.3"], quick=True, out=str(short_tmp), jobs=1)
     with pytest.raises(OutputError) as info:
         compare.compare_main(args)
     assert str(info.value) == f"--out: cannot write '{full}': No space left on device"
     assert _is_char_device(full)
-    assert "ucm-word-6.3" in (tmp_path / "report.md").read_text()  # the rest is written
+    assert "ucm-word-6.3" in (short_tmp / "report.md").read_text()  # the rest is written
 
 
 def test_regular_files_are_still_replaced_atomically(tmp_path):

@@ -243,8 +243,8 @@ class MeshObstacle(Obstacle):
     ``BVHModelOBBRSS``.
 
     Attributes:
-        mesh: the :class:`TriangleMesh`. face_normals: (M, 3) unit normals ``(b - a) x
-        (c - a)`` (world, at rest; zero on degenerate triangles).
+        mesh: the :class:`TriangleMesh`. face_normals: (M, 3) unit normals
+            ``(b - a) x (c - a)`` (world, at rest; zero on degenerate triangles).
     """
 
     kind = "mesh"

@@ -41,7 +41,7 @@ from qpucm.exceptions import ConfigError
 from qpucm.geometry.se3 import Array
 from qpucm.geometry.tools import ArcTool, SplineTool, StraightTool, Tool, si_number
 
-#: Default bound on |d_chain - d_true|, m (issue 27: 1 um or below).
+#: Default bound on ``|d_chain - d_true|``, m (issue 27: 1 um or below).
 CHAIN_TOLERANCE_M = 1e-6
 #: The spline's sampled curvature is multiplied by this before it bounds a sagitta.
 SPLINE_CURVATURE_MARGIN = 1.25

@@ -209,6 +209,24 @@ class StepRecord:
     margins: dict[str, float] = field(default_factory=dict)
 
 
+@dataclass
+class StepStart:
+    """What :meth:`Controller.begin_step` found before any command.
+
+    Attributes:
+        k: the step's index. snap: the tool's geometry at the pose the controller sees.
+        verdict: the monitor's grades at the pose reached (``forward(q)``).
+        J: (6, nv) the body Jacobian at ``q`` (zeros when it could not be evaluated).
+        why: the reason the robot must stop now, or ``""``.
+    """
+
+    k: int
+    snap: Snapshot
+    verdict: Verdict
+    J: Array
+    why: str
+
+
 class Controller(ABC):
     """Base of the controllers: holds the scene and the phase/progress state.
 
@@ -265,6 +283,9 @@ class Controller(ABC):
         )
         self.dt = 0.01  # Te, s; the simulator sets the loop's period
         self.steps = 0  # steps since the last reset
+        #: the time of the pose being graded, s: ``k Te`` during step k (a moving obstacle
+        #: reads it through :attr:`State.t`); the loop sets it for the final pose
+        self.clock_s = 0.0
         self.extra_constraints: list[Constraint] = check_constraints(constraints)
         self._margins_checked = False  # the extra constraints' margin() types, at first use
         limits = robot.limits
@@ -295,7 +316,9 @@ class Controller(ABC):
     def state(self, q: Array, pose: Pose, snap: Snapshot | None = None) -> State:
         """The :class:`State` at configuration ``q`` (nq,) with the tool at ``pose``
         (world <- R_e), ``snap`` its already computed snapshot at the main incision."""
-        st = State.single(self.tool, q, pose, self.robot.jacobian, self.dt, self.robot.nv)
+        st = State.single(
+            self.tool, q, pose, self.robot.jacobian, self.dt, self.robot.nv, self.clock_s
+        )
         if snap is not None:
             st.main._snaps[id(self.incision)] = (self.incision, snap)
         return st
@@ -322,6 +345,7 @@ class Controller(ABC):
         """Back to the starting phase and the start of the path."""
         self.phase = self.start_phase
         self.steps = 0
+        self.clock_s = 0.0
         self.monitor.reset()
         self.progress.reset()
         self._entry = None
@@ -336,8 +360,18 @@ class Controller(ABC):
         grades ``forward(q)``, the pose the robot reached.
         """
         t0 = perf_counter()
+        pre = self.begin_step(q, measured_pose)
+        rec = self._halt(pre.why) if pre.why else self._step(q, pre.snap, t0, pre.J)
+        return self.end_step(q, pre, rec, t0)
+
+    def begin_step(self, q: Array, measured_pose: Pose | None = None) -> StepStart:
+        """The first half of :meth:`step`: count the step, grade the pose reached, evaluate
+        the Jacobian, and say whether the robot must stop before any command (a coupled
+        controller of several instruments, :mod:`qpucm.instruments.coupled`, runs it for
+        each instrument, then one QP for all)."""
         k = self.steps
         self.steps += 1
+        self.clock_s = k * self.dt
         truth = snapshot(self.robot.forward(q), self.tool, self.incision)
         snap = truth if measured_pose is None else snapshot(measured_pose, self.tool, self.incision)
         verdict = self.check_reached(q, truth)
@@ -347,12 +381,16 @@ class Controller(ABC):
             J, why = np.zeros((6, self.robot.nv)), str(err)
         else:
             why = self._must_stop(verdict, J, k)
-        rec = self._halt(why) if why else self._step(q, snap, t0, J)
-        rec.margin = verdict.lateral_margin
-        rec.breaches = verdict.breaches
-        rec.margins = self.margin_keys.of(verdict)
+        return StepStart(k, snap, verdict, J, why)
+
+    def end_step(self, q: Array, pre: StepStart, rec: StepRecord, t0: float) -> StepRecord:
+        """The second half of :meth:`step`: the margins graded in :meth:`begin_step` into
+        the record ``rec`` of the command, then the progress watch."""
+        rec.margin = pre.verdict.lateral_margin
+        rec.breaches = pre.verdict.breaches
+        rec.margins = self.margin_keys.of(pre.verdict)
         if not rec.stop and rec.phase == "inside" and self.path_task is not None:
-            rec = self._watch_progress(q, rec, k)
+            rec = self._watch_progress(q, rec, pre.k)
         rec.total_s = perf_counter() - t0
         return rec
 

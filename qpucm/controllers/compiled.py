@@ -188,6 +188,7 @@ class CompiledStep(StepSetup, ExtraSteps):
         t0 = perf_counter()
         k = ctl.steps
         ctl.steps = k + 1
+        ctl.clock_s = k * ctl.dt
         q = np.ascontiguousarray(q, dtype=np.float64)
         if q.shape != self.q_shape:  # the kernels index q without bounds checks
             raise ConfigError("q", f"expected shape {self.q_shape}, got {q.shape}")

@@ -15,6 +15,8 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from qpucm.constraints.base import Margin
 from qpucm.constraints.kernel import KernelConstraint, not_finite_fault
 from qpucm.controllers.base import StepRecord, check_margins
@@ -166,7 +168,7 @@ class ExtraSteps:
         ctl = self.ctl
         J = self.J.copy()
         inst = InstrumentState(ctl.tool, q, Pose(R.copy(), p.copy()), _jacobian, self._cols, _J=J)
-        return State((inst,), ctl.dt, J.shape[1])
+        return State((inst,), ctl.dt, J.shape[1], ctl.clock_s)
 
     def _python_grade(self, q: Array, k: int) -> int:
         """Grade the plain-Python constraints at the reached pose (``forward(q)``, as the
@@ -191,8 +193,12 @@ class ExtraSteps:
         True (the reason in ``_python_why``) when a row cannot enter the QP."""
         py = self.python
         assert py is not None
-        # the pose the controller sees: the graded one unless a sensor measured another
-        measured = self.P[fz.MEASURED] != 0.0
+        # the pose the controller sees: the graded one unless a sensor measured another (a
+        # loop without a sensor passes the reached pose itself: one state, so a constraint
+        # that keeps its geometry per state, such as an obstacle's distance, computes it once)
+        measured = self.P[fz.MEASURED] != 0.0 and not (
+            np.array_equal(self.Rm, self.R) and np.array_equal(self.pm, self.p)
+        )
         state = self._python_state(q, self.Rm, self.pm) if measured else self._state
         assert state is not None  # graded first, every step
         try:

@@ -54,15 +54,11 @@ from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array, Pose, se3_exp
 from qpucm.geometry.tools import Tool
 from qpucm.kernels.linalg import dot
-from qpucm.qp.assemble import ShapeCache
-from qpucm.qp.builder import BuildOptions, ConstraintRows
-from qpucm.qp.corrections import Corrector, MismatchHistory, correctable
-from qpucm.qp.lexicographic import solve_lexicographic
-from qpucm.qp.objective import levels, objective
+from qpucm.qp.builder import ConstraintRows
 from qpucm.qp.solved import Solved
-from qpucm.qp.weighted import solve_weighted
+from qpucm.qp.stepper import StepSolver, refuse
 from qpucm.robots.base import Robot
-from qpucm.solvers import QPSolution, make_solver
+from qpucm.solvers import QPSolution
 from qpucm.tasks.geometry import Snapshot
 from qpucm.tasks.objectives import (
     ApproachObjective,
@@ -207,7 +203,9 @@ class QPController(Controller):
         self.options = options or QPOptions()
         o = self.options
         self.solver_name = o.solver
-        self._solvers = [make_solver(o.solver) for _ in range(3)]
+        self.stepper = StepSolver(o)  # the solvers, their warm starts, the corrections' seeds
+        self._solvers = self.stepper.solvers
+        self._history = self.stepper.history
         if incision.mode == "ucm" and o.ucm_form == "soc" and not self._solvers[0].supports_cones:
             raise ConfigError(
                 "qp.ucm_form",
@@ -234,12 +232,6 @@ class QPController(Controller):
             else None
         )
         self.dt = dt  # Te, s: the constraints linearise over one period (checked)
-        slack = o.slack_weight if o.on_infeasible == "slack" else None
-        self._build_options = BuildOptions(slack_weight=slack)
-        self._cache = ShapeCache()
-        self._cost: tuple[Array, Array] | None = None  # this step's weighted objective
-        self._lower: Array | None = None
-        self._history = MismatchHistory()  # seeds each step's corrections
         #: why the ``auto`` engine handed over to the reference step mid-run ("": it did not)
         self.handover = ""
         self.compiled = self._compiled_step()
@@ -288,9 +280,7 @@ class QPController(Controller):
 
     def reset(self) -> None:
         super().reset()
-        self._history.clear()
-        for s in self._solvers:
-            s.reset()
+        self.stepper.reset()
         if self.compiled is not None:
             self.compiled.reset()
 
@@ -336,8 +326,18 @@ class QPController(Controller):
                 sol,
                 t_geo - t0,
             )
-        x = got.x
         build = t_rows + got.build_s
+        return self.command_record(got, J, snap, done, (t_geo - t0, build, t_end - t_geo - build))
+
+    def command_record(
+        self, got: Solved, J: Array, snap: Snapshot, done: bool, times: tuple[float, float, float]
+    ) -> StepRecord:
+        """The record of a command solved as ``got`` (its ``x`` (nv,) this robot's joint
+        velocity), ``J`` (6, nv) the body Jacobian, ``snap`` the geometry seen, ``times`` the
+        step's (geometry, build, solve) seconds."""
+        assert got.x is not None
+        x, sol = got.x, got.solution
+        geometry_s, build_s, solve_s = times
         return StepRecord(
             x,
             dot(J, x),
@@ -345,9 +345,9 @@ class QPController(Controller):
             done=done,
             lateral=snap.lateral,
             region=self._region(snap),
-            geometry_s=t_geo - t0,
-            build_s=build,
-            solve_s=t_end - t_geo - build,
+            geometry_s=geometry_s,
+            build_s=build_s,
+            solve_s=solve_s,
             solver_status=sol.status,
             iterations=sol.iterations,
             residual=sol.residual,
@@ -380,65 +380,15 @@ class QPController(Controller):
     def _solve(self, state: State, tasks: list[Task], rows: ConstraintRows, q: Array) -> Solved:
         """The step, with second-order corrections of the rows (see :mod:`qpucm.qp.corrections`)
         and, when they did not settle, a refusal of a step predicted to breach."""
-        t = perf_counter()
-        if self.options.hierarchy == "weighted":
-            self._cost = objective(tasks, state)
-            # the Hessian of the tasks below path following, which refinements recentre
-            lower = [t for t in tasks if t.priority > 1] if self.options.refinements else []
-            self._lower = objective(lower, state)[0] if lower else None
-        inside = self.phase == "inside" and self.options.corrections > 0
-        seed = self._history.seed() if inside and self.options.seed_corrections else {}
-        corrector = Corrector(rows, seed)
-        extra_build = perf_counter() - t
-        best = self._solve_once(state, tasks, corrector.first_rows())
-        settled = True
-        if best.x is None or not inside or not correctable(rows, state, best.x):
-            self._history.clear()
-        else:
-            settled = False
-            for _ in range(self.options.corrections):
-                t = perf_counter()
-                assert best.x is not None
-                after = self._after(state, q, best.x)
-                fixed, settled = corrector.round(state, best.x, after)
-                extra_build += perf_counter() - t
-                if settled:  # the last solve already used these rows
-                    break
-                got = self._solve_once(state, tasks, rows.with_rows(fixed))
-                extra_build += got.build_s
-                if got.x is None:  # keep the first-order step rather than stop on a correction
-                    break
-                best = got
-                corrector.accept(fixed)
-            self._history.record(corrector.mismatches())
-        best.build_s += extra_build
-        if best.x is not None and not settled:
+        got = self.stepper.solve(
+            state, tasks, rows, self.phase == "inside", lambda x: self._after(state, q, x)
+        )
+        best = got.solved
+        if best.x is not None and not got.settled:
             ahead = self._predicted_breach(state, q, best.x)
             if ahead is not None:
-                what = ahead.describe(None, self.monitor.tolerance)
-                best.solution.status = "step refused, " + what.replace(
-                    "breached", "would be breached"
-                )
-                best.x = None
+                refuse(best, ahead.describe(None, self.monitor.tolerance))
         return best
-
-    def _solve_once(self, state: State, tasks: list[Task], rows: ConstraintRows) -> Solved:
-        o = self.options
-        if o.hierarchy == "lexicographic":
-            return solve_lexicographic(
-                self._solvers, state, levels(tasks), rows, self._build_options, o.residual_tolerance
-            )
-        assert self._cost is not None
-        return solve_weighted(
-            self._solvers[0],
-            self._cost,
-            rows,
-            self._build_options,
-            o.residual_tolerance,
-            self._cache,
-            self._lower,
-            o.refinements,
-        )
 
     def _after(self, state: State, q: Array, x: Array) -> State:
         """The state at the pose the joint velocity ``x`` reaches after one period."""
@@ -450,7 +400,9 @@ class QPController(Controller):
             dR, dp = motion.R, motion.p
         # pose * motion in the kernels' loops, as the compiled step's motion takes it
         nxt = Pose(dot(pose.R, dR), dot(pose.R, dp) + pose.p)
-        return self.state(q, nxt)
+        after = self.state(q, nxt)
+        after.t = state.t + self.dt  # the pose one period later
+        return after
 
     def _predicted_breach(self, state: State, q: Array, x: Array) -> Margin | None:
         """The true margins of the inside constraints at the pose ``x`` leads to: the robot

@@ -36,7 +36,7 @@ def solve(
             its ``problem`` is the :class:`~qpucm.qp.builder.QPBuild` for debugging.
     """
     if dt is not None:
-        state = State(state.instruments, float(dt), state.nx)
+        state = State(state.instruments, float(dt), state.nx, state.t)
     backend = make_solver(solver) if isinstance(solver, str) else solver
     build = build_qp(state, tasks, constraints)
     out = accept(backend.solve(build.problem), build.nx, build.n_slack, residual_tolerance)

@@ -19,7 +19,13 @@ import numpy as np
 
 from qpucm.exceptions import ConfigError
 from qpucm.io import check_output_file, is_regular_output, write_output
-from qpucm.report.bench_report import ratios, render_markdown
+from qpucm.report.bench_instruments import instrument_rows
+from qpucm.report.bench_report import (
+    instrument_ratios,
+    ratios,
+    render_instruments_markdown,
+    render_markdown,
+)
 from qpucm.report.bench_rows import SCENES, Budget, RowRun, RowSpec, Scene, plan_rows
 from qpucm.report.markdown import machine_line
 from qpucm.report.pink_ref import pink_rows
@@ -148,20 +154,15 @@ def bench_all(
     chunk: int = CHUNK,
 ) -> dict[str, Any]:
     """Everything ``qpucm bench`` reports. ``only`` filters the per-step rows; ``extras``
-    False leaves out scaling, the 6,000-step runs and pink; ``startup`` False the fresh
-    processes."""
+    False leaves out scaling, the 6,000-step runs, pink and the rows of several
+    instruments and the anatomy; ``startup`` False the fresh processes."""
     budget = _budget(quick, cap_s)
-    out: dict[str, Any] = {
-        "machine": machine_line(),
-        "quick": quick,
-        "window_steps": budget.window,
-        "cap_s": budget.cap_s,
-        "warmup_steps": budget.warmup,
-        "interleave": TURNS_NOTE.format(chunk=chunk),
-    }
+    out = _head(budget, quick, chunk)
     out["per_step"] = per_step_rows(budget, only, progress, chunk)
     wants_open = extras or any("open" in p for p in only)
     out["open_engine"] = open_rows(budget, chunk) if wants_open else []
+    wants_instruments = extras or any("instrument" in p for p in only)
+    out["instruments"] = instrument_rows(budget, chunk) if wants_instruments else []
     out["scaling"] = scaling_rows(budget, chunk) if extras else []
     out["wall_6000_steps"] = wall_rows(quick, budget.cap_s, chunk) if extras else []
     out["pink"] = pink_rows(budget.window, chunk, budget.cap_s) if extras else []
@@ -170,6 +171,32 @@ def bench_all(
 
         out["startup"] = startup_rows()
     out["ratios"] = ratios(out)
+    return out
+
+
+def _head(budget: Budget, quick: bool, chunk: int) -> dict[str, Any]:
+    """What every ``qpucm bench`` output says first: the machine and how rows ran."""
+    return {
+        "machine": machine_line(),
+        "quick": quick,
+        "window_steps": budget.window,
+        "cap_s": budget.cap_s,
+        "warmup_steps": budget.warmup,
+        "interleave": TURNS_NOTE.format(chunk=chunk),
+    }
+
+
+def bench_instruments(
+    quick: bool, cap_s: float | None = None, chunk: int = CHUNK, progress: bool = True
+) -> dict[str, Any]:
+    """``qpucm bench --instruments``: only the rows of several instruments and the anatomy
+    (issue 27, :mod:`qpucm.report.bench_instruments`), their figures and targets."""
+    budget = _budget(quick, cap_s)
+    out = _head(budget, quick, chunk)
+    if progress:
+        print("bench: several instruments and the anatomy, in turns", file=sys.stderr)
+    out["instruments"] = instrument_rows(budget, chunk)
+    out["ratios"] = instrument_ratios(out)
     return out
 
 
@@ -199,14 +226,18 @@ def check_bench_outputs(args: Any) -> None:
 def bench_main(args: Any) -> int:
     check_bench_outputs(args)
     only = getattr(args, "only", None) or ()
-    out = bench_all(
-        args.quick,
-        only=only,
-        cap_s=getattr(args, "cap_s", None),
-        startup=not getattr(args, "no_startup", False),
-        extras=not only,
-    )
-    md = render_markdown(out)
+    if getattr(args, "instruments", False):
+        out = bench_instruments(args.quick, getattr(args, "cap_s", None))
+        md = render_instruments_markdown(out)
+    else:
+        out = bench_all(
+            args.quick,
+            only=only,
+            cap_s=getattr(args, "cap_s", None),
+            startup=not getattr(args, "no_startup", False),
+            extras=not only,
+        )
+        md = render_markdown(out)
     text = json.dumps(_clean(out), indent=2)
     if args.out is not None:
         write_output(args.out, md, "--out")

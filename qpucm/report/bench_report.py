@@ -8,6 +8,8 @@ import math
 from collections.abc import Callable, Iterable
 from typing import Any
 
+from qpucm.report.bench_instruments import instrument_figures, instrument_lines
+
 #: The targets of issue 12: (key, statement, limit, True when the figure must be <= limit).
 TARGETS = {
     "hexapod_compiled_daqp_us": ("hexapod curved UCM, compiled daqp, median step (us)", 30.0),
@@ -35,6 +37,15 @@ TARGETS = {
         10.0,
     ),
     "warm_minus_baseline_s": ("warm start minus baseline (s)", 1.0),
+    # issue 27 (qpucm.report.bench_instruments)
+    "two_over_one_instrument": (
+        "a step with two instruments / a step with one, medians, on the fast engine",
+        2.5,
+    ),
+    "mesh_adds_us": (
+        "what a mesh obstacle adds to a step: median with it minus without (us)",
+        100.0,
+    ),
 }
 #: Outcomes of a row whose figures are over part of its run only: said beside them.
 SHORT = ("capped", "stopped", "error")
@@ -114,6 +125,8 @@ def ratios(out: dict[str, Any]) -> dict[str, Any]:
             "compiled": pink[0]["step_us"]["median"] / pink[2]["step_us"]["median"],
         }
     res.update(open_ratios(out))
+    if out.get("instruments"):
+        res["instruments"] = instrument_figures(out["instruments"])
     res["wall_6000_steps_s"] = {
         f"{r['label']}": r["wall_s"] for r in out.get("wall_6000_steps") or []
     }
@@ -179,6 +192,7 @@ def targets(out: dict[str, Any], res: dict[str, Any]) -> list[dict[str, Any]]:
         native = _row(rows, scene=scene, solver="osqp", engine="reference")
         got.append(_check("qpsolvers_over_native_osqp", osqp, scene, _run_note(native, quick)))
     got += _open_targets(res)
+    got += instrument_targets(res)
     st = res.get("startup_s", {})
     got.append(_check("cold_start_s", st.get("cold", math.nan)))
     got.append(_check("warm_minus_baseline_s", st.get("warm_minus_baseline", math.nan)))
@@ -197,6 +211,29 @@ def _open_targets(res: dict[str, Any]) -> list[dict[str, Any]]:
         worst = max(rest, key=lambda k: rest[k])
         got.append(_check("solver_rest_over_daqp_us", rest[worst], worst))
     return got
+
+
+def instrument_targets(res: dict[str, Any]) -> list[dict[str, Any]]:
+    """Issue 27's speed targets, from :func:`~qpucm.report.bench_instruments.instrument_figures`
+    (``res["instruments"]``)."""
+    figs = res.get("instruments") or {}
+    two, mesh = figs.get("two_instruments", {}), figs.get("mesh", {})
+    where_two = (
+        f"endonasal-2: the coupled QP on the {two.get('coupled_engine') or '?'} step (there is "
+        "no compiled coupled step) over one instrument on the compiled step, without its cone "
+        "canal (only the reference step runs a canal)"
+    )
+    like = two.get("coupled_over_one_reference", math.nan)
+    note = f"; both on the reference step: {like:.3g}" if math.isfinite(like) else ""
+    where_mesh = (
+        f"anatomy-vessel, {mesh.get('triangles', 0):,} triangles, engines "
+        f"{'/'.join(mesh.get('engine_used') or []) or '?'}"
+    )
+    return [
+        _check("two_over_one_instrument", two.get("coupled_over_one_fast", math.nan),
+               where_two, note),
+        _check("mesh_adds_us", mesh.get("adds_us", math.nan), where_mesh),
+    ]  # fmt: skip
 
 
 def _open_engine(out: dict[str, Any]) -> list[str]:
@@ -317,11 +354,34 @@ def render_markdown(out: dict[str, Any]) -> str:
     ]
     lines += [_per_step_line(r) for r in out["per_step"]]
     lines += ["", *order_paragraph(out["per_step"])]
-    lines += _open_engine(out) + _scaling(out) + _walls(out) + _pink(out) + _startup(out)
+    lines += _open_engine(out) + instrument_lines(out)
+    lines += _scaling(out) + _walls(out) + _pink(out) + _startup(out)
     lines += ["## Targets", ""]
     lines += [f"- {t['target']}: {t['text']}" for t in out["ratios"]["targets"]]
     shown = {k: v for k, v in out["ratios"].items() if k != "targets"}
     lines += ["", "## Ratios (same run)", "", "```", json.dumps(shown, indent=2), "```"]
+    return "\n".join(lines) + "\n"
+
+
+def instrument_ratios(out: dict[str, Any]) -> dict[str, Any]:
+    """The figures and targets of ``qpucm bench --instruments`` (its rows only)."""
+    res: dict[str, Any] = {"instruments": instrument_figures(out.get("instruments") or [])}
+    res["targets"] = instrument_targets(res)
+    return res
+
+
+#: Said by the mode line of the whole bench, which has a start-up section.
+STARTUP_NOTE = " (the compiled kernels' loading is measured under Start-up)"
+
+
+def render_instruments_markdown(out: dict[str, Any]) -> str:
+    """``qpucm bench --instruments``: the rows of several instruments and the anatomy."""
+    lines = ["# qpucm bench --instruments", "", f"Machine: {out['machine']}.", "",
+             _mode_line(out).replace(STARTUP_NOTE, ""), "", *instrument_lines(out),
+             "## Targets", ""]  # fmt: skip
+    lines += [f"- {t['target']}: {t['text']}" for t in out["ratios"]["targets"]]
+    shown = out["ratios"]["instruments"]
+    lines += ["", "## Figures (same run)", "", "```", json.dumps(shown, indent=2), "```"]
     return "\n".join(lines) + "\n"
 
 

@@ -18,6 +18,12 @@ import numpy as np
 
 from qpucm.exceptions import UnknownNameError
 from qpucm.io import atomic_write_text, check_output_file, check_output_folder, write_each
+from qpucm.report.compare_instruments import (
+    instrument_jobs,
+    instruments_section,
+    is_instrument_job,
+    run_instrument_job,
+)
 from qpucm.report.markdown import by_scenario, collapse, headline, render_report
 from qpucm.report.results import Job, JobResult
 from qpucm.report.variants import QUICK, plan_jobs
@@ -37,6 +43,8 @@ def run_job(job: Job) -> JobResult:
     from qpucm.exceptions import QpucmError
     from qpucm.scenarios import load_scenario, run_scenario
 
+    if is_instrument_job(job):
+        return run_instrument_job(job)
     t0 = time.perf_counter()
     try:
         sc = load_scenario(job.scenario, [f"gains.lambda={job.lam}", *job.overrides])
@@ -98,21 +106,24 @@ def compile_jobs(jobs: Sequence[Job]) -> int:
         overrides = [f"gains.lambda={job.lam}", *job.overrides]
         return kind, lambda: (load_scenario(job.scenario, overrides), job.controller, job.solver)
 
-    return compile_runs(planned(job) for job in jobs)
+    return compile_runs(planned(job) for job in jobs if not is_instrument_job(job))
 
 
 def compare_main(args: Any, plot: PlotComparison | None = None) -> int:
     """Entry point of ``qpucm compare``: writes the report folder (with ``plots/`` when
     ``plot`` is given), prints the headline table and the report's path."""
     check_report_folder(args.out, plots=plot is not None)  # before minutes of runs
-    names = scenario_names(args.scenario, args.quick)
+    several = instrument_jobs(args.scenario, args.quick)
+    names = scenario_names(args.scenario, args.quick, allow_none=bool(several))
     jobs, dropped = plan_jobs(names, args.quick)
     t0 = time.perf_counter()
-    results = run_jobs(jobs, args.jobs)
+    everything = run_jobs(jobs + several, args.jobs)
     wall = time.perf_counter() - t0
+    results = everything[: len(jobs)]
     out = FsPath(args.out)
     report = render_report(results, wall, args.quick, dropped, plots=plot is not None)
-    metrics = json.dumps([_result_json(r) for r in results], indent=2) + "\n"
+    report += "\n".join(["", *instruments_section(everything), ""]) if several else ""
+    metrics = json.dumps([_result_json(r) for r in everything], indent=2) + "\n"
     writers: list[tuple[str, FsPath, Callable[[], object]]] = [
         ("--out", out / "metrics.json", lambda: atomic_write_text(out / "metrics.json", metrics)),
         ("--out", out / "report.md", lambda: atomic_write_text(out / "report.md", report)),
@@ -120,11 +131,11 @@ def compare_main(args: Any, plot: PlotComparison | None = None) -> int:
     if plot is not None:
         writers.append(("--out", out / "plots", lambda: _write_plots(results, out / "plots", plot)))
     write_each(writers)  # each is tried: a failed plot keeps the report
-    failed = [r for r in results if r.error]
+    failed = [r for r in everything if r.error]
     print("\n".join(headline(results, dropped)))
     if failed:
         print(f"\n{len(failed)} runs could not start: see the report's last section")
-    print(f"\nreport: {out / 'report.md'} ({len(results)} runs, {wall:.1f} s)")
+    print(f"\nreport: {out / 'report.md'} ({len(everything)} runs, {wall:.1f} s)")
     return 1 if failed else 0
 
 
@@ -140,13 +151,14 @@ def check_report_folder(folder: str, plots: bool) -> None:
         check_output_file(out / name, "--out", parents=True)
 
 
-def scenario_names(patterns: list[str], quick: bool) -> list[str]:
+def scenario_names(patterns: list[str], quick: bool, allow_none: bool = False) -> list[str]:
     """The built-in scenarios whose name contains one of ``patterns`` (all without any);
-    ``quick`` keeps the quick subset among them."""
+    ``quick`` keeps the quick subset among them. ``allow_none``: patterns that name only
+    scenarios of several instruments (:mod:`qpucm.report.compare_instruments`) are fine."""
     names = builtin_names()
     if patterns:
         names = [n for n in names if any(p in n for p in patterns)]
-        if not names:
+        if not names and not allow_none:
             raise UnknownNameError("scenario pattern", ",".join(patterns), builtin_names())
     if quick:
         names = [n for n in names if n in QUICK] or names

@@ -51,3 +51,19 @@ def breaches_cell(m: dict[str, Any]) -> str:
         return "breaches -"
     per = ", ".join(f"{k} {v}" for k, v in b.get("by_constraint", {}).items())
     return f"breaches {b['total']}" + (f" ({per})" if per else "")
+
+
+def multi_summary(m: dict[str, Any]) -> str:
+    """The summary table ``qpucm run`` prints for a run of several instruments (or of one
+    among obstacles): every instrument's table, then each clearance's margin (distance
+    less the required clearance, mm: ``>= 0`` holds) and its collision steps."""
+    status = "completed" if m["completed"] else "NOT completed"
+    lines = [f"scenario {m['scenario']} | mode {m['mode']} | {status} | {m['steps']} steps"]
+    for name, one in m["instruments"].items():
+        lines += ["", f"instrument {name}:", run_summary(one)]
+    lines += ["", f"{'clearance':24s}{'min (mm)':>11s}{'median (mm)':>13s}{'collisions':>12s}"]
+    for pair, c in m["clearance_mm"].items():
+        lines.append(
+            f"{pair:24s}{_f(c['min']):>11s}{_f(c['median']):>13s}{c['collision_steps']:>12d}"
+        )
+    return "\n".join(lines)

@@ -308,31 +308,51 @@ class RunRecord:
         head["meta"] = self.meta
         return head
 
+    def arrays(self) -> dict[str, Array]:
+        """The per-step arrays, by name (what :meth:`save` writes beside the header)."""
+        return {k: np.asarray(getattr(self, k)) for k in self._ARRAYS}
+
     def save(self, path: str | FsPath) -> FsPath:
         """Write the record to ``path`` (``.npz``) atomically; returns the path."""
-        import io
-
-        path = FsPath(path)
-        buf = io.BytesIO()
-        arrays = {k: np.asarray(getattr(self, k)) for k in self._ARRAYS}
-        header = json.dumps(self.header(), default=_json_default)
-        np.savez_compressed(buf, __header__=np.array(header), **arrays)  # type: ignore[arg-type]
-        atomic_write_bytes(path, buf.getvalue())
-        return path
+        return write_npz(path, self.header(), self.arrays())
 
     @classmethod
     def load(cls, path: str | FsPath) -> RunRecord:
         """Read a record written by :meth:`save`."""
-        with np.load(path, allow_pickle=False) as data:
-            header = json.loads(str(data["__header__"]))
-            arrays = {k: data[k] for k in cls._ARRAYS if k in data}
+        header, arrays = read_npz(path)
+        return cls.from_parts(header, arrays)
+
+    @classmethod
+    def from_parts(cls, header: dict[str, Any], arrays: dict[str, Array]) -> RunRecord:
+        """A record from its :meth:`header` and its :meth:`arrays` (as read back)."""
         scalars = {k: header[k] for k in cls._SCALARS}
-        if "constraint_margins" not in arrays:  # a record of before the margins
-            arrays["constraint_margins"] = np.zeros((len(arrays["t_s"]), 0))
-        rec = cls(**scalars, **arrays, events=header["events"], meta=header["meta"])
+        mine: dict[str, Any] = {k: arrays[k] for k in cls._ARRAYS if k in arrays}
+        if "constraint_margins" not in mine:  # a record of before the margins
+            mine["constraint_margins"] = np.zeros((len(mine["t_s"]), 0))
+        rec = cls(**scalars, **mine, events=header["events"], meta=header["meta"])
         for k in cls._LISTS:
             setattr(rec, k, [str(v) for v in header.get(k, [])])
         return rec
+
+
+def write_npz(path: str | FsPath, header: dict[str, Any], arrays: dict[str, Array]) -> FsPath:
+    """Write ``arrays`` and the JSON ``header`` into one ``.npz`` at ``path``, atomically."""
+    import io
+
+    path = FsPath(path)
+    buf = io.BytesIO()
+    text = json.dumps(header, default=_json_default)
+    np.savez_compressed(buf, __header__=np.array(text), **arrays)  # type: ignore[arg-type]
+    atomic_write_bytes(path, buf.getvalue())
+    return path
+
+
+def read_npz(path: str | FsPath) -> tuple[dict[str, Any], dict[str, Array]]:
+    """(header, arrays) of a file written by :func:`write_npz`."""
+    with np.load(path, allow_pickle=False) as data:
+        header = json.loads(str(data["__header__"]))
+        arrays = {k: data[k] for k in data.files if k != "__header__"}
+    return header, arrays
 
 
 def exit_status(record: RunRecord) -> int:

@@ -355,6 +355,7 @@ def _check_final_pose(
     (:meth:`RunRecord.metrics`)."""
     if drive.stopped:
         return
+    controller.clock_s = k * controller.dt  # the final pose's time, s
     verdict = controller.check_reached(drive.q)
     _count_breaches(k, verdict.breaches, controller, record, opens=True, final=True)
     figures = probe.measure_into(drive.robot.forward(drive.q), False)

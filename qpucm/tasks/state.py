@@ -71,11 +71,15 @@ class State:
         instruments: one :class:`InstrumentState` per robot and tool.
         dt: the control period Te, s, over which rows are linearised.
         nx: size of the decision vector ``x`` (the sum of the instruments' nv).
+        t: the time of this state since the run began, s (a moving obstacle's rows and
+            margin read it; 0 for a state built outside a run).
     """
 
     instruments: tuple[InstrumentState, ...]
     dt: float
     nx: int
+    t: float = 0.0
+    _alone: dict[int, State] = field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
     def single(
@@ -86,13 +90,14 @@ class State:
         jacobian: Callable[[Array], Array] | Array,
         dt: float,
         nv: int | None = None,
+        t: float = 0.0,
     ) -> State:
         """The state of one instrument; ``jacobian`` is ``q -> J`` or ``J`` (6, nv) itself."""
         J0 = jacobian if isinstance(jacobian, np.ndarray) else None
         n = nv if nv is not None else (J0.shape[1] if J0 is not None else len(q))
         fn = (lambda _q: J0) if J0 is not None else jacobian
         inst = InstrumentState(tool, q, pose, fn, slice(0, n), _J=J0)  # type: ignore[arg-type]
-        return cls((inst,), float(dt), n)
+        return cls((inst,), float(dt), n, float(t))
 
     @property
     def main(self) -> InstrumentState:
@@ -102,6 +107,21 @@ class State:
     def snapshot(self, incision: Incision, instrument: int = 0) -> Snapshot:
         """The geometry of instrument ``instrument``'s tool relative to ``incision``."""
         return self.instruments[instrument].snapshot(incision)
+
+    def alone(self, instrument: int) -> State:
+        """The state of instrument ``instrument`` by itself: its decision vector is its own
+        joint velocity (nv,), as a one-instrument task or constraint expects (built once per
+        state; it shares the instrument's Jacobian and snapshots)."""
+        got = self._alone.get(instrument)
+        if got is None:
+            inst = self.instruments[instrument]
+            nv = inst.columns.stop - inst.columns.start
+            own = InstrumentState(
+                inst.tool, inst.q, inst.pose, inst.jacobian, slice(0, nv), inst.name,
+                inst._J, inst._snaps,
+            )  # fmt: skip
+            got = self._alone[instrument] = State((own,), self.dt, nv, self.t)
+        return got
 
     def widen(self, M: Array, instrument: int = 0) -> Array:
         """Rows ``M`` (k, nv) on one instrument's joint velocities as rows (k, nx) on ``x``."""

@@ -54,7 +54,7 @@ TASK_ROBOT_OPACITY = 0.3
 #: Seconds the last frame is held before the animation loops.
 HOLD_S = 1.0
 
-_SCRIPT = """
+FRAGMENT_SCRIPT = """
 (function () {
   var h = decodeURIComponent(window.location.hash.replace(/^#/, ""));
   var parts = h.split("&");
@@ -192,12 +192,12 @@ def build_replay(
     # Still frame before the animation starts: the first pose.
     for node, M in scene.transforms(q[0] if has_q else None, first).items():
         root[node].set_transform(M)
-    rec.apply(SetAnimation(anim, play=True, repetitions=1).lower() | _LOOP)
+    rec.apply(SetAnimation(anim, play=True, repetitions=1).lower() | LOOP_OPTIONS)
     return rec, scene, (nf - 1 + hold) / fps
 
 
 #: Options merged into the set_animation command: repeat until the page is closed.
-_LOOP: dict[str, Any] = {"options": {"play": True, "repetitions": math.inf}}
+LOOP_OPTIONS: dict[str, Any] = {"options": {"play": True, "repetitions": math.inf}}
 
 
 def _region_tracks(anim: Any, root: Any, regions: list[str], last: int) -> None:
@@ -256,7 +256,7 @@ def replay_html(record: RunRecord, scenario: Scenario | None = None, **kwargs: A
         + "<br>tool blue, wall orange, path magenta, tip trace dark grey; "
         "collar at the wall: free green, safe yellow, critical orange, dangerous red"
     )
-    script = _SCRIPT % {"last": max(0.0, duration - 1e-3)}
+    script = FRAGMENT_SCRIPT % {"last": max(0.0, duration - 1e-3)}
     return rec.static_html(title=title, overlay=legend + margin_chart(record), script=script)
 
 

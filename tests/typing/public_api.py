@@ -93,3 +93,12 @@ def from_parts() -> Array:
 
 def errors() -> tuple[type[qpucm.QpucmError], ...]:
     return (qpucm.ConfigError, qpucm.GeometryError, qpucm.SolverError)
+
+
+def several_instruments() -> dict[str, float | None]:
+    ms: qpucm.MultiScenario = qpucm.load_multi_scenario("endonasal-2", ["max_time_s=0.5"])
+    rec: qpucm.MultiRunRecord = qpucm.run_instruments(ms, "coupled")
+    pair = qpucm.ToolClearance(0, 1, 0.5e-3, 5.0, "left~right")
+    sphere = qpucm.ObstacleClearance(ms.obstacles[0]) if ms.obstacles else None
+    print(pair.name, sphere)
+    return {name: c["min"] for name, c in rec.clearance_mm().items()}

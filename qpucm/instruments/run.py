@@ -1,0 +1,253 @@
+"""Run a scenario of several instruments (or of one among obstacles): each instrument's loop
+in turn, one period at a time, and every clearance graded at the poses reached.
+
+Three modes (:data:`~qpucm.instruments.record.MODES`):
+
+* ``coupled``: one QP over every joint (:class:`~qpucm.instruments.coupled.CoupledQP`);
+* ``independent``: each instrument's own QP, blind to the others (``qp.coupling:
+  independent``): it holds its incision and the anatomy, not the other tools;
+* ``paper``: the paper's controller per instrument.
+
+The same grading counts every mode's collisions: the bodies' distance of each pair of tools
+and of each tool and obstacle, against the required clearance, at every step's reached pose.
+A coupled run stops every robot at a breach; the blind baselines record it and go on.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from qpucm.constraints.base import Margin
+from qpucm.constraints.clearance import ObstacleClearance, ToolClearance
+from qpucm.controllers.base import Controller
+from qpucm.exceptions import ConfigError
+from qpucm.instruments.coupled import CoupledQP, Held, Member
+from qpucm.instruments.record import MODES, MultiRunRecord, PairTrace
+from qpucm.robots import Drive
+from qpucm.scenarios.runner import prepare, run_metadata
+from qpucm.simulation.simulator import Loop, Progress
+from qpucm.tasks.state import InstrumentState, State
+
+if TYPE_CHECKING:
+    from qpucm.scenarios.instruments import MultiScenario
+
+
+@dataclasses.dataclass
+class _Pair:
+    """A graded pair: its constraint, how to evaluate it, and its trace."""
+
+    constraint: Any
+    trace: PairTrace
+    instrument: int = -1  # an obstacle pair's instrument (-1: a tool pair, on every tool)
+
+
+def run_instruments(
+    ms: MultiScenario,
+    mode: str | None = None,
+    solver: str | None = None,
+    progress: Progress | None = None,
+) -> MultiRunRecord:
+    """Run ``ms`` in ``mode`` (default: ``paper`` when the scenario's controller is the
+    paper's, else its ``qp.coupling``) and return the record.
+
+    Raises:
+        ConfigError: an unknown mode, or a start where two tools or a tool and an obstacle
+            are already closer than their clearance.
+    """
+    mode = mode or ("paper" if ms.controller == "paper" else ms.coupling)
+    if mode not in MODES:
+        raise ConfigError("mode", f"{mode!r}; allowed: {', '.join(MODES)}")
+    run = MultiRun(ms, mode, solver)
+    return run.run(progress)
+
+
+class MultiRun:
+    """The pieces of one run: each instrument's controller, drive and loop, the pairs."""
+
+    def __init__(self, ms: MultiScenario, mode: str, solver: str | None = None) -> None:
+        self.ms, self.mode = ms, mode
+        self.names = [inst.name for inst in ms.instruments]
+        for k, inst in enumerate(ms.instruments):
+            if inst.scenario.sensing:  # one camera per instrument: not modelled yet
+                raise ConfigError(
+                    f"instruments[{k}].sensing",
+                    "a camera is not available with several instruments or obstacles yet",
+                )
+        obstacles = [
+            [ObstacleClearance(o, eta=ms.eta_per_s) for o in ms.obstacles] for _ in self.names
+        ]
+        built = [
+            self._prepare(inst.scenario, mode, solver, obstacles[i])
+            for i, inst in enumerate(ms.instruments)
+        ]
+        self.controllers: list[Controller] = [c for c, _ in built]
+        self.drives: list[Drive] = [d for _, d in built]
+        self.tool_pairs = [
+            ToolClearance(a, b, ms.tool_clearance_m, ms.eta_per_s, f"{na}~{nb}")
+            for a, na in enumerate(self.names)
+            for b, nb in enumerate(self.names)
+            if a < b
+        ]
+        self.pairs = self._pairs(obstacles)
+        #: each pair's (distance, witness on the first, witness on the second) per step
+        self.series: list[list[tuple[float, Any, Any]]] = [[] for _ in self.pairs]
+        self.tolerance = min(c.monitor.tolerance for c in self.controllers)
+        self.coupled: CoupledQP | None = None
+        loop_ctrls: list[Any] = list(self.controllers)
+        if mode == "coupled":
+            qps: Any = self.controllers
+            self.coupled = CoupledQP(qps, self.names, self.tool_pairs, self.tolerance)
+            loop_ctrls = [Member(c, self.coupled, i) for i, c in enumerate(qps)]
+        self.loops = [
+            Loop(c, d, ms.dt, ms.max_time, f"{ms.name}/{n}")
+            for c, d, n in zip(loop_ctrls, self.drives, self.names, strict=True)
+        ]
+        self._check_start()
+
+    @staticmethod
+    def _prepare(sc: Any, mode: str, solver: str | None, extra: list[Any]) -> Any:
+        """An instrument's controller and drive; a coupled one's own step never runs (the
+        coupled QP solves for all), so it is built on the reference step, uncompiled."""
+        if mode == "coupled":
+            sc = dataclasses.replace(sc, qp={**sc.qp, "engine": "reference"})
+        return prepare(sc, "paper" if mode == "paper" else "qp", solver, constraints=extra)
+
+    def _pairs(self, obstacles: list[list[ObstacleClearance]]) -> list[_Pair]:
+        out = [
+            _Pair(p, PairTrace(p.name, "tools", self.names[p.a], self.names[p.b], p.clearance_m))
+            for p in self.tool_pairs
+        ]
+        for i, mine in enumerate(obstacles):
+            for c in mine:
+                name = f"{self.names[i]}~{c.name}"
+                trace = PairTrace(name, "obstacle", self.names[i], c.name, c.clearance_m)
+                out.append(_Pair(c, trace, i))
+        return out
+
+    def _check_start(self) -> None:
+        """Refuse a start where a pair is already closer than its clearance."""
+        state = self._reached()
+        for pair in self.pairs:
+            m = self._margin(pair, state)
+            if m.margin < -self.tolerance:
+                raise ConfigError("instruments.start", m.describe(None, self.tolerance))
+
+    # -- the loop -------------------------------------------------------------------------
+
+    @property
+    def ended(self) -> bool:
+        """Every instrument's run has ended (done, stopped or out of time)."""
+        return all(loop.ended for loop in self.loops)
+
+    def run(self, progress: Progress | None = None) -> MultiRunRecord:
+        """Every step until each instrument's run has ended; the record."""
+        n_max = max(loop.n_max for loop in self.loops)
+        for k in range(n_max):
+            if self.ended:
+                break
+            self.step(k)
+            if progress is not None:
+                progress(k + 1, self._fraction())
+        return self.finish()
+
+    def step(self, k: int) -> None:
+        """Step ``k`` of every instrument still running: the pairs graded at the poses
+        reached (:meth:`grade`), then the commands (:meth:`command`)."""
+        self.command(k, self.grade())
+
+    def grade(self) -> Margin | None:
+        """Each pair's distance and witnesses at the poses reached, appended to
+        :attr:`series`; the first tool pair breached (None: all hold)."""
+        return self._grade(self._reached(), self.series)
+
+    def command(self, k: int, breach: Margin | None) -> None:
+        """Step ``k``'s commands: (coupled) one QP for all, stopping every instrument at a
+        ``breach``, then each instrument's loop one period."""
+        if self.coupled is not None:
+            held = [self._held(i) for i in range(len(self.loops))]
+            self.coupled.step_all(held, breach, k)
+        for loop in self.loops:
+            if not loop.ended:
+                loop.advance(1)
+
+    def finish(self) -> MultiRunRecord:
+        """The record of the steps run."""
+        records = {n: loop.finish() for n, loop in zip(self.names, self.loops, strict=True)}
+        return self._record(records, self.series)
+
+    def _held(self, i: int) -> Held:
+        d = self.drives[i]
+        q = d.q.copy()
+        return Held(q, d.robot.forward(q), not self.loops[i].ended)
+
+    def _reached(self) -> State:
+        """Every instrument at the pose it reached (``forward(q)``), for the grading."""
+        insts, col = [], 0
+        for i, d in enumerate(self.drives):
+            c = self.controllers[i]
+            nv = d.robot.nv
+            q = d.q.copy()
+            J = d.robot.jacobian(q)
+            insts.append(
+                InstrumentState(
+                    c.tool, q, d.robot.forward(q), d.robot.jacobian, slice(col, col + nv),
+                    self.names[i], J,
+                )
+            )  # fmt: skip
+            col += nv
+        k = max(loop.k for loop in self.loops)
+        return State(tuple(insts), self.ms.dt, col, k * self.ms.dt)
+
+    def _margin(self, pair: _Pair, state: State) -> Margin:
+        if pair.instrument < 0:
+            return pair.constraint.margin(state)
+        return pair.constraint.margin(state.alone(pair.instrument))
+
+    def _grade(self, state: State, series: list[list[tuple[float, Any, Any]]]) -> Margin | None:
+        """Each pair's distance and witnesses at ``state``; the first tool pair breached."""
+        breach = None
+        for pair, out in zip(self.pairs, series, strict=True):
+            own = state if pair.instrument < 0 else state.alone(pair.instrument)
+            m = pair.constraint.margin(own)
+            a, b = pair.constraint.witness(own)
+            out.append((m.value, a, b))
+            if breach is None and pair.instrument < 0 and m.margin < -self.tolerance:
+                breach = m
+        return breach
+
+    def _fraction(self) -> float:
+        done = []
+        for c, loop in zip(self.controllers, self.loops, strict=True):
+            path = c.path
+            if loop.ended or path is None or path.length <= 0.0:
+                done.append(1.0 if loop.ended else loop.k / loop.n_max)
+            else:
+                done.append(float(loop.buf.cols["s_path_m"][max(loop.k - 1, 0)]) / path.length)
+        return min(done)
+
+    def _record(
+        self, records: dict[str, Any], series: list[list[tuple[float, Any, Any]]]
+    ) -> MultiRunRecord:
+        for pair, got in zip(self.pairs, series, strict=True):
+            t = pair.trace
+            t.distance_m = np.array([g[0] for g in got])
+            t.point_first_w = np.array([g[1] for g in got]).reshape(-1, 3)
+            t.point_second_w = np.array([g[2] for g in got]).reshape(-1, 3)
+        for name, rec in records.items():
+            i = self.names.index(name)
+            rec.meta.update(run_metadata(self.ms.instruments[i].scenario, self.controllers[i]))
+        completed = all(r.completed for r in records.values())
+        reasons = "; ".join(f"{n}: {r.reason}" for n, r in records.items())
+        meta = {"spec": self.ms.spec, "seed": self.ms.seed, "mode": self.mode}
+        return MultiRunRecord(
+            self.ms.name,
+            self.mode,
+            records,
+            [p.trace for p in self.pairs],
+            completed,
+            reasons,
+            meta,
+        )
