@@ -255,3 +255,58 @@ def test_recorded_mesh_distances_are_the_sampled_ones(coupled_runs):
         sampled = sampled_mesh_distance(tool, _pose_at(run, k), vessel.mesh, pair.point_second_w[k])
         sampled -= vessel.motion.offset(k * ms.dt)
         assert abs(sampled - pair.distance_m[k]) <= 1e-6, (k, sampled, pair.distance_m[k])
+
+
+def _with_a_held_endoscope() -> dict:
+    spec = load_multi_scenario("endonasal-2").spec
+    spec = json.loads(json.dumps(spec))
+    spec["instruments"].append(
+        {
+            "name": "scope",
+            "hold": True,
+            "robot": "ideal",
+            "tool": {"type": "straight", "length_mm": 120, "diameter_mm": 2.0},
+            "incision": {"centre_mm": [0, 9, 0], "normal": [0, 0, -1], "mode": "rcm"},
+            "start": {"phase": "inside", "tip_offset_mm": [0, -1, -60]},
+        }
+    )
+    return spec
+
+
+def test_a_held_instrument_keeps_its_pose_and_the_others_keep_clear_of_it():
+    ms = parse_multi_scenario(_with_a_held_endoscope())
+    assert [i.hold for i in ms.instruments] == [False, False, True]
+    rec = run_instruments(ms, "coupled")
+    assert rec.completed, rec.reason
+    scope = rec.runs["scope"]
+    assert scope.reason == "held its pose" and scope.steps == rec.steps
+    assert not np.any(scope.qdot_cmd) and np.allclose(scope.q, scope.q[0], atol=0.0)
+    assert {"left~scope", "right~scope", "left~right"} <= set(rec.clearance_mm())
+    for c in rec.clearance_mm().values():
+        assert c["min"] >= -UM
+    assert rec.breaches() == 0  # the held tool's own RCM graded at every step, and held
+
+
+def test_a_held_instrument_has_no_path():
+    spec = _with_a_held_endoscope()
+    spec["instruments"][2]["path"] = spec["instruments"][0]["path"]
+    with pytest.raises(Exception, match=r"instruments\[2\].hold: an instrument that holds"):
+        parse_multi_scenario(spec)
+
+
+def test_compare_runs_a_scenario_against_its_baselines(tmp_path, capsys):
+    from types import SimpleNamespace
+
+    from qpucm.report.compare import compare_main
+
+    args = SimpleNamespace(scenario=["endonasal"], quick=False, out=str(tmp_path), jobs=1)
+    assert compare_main(args) == 0
+    report = (tmp_path / "report.md").read_text()
+    assert "## Several instruments and the anatomy" in report
+    rows = [line for line in report.splitlines() if line.startswith("| endonasal-2 |")]
+    assert [r.split(" | ")[1] for r in rows] == ["qp coupled", "qp blind", "paper"]
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    by_label = {m["job"]["label"]: m["metrics"] for m in metrics}
+    assert by_label["qp coupled"]["collision_steps"] == 0
+    assert by_label["qp blind"]["collision_steps"] > 0
+    assert "| endonasal-2 | qp coupled |" in capsys.readouterr().out

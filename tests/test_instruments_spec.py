@@ -194,7 +194,7 @@ BAD: list[tuple[str, Callable[[dict[str, Any]], None], str, str]] = [
         "instruments[0].qp.coupling",
         "shared",
     ),
-    ("hold", _set("instruments.0.hold", True), "instruments[0].hold", "not supported yet"),
+    ("hold with a path", _set("instruments.0.hold", True), "instruments[0].hold", "has no path"),
     ("hold type", _set("instruments.0.hold", "yes"), "instruments[0].hold", "true or false"),
     ("same incision centre", _same_port, "instruments[1].incision.centre_mm", "cannot pass"),
     ("obstacle type", _set("obstacles", [{"type": "torus"}]), "obstacles[0].type", "sphere, plane"),

@@ -126,8 +126,17 @@ class _LogTail:
         self.path = path
         self.start = path.stat().st_size
 
-    def lines(self, settle_s: float = 0.3) -> list[str]:
-        time.sleep(settle_s)  # the server writes its line as it refuses: let it land
+    def lines(self, settle_s: float = 0.3, want: str = "", within_s: float = 10.0) -> list[str]:
+        """The new lines, once one holds ``want`` (waiting up to ``within_s``: a loaded
+        machine delays the server's write), and ``settle_s`` later (a second such line,
+        which must not come, would have landed by then)."""
+        deadline = time.monotonic() + within_s
+        while want and time.monotonic() < deadline and not any(want in x for x in self._read()):
+            time.sleep(0.05)
+        time.sleep(settle_s)
+        return self._read()
+
+    def _read(self) -> list[str]:
         with open(self.path, "rb") as f:
             f.seek(self.start)
             return f.read().decode().splitlines()
@@ -160,7 +169,7 @@ def test_a_client_without_a_listed_key_is_refused_and_logged_once(
     with pytest.raises(LinkError, match=f"cannot connect to the robot server .*{client_says}"):
         LinkClient(keyed.url, timeout=3.0, keys=keys)
     refused_s = time.monotonic() - t0
-    lines = [x for x in tail.lines() if "refused a connection" in x]
+    lines = [x for x in tail.lines(want="refused a connection") if "refused a connection" in x]
     print(f"\nFIGURE {who}: refused in {refused_s * 1e3:.1f} ms; server: {lines}")
     assert len(lines) == 1 and server_says in lines[0] and " WARNING " in lines[0]
     with LinkClient(keyed.url, keys=keyed.client_keys) as c:  # the server serves on
@@ -223,7 +232,7 @@ def test_a_trickling_raw_tcp_client_is_dropped_within_the_handshake_timeout(keye
             if dropped:
                 break
         drop_s = time.monotonic() - t0
-    lines = [x for x in tail.lines() if "refused a connection" in x]
+    lines = [x for x in tail.lines(want="refused a connection") if "refused a connection" in x]
     print(f"\nFIGURE trickler: dropped after {drop_s:.3f} s and {sent} byte(s); server: {lines}")
     assert dropped and sent == 1
     assert T.HANDSHAKE_S - 0.1 <= drop_s <= TRICKLE_DROP_S

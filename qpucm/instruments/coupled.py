@@ -30,7 +30,7 @@ import numpy as np
 from qpucm.constraints.base import Constraint, Margin
 from qpucm.controllers.base import StepRecord, StepStart
 from qpucm.controllers.qp import QPController
-from qpucm.exceptions import GeometryError, RowsError
+from qpucm.exceptions import ConfigError, GeometryError, RowsError
 from qpucm.geometry.se3 import Array, Pose
 from qpucm.instruments.adapters import ConstraintOn, TaskOn
 from qpucm.qp.builder import ConstraintRows
@@ -77,7 +77,10 @@ class CoupledQP:
         self.names = list(names)
         self.pairs = list(pairs)
         self.tolerance = tolerance
-        self.options = self.controllers[0].options
+        moving = [c for c in self.controllers if isinstance(c, QPController)]
+        if not moving:
+            raise ConfigError("instruments", "a coupled QP needs one instrument that moves")
+        self.options = moving[0].options  # the scenario's qp section, shared
         self.stepper = StepSolver(self.options)
         self._wrapped: dict[tuple[int, int], Any] = {}  # (id(object), column block) -> wrapper
         self._records: dict[int, StepRecord] = {}

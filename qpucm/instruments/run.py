@@ -23,6 +23,7 @@ import numpy as np
 from qpucm.constraints.base import Margin
 from qpucm.constraints.clearance import ObstacleClearance, ToolClearance
 from qpucm.controllers.base import Controller
+from qpucm.controllers.hold import HoldStill
 from qpucm.exceptions import ConfigError
 from qpucm.instruments.coupled import CoupledQP, Held, Member
 from qpucm.instruments.record import MODES, MultiRunRecord, PairTrace
@@ -83,7 +84,11 @@ class MultiRun:
             self._prepare(inst.scenario, mode, solver, obstacles[i])
             for i, inst in enumerate(ms.instruments)
         ]
-        self.controllers: list[Controller] = [c for c, _ in built]
+        #: which instruments keep their start pose (``hold: true``)
+        self.holds = [inst.hold for inst in ms.instruments]
+        self.controllers: list[Controller] = [
+            HoldStill.like(c) if hold else c for (c, _), hold in zip(built, self.holds, strict=True)
+        ]
         self.drives: list[Drive] = [d for _, d in built]
         self.tool_pairs = [
             ToolClearance(a, b, ms.tool_clearance_m, ms.eta_per_s, f"{na}~{nb}")
@@ -100,7 +105,10 @@ class MultiRun:
         if mode == "coupled":
             qps: Any = self.controllers
             self.coupled = CoupledQP(qps, self.names, self.tool_pairs, self.tolerance)
-            loop_ctrls = [Member(c, self.coupled, i) for i, c in enumerate(qps)]
+            loop_ctrls = [
+                c if hold else Member(c, self.coupled, i)
+                for i, (c, hold) in enumerate(zip(qps, self.holds, strict=True))
+            ]
         self.loops = [
             Loop(c, d, ms.dt, ms.max_time, f"{ms.name}/{n}")
             for c, d, n in zip(loop_ctrls, self.drives, self.names, strict=True)
@@ -139,8 +147,10 @@ class MultiRun:
 
     @property
     def ended(self) -> bool:
-        """Every instrument's run has ended (done, stopped or out of time)."""
-        return all(loop.ended for loop in self.loops)
+        """Every instrument's run has ended (done, stopped or out of time); a held one's
+        ends with the others' (with the time limit when all are held)."""
+        moving = [loop for loop, hold in zip(self.loops, self.holds, strict=True) if not hold]
+        return all(loop.ended for loop in moving or self.loops)
 
     def run(self, progress: Progress | None = None) -> MultiRunRecord:
         """Every step until each instrument's run has ended; the record."""
@@ -174,14 +184,19 @@ class MultiRun:
                 loop.advance(1)
 
     def finish(self) -> MultiRunRecord:
-        """The record of the steps run."""
+        """The record of the steps run; a held instrument's is complete when it ran to the
+        end of the run without a stop."""
         records = {n: loop.finish() for n, loop in zip(self.names, self.loops, strict=True)}
+        for name, loop, hold in zip(self.names, self.loops, self.holds, strict=True):
+            if hold and not loop.ended:
+                records[name].completed = True
+                records[name].reason = "held its pose"
         return self._record(records, self.series)
 
     def _held(self, i: int) -> Held:
         d = self.drives[i]
         q = d.q.copy()
-        return Held(q, d.robot.forward(q), not self.loops[i].ended)
+        return Held(q, d.robot.forward(q), not (self.loops[i].ended or self.holds[i]))
 
     def _reached(self) -> State:
         """Every instrument at the pose it reached (``forward(q)``), for the grading."""

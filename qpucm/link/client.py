@@ -24,6 +24,7 @@ import zmq
 
 from qpucm.exceptions import CommandError, ConfigError, LinkError
 from qpucm.geometry.se3 import Array, Pose
+from qpucm.link import binary as B
 from qpucm.link import protocol as P
 from qpucm.link import transport as T
 from qpucm.link.keys import ClientKeys
@@ -32,6 +33,10 @@ from qpucm.robots.base import DriveStep, LimitEvent, LimitPolicy, Robot
 #: The environment variables ``qpucm run --link`` reads its keys from: the client's key pair
 #: file and the server's public key file (``qpucm keys``).
 KEY_ENV, SERVER_KEY_ENV = "QPUCM_LINK_KEY", "QPUCM_LINK_SERVER_KEY"
+#: How long an ``init`` may take, s: a server's first one builds its robot and may compile
+#: the model's kernels (seconds on a cold, loaded 2-core machine); the commands keep the
+#: drive's own timeout.
+INIT_TIMEOUT_S = 60.0
 
 
 def parse_url(url: str) -> tuple[str, int]:
@@ -132,8 +137,9 @@ class LinkClient:
                 return why
         return f"no handshake within {self.timeout:g} s"
 
-    def request(self, op: str, **fields: Any) -> dict[str, Any]:
-        """Send one request and return its reply (``ok`` true or false).
+    def request(self, op: str, timeout: float | None = None, **fields: Any) -> dict[str, Any]:
+        """Send one request and return its reply (``ok`` true or false), waiting up to
+        ``timeout`` s (default the client's).
 
         Raises:
             LinkError: the connection failed, timed out, or the reply is not a reply to it.
@@ -141,6 +147,17 @@ class LinkClient:
         rid = self._next_id
         self._next_id += 1
         self.send_raw(P.encode({"v": P.VERSION, "id": rid, "op": op, **fields}))
+        reply = self.receive(timeout)
+        if reply.get("id") != rid:
+            raise LinkError(f"reply {reply.get('id')!r} does not answer request {rid}")
+        return reply
+
+    def command(self, qdot: Array, dt: float, step: int) -> dict[str, Any]:
+        """A ``command`` in binary (:mod:`qpucm.link.binary`); its reply as
+        :meth:`request` returns it."""
+        rid = self._next_id
+        self._next_id += 1
+        self.send_raw(B.encode_command(rid, qdot, dt, step))
         reply = self.receive()
         if reply.get("id") != rid:
             raise LinkError(f"reply {reply.get('id')!r} does not answer request {rid}")
@@ -164,7 +181,8 @@ class LinkClient:
             raise LinkError(f"link to {self.url} lost: {err}") from None
         if len(frames) != 1:
             raise LinkError(f"a reply of {len(frames)} frames from {self.url}")
-        return P.decode(frames[0])
+        frame = frames[0]
+        return B.decode_reply(frame) if B.is_reply(frame) else P.decode(frame)
 
     def close(self) -> None:
         self.sock.close(0)
@@ -229,8 +247,8 @@ class RemoteDrive:
             init["home_pose"] = P.pose_to_wire(home_pose)
         if watchdog_s is not None:
             init["watchdog_s"] = float(watchdog_s)
-        try:
-            reply = self.client.request("init", **init)
+        try:  # the server's first init may compile its robot's kernels: seconds, cold
+            reply = self.client.request("init", max(timeout_s, INIT_TIMEOUT_S), **init)
         except LinkError:
             self.client.close()
             raise
@@ -239,6 +257,8 @@ class RemoteDrive:
             raise LinkError(f"the robot server refused init: {_error_text(reply)}")
         self.q = np.array(reply["q"], dtype=float)
         self.watchdog_s = float(reply["watchdog_s"])
+        #: the server takes binary commands (qpucm.link.binary): the 1 kHz loop's path
+        self.binary = reply.get("binary_commands") is True
         if (reply["nq"], reply["nv"]) != (robot.nq, robot.nv):
             self.client.close()
             raise LinkError(
@@ -264,9 +284,12 @@ class RemoteDrive:
             return self.halt("invalid command: qdot not finite")
         self._pace()
         try:
-            reply = self.client.request(
-                "command", qdot=qdot.tolist(), dt=float(dt), step=max(-1, int(step))
-            )
+            if self.binary:
+                reply = self.client.command(qdot, float(dt), max(-1, int(step)))
+            else:
+                reply = self.client.request(
+                    "command", qdot=qdot.tolist(), dt=float(dt), step=max(-1, int(step))
+                )
         except (LinkError, ValueError) as err:
             return self._lost(f"link lost: {err}")
         if not reply.get("ok"):

@@ -51,6 +51,7 @@ import zmq
 
 from qpucm import __version__
 from qpucm.exceptions import ConfigError, LinkError, QpucmError
+from qpucm.link import binary as B
 from qpucm.link import protocol as P
 from qpucm.link import transport as T
 from qpucm.link.keys import ServerKeys
@@ -296,6 +297,7 @@ class RobotServer:
             frames = self.sock.recv_multipart(zmq.NOBLOCK, copy=False)
             self._connection_events()  # a close before this message must be seen first
             peer = self._peer(frames[0].bytes, frames[1])
+            reply: dict[str, Any] | bytes
             if len(frames) != 2:
                 self.stats["received"] += 1
                 reply = self._rejected(
@@ -326,12 +328,8 @@ class RobotServer:
         LOG.info("conn %d: %s", peer.cid, peer.name or "(no key)")
         return peer
 
-    def _send(self, peer: _Peer, reply: dict[str, Any]) -> None:
-        try:
-            payload = P.encode(reply)
-        except (ValueError, P.ProtocolError) as err:  # a bug: a reply that is not strict JSON
-            LOG.error("conn %d: unencodable reply %r: %s", peer.cid, reply.get("id"), err)
-            payload = P.encode(P.error_reply(reply.get("id"), P.INTERNAL, "unencodable reply"))
+    def _send(self, peer: _Peer, reply: dict[str, Any] | bytes) -> None:
+        payload = reply if isinstance(reply, bytes) else self._encoded(peer, reply)
         try:
             self.sock.send_multipart([peer.rid, payload], zmq.NOBLOCK)
         except zmq.Again:  # its queue is full: it does not read its replies
@@ -339,6 +337,14 @@ class RobotServer:
             LOG.warning("conn %d: does not read its replies; reply dropped", peer.cid)
         except zmq.ZMQError as err:  # EHOSTUNREACH: gone since its request
             self._drop(peer.cid, f"gone before its reply ({err})")
+
+    @staticmethod
+    def _encoded(peer: _Peer, reply: dict[str, Any]) -> bytes:
+        try:
+            return P.encode(reply)
+        except (ValueError, P.ProtocolError) as err:  # a bug: a reply that is not strict JSON
+            LOG.error("conn %d: unencodable reply %r: %s", peer.cid, reply.get("id"), err)
+            return P.encode(P.error_reply(reply.get("id"), P.INTERNAL, "unencodable reply"))
 
     def _drop(self, cid: int, why: str) -> None:
         peer = self.conns.pop(cid, None)
@@ -405,14 +411,22 @@ class RobotServer:
 
     # -- messages -------------------------------------------------------------------------
 
-    def handle(self, cid: int, payload: bytes) -> dict[str, Any]:
-        """The reply to one request (a message's bytes) from connection ``cid``; never raises."""
+    def handle(self, cid: int, payload: bytes) -> dict[str, Any] | bytes:
+        """The reply to one request (a message's bytes) from connection ``cid``; never
+        raises. A binary command (:mod:`qpucm.link.binary`) gets a binary reply when it
+        ran without an event or a stop."""
         self.stats["received"] += 1
         rid: int | None = None
+        binary = B.is_command(payload)
         try:
-            msg = P.decode(payload)
-            rid = P.request_id(msg)
-            reply = self._dispatch(cid, P.parse_request(msg))
+            if binary:
+                rid, cmd = B.decode_command(payload)
+                request = P.Request(rid, "command", cmd)
+            else:
+                msg = P.decode(payload)
+                rid = P.request_id(msg)
+                request = P.parse_request(msg)
+            reply = self._dispatch(cid, request)
         except P.ProtocolError as err:
             return self._rejected(cid, rid, err.code, err.detail, payload)
         except QpucmError as err:  # the robot refused an init (unknown name, bad pose...)
@@ -422,7 +436,8 @@ class RobotServer:
             self.stats[P.INTERNAL] += 1
             return P.error_reply(rid, P.INTERNAL, f"{type(err).__name__}: {err}")
         self.stats["ok" if reply.get("ok") else str(reply["error"]["code"])] += 1
-        return reply
+        fast = B.binary_reply(reply) if binary else None
+        return reply if fast is None else fast
 
     def _rejected(
         self, cid: int, rid: int | None, code: str, message: str, payload: bytes
@@ -491,6 +506,7 @@ class RobotServer:
             q=drive.q.tolist(),
             limits=limits_wire(drive.robot),
             watchdog_s=init.watchdog,
+            binary_commands=True,
         )
 
     def _command(self, cid: int, rid: int, cmd: P.Command) -> dict[str, Any]:

@@ -133,6 +133,9 @@ def compare_main(args: Any, plot: PlotComparison | None = None) -> int:
     write_each(writers)  # each is tried: a failed plot keeps the report
     failed = [r for r in everything if r.error]
     print("\n".join(headline(results, dropped)))
+    section = instruments_section(everything)
+    if section:  # its table, without the paragraph that explains it
+        print("\n" + "\n".join(line for line in section if line.startswith("|")))
     if failed:
         print(f"\n{len(failed)} runs could not start: see the report's last section")
     print(f"\nreport: {out / 'report.md'} ({len(everything)} runs, {wall:.1f} s)")

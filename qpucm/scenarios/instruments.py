@@ -13,6 +13,8 @@ Two forms, in the units of :mod:`qpucm.scenarios.model` (mm, degrees)::
     instruments:
       - {name: left, robot: ideal, tool: {...}, incision: {...}, path: {...}, start: {...}}
       - {name: right, robot: panda, tool: {...}, incision: {...}, path: {...}}
+      - {name: scope, hold: true, robot: ideal, tool: {...}, incision: {...},
+         start: {tip_offset_mm: [0, 0, -60]}}   # kept where it starts: no path
     obstacles:
       - {type: sphere, name: vessel, centre_mm: [-3, 0, -6], radius_mm: 1, clearance_mm: 0.3}
 
@@ -96,10 +98,16 @@ SAME_CENTRE_M = 1e-6
 
 @dataclass(frozen=True)
 class InstrumentSpec:
-    """One instrument: its name and its own single-instrument scenario (SI)."""
+    """One instrument: its name and its own single-instrument scenario (SI).
+
+    Attributes:
+        hold: the instrument keeps its start pose (``hold: true``, no ``path``): a retractor
+            or an endoscope held in place, graded like the others and an obstacle to them.
+    """
 
     name: str
     scenario: Scenario
+    hold: bool = False
 
 
 @dataclass(frozen=True)
@@ -291,10 +299,11 @@ def _instrument(
         raise ConfigError(
             f.name("name"), f"{quote(name)}: allowed: 1 to 32 letters, digits, '_' or '-'"
         )
-    if f.boolean("hold", False):
-        raise ConfigError(
-            f.name("hold"), "hold: true (keep the pose) is not supported yet; give a path"
-        )
+    hold = f.boolean("hold", False)
+    if hold and "path" in entry:
+        raise ConfigError(f.name("hold"), "an instrument that holds its pose has no path")
+    if not hold and "path" not in entry:
+        raise ConfigError(f.name("path"), "is required (or hold: true to keep the start pose)")
     for key in ENTRY_KEYS:  # read, so that an unknown key's error lists them all
         f.raw(key, None)
     f.done()
@@ -305,11 +314,39 @@ def _instrument(
             _merged(f"{where}.{key}", shared.get(key), value) if key in MERGED_KEYS else value
         )
     single["name"] = f"{shared['name']}/{name}"
+    if hold:
+        _held_at_start(single, where)
     try:  # on a copy: YAML aliases share nodes between the entries and the shared keys
         scenario = parse_scenario(copy.deepcopy(single), base_dir)
     except ConfigError as err:
         raise ConfigError(_blamed(err.field, where, own), _message(err)) from err
-    return InstrumentSpec(name, scenario)
+    return InstrumentSpec(name, scenario, hold)
+
+
+#: The held instrument's path: a line this long (mm) from its tip inwards, never followed.
+HELD_PATH_MM = 0.001
+
+
+def _held_at_start(single: dict[str, Any], where: str) -> None:
+    """A held instrument's mapping, in place: its tip at the incision centre plus
+    ``start.tip_offset_mm`` (inside the body), its path a point there (a line of
+    :data:`HELD_PATH_MM` along the insertion), so that its start is an inside one."""
+    start = dict(single.get("start") or {})
+    if start.get("phase", "inside") != "inside":
+        raise ConfigError(f"{where}.start.phase", "a held instrument starts inside: phase inside")
+    incision = single.get("incision") or {}
+    centre = incision.get("centre_mm", [0.0, 0.0, 0.0])
+    normal = incision.get("normal", [0.0, 0.0, -1.0])
+    offset = start.pop("tip_offset_mm", [0.0, 0.0, 0.0])
+    try:
+        tip = [float(c) + float(o) for c, o in zip(centre, offset, strict=True)]
+    except (TypeError, ValueError) as err:
+        raise ConfigError(
+            f"{where}.start.tip_offset_mm", f"must be 3 numbers in mm, got {quote(offset)}"
+        ) from err
+    single["path"] = {"type": "line", "start_mm": tip, "direction": normal,
+                      "length_mm": HELD_PATH_MM}  # fmt: skip
+    single["start"] = {**start, "phase": "inside"}
 
 
 def _merged(where: str, shared: Any, own: Any) -> dict[str, Any]:
