@@ -327,7 +327,7 @@ def _several_instruments(name: str) -> bool:
 
 
 #: ``qpucm run`` options that a run of several instruments does not take (yet).
-_SINGLE_ONLY = (("--link", "link"), ("--live", "live"), ("--plot", "plot"))
+_SINGLE_ONLY = (("--link", "link"), ("--live", "live"))
 
 
 def _run_instruments(args: argparse.Namespace) -> int:
@@ -465,9 +465,14 @@ def _write_html(path: str, record: Any, sc: Any) -> None:
 
 
 def _write_plots(folder: str, record: Any, sc: Any) -> None:
+    os.makedirs(folder, exist_ok=True)  # the named folder only: its parent was checked
+    if hasattr(record, "pairs"):  # a MultiRunRecord: the tips in plan, the clearances
+        from qpucm.viz.instrument_plots import plot_instruments
+
+        plot_instruments(record, os.path.join(folder, f"{record.scenario}.png"), sc)
+        return
     from qpucm.viz.plots import plot_run
 
-    os.makedirs(folder, exist_ok=True)  # the named folder only: its parent was checked
     plot_run(record, folder, path=sc.path, scenario=sc)
 
 

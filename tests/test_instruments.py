@@ -195,6 +195,12 @@ def test_cli_blind_run_exits_3_and_says_collisions(tmp_path, capsys):
     assert "left~right" in printed and "collisions" in printed
 
 
+def test_cli_plots_the_tips_and_the_clearances(tmp_path, capsys):
+    assert main(["run", "endonasal-2", "--plot", str(tmp_path), "--quiet"]) == 0
+    png = tmp_path / "endonasal-2.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
 def test_cli_refuses_what_several_instruments_do_not_take(capsys):
     assert main(["run", "endonasal-2", "--live"]) == 2
     err = capsys.readouterr().err
