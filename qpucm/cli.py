@@ -327,13 +327,13 @@ def _several_instruments(name: str) -> bool:
 
 
 #: ``qpucm run`` options that a run of several instruments does not take (yet).
-_SINGLE_ONLY = (("--link", "link"), ("--live", "live"))
+_SINGLE_ONLY = (("--link", "link"),)
 
 
 def _run_instruments(args: argparse.Namespace) -> int:
     """``qpucm run`` of a scenario with several instruments, or one among obstacles."""
     from qpucm.instruments.record import multi_exit_status
-    from qpucm.instruments.run import run_instruments
+    from qpucm.instruments.run import MultiRun, resolved_mode
     from qpucm.report.tables import multi_summary
     from qpucm.scenarios.instruments import load_multi_scenario
 
@@ -348,10 +348,22 @@ def _run_instruments(args: argparse.Namespace) -> int:
         names = ", ".join(i.name for i in ms.instruments)
         print(f"{ms.name}: valid ({len(ms.instruments)} instruments: {names}); not run")
         return 0
+    run = MultiRun(ms, resolved_mode(ms, mode), args.solver)  # every check before the bar
+    viewer = _open_multi_live(ms, run) if args.live else None  # its URL before the bar
     progress = None if args.quiet or args.json == "-" else _Bar()
     try:
-        record = run_instruments(ms, mode, args.solver, progress)
+        if viewer is not None:
+            from qpucm.viz.live_instruments import MultiLivePlayer
+
+            live = MultiLivePlayer(viewer, ms.dt, args.speed, progress, warn=_warn_live_lost)
+            record = run.run(live)
+            live.finish()
+            _hold_live(args.live_hold)
+        else:
+            record = run.run(progress)
     finally:
+        if viewer is not None:
+            viewer.close()
         if progress is not None:
             progress.close()
     metrics = record.metrics()
@@ -382,7 +394,18 @@ def _open_live(sc: Any, drive: Any) -> Any:
     say its URL on stderr, in one line."""
     from qpucm.viz.live import LiveViewer
 
-    viewer = LiveViewer(sc, robot=drive.robot)
+    return _say_url(LiveViewer(sc, robot=drive.robot))
+
+
+def _open_multi_live(ms: Any, run: Any) -> Any:
+    """The live viewer of a run of several instruments
+    (:class:`~qpucm.viz.live_instruments.MultiLiveViewer`), its URL said on stderr."""
+    from qpucm.viz.live_instruments import MultiLiveViewer
+
+    return _say_url(MultiLiveViewer(ms, run))
+
+
+def _say_url(viewer: Any) -> Any:
     url = viewer.start()
     print(f"qpucm: live view at {url} (Ctrl-C stops)", file=sys.stderr, flush=True)
     return viewer

@@ -202,9 +202,9 @@ def test_cli_plots_the_tips_and_the_clearances(tmp_path, capsys):
 
 
 def test_cli_refuses_what_several_instruments_do_not_take(capsys):
-    assert main(["run", "endonasal-2", "--live"]) == 2
+    assert main(["run", "endonasal-2", "--link", "tcp://127.0.0.1:1"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "--live" in err
+    assert err.count("\n") == 1 and "--link" in err
 
 
 def test_cli_check_names_the_instruments(capsys):

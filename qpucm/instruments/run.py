@@ -58,11 +58,16 @@ def run_instruments(
         ConfigError: an unknown mode, or a start where two tools or a tool and an obstacle
             are already closer than their clearance.
     """
+    return MultiRun(ms, resolved_mode(ms, mode), solver).run(progress)
+
+
+def resolved_mode(ms: MultiScenario, mode: str | None = None) -> str:
+    """``mode``, or by default ``paper`` when the scenario's controller is the paper's and
+    its ``qp.coupling`` otherwise; ConfigError for a mode outside :data:`MODES`."""
     mode = mode or ("paper" if ms.controller == "paper" else ms.coupling)
     if mode not in MODES:
         raise ConfigError("mode", f"{mode!r}; allowed: {', '.join(MODES)}")
-    run = MultiRun(ms, mode, solver)
-    return run.run(progress)
+    return mode
 
 
 class MultiRun:

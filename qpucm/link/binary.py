@@ -1,9 +1,9 @@
 """The binary form of the link's hot path: a ``command`` and its reply in fixed
 little-endian frames (docs/link-protocol.md, "Binary commands").
 
-JSON costs the 1 kHz loop most of its period: encoding, strict decoding and validating a
-command and its reply took about 300 us a round trip on a loaded 2-core machine, against
-about 150 us for the ZeroMQ round trip itself. A binary command carries the same fields as
+JSON cost the 1 kHz loop more than the ZeroMQ round trip itself: encoding, strict decoding
+and validating a command and its reply (CHANGELOG.md and benchmarks/results/loop.md have the
+figures). A binary command carries the same fields as
 the JSON one and is validated to the same rules; its reply is binary when the command ran
 without a limit event or a stop, and JSON otherwise (the events and the reason are text).
 
