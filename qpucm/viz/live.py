@@ -49,7 +49,139 @@ TRACE_CHUNK = 24
 REPLY_TIMEOUT_S = 5.0
 
 
-class LiveViewer:
+class MeshcatView:
+    """What a live meshcat view does whatever it draws: its server (started on 127.0.0.1, or
+    joined at ``zmq_url``), at most ``max_rate_hz`` redraws a second, and a server that stops
+    answering closing the view rather than hanging the loop.
+
+    A subclass draws: :meth:`_draw_scene` the whole scene when a visualizer is attached,
+    :meth:`_draw` the moving state of the latest :meth:`_offer` (its arguments).
+
+    Raises:
+        ConfigError: ``max_rate_hz`` not > 0.
+    """
+
+    def __init__(self, zmq_url: str | None, max_rate_hz: float) -> None:
+        if not max_rate_hz > 0.0:
+            raise ConfigError("max_rate_hz", f"must be > 0, got {max_rate_hz!r}")
+        self.period_s = 1.0 / max_rate_hz
+        self.zmq_url = zmq_url
+        self._vis: Any = None
+        self._server: subprocess.Popen | None = None  # the meshcat server we started
+        self._last_draw = -float("inf")
+        self._latest: tuple[Any, ...] | None = None  # the last update's arguments
+        self.updates = 0  # calls of update() since construction
+        self.draws = 0  # of which redrew the scene
+
+    # ---- lifecycle -----------------------------------------------------------------------
+    @property
+    def is_open(self) -> bool:
+        """True when a meshcat visualizer is connected."""
+        return self._vis is not None
+
+    @property
+    def url(self) -> str | None:
+        """The viewer's web address, or None when not open."""
+        return None if self._vis is None else str(self._vis.url())
+
+    @property
+    def server_process(self) -> Any:
+        """The ``subprocess.Popen`` of the meshcat server this viewer started, or None."""
+        return self._server if self._vis is not None else None
+
+    def start(self) -> str:
+        """Start (or connect to) a meshcat server, draw the scene, and return its URL."""
+        if self._vis is None:
+            import meshcat
+
+            zmq_url = self.zmq_url
+            if zmq_url is None:  # our own server, on the loopback interface only
+                self._server, zmq_url, _ = start_server()
+            try:
+                with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL;
+                    vis = meshcat.Visualizer(zmq_url=zmq_url)  # the caller says it
+            except BaseException:
+                server, self._server = self._server, None
+                stop_process(server)
+                raise
+            _bound_replies(vis.window.zmq_socket)
+            self.attach(vis)
+        return str(self._vis.url())
+
+    def attach(self, vis: Any) -> None:
+        """Draw the scene into ``vis`` (a ``meshcat.Visualizer``, or anything with its node
+        interface) and follow the loop there; the latest state is shown at once."""
+        self._vis = vis
+        self._draw_or_lose(self._draw_scene)
+        if self._latest is not None and self._vis is not None:
+            self._draw_or_lose(self._draw, *self._latest)
+
+    def _draw_or_lose(self, draw: Callable[..., None], *args: Any) -> None:
+        """``draw(*args)``; a server that stopped answering closes the viewer and raises
+        :class:`~qpucm.viz.meshcat_server.ViewerServerError` (meshcat's request would wait
+        for its reply forever)."""
+        import zmq
+
+        try:
+            draw(*args)
+        except zmq.ZMQError as err:
+            self.close()
+            raise ViewerServerError(
+                f"the meshcat server stopped answering ({err}); the live view is closed"
+            ) from None
+
+    def close(self) -> None:
+        """Stop the meshcat server this viewer started (by its own process handle)."""
+        vis, self._vis = self._vis, None
+        if vis is None:
+            return
+        proc, self._server = self._server, None
+        socket = getattr(getattr(vis, "window", None), "zmq_socket", None)
+        if socket is not None:
+            with contextlib.suppress(Exception):  # closing must not hide the shutdown
+                socket.close(linger=0)
+        stop_process(proc)
+
+    def __enter__(self) -> Any:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        with contextlib.suppress(Exception):  # interpreter shutdown
+            self.close()
+
+    # ---- the loop ------------------------------------------------------------------------
+    def _offer(self, *latest: Any) -> None:
+        """Keep ``latest`` (the arguments of :meth:`_draw`) and draw it unless no viewer is
+        open or the last redraw is more recent than the rate allows: cheap either way."""
+        self.updates += 1
+        self._latest = latest
+        if self._vis is None:
+            return
+        now = time.perf_counter()
+        if now - self._last_draw < self.period_s:
+            return
+        self._last_draw = now
+        self._draw_or_lose(self._draw, *latest)
+
+    def flush(self) -> None:
+        """Draw the latest update now, whatever the rate (the end of a run, which the rate
+        limit may have skipped)."""
+        if self._vis is None or self._latest is None:
+            return
+        self._last_draw = time.perf_counter()
+        self._draw_or_lose(self._draw, *self._latest)
+
+    def _draw_scene(self) -> None:
+        raise NotImplementedError
+
+    def _draw(self, *latest: Any) -> None:
+        raise NotImplementedError
+
+
+class LiveViewer(MeshcatView):
     """A meshcat view that follows a loop the user owns.
 
     Args:
@@ -77,8 +209,7 @@ class LiveViewer:
         style: Style | None = None,
         trace: bool = True,
     ) -> None:
-        if not max_rate_hz > 0.0:
-            raise ConfigError("max_rate_hz", f"must be > 0, got {max_rate_hz!r}")
+        super().__init__(zmq_url, max_rate_hz)
         if isinstance(source, SceneParts):
             parts = (
                 source
@@ -90,37 +221,13 @@ class LiveViewer:
         self.parts = parts
         self.robot = parts.robot
         self.style = style or Style()
-        self.period_s = 1.0 / max_rate_hz
         self.trace_enabled = trace
-        self.zmq_url = zmq_url
         self._scene: Scene | None = None
-        self._vis: Any = None
-        self._server: subprocess.Popen | None = None  # the meshcat server we started
-        self._last_draw = -float("inf")
-        self._latest: tuple[Any, Any] | None = None
         self._region = ""
         self._trace: list[Array] = []
         self._chunks = 0
-        self.updates = 0  # calls of update() since construction
-        self.draws = 0  # of which redrew the scene
         if open:
             self.start()
-
-    # ---- lifecycle -----------------------------------------------------------------------
-    @property
-    def is_open(self) -> bool:
-        """True when a meshcat server is connected."""
-        return self._vis is not None
-
-    @property
-    def url(self) -> str | None:
-        """The viewer's web address, or None when not open."""
-        return None if self._vis is None else str(self._vis.url())
-
-    @property
-    def server_process(self) -> Any:
-        """The ``subprocess.Popen`` of the meshcat server this viewer started, or None."""
-        return self._server if self._vis is not None else None
 
     @property
     def scene(self) -> Scene:
@@ -129,65 +236,9 @@ class LiveViewer:
             self._scene = Scene(self.parts, self.style)
         return self._scene
 
-    def start(self) -> str:
-        """Start (or connect to) a meshcat server, draw the scene, and return its URL."""
-        if self._vis is None:
-            import meshcat
-
-            zmq_url = self.zmq_url
-            if zmq_url is None:  # our own server, on the loopback interface only
-                self._server, zmq_url, _ = start_server()
-            try:
-                with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL;
-                    self._vis = meshcat.Visualizer(zmq_url=zmq_url)  # the caller says it
-            except BaseException:
-                server, self._server = self._server, None
-                stop_process(server)
-                raise
-            _bound_replies(self._vis.window.zmq_socket)
-            self._region = ""
-            self._draw_or_lose(self.scene.draw, self._vis)
-            if self._latest is not None:
-                self._draw_or_lose(self._draw, *self._latest)
-        return str(self._vis.url())
-
-    def _draw_or_lose(self, draw: Callable[..., None], *args: Any) -> None:
-        """``draw(*args)``; a server that stopped answering closes the viewer and raises
-        :class:`~qpucm.viz.meshcat_server.ViewerServerError` (meshcat's request would wait
-        for its reply forever)."""
-        import zmq
-
-        try:
-            draw(*args)
-        except zmq.ZMQError as err:
-            self.close()
-            raise ViewerServerError(
-                f"the meshcat server stopped answering ({err}); the live view is closed"
-            ) from None
-
-    def close(self) -> None:
-        """Stop the meshcat server this viewer started (by its own process handle)."""
-        vis, self._vis = self._vis, None
-        if vis is None:
-            return
-        proc, self._server = self._server, None
-        try:
-            vis.window.zmq_socket.close(linger=0)
-        except Exception:  # noqa: BLE001 - closing a socket must not hide the shutdown
-            pass
-        stop_process(proc)
-
-    def __enter__(self) -> LiveViewer:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def __del__(self) -> None:
-        try:
-            self.close()
-        except Exception:  # noqa: BLE001 - interpreter shutdown
-            pass
+    def _draw_scene(self) -> None:
+        self._region = ""
+        self.scene.draw(self._vis)
 
     # ---- the loop ------------------------------------------------------------------------
     def update(self, q_or_pose: Array | Pose, record_step: Any = None) -> None:
@@ -200,23 +251,14 @@ class LiveViewer:
         :class:`~qpucm.viz.meshcat_server.ViewerServerError` (and closes the viewer) when
         the server has not answered within :data:`REPLY_TIMEOUT_S`.
         """
-        self.updates += 1
-        self._latest = (q_or_pose, record_step)
-        if self._vis is None:
-            return
-        now = time.perf_counter()
-        if now - self._last_draw < self.period_s:
-            return
-        self._last_draw = now
-        self._draw_or_lose(self._draw, q_or_pose, record_step)
+        self._offer(q_or_pose, record_step)
 
     def flush(self) -> None:
         """Draw the latest :meth:`update` now, whatever the rate, with the whole trace so far
         (the end of a run, which the rate limit may have skipped)."""
         if self._vis is None or self._latest is None:
             return
-        self._last_draw = time.perf_counter()
-        self._draw_or_lose(self._draw, *self._latest)
+        super().flush()
         if self.trace_enabled and self._vis is not None:
             self._draw_or_lose(self._flush_trace)
 

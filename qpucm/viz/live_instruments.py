@@ -19,9 +19,6 @@ grading (:attr:`MultiRun.series`; red within twice its clearance). ``qpucm run
 
 from __future__ import annotations
 
-import contextlib
-import io
-import subprocess
 import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, cast
@@ -30,8 +27,7 @@ import numpy as np
 
 from qpucm.exceptions import ConfigError
 from qpucm.viz.instruments import NEAR_FACTOR, MultiScene, SceneFrame, Segment, draw_multi_scene
-from qpucm.viz.live import LivePlayer, _bound_replies
-from qpucm.viz.meshcat_server import ViewerServerError, start_server, stop_process
+from qpucm.viz.live import LivePlayer, MeshcatView
 from qpucm.viz.scene import SceneParts, Style
 
 if TYPE_CHECKING:
@@ -39,7 +35,7 @@ if TYPE_CHECKING:
     from qpucm.scenarios.instruments import MultiScenario
 
 
-class MultiLiveViewer:
+class MultiLiveViewer(MeshcatView):
     """A meshcat view that follows a :class:`~qpucm.instruments.run.MultiRun`.
 
     Args:
@@ -67,69 +63,17 @@ class MultiLiveViewer:
         max_rate_hz: float = 30.0,
         style: Style | None = None,
     ) -> None:
-        if not max_rate_hz > 0.0:
-            raise ConfigError("max_rate_hz", f"must be > 0, got {max_rate_hz!r}")
+        super().__init__(zmq_url, max_rate_hz)
         self.ms, self.run = ms, run
         self.style = style
-        self.period_s = 1.0 / max_rate_hz
-        self.zmq_url = zmq_url
         # each instrument drawn with the very robot its drive moves (placed as prepared)
         self.parts = [
             SceneParts.from_scenario(inst.scenario, drive.robot)
             for inst, drive in zip(ms.instruments, run.drives, strict=True)
         ]
         self.scene: MultiScene | None = None  # built when drawn
-        self._vis: Any = None
-        self._server: subprocess.Popen | None = None  # the meshcat server we started
-        self._last_draw = -float("inf")
-        self._latest: int | None = None
-        self.updates = 0  # calls of update() since construction
-        self.draws = 0  # of which redrew the scene
         if open:
             self.start()
-
-    # ---- lifecycle -----------------------------------------------------------------------
-    @property
-    def is_open(self) -> bool:
-        """True when a meshcat visualizer is connected."""
-        return self._vis is not None
-
-    @property
-    def url(self) -> str | None:
-        """The viewer's web address, or None when not open."""
-        return None if self._vis is None else str(self._vis.url())
-
-    @property
-    def server_process(self) -> Any:
-        """The ``subprocess.Popen`` of the meshcat server this viewer started, or None."""
-        return self._server if self._vis is not None else None
-
-    def start(self) -> str:
-        """Start (or connect to) a meshcat server, draw the scene, and return its URL."""
-        if self._vis is None:
-            import meshcat
-
-            zmq_url = self.zmq_url
-            if zmq_url is None:  # our own server, on the loopback interface only
-                self._server, zmq_url, _ = start_server()
-            try:
-                with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL;
-                    vis = meshcat.Visualizer(zmq_url=zmq_url)  # the caller says it
-            except BaseException:
-                server, self._server = self._server, None
-                stop_process(server)
-                raise
-            _bound_replies(vis.window.zmq_socket)
-            self.attach(vis)
-        return str(self._vis.url())
-
-    def attach(self, vis: Any) -> None:
-        """Draw the scene into ``vis`` (a ``meshcat.Visualizer``, or anything with its node
-        interface) and follow the run there; the run's latest state is shown at once."""
-        self._vis = vis
-        self._draw_or_lose(self._draw_scene)
-        if self._latest is not None and self._vis is not None:
-            self._draw_or_lose(self._draw, self._latest)
 
     def _draw_scene(self) -> None:
         n_max = max(loop.n_max for loop in self.run.loops)
@@ -139,41 +83,6 @@ class MultiLiveViewer:
             self._vis, self.parts, self.ms.obstacles, self.run.names, pairs, self.style, times_s
         )
 
-    def _draw_or_lose(self, draw: Callable[..., None], *args: Any) -> None:
-        """``draw(*args)``; a server that stopped answering closes the viewer and raises
-        :class:`~qpucm.viz.meshcat_server.ViewerServerError`."""
-        import zmq
-
-        try:
-            draw(*args)
-        except zmq.ZMQError as err:
-            self.close()
-            raise ViewerServerError(
-                f"the meshcat server stopped answering ({err}); the live view is closed"
-            ) from None
-
-    def close(self) -> None:
-        """Stop the meshcat server this viewer started (by its own process handle)."""
-        vis, self._vis = self._vis, None
-        if vis is None:
-            return
-        proc, self._server = self._server, None
-        socket = getattr(getattr(vis, "window", None), "zmq_socket", None)
-        if socket is not None:
-            with contextlib.suppress(Exception):  # closing must not hide the shutdown
-                socket.close(linger=0)
-        stop_process(proc)
-
-    def __enter__(self) -> MultiLiveViewer:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def __del__(self) -> None:
-        with contextlib.suppress(Exception):  # interpreter shutdown
-            self.close()
-
     # ---- the loop ------------------------------------------------------------------------
     def update(self, k: int) -> None:
         """Show the run after ``k`` steps: obstacles at time ``k * dt`` (s).
@@ -182,22 +91,7 @@ class MultiLiveViewer:
         :class:`~qpucm.viz.meshcat_server.ViewerServerError` (and closes the viewer) when
         the server has stopped answering.
         """
-        self.updates += 1
-        self._latest = k
-        if self._vis is None:
-            return
-        now = time.perf_counter()
-        if now - self._last_draw < self.period_s:
-            return
-        self._last_draw = now
-        self._draw_or_lose(self._draw, k)
-
-    def flush(self) -> None:
-        """Draw the latest :meth:`update` now, whatever the rate (the end of a run)."""
-        if self._vis is None or self._latest is None:
-            return
-        self._last_draw = time.perf_counter()
-        self._draw_or_lose(self._draw, self._latest)
+        self._offer(k)
 
     def frame(self, k: int) -> SceneFrame:
         """The scene's moving state after ``k`` steps (the scene must have been drawn)."""
