@@ -262,18 +262,11 @@ class QPController(Controller):
 
     def solve_counts(self) -> tuple[int, int, int]:
         """(solves, iterations, solves that reported none) of this controller's solvers."""
-        solvers = self._solvers
-        return (
-            sum(s.solves for s in solvers),
-            sum(s.iterations_total for s in solvers),
-            sum(s.unreported for s in solvers),
-        )
+        return self.stepper.counts()
 
     def count_solves(self, rec: StepRecord, before: tuple[int, int, int]) -> None:
         """``rec.solves`` and ``rec.iterations_total``: the solves since ``before``."""
-        solves, iterations, unreported = self.solve_counts()
-        rec.solves = solves - before[0]
-        rec.iterations_total = iterations - before[1] if unreported == before[2] else -1
+        rec.solves, rec.iterations_total = self.stepper.since(before)
 
     def options_summary(self) -> dict[str, Any]:
         return asdict(self.options)

@@ -120,7 +120,7 @@ class CoupledQP:
             self._stop_all(held, starts, f"{err} at step {k}; robot stopped", "bad rows", t0)
             return
         t_rows = perf_counter() - t_geo
-        before = self._solve_counts()
+        before = self.stepper.counts()
         got = self._solve(state, held, tasks, rows)
         records = self._records_of(state, starts, done, got, t0, t_geo, t_rows)
         self._count(records, before)
@@ -285,19 +285,11 @@ class CoupledQP:
             self._records[i] = ctrl.end_step(held[i].q, pre, records[i], t0)
             self._q[i] = held[i].q
 
-    def _solve_counts(self) -> tuple[int, int, int]:
-        solvers = self.stepper.solvers
-        return (
-            sum(s.solves for s in solvers),
-            sum(s.iterations_total for s in solvers),
-            sum(s.unreported for s in solvers),
-        )
-
     def _count(self, records: dict[int, StepRecord], before: tuple[int, int, int]) -> None:
-        solves, iterations, unreported = self._solve_counts()
+        """Each record's solves: the coupled QP's since ``before``."""
+        solves, iterations = self.stepper.since(before)
         for rec in records.values():
-            rec.solves = solves - before[0]
-            rec.iterations_total = iterations - before[1] if unreported == before[2] else -1
+            rec.solves, rec.iterations_total = solves, iterations
 
 
 class Member:

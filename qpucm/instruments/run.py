@@ -209,12 +209,11 @@ class MultiRun:
         for i, d in enumerate(self.drives):
             c = self.controllers[i]
             nv = d.robot.nv
-            q = d.q.copy()
-            J = d.robot.jacobian(q)
+            q = d.q.copy()  # the Jacobian is left lazy: grading a margin needs none
             insts.append(
                 InstrumentState(
                     c.tool, q, d.robot.forward(q), d.robot.jacobian, slice(col, col + nv),
-                    self.names[i], J,
+                    self.names[i],
                 )
             )  # fmt: skip
             col += nv

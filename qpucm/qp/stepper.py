@@ -84,6 +84,21 @@ class StepSolver:
         for s in self.solvers:
             s.reset()
 
+    def counts(self) -> tuple[int, int, int]:
+        """(solves, iterations, solves that reported none) of these solvers so far."""
+        solvers = self.solvers
+        return (
+            sum(s.solves for s in solvers),
+            sum(s.iterations_total for s in solvers),
+            sum(s.unreported for s in solvers),
+        )
+
+    def since(self, before: tuple[int, int, int]) -> tuple[int, int]:
+        """(solves, their iterations summed) since ``before`` (a :meth:`counts`); the
+        iterations are -1 when a solve since then reported none."""
+        solves, iterations, unreported = self.counts()
+        return solves - before[0], iterations - before[1] if unreported == before[2] else -1
+
     def solve(
         self, state: State, tasks: list[Task], rows: ConstraintRows, inside: bool, after: After
     ) -> StepSolved:
