@@ -126,12 +126,15 @@ class _LogTail:
         self.path = path
         self.start = path.stat().st_size
 
-    def lines(self, settle_s: float = 0.3, want: str = "", within_s: float = 10.0) -> list[str]:
-        """The new lines, once one holds ``want`` (waiting up to ``within_s``: a loaded
-        machine delays the server's write), and ``settle_s`` later (a second such line,
-        which must not come, would have landed by then)."""
+    def lines(
+        self, settle_s: float = 0.3, want: str | tuple[str, ...] = "", within_s: float = 10.0
+    ) -> list[str]:
+        """The new lines, once one holds ``want`` (or any of several; waiting up to
+        ``within_s``: a loaded machine delays the server's write), and ``settle_s`` later (a
+        second such line, which must not come, would have landed by then)."""
+        wants = (want,) if isinstance(want, str) else want
         deadline = time.monotonic() + within_s
-        while want and time.monotonic() < deadline and not any(want in x for x in self._read()):
+        while want and time.monotonic() < deadline and not _holding(self._read(), wants):
             time.sleep(0.05)
         time.sleep(settle_s)
         return self._read()
@@ -140,6 +143,15 @@ class _LogTail:
         with open(self.path, "rb") as f:
             f.seek(self.start)
             return f.read().decode().splitlines()
+
+
+def _holding(lines: list[str], wants: tuple[str, ...]) -> list[str]:
+    return [x for x in lines if any(w in x for w in wants)]
+
+
+#: The server's two lines for a failed handshake: a refusal it can name, and a peer that
+#: hung up first (a keyless client may, in a race of the two ends' I/O threads).
+REFUSED, HUNG_UP = "refused a connection", "a connection ended during its handshake"
 
 
 def _eve(keyed) -> ClientKeys:
@@ -169,11 +181,35 @@ def test_a_client_without_a_listed_key_is_refused_and_logged_once(
     with pytest.raises(LinkError, match=f"cannot connect to the robot server .*{client_says}"):
         LinkClient(keyed.url, timeout=3.0, keys=keys)
     refused_s = time.monotonic() - t0
-    lines = [x for x in tail.lines(want="refused a connection") if "refused a connection" in x]
+    wants = (REFUSED, HUNG_UP) if who == "no key" else (REFUSED,)
+    lines = _holding(tail.lines(want=wants), wants)
     print(f"\nFIGURE {who}: refused in {refused_s * 1e3:.1f} ms; server: {lines}")
-    assert len(lines) == 1 and server_says in lines[0] and " WARNING " in lines[0]
+    assert len(lines) == 1 and " WARNING " in lines[0]
+    assert server_says in lines[0] or (who == "no key" and _names_the_hang_up(lines[0]))
     with LinkClient(keyed.url, keys=keyed.client_keys) as c:  # the server serves on
         assert c.request("ping")["ok"]
+
+
+def _names_the_hang_up(line: str) -> bool:
+    return HUNG_UP in line and "a client without CURVE keys" in line
+
+
+def test_keyless_clients_are_each_logged_once_and_the_mismatch_is_named(keyed):
+    """Each keyless client gets one WARNING line: the mismatch when the server's engine read
+    the client's greeting, else the hang-up that says what it may mean (the race between
+    the two ends' I/O threads; 78 of 200 in one process here). Bounded: 30 clients."""
+    named = hung_up = tried = 0
+    while named < 3 and tried < 30:
+        tried += 1
+        tail = _LogTail(keyed.log)
+        with pytest.raises(LinkError, match="has no key"):
+            LinkClient(keyed.url, timeout=3.0, keys=None)
+        lines = _holding(tail.lines(want=(REFUSED, HUNG_UP)), (REFUSED, HUNG_UP))
+        assert len(lines) == 1 and " WARNING " in lines[0], lines
+        named += "the two ends differ in security" in lines[0]
+        hung_up += _names_the_hang_up(lines[0])
+    print(f"\nFIGURE keyless clients: {named} named the mismatch, {hung_up} hung up first")
+    assert named == 3 and named + hung_up == tried
 
 
 def _drive(keyed, name: str = "alice") -> LinkClient:
@@ -232,7 +268,7 @@ def test_a_trickling_raw_tcp_client_is_dropped_within_the_handshake_timeout(keye
             if dropped:
                 break
         drop_s = time.monotonic() - t0
-    lines = [x for x in tail.lines(want="refused a connection") if "refused a connection" in x]
+    lines = _holding(tail.lines(want=REFUSED), (REFUSED,))
     print(f"\nFIGURE trickler: dropped after {drop_s:.3f} s and {sent} byte(s); server: {lines}")
     assert dropped and sent == 1
     assert T.HANDSHAKE_S - 0.1 <= drop_s <= TRICKLE_DROP_S

@@ -279,10 +279,17 @@ class RobotServer:
                 self._refused(event, why)
 
     def _refused(self, event: dict[str, Any], why: str) -> None:
-        """One log line per failed handshake (a refusal is a WARNING)."""
+        """One WARNING line per failed handshake.
+
+        A peer that hangs up mid-handshake is logged as a warning too: a client without
+        CURVE keys reads the server's greeting, sees the mismatch and hangs up, and in a
+        race of the two ends' ZeroMQ I/O threads the server's engine may fail on writing to
+        it (EPIPE) before it reads that client's mechanism (measured here: 78 of 200 keyless
+        clients). The server cannot tell that client from any other that hung up, so the
+        line says both."""
         if T.hung_up(event):
             self.stats["hung_up"] += 1
-            LOG.info("a connection ended during its handshake: %s", why)
+            LOG.warning("a connection ended during its handshake: %s%s", why, T.HUNG_UP_HINT)
             return
         self.stats["refused"] += 1
         if event["event"] == zmq.EVENT_HANDSHAKE_FAILED_AUTH:

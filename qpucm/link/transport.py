@@ -204,6 +204,13 @@ def refusal(event: dict[str, Any], handshake_s: float = HANDSHAKE_S) -> str | No
     return None
 
 
+#: What a handshake's hang-up may mean, for the server's log line.
+HUNG_UP_HINT = (
+    "; a client without CURVE keys (or not a ZeroMQ client) hangs up so before the server "
+    "can name the mismatch"
+)
+
+
 def hung_up(event: dict[str, Any]) -> bool:
     """True for a handshake that failed because the peer went away (not a refusal)."""
     kind, value = event["event"], int(event["value"])
