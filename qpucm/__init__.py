@@ -21,8 +21,7 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 from qpucm.exceptions import ConfigError, GeometryError, QpucmError, SolverError
-
-__version__ = "0.1.0"
+from qpucm.version import __version__
 
 #: public name -> the module that defines it
 _EXPORTS = {

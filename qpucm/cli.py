@@ -37,7 +37,7 @@ DESCRIPTION = (
 
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="qpucm", description=DESCRIPTION)
-    from qpucm import __version__
+    from qpucm.version import __version__
 
     p.add_argument("--version", action="version", version=f"qpucm {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)

@@ -1,13 +1,15 @@
-"""The shape of the package (issue 11, items 4 and 5): no import cycle, one-way layers, small
-modules.
+"""The shape of the package (issue 11, items 4 and 5; issue 25, item 6): no import cycle,
+one-way layers, small modules.
 
 The import graph is read from the source with :mod:`ast`, not by importing anything, so a test
 sees every import, including the ones inside functions (they run sooner or later, and a cycle
-hidden in a function is still a cycle). Imports under ``if TYPE_CHECKING:`` are left out: they
-never run. ``from pkg import name`` counts as an import of ``pkg.name`` when that is a module of
-the package, of ``pkg`` otherwise. Importing ``qpucm.a.b`` first runs ``qpucm/a/__init__.py``, so
-it is also an (implicit) import of the package ``qpucm.a``, unless the importer is inside
-``qpucm.a`` (then the package is already being imported). The root ``qpucm`` is left out.
+hidden in a function is still a cycle). Imports under ``if TYPE_CHECKING:`` are seen too,
+marked type-only: they never run, but a module that names another's types depends on it, and a
+circle of such names is a knot of the design all the same. ``from pkg import name`` counts as
+an import of ``pkg.name`` when that is a module of the package, of ``pkg`` otherwise.
+Importing ``qpucm.a.b`` first runs ``qpucm/a/__init__.py``, so it is also an (implicit) import
+of the package ``qpucm.a``, unless the importer is inside ``qpucm.a`` (then the package is
+already being imported). The root ``qpucm`` is left out.
 """
 
 from __future__ import annotations
@@ -29,9 +31,11 @@ MAX_LINES = 600
 #: The layers, lowest first. A module may import modules of its own layer or of a lower one.
 #: A module belongs to the layer of the longest prefix of its dotted name listed here.
 #:
-#: * base: importable from anywhere. The root package ``qpucm`` (today: the exception and
-#:   ``__version__``) is base; the public facade of issue 11 item 3 must then keep
-#:   ``__version__`` in a base module or move up to the front ends.
+#: * base: importable from anywhere (the exceptions, ``qpucm.version``, the kernels).
+#: * The root package ``qpucm`` is the public facade: its names load on first use, and its
+#:   type-only imports name every layer, so it is a front end; nothing below imports it
+#:   (``__version__`` is read from ``qpucm.version``). The root is the layer of itself only:
+#:   a module that no longer prefix of the list covers is "in no layer", never a front end.
 #: * robots sit with geometry: they need only SE(3) and the exceptions, and everything from
 #:   tasks up (the controllers, the drive of the simulation, the link) reads their Jacobians
 #:   and limits.
@@ -46,8 +50,9 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     (
         "base",
         (
-            "qpucm",
             "qpucm.exceptions",
+            "qpucm.version",
+            "qpucm.inputs",
             "qpucm.io",
             "qpucm.units",
             "qpucm.fields",
@@ -66,6 +71,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...]], ...] = (
     (
         "front ends",
         (
+            "qpucm",  # the root alone: the facade
             "qpucm.report",
             "qpucm.viz",
             "qpucm.link",
@@ -92,6 +98,7 @@ class Import:
     line: int
     in_function: bool
     implicit: bool = False  # the package's __init__, run by the import of one of its modules
+    type_only: bool = False  # under ``if TYPE_CHECKING:``: never runs
 
     def where(self) -> str:
         return f"{self.file}:{self.line}"
@@ -117,14 +124,15 @@ def _is_type_checking(test: ast.expr) -> bool:
 
 
 class _ImportCollector(ast.NodeVisitor):
-    """The runtime imports of one module: module level and inside functions, not under
-    ``if TYPE_CHECKING:``."""
+    """The imports of one module: module level, inside functions, and under ``if
+    TYPE_CHECKING:`` (marked type-only)."""
 
     def __init__(self, name: str, is_package: bool, file: str) -> None:
         self.name = name
         self.package = name if is_package else name.rpartition(".")[0]
         self.file = file
         self.depth = 0  # function nesting
+        self.typing = 0  # ``if TYPE_CHECKING:`` nesting
         self.found: list[Import] = []
         self._seen: set[tuple[str, int]] = set()
 
@@ -138,16 +146,21 @@ class _ImportCollector(ast.NodeVisitor):
         if key in self._seen:  # `from m import a, b`: one import
             return
         self._seen.add(key)
-        inside = self.depth > 0
-        self.found.append(Import(self.name, target, self.file, node.lineno, inside))
+        inside, typing = self.depth > 0, self.typing > 0
+        self.found.append(Import(self.name, target, self.file, node.lineno, inside, False, typing))
         parts = target.split(".")
         for k in range(2, len(parts)):
             package = ".".join(parts[:k])
             if not (self.name == package or self.name.startswith(package + ".")):
-                self.found.append(Import(self.name, package, self.file, node.lineno, inside, True))
+                found = Import(self.name, package, self.file, node.lineno, inside, True, typing)
+                self.found.append(found)
 
     def visit_If(self, node: ast.If) -> None:
         if _is_type_checking(node.test):
+            self.typing += 1
+            for stmt in node.body:
+                self.visit(stmt)
+            self.typing -= 1
             for stmt in node.orelse:
                 self.visit(stmt)
         else:
@@ -178,7 +191,8 @@ class _ImportCollector(ast.NodeVisitor):
 
 @cache
 def imports() -> tuple[Import, ...]:
-    """Every runtime import between modules of the package, in file order."""
+    """Every import between modules of the package (type-only ones marked), in file
+    order."""
     out: list[Import] = []
     for name, path in modules().items():
         rel = path.relative_to(ROOT).as_posix()
@@ -280,6 +294,7 @@ def format_cycle(cycle: list[Import]) -> str:
         f"{imp.source} [{imp.where()}"
         + (" in a function" if imp.in_function else "")
         + (f", runs {imp.target}.__init__" if imp.implicit else "")
+        + (", type-only" if imp.type_only else "")
         + "]"
         for imp in cycle
     ]
@@ -290,7 +305,8 @@ def layer_of(module: str) -> int:
     best, rank = -1, -1
     for k, (_, prefixes) in enumerate(LAYERS):
         for prefix in prefixes:
-            if (module == prefix or module.startswith(prefix + ".")) and len(prefix) > best:
+            below = prefix != "qpucm" and module.startswith(prefix + ".")
+            if (module == prefix or below) and len(prefix) > best:
                 best, rank = len(prefix), k
     if rank < 0:
         raise AssertionError(f"{module} is in no layer: add it to LAYERS")
@@ -342,7 +358,7 @@ def _layer_line(imp: Import) -> str:
 # The checks of the checker: it must be able to fail.
 
 
-def test_the_import_reader_sees_function_level_imports_and_skips_type_checking():
+def test_the_import_reader_sees_function_level_and_type_checking_imports():
     source = (
         "from typing import TYPE_CHECKING\n"
         "from qpucm.geometry import se3\n"
@@ -356,13 +372,15 @@ def test_the_import_reader_sees_function_level_imports_and_skips_type_checking()
     )
     collector = _ImportCollector("qpucm.geometry.paths", False, "x.py")
     collector.visit(ast.parse(source))
-    found = {(imp.target, imp.in_function, imp.implicit) for imp in collector.found}
+    found = {(imp.target, imp.in_function, imp.implicit, imp.type_only) for imp in collector.found}
     assert found == {
-        ("qpucm.geometry.se3", False, False),
-        ("qpucm.geometry.tools", False, False),
-        ("qpucm.io", False, False),
-        ("qpucm.scenarios.schema", True, False),
-        ("qpucm.scenarios", True, True),  # runs scenarios/__init__.py first
+        ("qpucm.geometry.se3", False, False, False),
+        ("qpucm.geometry.tools", False, False, False),
+        ("qpucm.robots.base", False, False, True),
+        ("qpucm.robots", False, True, True),  # names robots/__init__.py's module, type-only
+        ("qpucm.io", False, False, False),
+        ("qpucm.scenarios.schema", True, False, False),
+        ("qpucm.scenarios", True, True, False),  # runs scenarios/__init__.py first
     }
 
 
@@ -393,6 +411,9 @@ def test_every_module_is_in_a_layer():
     assert layer_of("qpucm.controllers.qp") < layer_of("qpucm.scenarios.schema")
     with pytest.raises(AssertionError, match="in no layer"):
         layer_of("numpy")
+    assert layer_of("qpucm") == len(LAYERS) - 1  # the facade
+    with pytest.raises(AssertionError, match="in no layer"):
+        layer_of("qpucm.unlisted")  # the root's prefix covers the root only
 
 
 # --------------------------------------------------------------------------------------------

@@ -361,7 +361,7 @@ class Controller(ABC):
         """
         t0 = perf_counter()
         pre = self.begin_step(q, measured_pose)
-        rec = self._halt(pre.why) if pre.why else self._step(q, pre.snap, t0, pre.J)
+        rec = self.halt_record(pre.why) if pre.why else self._step(q, pre.snap, t0, pre.J)
         return self.end_step(q, pre, rec, t0)
 
     def begin_step(self, q: Array, measured_pose: Pose | None = None) -> StepStart:
@@ -390,7 +390,7 @@ class Controller(ABC):
         rec.breaches = pre.verdict.breaches
         rec.margins = self.margin_keys.of(pre.verdict)
         if not rec.stop and rec.phase == "inside" and self.path_task is not None:
-            rec = self._watch_progress(q, rec, pre.k)
+            rec = self.watch_progress(q, rec, pre.k)
         rec.total_s = perf_counter() - t0
         return rec
 
@@ -399,15 +399,26 @@ class Controller(ABC):
         pose = truth.pose if truth is not None else self.robot.forward(q)
         state = self.state(q, pose, truth)
         inside = self.phase == "inside"
-        if inside and not self._margins_checked:
-            check_margins(self.extra_constraints, state)
-            self._margins_checked = True
+        if inside:
+            self.check_margins_once(self.extra_constraints, state)
         v = self.monitor.check(state, inside)
         if inside and self.incision.mode == "rcm" and self.start_phase == "outside":
-            if self._entry is None:
-                self._entry = (self.steps, state.snapshot(self.incision).lateral)
+            self.note_entry(state.snapshot(self.incision).lateral)
             v.breaches = [m for m in v.breaches if self.breached(m)]
         return v
+
+    def check_margins_once(self, constraints: Sequence[Constraint], state: State) -> None:
+        """At the first inside step only: each constraint's ``margin(state)`` is a
+        :class:`Margin` (a wrong type raises, naming the constraint)."""
+        if not self._margins_checked:
+            check_margins(constraints, state)
+            self._margins_checked = True
+
+    def note_entry(self, lateral: float) -> None:
+        """Note the first inside step of an RCM approach and its lateral error (m): the
+        start of the entry allowance that :meth:`breached` lets decay."""
+        if self._entry is None:
+            self._entry = (self.steps, lateral)
 
     def breached(self, m: Margin) -> bool:
         """``m`` is a breach: below ``-tolerance``, or, for RCM after an approach, below
@@ -432,12 +443,12 @@ class Controller(ABC):
             return v.breaches[0].describe(k, self.monitor.tolerance)
         return ""
 
-    def _halt(self, reason: str) -> StepRecord:
+    def halt_record(self, reason: str) -> StepRecord:
         """A stop command (zero velocity) with its reason."""
         nv = self.robot.nv
         return StepRecord(np.zeros(nv), np.zeros(6), self.phase, stop=True, reason=reason)
 
-    def _watch_progress(self, q: Array, rec: StepRecord, k: int) -> StepRecord:
+    def watch_progress(self, q: Array, rec: StepRecord, k: int) -> StepRecord:
         limits = self.robot.limits
         limiters = self._limiters(q, rec.qdot, limits, self.dt) if limits is not None else ()
         return self._progress(rec, k, limiters, q)
@@ -451,12 +462,12 @@ class Controller(ABC):
         assert self.path_task is not None  # checked by the caller
 
         def active(margins: Mapping[str, float]) -> list[str]:  # called only at a stall
-            return self.margin_keys.active(margins, self._binding(q, rec.qdot))
+            return self.margin_keys.active(margins, self.binding_constraints(q, rec.qdot))
 
         why = self.progress.update(self.path_task.s, k * self.dt, limiters, rec.margins, active)
-        return self._stalled(rec, why) if why else rec
+        return self.stalled_record(rec, why) if why else rec
 
-    def _binding(self, q: Array | None, qdot: Array) -> list[str]:
+    def binding_constraints(self, q: Array | None, qdot: Array) -> list[str]:
         """The extra constraints whose rows at ``q`` bind the command ``qdot``."""
         if q is None or not self.extra_constraints:
             return []
@@ -464,9 +475,9 @@ class Controller(ABC):
         keys = self.margin_keys
         return binding_rows(self.extra_constraints, keys.extra, state, qdot)
 
-    def _stalled(self, rec: StepRecord, why: str) -> StepRecord:
+    def stalled_record(self, rec: StepRecord, why: str) -> StepRecord:
         """The stop that replaces ``rec`` when the progress watch said ``why``."""
-        stopped = self._halt(why)
+        stopped = self.halt_record(why)
         stopped.lateral, stopped.region = rec.lateral, rec.region
         stopped.margin, stopped.breaches, stopped.margins = rec.margin, rec.breaches, rec.margins
         stopped.solves, stopped.iterations_total = rec.solves, rec.iterations_total

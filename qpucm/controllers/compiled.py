@@ -67,7 +67,7 @@ from qpucm.robots import spacefab
 from qpucm.tasks.state import State
 
 if TYPE_CHECKING:
-    from qpucm.controllers.qp import QPController
+    from qpucm.controllers.qp_base import QPHost
     from qpucm.tasks.path_following import PathFollowingTask
 
 # The kernels that take bound arguments (CompiledStep._bind_kernel_arguments): mypy cannot
@@ -87,9 +87,10 @@ def _status(flag: float) -> str:
 
 
 class CompiledStep(StepSetup, ExtraSteps):
-    """The compiled inside-phase step of one :class:`QPController` (see the module)."""
+    """The compiled inside-phase step of one :class:`~qpucm.controllers.qp.QPController`
+    (see the module), seen as its :class:`~qpucm.controllers.qp_base.QPHost`."""
 
-    def __init__(self, ctl: QPController) -> None:
+    def __init__(self, ctl: QPHost) -> None:
         why = unsupported(ctl)
         if why:
             raise ConfigError(
@@ -115,12 +116,12 @@ class CompiledStep(StepSetup, ExtraSteps):
         self._arrange_block(0, 0)
         # another solver than DAQP: the kernels build, it solves (on the model's arrays)
         name = o.solver
-        self.backend = None if name == "daqp" else SolverBackend(ctl._solvers[0])
+        self.backend = None if name == "daqp" else SolverBackend(ctl.stepper.solvers[0])
         self._bind_backend(self._first)
         self.kind = robot_kind(robot)
         # None for the others: their kernels' specialisation has no hexapod code (fused)
-        self.legs = robot._legs if self.kind == fz.HEXAPOD else None  # type: ignore[attr-defined]
-        self.st = robot._st if self.kind == fz.HEXAPOD else _NO_STATE  # type: ignore[attr-defined]
+        self.legs = robot.legs if self.kind == fz.HEXAPOD else None  # type: ignore[attr-defined]
+        self.st = robot.kernel_state if self.kind == fz.HEXAPOD else _NO_STATE  # type: ignore[attr-defined]
         self._fill_parameters(normals, box)
         self._bound_mon = float(self.P[fz.BOUND_MON])
         v = self.view
@@ -199,7 +200,7 @@ class CompiledStep(StepSetup, ExtraSteps):
         # the period (the loop may set it after construction), COND_MAX (read at every
         # step, as the robot itself does), the progress watch's clock (s), the path's s
         # (numbers: the entry point converts them as numba would, and refuses the rest)
-        dt = ctl._dt  # (the property's value: checked when it was set)
+        dt = ctl.dt
         self._inputs = inputs = (
             dt, spacefab.COND_MAX, k * dt, 0.0 if measured_pose is None else 1.0, task.s
         )  # fmt: skip
@@ -233,7 +234,7 @@ class CompiledStep(StepSetup, ExtraSteps):
         margin, breaches = self._margins(code, q)
         why = why or self._must_stop(code, breaches, k)
         if why:
-            rec = ctl._halt(why)
+            rec = ctl.halt_record(why)
         else:
             if code & (
                 fz.NOT_THROUGH
@@ -267,7 +268,7 @@ class CompiledStep(StepSetup, ExtraSteps):
         acc = self.solver.ws.acc
         rec.solves, rec.iterations_total = int(acc[daqp_c.ACC_SOLVES]), int(acc[daqp_c.ACC_ITERS])
         if not rec.stop:
-            rec = self.ctl._watch_progress(q, rec, k)
+            rec = self.ctl.watch_progress(q, rec, k)
         rec.total_s = perf_counter() - t0
         return rec
 
@@ -332,8 +333,8 @@ class CompiledStep(StepSetup, ExtraSteps):
     def _note_entry(self, lateral: float) -> None:
         """Note the RCM entry allowance's first inside step, at ``lateral`` (m)."""
         ctl = self.ctl
-        if self._watch_entry and ctl._entry is None:
-            ctl._entry = (ctl.steps, lateral)
+        if self._watch_entry:
+            ctl.note_entry(lateral)
 
     def _must_stop(self, code: int, breaches: list[Margin], k: int) -> str:
         ctl = self.ctl
@@ -365,14 +366,14 @@ class CompiledStep(StepSetup, ExtraSteps):
         if code & fz.BAD_PLUG:
             return self._bad_plug_rows(ctl.steps - 1)
         if self.python is not None and self._python_rows(q, ctl.steps - 1):
-            return ctl._stopped(self._python_why, "bad rows")
+            return ctl.stop_record(self._python_why, "bad rows")
         self._sync_path()
         if code & fz.THALES:
             return self._geometry_stop()
         try:  # the kernel zeroes the solve time
             return self._record(q, self._corrected_solve(q), t0, t_geo)
         except GeometryError as err:
-            return ctl._stopped(str(err), "geometry")
+            return ctl.stop_record(str(err), "geometry")
 
     def _settled(self, q: Array, t0: float, k: int, task: PathFollowingTask) -> StepRecord:
         """The record of the usual step (solved in the kernel call, or in an EXTERNAL robot's
@@ -385,7 +386,7 @@ class CompiledStep(StepSetup, ExtraSteps):
         ctl, out = self.ctl, self.out
         (flag, iterations, res, _, _, _, s, at_end, t0_, t1_, t2_, lateral, entered, begun,
          solve_s, _, solves, total, stalled, region) = out[: fz.OUT_SIZE].tolist()  # fmt: skip
-        task.s, task._last_tip = s, (t0_, t1_, t2_)
+        task.s, task.last_tip = s, (t0_, t1_, t2_)
         status = _status(flag)
         if self._watch_entry:
             self._note_entry(entered)
@@ -398,8 +399,8 @@ class CompiledStep(StepSetup, ExtraSteps):
             int(solves), int(total), self._margin_map(self._bound_mon - entered),
         )  # fmt: skip
         if stalled:
-            held = ctl.margin_keys.active(rec.margins, ctl._binding(q, rec.qdot))
-            rec = ctl._stalled(rec, ctl.progress.reason(s, k * ctl.dt, held))
+            held = ctl.margin_keys.active(rec.margins, ctl.binding_constraints(q, rec.qdot))
+            rec = ctl.stalled_record(rec, ctl.progress.reason(s, k * ctl.dt, held))
         rec.total_s = perf_counter() - t0
         return rec
 
@@ -415,7 +416,7 @@ class CompiledStep(StepSetup, ExtraSteps):
             )
             return self._record(q, solved, t0, float(self.solver.ws.acc[fz.ACC_BEGUN]))
         except GeometryError as err:
-            return self.ctl._stopped(str(err), "geometry")
+            return self.ctl.stop_record(str(err), "geometry")
 
     def _sync_path(self) -> None:
         """The path task's progress and last tip, from the kernels' copies."""
@@ -423,7 +424,7 @@ class CompiledStep(StepSetup, ExtraSteps):
         assert task is not None
         pp, last = self.pp, self.last
         task.s = float(pp[0])
-        task._last_tip = (float(last[1]), float(last[2]), float(last[3]))
+        task.last_tip = (float(last[1]), float(last[2]), float(last[3]))
 
     def _record(self, q: Array, solved: tuple[bool, bool], t0: float, t_geo: float) -> StepRecord:
         """The step's record after its solves (found, settled): a predicted breach refused,
@@ -438,7 +439,7 @@ class CompiledStep(StepSetup, ExtraSteps):
         if not found:
             sol = SimpleNamespace(iterations=iterations, residual=residual)
             reason = f"QP {status} (solver {ctl.options.solver}); robot stopped"
-            return ctl._stopped(reason, status, sol, t_geo - t0)  # type: ignore[arg-type]
+            return ctl.stop_record(reason, status, sol, t_geo - t0)  # type: ignore[arg-type]
         lateral = float((self.seen if self.P[fz.MEASURED] else self.truth)[kg.LAT])
         return self._command(lateral, bool(pp[10]), t0, t_geo, sv.solve_s, t_end)
 
@@ -532,7 +533,7 @@ class CompiledStep(StepSetup, ExtraSteps):
 
     def _refuse_predicted_breach(self, q: Array) -> bool:
         """False when the lateral constraint's true margin after ``best`` would be a breach
-        (:meth:`QPController._predicted_breach`): the robot stops before it."""
+        (:meth:`qpucm.controllers.qp.QPController._predicted_breach`): the robot stops before it."""
         ctl = self.ctl
         self._correct(q, fz.MOTION)
         lateral = float(self.nxt[kg.LAT])
@@ -554,19 +555,19 @@ class CompiledStep(StepSetup, ExtraSteps):
             f"the incision point is at the tool's centre of curvature (1 - d.kappa = "
             f"{float(snap[kg.THALES]):.3g}); the closest point on the tool is not unique"
         )
-        return self.ctl._stopped(reason, "geometry")
+        return self.ctl.stop_record(reason, "geometry")
 
     def _adopt_reference_state(self) -> None:
         """After a reference step: its mismatch history (the seeds), its last tip."""
         ctl = self.ctl
-        last = ctl._history._last.get(id(ctl.lateral))
+        last = ctl.stepper.history.last(ctl.lateral)
         hist = self.hist
         hist[0] = 0.0 if last is None else (1.0 if last[1] is None else 2.0)
         if last is not None:
             hist[1:4] = last[0]
             if last[1] is not None:
                 hist[4:7] = last[1]
-        tip = ctl.path_task._last_tip if ctl.path_task is not None else None
+        tip = ctl.path_task.last_tip if ctl.path_task is not None else None
         self.last[0] = tip is not None
         if tip is not None:
             self.last[1:4] = tip

@@ -19,7 +19,7 @@ import numpy as np
 
 from qpucm.constraints.base import Margin
 from qpucm.constraints.kernel import KernelConstraint, not_finite_fault
-from qpucm.controllers.base import StepRecord, check_margins
+from qpucm.controllers.base import StepRecord
 from qpucm.controllers.python_rows import PythonRows
 from qpucm.exceptions import QpucmError, RowsError
 from qpucm.geometry.se3 import Array, Pose
@@ -29,7 +29,7 @@ from qpucm.tasks.state import InstrumentState, State
 
 if TYPE_CHECKING:
     from qpucm.controllers.compiled_solver import DAQPModel, SolverBackend
-    from qpucm.controllers.qp import QPController
+    from qpucm.controllers.qp_base import QPHost
 
 #: A step's code (beyond the kernels' bits) when the plain-Python constraints stop it.
 PYTHON_STOP = 1 << 20
@@ -48,7 +48,7 @@ class ExtraSteps:
     """The Python parts of a compiled step (see the module): methods of
     :class:`~qpucm.controllers.compiled.CompiledStep`, on its attributes."""
 
-    ctl: QPController
+    ctl: QPHost
     solver: DAQPModel
     backend: SolverBackend | None
     python: PythonRows | None
@@ -178,9 +178,7 @@ class ExtraSteps:
         assert py is not None
         self._graded_at = k
         self._state = state = self._python_state(q, self.R, self.p)
-        if not ctl._margins_checked:  # a margin() of the wrong type raises, naming it
-            check_margins(py.constraints, state)
-            ctl._margins_checked = True
+        ctl.check_margins_once(py.constraints, state)
         fault = py.grade(state, ctl.monitor.tolerance)
         if fault:
             self._python_why = f"{fault} at step {k}"
@@ -272,7 +270,7 @@ class ExtraSteps:
         i = int(self.W[self.off[fz.O_DIAG] + 1])
         c = self.plugs[i]
         err = RowsError(c.name, c.kind, not_finite_fault(c, self.pio, self.plug[i]))
-        return self.ctl._stopped(f"{err} at step {k}; robot stopped", "bad rows")
+        return self.ctl.stop_record(f"{err} at step {k}; robot stopped", "bad rows")
 
     def _python_ahead(self, q: Array) -> Margin | None:
         """The first plain-Python constraint whose true margin at the pose ``best`` leads to

@@ -20,10 +20,10 @@ from qpucm.tasks.path_following import MIN_ADVANCE, TRAVEL_FACTOR
 
 if TYPE_CHECKING:
     from qpucm.controllers.python_rows import PythonRows
-    from qpucm.controllers.qp import QPController
+    from qpucm.controllers.qp_base import QPHost
 
 
-def unsupported(ctl: QPController) -> str:
+def unsupported(ctl: QPHost) -> str:
     """Why the compiled step cannot run this controller (``""`` when it can)."""
     o = ctl.options
     path = ctl.path_task.path if ctl.path_task is not None else None
@@ -59,7 +59,7 @@ def robot_kind(robot: Robot) -> int:
 class StepSetup:
     """The set-up methods of :class:`~qpucm.controllers.compiled.CompiledStep`."""
 
-    ctl: QPController
+    ctl: QPHost
     solver: DAQPModel
     backend: SolverBackend | None
     python: PythonRows | None

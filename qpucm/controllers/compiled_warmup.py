@@ -4,18 +4,34 @@ that they are compiled (or loaded from the cache) before the first step, not dur
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 
+from qpucm.controllers.compiled_solver import DAQPModel
+from qpucm.controllers.qp_base import QPHost
 from qpucm.kernels import daqp_c, precompile
 from qpucm.kernels import fused as fz
 
-if TYPE_CHECKING:
-    from qpucm.controllers.compiled import CompiledStep
+
+class Warmable(Protocol):
+    """What the dry run reads of a compiled step (:class:`~qpucm.controllers.compiled.
+    CompiledStep`): its controller, its kernels' arrays and its solver's model."""
+
+    ctl: QPHost
+    P: np.ndarray
+    W: np.ndarray
+    off: np.ndarray
+    solver: DAQPModel
+    path_args: tuple[Any, ...]
+    st: np.ndarray
+    plug: np.ndarray
+    pio: np.ndarray
+    legs: Any
+    kind: int
 
 
-def dry_run(cs: CompiledStep) -> None:
+def dry_run(cs: Warmable) -> None:
     """Call every kernel that ``cs``'s steps call, with the same argument types, on copies
     (``cs`` itself is left as it was)."""
     robot = cs.ctl.robot

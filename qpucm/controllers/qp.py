@@ -35,20 +35,20 @@ in R_e and mapped through the robot's body Jacobian J (6, nv).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from time import perf_counter
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from qpucm.constraints import UCM_FORMS, AlignmentEquality, RCMEquality, make_ucm_constraint
+from qpucm.constraints import AlignmentEquality, RCMEquality, make_ucm_constraint
 from qpucm.constraints.base import Constraint, Margin
 from qpucm.constraints.monitor import SafetyOptions
-from qpucm.controllers.base import Controller, Gains, Phase, StepRecord
+from qpucm.controllers.base import Gains, Phase, StepRecord
 from qpucm.controllers.compiled import CompiledStep, unsupported
 from qpucm.controllers.compiled_extras import EngineHandover
+from qpucm.controllers.qp_base import QPHost, QPOptions  # QPOptions: public here too
 from qpucm.exceptions import ConfigError, GeometryError, RowsError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array, Pose, se3_exp
@@ -58,7 +58,6 @@ from qpucm.qp.builder import ConstraintRows
 from qpucm.qp.solved import Solved
 from qpucm.qp.stepper import StepSolver, refuse
 from qpucm.robots.base import Robot
-from qpucm.solvers import QPSolution
 from qpucm.tasks.geometry import Snapshot
 from qpucm.tasks.objectives import (
     ApproachObjective,
@@ -72,101 +71,7 @@ from qpucm.tasks.state import State
 if TYPE_CHECKING:
     from qpucm.geometry.paths import Path
 
-HIERARCHIES = ("weighted", "lexicographic")
-#: ``reference``: the step on objects (tasks, constraints, ``build_qp``); ``compiled``: the
-#: same step on kernels (:mod:`qpucm.controllers.compiled`); ``auto``: compiled where it
-#: covers the configuration, reference elsewhere.
-ENGINES = ("auto", "reference", "compiled")
-#: Solvers whose warm re-solve of a problem with a new linear term costs about an iteration.
-ACTIVE_SET_SOLVERS = frozenset({"daqp", "quadprog", "qpoases"})
-
-
-@dataclass(frozen=True)
-class QPOptions:
-    """Options of the QP controller (SI units; the scenario's ``qp:`` section is in mm).
-
-    Attributes:
-        solver: backend name (see ``qpucm.solvers.available_solvers``); default ``daqp``,
-            ``clarabel`` for the cone form.
-        ucm_form: ``polyhedral``, ``damper`` or ``soc``.
-        facets: number of facets m of the polyhedral form.
-        damper_xi: the damper's gain xi in (0, 1] (fraction of the remaining margin per step).
-        margin: safety margin under d_max, m (for sensing noise).
-        hierarchy: ``weighted`` or ``lexicographic``.
-        feedforward: add the path's curvature to the tip target (aim along the secant).
-        eps_twist, eps_joint: regularisation weights (dimensionless, relative to the
-            path-following cost in (mm/s)^2).
-        refinements: weighted mode only, proximal re-solves per solve: the regulariser is
-            centred on the last solution, so it keeps choosing the free directions but stops
-            pulling the path target (0 gives the plain weighted QP). -1 (default): 2 with an
-            active-set solver (DAQP, quadprog, qpOASES: a warm re-solve is one iteration),
-            0 with the others (ProxQP's warm and cold re-solves of these problems were seen
-            to take 10^5-10^6 iterations, seconds a step, on ucm-spiral-curved-7.3).
-        pivot_weight: UCM only, price of the tool's lateral velocity at the incision,
-            relative to the path-following cost (both in (mm/s)^2); 0 lets the regulariser
-            alone choose, which slides the tool to the wall.
-        joint_limits: enforce strokes and speeds as bounds.
-        stroke_margin: keep this far inside the strokes, m (or rad).
-        on_infeasible: ``stop`` or ``slack``.
-        slack_weight: price of slack, per mm^2.
-        residual_tolerance: a solution violating a hard row by more than this (mm) is
-            treated as a failure.
-        corrections: at most this many second-order corrections of the lateral rows per
-            step: after a solve, the true lateral vector at the predicted pose replaces the
-            linear prediction and the QP is solved again (warm), until the mismatch settles
-            to 1e-5 mm. 0 keeps the first-order rows (the linearisation error is then about
-            ``omega^2 Te^2 l / 2`` a step: 10 um on rcm-spiral-7.2). Six, not three: with
-            path following first, the damper form on ucm-spiral-straight-7.3 needs more
-            rounds on its first approach to the wall (1.02 um past d_max after three, 0.56 um
-            after six).
-        seed_corrections: start each step's corrections from the last two steps' settled
-            linearisation errors, extrapolated (fewer solves a step at the same accuracy).
-        engine: ``auto`` (default: the compiled step where it covers the options, the
-            reference step elsewhere), ``reference`` or ``compiled`` (see :data:`ENGINES`);
-            the two steps give the same commands (the lock-step test).
-    """
-
-    solver: str = ""
-    ucm_form: str = "polyhedral"
-    facets: int = 16
-    damper_xi: float = 0.5
-    margin: float = 0.0
-    hierarchy: str = "weighted"
-    feedforward: bool = False
-    eps_twist: float = 1e-4
-    eps_joint: float = 1e-9
-    refinements: int = -1
-    pivot_weight: float = 0.0
-    joint_limits: bool = True
-    stroke_margin: float = 0.0
-    on_infeasible: str = "stop"
-    slack_weight: float = 1e6
-    residual_tolerance: float = 1e-6
-    corrections: int = 6
-    seed_corrections: bool = True
-    engine: str = "auto"
-
-    def __post_init__(self) -> None:
-        if self.engine not in ENGINES:
-            raise ConfigError("qp.engine", f"{self.engine!r}; allowed: {', '.join(ENGINES)}")
-        if self.ucm_form not in UCM_FORMS:
-            raise ConfigError("qp.ucm_form", f"{self.ucm_form!r}; allowed: {', '.join(UCM_FORMS)}")
-        if self.hierarchy not in HIERARCHIES:
-            raise ConfigError(
-                "qp.hierarchy", f"{self.hierarchy!r}; allowed: weighted, lexicographic"
-            )
-        if self.on_infeasible not in ("stop", "slack"):
-            raise ConfigError("qp.on_infeasible", f"{self.on_infeasible!r}; allowed: stop, slack")
-        if self.on_infeasible == "slack" and self.ucm_form == "soc":
-            raise ConfigError("qp.on_infeasible", "slack is not available with ucm_form soc")
-        if not self.solver:
-            object.__setattr__(self, "solver", "clarabel" if self.ucm_form == "soc" else "daqp")
-        if self.refinements < 0:
-            active_set = self.solver.removeprefix("qpsolvers:") in ACTIVE_SET_SOLVERS
-            object.__setattr__(self, "refinements", 2 if active_set else 0)
-
-
-class QPController(Controller):
+class QPController(QPHost):
     """Per-step QP over joint velocities; same interface as the paper's controller.
 
     The controller keeps the phase, the path progress, the solvers' warm starts and the
@@ -260,14 +165,6 @@ class QPController(Controller):
         self.count_solves(rec, before)
         return rec
 
-    def solve_counts(self) -> tuple[int, int, int]:
-        """(solves, iterations, solves that reported none) of this controller's solvers."""
-        return self.stepper.counts()
-
-    def count_solves(self, rec: StepRecord, before: tuple[int, int, int]) -> None:
-        """``rec.solves`` and ``rec.iterations_total``: the solves since ``before``."""
-        rec.solves, rec.iterations_total = self.stepper.since(before)
-
     def options_summary(self) -> dict[str, Any]:
         return asdict(self.options)
 
@@ -307,13 +204,13 @@ class QPController(Controller):
             t_rows = perf_counter() - t_geo
             got = self._solve(state, tasks, rows, q)
         except GeometryError as err:
-            return self._stopped(str(err), "geometry")
+            return self.stop_record(str(err), "geometry")
         except RowsError as err:  # never dropped, never solved: the robot stops
-            return self._stopped(f"{err} at step {self.steps - 1}; robot stopped", "bad rows")
+            return self.stop_record(f"{err} at step {self.steps - 1}; robot stopped", "bad rows")
         t_end = perf_counter()
         sol = got.solution
         if got.x is None:
-            return self._stopped(
+            return self.stop_record(
                 f"QP {sol.status} (solver {self.options.solver}); robot stopped",
                 sol.status,
                 sol,
@@ -345,22 +242,6 @@ class QPController(Controller):
             iterations=sol.iterations,
             residual=sol.residual,
             slack=got.slack,
-        )
-
-    def _stopped(
-        self, reason: str, status: str, sol: QPSolution | None = None, geo: float = 0.0
-    ) -> StepRecord:
-        zero = np.zeros(self.robot.nv)
-        return StepRecord(
-            zero,
-            np.zeros(6),
-            self.phase,
-            stop=True,
-            reason=reason,
-            solver_status=status,
-            iterations=sol.iterations if sol else 0,
-            residual=sol.residual if sol else math.inf,
-            geometry_s=geo,
         )
 
     def _region(self, snap: Snapshot) -> str:

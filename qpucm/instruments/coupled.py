@@ -105,7 +105,7 @@ class CoupledQP:
         starts = {i: self.controllers[i].begin_step(held[i].q) for i in moving}
         why = self._why_stop(starts, pair_breach, k)
         if why:
-            self._finish(held, starts, {i: self.controllers[i]._halt(why) for i in moving}, t0)
+            self._finish(held, starts, {i: self.controllers[i].halt_record(why) for i in moving}, t0)
             return
         done = {i: self.controllers[i]._advance_phase(starts[i].snap) for i in moving}
         t_geo = perf_counter()
@@ -259,7 +259,7 @@ class CoupledQP:
         return out
 
     def _stopped(self, i: int, reason: str, status: str, iterations: int = 0) -> StepRecord:
-        rec = self.controllers[i]._halt(reason)
+        rec = self.controllers[i].halt_record(reason)
         rec.solver_status, rec.iterations, rec.residual = status, iterations, math.inf
         return rec
 

@@ -49,7 +49,7 @@ from typing import Any
 import numpy as np
 import zmq
 
-from qpucm import __version__
+from qpucm.version import __version__
 from qpucm.exceptions import ConfigError, LinkError, QpucmError
 from qpucm.link import binary as B
 from qpucm.link import protocol as P

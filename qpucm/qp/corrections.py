@@ -123,6 +123,10 @@ class MismatchHistory:
     def clear(self) -> None:
         self._last.clear()
 
+    def last(self, constraint: object) -> tuple[Array, Array | None] | None:
+        """``constraint``'s last settled mismatch and the one before (or None), mm."""
+        return self._last.get(id(constraint))
+
     def seed(self) -> dict[int, Array]:
         """``2 m_k - m_{k-1}`` (or ``m_k`` after one step), mm, by ``id(constraint)``."""
         return {k: m if prev is None else 2.0 * m - prev for k, (m, prev) in self._last.items()}

@@ -47,7 +47,7 @@ def machine_line() -> str:
     import numpy
     import pinocchio
 
-    from qpucm import __version__
+    from qpucm.version import __version__
 
     cpu = platform.processor() or platform.machine()
     try:

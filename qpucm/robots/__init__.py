@@ -5,27 +5,9 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
-from qpucm.exceptions import UnknownNameError
 from qpucm.robots.base import Drive, DriveStep, JointLimits, LimitEvent, Robot, WorkspaceLimits
+from qpucm.robots.catalogue import ROBOT_NAMES, load_robot
 from qpucm.robots.ideal import IdealRobot
-
-ROBOT_NAMES = ("ideal", "spacefab", "panda")
-
-
-def load_robot(name: str) -> Robot:
-    """Build a robot by name (``ideal``, ``spacefab`` or ``panda``)."""
-    if name == "ideal":
-        return IdealRobot()
-    if name == "spacefab":
-        from qpucm.robots.spacefab import SpaceFab
-
-        return SpaceFab()
-    if name == "panda":
-        from qpucm.robots.panda import PandaArm
-
-        return PandaArm()
-    raise UnknownNameError("robot", name, ROBOT_NAMES)
-
 
 #: names loaded on first use: ``{name: module}``
 _LAZY = {

@@ -137,6 +137,18 @@ class SpaceFab(Robot):
         self._scratch_R, self._scratch_p = np.empty((3, 3)), np.empty(3)
         self.place_base(Pose.identity())
 
+    @property
+    def legs(self) -> np.ndarray:
+        """The legs' geometry as the hexapod kernels read it (:func:`_legs`), base frame,
+        m; shared with the compiled step, not a copy."""
+        return self._legs
+
+    @property
+    def kernel_state(self) -> np.ndarray:
+        """The packed warm start, caches and last step motion (:mod:`qpucm.kernels.
+        hexapod_state`, (SIZE,)); the compiled step's kernels read and write it in place."""
+        return self._st
+
     # ---- placement -------------------------------------------------------------------
     @property
     def base_pose(self) -> Pose:

@@ -36,7 +36,7 @@ from qpucm.exceptions import ConfigError, quote
 from qpucm.fields import Fields
 from qpucm.gcs.options import PI_GCS_TYPE, PIGCSOptions, parse_pi_gcs
 from qpucm.geometry.se3 import Pose
-from qpucm.robots import ROBOT_NAMES, load_robot
+from qpucm.robots.catalogue import ROBOT_NAMES, load_robot
 from qpucm.units import M_PER_MM, RAD_PER_DEG
 
 if TYPE_CHECKING:

@@ -21,8 +21,11 @@ key                        range            meaning
 ``residual_tolerance_mm``  (0, 1] mm        accepted residual of the equality rows
 ``corrections``            0 .. 100         second-order corrections per step
 ``seed_corrections``       true, false      seed them with the extrapolated last errors
-``engine``                 auto ...         auto (default), reference or compiled: same commands
+``engine``                 auto ...         auto (default), reference or compiled
 =========================  ===============  ============================================
+
+The two engines give the same commands, to 1e-8 relative (the lock-step test,
+``tests/test_compiled_step.py``).
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ from __future__ import annotations
 from typing import Any
 
 from qpucm.constraints.ucm import UCM_FORMS
-from qpucm.controllers.qp import ENGINES, HIERARCHIES, QPOptions
+from qpucm.controllers.qp_base import ENGINES, HIERARCHIES, QPOptions
 from qpucm.fields import Fields
 from qpucm.units import M_PER_MM
 

@@ -163,7 +163,7 @@ def run_prepared(
 
 def run_metadata(sc: Scenario, ctrl: Controller) -> dict[str, Any]:
     """What a record needs to be reproduced: the scenario, the robot, versions."""
-    from qpucm import __version__
+    from qpucm.version import __version__
 
     return {
         "robot": ctrl.robot.name,

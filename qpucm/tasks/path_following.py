@@ -72,11 +72,11 @@ class PathFollowingTask:
         self.beta = beta
         self.window = window
         self.s = 0.0
-        self._last_tip: tuple[float, float, float] | None = None  # world, m
+        self.last_tip: tuple[float, float, float] | None = None  # world, m: the window's anchor
 
     def reset(self) -> None:
         self.s = 0.0
-        self._last_tip = None
+        self.last_tip = None
 
     def project(self, snap: Snapshot) -> PathPoint:
         """Project the tip on the path and advance the progress (by at most the step window)."""
@@ -86,14 +86,14 @@ class PathFollowingTask:
         """:meth:`project` for the tip (3,) in the world (m)."""
         x0, x1, x2 = tip.tolist()
         window = self.window
-        last = self._last_tip
+        last = self.last_tip
         if last is not None:
             d0, d1, d2 = x0 - last[0], x1 - last[1], x2 - last[2]
             reach = TRAVEL_FACTOR * math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) + MIN_ADVANCE
             window = reach if reach < window else window
         pp = self.path.project(tip, self.s, window)
         self.s = pp.s
-        self._last_tip = (x0, x1, x2)
+        self.last_tip = (x0, x1, x2)
         return pp
 
     def target(self, snap: Snapshot) -> PathTarget:
