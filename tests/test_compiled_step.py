@@ -204,12 +204,15 @@ def _linked_functions(kernel, legs_is_none: bool) -> list[str]:
 def test_only_the_hexapods_step_compiles_the_hexapods_kinematics():
     """The ideal robot's (and the Panda's) step is a specialisation without the hexapod's
     kinematics, which is about 30 % of a first run's compiling; the hexapod's has them."""
-    from qpucm.kernels import fused
+    from qpucm.kernels import control_step
 
     for name in ("ucm-word-6.3", "ucm-spiral-curved-7.3"):
         prepare(load_scenario(name, ["qp.engine=compiled"]), "qp")  # compiles (or loads)
-    for kernel, kinematics in ((fused.step, "fk_jacobian"), (fused.correct, "step_motion")):
+    for kernel, kinematics in (
+        (control_step.step, "fk_jacobian"),
+        (control_step.correct, "step_motion"),
+    ):
         ideal, hexapod = _linked_functions(kernel, True), _linked_functions(kernel, False)
-        assert any("fused" in n for n in ideal)
+        assert any("control_step" in n for n in ideal)
         assert not any("hexapod_state" in n for n in ideal)
         assert any("hexapod_state" in n and kinematics in n for n in hexapod)

@@ -14,7 +14,7 @@ import pytest
 from numba.core import types
 from numba.core.registry import CPUDispatcher
 
-from qpucm.kernels import fused, hexapod_state, jit, probe
+from qpucm.kernels import control_step, ground_truth, hexapod_state, jit
 from qpucm.report.timing import scenario_for_steps
 from qpucm.scenarios import load_scenario, run_scenario
 
@@ -23,7 +23,7 @@ pytestmark = pytest.mark.skipif(not jit.JIT_ENABLED, reason="NUMBA_DISABLE_JIT=1
 
 def test_every_kernel_cache_is_stamped_with_the_sources_digest():
     assert jit.SOURCES_STAMPED
-    for kernel in (fused.step, hexapod_state.fk_jacobian, probe.measure):
+    for kernel in (control_step.step, hexapod_state.fk_jacobian, ground_truth.measure):
         locator = kernel._cache._impl._locator
         assert type(locator).__name__.startswith("Qpucm")
         assert locator.get_source_stamp() == jit.SOURCES_DIGEST
@@ -76,7 +76,7 @@ def _kernels() -> list[tuple[str, Any]]:
 
 def test_compiled_runs_compile_each_kernel_once():
     """A compiled run of each kernel robot (the ideal one and the hexapod with its curved
-    tool) compiles at most one specialisation of each fused kernel and of the tool's
+    tool) compiles at most one specialisation of each control-step kernel and of the tool's
     geometry (none when a caller came from the cache) per robot family (the step and its
     correction have one without the hexapod's kinematics: ``legs`` None): the probe, the
     tools and the step hand them writable arrays (a read-only array is another numba type),
@@ -85,13 +85,16 @@ def test_compiled_runs_compile_each_kernel_once():
     for name in ("ucm-word-6.3", "ucm-spiral-curved-7.3"):
         run_scenario(scenario_for_steps(name, ("qp.engine=compiled",), 5), "qp", "daqp")
     kernels = dict(_kernels())
-    for name in ("fused.post", "fused.group", "probe.measure", "geometry.snapshot",
-                 "geometry.closest_point"):  # fmt: skip
+    for name in ("control_step.post", "control_step.group", "ground_truth.measure",
+                 "geometry.snapshot", "geometry.closest_point"):  # fmt: skip
         assert len(kernels[name].signatures) <= 1, (name, kernels[name].signatures)
-    for name in ("fused.step", "fused.correct"):  # one per legs type: None, or the legs
+    for name in (
+        "control_step.step",
+        "control_step.correct",
+    ):  # one per legs type: None, or the legs
         legs = [type(s[4]) for s in kernels[name].signatures]
         assert len(legs) == len(set(legs)) <= 2, (name, kernels[name].signatures)
-    assert len(kernels["fused.step"].signatures) == 2
+    assert len(kernels["control_step.step"].signatures) == 2
     literal = [(n, s) for n, k in kernels.items() for s in k.signatures
                if any(isinstance(a, types.Literal) for a in s)]  # fmt: skip
     assert literal == []

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from qpucm.constraints.monitor import SINGULAR_RCOND, jacobian_problem
+from qpucm.kernels.inside_qp import jacobian_ok
 from qpucm.kernels.linalg import singular_range
-from qpucm.kernels.qpstep import jacobian_ok
 
 
 @pytest.mark.parametrize("shape", [(6, 6), (6, 7), (7, 6), (3, 9)])

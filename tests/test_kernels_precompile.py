@@ -92,9 +92,9 @@ def test_a_helper_of_other_sources_compiles_nothing():
 def test_a_stopped_helper_leaves_no_temporary_file(tmp_path: Path):
     code = """
     import numpy as np
-    from qpucm.kernels import fused, precompile
+    from qpucm.kernels import control_step, precompile
     P, W, off = np.zeros(400), np.zeros(400), np.zeros(60, dtype=np.int64)
-    job = (fused.step_twist, (P, W, off))
+    job = (control_step.step_twist, (P, W, off))
     helper = precompile.start([job], unless=job)
     print("stopped", helper is not None and helper.finish() in (None, 0))
     """

@@ -196,25 +196,25 @@ def test_ten_thousand_fuzzed_messages_are_all_rejected_or_handled(served):
     init = {"robot": "spacefab", "q0": [0.0] * 6, "dt": TE, "watchdog_s": 10.0}
     assert owner.request("init", **init)["ok"]
     twin = Drive(load_robot("spacefab"), np.zeros(6))  # the same commands, locally
-    fz = _Fuzzer(served)
+    kstep = _Fuzzer(served)
     t0 = time.perf_counter()
     k = 0
     try:
-        while fz.sent < N_FUZZ:
+        while kstep.sent < N_FUZZ:
             roll = rng.random()
             if roll < 0.005:
-                fz.oversized(rng)
+                kstep.oversized(rng)
             elif roll < 0.01:
-                fz.raw(rng)
+                kstep.raw(rng)
             elif roll < 0.02:
-                _check_reply("empty", fz.message("empty", b""))
+                _check_reply("empty", kstep.message("empty", b""))
             elif roll < 0.03:
                 parts = [rng.bytes(int(rng.integers(0, 40))) for _ in range(rng.integers(2, 5))]
-                _check_reply("multipart", fz.message("multipart", *parts))
+                _check_reply("multipart", kstep.message("multipart", *parts))
             else:
                 kind, payload = _bad_message(rng)
-                _check_reply(kind, fz.message(kind, payload))
-            if fz.sent % 100 == 0:  # the owner keeps driving; only its commands move the robot
+                _check_reply(kind, kstep.message(kind, payload))
+            if kstep.sent % 100 == 0:  # the owner keeps driving; only its commands move the robot
                 qdot = 1e-4 * np.array([1, -1, 1, -1, 1, -1]) * (-1) ** (k // 20)
                 r = owner.request("command", qdot=qdot.tolist(), dt=TE, step=k)
                 ref = twin.command(qdot, TE, k)
@@ -225,18 +225,18 @@ def test_ten_thousand_fuzzed_messages_are_all_rejected_or_handled(served):
         stats = owner.request("stats")["stats"]
         final = owner.request("command", qdot=[0.0] * 6, dt=TE, step=k)
     finally:
-        fz.hang_up()
+        kstep.hang_up()
         owner.close()
     print(
-        f"\nFIGURE fuzz: {fz.sent} fuzzed messages in {wall:.2f} s "
-        f"({fz.sent / wall:.0f}/s), {k} interleaved valid commands; by kind {fz.counts}; "
+        f"\nFIGURE fuzz: {kstep.sent} fuzzed messages in {wall:.2f} s "
+        f"({kstep.sent / wall:.0f}/s), {k} interleaved valid commands; by kind {kstep.counts}; "
         f"server counters {stats}"
     )
-    assert fz.sent >= N_FUZZ and wall < 60.0
+    assert kstep.sent >= N_FUZZ and wall < 60.0
     assert stats.get(P.INTERNAL, 0) == 0
-    replied = fz.sent - fz.counts["oversized"] - fz.counts["raw-tcp"]
+    replied = kstep.sent - kstep.counts["oversized"] - kstep.counts["raw-tcp"]
     assert stats["received"] >= replied + k  # every message reached the handler
-    assert stats["disconnects"] >= fz.counts["oversized"] + fz.counts["raw-tcp"]
+    assert stats["disconnects"] >= kstep.counts["oversized"] + kstep.counts["raw-tcp"]
     assert final["ok"] and served.alive()
 
 

@@ -15,7 +15,7 @@ import qpucm
 from qpucm.controllers.compiled import robot_kind
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.se3 import Pose
-from qpucm.kernels import fused as fz
+from qpucm.kernels import control_step as kstep
 from qpucm.robots import IdealRobot, Robot
 from qpucm.robots.panda import FINGERS, FLANGE, HOME_Q, PandaArm
 from qpucm.robots.pinocchio_robot import ARM_MODELS, PinocchioRobot, example_robots_dir
@@ -251,10 +251,10 @@ def test_the_compiled_step_keys_on_the_class_not_the_name() -> None:
         name = "ideal"
 
     arm = Renamed("ur5", "tool0", name="ideal")
-    assert robot_kind(arm) == fz.EXTERNAL
-    assert robot_kind(PandaArm()) == fz.EXTERNAL
-    assert robot_kind(IdealRobot()) == fz.IDEAL
-    assert robot_kind(SpaceFab()) == fz.HEXAPOD
+    assert robot_kind(arm) == kstep.EXTERNAL
+    assert robot_kind(PandaArm()) == kstep.EXTERNAL
+    assert robot_kind(IdealRobot()) == kstep.IDEAL
+    assert robot_kind(SpaceFab()) == kstep.HEXAPOD
 
 
 @pytest.mark.slow

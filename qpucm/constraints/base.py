@@ -10,8 +10,8 @@ import numpy as np
 
 from qpucm.exceptions import RowsError
 from qpucm.geometry.se3 import Array
+from qpucm.kernels.inside_qp import all_finite
 from qpucm.kernels.linalg import dot
-from qpucm.kernels.qpstep import all_finite
 
 if TYPE_CHECKING:
     from qpucm.tasks.state import State

@@ -10,7 +10,7 @@ import numpy as np
 
 from qpucm.constraints.base import Bounds, Margin
 from qpucm.geometry.se3 import Array
-from qpucm.kernels.qpstep import ACTIVE_FRACTION, limiter_codes
+from qpucm.kernels.inside_qp import ACTIVE_FRACTION, limiter_codes
 from qpucm.robots.base import JointLimits
 from qpucm.tasks.state import State
 
@@ -75,8 +75,8 @@ class Limiter(NamedTuple):
 
     A named tuple, not a dataclass: the progress watch counts the sets of limiters of
     every step, and a tuple of these hashes and compares in C (a dataclass's ``__hash__``
-    is a Python call per limiter, several a step: 2-3 us of the compiled hexapod step,
-    measured in the loop on 2026-12-22)."""
+    is a Python call per limiter, several a step: a visible share of the compiled hexapod
+    step)."""
 
     joint: int
     kind: str
@@ -98,7 +98,8 @@ def limiting_joints(q: Array, qdot: Array, limits: JointLimits, dt: float) -> li
 
 class LimiterWatch:
     """:func:`limiting_joints` for a controller's every step, the bounds' arrays of its
-    robot's :class:`JointLimits` prepared once (the same answers, 2-3 us less a step)."""
+    robot's :class:`JointLimits` prepared once (not every step; :func:`limiting_joints`
+    is a fresh watch's call, so there is one code path)."""
 
     def __init__(self) -> None:
         self._limits: JointLimits | None = None
@@ -130,7 +131,7 @@ _KINDS = (("speed", "upper"), ("speed", "lower"), ("stroke", "upper"), ("stroke"
 
 @cache
 def limiter(code: int) -> Limiter:
-    """The :class:`Limiter` of a code ``4 j + c`` of :func:`qpucm.kernels.qpstep.limiter_codes`
+    """The :class:`Limiter` of a code ``4 j + c`` of :func:`qpucm.kernels.inside_qp.limiter_codes`
     (built once: a step reports the same few every time)."""
     kind, side = _KINDS[code % 4]
     return Limiter(code // 4, kind, side)

@@ -27,7 +27,7 @@ from qpucm.constraints.lateral import through_precondition
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
-from qpucm.kernels.qpstep import CONTINUITY_FACTOR, CONTINUITY_SLACK
+from qpucm.kernels.inside_qp import CONTINUITY_FACTOR, CONTINUITY_SLACK
 from qpucm.tasks.state import State
 
 #: Default breach tolerance: 1 um (or 1 urad for a revolute stroke).

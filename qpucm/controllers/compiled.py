@@ -3,7 +3,7 @@
 The same step as the reference one of :class:`qpucm.controllers.qp.QPController` (the
 monitor at the reached pose, path following first, the lateral rows, the strokes, the
 refinements and the seeded second-order corrections, the refusal of a step predicted to
-breach, the progress watch), computed by the kernels of :mod:`qpucm.kernels.fused` on two
+breach, the progress watch), computed by the kernels of :mod:`qpucm.kernels.control_step` on two
 vectors allocated once, with one persistent DAQP workspace updated in place (a refinement
 updates the linear term, a correction the bounds), which the kernels solve through DAQP's
 C functions (:mod:`qpucm.kernels.daqp_c`). A step makes two kernel calls: one before the
@@ -56,8 +56,8 @@ from qpucm.controllers.compiled_warmup import dry_run
 from qpucm.controllers.python_rows import PythonRows
 from qpucm.exceptions import ConfigError, GeometryError
 from qpucm.geometry.se3 import Array, Pose
+from qpucm.kernels import control_step as kstep
 from qpucm.kernels import daqp_c
-from qpucm.kernels import fused as fz
 from qpucm.kernels import geometry as kg
 from qpucm.kernels import plugins as kplug
 from qpucm.kernels.jit import entry_point
@@ -72,13 +72,13 @@ if TYPE_CHECKING:
 
 # The kernels that take bound arguments (CompiledStep._bind_kernel_arguments): mypy cannot
 # count the entries of the tuples that are unpacked into them.
-_STEP_KERNEL: Callable[..., int] = fz.step
-_GROUP_KERNEL: Callable[..., bool] = fz.group
-_CORRECT_KERNEL: Callable[..., int] = fz.correct
+_STEP_KERNEL: Callable[..., int] = kstep.step
+_GROUP_KERNEL: Callable[..., bool] = kstep.group
+_CORRECT_KERNEL: Callable[..., int] = kstep.correct
 
 _NO_STATE = np.zeros(1)
 _STATUS = {1.0: flag_status(1)}  # the usual outcome's status, without the lookups
-_SOLVED_SETTLED = fz.SOLVED | fz.SETTLED  # the usual step's result
+_SOLVED_SETTLED = kstep.SOLVED | kstep.SETTLED  # the usual step's result
 
 
 def _status(flag: float) -> str:
@@ -102,7 +102,7 @@ class CompiledStep(StepSetup, ExtraSteps):
         self.rcm = ctl.incision.mode == "rcm"
         normals = np.zeros((0, 2)) if self.rcm else np.asarray(ctl.lateral.normals)  # type: ignore[attr-defined]
         k = 2 if self.rcm else normals.shape[0]
-        self.lay = lay = fz.Layout(nv, k, normals.shape[0])
+        self.lay = lay = kstep.Layout(nv, k, normals.shape[0])
         self.P, self.W, self.off = np.zeros(lay.P_size), np.zeros(lay.W_size), lay.off
         box = o.joint_limits and ctl.strokes is not None
         self._k, self._box = k, box
@@ -119,11 +119,11 @@ class CompiledStep(StepSetup, ExtraSteps):
         self.backend = None if name == "daqp" else SolverBackend(ctl.stepper.solvers[0])
         self._bind_backend(self._first)
         self.kind = robot_kind(robot)
-        # None for the others: their kernels' specialisation has no hexapod code (fused)
-        self.legs = robot.legs if self.kind == fz.HEXAPOD else None  # type: ignore[attr-defined]
-        self.st = robot.kernel_state if self.kind == fz.HEXAPOD else _NO_STATE  # type: ignore[attr-defined]
+        # None for the others: their kernels' specialisation has no hexapod code (control_step)
+        self.legs = robot.legs if self.kind == kstep.HEXAPOD else None  # type: ignore[attr-defined]
+        self.st = robot.kernel_state if self.kind == kstep.HEXAPOD else _NO_STATE  # type: ignore[attr-defined]
         self._fill_parameters(normals, box)
-        self._bound_mon = float(self.P[fz.BOUND_MON])
+        self._bound_mon = float(self.P[kstep.BOUND_MON])
         v = self.view
         self.R, self.p, self.J = v("R").reshape(3, 3), v("p"), v("J").reshape(6, nv)
         self.Rm, self.pm = v("Rm").reshape(3, 3), v("pm")
@@ -133,7 +133,7 @@ class CompiledStep(StepSetup, ExtraSteps):
         self.truth, self.pp, self.hist, self.last = v("truth"), v("pp"), v("hist"), v("last")
         self.seen, self.prev, self.law, self.c = v("seen"), v("prev"), v("law"), v("c")
         self.q_shape = (robot.nq,)
-        self.out = np.zeros(fz.out_size(nv))
+        self.out = np.zeros(kstep.out_size(nv))
         task = ctl.path_task
         kt = task.path.kernel_table() if task is not None else None
         self.path_args: tuple[Array, Array, Array, int] = (
@@ -146,9 +146,9 @@ class CompiledStep(StepSetup, ExtraSteps):
         self._inputs: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)  # see step
         self._kernel = entry_point(
             _STEP_KERNEL,
-            (*self._head, np.zeros(robot.nq), *self._step_tail, fz.FULL, *self._inputs),
+            (*self._head, np.zeros(robot.nq), *self._step_tail, kstep.FULL, *self._inputs),
         )
-        self._external = self.kind == fz.EXTERNAL
+        self._external = self.kind == kstep.EXTERNAL
         self._whole = self.python is None and self.backend is None  # one kernel call a step
         self._graded_at = -1  # the step whose plain-Python margins were graded
         self._cols = slice(0, robot.nv)  # the instrument's columns of x
@@ -208,27 +208,27 @@ class CompiledStep(StepSetup, ExtraSteps):
         self._python_why = ""
         if not why:  # the usual step: begin and the solves in one call
             if self._whole:
-                code = self._kernel(*self._head, q, *self._step_tail, fz.FULL, *inputs)
+                code = self._kernel(*self._head, q, *self._step_tail, kstep.FULL, *inputs)
             else:
                 code = self._split_step(q, k)
             if code == _SOLVED_SETTLED and self.backend is None:
                 return self._settled(q, t0, k, task)
-            if code & fz.SOLVED:
-                got = code & ~fz.SOLVED
-                if got == fz.NEEDS_ROUNDS:  # an EXTERNAL robot: its rounds, then as above
+            if code & kstep.SOLVED:
+                got = code & ~kstep.SOLVED
+                if got == kstep.NEEDS_ROUNDS:  # an EXTERNAL robot: its rounds, then as above
                     got = self._rounds(q)
-                    if got == fz.SETTLED:
+                    if got == kstep.SETTLED:
                         return self._settled(q, t0, k, task)
                 rec = self._solved(q, got, t0)
-                rec.margin = float(self.P[fz.BOUND_MON]) - self._entered()
+                rec.margin = float(self.P[kstep.BOUND_MON]) - self._entered()
                 rec.margins = self._margin_map(rec.margin)
                 rec.breaches = self._python_breaches()
                 return self._closed(q, rec, k, t0)
         else:
-            code = self._step_kernel(q, fz.MONITOR)
-        if code & fz.KIN_FAILED:
+            code = self._step_kernel(q, kstep.MONITOR)
+        if code & kstep.KIN_FAILED:
             why = self._kinematics_failure(q)
-            code = self._step_kernel(q, fz.MONITOR)
+            code = self._step_kernel(q, kstep.MONITOR)
         if self.python is not None and self._graded_at != k:
             code |= self._python_grade(q, k)
         margin, breaches = self._margins(code, q)
@@ -237,14 +237,14 @@ class CompiledStep(StepSetup, ExtraSteps):
             rec = ctl.halt_record(why)
         else:
             if code & (
-                fz.NOT_THROUGH
-                | fz.JUMPED
-                | fz.LATERAL_LOW
-                | fz.STROKE_LOW
-                | fz.JACOBIAN_BAD
-                | fz.PLUG_LOW
+                kstep.NOT_THROUGH
+                | kstep.JUMPED
+                | kstep.LATERAL_LOW
+                | kstep.STROKE_LOW
+                | kstep.JACOBIAN_BAD
+                | kstep.PLUG_LOW
             ):
-                code = self._step_kernel(q, fz.BUILD)  # flagged, yet no stop: build now
+                code = self._step_kernel(q, kstep.BUILD)  # flagged, yet no stop: build now
             rec = self._inside(q, code, t0)
         rec.margin, rec.breaches, rec.margins = margin, breaches, self._margin_map(margin)
         return self._closed(q, rec, k, t0)
@@ -272,8 +272,8 @@ class CompiledStep(StepSetup, ExtraSteps):
         rec.total_s = perf_counter() - t0
         return rec
 
-    def _step_kernel(self, q: Array, mode: int = fz.FULL) -> int:
-        """:func:`qpucm.kernels.fused.step` in ``mode``: its result."""
+    def _step_kernel(self, q: Array, mode: int = kstep.FULL) -> int:
+        """:func:`qpucm.kernels.control_step.step` in ``mode``: its result."""
         return int(self._kernel(*self._head, q, *self._step_tail, mode, *self._inputs))
 
     def _external_kinematics(self, q: Array) -> str:
@@ -305,9 +305,9 @@ class CompiledStep(StepSetup, ExtraSteps):
         kernel flagged one) (:meth:`Controller.check_reached`)."""
         ctl = self.ctl
         lateral = self._entered()
-        bound = float(self.P[fz.BOUND_MON])
+        bound = float(self.P[kstep.BOUND_MON])
         breaches: list[Margin] = []
-        if code & fz.LATERAL_LOW:
+        if code & kstep.LATERAL_LOW:
             name = "bound" if self.rcm else "d_max"
             m = Margin(
                 "rcm" if self.rcm else "ucm", "lateral", lateral, bound, bound - lateral, "m", name
@@ -315,9 +315,9 @@ class CompiledStep(StepSetup, ExtraSteps):
             if ctl.breached(m):
                 breaches.append(m)
         breaches += self._python_breaches()
-        if code & fz.PLUG_LOW:
+        if code & kstep.PLUG_LOW:
             breaches += self._plug_breaches(self.ctl.steps - 1)
-        if code & fz.STROKE_LOW and ctl.strokes is not None:
+        if code & kstep.STROKE_LOW and ctl.strokes is not None:
             m = ctl.strokes.margin_at(q)
             if ctl.breached(m):
                 breaches.append(m)
@@ -340,14 +340,14 @@ class CompiledStep(StepSetup, ExtraSteps):
         ctl = self.ctl
         if self._python_why:  # a margin that cannot be graded, rows that cannot enter
             return self._python_why
-        if code & fz.NOT_THROUGH:
+        if code & kstep.NOT_THROUGH:
             why = not_through_message(
                 float(self.truth[kg.CP]), float(self.fig[0]), "the incision", "O_r"
             )
             return f"{why} at step {k}"
-        if code & fz.JUMPED:
+        if code & kstep.JUMPED:
             return f"{jump_message(float(self.fig[2]), float(self.truth[kg.CP]))} at step {k}"
-        if code & fz.JACOBIAN_BAD:
+        if code & kstep.JACOBIAN_BAD:
             return f"{jacobian_problem(self.J)} at step {k}"
         if breaches and ctl.stop_on_breach:
             return breaches[0].describe(k, ctl.monitor.tolerance)
@@ -358,17 +358,17 @@ class CompiledStep(StepSetup, ExtraSteps):
     def _inside(self, q: Array, code: int, t0: float) -> StepRecord:
         ctl = self.ctl
         t_geo = perf_counter()
-        if code & fz.PATH_FAILED:  # the path's own error, raised by its Python projection
+        if code & kstep.PATH_FAILED:  # the path's own error, raised by its Python projection
             task = ctl.path_task
             assert task is not None
             task.path.project(self.truth[kg.TIP_W : kg.TIP_W + 3], task.s, task.window)
             raise GeometryError("the path projection failed")  # pragma: no cover
-        if code & fz.BAD_PLUG:
+        if code & kstep.BAD_PLUG:
             return self._bad_plug_rows(ctl.steps - 1)
         if self.python is not None and self._python_rows(q, ctl.steps - 1):
             return ctl.stop_record(self._python_why, "bad rows")
         self._sync_path()
-        if code & fz.THALES:
+        if code & kstep.THALES:
             return self._geometry_stop()
         try:  # the kernel zeroes the solve time
             return self._record(q, self._corrected_solve(q), t0, t_geo)
@@ -380,20 +380,20 @@ class CompiledStep(StepSetup, ExtraSteps):
         rounds; the corrections settled), from the kernels' summary in one ``tolist``: the
         same record as :meth:`_solved` and :meth:`_command` make; the kernel counted the
         step in the progress watch's own vector (only the reason of a stall is Python's).
-        One function on purpose: at a 30 us step,
-        each Python call and attribute lookup here is a visible share (it runs with the
-        caches cold after the kernel)."""
+        One function on purpose: in a step of some tens of microseconds each Python call
+        and attribute lookup here is a visible share (it runs with the caches cold after
+        the kernel)."""
         ctl, out = self.ctl, self.out
         (flag, iterations, res, _, _, _, s, at_end, t0_, t1_, t2_, lateral, entered, begun,
-         solve_s, _, solves, total, stalled, region) = out[: fz.OUT_SIZE].tolist()  # fmt: skip
+         solve_s, _, solves, total, stalled, region) = out[: kstep.OUT_SIZE].tolist()  # fmt: skip
         task.s, task.last_tip = s, (t0_, t1_, t2_)
         status = _status(flag)
         if self._watch_entry:
             self._note_entry(entered)
-        # positional: a dataclass's keyword call costs 2 us more here
+        # positional: a dataclass's keyword call costs more here
         rec = StepRecord(
             self.best.copy(), self.twist.copy(), ctl.phase, at_end != 0.0, False, "", lateral,
-            fz.REGIONS[int(region)], math.nan, begun - t0, perf_counter() - begun - solve_s,
+            kstep.REGIONS[int(region)], math.nan, begun - t0, perf_counter() - begun - solve_s,
             solve_s, 0.0, status, int(iterations), res, 0.0, self._bound_mon - entered,
             self._python_breaches(),
             int(solves), int(total), self._margin_map(self._bound_mon - entered),
@@ -405,16 +405,16 @@ class CompiledStep(StepSetup, ExtraSteps):
         return rec
 
     def _solved(self, q: Array, got: int, t0: float) -> StepRecord:
-        """The record of a step whose solves ran in :func:`qpucm.kernels.fused.step` (or
+        """The record of a step whose solves ran in :func:`qpucm.kernels.control_step.step` (or
         in the backend's, ``outcome`` set)."""
         self._sync_path()
         try:
             solved = (
-                (got != fz.NOT_FOUND, got == fz.SETTLED)
+                (got != kstep.NOT_FOUND, got == kstep.SETTLED)
                 if self.backend is not None
                 else self._after_solve_step(q, got)
             )
-            return self._record(q, solved, t0, float(self.solver.ws.acc[fz.ACC_BEGUN]))
+            return self._record(q, solved, t0, float(self.solver.ws.acc[kstep.ACC_BEGUN]))
         except GeometryError as err:
             return self.ctl.stop_record(str(err), "geometry")
 
@@ -440,7 +440,7 @@ class CompiledStep(StepSetup, ExtraSteps):
             sol = SimpleNamespace(iterations=iterations, residual=residual)
             reason = f"QP {status} (solver {ctl.options.solver}); robot stopped"
             return ctl.stop_record(reason, status, sol, t_geo - t0)  # type: ignore[arg-type]
-        lateral = float((self.seen if self.P[fz.MEASURED] else self.truth)[kg.LAT])
+        lateral = float((self.seen if self.P[kstep.MEASURED] else self.truth)[kg.LAT])
         return self._command(lateral, bool(pp[10]), t0, t_geo, sv.solve_s, t_end)
 
     def _command(
@@ -459,66 +459,66 @@ class CompiledStep(StepSetup, ExtraSteps):
         )  # fmt: skip
 
     def _group(self, changed: int) -> bool:
-        """The weighted QP and its refinements (:func:`qpucm.kernels.fused.group`)."""
+        """The weighted QP and its refinements (:func:`qpucm.kernels.control_step.group`)."""
         return bool(_GROUP_KERNEL(*self._group_args, changed, self.ctl.options.refinements))
 
     def _corrected_solve(self, q: Array) -> tuple[bool, bool]:
-        """The step's solves and corrections (:func:`qpucm.kernels.fused.solve_step`); for
+        """The step's solves and corrections (:func:`qpucm.kernels.control_step.solve_step`); for
         an EXTERNAL robot, the correction rounds here, its kinematics giving each motion;
         (found, settled). ``outcome`` is the last accepted solve, or the failed one."""
         if self.backend is not None:
             got = self._backend_solve(q)
-            return got != fz.NOT_FOUND, got == fz.SETTLED
-        got = self._step_kernel(q, fz.SOLVE) & ~fz.SOLVED
+            return got != kstep.NOT_FOUND, got == kstep.SETTLED
+        got = self._step_kernel(q, kstep.SOLVE) & ~kstep.SOLVED
         return self._after_solve_step(q, got)
 
     def _after_solve_step(self, q: Array, got: int) -> tuple[bool, bool]:
         """(found, settled) from solve_step's result: a failed motion raised, an EXTERNAL
         robot's rounds run; ``outcome`` set."""
-        if got == fz.MOTION_FAILED:
+        if got == kstep.MOTION_FAILED:
             self._motion_error(q)
-        if got == fz.NEEDS_ROUNDS:
+        if got == kstep.NEEDS_ROUNDS:
             got = self._rounds(q)
-        self.outcome = self._outcome(got != fz.NOT_FOUND)
-        return got != fz.NOT_FOUND, got == fz.SETTLED
+        self.outcome = self._outcome(got != kstep.NOT_FOUND)
+        return got != kstep.NOT_FOUND, got == kstep.SETTLED
 
     def _rounds(self, q: Array) -> int:
         """The correction rounds of an EXTERNAL robot (as in ``solve_step``); settled, the
-        record's summary is in ``out`` (:func:`qpucm.kernels.fused.correct`)."""
+        record's summary is in ``out`` (:func:`qpucm.kernels.control_step.correct`)."""
         sv = self.solver
         for _ in range(self.ctl.options.corrections):
-            if self._correct(q, fz.ROUND_RECORD) == 1:  # settled: history and twist done
-                return fz.SETTLED
+            if self._correct(q, kstep.ROUND_RECORD) == 1:  # settled: history and twist done
+                return kstep.SETTLED
             sv.f[:] = self.c
             if not self._group(daqp_c.BOUNDS):
                 break
-        self._post(fz.RECORD)
-        fz.step_twist(self.P, self.W, self.off)
-        return fz.UNSETTLED
+        self._post(kstep.RECORD)
+        kstep.step_twist(self.P, self.W, self.off)
+        return kstep.UNSETTLED
 
     def _outcome(self, found: bool) -> tuple[str, int, float]:
         """(status, iterations, residual) of the accepted solve, or of the failed one."""
         out = self.out
         if found:
-            flag, iterations, res = out[: fz.FAIL_FLAG].tolist()
+            flag, iterations, res = out[: kstep.FAIL_FLAG].tolist()
             return _status(flag), int(iterations), res
-        flag, res = int(out[fz.FAIL_FLAG]), float(out[fz.FAIL_RES])
+        flag, res = int(out[kstep.FAIL_FLAG]), float(out[kstep.FAIL_RES])
         status = flag_status(flag)
         if flag > 0 and math.isinf(res):
             status = f"{status} (x not finite)"
         elif flag > 0:
             status = f"{status} but residual {res:.3g} mm"
-        return status, int(out[fz.FAIL_ITER]), res
+        return status, int(out[kstep.FAIL_ITER]), res
 
     def _post(self, op: int) -> float:
         sv = self.solver
-        return fz.post(self.P, self.W, self.off, sv.x, sv.f, sv.A, sv.upper, sv.lower, op)
+        return kstep.post(self.P, self.W, self.off, sv.x, sv.f, sv.A, sv.upper, sv.lower, op)
 
     def _correct(self, q: Array, op: int) -> int:
         """The snapshot after the step ``best`` and, for ROUND, a correction round (1:
         settled); raises the robot's GeometryError when its motion fails."""
         ctl = self.ctl
-        if self.kind == fz.EXTERNAL:
+        if self.kind == kstep.EXTERNAL:
             ctl.robot.step_motion_into(q, self.best, ctl.dt, self.dR, self.dp, self._now)
         out = _CORRECT_KERNEL(*self._head, q, *self._correct_tail, op)
         if out < 0:
@@ -535,9 +535,9 @@ class CompiledStep(StepSetup, ExtraSteps):
         """False when the lateral constraint's true margin after ``best`` would be a breach
         (:meth:`qpucm.controllers.qp.QPController._predicted_breach`): the robot stops before it."""
         ctl = self.ctl
-        self._correct(q, fz.MOTION)
+        self._correct(q, kstep.MOTION)
         lateral = float(self.nxt[kg.LAT])
-        bound = float(self.P[fz.BOUND_MON])
+        bound = float(self.P[kstep.BOUND_MON])
         name = "bound" if self.rcm else "d_max"
         kind = ctl.lateral.kind  # type: ignore[attr-defined]
         here = Margin(kind, "lateral", lateral, bound, bound - lateral, "m", name)
@@ -550,7 +550,7 @@ class CompiledStep(StepSetup, ExtraSteps):
         return False
 
     def _geometry_stop(self) -> StepRecord:
-        snap = self.seen if self.P[fz.MEASURED] else self.truth
+        snap = self.seen if self.P[kstep.MEASURED] else self.truth
         reason = (
             f"the incision point is at the tool's centre of curvature (1 - d.kappa = "
             f"{float(snap[kg.THALES]):.3g}); the closest point on the tool is not unique"

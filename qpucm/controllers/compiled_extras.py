@@ -23,8 +23,8 @@ from qpucm.controllers.base import StepRecord
 from qpucm.controllers.python_rows import PythonRows
 from qpucm.exceptions import QpucmError, RowsError
 from qpucm.geometry.se3 import Array, Pose
+from qpucm.kernels import control_step as kstep
 from qpucm.kernels import daqp_c
-from qpucm.kernels import fused as fz
 from qpucm.tasks.state import InstrumentState, State
 
 if TYPE_CHECKING:
@@ -77,7 +77,7 @@ class ExtraSteps:
 
     if TYPE_CHECKING:  # CompiledStep's and StepSetup's
 
-        def _step_kernel(self, q: Array, mode: int = fz.FULL) -> int: ...
+        def _step_kernel(self, q: Array, mode: int = kstep.FULL) -> int: ...
         def _post(self, op: int) -> float: ...
         def _correct(self, q: Array, op: int) -> int: ...
         def view(self, name: str) -> Array: ...
@@ -91,7 +91,7 @@ class ExtraSteps:
         problem and its solves (in the kernels with DAQP, else the problem in the kernels
         and the backend's solves). Returns what a FULL call returns, or the monitor's
         codes, with :data:`PYTHON_STOP` when these constraints stop the robot."""
-        code = self._step_kernel(q, fz.SENSE)
+        code = self._step_kernel(q, kstep.SENSE)
         if code:  # flagged: graded on the caller's path, which may still build and solve
             return code
         if self.python is not None:
@@ -101,12 +101,12 @@ class ExtraSteps:
             if self._python_rows(q, k):
                 return PYTHON_STOP
         if self.backend is None:
-            return self._step_kernel(q, fz.BUILD_SOLVE)
-        code = self._step_kernel(q, fz.BUILD)
-        return code or fz.SOLVED | self._backend_solve(q)
+            return self._step_kernel(q, kstep.BUILD_SOLVE)
+        code = self._step_kernel(q, kstep.BUILD)
+        return code or kstep.SOLVED | self._backend_solve(q)
 
     def _backend_solve(self, q: Array) -> int:
-        """The step's solves with the backend (as :func:`qpucm.kernels.fused.solve_step`
+        """The step's solves with the backend (as :func:`qpucm.kernels.control_step.solve_step`
         makes them with DAQP: the refinements, the seeded corrections, each round's motion
         and mismatch in the kernels); ``outcome`` set. Returns NOT_FOUND, SETTLED or
         UNSETTLED."""
@@ -114,26 +114,26 @@ class ExtraSteps:
         acc[daqp_c.ACC_SECONDS] = acc[daqp_c.ACC_SOLVES] = acc[daqp_c.ACC_ITERS] = 0.0
         o = self.ctl.options
         if not self._backend_group(o.refinements):
-            self._post(fz.FORGET)
-            return fz.NOT_FOUND
-        if o.corrections <= 0 or self._post(fz.NEEDS_CORRECTION) == 0.0:
-            self._post(fz.FORGET)
-            fz.step_twist(self.P, self.W, self.off)
-            return fz.SETTLED
+            self._post(kstep.FORGET)
+            return kstep.NOT_FOUND
+        if o.corrections <= 0 or self._post(kstep.NEEDS_CORRECTION) == 0.0:
+            self._post(kstep.FORGET)
+            kstep.step_twist(self.P, self.W, self.off)
+            return kstep.SETTLED
         settled = False
         for _ in range(o.corrections):
-            settled = self._correct(q, fz.ROUND) == 1
+            settled = self._correct(q, kstep.ROUND) == 1
             if settled:
                 break
             self.solver.f[:] = self.c
             if not self._backend_group(o.refinements):
                 break
-        self._post(fz.RECORD)
-        fz.step_twist(self.P, self.W, self.off)
-        return fz.SETTLED if settled else fz.UNSETTLED
+        self._post(kstep.RECORD)
+        kstep.step_twist(self.P, self.W, self.off)
+        return kstep.SETTLED if settled else kstep.UNSETTLED
 
     def _backend_group(self, refinements: int) -> bool:
-        """A solve and its ``refinements`` (:func:`qpucm.kernels.fused.group`): True when
+        """A solve and its ``refinements`` (:func:`qpucm.kernels.control_step.group`): True when
         the first was accepted (``outcome`` the last accepted; else the failed one)."""
         for i in range(refinements + 1):
             if not self._backend_accepted(i < refinements):
@@ -142,7 +142,7 @@ class ExtraSteps:
 
     def _backend_accepted(self, refine: bool) -> bool:
         """One backend solve, kept when found within the residual tolerance of the rows the
-        kernels built (:func:`qpucm.kernels.fused.post`); the solver's own time (its
+        kernels built (:func:`qpucm.kernels.control_step.post`); the solver's own time (its
         ``setup_time_s + solve_time_s``) and iterations go to the step's counts."""
         backend, sv = self.backend, self.solver
         assert backend is not None
@@ -155,7 +155,7 @@ class ExtraSteps:
             self.outcome = (sol.status, sol.iterations, math.inf)
             return False
         sv.x[:] = sol.x
-        res = self._post(fz.ACCEPT_REFINE if refine else fz.ACCEPT)
+        res = self._post(kstep.ACCEPT_REFINE if refine else kstep.ACCEPT)
         if res > self.ctl.options.residual_tolerance:
             self.outcome = (f"{sol.status} but residual {res:.3g} mm", sol.iterations, res)
             return False
@@ -194,7 +194,7 @@ class ExtraSteps:
         # the pose the controller sees: the graded one unless a sensor measured another (a
         # loop without a sensor passes the reached pose itself: one state, so a constraint
         # that keeps its geometry per state, such as an obstacle's distance, computes it once)
-        measured = self.P[fz.MEASURED] != 0.0 and not (
+        measured = self.P[kstep.MEASURED] != 0.0 and not (
             np.array_equal(self.Rm, self.R) and np.array_equal(self.pm, self.p)
         )
         state = self._python_state(q, self.Rm, self.pm) if measured else self._state
@@ -267,7 +267,7 @@ class ExtraSteps:
 
     def _bad_plug_rows(self, k: int) -> StepRecord:
         """The stop for a plug-in whose rows were not finite (the kernels' BAD_PLUG)."""
-        i = int(self.W[self.off[fz.O_DIAG] + 1])
+        i = int(self.W[self.off[kstep.O_DIAG] + 1])
         c = self.plugs[i]
         err = RowsError(c.name, c.kind, not_finite_fault(c, self.pio, self.plug[i]))
         return self.ctl.stop_record(f"{err} at step {k}; robot stopped", "bad rows")

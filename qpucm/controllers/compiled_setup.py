@@ -11,8 +11,8 @@ from qpucm.constraints.monitor import SINGULAR_RCOND
 from qpucm.controllers.compiled_solver import DAQPModel, SolverBackend
 from qpucm.controllers.python_rows import needs_reference
 from qpucm.geometry.se3 import Array
+from qpucm.kernels import control_step as kstep
 from qpucm.kernels import daqp_c
-from qpucm.kernels import fused as fz
 from qpucm.kernels import plugins as kplug
 from qpucm.robots import Robot, spacefab
 from qpucm.robots.ideal import IdealRobot
@@ -50,10 +50,10 @@ def robot_kind(robot: Robot) -> int:
     :class:`~qpucm.robots.pinocchio_robot.PinocchioRobot`, the Panda, your own) is
     ``EXTERNAL``: called from Python through ``fk_jacobian_into`` and ``step_motion_into``."""
     if isinstance(robot, IdealRobot):
-        return fz.IDEAL
+        return kstep.IDEAL
     if isinstance(robot, spacefab.SpaceFab):
-        return fz.HEXAPOD
-    return fz.EXTERNAL
+        return kstep.HEXAPOD
+    return kstep.EXTERNAL
 
 
 class StepSetup:
@@ -69,7 +69,7 @@ class StepSetup:
     P: Array
     W: Array
     off: Array
-    lay: fz.Layout
+    lay: kstep.Layout
     legs: Any
     st: Array
     out: Array
@@ -104,7 +104,7 @@ class StepSetup:
         self._group_args: tuple[Any, ...] = (*self._head, *solver, self.out)
 
     def view(self, name: str) -> Array:
-        """The numpy view of ``name`` in P or W (see :class:`qpucm.kernels.fused.Layout`)."""
+        """The numpy view of ``name`` in P or W (see :class:`qpucm.kernels.control_step.Layout`)."""
         lay = self.lay
         i = lay.index[name]
         vec = self.P if i < len(lay.P_FIELDS) else self.W
@@ -114,28 +114,32 @@ class StepSetup:
         ctl, P = self.ctl, self.P
         o, inc = ctl.options, ctl.incision
         lateral = ctl.lateral
-        P[fz.EPS_T], P[fz.EPS_J], P[fz.DT], P[fz.LAM] = (
+        P[kstep.EPS_T], P[kstep.EPS_J], P[kstep.DT], P[kstep.LAM] = (
             o.eps_twist,
             o.eps_joint,
             ctl.dt,
             ctl.gains.lam,
         )
-        P[fz.RHO] = 0.0 if self.rcm else lateral.rho  # type: ignore[attr-defined]
-        P[fz.BOUND] = lateral.bound  # type: ignore[attr-defined]
-        P[fz.BOUND_MON] = 0.0 if self.rcm else inc.d_max
-        P[fz.D_MIN], P[fz.D_CRI] = inc.d_min, inc.d_cri  # the UCM regions' other bounds
-        P[fz.THROUGH], P[fz.TOL] = ctl.monitor.through_tolerance, ctl.monitor.tolerance
-        P[fz.STROKE_M], P[fz.COND_MAX], P[fz.RES_TOL] = (
+        P[kstep.RHO] = 0.0 if self.rcm else lateral.rho  # type: ignore[attr-defined]
+        P[kstep.BOUND] = lateral.bound  # type: ignore[attr-defined]
+        P[kstep.BOUND_MON] = 0.0 if self.rcm else inc.d_max
+        P[kstep.D_MIN], P[kstep.D_CRI] = inc.d_min, inc.d_cri  # the UCM regions' other bounds
+        P[kstep.THROUGH], P[kstep.TOL] = ctl.monitor.through_tolerance, ctl.monitor.tolerance
+        P[kstep.STROKE_M], P[kstep.COND_MAX], P[kstep.RES_TOL] = (
             o.stroke_margin,
             spacefab.COND_MAX,
             o.residual_tolerance,
         )
-        P[fz.KIND], P[fz.RCM], P[fz.BOX] = self.kind, self.rcm, box
-        P[fz.NV], P[fz.K], P[fz.RCOND] = ctl.robot.nv, self.lay.sizes["v_base"], SINGULAR_RCOND
-        P[fz.CHECK_J] = ctl.safety.check_jacobian and not ctl.robot.jacobian_conditioned
-        P[fz.SEED] = o.corrections > 0 and o.seed_corrections
+        P[kstep.KIND], P[kstep.RCM], P[kstep.BOX] = self.kind, self.rcm, box
+        P[kstep.NV], P[kstep.K], P[kstep.RCOND] = (
+            ctl.robot.nv,
+            self.lay.sizes["v_base"],
+            SINGULAR_RCOND,
+        )
+        P[kstep.CHECK_J] = ctl.safety.check_jacobian and not ctl.robot.jacobian_conditioned
+        P[kstep.SEED] = o.corrections > 0 and o.seed_corrections
         limits = ctl.robot.limits
-        P[fz.LIMITS] = limits is not None
+        P[kstep.LIMITS] = limits is not None
         v = self.view
         v("tool")[:] = ctl.tool.kernel_params  # type: ignore[attr-defined]
         v("tip")[:], v("centre")[:] = ctl.tool.tip, inc.centre

@@ -35,7 +35,7 @@ class DAQPModel:
 
     Attributes:
         H (nv, nv), f (nv,), A (n_rows + extra, nv), upper, lower (n_box + n_rows + extra,):
-            the data, which the kernels fill and solve (:func:`qpucm.kernels.fused.step`).
+            the data, which the kernels fill and solve (:func:`qpucm.kernels.control_step.step`).
         x (nv,): the last solution. ws: the C workspace (its ``acc[0]``: seconds spent in
             DAQP in the current step).
     """

@@ -10,8 +10,8 @@ import numpy as np
 
 from qpucm.controllers.compiled_solver import DAQPModel
 from qpucm.controllers.qp_base import QPHost
+from qpucm.kernels import control_step as kstep
 from qpucm.kernels import daqp_c, precompile
-from qpucm.kernels import fused as fz
 
 
 class Warmable(Protocol):
@@ -41,34 +41,35 @@ def dry_run(cs: Warmable) -> None:
     st, q = cs.st.copy(), np.ascontiguousarray(robot.neutral(), dtype=np.float64)
     x = np.zeros(robot.nv)
     ws = daqp_c.Workspace(H, f, A, up, lo, sv.sense.copy(), x, sv.n_box, {})
-    out = np.zeros(fz.out_size(x.size))
+    out = np.zeros(kstep.out_size(x.size))
     args = (ws.fn, ws.mem, ws.settings, ws.acc, out)
     plug = np.zeros((0, cs.plug.shape[1]), dtype=np.int64)  # the user's: never called here
     path = (table, data, state.copy(), comp, plug, cs.pio.copy())
     watch = cs.ctl.progress.state.copy()
     solver = (H, f, A, up, lo, x, *args, watch)
-    inputs = (float(P[fz.DT]), float(P[fz.COND_MAX]), 0.0, 0.0, 0.0)
-    step = (P, W, off, q, cs.legs, st, *path, *solver, 0, 0, fz.MONITOR, *inputs)
-    post = (P, W, off, x, f, A, up, lo, fz.FORGET)
-    correct = (P, W, off, q, cs.legs, st, up, lo, ws.acc, out, watch, fz.MOTION)
+    inputs = (float(P[kstep.DT]), float(P[kstep.COND_MAX]), 0.0, 0.0, 0.0)
+    step = (P, W, off, q, cs.legs, st, *path, *solver, 0, 0, kstep.MONITOR, *inputs)
+    post = (P, W, off, x, f, A, up, lo, kstep.FORGET)
+    correct = (P, W, off, q, cs.legs, st, up, lo, ws.acc, out, watch, kstep.MOTION)
     group = (P, W, off, H, f, A, up, lo, x, *args, daqp_c.ALL, 0)
     # the kernels step's compile reaches last, compiled meanwhile by a second process
     helper = precompile.start(
-        [(fz.correct, correct), (fz.group, group), (fz.post, post)], unless=(fz.step, step)
+        [(kstep.correct, correct), (kstep.group, group), (kstep.post, post)],
+        unless=(kstep.step, step),
     )
     try:
-        fz.step(*step)
-        fz.post(*post)
-        P[fz.KIND] = fz.EXTERNAL
-        fz.correct(*correct)
-        fz.group(*group)
-        fz.step(P, W, off, q, cs.legs, st, *path, *solver, 0, 0, fz.SOLVE, *inputs)
-        fz.step_twist(P, W, off)
+        kstep.step(*step)
+        kstep.post(*post)
+        P[kstep.KIND] = kstep.EXTERNAL
+        kstep.correct(*correct)
+        kstep.group(*group)
+        kstep.step(P, W, off, q, cs.legs, st, *path, *solver, 0, 0, kstep.SOLVE, *inputs)
+        kstep.step_twist(P, W, off)
     finally:
         if helper is not None:
             helper.finish()
     ws.drop()
-    if cs.kind == fz.EXTERNAL:  # a robot's own kernels (a Pinocchio arm's products)
+    if cs.kind == kstep.EXTERNAL:  # a robot's own kernels (a Pinocchio arm's products)
         R, p, J = np.empty((3, 3)), np.empty(3), np.empty((6, x.size))
         robot.fk_jacobian_into(q, R, p, J)
         robot.step_motion_into(q, x, cs.ctl.dt, R, p)

@@ -71,6 +71,7 @@ from qpucm.tasks.state import State
 if TYPE_CHECKING:
     from qpucm.geometry.paths import Path
 
+
 class QPController(QPHost):
     """Per-step QP over joint velocities; same interface as the paper's controller.
 

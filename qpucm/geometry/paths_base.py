@@ -154,8 +154,9 @@ class Path(ABC):
             ConfigError: ``window`` is negative.
 
         A built-in path runs :func:`qpucm.kernels.paths.project` on its
-        :meth:`kernel_table` (the same floats as the generic :meth:`_project_python`, which
-        projects paths without a table).
+        :meth:`kernel_table`; it agrees with the generic :meth:`_project_python`, which
+        projects paths without a table, to 1e-12 m in ``s`` and the point and to 1e-10 in
+        the tangent and the curvature (``tests/test_kernels_paths.py``).
         """
         kt = self._kernel
         if kt is None:

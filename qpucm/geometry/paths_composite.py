@@ -59,8 +59,8 @@ class CompositePath(Path):
         """One kernel row per segment (when every segment has one), at its arc length offset.
 
         A spiral segment's ``(s, phi)`` cache is copied: the composite's projection and the
-        segment object's own calls keep separate caches from here on (they hold the same
-        numbers to the last bit or so: the cache only skips a Newton inversion).
+        segment object's own calls keep separate caches from here on (a cache only skips a
+        Newton inversion of the arc length; no test compares the two caches' contents).
         """
         if not self._has_compiled_form():
             return

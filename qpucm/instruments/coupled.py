@@ -105,7 +105,9 @@ class CoupledQP:
         starts = {i: self.controllers[i].begin_step(held[i].q) for i in moving}
         why = self._why_stop(starts, pair_breach, k)
         if why:
-            self._finish(held, starts, {i: self.controllers[i].halt_record(why) for i in moving}, t0)
+            self._finish(
+                held, starts, {i: self.controllers[i].halt_record(why) for i in moving}, t0
+            )
             return
         done = {i: self.controllers[i]._advance_phase(starts[i].snap) for i in moving}
         t_geo = perf_counter()

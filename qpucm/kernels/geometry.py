@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from qpucm.kernels.jit import njit
-from qpucm.kernels.scratch import scratch2
+from qpucm.kernels.stack_arrays import scratch2
 
 STRAIGHT = 0.0
 ARC = 1.0

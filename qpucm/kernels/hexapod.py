@@ -23,8 +23,8 @@ import numpy as np
 
 from qpucm.kernels.jit import njit
 from qpucm.kernels.linalg import singular_range
-from qpucm.kernels.scratch import scratch, scratch2, scratch_int
 from qpucm.kernels.se3 import compose, se3_exp, se3_exp_scaled
+from qpucm.kernels.stack_arrays import scratch, scratch2, scratch_int
 
 #: Below this value of sin(angle between a strut and the stage normal, measured in the
 #: stage plane) a leg is at a serial singularity (strut vertical, both IK branches meet).
@@ -205,10 +205,10 @@ def body_jacobian(Ja, J_out, cond_max):
     """``J_out = inv(Ja)`` (6, 6) unless ``cond(Ja) > cond_max`` (2-norm, from the singular
     values; inf when one is zero). Returns ``(status, cond)``: on success ``cond`` may be an
     upper bound of the condition number. Loops, not LAPACK: numba's ``np.linalg.cond`` and
-    ``inv`` cost 8 us a call here, and seconds of compiling.
+    ``inv`` cost more a call at this size, and seconds of compiling.
 
-    The singular values (one-sided Jacobi, ~15 us) are computed only when the bound
-    ``||Ja||_F ||inv(Ja)||_F >= cond_2(Ja)`` (0.1 us, once the inverse is known) does not
+    The singular values (one-sided Jacobi, the dear part) are computed only when
+    the bound ``||Ja||_F ||inv(Ja)||_F >= cond_2(Ja)`` (cheap once the inverse is known) does not
     already prove the check passes: the verdict and the failing ``cond`` are the exact
     ones."""
     if inverse6(Ja, J_out):
@@ -250,7 +250,7 @@ def condition_number6(A) -> float:
 def inverse6(A, out) -> bool:
     """``out = A^-1`` (6, 6), a column at a time: the factorisation once (:func:`_factor6`),
     then its row swaps and eliminations replayed on each unit vector (:func:`_replay6`), the
-    floats of :func:`solve6` on each (a factorisation per column cost 1.1 us more a call);
+    floats of :func:`solve6` on each (a factorisation per column cost more);
     False when a pivot is exactly zero."""
     LU, F, piv, x = scratch2(6, 6), scratch2(6, 6), scratch_int(6), scratch(6)
     if not _factor6(A, LU, F, piv):

@@ -36,8 +36,8 @@ from qpucm.kernels.hexapod import (
     newton_fk,
 )
 from qpucm.kernels.jit import njit
-from qpucm.kernels.scratch import scratch, scratch2
 from qpucm.kernels.se3 import compose, inverse_compose
+from qpucm.kernels.stack_arrays import scratch, scratch2
 
 WARM, HOME, WB, BW = 0, 12, 24, 36
 FK_KEY, FK_POSE, FK_JA = 48, 54, 66

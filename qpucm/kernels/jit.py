@@ -14,12 +14,11 @@ it); later processes load the cache. A kernel's cache is stale as soon as any fi
 ``qpucm/kernels`` changes (:data:`SOURCES_DIGEST`), not only its own: numba links a
 kernel's callees into its compiled code, and its own stamp covers the function's file
 alone, so an edited callee in another file would otherwise run in its old form. On this
-project's 2-core machine the first process of a QP run compiles for 42-45 s on the ideal
-robot and about a minute on the hexapod (60 s), with a second process compiling the solves'
-kernels meanwhile (:mod:`qpucm.kernels.precompile`; 54-55 s and 87 s without it, measured
-on 2026-12-22; the ideal robot's and the Panda's kernels are a specialisation without the
-hexapod's kinematics, see :mod:`qpucm.kernels.fused`); a later one loads in under a second
-(``qpucm bench`` measures both).
+project's 2-core machine the first process of a QP run compiles for tens of seconds, with a
+second process compiling the solves' kernels meanwhile (:mod:`qpucm.kernels.precompile`; the
+ideal robot's and the Panda's kernels are a specialisation without the hexapod's kinematics,
+see :mod:`qpucm.kernels.control_step`); a later one loads from the cache. ``qpucm bench``'s
+start-up rows measure both, with their machine (``benchmarks/results/bench.md``).
 """
 
 from __future__ import annotations
@@ -145,8 +144,8 @@ def _typed_calls(dispatcher: Any) -> None:
 
 def entry_point(kernel: Callable[..., Any], args: tuple[Any, ...]) -> Callable[..., Any]:
     """The compiled function of ``kernel`` for the types of ``args``, called without numba's
-    dispatcher, which resolves the types of every argument on every call (0.5 us of the
-    compiled step's 24-argument call, 2026-12-22); ``kernel`` itself when it has no such
+    dispatcher, which resolves the types of every argument on every call (a visible share
+    of the compiled step's 24-argument call); ``kernel`` itself when it has no such
     compiled version (not compiled yet, or ``NUMBA_DISABLE_JIT=1``).
 
     The caller promises to pass arguments of those same types ever after: the entry point

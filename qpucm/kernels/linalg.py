@@ -1,16 +1,15 @@
 """Small dense linear algebra in loops, for the kernels: LAPACK's calls cost more than the
-work on a 6 x 6 or 6 x 7 matrix (an SVD through numba's LAPACK binding: about 15 us).
+work on a 6 x 6 or 6 x 7 matrix (an SVD through numba's LAPACK binding, say).
 
 The products of the QP's rows and objective (:func:`mat_mul`, :func:`mat_vec`,
 :func:`gram_into`) are loops too, and the reference objects take the same products through
 :func:`dot` and :func:`gram`, so that both engines compute the same floats. numba's ``@``
 calls BLAS, whose sums (fused multiply-adds, in its own order) differ from a loop's in the
-last bits, and costs more in the step: with these products in BLAS the hexapod's compiled
-step took 47.6-53.0 us, with them in loops 39.7-41.9 (three alternating runs of each,
-2026-12-21, this project's 2-core machine). Each
-output is one sum in index order, without fused multiply-adds (numba does not contract
-``a * b + c`` without ``fastmath``), so the compiled loops, the same loops as plain Python
-(``NUMBA_DISABLE_JIT=1``) and :func:`dot` give the same floats."""
+last bits, and costs more in the step (the hexapod's compiled step was slower with these
+products in BLAS, in alternating runs: CHANGELOG.md). Each output is one sum in index
+order, without fused multiply-adds (numba does not contract ``a * b + c`` without
+``fastmath``), so the compiled loops, the same loops as plain Python (``NUMBA_DISABLE_JIT=1``)
+and :func:`dot` give the same floats."""
 
 from __future__ import annotations
 

@@ -30,7 +30,7 @@ import math
 import numpy as np
 
 from qpucm.kernels.jit import njit
-from qpucm.kernels.scratch import CAPACITY, scratch
+from qpucm.kernels.stack_arrays import CAPACITY, scratch
 
 KIND_LINE = 0
 KIND_HELIX = 1
@@ -181,7 +181,7 @@ def _argmin(kind, prm, lo, hi):  # type: ignore[no-untyped-def]
         return lo, _curve(kind, prm, lo)[0]
     n = int((hi - lo) / SAMPLE_STEP) + 1
     h = (hi - lo) / n
-    if n + 1 <= CAPACITY:  # the samples (see qpucm.kernels.scratch)
+    if n + 1 <= CAPACITY:  # the samples (see qpucm.kernels.stack_arrays)
         ts, fs = scratch(CAPACITY)[: n + 1], scratch(CAPACITY)[: n + 1]
         gs, ggs = scratch(CAPACITY)[: n + 1], scratch(CAPACITY)[: n + 1]
     else:

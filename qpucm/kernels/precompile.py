@@ -2,14 +2,13 @@
 rest: a first run uses both cores.
 
 numba compiles in one thread. The compiled step's dry run
-(:mod:`qpucm.controllers.compiled_warmup`) first calls ``fused.step``, whose compile walks
-its whole call graph in source order: the problem's build first, the solves and their
+(:mod:`qpucm.controllers.compiled_warmup`) first calls ``control_step.step``, whose compile
+walks its whole call graph in source order: the problem's build first, the solves and their
 correction rounds last. A helper started just before it compiles those last kernels
-(``fused.correct``, ``fused.group``, ``fused.post``) for the same argument types and saves
-them in the same numba cache; when this process's compile reaches them, numba loads them
-from the cache instead of compiling them again. On this project's 2-core machine that took
-a cold first run on the ideal robot from 54-59 s to 43-45 s (2026-12-22, see ``qpucm
-bench`` for the committed figure).
+(``control_step.correct``, ``control_step.group``, ``control_step.post``) for the same
+argument types and saves them in the same numba cache; when this process's compile reaches
+them, numba loads them from the cache instead of compiling them again, so a cold first run
+uses both cores (``qpucm bench``'s start-up rows hold the figures, with their machine).
 
 The helper is started only when the first kernel of the dry run is neither compiled in
 this process nor in the cache (a cold start), and only with a second core; it compiles,

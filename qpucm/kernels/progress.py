@@ -1,7 +1,7 @@
 """The progress watch's counts in one float64 vector, and its update: the same kernel for
 the Python watch (:class:`qpucm.controllers.progress.ProgressWatch`) and for the compiled
-step, which updates it in its kernel call (a Python update cost 2-3 us of a 33 us hexapod
-step in the loop, 2026-12-22).
+step, which updates it in its kernel call (a Python update was a visible share of the
+hexapod's compiled step).
 
 ``state`` (:func:`state_size`) holds, at the offsets below::
 
@@ -10,7 +10,7 @@ step in the loop, 2026-12-22).
     STALL_STEPS  steps since then
     RUN_NEXT, STALL_NEXT   the next first-seen rank of each count
     EPS, NO_PROGRESS_S     progress counts past BEST + EPS (m); the stall allowed (s)
-    then, for each joint-bound code ``4 j + c`` (:func:`qpucm.kernels.qpstep.limiter_codes`),
+    then, for each joint-bound code ``4 j + c`` (:func:`qpucm.kernels.inside_qp.limiter_codes`),
     four blocks of ``n_codes``: the steps that reached it over the phase, its rank there
     (-1: not seen), the same two since the last progress.
 

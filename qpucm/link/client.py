@@ -4,7 +4,8 @@
 ``robot``, ``q``, ``policy``, ``stopped``, ``reason``; methods ``command(qdot, dt, step)``
 and ``halt(reason)``), so ``simulate(controller, RemoteDrive(...), ...)`` drives a remote
 robot. Floats cross the link as shortest round-trip JSON, so a remote run reproduces a local
-one bit for bit.
+one bit for bit: the same steps, ``q`` and inside-phase metrics, exactly (==)
+(``tests/test_link.py``).
 
 A link failure never raises out of :meth:`RemoteDrive.command`: it returns a stopped
 :class:`~qpucm.robots.base.DriveStep` whose reason says what happened, so the simulator ends

@@ -4,7 +4,7 @@ another process, through the link on loopback, measured end to end.
 The controller runs here (the compiled QP step on the ideal robot's helix at 0.5 mm/s, a path
 of more than 60 s at Te = 1 ms); the robot runs in a ``qpucm serve`` child process, with keys.
 Each period ``k`` starts at ``t0 + k T`` (an absolute schedule: a late period does not shift
-the next): the loop sleeps until 200 us before the start, then spins; it then steps the
+the next): the loop sleeps until :data:`SPIN_S` before the start, then spins; it then steps the
 controller on the last measured q and sends the command, whose reply brings the next q.
 
 What it reports, over the measured periods (after a warm-up of :data:`WARMUP_S`, then
@@ -50,7 +50,7 @@ WATCHDOG_S = 0.5
 #: The scenario: the helix at 0.5 mm/s (60.1 s of path), Te = 1 ms, on the ideal robot.
 SCENARIO = "rcm-helix-6.2"
 OVERRIDES = ("gains.v_tis_mm_s=0.5", "controller=qp", "qp.engine=compiled")
-SPIN_S = 200e-6  # the last part of a wait is spun, not slept (sleep overshoots by ~60 us)
+SPIN_S = 200e-6  # the last part of a wait is spun, not slept (a sleep overshoots its end)
 
 
 def _pin(pid: int, core: int) -> bool:

@@ -49,7 +49,6 @@ from typing import Any
 import numpy as np
 import zmq
 
-from qpucm.version import __version__
 from qpucm.exceptions import ConfigError, LinkError, QpucmError
 from qpucm.link import binary as B
 from qpucm.link import protocol as P
@@ -58,6 +57,7 @@ from qpucm.link.keys import ServerKeys
 from qpucm.link.limits import build_drive, check_command, limits_wire
 from qpucm.link.process import ServerProcess
 from qpucm.robots import Drive
+from qpucm.version import __version__
 
 __all__ = [
     "LOOPBACK",

@@ -14,7 +14,7 @@ import numpy as np
 from qpucm.constraints.base import Constraint, Rows, checked
 from qpucm.exceptions import RowsError
 from qpucm.geometry.se3 import Array
-from qpucm.kernels.qpstep import SETTLED_MM
+from qpucm.kernels.inside_qp import SETTLED_MM
 from qpucm.qp.builder import ConstraintRows
 from qpucm.tasks.state import State
 

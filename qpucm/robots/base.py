@@ -24,7 +24,7 @@ import numpy as np
 
 from qpucm.exceptions import CommandError, ConfigError, quote
 from qpucm.geometry.se3 import Array, Pose
-from qpucm.kernels.qpstep import advance, all_finite, within_limits
+from qpucm.kernels.inside_qp import advance, all_finite, within_limits
 
 #: The drive lets a speed pass its limit by this fraction, and a stroke by this many m (rad
 #: for a revolute joint), before it steps in: the rounding of a command at its bound.

@@ -263,7 +263,7 @@ class PinocchioRobot(Robot):
 
     def _placement(self, q: Array) -> pin.SE3:
         """``root <- R_e`` at ``q``: the joints' placements and R_e's alone (the floats of
-        ``framesForwardKinematics``, which places every frame: 3.0 against 1.5 us a call
+        ``framesForwardKinematics``, which places every frame and costs about twice as much
         for the Panda)."""
         pin.forwardKinematics(self.model, self.data, q)
         return pin.updateFramePlacement(self.model, self.data, self.frame_id)

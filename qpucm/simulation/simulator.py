@@ -20,7 +20,7 @@ from qpucm.controllers.base import Controller, StepRecord
 from qpucm.exceptions import GeometryError, QpucmError
 from qpucm.geometry.se3 import Pose
 from qpucm.kernels import geometry as kg
-from qpucm.kernels import probe as kp
+from qpucm.kernels import ground_truth as kp
 from qpucm.kernels.paths import PROJECTION_SIZE, TABLE_WIDTH
 from qpucm.robots.base import Drive, DriveStep
 from qpucm.simulation.record import RunRecord, path_skipped_length, sample_path
@@ -53,8 +53,9 @@ class Measurement:
 class Probe:
     """Ground-truth metrics of one instant: lateral distance, RCM angle, path error.
 
-    A tool and a path with kernels are measured by :func:`qpucm.kernels.probe.measure` in
-    one call; others by the Python objects (the same floats)."""
+    A tool and a path with kernels are measured by :func:`qpucm.kernels.ground_truth.measure` in
+    one call; others by the Python objects (the same floats: the two agree exactly (==) on
+    three built-in scenarios' poses, ``tests/test_simulator_kernels.py``)."""
 
     def __init__(self, controller: Controller) -> None:
         self.tool = controller.tool
@@ -91,8 +92,8 @@ class Probe:
         )  # fmt: skip
 
     def measure_into(self, pose: Pose, inside: bool) -> np.ndarray:
-        """:meth:`measure` as ``figures`` (:data:`qpucm.kernels.probe.OUT_SIZE`,), in the
-        layout of :mod:`qpucm.kernels.probe`, overwritten by the next call."""
+        """:meth:`measure` as ``figures`` (:data:`qpucm.kernels.ground_truth.OUT_SIZE`,), in the
+        layout of :mod:`qpucm.kernels.ground_truth`, overwritten by the next call."""
         if not self._kernel:
             return self._measure_python(pose, inside)
         law, params = self._law, self._params
@@ -471,7 +472,7 @@ def _store(
     truth: np.ndarray,
     dt: float,
 ) -> None:
-    """Row k of the buffers; ``truth``: the probe's figures (:mod:`qpucm.kernels.probe`)."""
+    """Row k of the buffers; ``truth``: the probe's figures (:mod:`qpucm.kernels.ground_truth`)."""
     f = truth.tolist()
     buf.scalars[k] = (
         k * dt, f[kp.PF_ERROR], f[kp.ANGLE], f[kp.LATERAL], f[kp.S_PATH], rec.alpha_obs,

@@ -62,7 +62,7 @@ class OSQPSolver(QPSolver):
         warm_start: start each solve from the previous primal/dual iterate.
         fast_path: after the (public) setup, update and solve through the compiled solver
             object behind ``osqp.OSQP`` (its ``_solver`` attribute in osqp 1.x). The Python
-            wrapper's ``update`` and ``solve`` cost ~10 us each per call here (clipping
+            wrapper's ``update`` and ``solve`` do more work per call (clipping
             copies, a derivative cache, an info namespace); the data and the results are the
             same. Falls back to the public API when the attribute is missing.
         refine_eps: when polishing is on but did not happen (OSQP skips it when no

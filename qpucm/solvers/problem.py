@@ -203,7 +203,8 @@ class QPProblem:
 
         It is the max over ``G x - h``, ``|A x - b|``, ``lb - x``, ``x - ub`` and the cone
         violations, floored at 0; +inf if ``x`` holds a NaN or an inf. It works on Python
-        floats after one matrix-vector product per block: ~4 us at n = 6, m = 16.
+        floats after one matrix-vector product per block (cheaper than numpy's per-element
+        calls at the step's sizes).
         """
         xs = x.tolist()
         if not math.isfinite(sum(xs)):

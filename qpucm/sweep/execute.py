@@ -55,8 +55,8 @@ def config_columns(rc: RunConfig) -> dict[str, Any]:
 def run_one(rc: RunConfig) -> dict[str, Any]:
     """Run ``rc`` and return its row. A qpucm error (a bad combination of values) gives a
     row with ``run.error``; anything else raises, so that the engine retries the run."""
-    from qpucm.version import __version__
     from qpucm.scenarios import parse_scenario, run_scenario
+    from qpucm.version import __version__
 
     t0 = time.perf_counter()
     row: dict[str, Any] = {HASH: rc.hash, **config_columns(rc)}

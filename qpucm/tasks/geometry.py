@@ -53,7 +53,7 @@ _T = TypeVar("_T")
 
 class _cached(Generic[_T]):  # noqa: N801 - used like functools.cached_property
     """``functools.cached_property`` without its lock: Python 3.11 takes an RLock at every
-    first access, ~1 us, and a control step reads several of these per snapshot. The value
+    first access, and a control step reads several of these per snapshot. The value
     goes to the instance's ``__dict__``, which then shadows this (non-data) descriptor."""
 
     def __init__(self, func: Callable[[Any], _T]) -> None:

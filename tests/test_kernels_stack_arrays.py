@@ -1,4 +1,4 @@
-"""The kernels' stack scratch arrays (qpucm.kernels.scratch): np.empty's shapes and types,
+"""The kernels' stack scratch arrays (qpucm.kernels.stack_arrays): np.empty's shapes and types,
 and only for sizes that are constants of the source."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import numba
 import numpy as np
 import pytest
 
-from qpucm.kernels.scratch import CAPACITY, scratch, scratch2, scratch_int
+from qpucm.kernels.stack_arrays import CAPACITY, scratch, scratch2, scratch_int
 
 pytestmark = pytest.mark.skipif(
     os.environ.get("NUMBA_DISABLE_JIT") == "1", reason="plain Python: they are np.empty"

@@ -4,12 +4,12 @@ correction rounds: ``group`` and ``post`` after each solve, ``correct`` per roun
 ``correct`` alone for the pose a step leads to (the refusal of a predicted breach) and for
 the rounds of a robot whose kinematics is Python's.
 
-They call the kernels of :mod:`qpucm.kernels.qpstep`, :mod:`qpucm.kernels.geometry`,
+They call the kernels of :mod:`qpucm.kernels.inside_qp`, :mod:`qpucm.kernels.geometry`,
 :mod:`qpucm.kernels.paths` and :mod:`qpucm.kernels.hexapod_state`, so the compiled step and
 the reference objects compute the same numbers in the same order. Their data live in two
 float64 vectors laid out by :class:`Layout`: ``P`` (parameters, fixed for a controller) and
 ``W`` (the step's workspace), with the offsets ``off`` (int64). Matrices inside them are
-row-major views. Units as in :mod:`qpucm.kernels.qpstep`.
+row-major views. Units as in :mod:`qpucm.kernels.inside_qp`.
 """
 
 from __future__ import annotations
@@ -19,14 +19,14 @@ import numpy as np
 from qpucm.kernels import daqp_c
 from qpucm.kernels import geometry as kg
 from qpucm.kernels import hexapod_state as hs
+from qpucm.kernels import inside_qp as kq
 from qpucm.kernels import plugins as kplug
 from qpucm.kernels import progress as kp
-from qpucm.kernels import qpstep as kq
 from qpucm.kernels.jit import inline, njit
 from qpucm.kernels.linalg import mat_mul, mat_vec
 from qpucm.kernels.paths import PROJECTION_SIZE
-from qpucm.kernels.scratch import CAPACITY, scratch, scratch_int
 from qpucm.kernels.se3 import se3_exp_scaled
+from qpucm.kernels.stack_arrays import CAPACITY, scratch, scratch_int
 
 Arr = np.ndarray  # the kernels' arrays (float64, C order), for short signatures
 
@@ -405,7 +405,7 @@ REGIONS = ("free", "safe", "critical", "dangerous", "rcm")
 
 def out_size(nv: int) -> int:
     """The length of ``out`` for ``nv`` joints: :data:`OUT_SIZE`, then up to 3 nv codes of
-    :func:`qpucm.kernels.qpstep.limiter_codes`."""
+    :func:`qpucm.kernels.inside_qp.limiter_codes`."""
     return OUT_SIZE + 3 * nv
 
 

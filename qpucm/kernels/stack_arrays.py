@@ -3,8 +3,8 @@
 ``scratch(n)`` (float64, (n,)), ``scratch2(r, c)`` (float64, (r, c), C order) and
 ``scratch_int(n)`` (int64, (n,)) are ``np.empty`` of that shape, but the memory is a stack
 slot of the compiled function that calls them, not a heap block of numba's runtime: a
-hexapod step made about 60 heap allocations (and frees) in its kernel call, 20 ns each
-warm, and these are most of them. The sizes must be integer constants of the source
+hexapod step made tens of heap allocations (and frees) in its kernel call, and these are
+most of them. The sizes must be integer constants of the source
 (numba types them as literals); the contents start undefined, as ``np.empty``'s.
 
 The array lives as long as the call of the function that made it: it must not be returned,

@@ -24,7 +24,7 @@ from qpucm.kernels import paths as kpaths
 from qpucm.kernels.geometry import CP, D_, LAT, R_, THALES, TIP_W, lateral_jacobian, plane_basis
 from qpucm.kernels.jit import njit
 from qpucm.kernels.linalg import gram_into, mat_mul, mat_vec, singular_range
-from qpucm.kernels.scratch import CAPACITY, scratch, scratch2
+from qpucm.kernels.stack_arrays import CAPACITY, scratch, scratch2
 
 TO_MM = 1e3
 #: The closest point's arc length may change by at most this factor times the first-order
@@ -283,8 +283,8 @@ ACTIVE_FRACTION = 1e-6
 
 @njit
 def all_finite(x: np.ndarray) -> bool:
-    """True when every entry of ``x`` (1-D) is finite (numpy's isfinite().all() costs ~5 us
-    on a 7-vector)."""
+    """True when every entry of ``x`` (1-D) is finite (a loop: numpy's isfinite().all()
+    allocates and costs more on a 7-vector)."""
     for v in x:
         if not math.isfinite(v):
             return False
@@ -379,7 +379,7 @@ def jacobian_ok(J: np.ndarray, rcond: float) -> int:
     for v in J.flat:
         if not math.isfinite(v):
             return 1
-    big, small = singular_range(J)  # LAPACK's SVD: 15 us more on the Panda's (6, 7)
+    big, small = singular_range(J)  # loops: LAPACK's SVD costs more on a (6, 7)
     if small < rcond * big or big == 0.0:
         return 2
     return 0
@@ -463,7 +463,7 @@ def path_target(
         return status
     last[0], last[1], last[2], last[3] = 1.0, x[0], x[1], x[2]
     # numpy's floats in loops: its dot product of 3 and its transposed 3 x 3 product sum
-    # in order (checked on 2,000 random cases, 2026-12-21)
+    # in order (tests/test_kernels_linalg.py checks it)
     v_ret = scratch(3)
     for i in range(3):
         v_ret[i] = law[3] * (x[i] - pp[1 + i])
