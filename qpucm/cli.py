@@ -129,7 +129,8 @@ def _add_bench(b: argparse.ArgumentParser) -> None:
         default=[],
         metavar="PATTERN",
         help="only the per-step rows whose 'robot scenario controller' text contains "
-        "PATTERN (repeatable; leaves out scaling, the 6,000-step runs and pink)",
+        "PATTERN (repeatable; leaves out scaling, the 6,000-step runs and pink; a pattern "
+        "holding 'open', 'instrument' or 'pink' brings that group back)",
     )
     b.add_argument(
         "--cap-s",

@@ -19,7 +19,8 @@ from test_tasks import fd, twists
 
 from qpucm.constraints.canal import Canal, centreline_tangents
 from qpucm.constraints.cone import MRAD, DirectionCone, axis_rate_matrix, tool_axis
-from qpucm.constraints.port import MM, UCMPort, body_mismatch
+from qpucm.constraints.lateral import predicted_mismatch
+from qpucm.constraints.port import MM, UCMPort
 from qpucm.constraints.ucm import UCMPolyhedral
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
@@ -128,9 +129,9 @@ def test_port_correction_gives_the_truth_after_the_step(tools, incision, name, s
     B = st.snapshot(incision).plane_basis
     truth = MM * (wall.rho - wall.normals @ (B @ after.snapshot(incision).d))
     np.testing.assert_allclose(fixed.v - fixed.M @ xi, truth, atol=1e-12)
-    m1 = body_mismatch(st.snapshot(incision), after.snapshot(incision), xi, DT)[0]
+    m1 = predicted_mismatch(st.snapshot(incision), after.snapshot(incision), xi, DT)[0]
     half = state(tool, pose.moved(xi, DT / 2)).snapshot(incision)
-    m2 = body_mismatch(st.snapshot(incision), half, xi, DT / 2)[0]
+    m2 = predicted_mismatch(st.snapshot(incision), half, xi, DT / 2)[0]
     assert 3.0 < np.linalg.norm(m1) / np.linalg.norm(m2) < 5.0
 
 
@@ -141,8 +142,36 @@ def test_port_mismatch_is_second_order_under_a_roll(tools, incision):
     st = state(tool, pose)
     xi = np.array([0.0, 0.0, 0.0, 0.0, 0.2, 0.0])  # about R_e y, the tool axis
     after = state(tool, pose.moved(xi, DT)).snapshot(incision)
-    m, _ = body_mismatch(st.snapshot(incision), after, xi, DT)
+    m, _ = predicted_mismatch(st.snapshot(incision), after, xi, DT)
     assert np.linalg.norm(m) < 1e-5  # mm; Te omega |d| = 2e-3 mm would be first order
+
+
+@pytest.mark.parametrize("name,s", CASES)
+def test_the_main_ucm_and_a_port_correct_their_rows_with_one_formula(tools, incision, name, s):
+    """Issue 25 item 1: the main incision's UCM rows and a port's take the same mismatch,
+    second order under a roll about the tool's axis (rotating the truth back into the
+    current R_e, the main UCM's formula before, erred by Te omega x d: 2e-3 mm here)."""
+    tool = tools[name]
+    pose = offset_pose(tool, s, 1.0e-3, incision)
+    st = state(tool, pose)
+    xi = np.array([0.0, 0.0, 0.0, 0.0, 0.2, 0.0])
+    after = state(tool, pose.moved(xi, DT))
+    main = UCMPolyhedral(incision).mismatch(st, xi, after)
+    m, m_norm = predicted_mismatch(st.snapshot(incision), after.snapshot(incision), xi, DT)
+    np.testing.assert_array_equal(main, [m[0], m[1], m_norm])
+    wall = UCMPort(incision)
+    fixed = wall.corrected(wall.rows(st), st, xi, after)
+    via_main = UCMPolyhedral(incision).corrected(wall.rows(st), st, xi, after)
+    np.testing.assert_array_equal(fixed.v, via_main.v)
+    rotated_back = st.snapshot(incision).plane_basis @ (
+        pose.R.T @ (after.snapshot(incision).pose.R @ after.snapshot(incision).d)
+    )
+    old = MM * (rotated_back - st.snapshot(incision).plane_d) - DT * MM * (
+        st.snapshot(incision).plane_rate @ xi
+    )
+    print(f"\nFIGURE {name}: mismatch now {np.linalg.norm(m):.2e} mm, rotated back "
+          f"{np.linalg.norm(old):.2e} mm")  # fmt: skip
+    assert np.linalg.norm(m) < 1e-5 < 1e-4 < np.linalg.norm(old)
 
 
 def test_port_precondition_names_the_wall(tools):

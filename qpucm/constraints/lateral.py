@@ -29,21 +29,30 @@ THROUGH_TOLERANCE = 5e-5
 _EYE2 = np.eye(2)
 
 
-def predicted_mismatch(
-    snap: Snapshot, nxt: Snapshot, J: Array, x: Array, dt: float
-) -> tuple[Array, float]:
-    """How far the linear predictions of the lateral rows are from the truth after the step.
+def predicted_mismatch(snap: Snapshot, nxt: Snapshot, xi: Array, dt: float) -> tuple[Array, float]:
+    """How far the linear predictions of the lateral rows are from the truth after a step:
+    the one correction formula of every UCM and RCM row (the main incision's, a port's, a
+    canal's stations, in both engines).
 
-    ``snap`` is the geometry now, ``nxt`` at the pose the step ``x`` (nv,) leads to.
+    The rows bound the R_e coordinates of d (``Snapshot.d``; ``plane_rate`` is the rate of
+    those coordinates under the body twist, checked against finite differences of
+    ``snapshot(pose).d`` in ``tests/test_tasks.py``), so the truth is ``nxt.d``, the R_e
+    coordinates *after* the step, on the current plane basis. Its error is second order in
+    the step (halving the step quarters it; a roll about the tool's axis leaves none of first
+    order: ``tests/test_extra_constraints.py``). Rotating ``nxt.d`` back into the current
+    R_e frame, as this function did until issue 25, adds the first-order term
+    ``Te omega x d`` (2 um at 0.2 rad/s of roll, 1 mm off the centre, Te 0.01 s).
+
+    Args:
+        snap: the geometry now; nxt: at the pose the body twist ``xi`` (6,) leads to in
+            ``dt`` s.
 
     Returns:
-        ``m`` (2,), mm: the true in-plane lateral vector minus ``B (d + Te L J x)``, both in
-        the current R_e frame and plane basis; and ``m_norm``, mm: the true ``||d||`` minus
-        its linear prediction ``||d|| + Te g J x`` (what the damper row bounds).
+        ``m`` (2,), mm: the true in-plane lateral vector minus ``B (d + Te L xi)``, on the
+        current plane basis ``B``; and ``m_norm``, mm: the true ``||d||`` minus its linear
+        prediction ``||d|| + Te g xi`` (what the damper row bounds).
     """
-    xi = dot(J, x)  # the products in the kernels' loops (qpucm.kernels.linalg)
-    d_next = dot(snap.pose.R.T, dot(nxt.pose.R, nxt.d))  # in R_e(now)
-    m = dot(snap.plane_basis, d_next) - (snap.plane_d + dt * dot(snap.plane_rate, xi))
+    m = dot(snap.plane_basis, nxt.d) - (snap.plane_d + dt * dot(snap.plane_rate, xi))
     m_norm = nxt.lateral - (snap.lateral + dt * float(snap.norm_rate @ xi))
     return MM * m, MM * m_norm
 
@@ -106,7 +115,8 @@ class LateralConstraint:
         in-plane lateral vector and ``||d||`` at ``after`` minus their linear predictions);
         the corrections have settled when it stops moving."""
         now, nxt = state.snapshot(self.incision), after.snapshot(self.incision)
-        m, m_norm = predicted_mismatch(now, nxt, state.main.J, x, state.dt)
+        xi = dot(state.main.J, x)  # the products in the kernels' loops (qpucm.kernels.linalg)
+        m, m_norm = predicted_mismatch(now, nxt, xi, state.dt)
         return np.array([m[0], m[1], m_norm])
 
     def apply_mismatch(self, rows: Rows, mismatch: Array) -> Rows:

@@ -13,7 +13,12 @@ import math
 import numpy as np
 
 from qpucm.constraints.base import Margin, Rows
-from qpucm.constraints.lateral import lateral_margin, polygon_normals, through_precondition
+from qpucm.constraints.lateral import (
+    lateral_margin,
+    polygon_normals,
+    predicted_mismatch,
+    through_precondition,
+)
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
@@ -23,27 +28,6 @@ from qpucm.tasks.state import State
 from qpucm.units import MM_PER_M
 
 MM = MM_PER_M  # rows are in millimetres (1 m = 1e3 row units)
-
-
-def body_mismatch(snap: Snapshot, after: Snapshot, xi: Array, dt: float) -> tuple[Array, float]:
-    """How far the linear predictions of the lateral rows are from the truth after a step.
-
-    The rows bound the R_e coordinates of d (``lateral_jacobian`` is the rate of R_e
-    coordinates), so the truth is ``after.d`` in the R_e frame *after* the step, projected on
-    the current plane basis. (Rotating it back into the current R_e frame, as
-    :func:`~qpucm.constraints.lateral.predicted_mismatch` does, adds the first-order term
-    ``Te omega x d``: 2 um at 0.2 rad/s of roll, 1 mm off the centre, Te 0.01 s.)
-
-    Args:
-        snap: the geometry now; after: at the pose the body twist ``xi`` (6,) leads to.
-
-    Returns:
-        ``m`` (2,), mm: true in-plane lateral vector minus ``B (d + Te L xi)``; and
-        ``m_norm``, mm: true ``||d||`` minus its linear prediction ``||d|| + Te g xi``.
-    """
-    m = dot(snap.plane_basis, after.d) - (snap.plane_d + dt * dot(snap.plane_rate, xi))
-    m_norm = after.lateral - (snap.lateral + dt * float(snap.norm_rate @ xi))
-    return MM * m, MM * m_norm
 
 
 class UCMPort:
@@ -109,10 +93,11 @@ class UCMPort:
 
     def corrected(self, rows: Rows, state: State, x: Array, after: State) -> Rows:
         """``rows`` with the linearisation error of the step ``x`` (nx,) removed (see
-        :func:`body_mismatch`); ``after`` is the state at the pose ``x`` leads to."""
+        :func:`~qpucm.constraints.lateral.predicted_mismatch`); ``after`` is the state at
+        the pose ``x`` leads to."""
         inst = state.instruments[self.instrument]
         xi = inst.J @ np.asarray(x)[inst.columns]
-        m, m_norm = body_mismatch(self.snapshot(state), self.snapshot(after), xi, state.dt)
+        m, m_norm = predicted_mismatch(self.snapshot(state), self.snapshot(after), xi, state.dt)
         return rows.corrected(m, m_norm)
 
     def precondition(self, state: State) -> str:

@@ -378,8 +378,10 @@ class CompiledStep(StepSetup, ExtraSteps):
     def _settled(self, q: Array, t0: float, k: int, task: PathFollowingTask) -> StepRecord:
         """The record of the usual step (solved in the kernel call, or in an EXTERNAL robot's
         rounds; the corrections settled), from the kernels' summary in one ``tolist``: the
-        same record as :meth:`_solved` and :meth:`_command` make; the kernel counted the
-        step in the progress watch's own vector (only the reason of a stall is Python's).
+        record :meth:`_solved` and :meth:`_command` make (the lock-step test,
+        ``tests/test_compiled_step.py``, holds its ``qdot`` to 1e-8 relative and its stop,
+        reason, phase, solves and iterations exactly (==)); the kernel counted the step in
+        the progress watch's own vector (only the reason of a stall is Python's).
         One function on purpose: in a step of some tens of microseconds each Python call
         and attribute lookup here is a visible share (it runs with the caches cold after
         the kernel)."""

@@ -21,8 +21,9 @@ from qpucm.tasks.objectives import PivotPenalty, Regularisation
 
 HIERARCHIES = ("weighted", "lexicographic")
 #: ``reference``: the step on objects (tasks, constraints, ``build_qp``); ``compiled``: the
-#: same step on kernels (:mod:`qpucm.controllers.compiled`); ``auto``: compiled where it
-#: covers the configuration, reference elsewhere.
+#: same step on kernels (:mod:`qpucm.controllers.compiled`; the reference step's commands
+#: to 1e-8 relative, ``tests/test_compiled_step.py``); ``auto``: compiled where it covers
+#: the configuration, reference elsewhere.
 ENGINES = ("auto", "reference", "compiled")
 #: Solvers whose warm re-solve of a problem with a new linear term costs about an iteration.
 ACTIVE_SET_SOLVERS = frozenset({"daqp", "quadprog", "qpoases"})
@@ -70,7 +71,8 @@ class QPOptions:
             linearisation errors, extrapolated (fewer solves a step at the same accuracy).
         engine: ``auto`` (default: the compiled step where it covers the options, the
             reference step elsewhere), ``reference`` or ``compiled`` (see :data:`ENGINES`);
-            the two steps give the same commands (the lock-step test).
+            the two steps give the same commands to 1e-8 relative (the lock-step test,
+            ``tests/test_compiled_step.py``).
     """
 
     solver: str = ""

@@ -6,9 +6,10 @@ the rounds of a robot whose kinematics is Python's.
 
 They call the kernels of :mod:`qpucm.kernels.inside_qp`, :mod:`qpucm.kernels.geometry`,
 :mod:`qpucm.kernels.paths` and :mod:`qpucm.kernels.hexapod_state`, so the compiled step and
-the reference objects compute the same numbers in the same order. Their data live in two
-float64 vectors laid out by :class:`Layout`: ``P`` (parameters, fixed for a controller) and
-``W`` (the step's workspace), with the offsets ``off`` (int64). Matrices inside them are
+the reference objects compute the same numbers in the same order (their commands agree to
+1e-8 relative, as ``tests/test_compiled_step.py`` asserts). Their data live in two float64
+vectors laid out by :class:`Layout`: ``P`` (parameters, fixed for a controller) and ``W``
+(the step's workspace), with the offsets ``off`` (int64). Matrices inside them are
 row-major views. Units as in :mod:`qpucm.kernels.inside_qp`.
 """
 
@@ -349,9 +350,8 @@ def correct(
     snap = _v(W, off, O_SEEN if measured else O_TRUTH, kg.SNAP_SIZE)
     mm = _v(W, off, O_MM, 3)
     kq.mismatch(
-        snap, _v(W, off, O_NXT, kg.SNAP_SIZE), _m(W, off, O_RM if measured else O_R, 3, 3),
-        _m(W, off, O_RN, 3, 3), _m(W, off, O_BL, 2, 6), _v(W, off, O_PD, 2), _v(W, off, O_G, 6),
-        _m(W, off, O_J, 6, nv), _v(W, off, O_BEST, nv), P[DT], mm,
+        snap, _v(W, off, O_NXT, kg.SNAP_SIZE), _m(W, off, O_BL, 2, 6), _v(W, off, O_PD, 2),
+        _v(W, off, O_G, 6), _m(W, off, O_J, 6, nv), _v(W, off, O_BEST, nv), P[DT], mm,
     )  # fmt: skip
     seen = _v(W, off, O_SEENM, 4)
     moved = 0.0  # the largest |mm - seen| (|mm| without a seen one), in loops: array

@@ -5,7 +5,8 @@ workspace without a return to Python.
 extension module exports: ``allocate_daqp_settings``, ``setup_daqp_main``,
 ``daqp_update_ldp``, ``daqp_solve``, ``free_daqp_workspace`` and ``free_daqp_ldp``. This
 module makes the calls ``daqp.Model`` makes, in its order, on the same data, so the two
-give the same solutions bit for bit (``tests/test_daqp_c.py``).
+give the same solutions bit for bit: exactly (==), with the same flags and iterations
+(``tests/test_daqp_c.py``).
 
 The kernels reach C through numba intrinsics that call a function address held in an
 int64 array (``fn``): an address in the compiled code itself would be a "dynamic global",

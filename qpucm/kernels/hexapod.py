@@ -32,7 +32,8 @@ LEG_SINGULARITY_MIN = 1e-3
 #: Forward kinematics stops when every actuator residual is below this (m): 10 fm, a few
 #: hundred ulps of a stroke. At 1e-11 the poses two runs reach differed by up to 1e-11 m
 #: depending on where an iteration stopped, which moved the QP's corrections by 1e-6
-#: relative; at 1e-14 the compiled and the reference steps agree bit for bit.
+#: relative; at 1e-14 the compiled and the reference steps' commands agree to 1e-8
+#: relative (tests/test_compiled_step.py).
 FK_TOL_M = 1e-14
 #: Newton iterations of the forward kinematics before it gives up.
 FK_MAX_IT = 30

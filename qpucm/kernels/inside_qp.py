@@ -4,13 +4,14 @@ second-order correction, the residual and the monitor's margins, on preallocated
 They compute what :mod:`qpucm.tasks.objectives`, :mod:`qpucm.constraints.rcm`,
 :mod:`qpucm.constraints.ucm`, :mod:`qpucm.qp.corrections` and
 :mod:`qpucm.constraints.monitor` compute on objects, in the same order of operations, so
-that the compiled step's ``qdot`` equals the reference step's (the lock-step test,
-``tests/test_compiled_step.py``). The matrix products of the rows, the objective, the
-corrections and the residual are the loops of :mod:`qpucm.kernels.linalg`, which the
-objects also call (``linalg.dot``, ``linalg.gram``): numba's ``@`` calls BLAS, which costs
-more in the step and rounds otherwise. Units: the objective's rows are in mm/s, the lateral rows
-in mm of motion over the step (``mm`` = 1e3 per metre), everything else SI. ``J`` is the body
-Jacobian (6, nv) of R_e; ``snap`` a snapshot vector of :mod:`qpucm.kernels.geometry`.
+that the compiled step's ``qdot`` equals the reference step's to 1e-8 relative (the
+lock-step test, ``tests/test_compiled_step.py``). The matrix products of the rows, the
+objective, the corrections and the residual are the loops of :mod:`qpucm.kernels.linalg`,
+which the objects also call (``linalg.dot``, ``linalg.gram``): numba's ``@`` calls BLAS,
+which costs more in the step and rounds otherwise. Units: the objective's rows are in mm/s,
+the lateral rows in mm of motion over the step (``mm`` = 1e3 per metre), everything else SI.
+``J`` is the body Jacobian (6, nv) of R_e; ``snap`` a snapshot vector of
+:mod:`qpucm.kernels.geometry`.
 """
 
 from __future__ import annotations
@@ -185,8 +186,6 @@ def needs_correction(
 def mismatch(
     snap: np.ndarray,
     nxt: np.ndarray,
-    R: np.ndarray,
-    Rn: np.ndarray,
     BL: np.ndarray,
     pd: np.ndarray,
     g: np.ndarray,
@@ -196,18 +195,15 @@ def mismatch(
     out: np.ndarray,
 ) -> None:
     """``(m0, m1, m_norm)``, mm: the true in-plane lateral vector and ``||d||`` at the
-    snapshot ``nxt`` after the step minus their linear predictions, in the current R_e
-    (``R``, ``Rn``: world <- R_e now and after) (:func:`qpucm.constraints.lateral.
+    snapshot ``nxt`` after the step minus their linear predictions: the R_e coordinates of
+    d after the step on the current plane basis (:func:`qpucm.constraints.lateral.
     predicted_mismatch`, the same products in the same order)."""
     B = scratch2(2, 3)
     plane_basis(snap[CP + 4], snap[CP + 5], snap[CP + 6], B)
-    xi, world, d_next = scratch(6), scratch(3), scratch(3)
+    xi = scratch(6)
     mat_vec(J, x, xi)
-    mat_vec(Rn, nxt[D_ : D_ + 3], world)
-    for i in range(3):  # R' (Rn d), summed in order as linalg.dot of R'
-        d_next[i] = R[0, i] * world[0] + R[1, i] * world[1] + R[2, i] * world[2]
     seen, rate = scratch(2), scratch(2)
-    mat_vec(B, d_next, seen)
+    mat_vec(B, nxt[D_ : D_ + 3], seen)
     mat_vec(BL, xi, rate)
     m_norm = nxt[LAT] - (snap[LAT] + dt * (g @ xi))  # a dot product: numpy's BLAS, as there
     out[0] = TO_MM * (seen[0] - (pd[0] + dt * rate[0]))

@@ -3,13 +3,14 @@ work on a 6 x 6 or 6 x 7 matrix (an SVD through numba's LAPACK binding, say).
 
 The products of the QP's rows and objective (:func:`mat_mul`, :func:`mat_vec`,
 :func:`gram_into`) are loops too, and the reference objects take the same products through
-:func:`dot` and :func:`gram`, so that both engines compute the same floats. numba's ``@``
-calls BLAS, whose sums (fused multiply-adds, in its own order) differ from a loop's in the
-last bits, and costs more in the step (the hexapod's compiled step was slower with these
-products in BLAS, in alternating runs: CHANGELOG.md). Each output is one sum in index
-order, without fused multiply-adds (numba does not contract ``a * b + c`` without
-``fastmath``), so the compiled loops, the same loops as plain Python (``NUMBA_DISABLE_JIT=1``)
-and :func:`dot` give the same floats."""
+:func:`dot` and :func:`gram`, so that both engines compute the same floats (exactly (==),
+``tests/test_linalg_products.py``). numba's ``@`` calls BLAS, whose sums (fused
+multiply-adds, in its own order) differ from a loop's in the last bits, and costs more in
+the step (the hexapod's compiled step was slower with these products in BLAS, in alternating
+runs: CHANGELOG.md). Each output is one sum in index order, without fused multiply-adds
+(numba does not contract ``a * b + c`` without ``fastmath``), so the compiled loops, the
+same loops as plain Python (``NUMBA_DISABLE_JIT=1``) and :func:`dot` give the same
+floats."""
 
 from __future__ import annotations
 

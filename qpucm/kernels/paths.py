@@ -20,7 +20,9 @@ A path is described by three float64 arrays (:func:`assemble` builds them):
 runs over the segments and snaps to joints) and 0 for a simple path.
 
 The kernels reproduce the Python code operation for operation (same window clamp, samples,
-Newton iterations, tolerances and tie-breaking), so their results are the same floats.
+Newton iterations, tolerances and tie-breaking), so their results agree to 1e-12 m in ``s``
+and the point and to 1e-10 in the tangent and the curvature, as
+``tests/test_kernels_paths.py`` asserts.
 """
 
 from __future__ import annotations

@@ -4,8 +4,9 @@ A pose is a pair ``R`` (3, 3), ``p`` (3,) mapping child coordinates to the paren
 (``x_parent = R @ x_child + p``); a twist is ``xi = (v, omega)`` (6,), m and rad, in the
 child frame. The formulas and their order of operations are those of
 :func:`qpucm.geometry.se3.se3_exp_floats` and ``_compose`` of the hexapod, so the results
-agree with them to the last bit or two. Every kernel reads all its inputs before it writes
-an output, so an output may be one of the inputs.
+agree with them to the last bit or two: to 1e-15 in R and p, as
+``tests/test_kernels_hexapod.py`` asserts. Every kernel reads all its inputs before it
+writes an output, so an output may be one of the inputs.
 """
 
 from __future__ import annotations
@@ -135,15 +136,17 @@ def ideal_integrate(q, qdot, dt, q_out) -> None:
     R = q[3:12].copy().reshape((3, 3))
     dR, dp = np.empty((3, 3)), np.empty(3)
     se3_exp_scaled(qdot, dt, dR, dp)
-    # numpy's products (BLAS), as Pose.moved takes them: the same trajectory to the bit
+    # numpy's products (BLAS), as Pose.moved takes them: the same trajectory to the bit,
+    # exactly (==) over 3,000 steps (tests/test_simulator_kernels.py)
     q_out[:3] = R @ dp + q[:3]
     so3_log_exp(R @ dR, q_out[3:12].reshape((3, 3)))
 
 
 @njit
 def place(Rw, pw, MR, Mt, R_out, p_out) -> None:
-    """``(R_out, p_out) = (Rw, pw) * (MR, Mt)`` with numpy's products (BLAS), so the same
-    floats as ``Pose(Rw, pw) * Pose(MR, Mt)``; R (3, 3), p (3,). Any memory layout."""
+    """``(R_out, p_out) = (Rw, pw) * (MR, Mt)`` with numpy's products (BLAS), the products
+    ``Pose(Rw, pw) * Pose(MR, Mt)`` takes, in its order; R (3, 3), p (3,). Any memory
+    layout."""
     R_out[:, :] = Rw @ MR
     p_out[:] = Rw @ Mt + pw
 

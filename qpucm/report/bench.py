@@ -155,7 +155,8 @@ def bench_all(
 ) -> dict[str, Any]:
     """Everything ``qpucm bench`` reports. ``only`` filters the per-step rows; ``extras``
     False leaves out scaling, the 6,000-step runs, pink and the rows of several
-    instruments and the anatomy; ``startup`` False the fresh processes."""
+    instruments and the anatomy (a pattern with "open", "instrument" or "pink" brings back
+    those rows); ``startup`` False the fresh processes."""
     budget = _budget(quick, cap_s)
     out = _head(budget, quick, chunk)
     out["per_step"] = per_step_rows(budget, only, progress, chunk)
@@ -165,7 +166,9 @@ def bench_all(
     out["instruments"] = instrument_rows(budget, chunk) if wants_instruments else []
     out["scaling"] = scaling_rows(budget, chunk) if extras else []
     out["wall_6000_steps"] = wall_rows(quick, budget.cap_s, chunk) if extras else []
-    out["pink"] = pink_rows(budget.window, chunk, budget.cap_s) if extras else []
+    wants_pink = extras or any("pink" in p for p in only)
+    none: dict[str, list[dict[str, Any]]] = {"pink": [], "pink_constraint": []}
+    out.update(pink_rows(budget.window, chunk, budget.cap_s) if wants_pink else none)
     if startup:
         from qpucm.report.startup import startup_rows
 

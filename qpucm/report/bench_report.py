@@ -114,6 +114,34 @@ def open_ratios(out: dict[str, Any]) -> dict[str, Any]:
     return res
 
 
+def _pink_pairs(out: dict[str, Any]) -> dict[str, tuple[Any, Any]]:
+    """The pink comparison's rows with the tip half-space, each beside its row without it
+    (qpucm's python and kernel forms both beside the compiled row without)."""
+    plain = [r for r in out.get("pink") or [] if "step_us" in r]
+    extra = [r for r in out.get("pink_constraint") or [] if "step_us" in r]
+    pairs = {}
+    for r in extra:
+        key = r["library"] + (f" {r['engine']}, {r['constraint']}" if r.get("engine") else "")
+        pairs[key] = (r, _row(plain, library=r["library"], engine=r.get("engine")))
+    return pairs
+
+
+def pink_constraint_ratios(out: dict[str, Any]) -> dict[str, Any]:
+    """pink / qpucm with the same extra constraint (the tool tip's half-space), and what the
+    constraint costs each (with / without), medians of this run's rows."""
+    pairs = _pink_pairs(out)
+    if "pink" not in pairs:
+        return {}
+    pink_with = _med(pairs["pink"][0])
+    ours = {k: v[0] for k, v in pairs.items() if k != "pink"}
+    return {
+        "pink_constraint_panda": {
+            "pink_over_qp": {k: pink_with / _med(r) for k, r in ours.items()},
+            "with_over_without": {k: _med(w) / _med(wo) for k, (w, wo) in pairs.items()},
+        }
+    }
+
+
 def ratios(out: dict[str, Any]) -> dict[str, Any]:
     """The ratios the targets are stated in, all from rows of this run."""
     rows = out["per_step"]
@@ -124,6 +152,7 @@ def ratios(out: dict[str, Any]) -> dict[str, Any]:
             "reference": pink[0]["step_us"]["median"] / pink[1]["step_us"]["median"],
             "compiled": pink[0]["step_us"]["median"] / pink[2]["step_us"]["median"],
         }
+    res.update(pink_constraint_ratios(out))
     res.update(open_ratios(out))
     if out.get("instruments"):
         res["instruments"] = instrument_figures(out["instruments"])
@@ -355,7 +384,7 @@ def render_markdown(out: dict[str, Any]) -> str:
     lines += [_per_step_line(r) for r in out["per_step"]]
     lines += ["", *order_paragraph(out["per_step"])]
     lines += _open_engine(out) + instrument_lines(out)
-    lines += _scaling(out) + _walls(out) + _pink(out) + _startup(out)
+    lines += _scaling(out) + _walls(out) + _pink(out) + _pink_constraint(out) + _startup(out)
     lines += ["## Targets", ""]
     lines += [f"- {t['target']}: {t['text']}" for t in out["ratios"]["targets"]]
     shown = {k: v for k, v in out["ratios"].items() if k != "targets"}
@@ -428,6 +457,48 @@ def _pink(out: dict[str, Any]) -> list[str]:
             )
         else:
             lines.append(f"- not measured: {r.get('note', '')}")
+    return [*lines, ""]
+
+
+def _pink_constraint(out: dict[str, Any]) -> list[str]:
+    """The pink comparison with one extra constraint (issue 25): every row of the group, with
+    the plane's grading at the poses each loop reached."""
+    extra = out.get("pink_constraint") or []
+    rows = [r for r in (out.get("pink") or []) + extra if "half_space" in r]
+    if not rows:
+        return [f"- not measured: {extra[0].get('note', '')}", ""] if extra else []
+    hs = rows[0]["half_space"]
+    n = ", ".join(f"{c:g}" for c in hs["normal_world"])
+    lines = [
+        "## pink and qpucm with one extra constraint: the tool tip's half-space", "",
+        f"The same loop, the {len(rows)} rows in turns with each other: the tip must stay "
+        f"where n . O_t <= h (world), n = ({n}), h = {hs['offset_mm']:.3f} mm, a plane that "
+        f"cuts {hs['cut_into_path_mm']:g} mm into every turn of the helix. In pink a hard "
+        "Limit row (G dq <= h, beside its configuration and velocity limits; not a barrier); "
+        "in qpucm a plain-Python constraint or a qpucm.KernelConstraint, the same row in mm "
+        "of motion over one step. On the plane: steps whose reached pose is within "
+        f"{hs['active_within_mm']:g} mm of it or beyond; held: no reached pose beyond it by "
+        f"more than {hs['tolerance_mm']:g} mm. The rows without it show how far the tip "
+        "would go. Its own: the Python form's rows + margin (pink: its Limit's rows) a step, "
+        "timed inside the step (us); a kernel's cannot be timed apart.", "",
+        "| row | constraint | run | step median | p90 | p99 | its own (Python) | "
+        "on or beyond the plane | worst margin (mm) | held |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]  # fmt: skip
+    for r in rows:
+        s, h = r["step_us"], r["half_space"]
+        lines.append(
+            f"| {r['name']} | {r.get('constraint') or 'none'} | {r['run']} | "
+            f"{_f(s['median'])} | {_f(s['p90'])} | {_f(s['p99'])} | "
+            f"{_f(r.get('constraint_own_us'), '.1f')} | {h['active_steps']} | "
+            f"{_f(h['worst_margin_mm'], '.2e')} | {'yes' if h['held'] else 'no'} |"
+        )
+    got = pink_constraint_ratios(out).get("pink_constraint_panda", {})
+    for what, key in (("pink / qpucm, both with it", "pink_over_qp"),
+                      ("with it / without it", "with_over_without")):  # fmt: skip
+        figs = "; ".join(f"{k} {v:.2f}" for k, v in got.get(key, {}).items())
+        lines.append(f"- {what} (medians): {figs or 'not measured'}")
+    lines.append("- (the target pink / qp >= 4 above is the loop's without the half-space)")
     return [*lines, ""]
 
 

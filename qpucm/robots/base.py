@@ -131,13 +131,16 @@ class Robot(ABC):
     def step_motion(self, q: Array, qdot: Array, dt: float) -> Pose:
         """Motion of R_e over one period at ``qdot`` (nv,): ``R_e(now) <- R_e(after)``,
         i.e. ``forward(q)^-1 * forward(integrate(q, qdot, dt))``. Robots with an iterative
-        forward model override it with something cheaper and as exact."""
+        forward model override it with something cheaper (the SpaceFab's motion is within
+        1e-10 of its former Python kinematics': ``tests/test_kernels_hexapod.py``)."""
         return self.forward(q).inverse() * self.forward(self.integrate(q, qdot, dt))
 
     def fk_jacobian_into(self, q: Array, R: Array, p: Array, J: Array) -> None:
         """``forward(q)`` into ``R`` (3, 3), ``p`` (3,) (world <- R_e) and ``jacobian(q)``
         into ``J`` (6, nv), for a control loop that allocates nothing: robots with a
-        cheaper path override it (same values, same exceptions)."""
+        cheaper path override it (same values, same exceptions; the values exactly (==) for
+        the SpaceFab and a Pinocchio arm: ``tests/test_kernels_hexapod.py``,
+        ``tests/test_panda.py``)."""
         pose = self.forward(q)
         R[:, :], p[:] = pose.R, pose.p
         J[:, :] = self.jacobian(q)

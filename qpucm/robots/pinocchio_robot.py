@@ -310,8 +310,9 @@ class PinocchioRobot(Robot):
 
     def fk_jacobian_into(self, q: Array, R: Array, p: Array, J: Array) -> None:
         """``forward(q)`` into ``R`` (3, 3), ``p`` (3,) and ``jacobian(q)`` into ``J``
-        (6, nv) without Poses (the same floats); the pose from :meth:`forward`'s cache when
-        it holds q (the simulator asked at q just before)."""
+        (6, nv) without Poses (the same floats, exactly (==): ``tests/test_panda.py``); the
+        pose from :meth:`forward`'s cache when it holds q (the simulator asked at q just
+        before)."""
         q = self._check_q(q)
         cached = self._cached_fk(q.tobytes())
         if cached is not None:
