@@ -45,11 +45,14 @@ _NO_COLUMNS = np.zeros((6, 0))  # an instrument that no longer moves: no joint v
 @dataclass
 class Held:
     """An instrument at one step: its configuration ``q`` (nq,) and its pose (world <- R_e);
-    ``moving`` False once its run has ended (it stays at ``q``)."""
+    ``moving`` False once its run has ended (it stays at ``q``). ``measured``: the pose its
+    camera gave this step (world <- R_e), which the QP sees in place of ``pose``; None
+    without a camera (the monitor always grades ``forward(q)``)."""
 
     q: Array
     pose: Pose
     moving: bool
+    measured: Pose | None = None
 
 
 class CoupledQP:
@@ -102,7 +105,7 @@ class CoupledQP:
         (graded by the run), which stops every instrument."""
         t0 = perf_counter()
         moving = [i for i, h in enumerate(held) if h.moving]
-        starts = {i: self.controllers[i].begin_step(held[i].q) for i in moving}
+        starts = {i: self.controllers[i].begin_step(held[i].q, held[i].measured) for i in moving}
         why = self._why_stop(starts, pair_breach, k)
         if why:
             self._finish(

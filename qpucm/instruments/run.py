@@ -29,10 +29,12 @@ from qpucm.instruments.coupled import CoupledQP, Held, Member
 from qpucm.instruments.record import MODES, MultiRunRecord, PairTrace
 from qpucm.robots import Drive
 from qpucm.scenarios.runner import prepare, run_metadata
-from qpucm.simulation.simulator import Loop, Progress
+from qpucm.sensing import make_sensor
+from qpucm.simulation.simulator import Loop, Progress, Sensor
 from qpucm.tasks.state import InstrumentState, State
 
 if TYPE_CHECKING:
+    from qpucm.geometry.se3 import Pose
     from qpucm.scenarios.instruments import MultiScenario
 
 
@@ -76,12 +78,14 @@ class MultiRun:
     def __init__(self, ms: MultiScenario, mode: str, solver: str | None = None) -> None:
         self.ms, self.mode = ms, mode
         self.names = [inst.name for inst in ms.instruments]
-        for k, inst in enumerate(ms.instruments):
-            if inst.scenario.sensing:  # one camera per instrument: not modelled yet
-                raise ConfigError(
-                    f"instruments[{k}].sensing",
-                    "a camera is not available with several instruments or obstacles yet",
-                )
+        #: each instrument's camera (None: it sees its true pose), seeded from the scenario's
+        #: seed plus its index, so two cameras' noises differ and every run repeats
+        self.sensors: list[Sensor | None] = [
+            make_sensor(inst.scenario.sensing, ms.dt, inst.scenario.seed + i)
+            for i, inst in enumerate(ms.instruments)
+        ]
+        #: the poses the cameras gave this step (the coupled QP measures before the loops)
+        self._seen: list[Pose | None] = [None] * len(self.sensors)
         obstacles = [
             [ObstacleClearance(o, eta=ms.eta_per_s) for o in ms.obstacles] for _ in self.names
         ]
@@ -115,10 +119,24 @@ class MultiRun:
                 for i, (c, hold) in enumerate(zip(qps, self.holds, strict=True))
             ]
         self.loops = [
-            Loop(c, d, ms.dt, ms.max_time, f"{ms.name}/{n}")
-            for c, d, n in zip(loop_ctrls, self.drives, self.names, strict=True)
+            Loop(c, d, ms.dt, ms.max_time, f"{ms.name}/{n}", self._loop_sensor(i))
+            for i, (c, d, n) in enumerate(zip(loop_ctrls, self.drives, self.names, strict=True))
         ]
         self._check_start()
+
+    def _loop_sensor(self, i: int) -> Sensor | None:
+        """What instrument ``i``'s loop measures with: its camera, or, in the coupled mode
+        (whose QP measured every pose before the loops ran), that step's measurement again
+        (a camera is called once a step)."""
+        camera = self.sensors[i]
+        if camera is None or self.mode != "coupled":
+            return camera
+
+        def measured(step: int, true_pose: Pose) -> Pose:
+            seen = self._seen[i]
+            return true_pose if seen is None else seen
+
+        return measured
 
     @staticmethod
     def _prepare(sc: Any, mode: str, solver: str | None, extra: list[Any]) -> Any:
@@ -182,7 +200,7 @@ class MultiRun:
         """Step ``k``'s commands: (coupled) one QP for all, stopping every instrument at a
         ``breach``, then each instrument's loop one period."""
         if self.coupled is not None:
-            held = [self._held(i) for i in range(len(self.loops))]
+            held = [self._measured(self._held(i), i) for i in range(len(self.loops))]
             self.coupled.step_all(held, breach, k)
         for loop in self.loops:
             if not loop.ended:
@@ -202,6 +220,15 @@ class MultiRun:
         d = self.drives[i]
         q = d.q.copy()
         return Held(q, d.robot.forward(q), not (self.loops[i].ended or self.holds[i]))
+
+    def _measured(self, held: Held, i: int) -> Held:
+        """``held`` with the pose instrument ``i``'s camera gives at its loop's next step
+        (kept for the loop to record); unchanged without a camera or once it stopped."""
+        camera, self._seen[i] = self.sensors[i], None
+        if camera is None or not held.moving:
+            return held
+        self._seen[i] = camera(self.loops[i].k, held.pose)
+        return dataclasses.replace(held, measured=self._seen[i])
 
     def _reached(self) -> State:
         """Every instrument at the pose it reached (``forward(q)``), for the grading."""
