@@ -37,7 +37,7 @@ def test_each_instrument_has_its_own_camera(coupled):
     assert all(cam.frames > 0 for cam in coupled.sensors)  # type: ignore[union-attr]
 
 
-@pytest.mark.parametrize("mode", ["coupled", "independent"])
+@pytest.mark.parametrize("mode", ["coupled", "independent", "paper"])
 def test_a_run_with_cameras_repeats_and_differs_from_one_without(coupled, mode):
     first = coupled if mode == "coupled" else _run(mode, CAMERA)
     again, blind = _run(mode, CAMERA), _run(mode)
