@@ -9,44 +9,46 @@ import dataclasses
 import numpy as np
 import pytest
 
+from qpucm.instruments.record import MultiRunRecord
 from qpucm.instruments.run import MultiRun
 from qpucm.scenarios.instruments import load_multi_scenario
+from qpucm.sensing import Camera
 
 CAMERA = "sensing={rate_hz: 50, latency_ms: 20, noise_position_mm: 0.005}"
 SHORT = "max_time_s=2"
 
 
-def _run(mode: str, *over: str) -> MultiRun:
+def _run(mode: str, *over: str) -> tuple[MultiRun, MultiRunRecord]:
     run = MultiRun(load_multi_scenario("endonasal-2", [SHORT, *over]), mode)
-    run.record = run.run()  # type: ignore[attr-defined]
-    return run
+    return run, run.run()
 
 
 @pytest.fixture(scope="module")
-def coupled() -> MultiRun:
+def coupled() -> tuple[MultiRun, MultiRunRecord]:
     return _run("coupled", CAMERA)
 
 
-def _joints(run: MultiRun) -> dict[str, np.ndarray]:
-    return {n: np.asarray(r.q) for n, r in run.record.runs.items()}  # type: ignore[attr-defined]
+def _joints(record: MultiRunRecord) -> dict[str, np.ndarray]:
+    return {name: np.asarray(r.q) for name, r in record.runs.items()}
 
 
 def test_each_instrument_has_its_own_camera(coupled):
-    seeds = [cam.seed for cam in coupled.sensors]  # type: ignore[union-attr]
-    assert len(seeds) == 2 and seeds[1] == seeds[0] + 1
-    assert all(cam.frames > 0 for cam in coupled.sensors)  # type: ignore[union-attr]
+    cameras = coupled[0].sensors
+    assert len(cameras) == 2 and all(isinstance(cam, Camera) for cam in cameras)
+    assert cameras[1].seed == cameras[0].seed + 1
+    assert all(cam.frames > 0 for cam in cameras)
 
 
 @pytest.mark.parametrize("mode", ["coupled", "independent", "paper"])
 def test_a_run_with_cameras_repeats_and_differs_from_one_without(coupled, mode):
-    first = coupled if mode == "coupled" else _run(mode, CAMERA)
-    again, blind = _run(mode, CAMERA), _run(mode)
+    first = coupled[1] if mode == "coupled" else _run(mode, CAMERA)[1]
+    again, blind = _run(mode, CAMERA)[1], _run(mode)[1]
     a, b, c = _joints(first), _joints(again), _joints(blind)
     for name in a:
         np.testing.assert_array_equal(a[name], b[name])  # seeded: the same run
         n = min(len(a[name]), len(c[name]))
         assert np.abs(a[name][:n] - c[name][:n]).max() > 1e-9  # the camera changed it
-    print(f"\nFIGURE {mode} with cameras: {first.record.reason}")  # type: ignore[attr-defined]
+    print(f"\nFIGURE {mode} with cameras: {first.reason}")
 
 
 def test_the_coupled_qp_sees_the_cameras_and_the_grading_the_truth():

@@ -289,6 +289,19 @@ def test_se3_kernels_match_the_float_helpers() -> None:
             _close_pose(Pose(R, p), pose.inverse() * Pose(R2, p2), 1e-15)
 
 
+def test_place_is_pose_times_pose_exactly() -> None:
+    """``se3.place`` takes the products ``Pose * Pose`` takes, in its order: the same floats
+    (exactly (==)) on 200 seeded random pairs, in both memory layouts of the output."""
+    rng = np.random.default_rng(1)
+    for k in range(200):
+        a = Pose.from_rotvec(rng.normal(size=3), rng.normal(size=3))
+        b = Pose.from_rotvec(rng.normal(size=3), rng.normal(size=3) * 0.1)
+        R, p = (np.empty((3, 3)) if k % 2 else np.empty((3, 3)).T), np.empty(3)
+        ks.place(a.R, a.p, b.R, b.p, R, p)
+        want = a * b
+        assert np.array_equal(R, want.R) and np.array_equal(p, want.p)
+
+
 def test_leg_ik_matches_the_reference_on_random_poses() -> None:
     robot = _placed()
     ref = Reference(robot)

@@ -145,8 +145,8 @@ def ideal_integrate(q, qdot, dt, q_out) -> None:
 @njit
 def place(Rw, pw, MR, Mt, R_out, p_out) -> None:
     """``(R_out, p_out) = (Rw, pw) * (MR, Mt)`` with numpy's products (BLAS), the products
-    ``Pose(Rw, pw) * Pose(MR, Mt)`` takes, in its order; R (3, 3), p (3,). Any memory
-    layout."""
+    ``Pose(Rw, pw) * Pose(MR, Mt)`` takes, in its order: the same floats (exactly (==),
+    ``tests/test_kernels_hexapod.py``); R (3, 3), p (3,). Any memory layout."""
     R_out[:, :] = Rw @ MR
     p_out[:] = Rw @ Mt + pw
 
