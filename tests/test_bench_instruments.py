@@ -51,9 +51,9 @@ def test_every_row_runs_its_window_and_says_its_engine(rows):
     coupled, ref, auto, fast, mesh, bare = rows
     assert coupled["instruments"] == 2 and coupled["periods"] == WINDOW
     assert coupled["pair_grading_us"] > 0
-    # no compiled coupled step; the canal's second-order correction keeps auto on reference
-    assert [r["engine_used"] for r in rows] == ["reference"] * 3 + ["compiled"] * 3
-    assert "cone" in auto["engine_note"] and auto["constraints"] == ["cone"]
+    # no compiled coupled step; the cone canal is a plug-in: auto runs the compiled step
+    assert [r["engine_used"] for r in rows] == ["reference"] * 2 + ["compiled"] * 4
+    assert not auto.get("engine_note") and auto["constraints"] == ["cone"]
     assert fast["constraints"] == [] and bare["constraints"] == []
     assert mesh["constraints"] == ["vessel"] and mesh["triangles"] == 20000
 
@@ -72,7 +72,8 @@ def test_the_figures_are_the_rows_medians(rows):
     two, mesh = figs["two_instruments"], figs["mesh"]
     med = [r["step_us"]["median"] for r in rows]
     assert two["coupled_over_one_reference"] == pytest.approx(med[0] / med[1])
-    assert two["coupled_over_one_fast"] == pytest.approx(med[0] / med[3])
+    assert two["one_fast_with_canal"]  # auto compiled the instrument with its canal
+    assert two["coupled_over_one_fast"] == pytest.approx(med[0] / med[2])
     assert two["coupled_engine"] == "reference" and two["one_compiled_engine"] == "compiled"
     assert mesh["adds_us"] == pytest.approx(med[4] - med[5])
     assert mesh["engine_plumbing_us"] == pytest.approx(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal, Protocol, get_args
+from typing import TYPE_CHECKING, Literal, Protocol, TypeGuard, get_args
 
 import numpy as np
 
@@ -210,6 +210,8 @@ def checked(rows: object, nx: int, constraint: str, base: Rows | None = None) ->
         RowsError: naming the constraint, the kind and the fault; an object that is neither
             :class:`Rows` nor :class:`Bounds` is refused too (it would be dropped).
     """
+    if base is None and usual_rows(rows, nx):
+        return rows  # the usual case, checked in full at a fraction of the cost
     if not isinstance(rows, (Rows, Bounds)):
         fault = (
             f"returned {type(rows).__name__}; it must return a qpucm.Rows(kind, M, v) "
@@ -220,6 +222,39 @@ def checked(rows: object, nx: int, constraint: str, base: Rows | None = None) ->
     if fault:
         raise RowsError(constraint, "bounds" if isinstance(rows, Bounds) else rows.kind, fault)
     return rows
+
+
+#: The kinds :func:`usual_rows` takes (a cone's radius needs the full check).
+_LINEAR_KINDS = ("eq", "ineq")
+_FLOAT64 = np.dtype(np.float64)
+
+
+def usual_rows(rows: object, nx: int) -> TypeGuard[Rows]:
+    """``rows`` are :class:`Rows` in the usual form and can enter a QP over ``x`` (nx,): kind
+    ``eq`` or ``ineq``, ``M`` a float64 ndarray (k, nx), ``v`` float64 (k,), ``shift`` None
+    or float64 (k, 2), every value finite. A sufficient test, a few attribute reads and one
+    compiled loop per array: False sends the rows to :meth:`Rows.fault`, which accepts
+    them or names their fault (so a message never depends on this shortcut)."""
+    if type(rows) is not Rows:  # a subclass may hold anything: the full check
+        return False
+    kind, M, v, shift = rows.kind, rows.M, rows.v, rows.shift
+    if type(kind) is not str or kind not in _LINEAR_KINDS:
+        return False
+    if type(M) is not np.ndarray or type(v) is not np.ndarray:
+        return False
+    if M.dtype is not _FLOAT64 or v.dtype is not _FLOAT64:  # e.g. big-endian: the full check
+        return False
+    shape = M.shape
+    if len(shape) != 2 or shape[1] != nx or v.shape != (shape[0],):
+        return False
+    if shift is not None and not (
+        type(shift) is np.ndarray
+        and shift.dtype is _FLOAT64
+        and shift.shape == (shape[0], 2)
+        and all_finite(shift.ravel())
+    ):
+        return False
+    return bool(all_finite(M.ravel()) and all_finite(v))
 
 
 def _is_kind(kind: object) -> bool:

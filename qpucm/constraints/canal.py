@@ -1,6 +1,8 @@
 """A canal (an ear canal, a nostril): the tool's body stays within radius r_k of a curved
 centreline at N stations, each a :class:`~qpucm.constraints.port.UCMPort` on the tool's exact
-closest point to that station's centre."""
+closest point to that station's centre. For a straight or an arc tool its rows, margin and
+correction are the kernels' (:mod:`qpucm.kernels.ports`: one plug-in for every station,
+:meth:`Canal.kernel_form`), which the compiled step runs too."""
 
 from __future__ import annotations
 
@@ -8,9 +10,11 @@ import numpy as np
 
 from qpucm.constraints.base import Margin, Rows
 from qpucm.constraints.port import UCMPort
+from qpucm.constraints.stations import StationsForm, station_form
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.paths import Path
 from qpucm.geometry.se3 import Array
+from qpucm.geometry.tools import Tool
 from qpucm.tasks.state import State
 
 
@@ -64,6 +68,7 @@ class Canal:
             UCMPort.at(c[k], n[k], float(r[k]), f"{name}@station {k}", facets)
             for k in range(len(c))
         ]
+        self._forms: dict[int, tuple[Tool, StationsForm | None]] = {}
 
     @classmethod
     def along(
@@ -76,8 +81,17 @@ class Canal:
         normals = np.array([path.tangent(float(v)) for v in s])
         return cls(centres, radii, normals, name, facets)
 
+    def kernel_form(self, tool: Tool) -> StationsForm | None:
+        """Every station as one plug-in for ``tool`` (None: no kernel parameters)."""
+        stations = [(port.incision.centre, port.d_max, port.rho) for port in self.ports]
+        return station_form(self, tool, stations, self.ports[0].normals, 0, self._forms)
+
     def rows(self, state: State) -> Rows:
         """Every station's rows, station 0 first (N * facets ineq rows on x, mm)."""
+        form = self.kernel_form(state.main.tool)
+        if form is not None:
+            r = form.rows(state)
+            return Rows("ineq", r.M, r.v, name=self.name)
         parts = [port.rows(state) for port in self.ports]
         return Rows(
             "ineq",
@@ -88,6 +102,13 @@ class Canal:
 
     def margin(self, state: State) -> Margin:
         """The worst station's ``r_k - ||d_k||``, m (quantity ``"lateral@station k"``)."""
+        form = self.kernel_form(state.main.tool)
+        if form is not None:
+            lat = form.laterals(state.main.pose)[:, 0]
+            bounds = np.array([port.d_max for port in self.ports])
+            k = int(np.argmin(bounds - lat))
+            b, d = float(bounds[k]), float(lat[k])
+            return Margin(self.name, f"lateral@station {k}", d, b, b - d, "m", "r")
         margins = [port.margin(state) for port in self.ports]
         k = int(np.argmin([m.margin for m in margins]))
         w = margins[k]
@@ -95,6 +116,9 @@ class Canal:
 
     def corrected(self, rows: Rows, state: State, x: Array, after: State) -> Rows:
         """``rows`` with each station's linearisation error at the step ``x`` removed."""
+        form = self.kernel_form(state.main.tool)
+        if form is not None:
+            return Rows("ineq", rows.M, form.correct_rows(rows, state, x, after).v, name=self.name)
         v = rows.v.copy()
         start = 0
         for port in self.ports:

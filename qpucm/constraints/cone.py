@@ -20,6 +20,10 @@ second-order error is divided by sin(alpha): a step that moves u by beta along t
 rim leaves it by ``beta^2 / (2 tan(alpha))`` (2e-4 rad for beta = 6 mrad at alpha = 5 deg),
 where the in-plane form errs by at most ``beta^2 / 2`` and, along the rim, inwards. Rows are
 in milliradians (``1e3 p``: p is the sine of the tilt, in rad near the axis).
+
+For a straight or an arc tool the rows, the margin and the correction are the kernels'
+(:mod:`qpucm.kernels.direction_cone`, through :meth:`DirectionCone.kernel_form`), which the
+compiled step runs too; a spline tool takes the formulas here.
 """
 
 from __future__ import annotations
@@ -29,10 +33,13 @@ import math
 import numpy as np
 
 from qpucm.constraints.base import Margin, Rows
-from qpucm.constraints.lateral import polygon_normals, through_precondition
+from qpucm.constraints.kernel import KernelConstraint
+from qpucm.constraints.lateral import THROUGH_TOLERANCE, polygon_normals, through_precondition
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
-from qpucm.geometry.se3 import Array, orthogonal_basis, skew
+from qpucm.geometry.se3 import Array, Pose, orthogonal_basis, skew
+from qpucm.geometry.tools import Tool
+from qpucm.kernels import direction_cone as kcone
 from qpucm.tasks.geometry import Snapshot, closest_point_rate_matrix
 from qpucm.tasks.state import State
 
@@ -88,9 +95,22 @@ class DirectionCone:
         self.rho = math.sin(alpha) * math.cos(math.pi / facets)
         self.plane = orthogonal_basis(incision.normal)  # B_n (2, 3), world
         self.instrument = instrument
+        self._forms: dict[int, tuple[Tool, ConeForm | None]] = {}
 
     def snapshot(self, state: State) -> Snapshot:
         return state.snapshot(self.incision, self.instrument)
+
+    def kernel_form(self, tool: Tool) -> ConeForm | None:
+        """This cone as a plug-in for ``tool`` (None for a tool without kernel parameters)."""
+        hit = self._forms.get(id(tool))
+        if hit is not None and hit[0] is tool:
+            return hit[1]
+        form = ConeForm(self, tool) if getattr(tool, "kernel_params", None) is not None else None
+        self._forms[id(tool)] = (tool, form)
+        return form
+
+    def _form(self, state: State) -> ConeForm | None:
+        return self.kernel_form(state.instruments[self.instrument].tool)
 
     def rate_matrix(self, snap: Snapshot) -> Array:
         """(2, 6) ``d(B_n u)/dt`` per unit body twist."""
@@ -98,6 +118,10 @@ class DirectionCone:
 
     def rows(self, state: State) -> Rows:
         """(m) ineq rows on ``x`` (nx,), mrad, with ``shift`` = the facet normals (m, 2)."""
+        form = self._form(state)
+        if form is not None:
+            r = form.rows(state)
+            return Rows("ineq", r.M, r.v, name=self.name, shift=self.normals)
         snap = self.snapshot(state)
         J = state.instruments[self.instrument].J
         N = self.normals
@@ -107,8 +131,12 @@ class DirectionCone:
 
     def margin(self, state: State) -> Margin:
         """``alpha - angle(u, n)``, rad, at ``state``'s pose (the cone, not the polygon)."""
-        c = float(self.incision.normal @ tool_axis(self.snapshot(state)))
-        angle = math.acos(max(-1.0, min(1.0, c)))
+        form = self._form(state)
+        if form is not None:
+            angle = form.angle(state.instruments[self.instrument].pose)[0]
+        else:
+            c = float(self.incision.normal @ tool_axis(self.snapshot(state)))
+            angle = math.acos(max(-1.0, min(1.0, c)))
         return Margin(
             self.name, "axis angle", angle, self.alpha, self.alpha - angle, "rad", "alpha"
         )
@@ -116,6 +144,10 @@ class DirectionCone:
     def corrected(self, rows: Rows, state: State, x: Array, after: State) -> Rows:
         """``rows`` with the prediction's error at the step ``x`` (nx,) removed: the true
         ``B_n u`` at ``after`` minus ``B_n (u + Te R A J x)``, mrad."""
+        form = self._form(state)
+        if form is not None:
+            v = form.correct_rows(rows, state, x, after).v
+            return Rows("ineq", rows.M, v, name=self.name, shift=rows.shift)
         snap = self.snapshot(state)
         inst = state.instruments[self.instrument]
         xi = inst.J @ np.asarray(x)[inst.columns]
@@ -131,3 +163,40 @@ class DirectionCone:
         if not why and float(self.incision.normal @ tool_axis(snap)) <= 0.0:
             why = f"tool axis points out of the wall at {self.name}"
         return why
+
+
+class ConeForm(KernelConstraint):
+    """The kernel form of a :class:`DirectionCone` for one tool (see the module)."""
+
+    def __init__(self, cone: DirectionCone, tool: Tool) -> None:
+        inc = cone.incision
+        kernel = np.asarray(getattr(tool, "kernel_params"))  # noqa: B009 - not every Tool has it
+        params = kcone.cone_params(
+            kernel, tool.tip, inc.centre, inc.normal, cone.plane, cone.alpha, cone.rho,
+            cone.normals, THROUGH_TOLERANCE,
+        )  # fmt: skip
+        super().__init__(
+            cone.name, "ineq", len(cone.normals), kcone.rows, kcone.margin, params,
+            "axis angle", "rad", correct=kcone.correct, entry=kcone.entry,
+            instrument=cone.instrument,
+        )  # fmt: skip
+        self.cone, self.tool = cone, tool
+
+    def angle(self, pose: Pose) -> Array:
+        """(3,): the axis' angle to the normal (rad), ``n . u``, through (1.0) or not."""
+        out = np.empty(3)
+        R = np.ascontiguousarray(pose.R, dtype=np.float64)
+        kcone.angle(R, np.ascontiguousarray(pose.p, dtype=np.float64), self.params, out)
+        return out
+
+    def graded_at(self, R: Array, p: Array, q: Array, m: float) -> Margin:
+        """The cone's own margin at the pose (R, p) (a breach's message)."""
+        return self.cone.margin(self._state(R, p, q))
+
+    def why_not_graded(self, R: Array, p: Array, q: Array) -> str:
+        """Why the margin at (R, p) is not a number: the cone's precondition."""
+        return self.cone.precondition(self._state(R, p, q)) or f"{self.name}: margin nan"
+
+    def _state(self, R: Array, p: Array, q: Array) -> State:
+        pose = Pose(np.array(R, dtype=float), np.array(p, dtype=float))
+        return State.single(self.tool, np.asarray(q), pose, np.zeros((6, 0)), 0.0, nv=0)

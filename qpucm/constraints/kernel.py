@@ -19,12 +19,26 @@ per unit of qdot); ``q`` (nq,), the joint values; ``dt``, the period Te (s); ``p
 convention: millimetres of motion over one step (``M`` in mm per unit of qdot, Te
 included; ``v`` in mm), so that solver tolerances read in mm (:mod:`qpucm.constraints`).
 
+A third function, optional, corrects the rows for the linearisation error of a step (the
+QP's second-order correction rounds, :mod:`qpucm.qp.corrections`)::
+
+    def organ_correct(R, p, J, q, dt, params, M, v, Rn, pn, x, out):
+        ...  # out (k,): the bounds v corrected for the step x (nv,) that reaches (Rn, pn)
+
+``M`` and ``v`` are the rows at (R, p) (read them, do not write them); ``Rn`` (3, 3), ``pn``
+(3,) the pose ``world <- R_e`` the step leads to. A round corrects the rows of the step's
+start each time (never its own last output), and the rounds end when no bound moves by
+1e-5 row units (mm) or more: the same rule in every engine.
+
 Any function they call must be a numba function too (``@numba.njit``). The functions are
 compiled once per process when the first controller uses the constraint
 (a few seconds; they are not cached on disk): the compiled step then calls them through a
 C entry point (:mod:`qpucm.kernels.plugins`) and does not compile itself again. Their rows
 are checked every step as every constraint's are (finite values; the kind and shape are
-fixed here), and their margin is graded at the pose the robot reached.
+fixed here), and their margin is graded at the pose the robot reached. A built-in written
+this way (:mod:`qpucm.kernels.ports`) passes ``entry``, a function that returns its
+module-level ``numba.cfunc`` over :func:`qpucm.kernels.plugins.dispatch`, which numba
+caches on disk with the kernels.
 """
 
 from __future__ import annotations
@@ -34,7 +48,6 @@ from typing import TYPE_CHECKING, Any
 
 import numba
 import numpy as np
-from numba import types
 
 from qpucm.constraints.base import Margin, Rows
 from qpucm.exceptions import ConfigError
@@ -44,10 +57,7 @@ if TYPE_CHECKING:
     from qpucm.geometry.se3 import Array
     from qpucm.tasks.state import State
 
-_ENTRY = types.int32(
-    types.CPointer(types.float64), types.CPointer(types.float64),
-    types.CPointer(types.int64), types.int32,
-)  # fmt: skip
+_ENTRY = kp.ENTRY_SIGNATURE
 KINDS = ("eq", "ineq")
 
 
@@ -78,6 +88,10 @@ class KernelConstraint:
         params: Sequence[float] | Array = (),
         quantity: str = "margin",
         unit: str = "m",
+        *,
+        correct: Callable[..., None] | None = None,
+        entry: Callable[[], Any] | None = None,
+        instrument: int = 0,
     ) -> None:
         if not isinstance(name, str) or not name:
             raise ConfigError("KernelConstraint.name", f"must be a non-empty str, got {name!r}")
@@ -87,9 +101,13 @@ class KernelConstraint:
             raise ConfigError("KernelConstraint.n_rows", f"must be an int >= 1, got {n_rows!r}")
         if unit not in ("m", "rad"):
             raise ConfigError("KernelConstraint.unit", f"{unit!r}; allowed: m, rad")
-        for label, fn in (("rows", rows), ("margin", margin)):
+        for label, fn in (("rows", rows), ("margin", margin), ("correct", correct or rows)):
             if not callable(fn):
                 raise ConfigError(f"KernelConstraint.{label}", "must be a function")
+        if isinstance(instrument, bool) or not isinstance(instrument, int) or instrument < 0:
+            raise ConfigError(
+                "KernelConstraint.instrument", f"must be an int >= 0, got {instrument!r}"
+            )
         values = np.array(params, dtype=np.float64).ravel()
         if not np.isfinite(values).all():
             raise ConfigError("KernelConstraint.params", "must be finite numbers (SI)")
@@ -99,25 +117,52 @@ class KernelConstraint:
         self.params = values if values.size else np.zeros(1)
         self.params.flags.writeable = False
         self.n_params = values.size
+        self.instrument = instrument
         self._rows = _jitted(rows)
         self._margin = _jitted(margin)
-        self._entry: Any = None
+        self._correct = _jitted(correct) if correct is not None else None
+        self._entry: Any = entry
+        if self._correct is not None:  # only then: a `corrected` asks for correction rounds
+            self.corrected = self.correct_rows
+
+    @property
+    def corrects(self) -> bool:
+        """It corrects its rows in the QP's correction rounds (it has a correct function)."""
+        return self._correct is not None
 
     # -- the Constraint protocol (the reference step, the paper's controller) --------------
 
     def rows(self, state: State) -> Rows:
-        """Its rows at ``state`` (one instrument), from its rows function."""
-        inst = state.main
+        """Its rows at ``state`` (on its instrument's columns of x), from its rows function."""
+        inst = state.instruments[self.instrument]
         nv = inst.J.shape[1]
         M, v = np.zeros((self.n_rows, nv)), np.zeros(self.n_rows)
         q = np.ascontiguousarray(inst.q, dtype=np.float64)
         R, p = _c(inst.pose.R), _c(inst.pose.p)
         self._rows(R, p, _c(inst.J), q, float(state.dt), self.params, M, v)
-        return Rows(self.kind, state.widen(M) if state.nx != nv else M, v, name=self.name)  # type: ignore[arg-type]
+        wide = state.widen(M, self.instrument) if state.nx != nv else M
+        return Rows(self.kind, wide, v, name=self.name)  # type: ignore[arg-type]
+
+    def correct_rows(self, rows: Rows, state: State, x: Array, after: State) -> Rows:
+        """``rows`` (its own at ``state``) with the bounds its correct function gives for
+        the step ``x`` (nx,) that reaches ``after`` (the QP's correction rounds; it is
+        ``corrected`` too, only when the constraint has a correct function)."""
+        if self._correct is None:
+            raise ConfigError(f"{self.name}.correct", "this constraint has no correct function")
+        inst, nxt = state.instruments[self.instrument], after.instruments[self.instrument]
+        M = _c(rows.M[:, inst.columns])
+        out = np.empty(self.n_rows)
+        q = np.ascontiguousarray(inst.q, dtype=np.float64)
+        step = np.ascontiguousarray(np.asarray(x, dtype=np.float64)[inst.columns])
+        self._correct(
+            _c(inst.pose.R), _c(inst.pose.p), _c(inst.J), q, float(state.dt), self.params, M,
+            _c(rows.v), _c(nxt.pose.R), _c(nxt.pose.p), step, out,
+        )  # fmt: skip
+        return Rows(self.kind, rows.M, out, name=self.name)  # type: ignore[arg-type]
 
     def margin(self, state: State) -> Margin:
         """Its true margin at ``state``'s pose, from its margin function."""
-        inst = state.main
+        inst = state.instruments[self.instrument]
         return self.margin_at(inst.pose.R, inst.pose.p, inst.q)
 
     def margin_at(self, R: Array, p: Array, q: Array) -> Margin:
@@ -129,13 +174,27 @@ class KernelConstraint:
         """The :class:`Margin` of the margin function's value ``m`` (SI; the bound is 0)."""
         return Margin(self.name, self.quantity, m, 0.0, m, self.unit, "0")
 
+    def graded_at(self, R: Array, p: Array, q: Array, m: float) -> Margin:
+        """The :class:`Margin` of ``m``, the margin at the pose (R, p) and joints ``q``, for
+        a breach's message (a built-in's kernel form names its wall's own quantity)."""
+        return self.graded(m)
+
+    def why_not_graded(self, R: Array, p: Array, q: Array) -> str:
+        """Why the margin at the pose (R, p) is not a number (NaN)."""
+        return (
+            f"constraint {self.name!r}: margin(state) returned margin nan, expected a number "
+            "(SI); the constraint cannot be graded"
+        )
+
     # -- the compiled step ----------------------------------------------------------------
 
     def address(self) -> int:
         """The address of its C entry point (:mod:`qpucm.kernels.plugins`), compiled at the
         first call."""
         if self._entry is None:
-            self._entry = _entry_point(self._rows, self._margin)
+            self._entry = _entry_point(self._rows, self._margin, self._correct)
+        elif not hasattr(self._entry, "address"):  # a built-in's factory of its cached entry
+            self._entry = self._entry()
         return int(self._entry.address)
 
 
@@ -150,30 +209,14 @@ def _jitted(fn: Callable[..., Any]) -> Any:
     return numba.njit(fn)
 
 
-def _entry_point(rows: Any, margin: Any) -> Any:
-    """The ``numba.cfunc`` ``int f(double *io, double *params, int64 *dims, int op)`` that
-    calls ``rows`` (OP_ROWS) or ``margin`` (OP_MARGIN) on views of ``io``."""
-    from numba import carray as c_array
-
-    j0 = kp.IO_J
+def _entry_point(rows: Any, margin: Any, correct: Any) -> Any:
+    """The ``numba.cfunc`` ``int f(double *io, double *params, int64 *dims, int op)`` of a
+    user's functions (:func:`qpucm.kernels.plugins.dispatch`; not cached: a closure)."""
+    fix = correct if correct is not None else kp.no_correction
 
     @numba.cfunc(_ENTRY)  # type: ignore[misc]
     def entry(io: Any, params: Any, dims: Any, op: int) -> int:
-        nv, nq, k, n_par = dims[0], dims[1], dims[2], dims[3]
-        oq = j0 + 6 * nv
-        om = oq + nq + 2
-        ov = om + k * nv
-        buf = c_array(io, (ov + k,))
-        par = c_array(params, (max(n_par, 1),))[:n_par]
-        R = buf[0:9].reshape((3, 3))
-        p = buf[9:12]
-        q = buf[oq : oq + nq]
-        if op == 1:
-            buf[oq + nq + 1] = margin(R, p, q, par)
-            return 0
-        J = buf[j0:oq].reshape((6, nv))
-        rows(R, p, J, q, buf[oq + nq], par, buf[om:ov].reshape((k, nv)), buf[ov : ov + k])
-        return 0
+        return kp.dispatch(io, params, dims, op, rows, margin, fix)
 
     return entry
 
@@ -196,6 +239,7 @@ def plug_table(
         plug[i, kp.PL_NV : kp.PL_NPAR + 1] = (nv, nq, c.n_rows, c.n_params)
         plug[i, kp.PL_AT], plug[i, kp.PL_ROW], plug[i, kp.PL_K] = io_at, rows_at[i], c.n_rows
         plug[i, kp.PL_EQ] = c.kind == "eq"
+        plug[i, kp.PL_CORR] = c.corrects
         plug[i, kp.PL_FN] = c.address()
     base = pio.ctypes.data
     for i in range(len(plugs)):
@@ -209,7 +253,7 @@ def not_finite_fault(c: KernelConstraint, pio: Array, plug_row: Array) -> str:
     """Why plug-in ``c``'s last rows (in ``pio``) cannot enter the QP: the first value that
     is not finite, named as :meth:`qpucm.constraints.base.Rows.fault` names it."""
     nv, nq, k = int(plug_row[kp.PL_NV]), int(plug_row[kp.PL_NQ]), int(plug_row[kp.PL_K])
-    _, _, _, om, ov, end = kp.io_offsets(nv, nq, k)
+    _, _, _, om, ov, end, _ = kp.io_offsets(nv, nq, k)
     at = int(plug_row[kp.PL_AT])
     M, v = pio[at + om : at + ov].reshape(k, nv), pio[at + ov : at + end]
     for label, a in (("M", M), ("v", v)):

@@ -3,7 +3,9 @@
 :class:`UCMPort` is the polyhedral UCM of :class:`~qpucm.constraints.lateral.UCMPolyhedral`
 on the State protocol, owning its :class:`~qpucm.geometry.incision.Incision`: a second wall
 is a second instance, with nothing of it in the controller. Rows are in mm of motion over
-one step, on ``x`` (nx,).
+one step, on ``x`` (nx,). For a straight or an arc tool, the rows, the margin and the
+correction are the kernels' (:mod:`qpucm.kernels.ports`, through :meth:`UCMPort.kernel_form`),
+the functions the compiled step runs; a spline tool takes the objects' formulas.
 """
 
 from __future__ import annotations
@@ -19,9 +21,11 @@ from qpucm.constraints.lateral import (
     predicted_mismatch,
     through_precondition,
 )
+from qpucm.constraints.stations import StationsForm, station_form
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
+from qpucm.geometry.tools import Tool
 from qpucm.kernels.linalg import dot
 from qpucm.tasks.geometry import Snapshot
 from qpucm.tasks.state import State
@@ -61,6 +65,7 @@ class UCMPort:
         self.normals = polygon_normals(facets, f"{name}.facets")  # (m, 2), plane coordinates
         self.rho = (incision.d_max - margin) * math.cos(math.pi / facets)
         self.instrument = instrument
+        self._forms: dict[int, tuple[Tool, StationsForm | None]] = {}
 
     @classmethod
     def at(
@@ -78,8 +83,20 @@ class UCMPort:
     def snapshot(self, state: State) -> Snapshot:
         return state.snapshot(self.incision, self.instrument)
 
+    def kernel_form(self, tool: Tool) -> StationsForm | None:
+        """This wall as a plug-in for ``tool`` (None for a tool without kernel parameters)."""
+        station = (self.incision.centre, self.d_max, self.rho)
+        return station_form(self, tool, [station], self.normals, self.instrument, self._forms)
+
+    def _form(self, state: State) -> StationsForm | None:
+        return self.kernel_form(state.instruments[self.instrument].tool)
+
     def rows(self, state: State) -> Rows:
         """(m) ineq rows on ``x`` (nx,), mm, with ``shift`` = the facet normals (m, 2)."""
+        form = self._form(state)
+        if form is not None:
+            r = form.rows(state)
+            return Rows("ineq", r.M, r.v, name=self.name, shift=self.normals)
         snap = self.snapshot(state)
         J = state.instruments[self.instrument].J
         N = self.normals
@@ -89,12 +106,20 @@ class UCMPort:
 
     def margin(self, state: State) -> Margin:
         """``d_max - ||d||``, m, at ``state``'s pose (the wall, not the inscribed polygon)."""
-        return lateral_margin(self.name, self.snapshot(state), self.d_max, "d_max")
+        form = self._form(state)
+        if form is None:
+            return lateral_margin(self.name, self.snapshot(state), self.d_max, "d_max")
+        lat = float(form.laterals(state.instruments[self.instrument].pose)[0, 0])
+        return Margin(self.name, "lateral", lat, self.d_max, self.d_max - lat, "m", "d_max")
 
     def corrected(self, rows: Rows, state: State, x: Array, after: State) -> Rows:
         """``rows`` with the linearisation error of the step ``x`` (nx,) removed (see
         :func:`~qpucm.constraints.lateral.predicted_mismatch`); ``after`` is the state at
         the pose ``x`` leads to."""
+        form = self._form(state)
+        if form is not None:
+            v = form.correct_rows(rows, state, x, after).v
+            return Rows("ineq", rows.M, v, name=self.name, shift=rows.shift)
         inst = state.instruments[self.instrument]
         xi = inst.J @ np.asarray(x)[inst.columns]
         m, m_norm = predicted_mismatch(self.snapshot(state), self.snapshot(after), xi, state.dt)

@@ -17,21 +17,19 @@ path target *and* the problem's objective and rows: one call), ``solve_s`` the t
 DAQP's update and solve calls (measured in the kernel), ``build_s`` the rest (the kernels
 between the solves and the Python around them).
 
-``tests/test_compiled_step.py`` runs both steps in lock step over whole scenarios (the test
-allows 1e-8 relative between their ``qdot``; they were seen equal bit for bit on the
-built-in scenarios); ``tests/test_compiled_open.py`` and ``tests/test_kernel_constraint.py``
-do the same with user constraints and other solvers (1e-12 and 1e-9 relative).
+``tests/test_compiled_step.py`` runs both steps in lock step over whole scenarios (1e-8
+relative between their ``qdot``), ``tests/test_compiled_open.py`` and
+``tests/test_kernel_constraint.py`` with user constraints and other solvers (1e-12 and 1e-9).
 
 What it covers: the inside phase of the weighted hierarchy with RCM or the polyhedral UCM,
 the joint strokes, a straight or arc tool, a built-in path, any robot (the SpaceFab and the
-ideal robot run in the kernels; others, any Pinocchio arm among them, are called through
-``fk_jacobian_into`` and ``step_motion_into``: :func:`robot_kind`), any solver (DAQP in the
-kernels; the others on the step's arrays:
-:class:`~qpucm.controllers.compiled_solver.SolverBackend`), and extra constraints that are
-plug-ins (:class:`~qpucm.constraints.kernel.KernelConstraint`, called from the kernels) or
-plain Python without a second-order correction (called between the step's two kernel calls:
-:mod:`qpucm.controllers.compiled_extras`). Anything else is refused at construction with the
-reason (:func:`unsupported`); the outside phase (the approach) runs the reference step.
+ideal robot in the kernels; others through ``fk_jacobian_into`` and ``step_motion_into``:
+:func:`robot_kind`), any solver (DAQP in the kernels; the others on the step's arrays:
+:class:`~qpucm.controllers.compiled_solver.SolverBackend`), plug-ins, with or without a
+second-order correction (a :class:`~qpucm.constraints.kernel.KernelConstraint`; a port, a
+canal, a cone of directions: :func:`plugin_of`), and plain-Python constraints without one
+(:mod:`qpucm.controllers.compiled_extras`). Anything else is refused at construction with
+the reason (:func:`unsupported`); the outside phase (the approach) runs the reference step.
 """
 
 from __future__ import annotations
@@ -45,16 +43,16 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from qpucm.constraints.base import Margin
-from qpucm.constraints.kernel import KernelConstraint, plug_table
+from qpucm.constraints.kernel import plug_table
 from qpucm.constraints.lateral import not_through_message
 from qpucm.constraints.monitor import jacobian_problem, jump_message
 from qpucm.controllers.base import Controller, StepRecord
 from qpucm.controllers.compiled_extras import ExtraSteps
-from qpucm.controllers.compiled_setup import StepSetup, robot_kind, unsupported
+from qpucm.controllers.compiled_setup import StepSetup, plugin_of, robot_kind, unsupported
 from qpucm.controllers.compiled_solver import SolverBackend, flag_status
 from qpucm.controllers.compiled_warmup import dry_run
 from qpucm.controllers.python_rows import PythonRows
-from qpucm.exceptions import ConfigError, GeometryError
+from qpucm.exceptions import ConfigError, GeometryError, RowsError
 from qpucm.geometry.se3 import Array, Pose
 from qpucm.kernels import control_step as kstep
 from qpucm.kernels import daqp_c
@@ -109,8 +107,9 @@ class CompiledStep(StepSetup, ExtraSteps):
         # the extra constraints: plug-ins (compiled functions the kernels call) and a user's
         # plain-Python ones (their block sized at the first inside step)
         extra = ctl.extra_constraints
-        self.plugs = [c for c in extra if isinstance(c, KernelConstraint)]
-        plain = [c for c in extra if not isinstance(c, KernelConstraint)]
+        forms = [plugin_of(c, ctl.tool) for c in extra]
+        self.plugs = [f for f in forms if f is not None]
+        plain = [c for c, f in zip(extra, forms, strict=True) if f is None]
         self.python = PythonRows(plain, self.rcm) if plain else None
         self.plug, self.pio = plug_table(self.plugs, nv, robot.nq, [0] * len(self.plugs))
         self._arrange_block(0, 0)
@@ -160,7 +159,7 @@ class CompiledStep(StepSetup, ExtraSteps):
         names = ctl.margin_keys.names
         self._margin_keys = (names[0], names[-1] if ctl.strokes is not None else None)
         self._extra_keys = ctl.margin_keys.extra
-        self._extra_is_plug = [isinstance(c, KernelConstraint) for c in ctl.extra_constraints]
+        self._extra_is_plug = [f is not None for f in forms]
         self._plug_margin_at = np.array(
             [int(self.plug[i, kplug.PL_AT]) + kplug.io_offsets(nv, robot.nq, c.n_rows)[2]
              for i, c in enumerate(self.plugs)], dtype=np.int64,
@@ -316,7 +315,7 @@ class CompiledStep(StepSetup, ExtraSteps):
                 breaches.append(m)
         breaches += self._python_breaches()
         if code & kstep.PLUG_LOW:
-            breaches += self._plug_breaches(self.ctl.steps - 1)
+            breaches += self._plug_breaches(q, self.ctl.steps - 1)
         if code & kstep.STROKE_LOW and ctl.strokes is not None:
             m = ctl.strokes.margin_at(q)
             if ctl.breached(m):
@@ -374,6 +373,8 @@ class CompiledStep(StepSetup, ExtraSteps):
             return self._record(q, self._corrected_solve(q), t0, t_geo)
         except GeometryError as err:
             return ctl.stop_record(str(err), "geometry")
+        except RowsError as err:  # a plug-in's correction: never dropped, never solved
+            return ctl.stop_record(f"{err} at step {ctl.steps - 1}; robot stopped", "bad rows")
 
     def _settled(self, q: Array, t0: float, k: int, task: PathFollowingTask) -> StepRecord:
         """The record of the usual step (solved in the kernel call, or in an EXTERNAL robot's
@@ -410,7 +411,10 @@ class CompiledStep(StepSetup, ExtraSteps):
         """The record of a step whose solves ran in :func:`qpucm.kernels.control_step.step` (or
         in the backend's, ``outcome`` set)."""
         self._sync_path()
+        ctl = self.ctl
         try:
+            if got == kstep.BAD_ROUND:
+                raise self._bad_correction()
             solved = (
                 (got != kstep.NOT_FOUND, got == kstep.SETTLED)
                 if self.backend is not None
@@ -418,7 +422,9 @@ class CompiledStep(StepSetup, ExtraSteps):
             )
             return self._record(q, solved, t0, float(self.solver.ws.acc[kstep.ACC_BEGUN]))
         except GeometryError as err:
-            return self.ctl.stop_record(str(err), "geometry")
+            return ctl.stop_record(str(err), "geometry")
+        except RowsError as err:  # a plug-in's correction: never dropped, never solved
+            return ctl.stop_record(f"{err} at step {ctl.steps - 1}; robot stopped", "bad rows")
 
     def _sync_path(self) -> None:
         """The path task's progress and last tip, from the kernels' copies."""
@@ -470,6 +476,8 @@ class CompiledStep(StepSetup, ExtraSteps):
         (found, settled). ``outcome`` is the last accepted solve, or the failed one."""
         if self.backend is not None:
             got = self._backend_solve(q)
+            if got == kstep.BAD_ROUND:
+                raise self._bad_correction()
             return got != kstep.NOT_FOUND, got == kstep.SETTLED
         got = self._step_kernel(q, kstep.SOLVE) & ~kstep.SOLVED
         return self._after_solve_step(q, got)
@@ -481,6 +489,8 @@ class CompiledStep(StepSetup, ExtraSteps):
             self._motion_error(q)
         if got == kstep.NEEDS_ROUNDS:
             got = self._rounds(q)
+        if got == kstep.BAD_ROUND:
+            raise self._bad_correction()
         self.outcome = self._outcome(got != kstep.NOT_FOUND)
         return got != kstep.NOT_FOUND, got == kstep.SETTLED
 
@@ -489,8 +499,11 @@ class CompiledStep(StepSetup, ExtraSteps):
         record's summary is in ``out`` (:func:`qpucm.kernels.control_step.correct`)."""
         sv = self.solver
         for _ in range(self.ctl.options.corrections):
-            if self._correct(q, kstep.ROUND_RECORD) == 1:  # settled: history and twist done
+            got = self._correct(q, kstep.ROUND_RECORD)
+            if got == kstep.SETTLED_ROUND:  # settled: history and twist done
                 return kstep.SETTLED
+            if got == kstep.BAD_CORRECTION:
+                return kstep.BAD_ROUND
             sv.f[:] = self.c
             if not self._group(daqp_c.BOUNDS):
                 break
@@ -526,6 +539,17 @@ class CompiledStep(StepSetup, ExtraSteps):
         if out < 0:
             self._motion_error(q)
         return out
+
+    def _bad_correction(self) -> RowsError:
+        """The error of the plug-in whose corrected bounds were not finite (the kernels'
+        BAD_CORRECTION: its index in ``W[off[O_DIAG] + 1]``)."""
+        i = int(self.W[self.off[kstep.O_DIAG] + 1])
+        c = self.plugs[i]
+        nv, nq = self.ctl.robot.nv, self.ctl.robot.nq
+        vc = int(self.plug[i, kplug.PL_AT]) + kplug.io_offsets(nv, nq, c.n_rows)[5] + 12 + nv
+        bounds = self.pio[vc : vc + c.n_rows]
+        row = int(np.argmax(~np.isfinite(bounds)))
+        return RowsError(c.name, c.kind, f"its correction holds {bounds[row]} at row {row}")
 
     def _motion_error(self, q: Array) -> None:
         """Raise the robot's own error for a failed motion of the step ``best``."""

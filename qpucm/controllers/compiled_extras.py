@@ -40,6 +40,10 @@ class EngineHandover(QpucmError):
     engine runs the reference step from this step on (caught by the controller)."""
 
 
+#: The name of the instrument a plain-Python constraint sees (InstrumentState's default).
+_INSTRUMENT: str = InstrumentState.name
+
+
 def _jacobian(q: Array) -> Array:  # pragma: no cover - the states hold their J
     raise AssertionError("a compiled step's state holds its Jacobian")
 
@@ -122,7 +126,10 @@ class ExtraSteps:
             return kstep.SETTLED
         settled = False
         for _ in range(o.corrections):
-            settled = self._correct(q, kstep.ROUND) == 1
+            got = self._correct(q, kstep.ROUND)
+            if got == kstep.BAD_CORRECTION:  # a plug-in's: the caller stops the robot
+                return kstep.BAD_ROUND
+            settled = got == kstep.SETTLED_ROUND
             if settled:
                 break
             self.solver.f[:] = self.c
@@ -167,7 +174,9 @@ class ExtraSteps:
         and the Jacobian at ``q``, copied (a constraint may keep what it is given)."""
         ctl = self.ctl
         J = self.J.copy()
-        inst = InstrumentState(ctl.tool, q, Pose(R.copy(), p.copy()), _jacobian, self._cols, _J=J)
+        # every argument by position: a keyword costs a visible share of this call, every step
+        pose = Pose(R.copy(), p.copy())
+        inst = InstrumentState(ctl.tool, q, pose, _jacobian, self._cols, _INSTRUMENT, J)
         return State((inst,), ctl.dt, J.shape[1], ctl.clock_s)
 
     def _python_grade(self, q: Array, k: int) -> int:
@@ -205,9 +214,9 @@ class ExtraSteps:
             self._hand_over(err, k)
             self._python_why = f"{err} at step {k}; robot stopped"
             return True
-        if not py.fits(rows):
+        if not py.write(rows, *self._py_rows):  # a new layout (the first, or rows that changed)
             self._resize(py.layout_of(rows))
-        py.write(rows, *self._py_rows)
+            py.write(rows, *self._py_rows)
         return False
 
     def _hand_over(self, err: RowsError, k: int) -> None:
@@ -237,8 +246,10 @@ class ExtraSteps:
     def _extra_values(self) -> list[float]:
         """The extra constraints' margins of this step, in the controller's order: the
         plug-ins' from the kernels' buffer, the plain-Python ones' from their grading."""
-        plugs = self.pio[self._plug_margin_at].tolist() if self.plugs else []
         python = self.python.values if self.python is not None else []
+        if not self.plugs:  # the plain-Python ones alone: already in order
+            return list(python)
+        plugs = self.pio[self._plug_margin_at].tolist()
         ip = iq = 0
         out = []
         for is_plug in self._extra_is_plug:
@@ -250,19 +261,19 @@ class ExtraSteps:
                 iq += 1
         return out
 
-    def _plug_breaches(self, k: int) -> list[Margin]:
-        """The plug-ins' margins below the tolerance at the reached pose (the kernels
-        flagged one); a margin that is not a number sets the reason to stop."""
+    def _plug_breaches(self, q: Array, k: int) -> list[Margin]:
+        """The plug-ins' margins below the tolerance at the reached pose ``R``, ``p`` and
+        joints ``q`` (the kernels flagged one), as each plug-in names them; a margin that is
+        not a number sets the reason to stop (a built-in's precondition, such as a port the
+        tool is not through)."""
         tol = self.ctl.monitor.tolerance
         out = []
         for c, m in zip(self.plugs, self.pio[self._plug_margin_at].tolist(), strict=True):
             if math.isnan(m):
-                self._python_why = self._python_why or (
-                    f"constraint {c.name!r}: margin(state) returned margin nan, expected a "
-                    f"number (SI); the constraint cannot be graded at step {k}"
-                )
+                why = c.why_not_graded(self.R, self.p, q)
+                self._python_why = self._python_why or f"{why} at step {k}"
             elif m < -tol:
-                out.append(c.graded(m))
+                out.append(c.graded_at(self.R, self.p, q, m))
         return out
 
     def _bad_plug_rows(self, k: int) -> StepRecord:

@@ -23,11 +23,22 @@ if TYPE_CHECKING:
     from qpucm.controllers.qp_base import QPHost
 
 
+def plugin_of(constraint: object, tool: object) -> KernelConstraint | None:
+    """The plug-in that runs ``constraint`` in the kernels: itself (a
+    :class:`~qpucm.constraints.kernel.KernelConstraint`), a built-in's kernel form for
+    ``tool`` (a port, a canal: ``kernel_form``), or None (a plain-Python constraint)."""
+    if isinstance(constraint, KernelConstraint):
+        return constraint
+    form = getattr(constraint, "kernel_form", None)
+    return form(tool) if callable(form) else None
+
+
 def unsupported(ctl: QPHost) -> str:
     """Why the compiled step cannot run this controller (``""`` when it can)."""
     o = ctl.options
     path = ctl.path_task.path if ctl.path_task is not None else None
-    extra = needs_reference(ctl.extra_constraints)
+    plain = [c for c in ctl.extra_constraints if plugin_of(c, ctl.tool) is None]
+    extra = needs_reference(plain)
     checks = (
         (o.hierarchy != "weighted", f"hierarchy {o.hierarchy}"),
         (ctl.incision.mode == "ucm" and o.ucm_form != "polyhedral", f"ucm_form {o.ucm_form}"),
@@ -99,7 +110,8 @@ class StepSetup:
             o.refinements, o.corrections,
         )  # fmt: skip
         self._correct_tail: tuple[Any, ...] = (
-            self.legs, self.st, upper, lower, ws.acc, self.out, self.ctl.progress.state,
+            self.legs, self.st, self.plug, self.pio, upper, lower, ws.acc, self.out,
+            self.ctl.progress.state,
         )  # fmt: skip
         self._group_args: tuple[Any, ...] = (*self._head, *solver, self.out)
 
@@ -138,6 +150,7 @@ class StepSetup:
         )
         P[kstep.CHECK_J] = ctl.safety.check_jacobian and not ctl.robot.jacobian_conditioned
         P[kstep.SEED] = o.corrections > 0 and o.seed_corrections
+        P[kstep.PLUG_CORR] = any(c.corrects for c in self.plugs)
         limits = ctl.robot.limits
         P[kstep.LIMITS] = limits is not None
         v = self.view

@@ -50,7 +50,7 @@ def dry_run(cs: Warmable) -> None:
     inputs = (float(P[kstep.DT]), float(P[kstep.COND_MAX]), 0.0, 0.0, 0.0)
     step = (P, W, off, q, cs.legs, st, *path, *solver, 0, 0, kstep.MONITOR, *inputs)
     post = (P, W, off, x, f, A, up, lo, kstep.FORGET)
-    correct = (P, W, off, q, cs.legs, st, up, lo, ws.acc, out, watch, kstep.MOTION)
+    correct = (P, W, off, q, cs.legs, st, plug, path[-1], up, lo, ws.acc, out, watch, kstep.MOTION)
     group = (P, W, off, H, f, A, up, lo, x, *args, daqp_c.ALL, 0)
     # the kernels step's compile reaches last, compiled meanwhile by a second process
     helper = precompile.start(

@@ -5,7 +5,10 @@ second-order correction (no ``corrected``) joins the compiled step as it is: onc
 its ``margin(state)`` is graded at the pose the robot reached and its ``rows(state)`` are
 checked and written into the solver's rows after the built-ins' ones; the rest of the step
 stays in the kernels. Its cost is its own Python time plus the bookkeeping here (the
-benchmark ``qpucm bench``'s user-constraint rows measure both).
+benchmark ``qpucm bench``'s user-constraint rows measure both; ``benchmarks/python_plumbing.py``
+the bookkeeping alone). Rows in the usual form (``eq`` or ``ineq``, float64 arrays of the
+right shapes) are checked by :func:`~qpucm.constraints.base.usual_rows`, at a fraction of the
+cost; any other form goes through the full check, which accepts it or names its fault.
 
 Rows are ``eq`` or ``ineq`` (:class:`~qpucm.constraints.base.Rows`); a cone or a box
 (:class:`~qpucm.constraints.base.Bounds`) has no place in the compiled step's problem:
@@ -20,7 +23,7 @@ import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
-from qpucm.constraints.base import Constraint, Margin, Rows, checked, margin_fault
+from qpucm.constraints.base import Constraint, Margin, Rows, checked, margin_fault, usual_rows
 from qpucm.constraints.monitor import first_precondition
 from qpucm.exceptions import RowsError
 
@@ -64,7 +67,9 @@ class PythonRows:
         self.values = [math.nan] * len(self.constraints)
         self.breaches: list[Margin] = []
         self._order: list[int] = []  # the constraints in block order
-        self._starts: list[int] = []  # each constraint's first row in the block
+        self._places: list[tuple[str, int, slice]] = []  # each constraint's kind, rows, slice
+        self._views: list[tuple[str, int, Array, Array, Array | None]] = []  # see _bind
+        self._views_of: Array | None = None  # the block they view
 
     # -- the rows ---------------------------------------------------------------------
 
@@ -75,17 +80,27 @@ class PythonRows:
             RowsError: naming the constraint, the kind and the fault; a cone or a box
                 cannot enter the compiled step's problem (see :meth:`fault`).
         """
+        nx = state.nx
         out = []
         for c in self.constraints:
             try:
-                r = checked(c.rows(state), state.nx, c.name)
+                r = c.rows(state)
             except RowsError as err:  # Rows(...) refused a kind before the name was known
                 raise err.naming(c.name) from err
-            if not isinstance(r, Rows) or r.kind == "cone":
-                kind = "bounds" if not isinstance(r, Rows) else "cone"
-                raise RowsError(c.name, kind, self.fault(kind))
-            out.append(r)
+            out.append(r if usual_rows(r, nx) else self._checked(c, r, nx))
         return out
+
+    def _checked(self, c: Constraint, r: object, nx: int) -> Rows:
+        """``r``, what ``c.rows`` returned, through the full check (its fault named), when it
+        is not in the usual form (:func:`~qpucm.constraints.base.usual_rows`)."""
+        try:
+            got = checked(r, nx, c.name)
+        except RowsError as err:
+            raise err.naming(c.name) from err
+        if not isinstance(got, Rows) or got.kind == "cone":
+            kind = "bounds" if not isinstance(got, Rows) else "cone"
+            raise RowsError(c.name, kind, self.fault(kind))
+        return got
 
     @staticmethod
     def fault(kind: str) -> str:
@@ -96,26 +111,19 @@ class PythonRows:
         """The layout of ``rows`` (one per constraint)."""
         return tuple((r.kind, int(r.M.shape[0])) for r in rows)
 
-    def fits(self, rows: Sequence[Rows]) -> bool:
-        """``rows`` have the block's layout (kinds and row counts)."""
-        layout = self.layout
-        if layout is None:
-            return False
-        for r, (kind, n) in zip(rows, layout, strict=True):
-            if r.kind != kind or r.v.shape[0] != n:
-                return False
-        return True
-
     def arrange(self, layout: Layout) -> tuple[int, int]:
-        """Take ``layout`` as the block's: the constraints' block order and first rows;
-        returns (equality rows, inequality rows) of the block."""
+        """Take ``layout`` as the block's: the constraints' block order and rows; returns
+        (equality rows, inequality rows) of the block."""
         first = "eq" if self.equality_first else "ineq"
         self._order = sorted(range(len(layout)), key=lambda i: layout[i][0] != first)
-        self._starts = [0] * len(layout)
+        places: list[tuple[str, int, slice]] = [("", 0, slice(0))] * len(layout)
         at = 0
         for i in self._order:
-            self._starts[i] = at
-            at += layout[i][1]
+            kind, n = layout[i]
+            places[i] = (kind, n, slice(at, at + n))
+            at += n
+        self._places = places
+        self._views_of = None  # bound at the first write
         self.layout = layout
         n_eq = sum(n for kind, n in layout if kind == "eq")
         return n_eq, at - n_eq
@@ -125,16 +133,33 @@ class PythonRows:
         assert self.layout is not None
         return [self.layout[i][0] == "eq" for i in self._order for _ in range(self.layout[i][1])]
 
-    def write(self, rows: Sequence[Rows], A: Array, upper: Array, lower: Array) -> None:
-        """``rows`` (of the block's layout) into the block: ``A`` (k, nx) its rows' matrix,
-        ``upper``, ``lower`` (k,) their bounds (an inequality's lower bound stays -inf)."""
-        for i, r in enumerate(rows):
-            at = self._starts[i]
-            n = r.v.shape[0]
-            A[at : at + n] = r.M
-            upper[at : at + n] = r.v
-            if r.kind == "eq":
-                lower[at : at + n] = r.v
+    def write(self, rows: Sequence[Rows], A: Array, upper: Array, lower: Array) -> bool:
+        """``rows`` into the block when they have its layout (kinds and row counts): ``A``
+        (k, nx) its rows' matrix, ``upper``, ``lower`` (k,) their bounds (an inequality's
+        lower bound stays -inf); False when they do not (the block must be made again for
+        :meth:`layout_of` ``rows``, and written again: part of it may be written)."""
+        if self.layout is None:
+            return False
+        if A is not self._views_of:  # a new block: each constraint's views of it, once
+            self._bind(A, upper, lower)
+        for r, (kind, n, A_i, upper_i, lower_i) in zip(rows, self._views, strict=True):
+            v = r.v
+            if r.kind != kind or v.shape[0] != n:
+                return False
+            A_i[...] = r.M  # into a view: cheaper than a slice assignment, every step
+            upper_i[...] = v
+            if lower_i is not None:
+                lower_i[...] = v
+        return True
+
+    def _bind(self, A: Array, upper: Array, lower: Array) -> None:
+        """Each constraint's views of the block ``A``, ``upper``, ``lower`` (its lower bounds
+        only for an equality), in the controller's order."""
+        self._views = [
+            (kind, n, A[at], upper[at], lower[at] if kind == "eq" else None)
+            for kind, n, at in self._places
+        ]
+        self._views_of = A
 
     # -- the margins ------------------------------------------------------------------
 

@@ -5,12 +5,11 @@ correction rounds: ``group`` and ``post`` after each solve, ``correct`` per roun
 the rounds of a robot whose kinematics is Python's.
 
 They call the kernels of :mod:`qpucm.kernels.inside_qp`, :mod:`qpucm.kernels.geometry`,
-:mod:`qpucm.kernels.paths` and :mod:`qpucm.kernels.hexapod_state`, so the compiled step and
-the reference objects compute the same numbers in the same order (their commands agree to
-1e-8 relative, as ``tests/test_compiled_step.py`` asserts). Their data live in two float64
-vectors laid out by :class:`Layout`: ``P`` (parameters, fixed for a controller) and ``W``
-(the step's workspace), with the offsets ``off`` (int64). Matrices inside them are
-row-major views. Units as in :mod:`qpucm.kernels.inside_qp`.
+:mod:`qpucm.kernels.paths`, :mod:`qpucm.kernels.hexapod_state` and the plug-ins'
+(:mod:`qpucm.kernels.plugins`): the commands agree with the reference objects' to 1e-8
+relative (``tests/test_compiled_step.py``). Data: two float64 vectors laid out by
+:class:`Layout`, ``P`` (parameters) and ``W`` (the step's workspace), with the offsets
+``off`` (int64); matrices are row-major views. Units as in :mod:`qpucm.kernels.inside_qp`.
 """
 
 from __future__ import annotations
@@ -34,26 +33,23 @@ Arr = np.ndarray  # the kernels' arrays (float64, C order), for short signatures
 #: Robot kinds: kinematics from the caller (Python), the ideal robot, the SpaceFab kernels.
 EXTERNAL, IDEAL, HEXAPOD = 0, 1, 2
 
-# _NO_HEXAPOD: ``legs`` is None for every robot but the hexapod, and numba prunes the
-# branches under ``legs is None`` for that argument type before typing them: the step of
-# the ideal robot or the Panda is its own specialisation of these kernels, which does not
-# compile the hexapod's kinematics (about 30 % of a first run's compiling). The hexapod
-# branches' ``legs is None`` exits are never taken (CompiledStep passes its legs).
+# _NO_HEXAPOD: ``legs`` is None for every robot but the hexapod; numba prunes the branches
+# under ``legs is None`` before typing them, so the other robots' specialisation does not
+# compile the hexapod's kinematics (about 30 % of a first run's compiling).
 
 # scalar slots at the start of P
 (EPS_T, EPS_J, DT, LAM, RHO, BOUND, BOUND_MON, THROUGH, STROKE_M, COND_MAX, RES_TOL,
  KIND, RCM, BOX, LIMITS, NV, K, CHECK_J, RCOND, MEASURED, TOL, SEED, T_NOW, D_MIN,
- D_CRI) = range(25)  # fmt: skip
-N_SCALARS = 25
+ D_CRI, PLUG_CORR) = range(26)  # fmt: skip
+N_SCALARS = 26
 
 # step's modes: begin's three, then the solves alone; then the two halves of a FULL step
 # around the Python of constraints that have no kernel (:class:`qpucm.controllers.
 # python_rows.PythonRows`): the kinematics and the monitor, then the problem and its solves
 FULL, MONITOR, BUILD, SOLVE, SENSE, BUILD_SOLVE = 0, 1, 2, 3, 4, 5
-# post's operations
-ACCEPT, ACCEPT_REFINE, NEEDS_CORRECTION, FORGET, RECORD = 0, 1, 2, 3, 4
-# correct's operations
-MOTION, ROUND, ROUND_RECORD = 0, 1, 2
+ACCEPT, ACCEPT_REFINE, NEEDS_CORRECTION, FORGET, RECORD = 0, 1, 2, 3, 4  # post's operations
+MOTION, ROUND, ROUND_RECORD = 0, 1, 2  # correct's operations
+UNSETTLED_ROUND, SETTLED_ROUND, BAD_CORRECTION = 0, 1, 2  # its results (or -a motion's status)
 
 # begin's codes (bits)
 NOT_THROUGH, JUMPED, LATERAL_LOW, STROKE_LOW, JACOBIAN_BAD, KIN_FAILED = 1, 2, 4, 8, 16, 32
@@ -64,10 +60,8 @@ PLUG_LOW, BAD_PLUG = 256, 512
 
 
 class Layout:
-    """Where each quantity lives in ``P`` and ``W``, for ``nv`` joints and ``k`` lateral rows.
-
-    ``offsets[name]`` is an index into ``off``; ``views(P, W)`` gives numpy views by name.
-    """
+    """Where each quantity lives in ``P`` and ``W``, for ``nv`` joints and ``k`` lateral rows
+    (``index[name]`` is its index into ``off``)."""
 
     P_FIELDS = (
         ("tool", kg.TOOL_SIZE), ("tip", 3), ("centre", 3), ("D", 6), ("law", 7),
@@ -268,11 +262,14 @@ def post(
 ) -> float:  # fmt: skip
     """After a solve. :data:`ACCEPT`/:data:`ACCEPT_REFINE`: the residual of ``x`` (row units;
     +inf when not finite); within tolerance, ``best = x`` and, to refine, the next linear
-    term ``f = c - low @ x``. :data:`NEEDS_CORRECTION`: 1.0 when the lateral rows need
-    correcting for ``best``. :data:`FORGET`/:data:`RECORD`: the mismatch history after the
-    step (:class:`qpucm.qp.corrections.MismatchHistory`)."""
+    term ``f = c - low @ x``. :data:`NEEDS_CORRECTION`: 1.0 when the rows need correcting
+    for ``best`` (always with a correcting plug-in, ``P[PLUG_CORR]``, as
+    :func:`qpucm.qp.corrections.correctable` says). :data:`FORGET`/:data:`RECORD`: the
+    mismatch history (:class:`qpucm.qp.corrections.MismatchHistory`)."""
     nv = int(P[NV])
     if op == NEEDS_CORRECTION:
+        if P[PLUG_CORR] != 0.0:
+            return 1.0
         snap = _v(W, off, O_SEEN if P[MEASURED] != 0.0 else O_TRUTH, kg.SNAP_SIZE)
         best = _v(W, off, O_BEST, nv)
         needs = kq.needs_correction(
@@ -331,15 +328,16 @@ def motion(
 
 @njit
 def correct(
-    P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr | None, st: Arr, upper: Arr, lower: Arr, acc: Arr,
-    out: Arr, watch: Arr, op: int,
+    P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr | None, st: Arr, plug: Arr, pio: Arr,
+    upper: Arr, lower: Arr, acc: Arr, out: Arr, watch: Arr, op: int,
 ) -> int:  # fmt: skip
     """:data:`MOTION`: the snapshot after the step ``best`` (:func:`motion`). :data:`ROUND`:
-    then a correction round: the mismatch of ``best``, settled (moved < 1e-5 mm since the
-    last: 1, else 0) or the rows corrected by it (:data:`ROUND_RECORD`: settled, the history,
-    the twist, the record's :func:`summary` in ``out`` and the step counted in the progress
-    watch ``watch`` too, as a FULL step that settled leaves them). A failure of the
-    hexapod's motion returns ``-status``."""
+    then a round: the mismatch of ``best`` and the plug-ins' corrections, settled when none
+    moved by 1e-5 mm (:data:`SETTLED_ROUND`), else every row corrected; with
+    :data:`ROUND_RECORD`, settled also leaves the history, the twist, ``out``'s
+    :func:`summary` and the progress watch as a FULL step does. :data:`BAD_CORRECTION`: a
+    plug-in's correction is not finite (its index in ``W[off[O_DIAG] + 1]``). A failed
+    hexapod motion returns ``-status``."""
     status = motion(P, W, off, q, legs, st)
     if status:
         return -status
@@ -349,12 +347,24 @@ def correct(
     measured = P[MEASURED] != 0.0
     snap = _v(W, off, O_SEEN if measured else O_TRUTH, kg.SNAP_SIZE)
     mm = _v(W, off, O_MM, 3)
+    J, best = _m(W, off, O_J, 6, nv), _v(W, off, O_BEST, nv)
     kq.mismatch(
         snap, _v(W, off, O_NXT, kg.SNAP_SIZE), _m(W, off, O_BL, 2, 6), _v(W, off, O_PD, 2),
-        _v(W, off, O_G, 6), _m(W, off, O_J, 6, nv), _v(W, off, O_BEST, nv), P[DT], mm,
+        _v(W, off, O_G, 6), J, best, P[DT], mm,
     )  # fmt: skip
+    n_box = nv if P[BOX] != 0.0 else 0
+    plugged = 0.0
+    if P[PLUG_CORR] != 0.0:  # at the pose the rows were built at (build's Rs, ps)
+        plugged = kplug.correct_rows(
+            plug, pio, _m(W, off, O_RM if measured else O_R, 3, 3),
+            _v(W, off, O_PM if measured else O_P, 3), J, q, P[DT], _m(W, off, O_RN, 3, 3),
+            _v(W, off, O_PN, 3), best, upper, n_box,
+        )  # fmt: skip
+        if plugged < 0.0:
+            W[off[O_DIAG] + 1] = -1.0 - plugged
+            return BAD_CORRECTION
     seen = _v(W, off, O_SEENM, 4)
-    moved = 0.0  # the largest |mm - seen| (|mm| without a seen one), in loops: array
+    moved = plugged  # the largest |mm - seen| (|mm| without a seen one), in loops: array
     for i in range(3):  # expressions cost seconds of compiling
         d = abs(mm[i] - seen[1 + i]) if seen[0] != 0.0 else abs(mm[i])
         moved = d if d > moved else moved
@@ -364,11 +374,13 @@ def correct(
         seen[1 + i] = mm[i]
     if not settled:
         set_rhs(P, W, off, upper, lower, True)
+        if P[PLUG_CORR] != 0.0:
+            kplug.apply_corrections(plug, pio, upper, lower, n_box)
     elif op == ROUND_RECORD:
         record_history(W, off, True)
         step_twist(P, W, off)
         summary(P, W, off, q, acc, out, watch, True)
-    return 1 if settled else 0
+    return SETTLED_ROUND if settled else UNSETTLED_ROUND
 
 
 @inline
@@ -410,7 +422,7 @@ def out_size(nv: int) -> int:
 
 
 # solve_step's results
-NOT_FOUND, SETTLED, UNSETTLED, NEEDS_ROUNDS, MOTION_FAILED = 0, 1, 2, 3, 4
+NOT_FOUND, SETTLED, UNSETTLED, NEEDS_ROUNDS, MOTION_FAILED, BAD_ROUND = 0, 1, 2, 3, 4, 5
 
 
 @njit
@@ -456,17 +468,16 @@ def _accepted(
 
 @inline
 def solve_step(
-    P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr | None, st: Arr, H: Arr, f: Arr, A: Arr, upper: Arr,
-    lower: Arr, x: Arr, fn: Arr, mem: Arr, settings: Arr, acc: Arr, out: Arr, watch: Arr,
-    refinements: int, corrections: int,
+    P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr | None, st: Arr, plug: Arr, pio: Arr, H: Arr,
+    f: Arr, A: Arr, upper: Arr, lower: Arr, x: Arr, fn: Arr, mem: Arr, settings: Arr, acc: Arr,
+    out: Arr, watch: Arr, refinements: int, corrections: int,
 ) -> int:  # fmt: skip
-    """The step's solves with second-order corrections of the lateral rows, seeded by the
-    last two steps' mismatches (:meth:`qpucm.controllers.qp.QPController._solve`).
-
-    Returns :data:`NOT_FOUND` (``out``'s failed solve is the outcome), :data:`SETTLED`,
-    :data:`UNSETTLED` (the corrections ran out: the caller checks the predicted margin),
-    :data:`NEEDS_ROUNDS` (an EXTERNAL robot: the caller runs the rounds, whose motion its
-    kinematics gives) or :data:`MOTION_FAILED` (the hexapod's motion failed in a round)."""
+    """The step's solves with second-order corrections, the lateral rows' seeded by the last
+    two steps' mismatches (:meth:`qpucm.controllers.qp.QPController._solve`). Returns
+    :data:`NOT_FOUND` (``out``'s failed solve is the outcome), :data:`SETTLED`,
+    :data:`UNSETTLED` (the rounds ran out: the caller checks the predicted margin),
+    :data:`NEEDS_ROUNDS` (an EXTERNAL robot: the caller runs the rounds),
+    :data:`MOTION_FAILED` or :data:`BAD_ROUND` (:func:`correct`'s BAD_CORRECTION)."""
     if not group(P, W, off, H, f, A, upper, lower, x, fn, mem, settings, acc, out,
                  daqp_c.ALL, refinements):  # fmt: skip
         out[OUT_FLAG], out[OUT_ITER], out[OUT_RES] = out[FAIL_FLAG], out[FAIL_ITER], out[FAIL_RES]
@@ -481,10 +492,12 @@ def solve_step(
     settled = False
     nv = int(P[NV])
     for _ in range(corrections):
-        status = correct(P, W, off, q, legs, st, upper, lower, acc, out, watch, ROUND)
+        status = correct(P, W, off, q, legs, st, plug, pio, upper, lower, acc, out, watch, ROUND)
         if status < 0:
             return MOTION_FAILED
-        settled = status == 1
+        if status == BAD_CORRECTION:
+            return BAD_ROUND
+        settled = status == SETTLED_ROUND
         if settled:
             break
         f[:] = _v(W, off, O_C, nv)
@@ -519,18 +532,16 @@ def step(
     settings: Arr, acc: Arr, out: Arr, watch: Arr, refinements: int, corrections: int,
     mode: int, dt: float, cond_max: float, t_now: float, measured: float, s_prev: float,
 ) -> int:  # fmt: skip
-    """The step's one entry point. :data:`FULL`: :func:`begin` and, when it flags nothing,
-    :func:`solve_step` in the same call; :data:`MONITOR` or :data:`BUILD`: begin alone;
-    :data:`SOLVE`: solve_step alone. Returns begin's codes (nothing solved), or
-    :data:`SOLVED` | solve_step's result; ``acc[ACC_BEGUN]`` is when begin ended (the clock
-    of ``time.perf_counter``), ``acc[ACC_SOLVE]`` the solve seconds, and the step's solves
-    and iterations (zeroed by any mode but SOLVE, which follows a BUILD). A FULL step that
-    settled also counts itself in the progress watch ``watch`` (:func:`summary`). One entry
-    point, so that numba compiles and optimises the call graph once. :data:`SENSE` then
-    :data:`BUILD_SOLVE` make a FULL step in two calls. The step's inputs,
-    written to ``P`` first (scalar arguments: cheaper from Python than numpy's item
-    assignments): the period ``dt`` (s), ``cond_max``, the time ``t_now`` (s), ``measured``
-    (1.0: the measured pose ``Rm``, ``pm`` is in ``W``) and the path's ``s_prev`` (m)."""
+    """The step's one entry point (numba compiles its call graph once). :data:`FULL`:
+    :func:`begin` and, when it flags nothing, :func:`solve_step`; :data:`MONITOR` or
+    :data:`BUILD`: begin alone; :data:`SOLVE`: solve_step alone; :data:`SENSE` then
+    :data:`BUILD_SOLVE`: a FULL step in two calls. Returns begin's codes (nothing solved),
+    or :data:`SOLVED` | solve_step's result; ``acc[ACC_BEGUN]`` is begin's end
+    (``time.perf_counter``'s clock), ``acc[ACC_SOLVE]`` the solve seconds, then the solves
+    and iterations (zeroed but in SOLVE). A FULL step that settled counts itself in the
+    progress watch ``watch`` (:func:`summary`). Scalar inputs, written to ``P`` first: the
+    period ``dt`` (s), ``cond_max``, ``t_now`` (s), ``measured`` (1.0: ``Rm``, ``pm`` in
+    ``W``) and the path's ``s_prev`` (m)."""
     P[DT], P[COND_MAX], P[T_NOW], P[MEASURED] = dt, cond_max, t_now, measured
     P[off[O_LAW]] = s_prev
     if mode != SOLVE:
@@ -541,8 +552,8 @@ def step(
         if code != 0 or (mode != FULL and mode != BUILD_SOLVE):
             return code
     acc[ACC_SOLVE] = 0.0
-    got = solve_step(P, W, off, q, legs, st, H, f, A, upper, lower, x, fn, mem, settings, acc,
-                     out, watch, refinements, corrections)  # fmt: skip
+    got = solve_step(P, W, off, q, legs, st, plug, pio, H, f, A, upper, lower, x, fn, mem,
+                     settings, acc, out, watch, refinements, corrections)  # fmt: skip
     summary(P, W, off, q, acc, out, watch, got == SETTLED and mode != SOLVE)
     return SOLVED | got
 

@@ -27,6 +27,7 @@ from qpucm.report.bench_report import (
     render_markdown,
 )
 from qpucm.report.bench_rows import SCENES, Budget, RowRun, RowSpec, Scene, plan_rows
+from qpucm.report.bench_walls import mark_variants, wall_specs
 from qpucm.report.markdown import machine_line
 from qpucm.report.pink_ref import pink_rows
 from qpucm.report.timing import TURNS_NOTE, run_in_turns
@@ -129,6 +130,12 @@ def open_rows(budget: Budget, chunk: int = CHUNK) -> list[dict[str, Any]]:
     return run_group(specs, budget, chunk, progress=False)
 
 
+def walls_rows(budget: Budget, chunk: int = CHUNK) -> list[dict[str, Any]]:
+    """The walls' rows (:mod:`qpucm.report.bench_walls`), in turns."""
+    specs = wall_specs()
+    return mark_variants(run_group(specs, budget, chunk, progress=False), specs)
+
+
 def run_bench(quick: bool = False, progress: bool = True) -> list[dict[str, Any]]:
     """The per-step rows (a list of dicts with ``robot``, ``controller``, ``solver``,
     ``engine``, ``step_us`` {median, p90, p99}, ``samples_us`` ...), as the notebooks use
@@ -162,6 +169,7 @@ def bench_all(
     out["per_step"] = per_step_rows(budget, only, progress, chunk)
     wants_open = extras or any("open" in p for p in only)
     out["open_engine"] = open_rows(budget, chunk) if wants_open else []
+    out["walls"] = walls_rows(budget, chunk) if wants_open else []
     wants_instruments = extras or any("instrument" in p for p in only)
     out["instruments"] = instrument_rows(budget, chunk) if wants_instruments else []
     out["scaling"] = scaling_rows(budget, chunk) if extras else []

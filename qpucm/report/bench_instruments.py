@@ -4,10 +4,10 @@ Two groups, each run in turns in one process (:func:`qpucm.report.timing.run_in_
 that the ratios within a group are of one run:
 
 * **two instruments against one** (:data:`TWO_SCENARIO`): the coupled QP over both ideal
-  robots' joints, against its first instrument alone on the reference step, on ``auto`` and,
-  without its cone canal, on the compiled step. The coupled QP runs on the reference step
-  (there is no compiled coupled step), and so does the instrument alone with its canal: the
-  canal has a second-order correction, which only the reference step makes.
+  robots' joints, against its first instrument alone on the reference step, on ``auto`` (the
+  compiled step, its cone canal a plug-in: :mod:`qpucm.kernels.ports`) and, without its cone
+  canal, on the compiled step. The coupled QP runs on the reference step (there is no
+  compiled coupled step).
 * **what a mesh adds** (:data:`MESH_SCENARIO`): its one instrument with its vessel mesh
   (20,000 triangles) and with the obstacle removed, both on ``auto``: the compiled step, the
   mesh's rows plain Python (:mod:`qpucm.controllers.python_rows`). The obstacle constraint
@@ -430,7 +430,11 @@ def instrument_figures(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "one_compiled_engine": (fast or {}).get("engine_used", ""),
     }
     two["coupled_over_one_reference"] = two["coupled_us"] / two["one_reference_us"]
-    two["coupled_over_one_fast"] = two["coupled_us"] / two["one_compiled_no_canal_us"]
+    # the fast engine's one instrument: with its canal where auto compiled it, else without
+    with_canal = two["one_auto_engine"] == "compiled"
+    two["one_fast_us"] = two["one_auto_us"] if with_canal else two["one_compiled_no_canal_us"]
+    two["one_fast_with_canal"] = with_canal
+    two["coupled_over_one_fast"] = two["coupled_us"] / two["one_fast_us"]
     return {"two_instruments": two, "mesh": _mesh_figures(rows)}
 
 
@@ -517,7 +521,9 @@ def _two_lines(two: dict[str, Any]) -> list[str]:
         f"the reference step (ratio {_f(two['coupled_over_one_reference'], '.2f')}), "
         f"{_f(two['one_auto_us'])} us on auto (which ran the {two['one_auto_engine'] or '-'} "
         f"step), {_f(two['one_compiled_no_canal_us'])} us on the compiled step without its "
-        f"cone canal (ratio {_f(two['coupled_over_one_fast'], '.1f')}: the target's figure)."
+        f"cone canal; the target's figure, over the fast engine's step "
+        f"{'with' if two.get('one_fast_with_canal') else 'without'} its canal: "
+        f"{_f(two['coupled_over_one_fast'], '.1f')}."
     ]
 
 

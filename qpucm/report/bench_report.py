@@ -9,6 +9,7 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 from qpucm.report.bench_instruments import instrument_figures, instrument_lines
+from qpucm.report.bench_walls import wall_figures, wall_lines, wall_targets
 
 #: The targets of issue 12: (key, statement, limit, True when the figure must be <= limit).
 TARGETS = {
@@ -154,6 +155,8 @@ def ratios(out: dict[str, Any]) -> dict[str, Any]:
         }
     res.update(pink_constraint_ratios(out))
     res.update(open_ratios(out))
+    if out.get("walls"):
+        res["walls"] = wall_figures(out["walls"])
     if out.get("instruments"):
         res["instruments"] = instrument_figures(out["instruments"])
     res["wall_6000_steps_s"] = {
@@ -221,6 +224,7 @@ def targets(out: dict[str, Any], res: dict[str, Any]) -> list[dict[str, Any]]:
         native = _row(rows, scene=scene, solver="osqp", engine="reference")
         got.append(_check("qpsolvers_over_native_osqp", osqp, scene, _run_note(native, quick)))
     got += _open_targets(res)
+    got += wall_targets(res.get("walls") or {})
     got += instrument_targets(res)
     st = res.get("startup_s", {})
     got.append(_check("cold_start_s", st.get("cold", math.nan)))
@@ -247,10 +251,11 @@ def instrument_targets(res: dict[str, Any]) -> list[dict[str, Any]]:
     (``res["instruments"]``)."""
     figs = res.get("instruments") or {}
     two, mesh = figs.get("two_instruments", {}), figs.get("mesh", {})
+    canal = "with" if two.get("one_fast_with_canal") else "without"
     where_two = (
         f"endonasal-2: the coupled QP on the {two.get('coupled_engine') or '?'} step (there is "
-        "no compiled coupled step) over one instrument on the compiled step, without its cone "
-        "canal (only the reference step runs a canal)"
+        f"no compiled coupled step) over one instrument on the compiled step, {canal} its cone "
+        "canal"
     )
     like = two.get("coupled_over_one_reference", math.nan)
     note = f"; both on the reference step: {like:.3g}" if math.isfinite(like) else ""
@@ -383,7 +388,7 @@ def render_markdown(out: dict[str, Any]) -> str:
     ]
     lines += [_per_step_line(r) for r in out["per_step"]]
     lines += ["", *order_paragraph(out["per_step"])]
-    lines += _open_engine(out) + instrument_lines(out)
+    lines += _open_engine(out) + wall_lines(out.get("walls") or []) + instrument_lines(out)
     lines += _scaling(out) + _walls(out) + _pink(out) + _pink_constraint(out) + _startup(out)
     lines += ["## Targets", ""]
     lines += [f"- {t['target']}: {t['text']}" for t in out["ratios"]["targets"]]
