@@ -185,8 +185,9 @@ class ConeForm(KernelConstraint):
     def angle(self, pose: Pose) -> Array:
         """(3,): the axis' angle to the normal (rad), ``n . u``, through (1.0) or not."""
         out = np.empty(3)
-        R = np.ascontiguousarray(pose.R, dtype=np.float64)
-        kcone.angle(R, np.ascontiguousarray(pose.p, dtype=np.float64), self.params, out)
+        R = np.require(pose.R, dtype=np.float64, requirements=["C", "W"])
+        p = np.require(pose.p, dtype=np.float64, requirements=["C", "W"])
+        kcone.angle(R, p, self._values, out)
         return out
 
     def graded_at(self, R: Array, p: Array, q: Array, m: float) -> Margin:

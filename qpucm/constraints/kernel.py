@@ -114,7 +114,10 @@ class KernelConstraint:
         self.name, self.kind, self.n_rows = name, kind, n_rows
         self.quantity, self.unit = quantity, unit
         # at least one slot: a C array of no entries is no array
-        self.params = values if values.size else np.zeros(1)
+        # the functions get a writable copy (a read-only array is another numba type, which
+        # would compile every kernel they call again); the public view is read-only
+        self._values = values if values.size else np.zeros(1)
+        self.params = self._values.view()
         self.params.flags.writeable = False
         self.n_params = values.size
         self.instrument = instrument
@@ -137,9 +140,8 @@ class KernelConstraint:
         inst = state.instruments[self.instrument]
         nv = inst.J.shape[1]
         M, v = np.zeros((self.n_rows, nv)), np.zeros(self.n_rows)
-        q = np.ascontiguousarray(inst.q, dtype=np.float64)
-        R, p = _c(inst.pose.R), _c(inst.pose.p)
-        self._rows(R, p, _c(inst.J), q, float(state.dt), self.params, M, v)
+        q, R, p = _c(inst.q), _c(inst.pose.R), _c(inst.pose.p)
+        self._rows(R, p, _c(inst.J), q, float(state.dt), self._values, M, v)
         wide = state.widen(M, self.instrument) if state.nx != nv else M
         return Rows(self.kind, wide, v, name=self.name)  # type: ignore[arg-type]
 
@@ -152,10 +154,9 @@ class KernelConstraint:
         inst, nxt = state.instruments[self.instrument], after.instruments[self.instrument]
         M = _c(rows.M[:, inst.columns])
         out = np.empty(self.n_rows)
-        q = np.ascontiguousarray(inst.q, dtype=np.float64)
-        step = np.ascontiguousarray(np.asarray(x, dtype=np.float64)[inst.columns])
+        q, step = _c(inst.q), _c(np.asarray(x, dtype=np.float64)[inst.columns])
         self._correct(
-            _c(inst.pose.R), _c(inst.pose.p), _c(inst.J), q, float(state.dt), self.params, M,
+            _c(inst.pose.R), _c(inst.pose.p), _c(inst.J), q, float(state.dt), self._values, M,
             _c(rows.v), _c(nxt.pose.R), _c(nxt.pose.p), step, out,
         )  # fmt: skip
         return Rows(self.kind, rows.M, out, name=self.name)  # type: ignore[arg-type]
@@ -167,8 +168,7 @@ class KernelConstraint:
 
     def margin_at(self, R: Array, p: Array, q: Array) -> Margin:
         """Its true margin at the pose ``world <- R_e = (R, p)`` and joint values ``q``."""
-        q64 = np.ascontiguousarray(q, dtype=np.float64)
-        return self.graded(float(self._margin(_c(R), _c(p), q64, self.params)))
+        return self.graded(float(self._margin(_c(R), _c(p), _c(q), self._values)))
 
     def graded(self, m: float) -> Margin:
         """The :class:`Margin` of the margin function's value ``m`` (SI; the bound is 0)."""
@@ -199,7 +199,8 @@ class KernelConstraint:
 
 
 def _c(a: Array) -> Array:
-    return np.ascontiguousarray(a, dtype=np.float64)
+    """``a`` as the functions take it: float64, C order, writable (copied only if not)."""
+    return np.require(a, dtype=np.float64, requirements=["C", "W"])
 
 
 def _jitted(fn: Callable[..., Any]) -> Any:

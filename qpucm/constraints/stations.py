@@ -75,8 +75,9 @@ class StationsForm(KernelConstraint):
         """(N, 3) per station: ``||d_i||`` (m), through (1.0) or not (0.0), the closest
         point's arc length (m), at ``pose`` (world <- R_e)."""
         out = np.empty((self.n_stations, 3))
-        R = np.ascontiguousarray(pose.R, dtype=np.float64)
-        kports.laterals(R, np.ascontiguousarray(pose.p, dtype=np.float64), self.params, out)
+        R = np.require(pose.R, dtype=np.float64, requirements=["C", "W"])
+        p = np.require(pose.p, dtype=np.float64, requirements=["C", "W"])
+        kports.laterals(R, p, self._values, out)
         return out
 
     def graded_at(self, R: Array, p: Array, q: Array, m: float) -> Margin:
