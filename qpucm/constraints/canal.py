@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from qpucm.constraints.base import Margin, Rows
+from qpucm.constraints.kernel import Forms
 from qpucm.constraints.port import UCMPort
 from qpucm.constraints.stations import StationsForm, station_form
 from qpucm.exceptions import ConfigError
@@ -68,7 +69,7 @@ class Canal:
             UCMPort.at(c[k], n[k], float(r[k]), f"{name}@station {k}", facets)
             for k in range(len(c))
         ]
-        self._forms: dict[int, tuple[Tool, StationsForm | None]] = {}
+        self._forms: Forms = {}
 
     @classmethod
     def along(

@@ -33,7 +33,7 @@ import math
 import numpy as np
 
 from qpucm.constraints.base import Margin, Rows
-from qpucm.constraints.kernel import KernelConstraint
+from qpucm.constraints.kernel import BuiltInForm, Forms, form_for
 from qpucm.constraints.lateral import THROUGH_TOLERANCE, polygon_normals, through_precondition
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
@@ -95,18 +95,15 @@ class DirectionCone:
         self.rho = math.sin(alpha) * math.cos(math.pi / facets)
         self.plane = orthogonal_basis(incision.normal)  # B_n (2, 3), world
         self.instrument = instrument
-        self._forms: dict[int, tuple[Tool, ConeForm | None]] = {}
+        self._forms: Forms = {}
 
     def snapshot(self, state: State) -> Snapshot:
         return state.snapshot(self.incision, self.instrument)
 
     def kernel_form(self, tool: Tool) -> ConeForm | None:
         """This cone as a plug-in for ``tool`` (None for a tool without kernel parameters)."""
-        hit = self._forms.get(id(tool))
-        if hit is not None and hit[0] is tool:
-            return hit[1]
-        form = ConeForm(self, tool) if getattr(tool, "kernel_params", None) is not None else None
-        self._forms[id(tool)] = (tool, form)
+        form = form_for(tool, self._forms, lambda: ConeForm(self, tool))
+        assert form is None or isinstance(form, ConeForm)
         return form
 
     def _form(self, state: State) -> ConeForm | None:
@@ -165,7 +162,7 @@ class DirectionCone:
         return why
 
 
-class ConeForm(KernelConstraint):
+class ConeForm(BuiltInForm):
     """The kernel form of a :class:`DirectionCone` for one tool (see the module)."""
 
     def __init__(self, cone: DirectionCone, tool: Tool) -> None:
@@ -176,28 +173,13 @@ class ConeForm(KernelConstraint):
             cone.normals, THROUGH_TOLERANCE,
         )  # fmt: skip
         super().__init__(
-            cone.name, "ineq", len(cone.normals), kcone.rows, kcone.margin, params,
+            cone, tool, "ineq", len(cone.normals), kcone.rows, kcone.margin, params,
             "axis angle", "rad", correct=kcone.correct, entry=kcone.entry,
             instrument=cone.instrument,
         )  # fmt: skip
-        self.cone, self.tool = cone, tool
 
     def angle(self, pose: Pose) -> Array:
         """(3,): the axis' angle to the normal (rad), ``n . u``, through (1.0) or not."""
         out = np.empty(3)
-        R = np.require(pose.R, dtype=np.float64, requirements=["C", "W"])
-        p = np.require(pose.p, dtype=np.float64, requirements=["C", "W"])
-        kcone.angle(R, p, self._values, out)
+        kcone.angle(*self.pose_arrays(pose), self._values, out)
         return out
-
-    def graded_at(self, R: Array, p: Array, q: Array, m: float) -> Margin:
-        """The cone's own margin at the pose (R, p) (a breach's message)."""
-        return self.cone.margin(self._state(R, p, q))
-
-    def why_not_graded(self, R: Array, p: Array, q: Array) -> str:
-        """Why the margin at (R, p) is not a number: the cone's precondition."""
-        return self.cone.precondition(self._state(R, p, q)) or f"{self.name}: margin nan"
-
-    def _state(self, R: Array, p: Array, q: Array) -> State:
-        pose = Pose(np.array(R, dtype=float), np.array(p, dtype=float))
-        return State.single(self.tool, np.asarray(q), pose, np.zeros((6, 0)), 0.0, nv=0)

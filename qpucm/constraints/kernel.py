@@ -44,18 +44,20 @@ caches on disk with the kernels.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numba
 import numpy as np
 
 from qpucm.constraints.base import Margin, Rows
 from qpucm.exceptions import ConfigError
+from qpucm.geometry.se3 import Pose
+from qpucm.geometry.tools import Tool
 from qpucm.kernels import plugins as kp
+from qpucm.tasks.state import State
 
 if TYPE_CHECKING:
     from qpucm.geometry.se3 import Array
-    from qpucm.tasks.state import State
 
 _ENTRY = kp.ENTRY_SIGNATURE
 KINDS = ("eq", "ineq")
@@ -203,6 +205,60 @@ def _c(a: Array) -> Array:
     return np.require(a, dtype=np.float64, requirements=["C", "W"])
 
 
+class Wall(Protocol):
+    """What a built-in's kernel form reads of its constraint object: its name, its margin
+    and its precondition, on a :class:`~qpucm.tasks.state.State`."""
+
+    name: str
+
+    def margin(self, state: State) -> Margin: ...
+    def precondition(self, state: State) -> str: ...
+
+
+class BuiltInForm(KernelConstraint):
+    """The kernel form of a built-in constraint object (``wall``: a port, a canal, a cone)
+    for one tool: a :class:`KernelConstraint` whose breaches and NaN margins are named as
+    the object names them at the pose (its own margin, its precondition)."""
+
+    def __init__(self, wall: Wall, tool: Tool, *args: Any, **kwargs: Any) -> None:
+        super().__init__(wall.name, *args, **kwargs)
+        self.wall, self.tool = wall, tool
+
+    def graded_at(self, R: Array, p: Array, q: Array, m: float) -> Margin:
+        """The object's own margin at the pose (R, p) (a breach's message), as the reference
+        monitor grades it."""
+        return self.wall.margin(self._state(R, p, q))
+
+    def why_not_graded(self, R: Array, p: Array, q: Array) -> str:
+        """Why the margin at (R, p) is not a number: the object's precondition."""
+        return self.wall.precondition(self._state(R, p, q)) or f"{self.name}: margin nan"
+
+    def _state(self, R: Array, p: Array, q: Array) -> State:
+        pose = Pose(np.array(R, dtype=float), np.array(p, dtype=float))
+        J = np.zeros((6, 0))  # a margin and a precondition read the pose alone
+        return State.single(self.tool, np.asarray(q), pose, J, 0.0, nv=0)
+
+    @staticmethod
+    def pose_arrays(pose: Pose) -> tuple[Array, Array]:
+        """``pose``'s (R, p) as the functions take them."""
+        return _c(pose.R), _c(pose.p)
+
+
+#: A built-in's kernel forms, one per tool it was asked for (None: no kernel parameters).
+Forms = dict[int, tuple[Tool, "BuiltInForm | None"]]
+
+
+def form_for(tool: Tool, forms: Forms, make: Callable[[], BuiltInForm]) -> BuiltInForm | None:
+    """The kernel form for ``tool`` from the cache ``forms``, made by ``make`` the first time
+    (None when the tool has no kernel parameters: a spline tool keeps the object's formulas)."""
+    hit = forms.get(id(tool))
+    if hit is not None and hit[0] is tool:
+        return hit[1]
+    form = make() if getattr(tool, "kernel_params", None) is not None else None
+    forms[id(tool)] = (tool, form)
+    return form
+
+
 def _jitted(fn: Callable[..., Any]) -> Any:
     """``fn`` as a numba dispatcher (itself when it is one already)."""
     if isinstance(fn, numba.core.registry.CPUDispatcher):
@@ -254,7 +310,7 @@ def not_finite_fault(c: KernelConstraint, pio: Array, plug_row: Array) -> str:
     """Why plug-in ``c``'s last rows (in ``pio``) cannot enter the QP: the first value that
     is not finite, named as :meth:`qpucm.constraints.base.Rows.fault` names it."""
     nv, nq, k = int(plug_row[kp.PL_NV]), int(plug_row[kp.PL_NQ]), int(plug_row[kp.PL_K])
-    _, _, _, om, ov, end, _ = kp.io_offsets(nv, nq, k)
+    _, _, _, om, ov, end, _, _ = kp.io_offsets(nv, nq, k)
     at = int(plug_row[kp.PL_AT])
     M, v = pio[at + om : at + ov].reshape(k, nv), pio[at + ov : at + end]
     for label, a in (("M", M), ("v", v)):

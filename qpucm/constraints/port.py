@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 from qpucm.constraints.base import Margin, Rows
+from qpucm.constraints.kernel import Forms
 from qpucm.constraints.lateral import (
     lateral_margin,
     polygon_normals,
@@ -65,7 +66,7 @@ class UCMPort:
         self.normals = polygon_normals(facets, f"{name}.facets")  # (m, 2), plane coordinates
         self.rho = (incision.d_max - margin) * math.cos(math.pi / facets)
         self.instrument = instrument
-        self._forms: dict[int, tuple[Tool, StationsForm | None]] = {}
+        self._forms: Forms = {}
 
     @classmethod
     def at(

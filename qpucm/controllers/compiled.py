@@ -546,7 +546,7 @@ class CompiledStep(StepSetup, ExtraSteps):
         i = int(self.W[self.off[kstep.O_DIAG] + 1])
         c = self.plugs[i]
         nv, nq = self.ctl.robot.nv, self.ctl.robot.nq
-        vc = int(self.plug[i, kplug.PL_AT]) + kplug.io_offsets(nv, nq, c.n_rows)[5] + 12 + nv
+        vc = int(self.plug[i, kplug.PL_AT]) + kplug.io_offsets(nv, nq, c.n_rows)[6]
         bounds = self.pio[vc : vc + c.n_rows]
         row = int(np.argmax(~np.isfinite(bounds)))
         return RowsError(c.name, c.kind, f"its correction holds {bounds[row]} at row {row}")

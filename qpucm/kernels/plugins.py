@@ -51,17 +51,18 @@ OP_ROWS, OP_MARGIN, OP_CORRECT = 0, 1, 2
 IO_R, IO_P, IO_J = 0, 9, 12
 
 
-def io_offsets(nv: int, nq: int, k: int) -> tuple[int, int, int, int, int, int, int]:
-    """Offsets in an io region of (q, dt, margin, M, v, after) and its size, for nv joint
+def io_offsets(nv: int, nq: int, k: int) -> tuple[int, int, int, int, int, int, int, int]:
+    """Offsets in an io region of (q, dt, margin, M, v, after, vc) and its size, for nv joint
     velocities, nq joint values and k rows; ``after`` is where the correction's part
-    starts (``Rn`` (9), ``pn`` (3), ``x`` (nv), ``vc`` (k): :func:`after_offsets`)."""
+    starts (``Rn`` (9), ``pn`` (3), ``x`` (nv), then ``vc`` (k): :func:`after_offsets`)."""
     q = IO_J + 6 * nv
     dt = q + nq
     margin = dt + 1
     M = margin + 1
     v = M + k * nv
     after = v + k
-    return q, dt, margin, M, v, after, after + 12 + nv + k
+    vc = after + 12 + nv
+    return q, dt, margin, M, v, after, vc, vc + k
 
 
 #: The C signature of an entry point: ``int f(double *io, double *params, int64 *dims, int op)``.

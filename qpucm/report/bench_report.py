@@ -9,7 +9,7 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 from qpucm.report.bench_instruments import instrument_figures, instrument_lines
-from qpucm.report.bench_walls import wall_figures, wall_lines, wall_targets
+from qpucm.report.bench_walls import label as wall_label
 
 #: The targets of issue 12: (key, statement, limit, True when the figure must be <= limit).
 TARGETS = {
@@ -46,6 +46,11 @@ TARGETS = {
     "mesh_adds_us": (
         "what a mesh obstacle adds to a step: median with it minus without (us)",
         100.0,
+    ),
+    # issue 25's walls (qpucm.report.bench_walls)
+    "wall_over_default": (
+        "a walls row's step over the ideal robot's default step (ucm-word-6.3), medians",
+        2.5,
     ),
 }
 #: Outcomes of a row whose figures are over part of its run only: said beside them.
@@ -113,6 +118,27 @@ def open_ratios(out: dict[str, Any]) -> dict[str, Any]:
     if rest:
         res["solver_rest_over_daqp_us"] = rest
     return res
+
+
+def wall_figures(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Each walls row's median over the default step's (the first row, same run), with the
+    engine it ran on (:mod:`qpucm.report.bench_walls`)."""
+    if not rows:
+        return {}
+    base = _med(rows[0])
+    return {
+        wall_label(r): {"step_us": _med(r), "over_default": _med(r) / base,
+                        "engine_used": r.get("engine_used") or "?"}
+        for r in rows[1:]
+    }  # fmt: skip
+
+
+def wall_targets(figures: dict[str, Any]) -> list[dict[str, Any]]:
+    """One target per walls row: its median over the default step's, <= 2.5."""
+    return [
+        _check("wall_over_default", f["over_default"], f"{label}, engine {f['engine_used']}")
+        for label, f in figures.items()
+    ]
 
 
 def _pink_pairs(out: dict[str, Any]) -> dict[str, tuple[Any, Any]]:
@@ -286,6 +312,28 @@ def _open_engine(out: dict[str, Any]) -> list[str]:
             f"| {r['label']} | {r.get('engine_used') or '-'} | {r['run']} | "
             f"{_f(r['step_us']['median'], '.1f')} | {_f(r['step_us']['p99'], '.1f')} | "
             f"{_f(r.get('rest_us'), '.1f')} | {_f(r.get('constraint_own_us'), '.1f')} |"
+        )
+    return [*lines, ""]
+
+
+def wall_lines(rows: list[dict[str, Any]]) -> list[str]:
+    """The walls rows' markdown section (:mod:`qpucm.report.bench_walls`)."""
+    if not rows:
+        return []
+    base = _med(rows[0])
+    lines = [
+        "## Walls, canal, cone and the lexicographic hierarchy (issue 25; us)", "",
+        "In turns in one process; `auto` runs the compiled step where it can. Ratio: the "
+        "row's median over the first row's (the ideal robot's default step).", "",
+        "| scenario | engine used | run | steps | step median | p90 | p99 | ratio |",
+        "|---|---|---|---|---|---|---|---|",
+    ]  # fmt: skip
+    for r in rows:
+        st = r["step_us"]
+        lines.append(
+            f"| {wall_label(r)} | {r.get('engine_used') or '-'} | {r['run']} | "
+            f"{r.get('steps', 0)} | {_f(st['median'], '.1f')} | {_f(st['p90'], '.1f')} | "
+            f"{_f(st['p99'], '.1f')} | {_f(_med(r) / base, '.2f')} |"
         )
     return [*lines, ""]
 
