@@ -80,12 +80,21 @@ def test_the_floor_holds_at_every_recorded_pose_and_binds(floor_runs):
 SOLVERS = [s for s in ("osqp", "proxqp", "clarabel", "qpsolvers:daqp") if s in available_solvers()]
 
 
-@pytest.mark.parametrize("solver", SOLVERS)
-def test_every_solver_runs_on_the_compiled_step(solver):
-    over = ["max_time_s=1.5"]
-    ctrl, steps, _ = _run("rcm-helix-6.2", [*over, "qp.engine=compiled"], solver)
+_LEVELS = [("osqp", "rcm-helix-6.2"), ("qpsolvers:daqp", "rcm-helix-6.2"), ("osqp", "ucm-word-6.3")]
+
+
+@pytest.mark.parametrize(
+    ("solver", "hierarchy", "scenario"),
+    [(s, "weighted", "rcm-helix-6.2") for s in SOLVERS]
+    + [(s, "lexicographic", sc) for s, sc in _LEVELS if s in SOLVERS],
+)
+def test_every_solver_runs_on_the_compiled_step(solver, hierarchy, scenario):
+    """The weighted QP and the lexicographic levels (a second backend on the second level;
+    its kept rows after the RCM rows, or last under UCM)."""
+    over = ["max_time_s=1.5", f"qp.hierarchy={hierarchy}"]
+    ctrl, steps, _ = _run(scenario, [*over, "qp.engine=compiled"], solver)
     assert ctrl.engine == "compiled"  # type: ignore[attr-defined]
-    _, ref_steps, _ = _run("rcm-helix-6.2", [*over, "qp.engine=reference"], solver)
+    _, ref_steps, _ = _run(scenario, [*over, "qp.engine=reference"], solver)
     assert len(steps) == len(ref_steps)
     assert not any(s.stop for s in steps), steps[-1].reason
     ref, got = _commands(ref_steps), _commands(steps)

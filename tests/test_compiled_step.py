@@ -22,6 +22,7 @@ from qpucm.scenarios import load_scenario, prepare
 from qpucm.sensing import make_sensor
 
 RELATIVE = 1e-8
+LEX = "qp.hierarchy=lexicographic"
 
 
 def lockstep(
@@ -70,6 +71,11 @@ CASES = [
     ("ucm-spiral-curved-7.3", ("sensing.noise_position_mm=0.01", "sensing.noise_angle_deg=0.01")),
     # a spiral the hexapod cannot reach: both stop on the stalled progress, at the same step
     ("ucm-spiral-straight-7.3", ("path.r_max_mm=12", "max_time_s=30")),
+    # the lexicographic hierarchy: its second level on a second workspace (step_levels)
+    ("ucm-word-6.3", (LEX,)),
+    ("rcm-spiral-7.2", (LEX,)),
+    ("ucm-spiral-curved-7.3", (LEX,)),
+    ("rcm-helix-6.2", ("robot=panda", LEX)),
 ]
 
 

@@ -443,10 +443,13 @@ class Controller(ABC):
             return v.breaches[0].describe(k, self.monitor.tolerance)
         return ""
 
-    def halt_record(self, reason: str) -> StepRecord:
-        """A stop command (zero velocity) with its reason."""
+    def halt_record(self, reason: str, status: str = "") -> StepRecord:
+        """A stop command (zero velocity) with its reason (and the solver's ``status``:
+        ``"bad rows"`` when rows could not enter the QP)."""
         nv = self.robot.nv
-        return StepRecord(np.zeros(nv), np.zeros(6), self.phase, stop=True, reason=reason)
+        return StepRecord(
+            np.zeros(nv), np.zeros(6), self.phase, stop=True, reason=reason, solver_status=status
+        )
 
     def watch_progress(self, q: Array, rec: StepRecord, k: int) -> StepRecord:
         limits = self.robot.limits

@@ -3,33 +3,32 @@
 The same step as the reference one of :class:`qpucm.controllers.qp.QPController` (the
 monitor at the reached pose, path following first, the lateral rows, the strokes, the
 refinements and the seeded second-order corrections, the refusal of a step predicted to
-breach, the progress watch), computed by the kernels of :mod:`qpucm.kernels.control_step` on two
-vectors allocated once, with one persistent DAQP workspace updated in place (a refinement
-updates the linear term, a correction the bounds), which the kernels solve through DAQP's
-C functions (:mod:`qpucm.kernels.daqp_c`). A step makes two kernel calls: one before the
-first solve, and one for the solves, refinements and correction rounds (for a robot whose
-kinematics is Python's, a Pinocchio arm's, each round is a call after its motion). It allocates
-the :class:`StepRecord` and the command, and builds Python objects (margins, messages) only
-when something is wrong.
+breach, the progress watch), computed by the kernels of :mod:`qpucm.kernels.control_step`
+on two vectors allocated once, with a persistent DAQP workspace updated in place (a
+refinement updates the linear term, a correction the bounds) that the kernels solve through
+DAQP's C functions (:mod:`qpucm.kernels.daqp_c`). A step makes two kernel calls: one before
+the first solve, one for the solves and correction rounds (for a robot whose kinematics is
+Python's, each round is a call after its motion). Python objects (margins, messages) are
+built only when something is wrong.
 
-Timings of the record: ``geometry_s`` is the first kernel call (kinematics, the monitor, the
-path target *and* the problem's objective and rows: one call), ``solve_s`` the time in
-DAQP's update and solve calls (measured in the kernel), ``build_s`` the rest (the kernels
-between the solves and the Python around them).
+The record's timings: ``geometry_s`` is the first kernel call (kinematics, monitor, path
+target, objective and rows), ``solve_s`` the time in DAQP's calls (measured in the kernel),
+``build_s`` the rest (the kernels between the solves and the Python around them).
 
 ``tests/test_compiled_step.py`` runs both steps in lock step over whole scenarios (1e-8
 relative between their ``qdot``), ``tests/test_compiled_open.py`` and
 ``tests/test_kernel_constraint.py`` with user constraints and other solvers (1e-12 and 1e-9).
 
-What it covers: the inside phase of the weighted hierarchy with RCM or the polyhedral UCM,
-the joint strokes, a straight or arc tool, a built-in path, any robot (the SpaceFab and the
-ideal robot in the kernels; others through ``fk_jacobian_into`` and ``step_motion_into``:
-:func:`robot_kind`), any solver (DAQP in the kernels; the others on the step's arrays:
-:class:`~qpucm.controllers.compiled_solver.SolverBackend`), plug-ins, with or without a
-second-order correction (a :class:`~qpucm.constraints.kernel.KernelConstraint`; a port, a
-canal, a cone of directions: :func:`plugin_of`), and plain-Python constraints without one
-(:mod:`qpucm.controllers.compiled_extras`). Anything else is refused at construction with
-the reason (:func:`unsupported`); the outside phase (the approach) runs the reference step.
+What it covers: the inside phase of the weighted or lexicographic hierarchy (its second
+level on a second DAQP workspace: :mod:`qpucm.kernels.step_levels`), RCM or the polyhedral
+UCM, the joint strokes, a straight or arc tool, a built-in path, any robot (the SpaceFab and
+the ideal robot in the kernels; others through ``fk_jacobian_into`` and
+``step_motion_into``: :func:`robot_kind`), any solver (DAQP in the kernels; the others on the
+step's arrays: :class:`~qpucm.controllers.compiled_solver.SolverBackend`), plug-ins (a
+:class:`~qpucm.constraints.kernel.KernelConstraint`; a port, a canal, a cone of directions:
+:func:`plugin_of`) and plain-Python constraints (:mod:`qpucm.controllers.compiled_extras`).
+Anything else is refused at construction with the reason (:func:`unsupported`); the
+outside phase (the approach) runs the reference step.
 """
 
 from __future__ import annotations
@@ -60,6 +59,7 @@ from qpucm.kernels import geometry as kg
 from qpucm.kernels import plugins as kplug
 from qpucm.kernels.jit import entry_point
 from qpucm.kernels.paths import TABLE_WIDTH
+from qpucm.kernels.step_layout import Layout
 from qpucm.kernels.warmup import warm_up
 from qpucm.robots import spacefab
 from qpucm.tasks.state import State
@@ -100,10 +100,10 @@ class CompiledStep(StepSetup, ExtraSteps):
         self.rcm = ctl.incision.mode == "rcm"
         normals = np.zeros((0, 2)) if self.rcm else np.asarray(ctl.lateral.normals)  # type: ignore[attr-defined]
         k = 2 if self.rcm else normals.shape[0]
-        self.lay = lay = kstep.Layout(nv, k, normals.shape[0])
+        self.lay = lay = Layout(nv, k, normals.shape[0])
         self.P, self.W, self.off = np.zeros(lay.P_size), np.zeros(lay.W_size), lay.off
         box = o.joint_limits and ctl.strokes is not None
-        self._k, self._box = k, box
+        self._k, self._box, self._lex = k, box, o.hierarchy == "lexicographic"
         # the extra constraints: plug-ins (compiled functions the kernels call) and a user's
         # plain-Python ones (their block sized at the first inside step)
         extra = ctl.extra_constraints
@@ -152,7 +152,7 @@ class CompiledStep(StepSetup, ExtraSteps):
         self._graded_at = -1  # the step whose plain-Python margins were graded
         self._cols = slice(0, robot.nv)  # the instrument's columns of x
         self._state: State | None = None  # the state they were graded at
-        self._python_why = ""  # why they stop this step (a fault; breaches are graded)
+        self._python_why = self._stop_status = ""  # why they stop this step, its status
         self.outcome: tuple[str, int, float] = ("", 0, 0.0)  # the last accepted solve's
         self._watch_entry = self.rcm and ctl.start_phase == "outside"
         # the record's names of the kernel monitor's two margins, and the extras' between
@@ -204,7 +204,7 @@ class CompiledStep(StepSetup, ExtraSteps):
             dt, spacefab.COND_MAX, k * dt, 0.0 if measured_pose is None else 1.0, task.s
         )  # fmt: skip
         why = self._external_kinematics(q) if self._external else ""
-        self._python_why = ""
+        self._python_why = self._stop_status = ""
         if not why:  # the usual step: begin and the solves in one call
             if self._whole:
                 code = self._kernel(*self._head, q, *self._step_tail, kstep.FULL, *inputs)
@@ -233,7 +233,7 @@ class CompiledStep(StepSetup, ExtraSteps):
         margin, breaches = self._margins(code, q)
         why = why or self._must_stop(code, breaches, k)
         if why:
-            rec = ctl.halt_record(why)
+            rec = ctl.halt_record(why, self._stop_status)
         else:
             if code & (
                 kstep.NOT_THROUGH
@@ -467,7 +467,7 @@ class CompiledStep(StepSetup, ExtraSteps):
         )  # fmt: skip
 
     def _group(self, changed: int) -> bool:
-        """The weighted QP and its refinements (:func:`qpucm.kernels.control_step.group`)."""
+        """The QP, its refinements or levels (:func:`qpucm.kernels.control_step.group`)."""
         return bool(_GROUP_KERNEL(*self._group_args, changed, self.ctl.options.refinements))
 
     def _corrected_solve(self, q: Array) -> tuple[bool, bool]:

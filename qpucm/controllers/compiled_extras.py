@@ -25,6 +25,7 @@ from qpucm.exceptions import QpucmError, RowsError
 from qpucm.geometry.se3 import Array, Pose
 from qpucm.kernels import control_step as kstep
 from qpucm.kernels import daqp_c
+from qpucm.kernels.step_levels import fill_second_level
 from qpucm.tasks.state import InstrumentState, State
 
 if TYPE_CHECKING:
@@ -55,6 +56,7 @@ class ExtraSteps:
     ctl: QPHost
     solver: DAQPModel
     backend: SolverBackend | None
+    backend2: SolverBackend | None
     python: PythonRows | None
     plugs: list[KernelConstraint]
     plug: Array
@@ -70,10 +72,12 @@ class ExtraSteps:
     c: Array
     outcome: tuple[str, int, float]
     rcm: bool
+    _lex: bool
     _cols: slice
     _state: State | None
     _graded_at: int
     _python_why: str
+    _stop_status: str
     _first: int
     _py_rows: tuple[Array, Array, Array]
     _extra_is_plug: list[bool]
@@ -140,19 +144,39 @@ class ExtraSteps:
         return kstep.SETTLED if settled else kstep.UNSETTLED
 
     def _backend_group(self, refinements: int) -> bool:
-        """A solve and its ``refinements`` (:func:`qpucm.kernels.control_step.group`): True when
-        the first was accepted (``outcome`` the last accepted; else the failed one)."""
+        """A solve and its ``refinements``, or the lexicographic levels
+        (:func:`qpucm.kernels.control_step.group`): True when the first was accepted
+        (``outcome`` the last accepted; else the failed one)."""
+        if self._lex:
+            return self._backend_levels()
         for i in range(refinements + 1):
             if not self._backend_accepted(i < refinements):
                 return i > 0
         return True
 
-    def _backend_accepted(self, refine: bool) -> bool:
-        """One backend solve, kept when found within the residual tolerance of the rows the
-        kernels built (:func:`qpucm.kernels.control_step.post`); the solver's own time (its
+    def _backend_levels(self) -> bool:
+        """The lexicographic levels with the backend: the second (its data filled by
+        :func:`qpucm.kernels.step_levels.fill_second_level`) on the first's accepted
+        solution; a failed second keeps the first's, as the reference does."""
+        if not self._backend_accepted(False):
+            return False
+        sv = self.solver
+        assert sv.two is not None
+        fill_second_level(self.P, self.W, self.off, sv.A, sv.upper, sv.lower, sv.two)
+        first = self.outcome
+        if not self._backend_accepted(False, True):
+            self.outcome = first
+        return True
+
+    def _backend_accepted(self, refine: bool, second: bool = False) -> bool:
+        """One backend solve (of the ``second`` lexicographic level), kept when found within
+        the residual tolerance of the rows the kernels built
+        (:func:`qpucm.kernels.control_step.post`); the solver's own time (its
         ``setup_time_s + solve_time_s``) and iterations go to the step's counts."""
-        backend, sv = self.backend, self.solver
-        assert backend is not None
+        backend = self.backend2 if second else self.backend
+        sv = self.solver
+        data = sv.level_two if second else sv
+        assert backend is not None and data is not None
         sol = backend.solve()
         acc = sv.ws.acc
         acc[daqp_c.ACC_SECONDS] += sol.setup_time_s + sol.solve_time_s
@@ -161,8 +185,10 @@ class ExtraSteps:
         if sol.x is None:
             self.outcome = (sol.status, sol.iterations, math.inf)
             return False
-        sv.x[:] = sol.x
-        res = self._post(kstep.ACCEPT_REFINE if refine else kstep.ACCEPT)
+        data.x[:] = sol.x
+        op = kstep.ACCEPT_REFINE if refine else kstep.ACCEPT
+        res = kstep.post(self.P, self.W, self.off, data.x, data.f, data.A, data.upper,
+                         data.lower, op)  # fmt: skip
         if res > self.ctl.options.residual_tolerance:
             self.outcome = (f"{sol.status} but residual {res:.3g} mm", sol.iterations, res)
             return False
@@ -213,6 +239,7 @@ class ExtraSteps:
         except RowsError as err:  # never dropped, never solved: the robot stops
             self._hand_over(err, k)
             self._python_why = f"{err} at step {k}; robot stopped"
+            self._stop_status = "bad rows"  # as the reference step says
             return True
         if not py.write(rows, *self._py_rows):  # a new layout (the first, or rows that changed)
             self._resize(py.layout_of(rows))

@@ -14,6 +14,8 @@ from qpucm.geometry.se3 import Array
 from qpucm.kernels import control_step as kstep
 from qpucm.kernels import daqp_c
 from qpucm.kernels import plugins as kplug
+from qpucm.kernels.step_layout import KEEP_AT, Layout
+from qpucm.kernels.step_levels import KEEP_ROWS
 from qpucm.robots import Robot, spacefab
 from qpucm.robots.ideal import IdealRobot
 from qpucm.tasks.path_following import MIN_ADVANCE, TRAVEL_FACTOR
@@ -40,7 +42,6 @@ def unsupported(ctl: QPHost) -> str:
     plain = [c for c in ctl.extra_constraints if plugin_of(c, ctl.tool) is None]
     extra = needs_reference(plain)
     checks = (
-        (o.hierarchy != "weighted", f"hierarchy {o.hierarchy}"),
         (ctl.incision.mode == "ucm" and o.ucm_form != "polyhedral", f"ucm_form {o.ucm_form}"),
         (o.on_infeasible != "stop", f"on_infeasible {o.on_infeasible}"),
         (ctl.pivot is not None, "pivot_weight > 0"),
@@ -73,6 +74,7 @@ class StepSetup:
     ctl: QPHost
     solver: DAQPModel
     backend: SolverBackend | None
+    backend2: SolverBackend | None = None  # the lexicographic second level's
     python: PythonRows | None
     plugs: list[KernelConstraint]
     plug: Array
@@ -80,7 +82,7 @@ class StepSetup:
     P: Array
     W: Array
     off: Array
-    lay: kstep.Layout
+    lay: Layout
     legs: Any
     st: Array
     out: Array
@@ -89,6 +91,7 @@ class StepSetup:
     rcm: bool
     _k: int
     _box: bool
+    _lex: bool
     _first: int
     _py_rows: tuple[Array, Array, Array]
     _head: tuple[Any, ...]
@@ -103,7 +106,9 @@ class StepSetup:
         sv, ws, o = self.solver, self.solver.ws, self.ctl.options
         self._head: tuple[Any, ...] = (self.P, self.W, self.off)
         A, upper, lower = sv.A, sv.upper, sv.lower
-        solver = (sv.H, sv.f, A, upper, lower, sv.x, ws.fn, ws.mem, ws.settings, ws.acc)
+        solver = (
+            sv.H, sv.f, A, upper, lower, sv.x, ws.fn, ws.mem, ws.settings, ws.acc, sv.two, sv.mem2
+        )  # fmt: skip
         self._step_tail: tuple[Any, ...] = (
             self.legs, self.st, *self.path_args, self.plug, self.pio, *solver, self.out,
             self.ctl.progress.state,
@@ -116,7 +121,7 @@ class StepSetup:
         self._group_args: tuple[Any, ...] = (*self._head, *solver, self.out)
 
     def view(self, name: str) -> Array:
-        """The numpy view of ``name`` in P or W (see :class:`qpucm.kernels.control_step.Layout`)."""
+        """The numpy view of ``name`` in P or W (see :class:`qpucm.kernels.step_layout.Layout`)."""
         lay = self.lay
         i = lay.index[name]
         vec = self.P if i < len(lay.P_FIELDS) else self.W
@@ -151,6 +156,7 @@ class StepSetup:
         P[kstep.CHECK_J] = ctl.safety.check_jacobian and not ctl.robot.jacobian_conditioned
         P[kstep.SEED] = o.corrections > 0 and o.seed_corrections
         P[kstep.PLUG_CORR] = any(c.corrects for c in self.plugs)
+        P[kstep.LEX] = self._lex
         limits = ctl.robot.limits
         P[kstep.LIMITS] = limits is not None
         v = self.view
@@ -188,7 +194,13 @@ class StepSetup:
             senses += [not lateral_eq] * self.plugs[i].n_rows
         self._first = py_at - self._k + py_same  # block rows of the lateral rows' kind
         nv = self.ctl.robot.nv
-        self.solver = sv = DAQPModel(nv, self._k, lateral_eq, self._box, senses)
+        # the lexicographic second level's kept rows: after the first level's equalities
+        keep_at = None
+        if self._lex:  # a backend's UCM puts them last: its views take each kind in one piece
+            backend = self.ctl.options.solver != "daqp"
+            keep_at = self._k + self._first if lateral_eq else (at if backend else 0)
+        self.P[KEEP_AT] = keep_at or 0
+        self.solver = sv = DAQPModel(nv, self._k, lateral_eq, self._box, senses, keep_at)
         nb, end = sv.n_box, at
         self._py_rows = (sv.A[py_at : py_at + py_same + py_other],
                          sv.upper[nb + py_at : nb + py_at + py_same + py_other],
@@ -201,3 +213,9 @@ class StepSetup:
         if self.backend is not None:
             self.backend.reset()
             self.backend.bind(self.solver, self.rcm, first)
+        two = self.solver.level_two
+        if self.backend is not None and two is not None:  # the lexicographic second level
+            if self.backend2 is None:
+                self.backend2 = SolverBackend(self.ctl.stepper.solvers[1])
+            self.backend2.reset()
+            self.backend2.bind(two, self.rcm, first + (KEEP_ROWS if self.rcm else 0))

@@ -10,14 +10,19 @@ drops the workspace (the next solve starts cold).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
-from qpucm.kernels.daqp_c import SETUP_FAILED, Workspace
+from qpucm.geometry.se3 import Array
+from qpucm.kernels.daqp_c import N_MEM, SETUP_FAILED, Workspace
+from qpucm.kernels.step_levels import KEEP_ROWS, two_offsets
 from qpucm.solvers import QPProblem, QPSolution, QPSolver, make_solver
 from qpucm.solvers.daqp_ import exit_status
 
 _EQUALITY = 5  # DAQP sense flags: ACTIVE (1) | IMMUTABLE (4)
+# the weighted QP's stand-in for the second level's workspace (never read)
+_NO_MEM = np.zeros(N_MEM, dtype=np.int64)
 
 
 class DAQPModel:
@@ -32,18 +37,27 @@ class DAQPModel:
         extra: one flag per row of a block after them (True: an equality): the plug-ins'
             rows, which the kernels fill, and the plain-Python constraints', which Python
             fills (:meth:`qpucm.controllers.compiled.CompiledStep._arrange_block`).
+        keep_at: the lexicographic hierarchy: the row of ``A`` where the second level's
+            kept rows go (:mod:`qpucm.kernels.step_levels`); None for the weighted QP.
 
     Attributes:
         H (nv, nv), f (nv,), A (n_rows + extra, nv), upper, lower (n_box + n_rows + extra,):
             the data, which the kernels fill and solve (:func:`qpucm.kernels.control_step.step`).
         x (nv,): the last solution. ws: the C workspace (its ``acc[0]``: seconds spent in
-            DAQP in the current step).
+            DAQP in the current step). two, ws2, mem2: the second level's buffer, workspace
+            (None for the weighted QP) and the kernels' handle of it.
     """
 
     name = "daqp"
 
     def __init__(
-        self, nv: int, n_rows: int, equality: bool, box: bool, extra: Sequence[bool] = ()
+        self,
+        nv: int,
+        n_rows: int,
+        equality: bool,
+        box: bool,
+        extra: Sequence[bool] = (),
+        keep_at: int | None = None,
     ) -> None:
         self.n_box = nv if box else 0
         self.n_rows = n_rows
@@ -65,6 +79,28 @@ class DAQPModel:
             self.H, self.f, self.A, self.upper, self.lower, self.sense, self.x, self.n_box,
             options,
         )  # fmt: skip
+        self.two: Array | None = None  # None: the kernels' weighted specialisation
+        self.ws2: Workspace | None = None
+        self.level_two: LevelTwo | None = None
+        if keep_at is not None:
+            self.two, self.ws2 = self._second_level(keep_at, options)
+        self.mem2 = self.ws2.mem if self.ws2 is not None else _NO_MEM
+
+    def _second_level(self, keep_at: int, options: dict[str, object]) -> tuple[Array, Workspace]:
+        """The lexicographic second level's buffer and workspace
+        (:mod:`qpucm.kernels.step_levels`): the kept rows are equalities at ``keep_at``."""
+        nv, rows, nb = self.x.shape[0], self.A.shape[0], self.n_box
+        h, f, x, a, up, lo, size = two_offsets(nv, rows, nb)
+        two = np.zeros(size)
+        two[up:lo], two[lo:size] = np.inf, -np.inf
+        at = nb + keep_at
+        sense = np.insert(self.sense, at, [_EQUALITY] * KEEP_ROWS).astype(np.intc)
+        H, A = two[h:f].reshape(nv, nv), two[a:up].reshape(rows + KEEP_ROWS, nv)
+        self.level_two = LevelTwo(H, two[f:x], A, two[up:lo], two[lo:size], two[x:a], nb,
+                                  self.n_rows)  # fmt: skip
+        ws = Workspace(H, two[f:x], A, two[up:lo], two[lo:size], sense, two[x:a], nb,
+                       options)  # type: ignore[arg-type]  # fmt: skip
+        return two, ws
 
     @property
     def solve_s(self) -> float:
@@ -72,8 +108,26 @@ class DAQPModel:
         return float(self.ws.acc[0])
 
     def reset(self) -> None:
-        """Drop the workspace: the next solve sets it up again and starts cold."""
+        """Drop the workspaces: the next solve sets them up again and starts cold."""
         self.ws.drop()
+        if self.ws2 is not None:
+            self.ws2.drop()
+
+
+@dataclass
+class LevelTwo:
+    """The lexicographic second level's arrays, views of :attr:`DAQPModel.two`, as a
+    :class:`SolverBackend` binds a model's: H (nv, nv), f, x (nv,), A (rows, nv), upper,
+    lower (n_box + rows,), with ``n_rows`` built-in rows first."""
+
+    H: Array
+    f: Array
+    A: Array
+    upper: Array
+    lower: Array
+    x: Array
+    n_box: int
+    n_rows: int
 
 
 def flag_status(flag: int) -> str:
@@ -100,7 +154,7 @@ class SolverBackend:
         self.name = solver.name
         self.problem: QPProblem | None = None
 
-    def bind(self, model: DAQPModel, equality: bool, first: int) -> None:
+    def bind(self, model: DAQPModel | LevelTwo, equality: bool, first: int) -> None:
         """Views of ``model``'s arrays: ``first`` extra rows of the built-ins' kind."""
         nb, k = model.n_box, model.n_rows + first
         A, upper = model.A, model.upper

@@ -11,7 +11,7 @@ import numpy as np
 from qpucm.controllers.compiled_solver import DAQPModel
 from qpucm.controllers.qp_base import QPHost
 from qpucm.kernels import control_step as kstep
-from qpucm.kernels import daqp_c, precompile
+from qpucm.kernels import daqp_c, precompile, step_levels
 
 
 class Warmable(Protocol):
@@ -36,13 +36,16 @@ def dry_run(cs: Warmable) -> None:
     (``cs`` itself is left as it was)."""
     robot = cs.ctl.robot
     P, W, off, sv = cs.P.copy(), cs.W.copy(), cs.off, cs.solver
+    P[kstep.LEX] = 0.0
     H, f, A, up, lo = (a.copy() for a in (sv.H, sv.f, sv.A, sv.upper, sv.lower))
     table, data, state, comp = cs.path_args
     st, q = cs.st.copy(), np.ascontiguousarray(robot.neutral(), dtype=np.float64)
     x = np.zeros(robot.nv)
     ws = daqp_c.Workspace(H, f, A, up, lo, sv.sense.copy(), x, sv.n_box, {})
     out = np.zeros(kstep.out_size(x.size))
-    args = (ws.fn, ws.mem, ws.settings, ws.acc, out)
+    # the second level's stand-ins, of its types (P[LEX] is cleared: typed, never read)
+    two: Any = None if sv.two is None else np.zeros(1)
+    args = (ws.fn, ws.mem, ws.settings, ws.acc, two, np.zeros_like(ws.mem), out)
     plug = np.zeros((0, cs.plug.shape[1]), dtype=np.int64)  # the user's: never called here
     path = (table, data, state.copy(), comp, plug, cs.pio.copy())
     watch = cs.ctl.progress.state.copy()
@@ -65,6 +68,8 @@ def dry_run(cs: Warmable) -> None:
         kstep.group(*group)
         kstep.step(P, W, off, q, cs.legs, st, *path, *solver, 0, 0, kstep.SOLVE, *inputs)
         kstep.step_twist(P, W, off)
+        if sv.two is not None and cs.ctl.options.solver != "daqp":
+            step_levels.fill_second_level(P, W, off, A, up, lo, sv.two.copy())
     finally:
         if helper is not None:
             helper.finish()

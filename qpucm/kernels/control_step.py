@@ -1,6 +1,7 @@
 """The compiled step's kernels: ``begin`` (kinematics, monitor, path target, objective,
-rows), ``solve_step`` (the solves through DAQP's C bridge, the refinements and the
-correction rounds: ``group`` and ``post`` after each solve, ``correct`` per round), and
+rows), ``solve_step`` (the solves through DAQP's C bridge, the refinements or the
+lexicographic levels (:mod:`qpucm.kernels.step_levels`) and the correction rounds: ``group``
+and ``post`` after each solve, ``correct`` per round), and
 ``correct`` alone for the pose a step leads to (the refusal of a predicted breach) and for
 the rounds of a robot whose kinematics is Python's.
 
@@ -8,8 +9,9 @@ They call the kernels of :mod:`qpucm.kernels.inside_qp`, :mod:`qpucm.kernels.geo
 :mod:`qpucm.kernels.paths`, :mod:`qpucm.kernels.hexapod_state` and the plug-ins'
 (:mod:`qpucm.kernels.plugins`): the commands agree with the reference objects' to 1e-8
 relative (``tests/test_compiled_step.py``). Data: two float64 vectors laid out by
-:class:`Layout`, ``P`` (parameters) and ``W`` (the step's workspace), with the offsets
-``off`` (int64); matrices are row-major views. Units as in :mod:`qpucm.kernels.inside_qp`.
+:class:`qpucm.kernels.step_layout.Layout`, ``P`` (parameters) and ``W`` (the step's
+workspace), with the offsets ``off`` (int64); matrices are row-major views. Units as in
+:mod:`qpucm.kernels.inside_qp`.
 """
 
 from __future__ import annotations
@@ -27,21 +29,24 @@ from qpucm.kernels.linalg import mat_mul, mat_vec
 from qpucm.kernels.paths import PROJECTION_SIZE
 from qpucm.kernels.se3 import se3_exp_scaled
 from qpucm.kernels.stack_arrays import CAPACITY, scratch, scratch_int
+from qpucm.kernels.step_levels import second_level
+
+# the step's data by name (:mod:`qpucm.kernels.step_layout`), packed: one name a line is 70
+# isort: off
+# fmt: off
+from qpucm.kernels.step_layout import (
+    BOUND, BOUND_MON, BOX, CHECK_J, COND_MAX, D_CRI, D_MIN, DT, EPS_J, EPS_T, EXTERNAL,
+    HEXAPOD, IDEAL, KIND, LAM, LIMITS, MEASURED, NV, O_BEST, O_BL, O_C, O_CENTRE, O_D, O_DIAG,
+    O_DP, O_DR, O_FIG, O_G, O_HIST, O_J, O_L, O_LAST, O_LAW, O_LOW, O_MM, O_NORMALS, O_NXT,
+    O_P, O_PD, O_PM, O_PN, O_PP, O_PREV, O_QMAX, O_QMIN, O_R, O_RM, O_RN, O_SEEN, O_SEENM,
+    O_TIP, O_TOOL, O_TRUTH, O_TWIST, O_VBASE, O_VMAX, O_VT, PLUG_CORR, RCM, RCOND, RES_TOL,
+    RHO, SEED, STROKE_M, T_NOW, THROUGH, TOL, K, LEX, O_APF, _m, _v,
+)
+# fmt: on
+# isort: on
 
 Arr = np.ndarray  # the kernels' arrays (float64, C order), for short signatures
 
-#: Robot kinds: kinematics from the caller (Python), the ideal robot, the SpaceFab kernels.
-EXTERNAL, IDEAL, HEXAPOD = 0, 1, 2
-
-# _NO_HEXAPOD: ``legs`` is None for every robot but the hexapod; numba prunes the branches
-# under ``legs is None`` before typing them, so the other robots' specialisation does not
-# compile the hexapod's kinematics (about 30 % of a first run's compiling).
-
-# scalar slots at the start of P
-(EPS_T, EPS_J, DT, LAM, RHO, BOUND, BOUND_MON, THROUGH, STROKE_M, COND_MAX, RES_TOL,
- KIND, RCM, BOX, LIMITS, NV, K, CHECK_J, RCOND, MEASURED, TOL, SEED, T_NOW, D_MIN,
- D_CRI, PLUG_CORR) = range(26)  # fmt: skip
-N_SCALARS = 26
 
 # step's modes: begin's three, then the solves alone; then the two halves of a FULL step
 # around the Python of constraints that have no kernel (:class:`qpucm.controllers.
@@ -57,58 +62,6 @@ PATH_FAILED, THALES = 64, 128
 #: a plug-in's margin below its tolerance (or NaN); a plug-in's rows not finite (its index
 #: in ``W[off[O_DIAG] + 1]``) (:mod:`qpucm.kernels.plugins`)
 PLUG_LOW, BAD_PLUG = 256, 512
-
-
-class Layout:
-    """Where each quantity lives in ``P`` and ``W``, for ``nv`` joints and ``k`` lateral rows
-    (``index[name]`` is its index into ``off``)."""
-
-    P_FIELDS = (
-        ("tool", kg.TOOL_SIZE), ("tip", 3), ("centre", 3), ("D", 6), ("law", 7),
-        ("q_min", "nv"), ("q_max", "nv"), ("v_max", "nv"), ("normals", "2m"),
-    )  # fmt: skip
-    W_FIELDS = (
-        ("R", 9), ("p", 3), ("J", "6nv"), ("truth", kg.SNAP_SIZE), ("seen", kg.SNAP_SIZE),
-        ("nxt", kg.SNAP_SIZE), ("fig", 3), ("prev", 6), ("last", 4), ("pp", PROJECTION_SIZE),
-        ("v_t", 3), ("c", "nv"), ("low", "nvnv"), ("L", 18), ("BL", 12), ("g", 6), ("pd", 2),
-        ("v_base", "k"), ("hist", 7), ("mm", 3), ("seen_m", 4), ("dR", 9), ("dp", 3),
-        ("Rn", 9), ("pn", 3), ("best", "nv"), ("Rm", 9), ("pm", 3), ("diag", 2), ("twist", 6),
-    )  # fmt: skip
-
-    def __init__(self, nv: int, k: int, facets: int) -> None:
-        sizes = {"nv": nv, "6nv": 6 * nv, "nvnv": nv * nv, "k": k, "2m": 2 * facets}
-        self.P_size = self.W_size = 0
-        self.names: list[str] = []
-        offsets: list[int] = []
-        self.sizes: dict[str, int] = {}
-        for vec, fields, start in (("P", self.P_FIELDS, N_SCALARS), ("W", self.W_FIELDS, 0)):
-            at = start
-            for name, size in fields:
-                n = sizes[size] if isinstance(size, str) else size
-                self.names.append(name)
-                offsets.append(at)
-                self.sizes[name] = n
-                at += n
-            setattr(self, f"{vec}_size", at)
-        self.off = np.array(offsets, dtype=np.int64)
-        self.index = {n: i for i, n in enumerate(self.names)}
-
-
-# indices into off, in the order of Layout.P_FIELDS then W_FIELDS
-(O_TOOL, O_TIP, O_CENTRE, O_D, O_LAW, O_QMIN, O_QMAX, O_VMAX, O_NORMALS) = range(9)  # fmt: skip
-(O_R, O_P, O_J, O_TRUTH, O_SEEN, O_NXT, O_FIG, O_PREV, O_LAST, O_PP, O_VT, O_C, O_LOW,
- O_L, O_BL, O_G, O_PD, O_VBASE, O_HIST, O_MM, O_SEENM, O_DR, O_DP, O_RN, O_PN, O_BEST,
- O_RM, O_PM, O_DIAG, O_TWIST) = range(9, 39)  # fmt: skip
-
-
-@inline
-def _v(A: np.ndarray, off: np.ndarray, i: int, n: int) -> np.ndarray:
-    return A[off[i] : off[i] + n]
-
-
-@inline
-def _m(A: np.ndarray, off: np.ndarray, i: int, r: int, c: int) -> np.ndarray:
-    return A[off[i] : off[i] + r * c].reshape((r, c))
 
 
 @inline
@@ -203,7 +156,10 @@ def build(
     if status:
         return PATH_FAILED
     c, low = _v(W, off, O_C, nv), _m(W, off, O_LOW, nv, nv)
-    kq.objective(J, _v(P, off, O_TIP, 3), v_t, _v(P, off, O_D, 6), P[EPS_T], P[EPS_J], H, c, low)
+    kq.objective(
+        J, _v(P, off, O_TIP, 3), v_t, _v(P, off, O_D, 6), P[EPS_T], P[EPS_J], H, c, low,
+        _m(W, off, O_APF, 3, nv), P[LEX] != 0.0,
+    )  # fmt: skip
     f[:] = c
     m = 0 if P[RCM] != 0.0 else k
     normals = _m(P, off, O_NORMALS, m, 2)
@@ -428,15 +384,26 @@ NOT_FOUND, SETTLED, UNSETTLED, NEEDS_ROUNDS, MOTION_FAILED, BAD_ROUND = 0, 1, 2,
 @njit
 def group(
     P: Arr, W: Arr, off: Arr, H: Arr, f: Arr, A: Arr, upper: Arr, lower: Arr, x: Arr, fn: Arr,
-    mem: Arr, settings: Arr, acc: Arr, out: Arr, changed: int, refinements: int,
+    mem: Arr, settings: Arr, acc: Arr, two: Arr | None, mem2: Arr, out: Arr, changed: int,
+    refinements: int,
 ) -> bool:  # fmt: skip
     """The weighted QP after ``changed`` data (:data:`qpucm.kernels.daqp_c.ALL`, ``BOUNDS``)
     and its ``refinements`` (:func:`qpucm.qp.weighted.solve_weighted`: the regulariser
-    recentred on the last accepted solution, the linear term alone updated). ``out`` holds
-    the last accepted solve and the failed one; True when the first was accepted."""
+    recentred on the last accepted solution, the linear term alone updated); or, with
+    ``P[LEX]``, the lexicographic levels: the first, then the second on ``two`` with DAQP's
+    workspace ``mem2`` (:mod:`qpucm.kernels.step_levels`; a failed second level keeps the
+    first's solution, as the reference does). ``out`` holds the last accepted solve and the
+    failed one; True when the first was accepted."""
+    lex = P[LEX] != 0.0
     if not _accepted(P, W, off, f, A, upper, lower, x, fn, mem, settings, acc, out, changed,
-                     refinements > 0):  # fmt: skip
+                     refinements > 0 and not lex):  # fmt: skip
         return False
+    if two is not None:  # None for the weighted QP: numba prunes the levels' code
+        if lex:
+            H2, f2, x2, A2, u2, l2 = second_level(P, W, off, A, upper, lower, two, changed)
+            _accepted(P, W, off, f2, A2, u2, l2, x2, fn, mem2, settings, acc, out, changed,
+                      False)  # fmt: skip
+            return True
     for i in range(refinements):
         if not _accepted(P, W, off, f, A, upper, lower, x, fn, mem, settings, acc, out,
                          daqp_c.F_ONLY, i < refinements - 1):  # fmt: skip
@@ -470,7 +437,7 @@ def _accepted(
 def solve_step(
     P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr | None, st: Arr, plug: Arr, pio: Arr, H: Arr,
     f: Arr, A: Arr, upper: Arr, lower: Arr, x: Arr, fn: Arr, mem: Arr, settings: Arr, acc: Arr,
-    out: Arr, watch: Arr, refinements: int, corrections: int,
+    two: Arr | None, mem2: Arr, out: Arr, watch: Arr, refinements: int, corrections: int,
 ) -> int:  # fmt: skip
     """The step's solves with second-order corrections, the lateral rows' seeded by the last
     two steps' mismatches (:meth:`qpucm.controllers.qp.QPController._solve`). Returns
@@ -478,7 +445,7 @@ def solve_step(
     :data:`UNSETTLED` (the rounds ran out: the caller checks the predicted margin),
     :data:`NEEDS_ROUNDS` (an EXTERNAL robot: the caller runs the rounds),
     :data:`MOTION_FAILED` or :data:`BAD_ROUND` (:func:`correct`'s BAD_CORRECTION)."""
-    if not group(P, W, off, H, f, A, upper, lower, x, fn, mem, settings, acc, out,
+    if not group(P, W, off, H, f, A, upper, lower, x, fn, mem, settings, acc, two, mem2, out,
                  daqp_c.ALL, refinements):  # fmt: skip
         out[OUT_FLAG], out[OUT_ITER], out[OUT_RES] = out[FAIL_FLAG], out[FAIL_ITER], out[FAIL_RES]
         record_history(W, off, False)
@@ -501,8 +468,8 @@ def solve_step(
         if settled:
             break
         f[:] = _v(W, off, O_C, nv)
-        if not group(P, W, off, H, f, A, upper, lower, x, fn, mem, settings, acc, out,
-                     daqp_c.BOUNDS, refinements):  # fmt: skip
+        if not group(P, W, off, H, f, A, upper, lower, x, fn, mem, settings, acc, two, mem2,
+                     out, daqp_c.BOUNDS, refinements):  # fmt: skip
             break
     record_history(W, off, True)
     step_twist(P, W, off)
@@ -528,9 +495,9 @@ ACC_SOLVE, ACC_BEGUN = daqp_c.ACC_SECONDS, daqp_c.ACC_STAMP
 def step(
     P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr | None, st: Arr, table: Arr, data: Arr, state: Arr,
     composite: int, plug: Arr, pio: Arr, H: Arr, f: Arr, A: Arr, upper: Arr, lower: Arr, x: Arr,
-    fn: Arr, mem: Arr,
-    settings: Arr, acc: Arr, out: Arr, watch: Arr, refinements: int, corrections: int,
-    mode: int, dt: float, cond_max: float, t_now: float, measured: float, s_prev: float,
+    fn: Arr, mem: Arr, settings: Arr, acc: Arr, two: Arr | None, mem2: Arr, out: Arr, watch: Arr,
+    refinements: int, corrections: int, mode: int, dt: float, cond_max: float, t_now: float,
+    measured: float, s_prev: float,
 ) -> int:  # fmt: skip
     """The step's one entry point (numba compiles its call graph once). :data:`FULL`:
     :func:`begin` and, when it flags nothing, :func:`solve_step`; :data:`MONITOR` or
@@ -553,7 +520,7 @@ def step(
             return code
     acc[ACC_SOLVE] = 0.0
     got = solve_step(P, W, off, q, legs, st, plug, pio, H, f, A, upper, lower, x, fn, mem,
-                     settings, acc, out, watch, refinements, corrections)  # fmt: skip
+                     settings, acc, two, mem2, out, watch, refinements, corrections)  # fmt: skip
     summary(P, W, off, q, acc, out, watch, got == SETTLED and mode != SOLVE)
     return SOLVED | got
 

@@ -28,6 +28,8 @@ from qpucm.kernels.linalg import gram_into, mat_mul, mat_vec, singular_range
 from qpucm.kernels.stack_arrays import CAPACITY, scratch, scratch2
 
 TO_MM = 1e3
+#: Tiny convexity added to every level but the last of the lexicographic sequence.
+LEVEL_TINY = 1e-12
 #: The closest point's arc length may change by at most this factor times the first-order
 #: bound ``|dr| / (1 - d.kappa)``, plus ``CONTINUITY_SLACK`` m, between two steps.
 CONTINUITY_FACTOR = 4.0
@@ -48,13 +50,17 @@ def objective(
     H: np.ndarray,
     f: np.ndarray,
     lower: np.ndarray,
+    A: np.ndarray,
+    lexicographic: bool,
 ) -> None:
-    """The weighted objective ``(H (nv, nv), f (nv,))`` of path following plus the
-    regulariser, and the regulariser's Hessian ``lower`` (nv, nv) alone.
+    """The objective ``(H (nv, nv), f (nv,))``, the regulariser's Hessian ``lower`` (nv, nv)
+    alone and the path task's Jacobian ``A`` (3, nv).
 
-    Path following: ``A = 1e3 (I, -[tip]_x) J`` (3, nv) (tip velocity in R_e, mm/s) against
+    Path following: ``A = 1e3 (I, -[tip]_x) J`` (tip velocity in R_e, mm/s) against
     ``b = 1e3 v_t`` (``v_t`` (3,) in R_e, m/s): ``A'A`` and ``-A'b``. Regulariser:
     ``eps_twist (DJ)'(DJ) + 1e6 eps_joint I`` (:class:`qpucm.tasks.objectives.Regularisation`).
+    ``H`` is path following plus the regulariser (the weighted QP), or, ``lexicographic``,
+    path following plus :data:`LEVEL_TINY` I (the first level, :mod:`qpucm.qp.lexicographic`).
     """
     nv = J.shape[1]
     t0, t1, t2 = tip[0], tip[1], tip[2]
@@ -66,7 +72,6 @@ def objective(
     Lpf[0, 4], Lpf[0, 5] = t2, -t1
     Lpf[1, 3], Lpf[1, 5] = -t2, t0
     Lpf[2, 3], Lpf[2, 4] = t1, -t0
-    A = scratch(CAPACITY)[: 3 * nv].reshape((3, nv)) if 3 * nv <= CAPACITY else np.empty((3, nv))
     mat_mul(Lpf, J, A)
     A *= TO_MM  # in place, entry by entry: the objects' TO_MM * dot(Lpf, J)
     b0, b1, b2 = TO_MM * v_t[0], TO_MM * v_t[1], TO_MM * v_t[2]
@@ -79,7 +84,11 @@ def objective(
     for j in range(nv):
         lower[j, j] += eps_joint * TO_MM * TO_MM
     gram_into(A, H)
-    H += lower
+    if lexicographic:  # P + tiny I: the diagonal alone moves
+        for j in range(nv):
+            H[j, j] += LEVEL_TINY
+    else:
+        H += lower
     for j in range(nv):  # -(A' b): numpy sums a transposed product of 3 rows in order
         f[j] = -(A[0, j] * b0 + A[1, j] * b1 + A[2, j] * b2)
 

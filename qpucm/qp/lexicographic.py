@@ -8,6 +8,8 @@ from time import perf_counter
 import numpy as np
 
 from qpucm.constraints.base import Rows
+from qpucm.kernels.inside_qp import LEVEL_TINY
+from qpucm.kernels.linalg import dot
 from qpucm.qp.assemble import KEEP_PREFIX
 from qpucm.qp.builder import BuildOptions, ConstraintRows
 from qpucm.qp.objective import objective
@@ -16,9 +18,6 @@ from qpucm.qp.weighted import solve_once
 from qpucm.solvers import QPSolver
 from qpucm.tasks.objectives import Task
 from qpucm.tasks.state import State
-
-#: Tiny convexity added to every level but the last of the lexicographic sequence.
-LEVEL_TINY = 1e-12
 
 
 def solve_lexicographic(
@@ -52,7 +51,7 @@ def solve_lexicographic(
             got.slack = max(got.slack, best.slack)
         best = got
         A = np.vstack([t.jacobian(state) for t in tasks])
-        keep.append(Rows("eq", A, A @ got.x, name=f"{KEEP_PREFIX}level-{k + 1}"))
+        keep.append(Rows("eq", A, dot(A, got.x), name=f"{KEEP_PREFIX}level-{k + 1}"))
     assert best is not None  # at least one level, and its failure returned above
     best.build_s = t_build
     return best
