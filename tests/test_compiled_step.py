@@ -23,6 +23,7 @@ from qpucm.sensing import make_sensor
 
 RELATIVE = 1e-8
 LEX = "qp.hierarchy=lexicographic"
+DAMPER = "qp.ucm_form=damper"
 
 
 def lockstep(
@@ -76,6 +77,9 @@ CASES = [
     ("rcm-spiral-7.2", (LEX,)),
     ("ucm-spiral-curved-7.3", (LEX,)),
     ("rcm-helix-6.2", ("robot=panda", LEX)),
+    # UCM's damper form: one row on ||d||, corrected by its norm's mismatch
+    ("ucm-word-6.3", (DAMPER,)),
+    ("ucm-spiral-curved-7.3", (DAMPER,)),
 ]
 
 
@@ -104,9 +108,9 @@ def test_a_changed_step_is_caught():
 
 
 def test_compiled_refuses_what_it_does_not_cover():
-    with pytest.raises(ConfigError, match="qp.engine.*ucm_form damper"):
-        prepare(load_scenario("ucm-word-6.3", ["qp.engine=compiled", "qp.ucm_form=damper"]), "qp")
-    auto, _ = prepare(load_scenario("ucm-word-6.3", ["qp.engine=auto", "qp.ucm_form=damper"]), "qp")
+    with pytest.raises(ConfigError, match="qp.engine.*ucm_form soc"):
+        prepare(load_scenario("ucm-word-6.3", ["qp.engine=compiled", "qp.ucm_form=soc"]), "qp")
+    auto, _ = prepare(load_scenario("ucm-word-6.3", ["qp.engine=auto", "qp.ucm_form=soc"]), "qp")
     assert auto.engine == "reference"
     with pytest.raises(ConfigError, match="qp.engine"):
         load_scenario("ucm-word-6.3", ["qp.engine=fast"])

@@ -77,24 +77,25 @@ def _kernels() -> list[tuple[str, Any]]:
 def test_compiled_runs_compile_each_kernel_once():
     """A compiled run of each kernel robot (the ideal one and the hexapod with its curved
     tool) compiles at most one specialisation of each control-step kernel and of the tool's
-    geometry (none when a caller came from the cache) per robot family (the step and its
-    correction have one without the hexapod's kinematics: ``legs`` None): the probe, the
+    geometry (none when a caller came from the cache) per robot family and hierarchy (the
+    step and its correction have one without the hexapod's kinematics, ``legs`` None, and the
+    step and its solves one without the lexicographic levels, ``two`` None): the probe, the
     tools and the step hand them writable arrays (a read-only array is another numba type),
     and no kernel is specialised on a constant. It bites when the kernels compile in this
     process, as in CI's fresh clone; the toy kernel above bites always."""
     for name in ("ucm-word-6.3", "ucm-spiral-curved-7.3"):
         run_scenario(scenario_for_steps(name, ("qp.engine=compiled",), 5), "qp", "daqp")
     kernels = dict(_kernels())
-    for name in ("control_step.post", "control_step.group", "ground_truth.measure",
-                 "geometry.snapshot", "geometry.closest_point"):  # fmt: skip
+    for name in ("control_step.post", "ground_truth.measure", "geometry.snapshot",
+                 "geometry.closest_point"):  # fmt: skip
         assert len(kernels[name].signatures) <= 1, (name, kernels[name].signatures)
-    for name in (
-        "control_step.step",
-        "control_step.correct",
-    ):  # one per legs type: None, or the legs
-        legs = [type(s[4]) for s in kernels[name].signatures]
-        assert len(legs) == len(set(legs)) <= 2, (name, kernels[name].signatures)
-    assert len(kernels["control_step.step"].signatures) == 2
+    # one per type of the optional arguments (a lexicographic run in this process before
+    # adds its own): legs (None, or the hexapod's), the second level (None: weighted)
+    for name, optional in (("control_step.step", (4, 22)), ("control_step.correct", (4,)),
+                           ("control_step.group", (13,))):  # fmt: skip
+        keys = [tuple(type(s[i]) for i in optional) for s in kernels[name].signatures]
+        assert len(keys) == len(set(keys)), (name, kernels[name].signatures)
+    assert len(kernels["control_step.step"].signatures) >= 2
     literal = [(n, s) for n, k in kernels.items() for s in k.signatures
                if any(isinstance(a, types.Literal) for a in s)]  # fmt: skip
     assert literal == []

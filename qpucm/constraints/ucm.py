@@ -77,7 +77,7 @@ class UCMDamper(LateralConstraint):
             # Inactive, but kept as an always-true row: the QP's size never changes, so
             # solvers keep their warm start.
             return Rows("ineq", np.zeros((1, state.nx)), np.array([1.0]), name=self.name)
-        g = LateralTask.norm_rate_row(snap) @ state.main.J
+        g = dot(LateralTask.norm_rate_row(snap)[None, :], state.main.J)[0]  # kernels' loops
         h = self.xi * (self.bound - snap.lateral)
         M = state.widen(MM * state.dt * g[None, :])
         return Rows("ineq", M, np.array([MM * h]), name=self.name, norm_shift=True)

@@ -20,9 +20,9 @@ relative between their ``qdot``), ``tests/test_compiled_open.py`` and
 ``tests/test_kernel_constraint.py`` with user constraints and other solvers (1e-12 and 1e-9).
 
 What it covers: the inside phase of the weighted or lexicographic hierarchy (its second
-level on a second DAQP workspace: :mod:`qpucm.kernels.step_levels`), RCM or the polyhedral
-UCM, the joint strokes, a straight or arc tool, a built-in path, any robot (the SpaceFab and
-the ideal robot in the kernels; others through ``fk_jacobian_into`` and
+level on a second DAQP workspace: :mod:`qpucm.kernels.step_levels`), RCM, the polyhedral
+or damper UCM, the joint strokes, a straight or arc tool, a built-in path, any robot (the
+SpaceFab and the ideal robot in the kernels; others through ``fk_jacobian_into`` and
 ``step_motion_into``: :func:`robot_kind`), any solver (DAQP in the kernels; the others on the
 step's arrays: :class:`~qpucm.controllers.compiled_solver.SolverBackend`), plug-ins (a
 :class:`~qpucm.constraints.kernel.KernelConstraint`; a port, a canal, a cone of directions:
@@ -98,8 +98,8 @@ class CompiledStep(StepSetup, ExtraSteps):
         robot, o = ctl.robot, ctl.options
         nv = robot.nv
         self.rcm = ctl.incision.mode == "rcm"
-        normals = np.zeros((0, 2)) if self.rcm else np.asarray(ctl.lateral.normals)  # type: ignore[attr-defined]
-        k = 2 if self.rcm else normals.shape[0]
+        normals = np.asarray(getattr(ctl.lateral, "normals", np.zeros((0, 2))))  # RCM, damper
+        k = 2 if self.rcm else max(normals.shape[0], 1)  # the damper: one row
         self.lay = lay = Layout(nv, k, normals.shape[0])
         self.P, self.W, self.off = np.zeros(lay.P_size), np.zeros(lay.W_size), lay.off
         box = o.joint_limits and ctl.strokes is not None

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 from qpucm.constraints.kernel import KernelConstraint
 from qpucm.constraints.monitor import SINGULAR_RCOND
+from qpucm.constraints.ucm import UCMDamper
 from qpucm.controllers.compiled_solver import DAQPModel, SolverBackend
 from qpucm.controllers.python_rows import needs_reference
 from qpucm.geometry.se3 import Array
@@ -42,7 +43,7 @@ def unsupported(ctl: QPHost) -> str:
     plain = [c for c in ctl.extra_constraints if plugin_of(c, ctl.tool) is None]
     extra = needs_reference(plain)
     checks = (
-        (ctl.incision.mode == "ucm" and o.ucm_form != "polyhedral", f"ucm_form {o.ucm_form}"),
+        (ctl.incision.mode == "ucm" and o.ucm_form == "soc", f"ucm_form {o.ucm_form}"),
         (o.on_infeasible != "stop", f"on_infeasible {o.on_infeasible}"),
         (ctl.pivot is not None, "pivot_weight > 0"),
         (o.feedforward, "feedforward"),
@@ -137,7 +138,10 @@ class StepSetup:
             ctl.dt,
             ctl.gains.lam,
         )
-        P[kstep.RHO] = 0.0 if self.rcm else lateral.rho  # type: ignore[attr-defined]
+        P[kstep.RHO] = getattr(lateral, "rho", 0.0)  # the polyhedral UCM's
+        P[kstep.DAMPER] = isinstance(lateral, UCMDamper)
+        if isinstance(lateral, UCMDamper):
+            P[kstep.XI], P[kstep.INFLUENCE] = lateral.xi, lateral.influence
         P[kstep.BOUND] = lateral.bound  # type: ignore[attr-defined]
         P[kstep.BOUND_MON] = 0.0 if self.rcm else inc.d_max
         P[kstep.D_MIN], P[kstep.D_CRI] = inc.d_min, inc.d_cri  # the UCM regions' other bounds

@@ -40,7 +40,8 @@ from qpucm.kernels.step_layout import (
     O_DP, O_DR, O_FIG, O_G, O_HIST, O_J, O_L, O_LAST, O_LAW, O_LOW, O_MM, O_NORMALS, O_NXT,
     O_P, O_PD, O_PM, O_PN, O_PP, O_PREV, O_QMAX, O_QMIN, O_R, O_RM, O_RN, O_SEEN, O_SEENM,
     O_TIP, O_TOOL, O_TRUTH, O_TWIST, O_VBASE, O_VMAX, O_VT, PLUG_CORR, RCM, RCOND, RES_TOL,
-    RHO, SEED, STROKE_M, T_NOW, THROUGH, TOL, K, LEX, O_APF, _m, _v,
+    RHO, SEED, STROKE_M, T_NOW, THROUGH, TOL, K, LEX, O_APF, DAMPER, XI, INFLUENCE, O_DAMPING,
+    _m, _v,
 )
 # fmt: on
 # isort: on
@@ -161,13 +162,23 @@ def build(
         _m(W, off, O_APF, 3, nv), P[LEX] != 0.0,
     )  # fmt: skip
     f[:] = c
-    m = 0 if P[RCM] != 0.0 else k
+    m = 0 if P[RCM] != 0.0 or P[DAMPER] != 0.0 else k
     normals = _m(P, off, O_NORMALS, m, 2)
     v_base = _v(W, off, O_VBASE, k)
-    if kq.lateral_rows(
-        snap, J, P[DT], P[LAM], normals, P[RHO], _m(W, off, O_L, 3, 6), _m(W, off, O_BL, 2, 6),
-        _v(W, off, O_G, 6), _v(W, off, O_PD, 2), A[:k], v_base,
-    ):  # fmt: skip
+    L, BL, g, pd = (
+        _m(W, off, O_L, 3, 6),
+        _m(W, off, O_BL, 2, 6),
+        _v(W, off, O_G, 6),
+        _v(W, off, O_PD, 2),
+    )
+    if P[DAMPER] != 0.0:
+        got = kq.damper_row(
+            snap, J, P[DT], P[XI], P[BOUND], P[INFLUENCE], L, BL, g, pd, A[:k], v_base
+        )
+        W[off[O_DAMPING]] = 1.0 if got == 0 else 0.0
+        if got == 1:
+            return THALES
+    elif kq.lateral_rows(snap, J, P[DT], P[LAM], normals, P[RHO], L, BL, g, pd, A[:k], v_base):
         return THALES
     n_box = nv if P[BOX] != 0.0 else 0
     if plug.shape[0]:
@@ -203,7 +214,9 @@ def set_rhs(
     n_box = nv if P[BOX] != 0.0 else 0
     v_base = _v(W, off, O_VBASE, k)
     rows = upper[n_box : n_box + k]
-    if fix:
+    if fix and P[DAMPER] != 0.0:  # the damper's row on ||d||: its norm's mismatch
+        rows[0] = v_base[0] - (_v(W, off, O_SEENM, 4)[3] if W[off[O_DAMPING]] != 0.0 else 0.0)
+    elif fix:
         m = 0 if P[RCM] != 0.0 else k
         kq.corrected_rhs(v_base, _m(P, off, O_NORMALS, m, 2), _v(W, off, O_SEENM, 4)[1:4], rows)
     else:

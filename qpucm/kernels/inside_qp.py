@@ -27,6 +27,7 @@ from qpucm.kernels.jit import njit
 from qpucm.kernels.linalg import gram_into, mat_mul, mat_vec, singular_range
 from qpucm.kernels.stack_arrays import CAPACITY, scratch, scratch2
 
+Arr = np.ndarray  # the kernels' arrays (float64, C order), for short signatures
 TO_MM = 1e3
 #: Tiny convexity added to every level but the last of the lexicographic sequence.
 LEVEL_TINY = 1e-12
@@ -37,6 +38,43 @@ CONTINUITY_SLACK = 1e-5
 #: Corrections have settled when the mismatch moves by less than this between two rounds,
 #: mm: 1 % of the 1e-3 mm the constraints are held to.
 SETTLED_MM = 1e-5
+
+
+@njit
+def path_jacobian(J: np.ndarray, tip: np.ndarray, A: np.ndarray) -> None:
+    """``A = 1e3 (I, -[tip]_x) J`` (3, nv): the tip velocity in R_e, mm/s, from the joint
+    velocities (``J`` (6, nv) the body Jacobian of R_e, ``tip`` (3,) in R_e, m; eq. 5): the
+    path-following task's Jacobian in both engines
+    (:class:`qpucm.tasks.objectives.PathFollowingObjective`)."""
+    t0, t1, t2 = tip[0], tip[1], tip[2]
+    Lpf = scratch2(3, 6)
+    for i in range(3):
+        for j in range(6):
+            Lpf[i, j] = 0.0
+    Lpf[0, 0] = Lpf[1, 1] = Lpf[2, 2] = 1.0
+    Lpf[0, 4], Lpf[0, 5] = t2, -t1
+    Lpf[1, 3], Lpf[1, 5] = -t2, t0
+    Lpf[2, 3], Lpf[2, 4] = t1, -t0
+    mat_mul(Lpf, J, A)
+    A *= TO_MM  # in place, entry by entry
+
+
+@njit
+def regulariser_hessian(
+    J: np.ndarray, D: np.ndarray, eps_twist: float, eps_joint: float, lower: np.ndarray
+) -> None:
+    """``lower = eps_twist (DJ)'(DJ) + 1e6 eps_joint I`` (nv, nv), ``D`` (6,) the twist's
+    weights (mm/s per unit): the regulariser's Hessian in both engines
+    (:class:`qpucm.tasks.objectives.Regularisation`)."""
+    nv = J.shape[1]
+    DJ = scratch(CAPACITY)[: 6 * nv].reshape((6, nv)) if 6 * nv <= CAPACITY else np.empty((6, nv))
+    for i in range(6):
+        for j in range(nv):
+            DJ[i, j] = D[i] * J[i, j]
+    gram_into(DJ, lower)
+    lower *= eps_twist
+    for j in range(nv):
+        lower[j, j] += eps_joint * TO_MM * TO_MM
 
 
 @njit
@@ -56,33 +94,15 @@ def objective(
     """The objective ``(H (nv, nv), f (nv,))``, the regulariser's Hessian ``lower`` (nv, nv)
     alone and the path task's Jacobian ``A`` (3, nv).
 
-    Path following: ``A = 1e3 (I, -[tip]_x) J`` (tip velocity in R_e, mm/s) against
-    ``b = 1e3 v_t`` (``v_t`` (3,) in R_e, m/s): ``A'A`` and ``-A'b``. Regulariser:
-    ``eps_twist (DJ)'(DJ) + 1e6 eps_joint I`` (:class:`qpucm.tasks.objectives.Regularisation`).
+    Path following: ``A`` (:func:`path_jacobian`) against ``b = 1e3 v_t`` (``v_t`` (3,) in
+    R_e, m/s): ``A'A`` and ``-A'b``. Regulariser: :func:`regulariser_hessian`.
     ``H`` is path following plus the regulariser (the weighted QP), or, ``lexicographic``,
     path following plus :data:`LEVEL_TINY` I (the first level, :mod:`qpucm.qp.lexicographic`).
     """
     nv = J.shape[1]
-    t0, t1, t2 = tip[0], tip[1], tip[2]
-    Lpf = scratch2(3, 6)
-    for i in range(3):
-        for j in range(6):
-            Lpf[i, j] = 0.0
-    Lpf[0, 0] = Lpf[1, 1] = Lpf[2, 2] = 1.0
-    Lpf[0, 4], Lpf[0, 5] = t2, -t1
-    Lpf[1, 3], Lpf[1, 5] = -t2, t0
-    Lpf[2, 3], Lpf[2, 4] = t1, -t0
-    mat_mul(Lpf, J, A)
-    A *= TO_MM  # in place, entry by entry: the objects' TO_MM * dot(Lpf, J)
+    path_jacobian(J, tip, A)
     b0, b1, b2 = TO_MM * v_t[0], TO_MM * v_t[1], TO_MM * v_t[2]
-    DJ = scratch(CAPACITY)[: 6 * nv].reshape((6, nv)) if 6 * nv <= CAPACITY else np.empty((6, nv))
-    for i in range(6):
-        for j in range(nv):
-            DJ[i, j] = D[i] * J[i, j]
-    gram_into(DJ, lower)
-    lower *= eps_twist
-    for j in range(nv):
-        lower[j, j] += eps_joint * TO_MM * TO_MM
+    regulariser_hessian(J, D, eps_twist, eps_joint, lower)
     gram_into(A, H)
     if lexicographic:  # P + tiny I: the diagonal alone moves
         for j in range(nv):
@@ -91,6 +111,76 @@ def objective(
         H += lower
     for j in range(nv):  # -(A' b): numpy sums a transposed product of 3 rows in order
         f[j] = -(A[0, j] * b0 + A[1, j] * b1 + A[2, j] * b2)
+
+
+@njit
+def lateral_geometry(
+    snap: np.ndarray,
+    J: np.ndarray,
+    L: np.ndarray,
+    BL: np.ndarray,
+    g: np.ndarray,
+    pd: np.ndarray,
+    M2: np.ndarray,
+) -> int:
+    """What every lateral row reads of the snapshot ``snap``: ``L`` (3, 6), the interaction
+    matrix of d_rcm, ``BL = B L`` (2, 6), ``pd = B d`` (2,), m, ``g`` (6,), the rate of
+    ``||d||`` (zeros at ``||d|| = 0``), and ``M2 = B L J`` (2, nv). Returns 1 at the
+    curvature-centre singularity (``1 - d.kappa`` < 1e-6, the closest point not clamped),
+    0 otherwise."""
+    if snap[CP + 10] == 0.0 and snap[THALES] < 1e-6:
+        return 1
+    lateral_jacobian(snap, L)
+    B = scratch2(2, 3)
+    plane_basis(snap[CP + 4], snap[CP + 5], snap[CP + 6], B)
+    mat_mul(B, L, BL)
+    mat_mul(BL, J, M2)
+    d = snap[D_ : D_ + 3]
+    mat_vec(B, d, pd)
+    lat = snap[LAT]
+    if lat < 1e-15:
+        g[:] = 0.0
+    else:
+        # (d / ||d||) @ -(I, -[r]_x): world_point_rate_matrix
+        r0, r1, r2 = snap[R_], snap[R_ + 1], snap[R_ + 2]
+        W = scratch2(3, 6)
+        for i in range(3):
+            for j in range(6):
+                W[i, j] = 0.0
+        W[0, 0] = W[1, 1] = W[2, 2] = -1.0
+        W[0, 4], W[0, 5] = -r2, r1
+        W[1, 3], W[1, 5] = r2, -r0
+        W[2, 3], W[2, 4] = -r1, r0
+        u0, u1, u2 = d[0] / lat, d[1] / lat, d[2] / lat
+        for c in range(6):  # (d / ||d||) W: numpy sums a vector-matrix product in order
+            g[c] = u0 * W[0, c] + u1 * W[1, c] + u2 * W[2, c]
+    return 0
+
+
+@njit
+def damper_row(
+    snap: Arr, J: Arr, dt: float, xi: float, bound: float, influence: float, L: Arr, BL: Arr,
+    g: Arr, pd: Arr, A: Arr, v: Arr,
+) -> int:  # fmt: skip
+    """UCM's damper row ``1e3 Te g J x <= 1e3 xi (bound - ||d||)`` (``A`` (1, nv), ``v``
+    (1,), mm) once ``||d||`` passes ``influence`` (m); below, the always-true row
+    ``0 x <= 1`` (:class:`qpucm.constraints.ucm.UCMDamper`). Writes what the corrections
+    read, as :func:`lateral_rows`. Returns 1 at the curvature-centre singularity, 2 for the
+    always-true row, 0 for the damper's."""
+    nv = J.shape[1]
+    M2 = scratch(CAPACITY)[: 2 * nv].reshape((2, nv)) if 2 * nv <= CAPACITY else np.empty((2, nv))
+    if lateral_geometry(snap, J, L, BL, g, pd, M2):
+        return 1
+    lat = snap[LAT]
+    if lat <= influence:
+        for j in range(nv):
+            A[0, j] = 0.0
+        v[0] = 1.0
+        return 2
+    mat_mul(g.reshape((1, 6)), J, A)  # linalg's loops, as the reference's dot
+    A *= TO_MM * dt
+    v[0] = TO_MM * (xi * (bound - lat))
+    return 0
 
 
 @njit
@@ -122,34 +212,10 @@ def lateral_rows(
     Returns 1 at the curvature-centre singularity (``1 - d.kappa`` < 1e-6, the closest point
     not clamped), 0 otherwise.
     """
-    if snap[CP + 10] == 0.0 and snap[THALES] < 1e-6:
-        return 1
-    lateral_jacobian(snap, L)
-    B = scratch2(2, 3)
-    plane_basis(snap[CP + 4], snap[CP + 5], snap[CP + 6], B)
-    mat_mul(B, L, BL)
     nv = J.shape[1]
     M2 = scratch(CAPACITY)[: 2 * nv].reshape((2, nv)) if 2 * nv <= CAPACITY else np.empty((2, nv))
-    mat_mul(BL, J, M2)
-    d = snap[D_ : D_ + 3]
-    mat_vec(B, d, pd)
-    lat = snap[LAT]
-    if lat < 1e-15:
-        g[:] = 0.0
-    else:
-        # (d / ||d||) @ -(I, -[r]_x): world_point_rate_matrix
-        r0, r1, r2 = snap[R_], snap[R_ + 1], snap[R_ + 2]
-        W = scratch2(3, 6)
-        for i in range(3):
-            for j in range(6):
-                W[i, j] = 0.0
-        W[0, 0] = W[1, 1] = W[2, 2] = -1.0
-        W[0, 4], W[0, 5] = -r2, r1
-        W[1, 3], W[1, 5] = r2, -r0
-        W[2, 3], W[2, 4] = -r1, r0
-        u0, u1, u2 = d[0] / lat, d[1] / lat, d[2] / lat
-        for c in range(6):  # (d / ||d||) W: numpy sums a vector-matrix product in order
-            g[c] = u0 * W[0, c] + u1 * W[1, c] + u2 * W[2, c]
+    if lateral_geometry(snap, J, L, BL, g, pd, M2):
+        return 1
     if normals.shape[0] == 0:
         A[:, :] = TO_MM * dt * M2
         v[:] = -TO_MM * lam * dt * pd
@@ -263,7 +329,8 @@ def stroke_bounds(
     ub: np.ndarray,
 ) -> None:
     """Bounds on qdot that keep ``q + dt qdot`` inside the strokes (less ``margin``) and
-    ``|qdot| <= v_max`` (:func:`qpucm.constraints.limits.joint_velocity_bounds`)."""
+    ``|qdot| <= v_max``, in both engines
+    (:func:`qpucm.constraints.limits.joint_velocity_bounds` calls it)."""
     for j in range(q.shape[0]):
         lo = max(-v_max[j], (q_min[j] + margin - q[j]) / dt)
         hi = min(v_max[j], (q_max[j] - margin - q[j]) / dt)

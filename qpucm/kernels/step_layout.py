@@ -24,16 +24,19 @@ EXTERNAL, IDEAL, HEXAPOD = 0, 1, 2
 # scalar slots at the start of P
 (EPS_T, EPS_J, DT, LAM, RHO, BOUND, BOUND_MON, THROUGH, STROKE_M, COND_MAX, RES_TOL,
  KIND, RCM, BOX, LIMITS, NV, K, CHECK_J, RCOND, MEASURED, TOL, SEED, T_NOW, D_MIN,
- D_CRI, PLUG_CORR, LEX, KEEP_AT) = range(28)  # fmt: skip
-N_SCALARS = 28
+ D_CRI, PLUG_CORR, LEX, KEEP_AT, DAMPER, XI, INFLUENCE) = range(31)  # fmt: skip
+N_SCALARS = 31
 # LEX: 1.0 for the lexicographic hierarchy (:mod:`qpucm.kernels.step_levels`), whose second
-# level's rows that keep the first's optimum start at row KEEP_AT of its A
+# level's rows that keep the first's optimum start at row KEEP_AT of its A. DAMPER: 1.0 for
+# UCM's damper form (one row, :func:`qpucm.kernels.inside_qp.damper_row`; its xi and
+# influence distance, m, in XI and INFLUENCE)
 
 
 class Layout:
     """Where each quantity lives in ``P`` and ``W``, for ``nv`` joints and ``k`` lateral rows
     (``index[name]`` is its index into ``off``). ``apf`` (3, nv) is the path task's
-    Jacobian ``1e3 (I, -[tip]_x) J`` (tip velocity in R_e, mm/s)."""
+    Jacobian ``1e3 (I, -[tip]_x) J`` (tip velocity in R_e, mm/s); ``damping`` 1.0 when the
+    damper's row is the damper's (not the always-true row) this step."""
 
     P_FIELDS = (
         ("tool", kg.TOOL_SIZE), ("tip", 3), ("centre", 3), ("D", 6), ("law", 7),
@@ -45,7 +48,7 @@ class Layout:
         ("v_t", 3), ("c", "nv"), ("low", "nvnv"), ("L", 18), ("BL", 12), ("g", 6), ("pd", 2),
         ("v_base", "k"), ("hist", 7), ("mm", 3), ("seen_m", 4), ("dR", 9), ("dp", 3),
         ("Rn", 9), ("pn", 3), ("best", "nv"), ("Rm", 9), ("pm", 3), ("diag", 2), ("twist", 6),
-        ("apf", "3nv"),
+        ("apf", "3nv"), ("damping", 1),
     )  # fmt: skip
 
     def __init__(self, nv: int, k: int, facets: int) -> None:
@@ -71,7 +74,7 @@ class Layout:
 (O_TOOL, O_TIP, O_CENTRE, O_D, O_LAW, O_QMIN, O_QMAX, O_VMAX, O_NORMALS) = range(9)  # fmt: skip
 (O_R, O_P, O_J, O_TRUTH, O_SEEN, O_NXT, O_FIG, O_PREV, O_LAST, O_PP, O_VT, O_C, O_LOW,
  O_L, O_BL, O_G, O_PD, O_VBASE, O_HIST, O_MM, O_SEENM, O_DR, O_DP, O_RN, O_PN, O_BEST,
- O_RM, O_PM, O_DIAG, O_TWIST, O_APF) = range(9, 40)  # fmt: skip
+ O_RM, O_PM, O_DIAG, O_TWIST, O_APF, O_DAMPING) = range(9, 41)  # fmt: skip
 
 
 @inline

@@ -121,7 +121,9 @@ def compare_main(args: Any, plot: PlotComparison | None = None) -> int:
     wall = time.perf_counter() - t0
     results = everything[: len(jobs)]
     out = FsPath(args.out)
-    report = render_report(results, wall, args.quick, dropped, plots=plot is not None)
+    report = render_report(
+        results, wall, args.quick, dropped, plots=plot is not None, runs=len(everything)
+    )
     report += "\n".join(["", *instruments_section(everything), ""]) if several else ""
     metrics = json.dumps([_result_json(r) for r in everything], indent=2) + "\n"
     writers: list[tuple[str, FsPath, Callable[[], object]]] = [

@@ -21,6 +21,7 @@ from typing import Any
 import yaml
 
 from qpucm.exceptions import QpucmError
+from qpucm.report.compare_instruments import VARIANT as INSTRUMENTS_VARIANT
 
 COMPARE_DIR = Path("benchmarks") / "results" / "compare"
 BENCH_JSON = Path("benchmarks") / "results" / "bench.json"
@@ -192,7 +193,12 @@ class Results:
             header = (compare / "report.md").read_text("utf-8").splitlines()
         except (OSError, ValueError) as e:
             raise FiguresError(f"cannot read the results under {root}: {e}") from e
-        self.runs = [Run(r) for r in runs if not r.get("error")]
+        # the figures are the single-instrument runs' (several instruments have their own
+        # section: qpucm.report.compare_instruments); the header counts every run
+        self.runs = [
+            Run(r) for r in runs
+            if not r.get("error") and r["job"].get("variant") != INSTRUMENTS_VARIANT
+        ]  # fmt: skip
         self.n_runs = len(runs)
         found = [m for m in (_HEADER.match(line) for line in header[:5]) if m]
         if not found:

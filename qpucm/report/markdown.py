@@ -181,12 +181,15 @@ def render_report(
     quick: bool = False,
     dropped: Sequence[Dropped] = (),
     plots: bool = True,
+    runs: int | None = None,
 ) -> str:
-    """The whole report; ``plots``: link ``plots/<scenario>.png`` under each table."""
+    """The whole report; ``plots``: link ``plots/<scenario>.png`` under each table; ``runs``
+    the runs that ``wall_s`` covers and ``metrics.json`` holds (default: ``results``')."""
     lines = [
         "# qpucm compare" + (" (quick)" if quick else ""),
         "",
-        f"Machine: {machine_line()}. {len(results)} runs in {wall_s:.1f} s.",
+        f"Machine: {machine_line()}. {len(results) if runs is None else runs} runs in "
+        f"{wall_s:.1f} s.",
         "",
         "Each cell is median / mean / std over the inside phase; `paper` columns are the "
         "published figures (Tables II, III and Sec. 7). Lateral is the true ||d_rcm||; "

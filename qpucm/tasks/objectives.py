@@ -21,7 +21,7 @@ import numpy as np
 
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
-from qpucm.kernels.linalg import dot, gram
+from qpucm.kernels import inside_qp as kq
 from qpucm.tasks.path_following import ApproachTask, PathFollowingTask, PathTarget
 from qpucm.tasks.state import State
 from qpucm.units import MM_PER_M
@@ -96,9 +96,13 @@ class PathFollowingObjective:
         return target, b
 
     def jacobian(self, state: State) -> Array:
-        """(3, nx) ``1e3 L_pf J``: tip velocity in R_e, mm/s."""
+        """(3, nx) ``1e3 L_pf J``: tip velocity in R_e, mm/s
+        (:func:`qpucm.kernels.inside_qp.path_jacobian`, the compiled step's own)."""
         snap = state.snapshot(self.incision)
-        return state.widen(TO_MM * dot(PathFollowingTask.jacobian(snap), state.main.J))
+        J = np.ascontiguousarray(state.main.J, dtype=np.float64)
+        A = np.empty((3, J.shape[1]))
+        kq.path_jacobian(J, np.ascontiguousarray(snap.tip, dtype=np.float64), A)
+        return state.widen(A)
 
     def target(self, state: State) -> Array:
         """(3,) ``1e3 v_t``, mm/s, R_e."""
@@ -176,9 +180,11 @@ class Regularisation:
         J = state.main.J
         key = J.tobytes()
         if self._cached is None or self._cached[0] != key:
-            DJ = self.D[:, None] * J
-            P = self.eps_twist * gram(DJ)  # the kernels' loops (qpucm.kernels.linalg)
-            P.flat[:: J.shape[1] + 1] += self.eps_joint * TO_MM * TO_MM
+            P = np.empty((J.shape[1], J.shape[1]))  # the compiled step's formula
+            kq.regulariser_hessian(
+                np.ascontiguousarray(J, dtype=np.float64), self.D, self.eps_twist,
+                self.eps_joint, P,
+            )  # fmt: skip
             self._cached = (key, P)
         return self._cached[1], np.zeros(J.shape[1])
 
