@@ -154,9 +154,9 @@ def test_the_bench_rows_of_the_walls_say_their_engine_and_ratio_to_the_default_s
     from qpucm.report.bench_rows import Budget
 
     rows = walls_rows(Budget(window=20, cap_s=60.0, warmup=1), chunk=7)
-    assert [r["scenario"] for r in rows] == ["ucm-word-6.3", *WALLS, "ucm-word-6.3"]
-    assert [r["engine_used"] for r in rows] == ["compiled"] * 5
-    assert rows[-1]["variant"] == "lexicographic"
+    assert [r["scenario"] for r in rows] == ["ucm-word-6.3", *WALLS, *["ucm-word-6.3"] * 2]
+    assert [r["engine_used"] for r in rows] == ["compiled"] * 6
+    assert [r["variant"] for r in rows[-2:]] == ["lexicographic", "damper"]
     assert all(r["steps"] == 20 and r["failures"] == 0 for r in rows)
     out = {"machine": "m", "quick": True, "window_steps": 20, "cap_s": 60.0,
            "warmup_steps": 1, "interleave": "in turns", "per_step": [], "scaling": [],
@@ -165,11 +165,11 @@ def test_the_bench_rows_of_the_walls_say_their_engine_and_ratio_to_the_default_s
     figs = out["ratios"]["walls"]
     base = rows[0]["step_us"]["median"]
     for r in rows[1:]:
-        got = figs[r["scenario"] + (" (lexicographic)" if r["variant"] else "")]
+        got = figs[r["scenario"] + (f" ({r['variant']})" if r["variant"] else "")]
         assert got["over_default"] == pytest.approx(r["step_us"]["median"] / base)
         assert got["engine_used"] == "compiled"
     said = [t for t in out["ratios"]["targets"] if "default step" in t["target"]]
-    assert len(said) == 4 and all(t["met"] in (True, False) for t in said)
+    assert len(said) == 5 and all(t["met"] in (True, False) for t in said)
     assert "## Walls, canal, cone" in render_markdown(out)
 
 

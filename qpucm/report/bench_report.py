@@ -322,7 +322,7 @@ def wall_lines(rows: list[dict[str, Any]]) -> list[str]:
         return []
     base = _med(rows[0])
     lines = [
-        "## Walls, canal, cone and the lexicographic hierarchy (issue 25; us)", "",
+        "## Walls, canal, cone, the lexicographic hierarchy and the damper UCM (issue 25; us)", "",
         "In turns in one process; `auto` runs the compiled step where it can. Ratio: the "
         "row's median over the first row's (the ideal robot's default step).", "",
         "| scenario | engine used | run | steps | step median | p90 | p99 | ratio |",
