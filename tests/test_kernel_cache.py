@@ -84,10 +84,12 @@ def test_compiled_runs_compile_each_kernel_once():
     and no kernel is specialised on a constant. It bites when the kernels compile in this
     process, as in CI's fresh clone; the toy kernel above bites always."""
     for name in ("ucm-word-6.3", "ucm-spiral-curved-7.3"):
-        run_scenario(scenario_for_steps(name, ("qp.engine=compiled",), 5), "qp", "daqp")
+        for engine in ("compiled", "reference"):  # the reference objects call kernels too
+            run_scenario(scenario_for_steps(name, (f"qp.engine={engine}",), 5), "qp", "daqp")
     kernels = dict(_kernels())
     for name in ("control_step.post", "ground_truth.measure", "geometry.snapshot",
-                 "geometry.closest_point"):  # fmt: skip
+                 "geometry.closest_point", "inside_qp.path_jacobian",
+                 "inside_qp.regulariser_hessian", "inside_qp.stroke_bounds"):  # fmt: skip
         assert len(kernels[name].signatures) <= 1, (name, kernels[name].signatures)
     # one per type of the optional arguments (a lexicographic run in this process before
     # adds its own): legs (None, or the hexapod's), the second level (None: weighted)

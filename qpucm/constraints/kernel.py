@@ -54,6 +54,7 @@ from qpucm.exceptions import ConfigError
 from qpucm.geometry.se3 import Pose
 from qpucm.geometry.tools import Tool
 from qpucm.kernels import plugins as kp
+from qpucm.kernels.linalg import kernel_array
 from qpucm.tasks.state import State
 
 if TYPE_CHECKING:
@@ -200,9 +201,7 @@ class KernelConstraint:
         return int(self._entry.address)
 
 
-def _c(a: Array) -> Array:
-    """``a`` as the functions take it: float64, C order, writable (copied only if not)."""
-    return np.require(a, dtype=np.float64, requirements=["C", "W"])
+_c = kernel_array  # as the functions take their arrays
 
 
 class Wall(Protocol):

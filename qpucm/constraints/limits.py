@@ -11,6 +11,7 @@ import numpy as np
 from qpucm.constraints.base import Bounds, Margin
 from qpucm.geometry.se3 import Array
 from qpucm.kernels.inside_qp import ACTIVE_FRACTION, limiter_codes, stroke_bounds
+from qpucm.kernels.linalg import kernel_array
 from qpucm.robots.base import JointLimits
 from qpucm.tasks.state import State
 
@@ -21,14 +22,11 @@ def joint_velocity_bounds(
     """(lb, ub) (nv,) on qdot such that ``q_min + margin <= q + dt qdot <= q_max - margin``
     and ``|qdot| <= v_max``. Where ``q`` is already past a stroke (it never should be), the
     bound lets the joint come back but not go further."""
-    f64 = np.float64
-    q = np.ascontiguousarray(q, dtype=f64)
+    q = kernel_array(q)
     if q.shape != limits.q_min.shape:  # the kernel's loops would read past the limits
         raise ValueError(f"q has shape {q.shape}, the joint limits {limits.q_min.shape}")
     lb, ub = np.empty(q.shape[0]), np.empty(q.shape[0])
-    lo, hi, v = (
-        np.ascontiguousarray(a, dtype=f64) for a in (limits.q_min, limits.q_max, limits.v_max)
-    )
+    lo, hi, v = (kernel_array(a) for a in (limits.q_min, limits.q_max, limits.v_max))
     stroke_bounds(q, lo, hi, v, float(dt), float(margin), lb, ub)  # the compiled step's formula
     return lb, ub
 

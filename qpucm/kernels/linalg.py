@@ -127,14 +127,16 @@ def _gram(A):
     return out
 
 
-def _float_c(a: Any) -> Any:
-    return np.ascontiguousarray(a, dtype=np.float64)
+def kernel_array(a: Any) -> Any:
+    """``a`` as the kernels take it from Python: float64, C order, writable (copied only when
+    it is not): a read-only array is another numba type, which compiles the kernel again."""
+    return np.require(a, dtype=np.float64, requirements=["C", "W"])
 
 
 def dot(A: Any, B: Any) -> Any:
     """``A @ B`` for the reference objects, with the kernels' loops (:func:`mat_mul` when
     B is 2-D, :func:`mat_vec` when 1-D): A (m, k), B (k, n) or (k,); a new float64 array."""
-    a, b = _float_c(A), _float_c(B)
+    a, b = kernel_array(A), kernel_array(B)
     if a.ndim != 2 or b.ndim not in (1, 2) or a.shape[1] != b.shape[0]:
         raise ValueError(f"dot: shapes {a.shape} and {b.shape} do not multiply")
     return _mat_mul(a, b) if b.ndim == 2 else _mat_vec(a, b)
@@ -142,7 +144,7 @@ def dot(A: Any, B: Any) -> Any:
 
 def gram(A: Any) -> Any:
     """``A' A`` (n, n) of A (m, n), with the kernels' loops (:func:`gram_into`)."""
-    a = _float_c(A)
+    a = kernel_array(A)
     if a.ndim != 2:
         raise ValueError(f"gram: expected a 2-D array, got shape {a.shape}")
     return _gram(a)

@@ -22,6 +22,7 @@ import numpy as np
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
 from qpucm.kernels import inside_qp as kq
+from qpucm.kernels.linalg import kernel_array
 from qpucm.tasks.path_following import ApproachTask, PathFollowingTask, PathTarget
 from qpucm.tasks.state import State
 from qpucm.units import MM_PER_M
@@ -99,9 +100,9 @@ class PathFollowingObjective:
         """(3, nx) ``1e3 L_pf J``: tip velocity in R_e, mm/s
         (:func:`qpucm.kernels.inside_qp.path_jacobian`, the compiled step's own)."""
         snap = state.snapshot(self.incision)
-        J = np.ascontiguousarray(state.main.J, dtype=np.float64)
+        J = kernel_array(state.main.J)
         A = np.empty((3, J.shape[1]))
-        kq.path_jacobian(J, np.ascontiguousarray(snap.tip, dtype=np.float64), A)
+        kq.path_jacobian(J, kernel_array(snap.tip), A)
         return state.widen(A)
 
     def target(self, state: State) -> Array:
@@ -181,10 +182,7 @@ class Regularisation:
         key = J.tobytes()
         if self._cached is None or self._cached[0] != key:
             P = np.empty((J.shape[1], J.shape[1]))  # the compiled step's formula
-            kq.regulariser_hessian(
-                np.ascontiguousarray(J, dtype=np.float64), self.D, self.eps_twist,
-                self.eps_joint, P,
-            )  # fmt: skip
+            kq.regulariser_hessian(kernel_array(J), self.D, self.eps_twist, self.eps_joint, P)
             self._cached = (key, P)
         return self._cached[1], np.zeros(J.shape[1])
 
