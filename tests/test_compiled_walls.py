@@ -185,3 +185,23 @@ def test_a_port_the_tool_is_not_through_stops_the_run_with_its_precondition(engi
     rec = ctrl.step(drive.q)
     assert rec.stop and rec.reason.startswith("tool not through deep:"), rec.reason
     assert rec.reason.endswith("at step 0")
+
+
+def test_the_readmes_walls_figures_are_the_committed_benchs():
+    """README's ratios of the walls, the lexicographic and the damper word to the default
+    step are those of ``benchmarks/results/bench_open_walls.json``, to the digit printed."""
+    import json
+    import re
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    text = " ".join((root / "README.md").read_text("utf-8").split())
+    figs = json.loads((root / "benchmarks/results/bench_open_walls.json").read_text("utf-8"))
+    ratios = {k: v["over_default"] for k, v in figs["ratios"]["walls"].items()}
+    walls = [ratios[name] for name in WALLS]
+    got = re.search(r"at ([\d.]+)-([\d.]+)x the ideal robot's default step", text)
+    assert got, "the README's walls figure is missing"
+    assert (got[1], got[2]) == (f"{min(walls):.1f}", f"{max(walls):.1f}")
+    for variant in ("lexicographic", "damper"):
+        said = re.search(rf"the {variant} word at ([\d.]+)x", text)
+        assert said and said[1] == f"{ratios[f'ucm-word-6.3 ({variant})']:.1f}", variant
