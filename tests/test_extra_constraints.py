@@ -20,7 +20,7 @@ from test_tasks import fd, twists
 from qpucm.constraints.canal import Canal, centreline_tangents
 from qpucm.constraints.cone import MRAD, DirectionCone, axis_rate_matrix, tool_axis
 from qpucm.constraints.lateral import predicted_mismatch
-from qpucm.constraints.port import MM, UCMPort
+from qpucm.constraints.port import UCMPort
 from qpucm.constraints.ucm import UCMPolyhedral
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
@@ -33,6 +33,7 @@ from qpucm.scenes import pose_through_hole
 from qpucm.solvers import QPProblem, make_solver
 from qpucm.tasks.geometry import point_velocity_matrix
 from qpucm.tasks.state import State
+from qpucm.units import MM_PER_M as MM
 
 DT = 0.01
 CASES = [("straight", 0.030), ("arc", 0.047), ("arc", 0.052), ("spline", 0.050)]

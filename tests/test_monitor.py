@@ -4,7 +4,6 @@ guarantee that no run completes with a breach (issue 10)."""
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -16,10 +15,12 @@ from qpucm.constraints.monitor import ConstraintMonitor, SafetyOptions, jacobian
 from qpucm.controllers.progress import ProgressWatch
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.se3 import Pose
+from qpucm.kernels import geometry as kg
 from qpucm.robots.base import JointLimits
 from qpucm.scenarios import load_scenario, run_scenario
 from qpucm.scenes import pose_through_hole
 from qpucm.tasks import snapshot
+from qpucm.tasks.geometry import Snapshot
 from qpucm.tasks.state import State
 
 H = 1e-6
@@ -113,7 +114,9 @@ def test_a_jump_of_the_closest_point_is_a_precondition_failure(tools, incision):
     tool, pose, snap = _snap(tools, incision, "arc", 0.047, lateral=0.5e-3)
     mon = ConstraintMonitor(incision, [UCMCone(incision)])
     assert mon.check(_state(tool, pose), inside=True).precondition == ""
-    jumped = replace(snap, closest=replace(snap.closest, s=snap.closest.s - 0.017))
+    moved = snap.array.copy()
+    moved[kg.CP] -= 0.017  # the closest point's arc length
+    jumped = Snapshot(snap.pose, moved, snap.tip)
     state = _state(tool, pose)
     state.main._snaps[id(incision)] = (incision, jumped)  # the same pose, another branch
     why = mon.check(state, inside=True).precondition

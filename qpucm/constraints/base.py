@@ -10,8 +10,8 @@ import numpy as np
 
 from qpucm.exceptions import RowsError
 from qpucm.geometry.se3 import Array
-from qpucm.kernels.inside_qp import all_finite
-from qpucm.kernels.linalg import dot
+from qpucm.kernels.inside_qp import all_finite, corrected_rhs
+from qpucm.kernels.linalg import dot, kernel_array
 
 if TYPE_CHECKING:
     from qpucm.tasks.state import State
@@ -124,7 +124,8 @@ class Rows:
             return Rows(
                 self.kind, self.M, self.v + dot(self.shift, m), self.radius, self.name, self.shift
             )
-        shifted = self.v - dot(self.shift, m)  # the kernels' loops (qpucm.kernels.linalg)
+        shifted = np.empty(len(self.v))  # the compiled step's own correction
+        corrected_rhs(kernel_array(self.v), kernel_array(self.shift), kernel_array(m), shifted)
         return Rows(self.kind, self.M, shifted, self.radius, self.name, self.shift)
 
 

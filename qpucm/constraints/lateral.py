@@ -17,7 +17,8 @@ from qpucm.constraints.base import Margin, Rows
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
-from qpucm.kernels.linalg import dot
+from qpucm.kernels import inside_qp as kq
+from qpucm.kernels.linalg import kernel_array
 from qpucm.tasks.geometry import Snapshot
 from qpucm.tasks.state import State
 from qpucm.units import MM_PER_M
@@ -27,12 +28,14 @@ MM = MM_PER_M  # rows are in millimetres (1 m = 1e3 row units)
 #: hole's centre is within this distance of it, m (the tip entering the hole).
 THROUGH_TOLERANCE = 5e-5
 _EYE2 = np.eye(2)
+_EYE6 = np.eye(6)
+_NO_FACETS = np.empty((0, 2))  # lateral_rows: RCM's two rows
 
 
 def predicted_mismatch(snap: Snapshot, nxt: Snapshot, xi: Array, dt: float) -> tuple[Array, float]:
     """How far the linear predictions of the lateral rows are from the truth after a step:
     the one correction formula of every UCM and RCM row (the main incision's, a port's, a
-    canal's stations, in both engines).
+    canal's stations, in every engine: :func:`qpucm.kernels.inside_qp.mismatch`).
 
     The rows bound the R_e coordinates of d (``Snapshot.d``; ``plane_rate`` is the rate of
     those coordinates under the body twist, checked against finite differences of
@@ -52,9 +55,33 @@ def predicted_mismatch(snap: Snapshot, nxt: Snapshot, xi: Array, dt: float) -> t
         current plane basis ``B``; and ``m_norm``, mm: the true ``||d||`` minus its linear
         prediction ``||d|| + Te g xi`` (what the damper row bounds).
     """
-    m = dot(snap.plane_basis, nxt.d) - (snap.plane_d + dt * dot(snap.plane_rate, xi))
-    m_norm = nxt.lateral - (snap.lateral + dt * float(snap.norm_rate @ xi))
-    return MM * m, MM * m_norm
+    out = mismatch_of(snap, nxt, _EYE6, kernel_array(xi), dt)
+    return out[:2], float(out[2])
+
+
+def mismatch_of(snap: Snapshot, nxt: Snapshot, J: Array, x: Array, dt: float) -> Array:
+    """``(m0, m1, m_norm)`` (3,), mm, of the step ``x`` (nv,) through the body Jacobian
+    ``J`` (6, nv) (:func:`predicted_mismatch`, the kernel's arguments)."""
+    L, BL, g, pd = snap.plane_arrays()
+    out = np.empty(3)
+    kq.mismatch(snap.array, nxt.array, BL, pd, g, J, x, dt, out)
+    return out
+
+
+def lateral_rows(
+    snap: Snapshot, J: Array, dt: float, lam: float, normals: Array, rho: float
+) -> tuple[Array, Array]:
+    """``(A (k, nv), v (k,))``, mm: RCM's two equality rows (``normals`` (0, 2), decay rate
+    ``lam`` 1/s) or UCM's facet rows (``normals`` (m, 2), the polygon's ``rho``, m) at
+    ``snap`` for the body Jacobian ``J`` (6, nv): the compiled step's kernel
+    (:func:`qpucm.kernels.inside_qp.lateral_rows`). Raises GeometryError at the
+    curvature-centre singularity."""
+    k = normals.shape[0] or 2
+    A, v = np.empty((k, J.shape[1])), np.empty(k)
+    L, BL, g, pd = np.empty((3, 6)), np.empty((2, 6)), np.empty(6), np.empty(2)
+    if kq.lateral_rows(snap.array, J, dt, lam, normals, rho, L, BL, g, pd, A, v):
+        snap.require_unique()
+    return A, v
 
 
 def lateral_margin(name: str, snap: Snapshot, bound: float, bound_name: str) -> Margin:
@@ -104,20 +131,17 @@ class LateralConstraint:
     def __init__(self, incision: Incision) -> None:
         self.incision = incision
 
-    def _plane(self, state: State) -> tuple[Snapshot, Array, Array]:
-        """(snapshot, B d (2,), B L_d J (2, nv)): d_rcm and its rate in the plane
-        orthogonal to the tool at p_t'."""
-        snap = state.snapshot(self.incision)
-        return snap, snap.plane_d, dot(snap.plane_rate, state.main.J)
+    def _J(self, state: State) -> Array:
+        """(6, nv) the main instrument's body Jacobian, as the kernels take it."""
+        return kernel_array(state.main.J)
 
     def mismatch(self, state: State, x: Array, after: State) -> Array:
         """``(m0, m1, m_norm)``, mm: the linearisation error of the step ``x`` (the true
         in-plane lateral vector and ``||d||`` at ``after`` minus their linear predictions);
         the corrections have settled when it stops moving."""
         now, nxt = state.snapshot(self.incision), after.snapshot(self.incision)
-        xi = dot(state.main.J, x)  # the products in the kernels' loops (qpucm.kernels.linalg)
-        m, m_norm = predicted_mismatch(now, nxt, xi, state.dt)
-        return np.array([m[0], m[1], m_norm])
+        own = kernel_array(np.asarray(x)[state.main.columns])
+        return mismatch_of(now, nxt, self._J(state), own, state.dt)
 
     def apply_mismatch(self, rows: Rows, mismatch: Array) -> Rows:
         """``rows`` with the linear prediction corrected by :meth:`mismatch`."""
@@ -133,13 +157,11 @@ class LateralConstraint:
     def needs_correction(self, state: State, x: Array) -> bool:
         """UCM: not while the linear prediction of ||d|| after the step stays below 90 % of
         the bound, where a second-order error (nanometres to micrometres a step) cannot
-        reach it. RCM (bound 0): always."""
-        if self.bound == 0.0:
-            return True
+        reach it. RCM (bound 0): always (:func:`qpucm.kernels.inside_qp.needs_correction`)."""
         snap = state.snapshot(self.incision)
-        rate = dot(snap.lateral_jacobian, dot(state.main.J, x))
-        d0, d1, d2 = (snap.d + state.dt * rate).tolist()
-        return math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) >= 0.9 * self.bound
+        L = snap.plane_arrays()[0]
+        own = kernel_array(np.asarray(x)[state.main.columns])
+        return bool(kq.needs_correction(snap.array, L, self._J(state), own, state.dt, self.bound))
 
     def margin(self, state: State) -> Margin:
         """``d_max - ||d_rcm||`` at the state's pose, m (the wall, whatever the form)."""

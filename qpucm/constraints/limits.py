@@ -10,6 +10,7 @@ import numpy as np
 
 from qpucm.constraints.base import Bounds, Margin
 from qpucm.geometry.se3 import Array
+from qpucm.kernels import inside_qp as kq
 from qpucm.kernels.inside_qp import ACTIVE_FRACTION, limiter_codes, stroke_bounds
 from qpucm.kernels.linalg import kernel_array
 from qpucm.robots.base import JointLimits
@@ -58,18 +59,20 @@ class JointStrokes:
         return self.margin_at(state.main.q)
 
     def margin_at(self, q: Array) -> Margin:
-        lo = q - self.limits.q_min
-        hi = self.limits.q_max - q
-        j_lo, j_hi = int(np.argmin(lo)), int(np.argmin(hi))
-        if lo[j_lo] < hi[j_hi]:
+        """The nearest stroke's margin at ``q`` (nq,) (:func:`qpucm.kernels.inside_qp.
+        worst_stroke`, the joint the compiled step's monitor grades)."""
+        lim = self.limits
+        code = kq.worst_stroke(kernel_array(q), kernel_array(lim.q_min), kernel_array(lim.q_max))
+        j = code // 2
+        if code % 2 == 0:
+            lo = float(q[j] - lim.q_min[j])
             return Margin(
-                self.name, f"q[{j_lo}]", float(q[j_lo]), float(self.limits.q_min[j_lo]),
-                float(lo[j_lo]), self.unit, "q_min",
-            )  # fmt: skip
+                self.name, f"q[{j}]", float(q[j]), float(lim.q_min[j]), lo, self.unit, "q_min"
+            )
+        hi = float(lim.q_max[j] - q[j])
         return Margin(
-            self.name, f"q[{j_hi}]", float(q[j_hi]), float(self.limits.q_max[j_hi]),
-            float(hi[j_hi]), self.unit, "q_max",
-        )  # fmt: skip
+            self.name, f"q[{j}]", float(q[j]), float(lim.q_max[j]), hi, self.unit, "q_max"
+        )
 
 
 class Limiter(NamedTuple):

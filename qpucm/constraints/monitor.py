@@ -27,7 +27,9 @@ from qpucm.constraints.lateral import through_precondition
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
+from qpucm.kernels import inside_qp as kq
 from qpucm.kernels.inside_qp import CONTINUITY_FACTOR, CONTINUITY_SLACK
+from qpucm.kernels.linalg import kernel_array
 from qpucm.tasks.state import State
 
 #: Default breach tolerance: 1 um (or 1 urad for a revolute stroke).
@@ -191,9 +193,8 @@ class ConstraintMonitor:
             return why
         if prev is not None and not cp.clamped:
             s0, r0, thales0 = prev
-            dr = float(np.linalg.norm(snap.r - r0))
-            allowed = CONTINUITY_FACTOR * dr / max(min(thales0, snap.thales), 1e-6)
-            if abs(cp.s - s0) > allowed + CONTINUITY_SLACK:
+            last = np.array([s0, *r0, thales0])
+            if not kq.continuity_ok(snap.array, last, CONTINUITY_FACTOR, CONTINUITY_SLACK):
                 return jump_message(s0, cp.s)
         return first_precondition(self.inside, state)
 
@@ -219,9 +220,10 @@ def jump_message(s0: float, s1: float) -> str:
 
 def jacobian_problem(J: Array) -> str:
     """``""`` when the body Jacobian ``J`` (6, nv) is usable; otherwise why not."""
-    if not np.isfinite(J).all():
+    got = kq.jacobian_ok(kernel_array(J), SINGULAR_RCOND)  # the compiled step's test
+    if got == 1:
         return "robot Jacobian not finite"
-    sv = np.linalg.svd(J, compute_uv=False)
-    if sv[-1] < SINGULAR_RCOND * sv[0] or sv[0] == 0.0:
-        return f"robot Jacobian singular (smallest singular value {sv[-1]:.3g})"
+    if got == 2:
+        small = np.linalg.svd(J, compute_uv=False)[-1]
+        return f"robot Jacobian singular (smallest singular value {small:.3g})"
     return ""

@@ -18,8 +18,9 @@ from qpucm.constraints.base import Margin, Rows
 from qpucm.constraints.kernel import Forms
 from qpucm.constraints.lateral import (
     lateral_margin,
+    lateral_rows,
+    mismatch_of,
     polygon_normals,
-    predicted_mismatch,
     through_precondition,
 )
 from qpucm.constraints.stations import StationsForm, station_form
@@ -27,12 +28,9 @@ from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
 from qpucm.geometry.tools import Tool
-from qpucm.kernels.linalg import dot
+from qpucm.kernels.linalg import kernel_array
 from qpucm.tasks.geometry import Snapshot
 from qpucm.tasks.state import State
-from qpucm.units import MM_PER_M
-
-MM = MM_PER_M  # rows are in millimetres (1 m = 1e3 row units)
 
 
 class UCMPort:
@@ -98,12 +96,9 @@ class UCMPort:
         if form is not None:
             r = form.rows(state)
             return Rows("ineq", r.M, r.v, name=self.name, shift=self.normals)
-        snap = self.snapshot(state)
-        J = state.instruments[self.instrument].J
-        N = self.normals
-        M = MM * state.dt * dot(N, dot(snap.plane_rate, J))  # linalg's loops, as UCM's rows
-        v = MM * (self.rho - dot(N, snap.plane_d))
-        return Rows("ineq", state.widen(M, self.instrument), v, name=self.name, shift=N)
+        J = kernel_array(state.instruments[self.instrument].J)
+        M, v = lateral_rows(self.snapshot(state), J, state.dt, 0.0, self.normals, self.rho)
+        return Rows("ineq", state.widen(M, self.instrument), v, name=self.name, shift=self.normals)
 
     def margin(self, state: State) -> Margin:
         """``d_max - ||d||``, m, at ``state``'s pose (the wall, not the inscribed polygon)."""
@@ -122,9 +117,9 @@ class UCMPort:
             v = form.correct_rows(rows, state, x, after).v
             return Rows("ineq", rows.M, v, name=self.name, shift=rows.shift)
         inst = state.instruments[self.instrument]
-        xi = inst.J @ np.asarray(x)[inst.columns]
-        m, m_norm = predicted_mismatch(self.snapshot(state), self.snapshot(after), xi, state.dt)
-        return rows.corrected(m, m_norm)
+        J, own = kernel_array(inst.J), kernel_array(np.asarray(x)[inst.columns])
+        mm = mismatch_of(self.snapshot(state), self.snapshot(after), J, own, state.dt)
+        return rows.corrected(mm[:2], float(mm[2]))
 
     def precondition(self, state: State) -> str:
         """``""``, or why the rows are not valid (the tool is not through this port)."""

@@ -3,7 +3,13 @@
 from __future__ import annotations
 
 from qpucm.constraints.base import Margin, Rows
-from qpucm.constraints.lateral import _EYE2, MM, LateralConstraint, lateral_margin
+from qpucm.constraints.lateral import (
+    _EYE2,
+    _NO_FACETS,
+    LateralConstraint,
+    lateral_margin,
+    lateral_rows,
+)
 from qpucm.geometry.incision import Incision
 from qpucm.tasks.state import State
 
@@ -21,11 +27,9 @@ class RCMEquality(LateralConstraint):
         self.bound = 0.0
 
     def rows(self, state: State) -> Rows:
-        dt = state.dt
-        _, d2, M2 = self._plane(state)
-        return Rows(
-            "eq", state.widen(MM * dt * M2), -MM * self.lam * dt * d2, name=self.name, shift=_EYE2
-        )
+        snap = state.snapshot(self.incision)
+        A, v = lateral_rows(snap, self._J(state), state.dt, self.lam, _NO_FACETS, 0.0)
+        return Rows("eq", state.widen(A), v, name=self.name, shift=_EYE2)
 
     def margin(self, state: State) -> Margin:
         """``-||d_rcm||``: the tool must pass through O_r (bound 0, m)."""

@@ -13,11 +13,17 @@ import math
 import numpy as np
 
 from qpucm.constraints.base import Rows
-from qpucm.constraints.lateral import _EYE2, MM, LateralConstraint, polygon_normals
+from qpucm.constraints.lateral import (
+    _EYE2,
+    MM,
+    LateralConstraint,
+    lateral_rows,
+    polygon_normals,
+)
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
+from qpucm.kernels import inside_qp as kq
 from qpucm.kernels.linalg import dot
-from qpucm.tasks.lateral import LateralTask
 from qpucm.tasks.state import State
 
 UCM_FORMS = ("polyhedral", "damper", "soc")
@@ -43,10 +49,9 @@ class UCMPolyhedral(LateralConstraint):
         self.normals = polygon_normals(facets, "qp.facets")  # (m, 2) in plane coordinates
 
     def rows(self, state: State) -> Rows:
-        _, d2, M2 = self._plane(state)
-        N = self.normals
-        M = state.widen(MM * state.dt * dot(N, M2))  # the kernels' loops
-        return Rows("ineq", M, MM * (self.rho - dot(N, d2)), name=self.name, shift=N)
+        snap, N = state.snapshot(self.incision), self.normals
+        A, v = lateral_rows(snap, self._J(state), state.dt, 0.0, N, self.rho)
+        return Rows("ineq", state.widen(A), v, name=self.name, shift=N)
 
 
 class UCMDamper(LateralConstraint):
@@ -72,15 +77,18 @@ class UCMDamper(LateralConstraint):
         self.xi = xi
 
     def rows(self, state: State) -> Rows:
-        snap = state.snapshot(self.incision)
-        if snap.lateral <= self.influence:
-            # Inactive, but kept as an always-true row: the QP's size never changes, so
-            # solvers keep their warm start.
-            return Rows("ineq", np.zeros((1, state.nx)), np.array([1.0]), name=self.name)
-        g = dot(LateralTask.norm_rate_row(snap)[None, :], state.main.J)[0]  # kernels' loops
-        h = self.xi * (self.bound - snap.lateral)
-        M = state.widen(MM * state.dt * g[None, :])
-        return Rows("ineq", M, np.array([MM * h]), name=self.name, norm_shift=True)
+        """One row (the compiled step's :func:`qpucm.kernels.inside_qp.damper_row`). Below
+        ``influence`` it is inactive, but kept as the always-true ``0 x <= 1``: the QP's
+        size never changes, so solvers keep their warm start."""
+        snap, J = state.snapshot(self.incision), self._J(state)
+        A, v = np.empty((1, J.shape[1])), np.empty(1)
+        L, BL, g, pd = np.empty((3, 6)), np.empty((2, 6)), np.empty(6), np.empty(2)
+        got = kq.damper_row(
+            snap.array, J, state.dt, self.xi, self.bound, self.influence, L, BL, g, pd, A, v
+        )
+        if got == 1:
+            snap.require_unique()
+        return Rows("ineq", state.widen(A), v, name=self.name, norm_shift=got == 0)
 
 
 class UCMCone(LateralConstraint):
@@ -97,9 +105,9 @@ class UCMCone(LateralConstraint):
         self.radius = self.bound = incision.d_max - margin
 
     def rows(self, state: State) -> Rows:
-        _, d2, M2 = self._plane(state)
-        M = state.widen(MM * state.dt * M2)
-        return Rows("cone", M, MM * d2, MM * self.radius, self.name, shift=_EYE2)
+        snap = state.snapshot(self.incision)  # the kernels' plane geometry (Snapshot)
+        M = state.widen(MM * state.dt * dot(snap.plane_rate, state.main.J))
+        return Rows("cone", M, MM * snap.plane_d, MM * self.radius, self.name, shift=_EYE2)
 
 
 def make_ucm_constraint(

@@ -19,12 +19,14 @@ from qpucm.exceptions import GeometryError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.poses import aligned_pose
 from qpucm.geometry.se3 import Array, Pose, orthogonal_basis, skew, so3_exp
-from qpucm.geometry.tools import Tool
+from qpucm.geometry.tools import Tool, curvature_centre_error
+from qpucm.kernels import geometry as kg
+from qpucm.kernels import inside_qp as kq
+from qpucm.kernels.linalg import kernel_array
 
 __all__ = [
     "conditions",
     "keep_tip",
-    "lateral_interaction_matrix",
     "start_poses",
     "through_hole_pose",
 ]
@@ -36,9 +38,6 @@ RESIDUAL_TOLERANCE_M = 1e-13
 #: The largest rotation of one Gauss-Newton step, rad (a long step could swing the tool
 #: through the hole onto another branch of the closest point).
 MAX_TURN_RAD = 0.2
-#: Below this ``1 - d.kappa`` the incision centre is at the tool's centre of curvature: the
-#: closest point is not unique (:data:`qpucm.tasks.geometry.THALES_EPS`).
-CURVATURE_CENTRE_EPS = 1e-6
 
 
 def through_hole_pose(tool: Tool, incision: Incision, tip_world: Array, guess: Pose) -> Pose:
@@ -75,84 +74,23 @@ def conditions(tool: Tool, incision: Incision, tip_world: Array, pose: Pose) -> 
     ``rhs`` is the tip's error ``R' (tip_world - tip)`` (R_e, m) and ``-B d``, the lateral
     vector ``d = O_r - p_t'`` (R_e, m) in the plane basis ``B`` (2, 3) orthogonal to the
     tool's tangent at its closest point p_t'. ``J`` stacks the tip's velocity matrix
-    ``(I, -[tip]_x)`` (3, 6) and ``B L`` (2, 6), ``L`` the interaction matrix of d
-    (:func:`lateral_interaction_matrix`).
-    """
-    R, p = np.asarray(pose.R, dtype=float), np.asarray(pose.p, dtype=float)
-    r = _to_frame(R, p, incision.centre)  # O_r in R_e
-    cp = tool.closest_point(r)
-    d = r - cp.point
-    B = orthogonal_basis(cp.tangent)
-    tip_error = R.T @ (tip_world - _to_world(R, p, tool.tip))
-    L = lateral_interaction_matrix(r, cp.tangent, cp.clamped, _thales(d, cp.curvature, cp.clamped))
-    tip_rate = np.hstack([np.eye(3), -skew(tool.tip)])
-    return np.concatenate([tip_error, -B @ d]), np.vstack([tip_rate, B @ L])
-
-
-def _to_frame(R: Array, p: Array, x: Array) -> Array:
-    """``R' (x - p)`` (3,): the world point ``x`` (3,) in the frame ``(R (3, 3), p (3,))``,
-    summed column by column in the order of :func:`qpucm.tasks.geometry.snapshot` (numpy's
-    matrix product may round the last bit otherwise, and the start pose with it)."""
-    e = x - p
-    return R[0] * e[0] + R[1] * e[1] + R[2] * e[2]
-
-
-def _to_world(R: Array, p: Array, x: Array) -> Array:
-    """``R x + p`` (3,): the point ``x`` (3,) of the frame ``(R, p)`` in the world, summed in
-    the order of :func:`qpucm.tasks.geometry.snapshot` (see :func:`_to_frame`)."""
-    return R[:, 0] * x[0] + R[:, 1] * x[1] + R[:, 2] * x[2] + p
-
-
-def _thales(d: Array, curvature: Array, clamped: bool) -> float:
-    """``1 - d.kappa`` at the closest point (1 when it is clamped at an end of the tool).
+    ``(I, -[tip]_x)`` (3, 6) and ``B L`` (2, 6), ``L`` the interaction matrix of d: the
+    tool's snapshot and ``L`` are the control step's kernels'
+    (:meth:`~qpucm.geometry.tools.Tool.snapshot_array`,
+    :func:`qpucm.kernels.inside_qp.plane_geometry`).
 
     Raises:
-        GeometryError: at the curvature-centre singularity (not clamped, ``1 - d.kappa``
-            below :data:`CURVATURE_CENTRE_EPS`).
+        GeometryError: at the curvature-centre singularity.
     """
-    if clamped:
-        return 1.0
-    d0, d1, d2 = d.tolist()
-    k0, k1, k2 = curvature.tolist()
-    thales = 1.0 - (d0 * k0 + d1 * k1 + d2 * k2)
-    if thales < CURVATURE_CENTRE_EPS:
-        raise GeometryError(
-            f"the incision point is at the tool's centre of curvature (1 - d.kappa = "
-            f"{thales:.3g}); the closest point on the tool is not unique"
-        )
-    return thales
-
-
-def lateral_interaction_matrix(r: Array, tangent: Array, clamped: bool, thales: float) -> Array:
-    """(3, 6) interaction matrix ``L`` of the lateral vector ``d = O_r - p_t'`` (R_e, m)
-    under the body twist ``(v, omega)`` of R_e: ``dd/dt = L xi``.
-
-    ``L = P W``: ``W = (-I, [r]_x)`` moves the R_e coordinates ``r`` (3,) of the world-fixed
-    O_r, and ``P = I - t t' / (1 - d.kappa)`` (``P = I`` when p_t' is clamped at an end)
-    removes the closest point's slide along the unit ``tangent`` t (3,); row i is
-    ``(-P_i, P_i x r)``. On floats, in the order of
-    :attr:`qpucm.tasks.geometry.Snapshot.lateral_jacobian` and of
-    :func:`qpucm.kernels.geometry.lateral_jacobian` (a compiled call here would add its
-    compile to a first run).
-    """
-    r0, r1, r2 = r.tolist()
-    if clamped:
-        P = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
-    else:
-        t0, t1, t2 = tangent.tolist()
-        k = 1.0 / thales
-        u0, u1, u2 = t0 * k, t1 * k, t2 * k
-        P = (
-            (1.0 - t0 * u0, -t0 * u1, -t0 * u2),
-            (-t1 * u0, 1.0 - t1 * u1, -t1 * u2),
-            (-t2 * u0, -t2 * u1, 1.0 - t2 * u2),
-        )
-    return np.array(
-        [
-            [-p0, -p1, -p2, p1 * r2 - p2 * r1, p2 * r0 - p0 * r2, p0 * r1 - p1 * r0]
-            for p0, p1, p2 in P
-        ]
-    )
+    R, p = kernel_array(pose.R), kernel_array(pose.p)
+    snap = tool.snapshot_array(R, p, kernel_array(incision.centre))
+    L, BL, g, pd = np.empty((3, 6)), np.empty((2, 6)), np.empty(6), np.empty(2)
+    if kq.plane_geometry(snap, L, BL, g, pd):
+        raise curvature_centre_error(float(snap[kg.THALES]))
+    B = orthogonal_basis(snap[kg.CP + 4 : kg.CP + 7])
+    tip_error = R.T @ (tip_world - snap[kg.TIP_W : kg.TIP_W + 3])
+    tip_rate = np.hstack([np.eye(3), -skew(tool.tip)])
+    return np.concatenate([tip_error, -B @ snap[kg.D_ : kg.D_ + 3]]), np.vstack([tip_rate, B @ L])
 
 
 def start_poses(

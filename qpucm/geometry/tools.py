@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from qpucm.exceptions import ConfigError, quote
+from qpucm.exceptions import ConfigError, GeometryError, quote
 from qpucm.geometry.se3 import Array, Pose, cross3, look_rotation
 from qpucm.kernels import geometry as kg
 
@@ -46,6 +46,15 @@ class ToolPoint:
     tangent: Array
     curvature: Array
     clamped: bool
+
+
+def curvature_centre_error(thales: float) -> GeometryError:
+    """The error of the curvature-centre singularity (``1 - d.kappa`` = ``thales``, below
+    :data:`qpucm.kernels.geometry.THALES_EPS`): the closest point is not unique there."""
+    return GeometryError(
+        f"the incision point is at the tool's centre of curvature (1 - d.kappa = "
+        f"{thales:.3g}); the closest point on the tool is not unique"
+    )
 
 
 class Tool(ABC):
@@ -92,6 +101,28 @@ class Tool(ABC):
 
     def _point_at(self, s: float, clamped: bool) -> ToolPoint:
         return ToolPoint(s, self.point(s), self.tangent(s), self.curvature(s), clamped)
+
+    def snapshot_array(self, R: Array, p: Array, centre: Array) -> Array:
+        """The kernels' snapshot vector (:data:`qpucm.kernels.geometry.SNAP_SIZE`,) of the
+        tool at the pose ``world <- R_e = (R (3, 3), p (3,))`` relative to the world point
+        ``centre`` (3,), m: :func:`qpucm.kernels.geometry.snapshot`'s layout, with this
+        tool's own :meth:`closest_point` (a tool with kernel parameters runs that kernel in
+        one call). ``R``, ``p`` and ``centre`` are float64 C arrays (``kernel_array``)."""
+        snap = np.empty(kg.SNAP_SIZE)
+        kg.incision_in_tool(R, p, centre, snap)
+        cp = self.closest_point(snap[kg.R_ : kg.R_ + 3].copy())
+        at = kg.CP
+        snap[at] = cp.s
+        snap[at + 1 : at + 4], snap[at + 4 : at + 7] = cp.point, cp.tangent
+        snap[at + 7 : at + 10] = cp.curvature
+        snap[at + 10] = 1.0 if cp.clamped else 0.0
+        kg.complete_snapshot(R, p, self._tip_array, snap)
+        return snap
+
+    @cached_property
+    def _tip_array(self) -> Array:
+        """The tip (3,), R_e, m, as the kernels take it (writable: another numba type)."""
+        return np.array(self.tip, dtype=np.float64)
 
 
 #: Plausible tool lengths (total arc length, a shaft, an arc's radius), m: 1 mm to 2 m.
@@ -172,7 +203,30 @@ def _diameter(field: str, value: Any) -> float:
     return si_number(field, value, *TOOL_DIAMETER_M, "tool diameter")
 
 
-class StraightTool(Tool):
+class _KernelTool(Tool):
+    """A tool whose closest point is a kernel of :mod:`qpucm.kernels.geometry`: its whole
+    snapshot is one kernel call."""
+
+    @property
+    @abstractmethod
+    def _kernel_array(self) -> Array:
+        """The parameter vector, writable (:attr:`kernel_params` is its read-only view)."""
+
+    def closest_point(self, x: Array) -> ToolPoint:
+        return _kernel_closest(self._kernel_array, x)
+
+    def snapshot_array(self, R: Array, p: Array, centre: Array) -> Array:
+        snap = np.empty(kg.SNAP_SIZE)
+        kg.snapshot(R, p, self._kernel_array, self._tip_array, centre, snap)
+        return snap
+
+    @cached_property
+    def kernel_params(self) -> Array:
+        """The tool as the parameter vector of :mod:`qpucm.kernels.geometry` (read-only)."""
+        return _read_only(self._kernel_array)
+
+
+class StraightTool(_KernelTool):
     """A straight tool of ``length`` m along R_e's +y axis (paper Sec. 3.3).
 
     Args:
@@ -197,26 +251,21 @@ class StraightTool(Tool):
     def curvature(self, s: float) -> Array:
         return np.zeros(3)
 
-    def closest_point(self, x: Array) -> ToolPoint:
-        return _kernel_closest(self._kernel_array, x)
-
-    @cached_property
-    def kernel_params(self) -> Array:
-        """The tool as the parameter vector of :mod:`qpucm.kernels.geometry` (read-only)."""
-        return _read_only(self._kernel_array)
-
     @cached_property
     def _kernel_array(self) -> Array:
         return _params(kg.STRAIGHT, self.length)
 
 
-class ArcTool(Tool):
+class ArcTool(_KernelTool):
     """The paper's curved tool: a straight shaft ending in a circular arc.
 
     The shaft runs from O_e along +y for ``shaft_length`` m, then the tool bends towards
     the unit direction ``bend`` (R_e, orthogonal to y) on a circle of radius ``radius`` m
     through ``arc_angle`` rad. The centre of curvature is ``shaft_length * y + radius * bend``.
-    The closest point is analytic: the nearer of the shaft's projection and the arc's.
+    The closest point is analytic (:func:`qpucm.kernels.geometry.closest_point`): the nearer
+    of the shaft's projection and the arc's; on the circle's axis every arc point ties with
+    the shaft's end, and the arc is reported so that 1 - d.kappa = 0 flags the singularity
+    (notes item 7).
 
     Args:
         shaft_length: m, 0 to 2 m. radius: m, 1 mm to 2 m (the whole tool, shaft plus arc,
@@ -283,17 +332,6 @@ class ArcTool(Tool):
             return np.zeros(3)
         phi = self._phi(s)
         return (math.cos(phi) * self.bend - math.sin(phi) * _Y) / self.radius
-
-    def closest_point(self, x: Array) -> ToolPoint:
-        """The nearer of the shaft's projection and the arc's (:func:`qpucm.kernels.geometry.
-        closest_point`); on the circle's axis every arc point ties with the shaft's end, and
-        the arc is reported so that 1 - d.kappa = 0 flags the singularity (notes item 7)."""
-        return _kernel_closest(self._kernel_array, x)
-
-    @cached_property
-    def kernel_params(self) -> Array:
-        """The tool as the parameter vector of :mod:`qpucm.kernels.geometry` (read-only)."""
-        return _read_only(self._kernel_array)
 
     @cached_property
     def _kernel_array(self) -> Array:

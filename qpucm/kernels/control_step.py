@@ -22,6 +22,7 @@ from qpucm.kernels import daqp_c
 from qpucm.kernels import geometry as kg
 from qpucm.kernels import hexapod_state as hs
 from qpucm.kernels import inside_qp as kq
+from qpucm.kernels import path_law as kpl
 from qpucm.kernels import plugins as kplug
 from qpucm.kernels import progress as kp
 from qpucm.kernels.jit import inline, njit
@@ -150,7 +151,7 @@ def build(
     snap = _v(W, off, O_SEEN if P[MEASURED] != 0.0 else O_TRUTH, kg.SNAP_SIZE)
     Rs = _m(W, off, O_RM if P[MEASURED] != 0.0 else O_R, 3, 3)
     v_t = _v(W, off, O_VT, 3)
-    status = kq.path_target(
+    status = kpl.path_target(
         table, data, state, composite, snap, Rs, _v(P, off, O_LAW, 7), _v(W, off, O_LAST, 4),
         _v(W, off, O_PP, PROJECTION_SIZE), v_t,
     )  # fmt: skip

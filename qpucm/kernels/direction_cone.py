@@ -76,7 +76,7 @@ def _rate(R: np.ndarray, params: np.ndarray, snap: np.ndarray, rate: np.ndarray)
     A[2, 3], A[2, 4] = t[1], -t[0]
     if snap[kg.CP + 10] == 0.0:
         thales = snap[kg.THALES]
-        if thales < 1e-6:
+        if thales < kg.THALES_EPS:
             return False
         r0, r1, r2 = snap[kg.R_], snap[kg.R_ + 1], snap[kg.R_ + 2]
         # (t / thales)' W, W = -(I, -[r]_x): the closest point's speed along the tool

@@ -39,6 +39,9 @@ LAT = 17  # ||d||
 THALES = 18  # 1 - d . kappa
 TIP_W = 19  # tip in the world (3)
 SNAP_SIZE = 22
+#: Below this value of 1 - d.kappa the incision point is (numerically) at the tool's centre
+#: of curvature: the closest point is not unique and its rate is unbounded (notes item 7).
+THALES_EPS = 1e-6
 
 
 @njit
@@ -136,15 +139,30 @@ def snapshot(
 ) -> None:
     """The snapshot at the pose ``world <- R_e = (R (3, 3), p (3,))`` of the tool (tip
     ``tip`` (3,) in R_e) relative to the incision centre ``centre`` (3,), world, into
-    ``snap`` (:data:`SNAP_SIZE`,) (:func:`qpucm.tasks.geometry.snapshot`)."""
+    ``snap`` (:data:`SNAP_SIZE`,) (:func:`qpucm.tasks.geometry.snapshot`): the centre in
+    R_e (:func:`incision_in_tool`), the tool's closest point to it, then the rest
+    (:func:`complete_snapshot`)."""
+    incision_in_tool(R, p, centre, snap)
+    closest_point(tool, snap[R_], snap[R_ + 1], snap[R_ + 2], snap[CP : CP + POINT_SIZE])
+    complete_snapshot(R, p, tip, snap)
+
+
+@njit
+def incision_in_tool(R: np.ndarray, p: np.ndarray, centre: np.ndarray, snap: np.ndarray) -> None:
+    """``snap[R_:R_+3] = R' (centre - p)``: the incision centre O_r (3,), world, in R_e."""
     e0, e1, e2 = centre[0] - p[0], centre[1] - p[1], centre[2] - p[2]
-    r0 = R[0, 0] * e0 + R[1, 0] * e1 + R[2, 0] * e2
-    r1 = R[0, 1] * e0 + R[1, 1] * e1 + R[2, 1] * e2
-    r2 = R[0, 2] * e0 + R[1, 2] * e1 + R[2, 2] * e2
-    snap[R_], snap[R_ + 1], snap[R_ + 2] = r0, r1, r2
+    snap[R_] = R[0, 0] * e0 + R[1, 0] * e1 + R[2, 0] * e2
+    snap[R_ + 1] = R[0, 1] * e0 + R[1, 1] * e1 + R[2, 1] * e2
+    snap[R_ + 2] = R[0, 2] * e0 + R[1, 2] * e1 + R[2, 2] * e2
+
+
+@njit
+def complete_snapshot(R: np.ndarray, p: np.ndarray, tip: np.ndarray, snap: np.ndarray) -> None:
+    """The snapshot's lateral vector, its norm, ``1 - d.kappa`` and the tip in the world,
+    from its O_r and closest point (written by :func:`incision_in_tool` and a tool's
+    closest point, compiled or not)."""
     cp = snap[CP : CP + POINT_SIZE]
-    closest_point(tool, r0, r1, r2, cp)
-    d0, d1, d2 = r0 - cp[1], r1 - cp[2], r2 - cp[3]
+    d0, d1, d2 = snap[R_] - cp[1], snap[R_ + 1] - cp[2], snap[R_ + 2] - cp[3]
     snap[D_], snap[D_ + 1], snap[D_ + 2] = d0, d1, d2
     snap[LAT] = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
     if cp[10] != 0.0:
@@ -155,6 +173,13 @@ def snapshot(
     snap[TIP_W] = R[0, 0] * t0 + R[0, 1] * t1 + R[0, 2] * t2 + p[0]
     snap[TIP_W + 1] = R[1, 0] * t0 + R[1, 1] * t1 + R[1, 2] * t2 + p[1]
     snap[TIP_W + 2] = R[2, 0] * t0 + R[2, 1] * t1 + R[2, 2] * t2 + p[2]
+
+
+@njit
+def singular(snap: np.ndarray) -> bool:
+    """The curvature-centre singularity: the closest point is not clamped and
+    ``1 - d.kappa`` is below :data:`THALES_EPS` (it is not unique; its rate is unbounded)."""
+    return snap[CP + 10] == 0.0 and snap[THALES] < THALES_EPS
 
 
 @njit

@@ -1,17 +1,18 @@
 """Kernels of the QP controller's inside-phase step: the objective, the lateral rows, their
 second-order correction, the residual and the monitor's margins, on preallocated arrays.
 
-They compute what :mod:`qpucm.tasks.objectives`, :mod:`qpucm.constraints.rcm`,
-:mod:`qpucm.constraints.ucm`, :mod:`qpucm.qp.corrections` and
-:mod:`qpucm.constraints.monitor` compute on objects, in the same order of operations, so
-that the compiled step's ``qdot`` equals the reference step's to 1e-8 relative (the
-lock-step test, ``tests/test_compiled_step.py``). The matrix products of the rows, the
-objective, the corrections and the residual are the loops of :mod:`qpucm.kernels.linalg`,
-which the objects also call (``linalg.dot``, ``linalg.gram``): numba's ``@`` calls BLAS,
-which costs more in the step and rounds otherwise. Units: the objective's rows are in mm/s,
-the lateral rows in mm of motion over the step (``mm`` = 1e3 per metre), everything else SI.
-``J`` is the body Jacobian (6, nv) of R_e; ``snap`` a snapshot vector of
-:mod:`qpucm.kernels.geometry`.
+They are the step's one copy of these formulas. The compiled step calls them from its
+kernels; the reference objects call them from Python: the snapshot's derived quantities
+(:class:`qpucm.tasks.geometry.Snapshot` through :func:`plane_geometry`), the RCM, UCM and
+damper rows (:mod:`qpucm.constraints.rcm`, :mod:`qpucm.constraints.ucm`), their mismatch
+and correction (:mod:`qpucm.constraints.lateral`, :meth:`qpucm.constraints.base.Rows.
+corrected`), the objective's Jacobian and Hessian (:mod:`qpucm.tasks.objectives`), the
+strokes (:mod:`qpucm.constraints.limits`) and the monitor's tests
+(:mod:`qpucm.constraints.monitor`). The matrix products are the loops of
+:mod:`qpucm.kernels.linalg` (numba's ``@`` calls BLAS, which costs more in the step and
+rounds otherwise). Units: the objective's rows are in mm/s, the lateral rows in mm of motion
+over the step (``mm`` = 1e3 per metre), everything else SI. ``J`` is the body Jacobian
+(6, nv) of R_e; ``snap`` a snapshot vector of :mod:`qpucm.kernels.geometry`.
 """
 
 from __future__ import annotations
@@ -21,8 +22,7 @@ import math
 import numpy as np
 
 from qpucm.kernels import geometry as kg
-from qpucm.kernels import paths as kpaths
-from qpucm.kernels.geometry import CP, D_, LAT, R_, THALES, TIP_W, lateral_jacobian, plane_basis
+from qpucm.kernels.geometry import CP, D_, LAT, R_, THALES, lateral_jacobian, plane_basis
 from qpucm.kernels.jit import njit
 from qpucm.kernels.linalg import gram_into, mat_mul, mat_vec, singular_range
 from qpucm.kernels.stack_arrays import CAPACITY, scratch, scratch2
@@ -114,30 +114,15 @@ def objective(
 
 
 @njit
-def lateral_geometry(
-    snap: np.ndarray,
-    J: np.ndarray,
-    L: np.ndarray,
-    BL: np.ndarray,
-    g: np.ndarray,
-    pd: np.ndarray,
-    M2: np.ndarray,
-) -> int:
-    """What every lateral row reads of the snapshot ``snap``: ``L`` (3, 6), the interaction
-    matrix of d_rcm, ``BL = B L`` (2, 6), ``pd = B d`` (2,), m, ``g`` (6,), the rate of
-    ``||d||`` (zeros at ``||d|| = 0``), and ``M2 = B L J`` (2, nv). Returns 1 at the
-    curvature-centre singularity (``1 - d.kappa`` < 1e-6, the closest point not clamped),
-    0 otherwise."""
-    if snap[CP + 10] == 0.0 and snap[THALES] < 1e-6:
-        return 1
-    lateral_jacobian(snap, L)
-    B = scratch2(2, 3)
-    plane_basis(snap[CP + 4], snap[CP + 5], snap[CP + 6], B)
-    mat_mul(B, L, BL)
-    mat_mul(BL, J, M2)
-    d = snap[D_ : D_ + 3]
-    mat_vec(B, d, pd)
+def plane_geometry(snap: Arr, L: Arr, BL: Arr, g: Arr, pd: Arr) -> int:
+    """What every lateral row reads of the snapshot ``snap``: ``g`` (6,), the rate of
+    ``||d||`` under the body twist (zeros at ``||d|| = 0``); ``L`` (3, 6), the interaction
+    matrix of d_rcm; ``BL = B L`` (2, 6), the rate of ``pd = B d`` (2,), m, with ``B`` the
+    plane basis (:func:`qpucm.kernels.geometry.plane_basis`). Returns 1, with only ``g`` and
+    ``pd`` written, at the curvature-centre singularity (:func:`qpucm.kernels.geometry.singular`),
+    0 otherwise. :class:`qpucm.tasks.geometry.Snapshot` reads its derived quantities here."""
     lat = snap[LAT]
+    d = snap[D_ : D_ + 3]
     if lat < 1e-15:
         g[:] = 0.0
     else:
@@ -154,6 +139,31 @@ def lateral_geometry(
         u0, u1, u2 = d[0] / lat, d[1] / lat, d[2] / lat
         for c in range(6):  # (d / ||d||) W: numpy sums a vector-matrix product in order
             g[c] = u0 * W[0, c] + u1 * W[1, c] + u2 * W[2, c]
+    B = scratch2(2, 3)
+    plane_basis(snap[CP + 4], snap[CP + 5], snap[CP + 6], B)
+    mat_vec(B, d, pd)
+    if kg.singular(snap):
+        return 1
+    lateral_jacobian(snap, L)
+    mat_mul(B, L, BL)
+    return 0
+
+
+@njit
+def lateral_geometry(
+    snap: np.ndarray,
+    J: np.ndarray,
+    L: np.ndarray,
+    BL: np.ndarray,
+    g: np.ndarray,
+    pd: np.ndarray,
+    M2: np.ndarray,
+) -> int:
+    """:func:`plane_geometry` and ``M2 = B L J`` (2, nv). Returns 1 at the curvature-centre
+    singularity, 0 otherwise."""
+    if plane_geometry(snap, L, BL, g, pd):
+        return 1
+    mat_mul(BL, J, M2)
     return 0
 
 
@@ -209,8 +219,8 @@ def lateral_rows(
     :mod:`qpucm.constraints.ucm`, which take them through ``linalg.dot``), so that both
     round alike.
 
-    Returns 1 at the curvature-centre singularity (``1 - d.kappa`` < 1e-6, the closest point
-    not clamped), 0 otherwise.
+    Returns 1 at the curvature-centre singularity (:func:`qpucm.kernels.geometry.singular`), 0
+    otherwise.
     """
     nv = J.shape[1]
     M2 = scratch(CAPACITY)[: 2 * nv].reshape((2, nv)) if 2 * nv <= CAPACITY else np.empty((2, nv))
@@ -340,12 +350,30 @@ def stroke_bounds(
 
 
 @njit
+def worst_stroke(q: np.ndarray, q_min: np.ndarray, q_max: np.ndarray) -> int:
+    """Which stroke is nearest: ``2 j`` when it is joint j's ``q - q_min``, ``2 j + 1`` its
+    ``q_max - q`` (the first joint of the smallest margin on each side; the upper side on a
+    tie), -1 without joints (:meth:`qpucm.constraints.limits.JointStrokes.margin_at`)."""
+    n = q.shape[0]
+    if n == 0:
+        return -1
+    j_lo, j_hi = 0, 0
+    for j in range(1, n):
+        if q[j] - q_min[j] < q[j_lo] - q_min[j_lo]:
+            j_lo = j
+        if q_max[j] - q[j] < q_max[j_hi] - q[j_hi]:
+            j_hi = j
+    return 2 * j_lo if q[j_lo] - q_min[j_lo] < q_max[j_hi] - q[j_hi] else 2 * j_hi + 1
+
+
+@njit
 def stroke_margin(q: np.ndarray, q_min: np.ndarray, q_max: np.ndarray) -> float:
-    """The worst joint's ``min(q - q_min, q_max - q)``, m or rad."""
-    worst = np.inf
-    for j in range(q.shape[0]):
-        worst = min(worst, q[j] - q_min[j], q_max[j] - q[j])
-    return worst
+    """The worst joint's ``min(q - q_min, q_max - q)``, m or rad (inf without joints)."""
+    code = worst_stroke(q, q_min, q_max)
+    if code < 0:
+        return np.inf
+    j = code // 2
+    return q[j] - q_min[j] if code % 2 == 0 else q_max[j] - q[j]
 
 
 #: A joint velocity within this fraction of its bound counts as limited by it (a stroke:
@@ -498,51 +526,4 @@ def reached(
         return 1
     if jumped:
         return 2
-    return 0
-
-
-@njit
-def path_target(
-    table: np.ndarray,
-    data: np.ndarray,
-    state: np.ndarray,
-    composite: int,
-    snap: np.ndarray,
-    R: np.ndarray,
-    law: np.ndarray,
-    last: np.ndarray,
-    pp: np.ndarray,
-    v_t: np.ndarray,
-) -> int:
-    """Project the tip on the path and set the law's target ``v_t`` (R_e, m/s) (eqs. 1-5,
-    :meth:`qpucm.tasks.path_following.PathFollowingTask.target`).
-
-    ``law`` = (s_prev, window, end tolerance, beta, v_tis, travel factor, min advance);
-    ``last`` = (had a previous tip (0/1), the previous tip (3), world, m), moved on; ``pp``
-    receives the projection (:data:`qpucm.kernels.paths.PROJECTION_SIZE`). Returns the
-    projection's status (0: found).
-    """
-    x = scratch(3)
-    for i in range(3):
-        x[i] = snap[TIP_W + i]
-    window = law[1]
-    if last[0] != 0.0:
-        d0, d1, d2 = x[0] - last[1], x[1] - last[2], x[2] - last[3]
-        reach = law[5] * math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) + law[6]
-        window = reach if reach < window else window
-    status = kpaths.project(table, data, state, composite, x, law[0], window, law[2], pp)
-    if status:
-        return status
-    last[0], last[1], last[2], last[3] = 1.0, x[0], x[1], x[2]
-    # numpy's floats in loops: its dot product of 3 and its transposed 3 x 3 product sum
-    # in order (tests/test_kernels_linalg.py checks it)
-    v_ret = scratch(3)
-    for i in range(3):
-        v_ret[i] = law[3] * (x[i] - pp[1 + i])
-    n2 = v_ret[0] * v_ret[0] + v_ret[1] * v_ret[1] + v_ret[2] * v_ret[2]
-    v2 = law[4] ** 2
-    alpha = math.sqrt(v2 - n2) if n2 < v2 else 0.0
-    y0, y1, y2 = alpha * pp[4] + v_ret[0], alpha * pp[5] + v_ret[1], alpha * pp[6] + v_ret[2]
-    for i in range(3):
-        v_t[i] = R[0, i] * y0 + R[1, i] * y1 + R[2, i] * y2
     return 0

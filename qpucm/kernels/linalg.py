@@ -130,7 +130,14 @@ def _gram(A):
 def kernel_array(a: Any) -> Any:
     """``a`` as the kernels take it from Python: float64, C order, writable (copied only when
     it is not): a read-only array is another numba type, which compiles the kernel again."""
+    if type(a) is np.ndarray and a.dtype == _F64:
+        flags = a.flags
+        if flags.c_contiguous and flags.writeable:  # the common case, without np.require's cost
+            return a
     return np.require(a, dtype=np.float64, requirements=["C", "W"])
+
+
+_F64 = np.dtype(np.float64)
 
 
 def dot(A: Any, B: Any) -> Any:

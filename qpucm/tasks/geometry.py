@@ -6,23 +6,28 @@ All vectors here are expressed in the end-effector frame R_e (the paper's left s
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
 import numpy as np
 
-from qpucm.exceptions import GeometryError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array, Pose, orthogonal_basis
-from qpucm.geometry.start import lateral_interaction_matrix
-from qpucm.geometry.tools import Tool, ToolPoint
-from qpucm.kernels.linalg import dot
+from qpucm.geometry.tools import Tool, ToolPoint, curvature_centre_error
+from qpucm.kernels import geometry as kg
+from qpucm.kernels import inside_qp as kq
+from qpucm.kernels.geometry import THALES_EPS
+from qpucm.kernels.linalg import kernel_array
 
-#: Below this value of 1 - d.kappa the incision point is (numerically) at the tool's centre
-#: of curvature: the closest point is not unique and its rate is unbounded (notes item 7).
-THALES_EPS = 1e-6
+__all__ = [
+    "THALES_EPS",
+    "Snapshot",
+    "closest_point_rate_matrix",
+    "point_velocity_matrix",
+    "snapshot",
+    "world_point_rate_matrix",
+]
 
 
 def point_velocity_matrix(x: Array) -> Array:
@@ -71,108 +76,132 @@ class _cached(Generic[_T]):  # noqa: N801 - used like functools.cached_property
 
 @dataclass(frozen=True)
 class Snapshot:
-    """Geometry of the tool and the incision at one instant.
+    """Geometry of the tool and the incision at one instant: the kernels' snapshot vector
+    (:mod:`qpucm.kernels.geometry`) with names, and what the rows derive from it, computed
+    by the compiled step's own kernels (:func:`qpucm.kernels.inside_qp.plane_geometry`).
 
     Attributes:
         pose: ``world <- R_e``.
-        r: the incision centre O_r in R_e (3,), m (the paper's ``^e V_er``).
-        closest: the point p_t' of the tool closest to O_r.
-        d: lateral vector ``O_r - p_t'`` in R_e (3,), m (the paper's d_rcm, taken
-            orthogonally to the tool tangent at p_t', notes item 4).
-        lateral: ``||d||``, m.
+        array: the snapshot vector (:data:`qpucm.kernels.geometry.SNAP_SIZE`,) that every
+            lateral row's kernel reads (do not write it).
         tip: tool tip O_t in R_e (3,), m.
-        tip_world: tool tip in the world (3,), m.
-        thales: ``1 - d . kappa`` (the denominator of eqs. 17/38; 1 on straight parts).
+
+    Read-only views of ``array`` (R_e, m): ``r``, the incision centre O_r (the paper's
+    ``^e V_er``); ``closest``, the point p_t' of the tool closest to O_r; ``d``, the lateral
+    vector ``O_r - p_t'`` (the paper's d_rcm, orthogonal to the tool's tangent at p_t',
+    notes item 4); ``lateral``, ``||d||``; ``tip_world``, the tip in the world; ``thales``,
+    ``1 - d . kappa`` (the denominator of eqs. 17/38; 1 on straight parts and when p_t' is
+    clamped).
     """
 
     pose: Pose
-    r: Array
-    closest: ToolPoint
-    d: Array
-    lateral: float
+    array: Array
     tip: Array
-    tip_world: Array
-    thales: float
+
+    def _view(self, at: int, n: int) -> Array:
+        return _read_only(self.array[at : at + n])
+
+    @_cached
+    def r(self) -> Array:
+        return self._view(kg.R_, 3)
+
+    @_cached
+    def d(self) -> Array:
+        return self._view(kg.D_, 3)
+
+    @_cached
+    def tip_world(self) -> Array:
+        return self._view(kg.TIP_W, 3)
+
+    @_cached
+    def lateral(self) -> float:
+        return float(self.array[kg.LAT])
+
+    @_cached
+    def thales(self) -> float:
+        return float(self.array[kg.THALES])
+
+    @_cached
+    def closest(self) -> ToolPoint:
+        at, a = kg.CP, self.array
+        return ToolPoint(
+            float(a[at]), self._view(at + 1, 3), self._view(at + 4, 3), self._view(at + 7, 3),
+            bool(a[at + 10]),
+        )  # fmt: skip
+
+    @_cached
+    def _plane(self) -> tuple[Array, Array, Array, Array, bool]:
+        """(L (3, 6), B L (2, 6), g (6,), B d (2,), singular): the kernel's derived
+        quantities; L and B L are not written at the singularity."""
+        L, BL, g, pd = np.zeros((3, 6)), np.zeros((2, 6)), np.empty(6), np.empty(2)
+        singular = bool(kq.plane_geometry(self.array, L, BL, g, pd))
+        return L, BL, g, pd, singular
+
+    def plane_arrays(self) -> tuple[Array, Array, Array, Array]:
+        """``(L (3, 6), B L (2, 6), g (6,), B d (2,))`` as the kernels read them (writable
+        float64: do not write them); ``L`` and ``B L`` are zeros at the singularity."""
+        L, BL, g, pd, _ = self._plane
+        return L, BL, g, pd
 
     @_cached
     def plane_basis(self) -> Array:
         """(2, 3) orthonormal rows spanning the plane orthogonal to the tangent at p_t' (R_e)."""
         return orthogonal_basis(self.closest.tangent)
 
-    @_cached
+    @property
     def lateral_jacobian(self) -> Array:
         """(3, 6) interaction matrix of d_rcm (see :class:`qpucm.tasks.lateral.LateralTask`).
 
         ``L = W - C = P W`` with ``W = (-I, [r]_x)`` (:func:`world_point_rate_matrix`),
         ``C`` of :func:`closest_point_rate_matrix` and ``P = I - t t' / (1 - d.kappa)``
         (``P = I`` when p_t' is clamped); row i is ``(-P_i, P_i x r)``
-        (:func:`qpucm.geometry.start.lateral_interaction_matrix`).
+        (:func:`qpucm.kernels.geometry.lateral_jacobian`). Raises GeometryError at the
+        curvature-centre singularity.
         """
-        if not self.closest.clamped:
-            _check_thales(self)
-        return lateral_interaction_matrix(
-            self.r, self.closest.tangent, self.closest.clamped, self.thales
-        )
+        self.require_unique()
+        return _read_only(self._plane[0])
 
-    @_cached
+    @property
     def plane_d(self) -> Array:
         """(2,) d_rcm in the plane basis: ``plane_basis @ d``, m."""
-        return dot(self.plane_basis, self.d)  # the kernels' loops (qpucm.kernels.linalg)
+        return _read_only(self._plane[3])
 
-    @_cached
+    @property
     def plane_rate(self) -> Array:
         """(2, 6) rate of :attr:`plane_d` under the body twist (basis held fixed):
-        ``plane_basis @ lateral_jacobian``."""
-        return dot(self.plane_basis, self.lateral_jacobian)
+        ``plane_basis @ lateral_jacobian``. Raises GeometryError at the singularity."""
+        self.require_unique()
+        return _read_only(self._plane[1])
 
-    @_cached
+    @property
     def norm_rate(self) -> Array:
         """(6,) row g with ``d||d||/dt = g @ xi`` (zeros at ``||d|| = 0``); see
         :meth:`qpucm.tasks.lateral.LateralTask.norm_rate_row`."""
-        if self.lateral < 1e-15:
-            return np.zeros(6)
-        return (self.d / self.lateral) @ world_point_rate_matrix(self.r)
+        return _read_only(self._plane[2])
 
     @property
     def through_hole(self) -> bool:
         """True when the closest point lies inside the tool (not clamped at an end)."""
         return not self.closest.clamped
 
+    def require_unique(self) -> None:
+        """Raise GeometryError at the curvature-centre singularity (1 - d.kappa ~ 0, the
+        closest point not clamped): there the closest point is not unique."""
+        if self._plane[4]:
+            raise curvature_centre_error(self.thales)
+
+
+def _read_only(a: Array) -> Array:
+    """A read-only view of ``a`` (the kernels keep reading ``a`` itself)."""
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
 
 def snapshot(pose: Pose, tool: Tool, incision: Incision) -> Snapshot:
     """Compute the :class:`Snapshot` of ``tool`` at ``pose`` relative to ``incision``."""
-    # On plain floats: a control step takes three snapshots, and numpy's per-call cost on
-    # 3-vectors is larger than the arithmetic.
-    R00, R01, R02, R10, R11, R12, R20, R21, R22 = np.asarray(pose.R, dtype=float).ravel().tolist()
-    p0, p1, p2 = np.asarray(pose.p, dtype=float).tolist()
-    c0, c1, c2 = incision.centre.tolist()
-    e0, e1, e2 = c0 - p0, c1 - p1, c2 - p2
-    r = np.array(
-        [
-            R00 * e0 + R10 * e1 + R20 * e2,
-            R01 * e0 + R11 * e1 + R21 * e2,
-            R02 * e0 + R12 * e1 + R22 * e2,
-        ]
-    )  # R' (O_r - p)
-    cp = tool.closest_point(r)
-    d = r - cp.point
-    d0, d1, d2 = d.tolist()
-    lateral = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-    if cp.clamped:
-        thales = 1.0
-    else:
-        k0, k1, k2 = cp.curvature.tolist()
-        thales = 1.0 - (d0 * k0 + d1 * k1 + d2 * k2)
-    tip = tool.tip
-    t0, t1, t2 = tip.tolist()
-    tip_world = np.array(
-        [
-            R00 * t0 + R01 * t1 + R02 * t2 + p0,
-            R10 * t0 + R11 * t1 + R12 * t2 + p1,
-            R20 * t0 + R21 * t1 + R22 * t2 + p2,
-        ]
-    )
-    return Snapshot(pose, r, cp, d, lateral, tip, tip_world, thales)
+    R, p = kernel_array(pose.R), kernel_array(pose.p)
+    return Snapshot(pose, tool.snapshot_array(R, p, kernel_array(incision.centre)), tool.tip)
 
 
 def closest_point_rate_matrix(snap: Snapshot) -> Array:
@@ -184,15 +213,6 @@ def closest_point_rate_matrix(snap: Snapshot) -> Array:
     """
     if snap.closest.clamped:
         return np.zeros((3, 6))
-    _check_thales(snap)
+    snap.require_unique()
     t = snap.closest.tangent
     return np.outer(t, t / snap.thales) @ world_point_rate_matrix(snap.r)
-
-
-def _check_thales(snap: Snapshot) -> None:
-    """Raise GeometryError at the curvature-centre singularity (1 - d.kappa ~ 0)."""
-    if snap.thales < THALES_EPS:
-        raise GeometryError(
-            f"the incision point is at the tool's centre of curvature (1 - d.kappa = "
-            f"{snap.thales:.3g}); the closest point on the tool is not unique"
-        )

@@ -6,7 +6,12 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from qpucm.geometry.se3 import Array
+from qpucm.kernels import path_law as kpl
+from qpucm.kernels.linalg import kernel_array
+from qpucm.kernels.paths import PROJECTION_SIZE
 from qpucm.tasks.geometry import Snapshot, point_velocity_matrix
 
 if TYPE_CHECKING:
@@ -84,27 +89,26 @@ class PathFollowingTask:
 
     def project_tip(self, tip: Array) -> PathPoint:
         """:meth:`project` for the tip (3,) in the world (m)."""
-        x0, x1, x2 = tip.tolist()
-        window = self.window
+        x = kernel_array(tip)
         last = self.last_tip
-        if last is not None:
-            d0, d1, d2 = x0 - last[0], x1 - last[1], x2 - last[2]
-            reach = TRAVEL_FACTOR * math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) + MIN_ADVANCE
-            window = reach if reach < window else window
+        anchor = np.array([0.0, 0.0, 0.0, 0.0] if last is None else [1.0, *last])
+        window = kpl.projection_window(x, anchor, self.window, TRAVEL_FACTOR, MIN_ADVANCE)
         pp = self.path.project(tip, self.s, window)
         self.s = pp.s
+        x0, x1, x2 = x.tolist()
         self.last_tip = (x0, x1, x2)
         return pp
 
     def target(self, snap: Snapshot) -> PathTarget:
-        """Project the tip, advance the progress and return the tip velocity target."""
+        """Project the tip, advance the progress and return the tip velocity target (the
+        compiled step's law, :func:`qpucm.kernels.path_law.tip_law`)."""
         pp = self.project(snap)
-        d_pf = snap.tip_world - pp.point
-        v_ret = self.beta * d_pf
-        n2 = float(v_ret @ v_ret)
-        alpha = math.sqrt(self.v_tis**2 - n2) if n2 < self.v_tis**2 else 0.0
-        v_world = alpha * pp.tangent + v_ret
-        return PathTarget(pp, d_pf, v_world, snap.pose.R.T @ v_world, alpha)
+        proj = np.zeros(PROJECTION_SIZE)
+        proj[0], proj[1:4], proj[4:7] = pp.s, pp.point, pp.tangent
+        d_pf, v_world, v_t = np.empty(3), np.empty(3), np.empty(3)
+        x, R = kernel_array(snap.tip_world), kernel_array(snap.pose.R)
+        alpha = kpl.tip_law(x, proj, self.beta, self.v_tis, R, d_pf, v_world, v_t)
+        return PathTarget(pp, d_pf, v_world, v_t, alpha)
 
     @staticmethod
     def jacobian(snap: Snapshot) -> Array:
