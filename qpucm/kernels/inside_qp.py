@@ -316,15 +316,25 @@ def residual(
     worst = 0.0
     for j in range(n_box):
         worst = max(worst, lower[j] - x[j], x[j] - upper[j])
+    worst = row_violation(A, x, lower[n_box:], upper[n_box:], worst)
+    return worst if worst > 0.0 else 0.0
+
+
+@njit
+def row_violation(A: Arr, x: Arr, lower: Arr, upper: Arr, worst: float) -> float:
+    """``max(worst, A x - upper, lower - A x)`` over the rows of ``A`` (k, n) at ``x`` (n,),
+    a lower bound of -inf skipped: :func:`residual`'s rows and
+    :meth:`qpucm.solvers.QPProblem.residual`'s (``A x`` by :func:`qpucm.kernels.linalg.
+    mat_vec`, the loops of ``linalg.dot``)."""
     k = A.shape[0]
     Ax = scratch(CAPACITY)[:k] if k <= CAPACITY else np.empty(k)
-    mat_vec(A, x, Ax)  # as QPProblem.residual takes it (linalg.dot)
-    for i in range(A.shape[0]):
-        worst = max(worst, Ax[i] - upper[n_box + i])
-        lo = lower[n_box + i]
+    mat_vec(A, x, Ax)
+    for i in range(k):
+        worst = max(worst, Ax[i] - upper[i])
+        lo = lower[i]
         if lo > -np.inf:
             worst = max(worst, lo - Ax[i])
-    return worst if worst > 0.0 else 0.0
+    return worst
 
 
 @njit

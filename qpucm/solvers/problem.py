@@ -20,6 +20,7 @@ else (lists, int arrays) is converted once, when the problem is built.
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import os
 import sys
@@ -32,7 +33,8 @@ import numpy as np
 
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.se3 import Array
-from qpucm.kernels.linalg import dot
+from qpucm.kernels.inside_qp import row_violation
+from qpucm.kernels.linalg import kernel_array
 
 
 @contextlib.contextmanager
@@ -53,6 +55,18 @@ _DEVNULL = os.open(os.devnull, os.O_WRONLY)
 
 
 __all__ = ["quiet_stdout", "Array", "QPProblem", "QPSolution", "QPSolver", "SecondOrderCone"]
+
+
+@functools.cache
+def _inf(n: int, sign: float) -> Array:
+    """(n,) of ``sign * inf``, made once (the kernel only reads it)."""
+    return np.full(n, sign * math.inf)
+
+
+@functools.cache
+def _eye(n: int) -> Array:
+    """The (n, n) identity, made once (the kernel only reads it)."""
+    return np.eye(n)
 
 
 def _as_float_array(value: object, name: str, ndim: int) -> Array:
@@ -209,20 +223,18 @@ class QPProblem:
         xs = x.tolist()
         if not math.isfinite(sum(xs)):
             return math.inf
-        worst = 0.0
+        xk, worst = kernel_array(x), 0.0
         if self.G is not None and self.h is not None and self.h.shape[0]:
-            r = dot(self.G, x)  # the kernels' loops, as the compiled step's residual
-            r -= self.h
-            worst = max(r.tolist())
+            h = kernel_array(self.h)
+            worst = row_violation(kernel_array(self.G), xk, _inf(h.shape[0], -1.0), h, worst)
         if self.A is not None and self.b is not None and self.b.shape[0]:
-            e = dot(self.A, x)
-            e -= self.b
-            es = e.tolist()
-            worst = max(worst, max(es), -min(es))
-        if self.lb is not None:
-            worst = max(worst, max((self.lb - x).tolist()))
-        if self.ub is not None:
-            worst = max(worst, max((x - self.ub).tolist()))
+            b = kernel_array(self.b)
+            worst = row_violation(kernel_array(self.A), xk, b, b, worst)
+        if self.lb is not None or self.ub is not None:
+            n = xk.shape[0]
+            lb = _inf(n, -1.0) if self.lb is None else kernel_array(self.lb)
+            ub = _inf(n, 1.0) if self.ub is None else kernel_array(self.ub)
+            worst = row_violation(_eye(n), xk, lb, ub, worst)  # I x is x, exactly
         for cone in self.cones:
             worst = max(worst, cone.violation(x))
         return float(worst) if worst > 0.0 else 0.0
