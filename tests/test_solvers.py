@@ -390,3 +390,35 @@ def test_a_solver_counts_its_solves_and_their_iterations(name):
     reported = [s.iterations for s in got if s.iterations >= 0]
     assert solver.iterations_total == sum(reported)
     assert solver.unreported == len(got) - len(reported)
+
+
+@pytest.mark.parametrize("drop_a_row", [False, True])
+def test_clarabel_update_rows_equal_a_fresh_stacking(drop_a_row):
+    """An update writes Clarabel's stacked rows in place (``clarabel_._refill``): exactly
+    (==) what a fresh ``_blocks`` stacks for the same problem, with or without an infinite
+    row of h to drop, with a box and a cone."""
+    from qpucm.solvers import clarabel_
+
+    rng = np.random.default_rng(7)
+    n = 4
+
+    def problem() -> QPProblem:
+        h = rng.normal(size=5)
+        if drop_a_row:
+            h[1] = np.inf
+        lb, ub = rng.normal(size=n) - 2.0, rng.normal(size=n) + 2.0
+        lb[0], ub[2] = -np.inf, np.inf
+        cone = SecondOrderCone(rng.normal(size=(2, n)), rng.normal(size=2), 3.0)
+        G, A, b = rng.normal(size=(5, n)), rng.normal(size=(2, n)), rng.normal(size=2)
+        return QPProblem(np.eye(n), rng.normal(size=n), G, h, A, b, lb, ub, [cone])
+
+    first = problem()
+    masks = clarabel_._masks(first)
+    M, b = clarabel_._blocks(first, masks)
+    second = problem()  # the same infinite entries: the same signature
+    assert clarabel_._signature(second, clarabel_._masks(second)) == clarabel_._signature(
+        first, masks
+    )
+    clarabel_._refill(second, masks, M, b)
+    fresh_M, fresh_b = clarabel_._blocks(second, masks)
+    assert np.array_equal(M, fresh_M) and np.array_equal(b, fresh_b)

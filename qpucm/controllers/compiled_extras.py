@@ -13,6 +13,7 @@ Python's (:class:`qpucm.controllers.compiled.CompiledStep` inherits them).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -25,6 +26,7 @@ from qpucm.exceptions import QpucmError, RowsError
 from qpucm.geometry.se3 import Array, Pose
 from qpucm.kernels import control_step as kstep
 from qpucm.kernels import daqp_c
+from qpucm.kernels.jit import entry_point
 from qpucm.kernels.step_levels import fill_second_level
 from qpucm.tasks.state import InstrumentState, State
 
@@ -71,6 +73,9 @@ class ExtraSteps:
     pm: Array
     c: Array
     outcome: tuple[str, int, float]
+    _solve_s: float  # the backend's solves in this step: seconds (theirs), count, iterations
+    _solves: int
+    _iters: int
     rcm: bool
     _lex: bool
     _cols: slice
@@ -94,20 +99,23 @@ class ExtraSteps:
         def _bind_backend(self, first: int) -> None: ...
 
     def _split_step(self, q: Array, k: int) -> int:
-        """A FULL step in two kernel calls around Python: the kinematics and the monitor;
-        the plain-Python constraints' margins at the reached pose and their rows; the
-        problem and its solves (in the kernels with DAQP, else the problem in the kernels
-        and the backend's solves). Returns what a FULL call returns, or the monitor's
-        codes, with :data:`PYTHON_STOP` when these constraints stop the robot."""
+        """A FULL step in kernel calls around Python: the kinematics and the monitor; the
+        plain-Python constraints' margins at the reached pose and their rows; the problem
+        and its solves (in the kernels with DAQP, else the problem in the kernels and the
+        backend's solves; without plain-Python constraints, the kinematics, the monitor and
+        the problem in one call). Returns what a FULL call returns, or the monitor's codes,
+        with :data:`PYTHON_STOP` when these constraints stop the robot."""
+        if self.python is None:  # a backend alone (else the step is one FULL call)
+            code = self._step_kernel(q, kstep.SENSE_BUILD)
+            return code or kstep.SOLVED | self._backend_solve(q)
         code = self._step_kernel(q, kstep.SENSE)
         if code:  # flagged: graded on the caller's path, which may still build and solve
             return code
-        if self.python is not None:
-            stop = self._python_grade(q, k)
-            if stop:
-                return stop
-            if self._python_rows(q, k):
-                return PYTHON_STOP
+        stop = self._python_grade(q, k)
+        if stop:
+            return stop
+        if self._python_rows(q, k):
+            return PYTHON_STOP
         if self.backend is None:
             return self._step_kernel(q, kstep.BUILD_SOLVE)
         code = self._step_kernel(q, kstep.BUILD)
@@ -117,15 +125,26 @@ class ExtraSteps:
         """The step's solves with the backend (as :func:`qpucm.kernels.control_step.solve_step`
         makes them with DAQP: the refinements, the seeded corrections, each round's motion
         and mismatch in the kernels); ``outcome`` set. Returns NOT_FOUND, SETTLED or
-        UNSETTLED."""
-        acc = self.solver.ws.acc
-        acc[daqp_c.ACC_SECONDS] = acc[daqp_c.ACC_SOLVES] = acc[daqp_c.ACC_ITERS] = 0.0
+        UNSETTLED. The solves' seconds, count and iterations are summed in Python numbers
+        and written to the kernels' ``acc`` once, at the end (even when a motion raises):
+        three numpy item updates a solve cost more than the rest of its bookkeeping."""
+        self._solve_s, self._solves, self._iters = 0.0, 0, 0
+        try:
+            return self._backend_rounds(q)
+        finally:
+            acc = self.solver.ws.acc
+            acc[daqp_c.ACC_SECONDS] = self._solve_s
+            acc[daqp_c.ACC_SOLVES] = self._solves
+            acc[daqp_c.ACC_ITERS] = self._iters
+
+    def _backend_rounds(self, q: Array) -> int:
+        """:meth:`_backend_solve`'s solves and correction rounds."""
         o = self.ctl.options
         if not self._backend_group(o.refinements):
-            self._post(kstep.FORGET)
+            self._backend_op(kstep.FORGET)
             return kstep.NOT_FOUND
-        if o.corrections <= 0 or self._post(kstep.NEEDS_CORRECTION) == 0.0:
-            self._post(kstep.FORGET)
+        if o.corrections <= 0 or self._backend_op(kstep.NEEDS_CORRECTION) == 0.0:
+            self._backend_op(kstep.FORGET)
             kstep.step_twist(self.P, self.W, self.off)
             return kstep.SETTLED
         settled = False
@@ -139,7 +158,7 @@ class ExtraSteps:
             self.solver.f[:] = self.c
             if not self._backend_group(o.refinements):
                 break
-        self._post(kstep.RECORD)
+        self._backend_op(kstep.RECORD)
         kstep.step_twist(self.P, self.W, self.off)
         return kstep.SETTLED if settled else kstep.UNSETTLED
 
@@ -174,26 +193,43 @@ class ExtraSteps:
         (:func:`qpucm.kernels.control_step.post`); the solver's own time (its
         ``setup_time_s + solve_time_s``) and iterations go to the step's counts."""
         backend = self.backend2 if second else self.backend
-        sv = self.solver
-        data = sv.level_two if second else sv
-        assert backend is not None and data is not None
+        assert backend is not None
         sol = backend.solve()
-        acc = sv.ws.acc
-        acc[daqp_c.ACC_SECONDS] += sol.setup_time_s + sol.solve_time_s
-        acc[daqp_c.ACC_SOLVES] += 1.0
-        acc[daqp_c.ACC_ITERS] += max(sol.iterations, 0)
+        self._solve_s += sol.setup_time_s + sol.solve_time_s
+        self._solves += 1
+        self._iters += max(sol.iterations, 0)
         if sol.x is None:
             self.outcome = (sol.status, sol.iterations, math.inf)
             return False
-        data.x[:] = sol.x
-        op = kstep.ACCEPT_REFINE if refine else kstep.ACCEPT
-        res = kstep.post(self.P, self.W, self.off, data.x, data.f, data.A, data.upper,
-                         data.lower, op)  # fmt: skip
+        post, args = backend.post, backend.post_args
+        if post is None or args is None:
+            post, args = self._backend_post(backend)
+        args[3][:] = sol.x  # the data's x
+        res = post(*args, kstep.ACCEPT_REFINE if refine else kstep.ACCEPT)
         if res > self.ctl.options.residual_tolerance:
             self.outcome = (f"{sol.status} but residual {res:.3g} mm", sol.iterations, res)
             return False
         self.outcome = (sol.status, sol.iterations, res)
         return True
+
+    def _backend_post(self, backend: SolverBackend) -> tuple[Callable[..., float], tuple[Any, ...]]:
+        """:func:`qpucm.kernels.control_step.post` on the data ``backend`` solves: its compiled
+        entry point (numba's dispatcher would resolve the types of its nine arguments at
+        each of the step's calls) and its arguments but the op, bound at the first call on
+        that data (the arrays live as long as the model)."""
+        if backend.post is None or backend.post_args is None:
+            d = backend.data
+            assert d is not None
+            args = (self.P, self.W, self.off, d.x, d.f, d.A, d.upper, d.lower)
+            backend.post = entry_point(kstep.post, (*args, kstep.FORGET))
+            backend.post_args = args
+        return backend.post, backend.post_args
+
+    def _backend_op(self, op: int) -> float:
+        """:func:`qpucm.kernels.control_step.post` with ``op`` on the first level's data."""
+        assert self.backend is not None
+        post, args = self._backend_post(self.backend)
+        return post(*args, op)
 
     def _python_state(self, q: Array, R: Array, p: Array) -> State:
         """The state the plain-Python constraints read: the pose ``world <- R_e = (R, p)``

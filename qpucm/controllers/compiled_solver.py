@@ -9,8 +9,9 @@ drops the workspace (the next solve starts cold).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -147,15 +148,23 @@ class SolverBackend:
     Attributes:
         solver: the :class:`~qpucm.solvers.QPSolver`.
         problem: the views, as a :class:`~qpucm.solvers.QPProblem`.
+        data: the model (or level) bound.
+        post, post_args: :func:`qpucm.kernels.control_step.post` on ``data`` (its compiled
+            entry point) and its arguments but the last (the op), set by the step at its first
+            solve of ``data`` (None until then, and again after a :meth:`bind`).
     """
 
     def __init__(self, solver: QPSolver) -> None:
         self.solver = solver
         self.name = solver.name
         self.problem: QPProblem | None = None
+        self.data: DAQPModel | LevelTwo | None = None
+        self.post: Callable[..., float] | None = None
+        self.post_args: tuple[Any, ...] | None = None
 
     def bind(self, model: DAQPModel | LevelTwo, equality: bool, first: int) -> None:
         """Views of ``model``'s arrays: ``first`` extra rows of the built-ins' kind."""
+        self.data, self.post, self.post_args = model, None, None
         nb, k = model.n_box, model.n_rows + first
         A, upper = model.A, model.upper
         same, other = (A[:k], upper[nb : nb + k]), (A[k:], upper[nb + k :])

@@ -52,8 +52,9 @@ Arr = np.ndarray  # the kernels' arrays (float64, C order), for short signatures
 
 # step's modes: begin's three, then the solves alone; then the two halves of a FULL step
 # around the Python of constraints that have no kernel (:class:`qpucm.controllers.
-# python_rows.PythonRows`): the kinematics and the monitor, then the problem and its solves
-FULL, MONITOR, BUILD, SOLVE, SENSE, BUILD_SOLVE = 0, 1, 2, 3, 4, 5
+# python_rows.PythonRows`): the kinematics and the monitor, then the problem and its solves;
+# then FULL without its solves, for another solver (one call before the backend's solves)
+FULL, MONITOR, BUILD, SOLVE, SENSE, BUILD_SOLVE, SENSE_BUILD = 0, 1, 2, 3, 4, 5, 6
 ACCEPT, ACCEPT_REFINE, NEEDS_CORRECTION, FORGET, RECORD = 0, 1, 2, 3, 4  # post's operations
 MOTION, ROUND, ROUND_RECORD = 0, 1, 2  # correct's operations
 UNSETTLED_ROUND, SETTLED_ROUND, BAD_CORRECTION = 0, 1, 2  # its results (or -a motion's status)
@@ -76,11 +77,13 @@ def begin(
 
     ``mode`` :data:`FULL`; :data:`MONITOR` (kinematics as given, no problem built); or
     :data:`BUILD` (the problem alone, after a monitor code that did not stop the robot).
-    :data:`SENSE` is FULL's kinematics and monitor alone, :data:`BUILD_SOLVE` FULL's rest.
-    One entry point for them, so that numba compiles the call graph once. Returns 0,
-    or the codes (bits) of what the caller must look at."""
+    :data:`SENSE` is FULL's kinematics and monitor alone, :data:`BUILD_SOLVE` FULL's rest,
+    :data:`SENSE_BUILD` FULL without its solves (another solver's step: one call, not a
+    SENSE and a BUILD). One entry point for them, so that numba compiles the call graph
+    once. Returns 0, or the codes (bits) of what the caller must look at."""
     if mode != BUILD and mode != BUILD_SOLVE:
-        out = monitor(P, W, off, q, legs, st, mode == FULL or mode == SENSE, plug, pio)
+        sensed = mode == FULL or mode == SENSE or mode == SENSE_BUILD
+        out = monitor(P, W, off, q, legs, st, sensed, plug, pio)
         if out or mode == MONITOR or mode == SENSE:
             return out
     return build(P, W, off, q, table, data, state, composite, plug, pio, H, f, A, upper, lower)
@@ -514,10 +517,10 @@ def step(
     measured: float, s_prev: float,
 ) -> int:  # fmt: skip
     """The step's one entry point (numba compiles its call graph once). :data:`FULL`:
-    :func:`begin` and, when it flags nothing, :func:`solve_step`; :data:`MONITOR` or
-    :data:`BUILD`: begin alone; :data:`SOLVE`: solve_step alone; :data:`SENSE` then
-    :data:`BUILD_SOLVE`: a FULL step in two calls. Returns begin's codes (nothing solved),
-    or :data:`SOLVED` | solve_step's result; ``acc[ACC_BEGUN]`` is begin's end
+    :func:`begin` and, when it flags nothing, :func:`solve_step`; :data:`MONITOR`,
+    :data:`BUILD` or :data:`SENSE_BUILD`: begin alone; :data:`SOLVE`: solve_step alone;
+    :data:`SENSE` then :data:`BUILD_SOLVE`: a FULL step in two calls. Returns begin's codes
+    (nothing solved), or :data:`SOLVED` | solve_step's result; ``acc[ACC_BEGUN]`` is begin's end
     (``time.perf_counter``'s clock), ``acc[ACC_SOLVE]`` the solve seconds, then the solves
     and iterations (zeroed but in SOLVE). A FULL step that settled counts itself in the
     progress watch ``watch`` (:func:`summary`). Scalar inputs, written to ``P`` first: the

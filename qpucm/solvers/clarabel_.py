@@ -98,6 +98,39 @@ def _blocks(problem: QPProblem, masks: tuple[Array | None, ...]) -> tuple[Array,
     return M, b
 
 
+def _refill(problem: QPProblem, masks: tuple[Array | None, ...], M: Array, b: Array) -> None:
+    """Write the rows of :func:`_blocks` that change into its (M, b), in place, for a problem
+    of the same signature (the box's and cones' zero rows are constant): what ``_blocks``
+    would stack, exactly (==), tests/test_solvers.py."""
+    h_mask, ub_mask, lb_mask = masks
+    at = 0
+    if problem.A is not None and problem.b is not None:
+        at = problem.A.shape[0]
+        M[:at] = problem.A
+        b[:at] = problem.b
+    if problem.G is not None and problem.h is not None and h_mask is not None:
+        every = h_mask.all()  # the usual case: no row to drop, no fancy index
+        G, h = (problem.G, problem.h) if every else (problem.G[h_mask], problem.h[h_mask])
+        end = at + G.shape[0]
+        M[at:end] = G
+        b[at:end] = h
+        at = end
+    if problem.ub is not None and ub_mask is not None:
+        end = at + int(ub_mask.sum())
+        b[at:end] = problem.ub[ub_mask]
+        at = end
+    if problem.lb is not None and lb_mask is not None:
+        end = at + int(lb_mask.sum())
+        b[at:end] = -problem.lb[lb_mask]
+        at = end
+    for cone in problem.cones:
+        k = cone.F.shape[0]
+        b[at] = cone.radius
+        M[at + 1 : at + 1 + k] = -cone.F
+        b[at + 1 : at + 1 + k] = cone.g
+        at += 1 + k
+
+
 def _cones(problem: QPProblem, n_rows: int) -> list[Any]:
     """Clarabel cone list matching :func:`_blocks` (n_rows = total rows)."""
     n_soc = sum(c.F.shape[0] + 1 for c in problem.cones)
@@ -127,7 +160,12 @@ class ClarabelSolver(QPSolver):
         self.options = merge_options(self.name, DEFAULTS, settings, _VALID)
         self._solver: Any = None
         self._signature: tuple[Any, ...] = ()
-        self._triu: tuple[Array, Array] = (np.empty(0, int), np.empty(0, int))
+        # the set-up's stacked data (M Fortran-ordered), refilled in place by an update (the
+        # signature fixes which rows it holds), and P's values in CSC order
+        self._M: Array = np.zeros((0, 0), order="F")
+        self._b: Array = np.zeros(0)
+        self._triu_flat: Array = np.empty(0, int)
+        self._Px: Array = np.empty(0)
 
     def reset(self) -> None:
         """Drop the Clarabel solver; the next solve runs a full setup."""
@@ -143,17 +181,21 @@ class ClarabelSolver(QPSolver):
         """Set up (new signature) or update the data (same signature)."""
         masks = _masks(problem)
         signature = _signature(problem, masks)
-        M, b = _blocks(problem, masks)
         self._reused = self._solver is not None and signature == self._signature
         if not self._reused:
+            M, b = _blocks(problem, masks)
             self._signature = signature
-            P, self._triu = dense_triu_csc(problem.P)
+            P, (rows, cols) = dense_triu_csc(problem.P)
+            self._triu_flat, self._Px = rows * problem.n + cols, np.empty(rows.shape[0])
+            self._M, self._b = M, b
             A = dense_csc(M.ravel(order="F"), M.shape[0], M.shape[1])
             cones = _cones(problem, M.shape[0])
             self._solver = clarabel.DefaultSolver(P, problem.q, A, b, cones, self._settings())
         else:
-            rows, cols = self._triu
-            self._solver.update(P=problem.P[rows, cols], q=problem.q, A=M.ravel(order="F"), b=b)
+            _refill(problem, masks, self._M, self._b)
+            # P's upper triangle in CSC order (P[rows, cols]) into the buffer kept for it
+            np.take(problem.P, self._triu_flat, out=self._Px)
+            self._solver.update(P=self._Px, q=problem.q, A=self._M.ravel(order="F"), b=self._b)
         return self._solver
 
     def _solve(self, problem: QPProblem) -> QPSolution:

@@ -91,7 +91,9 @@ class OSQPSolver(QPSolver):
         self._M: Array = np.empty((0, 0), order="F")
         self._l: Array = np.empty(0)
         self._u: Array = np.empty(0)
-        self._triu: tuple[Array, Array] = (np.empty(0, int), np.empty(0, int))
+        self._triu_flat: Array = np.empty(0, int)  # P's upper triangle, CSC order, in P.flat
+        self._Px: Array = np.empty(0)  # P's values in CSC order, refilled at each update
+        self._Ax: Array = np.empty(0)  # the flat (CSC value) view of M
 
     def reset(self) -> None:
         """Drop the OSQP workspace; the next solve runs a full setup and starts cold."""
@@ -127,8 +129,11 @@ class OSQPSolver(QPSolver):
         self._l = np.full(m, -_INFTY)
         self._u = np.full(m, _INFTY)
         self._fill(problem)
-        P, self._triu = dense_triu_csc(problem.P)
-        M = dense_csc(self._M.ravel(order="F"), m, n)
+        P, (rows, cols) = dense_triu_csc(problem.P)
+        self._triu_flat = rows * n + cols
+        self._Px = np.empty(rows.shape[0])
+        self._Ax = self._M.ravel(order="F")  # a view: M is Fortran-ordered
+        M = dense_csc(self._Ax, m, n)
         solver = osqp.OSQP()
         settings = {**self.options, "warm_starting": self.warm_start}
         solver.setup(P, problem.q, M, self._l, self._u, **settings)
@@ -139,14 +144,16 @@ class OSQPSolver(QPSolver):
     def _update(self, problem: QPProblem) -> None:
         """Overwrite q, l, u and the values of P and M (same pattern)."""
         self._fill(problem)
-        rows, cols = self._triu
-        Px = problem.P[rows, cols]
-        Ax = self._M.ravel(order="F")
+        # P's upper triangle gathered into a buffer kept between solves (take on the flat
+        # view, C order: P[rows, cols]'s values, without a fancy index's allocations)
+        Px, Ax = self._Px, self._Ax
+        np.take(problem.P, self._triu_flat, out=Px)
         if self._ext is not None:
             self._ext.update_data_vec(q=problem.q, l=self._l, u=self._u)
             self._ext.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
         elif self._solver is not None:
-            self._solver.update(q=problem.q, l=self._l, u=self._u, Px=Px, Ax=Ax)
+            # a copy: the wrapper may keep what it is given, and Px is refilled next time
+            self._solver.update(q=problem.q, l=self._l, u=self._u, Px=Px.copy(), Ax=Ax)
 
     def _load(self, problem: QPProblem) -> None:
         """Setup (new signature) or update the values (same signature)."""

@@ -19,13 +19,11 @@ else (lists, int arrays) is converted once, when the problem is built.
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import math
 import os
 import sys
 from abc import ABC, abstractmethod
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -37,16 +35,28 @@ from qpucm.kernels.inside_qp import row_violation
 from qpucm.kernels.linalg import kernel_array
 
 
-@contextlib.contextmanager
-def quiet_stdout() -> Iterator[None]:
+class quiet_stdout:  # noqa: N801 - used as a function: ``with quiet_stdout(): ...``
     """Silence file descriptor 1 around a backend call: OSQP's C code prints "Polishing not
-    needed ..." to stdout even with ``verbose=False``, which would corrupt ``--json -``."""
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        os.dup2(_DEVNULL, 1)
-        yield
-    finally:
+    needed ..." to stdout even with ``verbose=False``, which would corrupt ``--json -``.
+
+    A class rather than a generator context manager: it runs around every OSQP solve, and
+    the generator's machinery costs more than the four system calls."""
+
+    __slots__ = ("_saved",)
+
+    def __enter__(self) -> None:
+        sys.stdout.flush()
+        # a fresh copy of fd 1 at each call: whoever owns fd 1 now (a test's capture) gets
+        # it back, not the one of an earlier call
+        self._saved = saved = os.dup(1)
+        try:
+            os.dup2(_DEVNULL, 1)
+        except OSError:
+            os.close(saved)
+            raise
+
+    def __exit__(self, *exc: object) -> None:
+        saved = self._saved
         os.dup2(saved, 1)
         os.close(saved)
 
@@ -282,19 +292,13 @@ class QPSolution:
         elif problem.checks_residual:
             residual = problem.residual(x)
         else:  # the caller checks the rows itself: only a non-finite x is refused here
-            residual = 0.0 if math.isfinite(float(np.sum(x))) else math.inf
+            # (a sum of Python floats, as residual's: np.sum costs more than the rest here)
+            residual = 0.0 if math.isfinite(sum(x.tolist())) else math.inf
         found = ok and math.isfinite(residual)
         if ok and not found:
             status = f"{status} (x not finite)"
-        return cls(
-            x=x if found else None,
-            found=found,
-            status=status,
-            iterations=iterations,
-            setup_time_s=times[0],
-            solve_time_s=times[1],
-            residual=residual,
-        )
+        # positional: the keywords of a dataclass's call cost a visible share of a solve
+        return cls(x if found else None, found, status, iterations, times[0], times[1], residual)
 
 
 class QPSolver(ABC):
@@ -331,7 +335,18 @@ class QPSolver(ABC):
         Raises:
             ConfigError: if the problem holds cones and this solver does not support them.
         """
-        sol = self._solve_or_retry(problem)
+        if problem.cones and not self.supports_cones:
+            raise ConfigError(
+                "solver",
+                f"{self.name!r} does not support second-order cones "
+                f"({len(problem.cones)} given); use make_solver('clarabel')",
+            )
+        # the usual solve in this one call (a control loop makes a few a step); a failure
+        # goes on in _retry
+        self._reused = False
+        sol = self._solve(problem)
+        if not sol.found:
+            sol = self._retry(problem, sol)
         self.solves += 1
         if sol.iterations >= 0:
             self.iterations_total += sol.iterations
@@ -339,17 +354,9 @@ class QPSolver(ABC):
             self.unreported += 1
         return sol
 
-    def _solve_or_retry(self, problem: QPProblem) -> QPSolution:
-        if problem.cones and not self.supports_cones:
-            raise ConfigError(
-                "solver",
-                f"{self.name!r} does not support second-order cones "
-                f"({len(problem.cones)} given); use make_solver('clarabel')",
-            )
-        self._reused = False
-        first = self._solve(problem)
-        if first.found:
-            return first
+    def _retry(self, problem: QPProblem, first: QPSolution) -> QPSolution:
+        """After the failed solve ``first``: drop the state, and solve again from scratch when
+        ``first`` reused it (the times and iterations then add up both attempts)."""
         reused = self._reused
         self.reset()
         if not reused:

@@ -40,6 +40,8 @@ DEFAULTS: dict[str, object] = {
 }
 _VALID = {k for k in dir(proxqp.Settings()) if not k.startswith("_")}
 _SOLVED = proxqp.QPSolverOutput.PROXQP_SOLVED
+#: The statuses' names (an enum's ``name`` is a slow property of pybind11's).
+_NAMES: dict[object, str] = {v: k for k, v in proxqp.QPSolverOutput.__members__.items()}
 
 
 class ProxQPSolver(QPSolver):
@@ -116,9 +118,10 @@ class ProxQPSolver(QPSolver):
         t1 = time.perf_counter()
         qp.solve()
         t2 = time.perf_counter()
-        info = qp.results.info
-        ok = info.status == _SOLVED
-        x = qp.results.x.copy() if ok else None  # results.x is a view on ProxQP's memory
-        return QPSolution.from_backend(
-            problem, x, ok, info.status.name, int(info.iter), (t1 - t0, t2 - t1)
-        )
+        results = qp.results  # each read of a proxsuite attribute makes a new Python object
+        info = results.info
+        status = info.status
+        ok = status == _SOLVED
+        x = results.x.copy() if ok else None  # results.x is a view on ProxQP's memory
+        name = _NAMES.get(status) or status.name
+        return QPSolution.from_backend(problem, x, ok, name, info.iter, (t1 - t0, t2 - t1))
