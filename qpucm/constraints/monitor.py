@@ -155,7 +155,9 @@ class ConstraintMonitor:
         self.always = list(always)
         self.tolerance = tolerance
         self.through_tolerance = max(through_tolerance, tolerance)
-        self._prev: tuple[float, Array, float] | None = None  # (s, r, thales) of last step
+        self._prev: Array | None = (
+            None  # (s, r (3), thales) of the last step, as the kernel reads it
+        )
 
     @property
     def lateral(self) -> Constraint | None:
@@ -187,15 +189,13 @@ class ConstraintMonitor:
     def _preconditions(self, state: State) -> str:
         snap = state.snapshot(self.incision)
         cp = snap.closest
-        prev, self._prev = self._prev, (cp.s, snap.r, snap.thales)
+        prev, self._prev = self._prev, np.array([cp.s, *snap.r, snap.thales])
         why = through_precondition(snap, "the incision", "O_r", self.through_tolerance)
         if why:
             return why
         if prev is not None and not cp.clamped:
-            s0, r0, thales0 = prev
-            last = np.array([s0, *r0, thales0])
-            if not kq.continuity_ok(snap.array, last, CONTINUITY_FACTOR, CONTINUITY_SLACK):
-                return jump_message(s0, cp.s)
+            if not kq.continuity_ok(snap.array, prev, CONTINUITY_FACTOR, CONTINUITY_SLACK):
+                return jump_message(float(prev[0]), cp.s)
         return first_precondition(self.inside, state)
 
 

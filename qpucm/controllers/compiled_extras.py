@@ -201,9 +201,7 @@ class ExtraSteps:
         if sol.x is None:
             self.outcome = (sol.status, sol.iterations, math.inf)
             return False
-        post, args = backend.post, backend.post_args
-        if post is None or args is None:
-            post, args = self._backend_post(backend)
+        post, args = self._backend_post(backend)
         args[3][:] = sol.x  # the data's x
         res = post(*args, kstep.ACCEPT_REFINE if refine else kstep.ACCEPT)
         if res > self.ctl.options.residual_tolerance:
