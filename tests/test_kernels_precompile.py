@@ -102,3 +102,23 @@ def test_a_stopped_helper_leaves_no_temporary_file(tmp_path: Path):
     assert done.returncode == 0, done.stderr
     assert "stopped" in done.stdout
     assert not list(tmp_path.rglob("*.tmp.*"))
+
+
+def test_the_helper_logs_each_kernel_when_asked(tmp_path, monkeypatch):
+    """With QPUCM_COMPILE_HELPER_LOG set, the helper's log gets one line per call (a name
+    and a time); without it, nothing is written."""
+    import time
+
+    from qpucm.kernels import precompile
+
+    log = tmp_path / "helper.log"
+    monkeypatch.delenv(precompile.ENV_LOG, raising=False)
+    precompile._log("nothing")
+    assert not log.exists()
+    monkeypatch.setenv(precompile.ENV_LOG, str(log))
+    before = time.time()
+    precompile._log("qpucm.kernels.control_step.post")
+    precompile._log("start")
+    lines = log.read_text("utf-8").splitlines()
+    assert [ln.split()[0] for ln in lines] == ["qpucm.kernels.control_step.post", "start"]
+    assert all(before - 1.0 <= float(ln.split()[1]) <= time.time() + 1.0 for ln in lines)

@@ -28,6 +28,7 @@ import pickle
 import signal
 import subprocess
 import sys
+import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -37,6 +38,10 @@ from qpucm.kernels.jit import JIT_ENABLED, SOURCES_DIGEST
 
 #: The environment variable that turns the helper off (``0``).
 ENV_SWITCH = "QPUCM_COMPILE_HELPER"
+#: The environment variable naming a file the helper appends one line to per compiled
+#: kernel: its name and the wall-clock time (``time.time()``, s) it was done
+#: (``benchmarks/cold_start_profile.py`` reads it).
+ENV_LOG = "QPUCM_COMPILE_HELPER_LOG"
 
 #: The helper's command: the parent's sys.path (the first pickle on stdin), then :func:`main`.
 _BOOT = (
@@ -141,6 +146,14 @@ def _on_sigterm(signum: int, frame: Any) -> None:
     raise _Stop
 
 
+def _log(done: str) -> None:
+    """One line to :data:`ENV_LOG`'s file, when it is set: ``done`` and the time."""
+    path = os.environ.get(ENV_LOG, "")
+    if path:
+        with open(path, "a", encoding="utf-8") as fh:
+            fh.write(f"{done} {time.time():.3f}\n")
+
+
 def main() -> int:
     """The helper: compile the kernels it was sent (the next pickle on stdin) into the
     cache."""
@@ -149,8 +162,10 @@ def main() -> int:
         jobs = pickle.load(sys.stdin.buffer)
         if jobs["digest"] != SOURCES_DIGEST:  # another qpucm's sources: its cache differs
             return 2
+        _log("start")
         for module, name, sig in jobs["kernels"]:
             getattr(importlib.import_module(module), name).compile(sig)
+            _log(f"{module}.{name}")
     except _Stop:
         return _STOPPED
     return 0
