@@ -122,3 +122,34 @@ def test_the_helper_logs_each_kernel_when_asked(tmp_path, monkeypatch):
     lines = log.read_text("utf-8").splitlines()
     assert [ln.split()[0] for ln in lines] == ["qpucm.kernels.control_step.post", "start"]
     assert all(before - 1.0 <= float(ln.split()[1]) <= time.time() + 1.0 for ln in lines)
+
+
+def test_the_helpers_step_kernels_take_the_steps_own_argument_types(monkeypatch):
+    """solve_step and summary, which the helper compiles while this process compiles step's
+    first part, are sent with the types step itself passes them: each argument named as one
+    of step's has step's type (else the helper would compile a specialisation no run calls,
+    and this process would compile the real one itself)."""
+    import inspect
+
+    from qpucm.controllers import compiled_warmup
+    from qpucm.kernels import control_step as kstep
+    from qpucm.report.timing import scenario_for_steps
+    from qpucm.scenarios.runner import prepare
+
+    sc = scenario_for_steps("ucm-word-6.3", ("qp.engine=compiled",), 10)
+    ctrl, _ = prepare(sc, "qp", "daqp")
+    sent: dict = {}
+    monkeypatch.setattr(precompile, "start", lambda jobs, unless: sent.update(jobs=jobs, at=unless))
+    compiled_warmup.dry_run(ctrl.compiled)
+    step_kernel, step_args = sent["at"]
+    assert step_kernel is kstep.step
+    step_names = inspect.signature(kstep.step.py_func).parameters
+    of_step = dict(zip(step_names, precompile.signature(kstep.step, step_args), strict=True))
+    jobs = dict(sent["jobs"])
+    for kernel in (kstep.solve_step, kstep.summary):
+        names = inspect.signature(kernel.py_func).parameters
+        types = dict(zip(names, precompile.signature(kernel, jobs[kernel]), strict=True))
+        shared = [n for n in types if n in of_step]
+        assert len(shared) >= len(types) - 1, (kernel.__name__, shared)
+        wrong = {n: (types[n], of_step[n]) for n in shared if types[n] != of_step[n]}
+        assert not wrong, (kernel.__name__, wrong)

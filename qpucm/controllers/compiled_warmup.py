@@ -55,11 +55,18 @@ def dry_run(cs: Warmable) -> None:
     post = (P, W, off, x, f, A, up, lo, kstep.FORGET)
     correct = (P, W, off, q, cs.legs, st, plug, path[-1], up, lo, ws.acc, out, watch, kstep.MOTION)
     group = (P, W, off, H, f, A, up, lo, x, *args, daqp_c.ALL, 0)
-    # the kernels step's compile reaches last, compiled meanwhile by a second process
-    helper = precompile.start(
-        [(kstep.correct, correct), (kstep.group, group), (kstep.post, post)],
-        unless=(kstep.step, step),
-    )
+    # the kernels step's compile reaches last, compiled meanwhile by a second process:
+    # solve_step and summary take step's own arguments (tests/test_kernels_precompile.py);
+    # correct, group and post, which Python calls too, are then found in the cache
+    solve = (P, W, off, q, cs.legs, st, plug, path[-1], *solver, 0, 0)
+    summary = (P, W, off, q, ws.acc, out, watch, False)
+    late: list[precompile.Call] = [(kstep.solve_step, solve), (kstep.summary, summary)]
+    again: list[precompile.Call] = [
+        (kstep.correct, correct),
+        (kstep.group, group),
+        (kstep.post, post),
+    ]
+    helper = precompile.start([*late, *again], unless=(kstep.step, step))
     try:
         kstep.step(*step)
         kstep.post(*post)

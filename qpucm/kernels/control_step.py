@@ -67,7 +67,10 @@ PATH_FAILED, THALES = 64, 128
 PLUG_LOW, BAD_PLUG = 256, 512
 
 
-@inline
+# begin, solve_step and summary are kernels of their own, not inlined into step: the compile
+# helper (kernels.precompile) builds solve_step and summary while this process builds begin,
+# and three functions optimise faster than their sum as one (benchmarks/cold_start_profile.py)
+@njit
 def begin(
     P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr | None, st: Arr, table: Arr, data: Arr, state: Arr,
     composite: int, plug: Arr, pio: Arr, H: Arr, f: Arr, A: Arr, upper: Arr, lower: Arr, mode: int,
@@ -450,7 +453,7 @@ def _accepted(
     return False
 
 
-@inline
+@njit
 def solve_step(
     P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr | None, st: Arr, plug: Arr, pio: Arr, H: Arr,
     f: Arr, A: Arr, upper: Arr, lower: Arr, x: Arr, fn: Arr, mem: Arr, settings: Arr, acc: Arr,
@@ -542,7 +545,7 @@ def step(
     return SOLVED | got
 
 
-@inline
+@njit
 def summary(
     P: Arr, W: Arr, off: Arr, q: Arr, acc: Arr, out: Arr, watch: Arr, count: bool
 ) -> None:  # fmt: skip

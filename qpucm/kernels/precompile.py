@@ -3,10 +3,11 @@ rest: a first run uses both cores.
 
 numba compiles in one thread. The compiled step's dry run
 (:mod:`qpucm.controllers.compiled_warmup`) first calls ``control_step.step``, whose compile
-walks its whole call graph in source order: the problem's build first, the solves and their
-correction rounds last. A helper started just before it compiles those last kernels
-(``control_step.correct``, ``control_step.group``, ``control_step.post``) for the same
-argument types and saves them in the same numba cache; when this process's compile reaches
+walks its whole call graph in source order: ``control_step.begin`` (the kinematics, the
+monitor, the problem's build) first, ``control_step.solve_step`` (the solves and their
+correction rounds: ``correct``, ``group``, ``post``) and ``control_step.summary`` last. A
+helper started just before it compiles those last kernels for the same argument types and
+saves them in the same numba cache; when this process's compile reaches
 them, numba loads them from the cache instead of compiling them again, so a cold first run
 uses both cores (``qpucm bench``'s start-up rows hold the figures, with their machine).
 
