@@ -392,11 +392,37 @@ def test_a_solver_counts_its_solves_and_their_iterations(name):
     assert solver.unreported == len(got) - len(reported)
 
 
+def _conic_stacking(p: QPProblem) -> tuple[np.ndarray, np.ndarray]:
+    """Clarabel's ``b - M x in K`` written from its definition (clarabel_'s docstring), row
+    by row, for the test: A x == b; G x <= h (finite h); x <= ub, -x <= -lb (finite);
+    per cone ``[r; F x + g]``, i.e. rows ``[0; -F]`` and right-hand side ``[r; g]``."""
+    rows, rhs = [], []
+    rows += list(p.A)
+    rhs += list(p.b)
+    for g, h in zip(p.G, p.h, strict=True):
+        if np.isfinite(h):
+            rows.append(g)
+            rhs.append(h)
+    for i in range(p.n):
+        if np.isfinite(p.ub[i]):
+            rows.append(np.eye(p.n)[i])
+            rhs.append(p.ub[i])
+    for i in range(p.n):
+        if np.isfinite(p.lb[i]):
+            rows.append(-np.eye(p.n)[i])
+            rhs.append(-p.lb[i])
+    for cone in p.cones:
+        rows += [np.zeros(p.n), *(-cone.F)]
+        rhs += [cone.radius, *cone.g]
+    return np.array(rows), np.array(rhs)
+
+
 @pytest.mark.parametrize("drop_a_row", [False, True])
-def test_clarabel_update_rows_equal_a_fresh_stacking(drop_a_row):
-    """An update writes Clarabel's stacked rows in place (``clarabel_._refill``): exactly
-    (==) what a fresh ``_blocks`` stacks for the same problem, with or without an infinite
-    row of h to drop, with a box and a cone."""
+def test_clarabel_stacks_and_updates_its_rows_as_its_conic_form_says(drop_a_row):
+    """Clarabel's stacked rows, set up (``clarabel_._blocks``) and then written in place by
+    an update (``clarabel_._refill``), equal (==) the conic form written out row by row,
+    with or without an infinite row of h to drop, with a box and a cone; the box's zeros
+    keep their sign (a stacking of ``-eye``'s rows holds -0.0)."""
     from qpucm.solvers import clarabel_
 
     rng = np.random.default_rng(7)
@@ -415,10 +441,14 @@ def test_clarabel_update_rows_equal_a_fresh_stacking(drop_a_row):
     first = problem()
     masks = clarabel_._masks(first)
     M, b = clarabel_._blocks(first, masks)
+    want_M, want_b = _conic_stacking(first)
+    assert np.array_equal(M, want_M) and np.array_equal(b, want_b)
+    assert np.array_equal(np.signbit(M), np.signbit(want_M)) and M.flags.f_contiguous
     second = problem()  # the same infinite entries: the same signature
     assert clarabel_._signature(second, clarabel_._masks(second)) == clarabel_._signature(
         first, masks
     )
     clarabel_._refill(second, masks, M, b)
-    fresh_M, fresh_b = clarabel_._blocks(second, masks)
-    assert np.array_equal(M, fresh_M) and np.array_equal(b, fresh_b)
+    want_M, want_b = _conic_stacking(second)
+    assert np.array_equal(M, want_M) and np.array_equal(b, want_b)
+    assert np.array_equal(np.signbit(M), np.signbit(want_M))

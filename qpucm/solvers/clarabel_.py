@@ -70,38 +70,30 @@ def _signature(problem: QPProblem, masks: tuple[Array | None, ...]) -> tuple[Any
 
 
 def _blocks(problem: QPProblem, masks: tuple[Array | None, ...]) -> tuple[Array, Array]:
-    """The stacked (M, b) of the conic form, M in Fortran order."""
+    """The stacked (M, b) of the conic form, M in Fortran order: the rows that never change
+    for a signature (the box's, the cones' zero rows) written here, the rest by
+    :func:`_refill`, which an update calls alone."""
     n = problem.n
-    rows: list[Array] = []
-    rhs: list[Array] = []
     h_mask, ub_mask, lb_mask = masks
-    if problem.A is not None and problem.b is not None:
-        rows.append(problem.A)
-        rhs.append(problem.b)
+    n_ub = 0 if problem.ub is None or ub_mask is None else int(ub_mask.sum())
+    n_lb = 0 if problem.lb is None or lb_mask is None else int(lb_mask.sum())
+    at = problem.A.shape[0] if problem.A is not None and problem.b is not None else 0
     if problem.G is not None and problem.h is not None and h_mask is not None:
-        rows.append(problem.G[h_mask])
-        rhs.append(problem.h[h_mask])
+        at += int(h_mask.sum())
+    n_rows = at + n_ub + n_lb + sum(1 + c.F.shape[0] for c in problem.cones)
+    M, b = np.zeros((n_rows, n), order="F"), np.zeros(n_rows)
     eye = np.eye(n)
-    if problem.ub is not None and ub_mask is not None:
-        rows.append(eye[ub_mask])
-        rhs.append(problem.ub[ub_mask])
-    if problem.lb is not None and lb_mask is not None:
-        rows.append(-eye[lb_mask])
-        rhs.append(-problem.lb[lb_mask])
-    for cone in problem.cones:
-        rows.append(np.zeros((1, n)))
-        rows.append(-cone.F)
-        rhs.append(np.array([cone.radius]))
-        rhs.append(cone.g)
-    M = np.asfortranarray(np.vstack(rows)) if rows else np.zeros((0, n), order="F")
-    b = np.concatenate(rhs) if rhs else np.zeros(0)
+    if n_ub:
+        M[at : at + n_ub] = eye[ub_mask]
+    if n_lb:  # -eye, its zeros -0.0 as a stacking of -eye's rows holds them
+        M[at + n_ub : at + n_ub + n_lb] = -eye[lb_mask]
+    _refill(problem, masks, M, b)
     return M, b
 
 
 def _refill(problem: QPProblem, masks: tuple[Array | None, ...], M: Array, b: Array) -> None:
     """Write the rows of :func:`_blocks` that change into its (M, b), in place, for a problem
-    of the same signature (the box's and cones' zero rows are constant): what ``_blocks``
-    would stack, exactly (==), tests/test_solvers.py."""
+    of the same signature (the box's and cones' zero rows are constant)."""
     h_mask, ub_mask, lb_mask = masks
     at = 0
     if problem.A is not None and problem.b is not None:
