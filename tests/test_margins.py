@@ -27,6 +27,7 @@ from qpucm.viz.scene import Scene, SceneParts
 #: The word scenario's path goes down from O_r to 13 mm deep along world -z, then writes.
 FLOOR_DEEP_M = -13.5e-3  # below the word: never blocks it
 FLOOR_BLOCKING_M = -12e-3  # above the word: the tip cannot get down to it
+ENGINES = ("reference", "compiled")
 
 
 class Floor:
@@ -57,12 +58,19 @@ class Floor:
         return Plane(self.p, self.n, size=0.02)
 
 
-def _run(floor_z: float, max_time_s: float, controller: str = "qp", cushion: float = 1e-6) -> tuple:
+def _run(
+    floor_z: float,
+    max_time_s: float,
+    controller: str = "qp",
+    cushion: float = 1e-6,
+    solver: str | None = None,
+    engine: str = "auto",
+) -> tuple:
     """(scenario, constraint, the step records, the run record) of the word scenario with a
     floor at ``floor_z`` (m)."""
-    sc = qpucm.load_scenario("ucm-word-6.3", [f"max_time_s={max_time_s}"])
+    sc = qpucm.load_scenario("ucm-word-6.3", [f"max_time_s={max_time_s}", f"qp.engine={engine}"])
     floor = Floor([0.0, 0.0, floor_z], [0.0, 0.0, 1.0], cushion)
-    ctrl, drive = qpucm.prepare(sc, controller, constraints=[floor])
+    ctrl, drive = qpucm.prepare(sc, controller, solver, constraints=[floor])
     steps = []
     step = ctrl.step
 
@@ -197,6 +205,19 @@ def test_a_stall_names_the_constraint_that_held_the_tool(cushion):
     shown = f"{1e3 * steps[-1].margins['floor']:.4f} mm"
     assert f"held by the constraint floor (margin {shown})" in record.reason
     assert "out of the tool's reach" not in record.reason
+
+
+def test_a_stall_with_another_solver_stops_both_engines_alike():
+    """With OSQP, the compiled step counts its settled steps in the progress watch through
+    the kernels' summary (as DAQP's step does): it stalls at the same step, for the same
+    reason, as the reference step, its last margins equal to 1e-9 m."""
+    runs = {e: _run(FLOOR_BLOCKING_M, 15.0, solver="osqp", engine=e) for e in ENGINES}
+    (_, _, ref_steps, ref), (_, _, steps, got) = runs["reference"], runs["compiled"]
+    assert "no progress" in ref.reason and got.reason == ref.reason
+    assert len(steps) == len(ref_steps) and steps[-1].stop
+    assert [s.solves for s in steps] == [s.solves for s in ref_steps]
+    for name, m in ref_steps[-1].margins.items():
+        assert steps[-1].margins[name] == pytest.approx(m, abs=1e-9)
 
 
 def test_a_stall_away_from_any_constraint_still_blames_reach():

@@ -6,10 +6,10 @@ refinements and the seeded second-order corrections, the refusal of a step predi
 breach, the progress watch), computed by the kernels of :mod:`qpucm.kernels.control_step`
 on two vectors allocated once, with a persistent DAQP workspace updated in place (a
 refinement updates the linear term, a correction the bounds) that the kernels solve through
-DAQP's C functions (:mod:`qpucm.kernels.daqp_c`). A step makes two kernel calls: one before
-the first solve, one for the solves and correction rounds (for a robot whose kinematics is
-Python's, each round is a call after its motion). Python objects (margins, messages) are
-built only when something is wrong.
+DAQP's C functions (:mod:`qpucm.kernels.daqp_c`). A step is one kernel call, split around
+Python for plain-Python constraints, another solver, or a robot whose kinematics is Python's
+(a call after each round's motion). Python objects (margins, messages) are built only when
+something is wrong.
 
 The record's timings: ``geometry_s`` is the first kernel call (kinematics, monitor, path
 target, objective and rows), ``solve_s`` the time in DAQP's calls (measured in the kernel),
@@ -46,7 +46,7 @@ from qpucm.constraints.kernel import plug_table
 from qpucm.constraints.lateral import not_through_message
 from qpucm.constraints.monitor import jacobian_problem, jump_message
 from qpucm.controllers.base import Controller, StepRecord
-from qpucm.controllers.compiled_extras import ExtraSteps
+from qpucm.controllers.compiled_extras import ExtraSteps, Outcome
 from qpucm.controllers.compiled_setup import StepSetup, plugin_of, robot_kind, unsupported
 from qpucm.controllers.compiled_solver import SolverBackend, flag_status
 from qpucm.controllers.compiled_warmup import dry_run
@@ -153,7 +153,7 @@ class CompiledStep(StepSetup, ExtraSteps):
         self._cols = slice(0, robot.nv)  # the instrument's columns of x
         self._state: State | None = None  # the state they were graded at
         self._python_why = self._stop_status = ""  # why they stop this step, its status
-        self.outcome: tuple[str, int, float] = ("", 0, 0.0)  # the last accepted solve's
+        self.outcome: Outcome = ("", 0, 0.0)  # the last accepted solve's
         self._watch_entry = self.rcm and ctl.start_phase == "outside"
         # the record's names of the kernel monitor's two margins, and the extras' between
         names = ctl.margin_keys.names
@@ -210,14 +210,14 @@ class CompiledStep(StepSetup, ExtraSteps):
                 code = self._kernel(*self._head, q, *self._step_tail, kstep.FULL, *inputs)
             else:
                 code = self._split_step(q, k)
-            if code == _SOLVED_SETTLED and self.backend is None:
-                return self._settled(q, t0, k, task)
+            if code == _SOLVED_SETTLED:  # with a backend, its summary first (DAQP: in its call)
+                return self._settled(q, t0, k, task, self._backend_summary(q))
             if code & kstep.SOLVED:
                 got = code & ~kstep.SOLVED
                 if got == kstep.NEEDS_ROUNDS:  # an EXTERNAL robot: its rounds, then as above
                     got = self._rounds(q)
                     if got == kstep.SETTLED:
-                        return self._settled(q, t0, k, task)
+                        return self._settled(q, t0, k, task, None)
                 rec = self._solved(q, got, t0)
                 rec.margin = float(self.P[kstep.BOUND_MON]) - self._entered()
                 rec.margins = self._margin_map(rec.margin)
@@ -376,21 +376,22 @@ class CompiledStep(StepSetup, ExtraSteps):
         except RowsError as err:  # a plug-in's correction: never dropped, never solved
             return ctl.stop_record(f"{err} at step {ctl.steps - 1}; robot stopped", "bad rows")
 
-    def _settled(self, q: Array, t0: float, k: int, task: PathFollowingTask) -> StepRecord:
-        """The record of the usual step (solved in the kernel call, or in an EXTERNAL robot's
-        rounds; the corrections settled), from the kernels' summary in one ``tolist``: the
-        record :meth:`_solved` and :meth:`_command` make (the lock-step test,
-        ``tests/test_compiled_step.py``, holds its ``qdot`` to 1e-8 relative and its stop,
-        reason, phase, solves and iterations exactly (==)); the kernel counted the step in
-        the progress watch's own vector (only the reason of a stall is Python's).
-        One function on purpose: in a step of some tens of microseconds each Python call
-        and attribute lookup here is a visible share (it runs with the caches cold after
-        the kernel)."""
+    def _settled(
+        self, q: Array, t0: float, k: int, task: PathFollowingTask, outcome: Outcome | None
+    ) -> StepRecord:
+        """The record of the usual step (solved in the kernel call, in an EXTERNAL robot's
+        rounds or by a backend, whose last accepted ``outcome`` is given; the corrections
+        settled), from the kernels' summary in one ``tolist``: the record :meth:`_solved`
+        and :meth:`_command` make (the lock-step test, ``tests/test_compiled_step.py``,
+        holds its ``qdot`` to 1e-8 relative and its stop, reason, phase, solves and
+        iterations exactly (==)); the kernels counted the step in the progress watch's
+        vector (only a stall's reason is Python's). One function on purpose: in a step of
+        some microseconds each Python call and attribute lookup here is a visible share."""
         ctl, out = self.ctl, self.out
         (flag, iterations, res, _, _, _, s, at_end, t0_, t1_, t2_, lateral, entered, begun,
          solve_s, _, solves, total, stalled, region) = out[: kstep.OUT_SIZE].tolist()  # fmt: skip
         task.s, task.last_tip = s, (t0_, t1_, t2_)
-        status = _status(flag)
+        status, iterations, res = (_status(flag), iterations, res) if outcome is None else outcome
         if self._watch_entry:
             self._note_entry(entered)
         # positional: a dataclass's keyword call costs more here
@@ -408,8 +409,7 @@ class CompiledStep(StepSetup, ExtraSteps):
         return rec
 
     def _solved(self, q: Array, got: int, t0: float) -> StepRecord:
-        """The record of a step whose solves ran in :func:`qpucm.kernels.control_step.step` (or
-        in the backend's, ``outcome`` set)."""
+        """The record of a step solved (by the kernels, or a backend) that did not settle."""
         self._sync_path()
         ctl = self.ctl
         try:

@@ -37,6 +37,9 @@ if TYPE_CHECKING:
 #: A step's code (beyond the kernels' bits) when the plain-Python constraints stop it.
 PYTHON_STOP = 1 << 20
 
+#: A solve's outcome: its status, its iterations and its residual (mm).
+Outcome = tuple[str, int, float]
+
 
 class EngineHandover(QpucmError):
     """The compiled step cannot go on with this controller's constraints: the ``auto``
@@ -72,7 +75,9 @@ class ExtraSteps:
     Rm: Array
     pm: Array
     c: Array
-    outcome: tuple[str, int, float]
+    outcome: Outcome
+    out: Array
+    _summary: Callable[..., None] | None = None  # summary's entry point, bound at first use
     _solve_s: float  # the backend's solves in this step: seconds (theirs), count, iterations
     _solves: int
     _iters: int
@@ -136,6 +141,22 @@ class ExtraSteps:
             acc[daqp_c.ACC_SECONDS] = self._solve_s
             acc[daqp_c.ACC_SOLVES] = self._solves
             acc[daqp_c.ACC_ITERS] = self._iters
+
+    def _backend_summary(self, q: Array) -> Outcome | None:
+        """With a backend, after a step that settled: the record's figures in ``out``, the
+        step counted in the progress watch (:func:`qpucm.kernels.control_step.summary`, which
+        DAQP's step calls in its own kernel call), and the last accepted solve's outcome;
+        None with DAQP (its kernel call wrote them)."""
+        if self.backend is None:
+            return None
+        args = (self.P, self.W, self.off, q, self.solver.ws.acc, self.out,
+                self.ctl.progress.state, True)  # fmt: skip
+        if self._summary is None:  # numba's dispatcher once (it loads the kernel), then bound
+            kstep.summary(*args)
+            self._summary = entry_point(kstep.summary, args)
+        else:
+            self._summary(*args)
+        return self.outcome
 
     def _backend_rounds(self, q: Array) -> int:
         """:meth:`_backend_solve`'s solves and correction rounds."""
