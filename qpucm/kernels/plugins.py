@@ -51,10 +51,12 @@ OP_ROWS, OP_MARGIN, OP_CORRECT = 0, 1, 2
 IO_R, IO_P, IO_J = 0, 9, 12
 
 
+@njit
 def io_offsets(nv: int, nq: int, k: int) -> tuple[int, int, int, int, int, int, int, int]:
     """Offsets in an io region of (q, dt, margin, M, v, after, vc) and its size, for nv joint
     velocities, nq joint values and k rows; ``after`` is where the correction's part
-    starts (``Rn`` (9), ``pn`` (3), ``x`` (nv), then ``vc`` (k): :func:`after_offsets`)."""
+    starts (``Rn`` (9), ``pn`` (3), ``x`` (nv), then ``vc`` (k): :func:`after_offsets`).
+    The layout's one statement: the entry points, the kernels and Python read it here."""
     q = IO_J + 6 * nv
     dt = q + nq
     margin = dt + 1
@@ -90,26 +92,23 @@ def dispatch(io, params, dims, op, rows, margin, correct):  # type: ignore[no-un
     ``margin`` or ``correct`` take for ``op`` (the functions are numba functions, passed
     as arguments: one body for a user's entry point and a built-in's)."""
     nv, nq, k, n_par = dims[0], dims[1], dims[2], dims[3]
-    oq = IO_J + 6 * nv
-    om = oq + nq + 2
-    ov = om + k * nv
-    orn = ov + k
-    buf = carray(io, (orn + 12 + nv + k,))
+    oq, odt, omg, om, ov, orn, ovc, size = io_offsets(nv, nq, k)
+    buf = carray(io, (size,))
     par = carray(params, (max(n_par, 1),))[:n_par]
-    R = buf[0:9].reshape((3, 3))
-    p = buf[9:12]
+    R = buf[IO_R : IO_R + 9].reshape((3, 3))
+    p = buf[IO_P : IO_P + 3]
     q = buf[oq : oq + nq]
     if op == OP_MARGIN:
-        buf[oq + nq + 1] = margin(R, p, q, par)
+        buf[omg] = margin(R, p, q, par)
         return 0
     J = buf[IO_J:oq].reshape((6, nv))
     M, v = buf[om:ov].reshape((k, nv)), buf[ov:orn]
     if op == OP_ROWS:
-        rows(R, p, J, q, buf[oq + nq], par, M, v)
+        rows(R, p, J, q, buf[odt], par, M, v)
         return 0
     Rn, pn = buf[orn : orn + 9].reshape((3, 3)), buf[orn + 9 : orn + 12]
-    x, out = buf[orn + 12 : orn + 12 + nv], buf[orn + 12 + nv : orn + 12 + nv + k]
-    correct(R, p, J, q, buf[oq + nq], par, M, v, Rn, pn, x, out)
+    x, out = buf[orn + 12 : ovc], buf[ovc:size]
+    correct(R, p, J, q, buf[odt], par, M, v, Rn, pn, x, out)
     return 0
 
 
@@ -122,9 +121,9 @@ def no_correction(R, p, J, q, dt, params, M, v, Rn, pn, x, out):  # type: ignore
 @inline
 def after_offsets(plug: np.ndarray, i: int) -> tuple[int, int, int, int]:
     """Plug-in ``i``'s offsets in ``pio`` of ``Rn``, ``pn``, ``x`` and ``vc``."""
-    nv, nq, k = plug[i, PL_NV], plug[i, PL_NQ], plug[i, PL_K]
-    rn = plug[i, PL_AT] + IO_J + 6 * nv + nq + 2 + k * nv + k
-    return rn, rn + 9, rn + 12, rn + 12 + nv
+    at = plug[i, PL_AT]
+    _, _, _, _, _, after, vc, _ = io_offsets(plug[i, PL_NV], plug[i, PL_NQ], plug[i, PL_K])
+    return at + after, at + after + 9, at + after + 12, at + vc
 
 
 @inline
@@ -142,18 +141,18 @@ def call(
     for a in range(6):
         for b in range(nv):
             pio[at + IO_J + a * nv + b] = J[a, b]
-    oq = at + IO_J + 6 * nv
+    oq, odt, _, _, _, _, _, _ = io_offsets(nv, nq, plug[i, PL_K])
     for a in range(nq):
-        pio[oq + a] = q[a]
-    pio[oq + nq] = dt
+        pio[at + oq + a] = q[a]
+    pio[at + odt] = dt
     return daqp_c.call_i_pppi(plug[i, PL_FN], plug[i, PL_IO], plug[i, PL_PAR], plug[i, PL_DIMS], op)
 
 
 @inline
 def margin_of(plug: np.ndarray, pio: np.ndarray, i: int) -> float:
     """Plug-in ``i``'s margin, as its last OP_MARGIN call wrote it."""
-    nv, nq = plug[i, PL_NV], plug[i, PL_NQ]
-    return pio[plug[i, PL_AT] + IO_J + 6 * nv + nq + 1]
+    _, _, omg, _, _, _, _, _ = io_offsets(plug[i, PL_NV], plug[i, PL_NQ], plug[i, PL_K])
+    return pio[plug[i, PL_AT] + omg]
 
 
 @inline
@@ -183,9 +182,9 @@ def write_rows(
     rows is written then)."""
     for i in range(plug.shape[0]):
         call(plug, pio, i, R, p, J, q, dt, OP_ROWS)
-        nv, nq, k = plug[i, PL_NV], plug[i, PL_NQ], plug[i, PL_K]
-        om = plug[i, PL_AT] + IO_J + 6 * nv + nq + 2
-        ov = om + k * nv
+        nv, k, at = plug[i, PL_NV], plug[i, PL_K], plug[i, PL_AT]
+        _, _, _, om, ov, _, _, _ = io_offsets(nv, plug[i, PL_NQ], k)
+        om, ov = at + om, at + ov
         for a in range(k * nv + k):
             if not math.isfinite(pio[om + a]):
                 return i
