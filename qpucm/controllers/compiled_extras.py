@@ -164,9 +164,11 @@ class ExtraSteps:
         if not self._backend_group(o.refinements):
             self._backend_op(kstep.FORGET)
             return kstep.NOT_FOUND
-        if o.corrections <= 0 or self._backend_op(kstep.NEEDS_CORRECTION) == 0.0:
+        if o.corrections <= 0:
             self._backend_op(kstep.FORGET)
             kstep.step_twist(self.P, self.W, self.off)
+            return kstep.SETTLED
+        if self._backend_op(kstep.SETTLE) == 0.0:  # no correction: forgotten, twist taken
             return kstep.SETTLED
         settled = False
         for _ in range(o.corrections):
