@@ -511,7 +511,7 @@ class CompiledStep(StepSetup, ExtraSteps):
         kstep.step_twist(self.P, self.W, self.off)
         return kstep.UNSETTLED
 
-    def _outcome(self, found: bool) -> tuple[str, int, float]:
+    def _outcome(self, found: bool) -> Outcome:
         """(status, iterations, residual) of the accepted solve, or of the failed one."""
         out = self.out
         if found:

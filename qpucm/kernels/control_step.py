@@ -55,7 +55,7 @@ Arr = np.ndarray  # the kernels' arrays (float64, C order), for short signatures
 # python_rows.PythonRows`): the kinematics and the monitor, then the problem and its solves;
 # then FULL without its solves, for another solver (one call before the backend's solves)
 FULL, MONITOR, BUILD, SOLVE, SENSE, BUILD_SOLVE, SENSE_BUILD = 0, 1, 2, 3, 4, 5, 6
-ACCEPT, ACCEPT_REFINE, NEEDS_CORRECTION, FORGET, RECORD, SETTLE = range(6)  # post's operations
+ACCEPT, ACCEPT_REFINE, SETTLE, FORGET, RECORD = range(5)  # post's operations
 MOTION, ROUND, ROUND_RECORD = 0, 1, 2  # correct's operations
 UNSETTLED_ROUND, SETTLED_ROUND, BAD_CORRECTION = 0, 1, 2  # its results (or -a motion's status)
 
@@ -238,14 +238,13 @@ def post(
 ) -> float:  # fmt: skip
     """After a solve. :data:`ACCEPT`/:data:`ACCEPT_REFINE`: the residual of ``x`` (row units;
     +inf when not finite); within tolerance, ``best = x`` and, to refine, the next linear
-    term ``f = c - low @ x``. :data:`NEEDS_CORRECTION`: 1.0 when the rows need correcting
-    for ``best`` (always with a correcting plug-in, ``P[PLUG_CORR]``, as
-    :func:`qpucm.qp.corrections.correctable` says); :data:`SETTLE` the same, and when none is
-    needed the step settles: the history forgotten, its twist taken (:func:`step_twist`).
-    :data:`FORGET`/:data:`RECORD`: the mismatch history
-    (:class:`qpucm.qp.corrections.MismatchHistory`)."""
+    term ``f = c - low @ x``. :data:`SETTLE`: 1.0 when the rows need correcting for ``best``
+    (always with a correcting plug-in, ``P[PLUG_CORR]``, as
+    :func:`qpucm.qp.corrections.correctable` says), else 0.0 and the step settles: the
+    history forgotten, its twist taken (:func:`step_twist`). :data:`FORGET`/:data:`RECORD`:
+    the mismatch history (:class:`qpucm.qp.corrections.MismatchHistory`)."""
     nv = int(P[NV])
-    if op == NEEDS_CORRECTION or op == SETTLE:
+    if op == SETTLE:
         needs = P[PLUG_CORR] != 0.0
         if not needs:
             snap = _v(W, off, O_SEEN if P[MEASURED] != 0.0 else O_TRUTH, kg.SNAP_SIZE)
@@ -253,7 +252,7 @@ def post(
             needs = kq.needs_correction(
                 snap, _m(W, off, O_L, 3, 6), _m(W, off, O_J, 6, nv), best, P[DT], P[BOUND]
             )
-        if op == SETTLE and not needs:
+        if not needs:
             record_history(W, off, False)
             step_twist(P, W, off)
         return 1.0 if needs else 0.0
