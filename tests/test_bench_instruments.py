@@ -43,43 +43,46 @@ def rows():
 
 def test_every_row_runs_its_window_and_says_its_engine(rows):
     assert [r["label"] for r in rows] == [s.label for s in (*TWO_ROWS, *MESH_ROWS)]
-    assert [r["group"] for r in rows] == ["two_instruments"] * 4 + ["mesh"] * 2
+    assert [r["group"] for r in rows] == ["two_instruments"] * 5 + ["mesh"] * 2
     for r in rows:
         assert r["steps"] == WINDOW and r["outcome"] == "window", r["run"]
         assert r["step_us"]["median"] > 0 and len(r["turn_medians_us"]) == 3  # 5 + 5 + 2
         assert 0 < r["solve_us"] < r["step_us"]["median"] * 1.5
-    coupled, ref, auto, fast, mesh, bare = rows
-    assert coupled["instruments"] == 2 and coupled["periods"] == WINDOW
-    assert coupled["pair_grading_us"] > 0
-    # no compiled coupled step; the cone canal is a plug-in: auto runs the compiled step
-    assert [r["engine_used"] for r in rows] == ["reference"] * 2 + ["compiled"] * 4
+    coupled, coupled_ref, ref, auto, fast, mesh, bare = rows
+    for c in (coupled, coupled_ref):
+        assert c["instruments"] == 2 and c["periods"] == WINDOW and c["pair_grading_us"] > 0
+    # the coupled QP on both engines; the cone canal is a plug-in: auto runs the compiled step
+    assert [r["engine_used"] for r in rows] == ["compiled", "reference", "reference"] + [
+        "compiled"
+    ] * 4
     assert not auto.get("engine_note") and auto["constraints"] == ["cone"]
     assert fast["constraints"] == [] and bare["constraints"] == []
     assert mesh["constraints"] == ["vessel"] and mesh["triangles"] == 20000
 
 
 def test_the_mesh_row_times_its_constraint_and_coal_alone(rows):
-    mesh = rows[4]
+    mesh = rows[5]
     assert 0 < mesh["distance_us"] <= mesh["constraint_own_us"] < mesh["step_us"]["median"] * 2
     assert mesh["queries_per_step"] >= 1  # at least the grading's query each step
     query = mesh["coal_query"]
     assert query["calls"] == QUERY_CALLS and 0 < query["median_us"] <= query["p90_us"]
-    assert "coal_query" not in rows[5] and "constraint_own_us" not in rows[5]
+    assert "coal_query" not in rows[6] and "constraint_own_us" not in rows[6]
 
 
 def test_the_figures_are_the_rows_medians(rows):
     figs = instrument_figures(rows)
     two, mesh = figs["two_instruments"], figs["mesh"]
     med = [r["step_us"]["median"] for r in rows]
-    assert two["coupled_over_one_reference"] == pytest.approx(med[0] / med[1])
+    assert two["coupled_over_one_reference"] == pytest.approx(med[1] / med[2])
+    assert two["coupled_compiled_over_reference"] == pytest.approx(med[0] / med[1])
     assert two["one_fast_with_canal"]  # auto compiled the instrument with its canal
-    assert two["coupled_over_one_fast"] == pytest.approx(med[0] / med[2])
-    assert two["coupled_engine"] == "reference" and two["one_compiled_engine"] == "compiled"
-    assert mesh["adds_us"] == pytest.approx(med[4] - med[5])
+    assert two["coupled_over_one_fast"] == pytest.approx(med[0] / med[3])
+    assert two["coupled_engine"] == "compiled" and two["one_compiled_engine"] == "compiled"
+    assert mesh["adds_us"] == pytest.approx(med[5] - med[6])
     assert mesh["engine_plumbing_us"] == pytest.approx(
-        mesh["adds_us"] - rows[4]["constraint_own_us"]
+        mesh["adds_us"] - rows[5]["constraint_own_us"]
     )
-    assert mesh["coal_query_median_us"] == rows[4]["coal_query"]["median_us"]
+    assert mesh["coal_query_median_us"] == rows[5]["coal_query"]["median_us"]
 
 
 def _fake(group, step_us, **keys):
@@ -90,7 +93,8 @@ def _fake(group, step_us, **keys):
 @pytest.mark.parametrize(("coupled_us", "met"), [(120.0, True), (130.0, False)])
 def test_the_two_instrument_target_is_met_at_2_5_times_the_fast_single_step(coupled_us, met):
     got = [
-        _fake("two_instruments", coupled_us, coupled=True, engine="reference"),
+        _fake("two_instruments", coupled_us, coupled=True, engine="compiled"),
+        _fake("two_instruments", 700.0, coupled=True, engine="reference"),
         _fake("two_instruments", 900.0, engine="reference"),
         _fake("two_instruments", 50.0, engine="compiled", canals=False),
         _fake("mesh", 40.0 + (90.0 if met else 110.0), triangles=20000),
@@ -99,7 +103,8 @@ def test_the_two_instrument_target_is_met_at_2_5_times_the_fast_single_step(coup
     two, mesh = instrument_targets({"instruments": instrument_figures(got)})
     assert two["figure"] == pytest.approx(coupled_us / 50.0) and two["met"] is met
     assert mesh["figure"] == pytest.approx(90.0 if met else 110.0) and mesh["met"] is met
-    assert "no compiled coupled step" in two["target"] and "20,000 triangles" in mesh["target"]
+    assert "coupled QP on the compiled step" in two["target"]
+    assert "20,000 triangles" in mesh["target"]
 
 
 def test_targets_not_measured_without_the_rows():
@@ -154,7 +159,7 @@ def test_bench_instruments_writes_its_markdown_and_json(rows, tmp_path, monkeypa
     assert "Start-up" not in md  # no start-up section here, so no word of one
     assert "## Several instruments and the anatomy" in md and "| mesh | obstacle removed |" in md
     got = json.loads((tmp_path / "b.json").read_text())
-    assert len(got["instruments"]) == 6 and got["window_steps"] == bench.QUICK_WINDOW
+    assert len(got["instruments"]) == 7 and got["window_steps"] == bench.QUICK_WINDOW
     assert [t["target"].split(",")[0] for t in got["ratios"]["targets"]] == [
         "a step with two instruments / a step with one",
         "what a mesh obstacle adds to a step: median with it minus without (us)",

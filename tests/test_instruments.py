@@ -12,6 +12,7 @@ import pytest
 
 from qpucm.cli import main
 from qpucm.constraints.base import Margin
+from qpucm.instruments.compiled_coupled import CompiledCoupledQP
 from qpucm.instruments.coupled import Held
 from qpucm.instruments.record import MultiRunRecord, multi_exit_status
 from qpucm.instruments.run import MultiRun, run_instruments
@@ -131,9 +132,11 @@ def test_one_instrument_coupled_is_the_single_qp(name):
     assert np.max(np.abs(multi.q - single.q)) <= 1e-9
 
 
-def test_a_pair_breach_stops_every_instrument():
-    run = MultiRun(load_multi_scenario("endonasal-2"), "coupled")
+@pytest.mark.parametrize("engine", ["reference", "compiled"])
+def test_a_pair_breach_stops_every_instrument(engine):
+    run = MultiRun(load_multi_scenario("endonasal-2", [f"qp.engine={engine}"]), "coupled")
     assert run.coupled is not None
+    assert isinstance(run.coupled, CompiledCoupledQP) == (engine == "compiled")
     held = [run._held(i) for i in range(2)]
     breach = Margin("left~right", "distance", 0.0001, 0.0005, -0.0004, "m", "clearance")
     run.coupled.step_all(held, breach, 0)

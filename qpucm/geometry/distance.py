@@ -38,6 +38,8 @@ import numpy as np
 from qpucm.exceptions import ConfigError, quote
 from qpucm.geometry.se3 import Array, Pose, orthogonal_basis
 from qpucm.geometry.tools import ArcTool, SplineTool, StraightTool, Tool, si_number
+from qpucm.kernels import tool_pairs as _kpairs
+from qpucm.kernels.linalg import dot, kernel_array
 from qpucm.units import MM_PER_M
 
 Vec = tuple[float, float, float]
@@ -55,9 +57,7 @@ SPLINE_SCAN_SPACING_M = 5e-4
 ARC_SCAN_CELLS = 64
 _UNIT_GRID = np.linspace(0.0, 1.0, ARC_SCAN_CELLS + 1)  # an arc's scan, in units of its angle
 #: Centre curves closer than this, m, touch: the normal is taken from the tangents.
-TOUCH_M = 1e-12
-#: Segments whose ``sin^2`` of the angle between them is below this are parallel.
-_PARALLEL = 1e-24
+TOUCH_M = _kpairs.TOUCH_M
 _X_TOLERANCE = 1e-14  # the refinements' last bracket, in the piece's parameter (m or rad)
 _MAX_CANDIDATES = 4  # the scan refines at most this many of its local minima (the lowest)
 
@@ -341,31 +341,14 @@ def _root(f: Callable[[float], float], x0: float, f0: float, x1: float, f1: floa
 
 
 def _segment_segment(a: _Segment, b: _Segment) -> tuple[float, float, float]:
-    """``(distance, t_a, t_b)``: the lines' solution clamped (on a, b's closest to it, a's to
-    that) and, as it is ill-conditioned for nearly parallel segments, each end against the
-    other segment. Parallel segments (within 1e-12 rad): the middle of their overlap."""
-    w0 = _sub(a.start, b.start)
-    c = _dot(a.axis, b.axis)
-    d, e = _dot(a.axis, w0), _dot(b.axis, w0)
-    den = 1.0 - c * c if abs(c) < 0.5 else _dot(n := _cross(a.axis, b.axis), n)
-    if den > _PARALLEL:
-        ta = _clamp((c * e - d) / den, 0.0, a.length)
-    else:  # b projected on a: [-d, -d + c Lb]
-        q0, q1 = -d, -d + c * b.length
-        lo, hi = max(0.0, min(q0, q1)), min(a.length, max(q0, q1))
-        ta = 0.5 * (lo + hi) if lo <= hi else (0.0 if max(q0, q1) < 0.0 else a.length)
-    tb = _clamp(e + c * ta, 0.0, b.length)
-    ta = _clamp(c * tb - d, 0.0, a.length)
-    best = (_norm(_sub(a.point(ta), b.point(tb))), ta, tb)
-    if den <= _PARALLEL:
-        return best
-    for t in (0.0, a.length):
-        tb, dist, _ = b.closest(a.point(t))
-        best = min(best, (dist, t, tb))
-    for t in (0.0, b.length):
-        ta, dist, _ = a.closest(b.point(t))
-        best = min(best, (dist, ta, t))
-    return best
+    """``(distance, t_a, t_b)`` (:func:`qpucm.kernels.tool_pairs.segment_pair`: the lines'
+    solution clamped and each end against the other segment; parallel segments, within
+    1e-12 rad: the middle of their overlap)."""
+    got: tuple[float, float, float] = _kpairs.segment_pair(
+        np.array(a.start), np.array(a.axis), a.length, np.array(b.start), np.array(b.axis),
+        b.length,
+    )  # fmt: skip
+    return got
 
 
 def _horner(c: list[float], x: float) -> float:
@@ -543,10 +526,12 @@ def distance_jacobians(pair: ClosestPair) -> tuple[Array, Array]:
     rad/s). A body point ``x`` (R_e) moves at ``v + omega x x``: ``Gb = (n, x_b x n)`` with
     the normal ``n`` and b's witness ``x_b`` in R_e_b, ``Ga = -(n, x_a x n)`` in R_e_a."""
     rows = []
+    normal = kernel_array(pair.normal_w)
     for pose, point in ((pair.pose_a, pair.point_a_w), (pair.pose_b, pair.point_b_w)):
-        n = pose.R.T @ pair.normal_w
-        x = pose.R.T @ (point - pose.p)
-        rows.append(np.concatenate([n, np.cross(x, n)])[None, :])
+        row = np.empty((1, 6))  # (n, x x n) in the kernels' loops: the compiled step's floats
+        _kpairs.witness_row(kernel_array(pose.R), kernel_array(pose.p), kernel_array(point),
+                            normal, row[0])  # fmt: skip
+        rows.append(row)
     return -rows[0], rows[1]
 
 
@@ -571,8 +556,8 @@ class DistanceRows:
         Jacobian ``J`` (6, nv) placed in its instrument's columns (the same columns for two
         tools of one robot add up)."""
         M = np.zeros((1, nx))
-        M[:, cols_a] += self.A_a @ J_a
-        M[:, cols_b] += self.A_b @ J_b
+        M[:, cols_a] += dot(self.A_a, J_a)  # the kernels' loops, as the compiled step's
+        M[:, cols_b] += dot(self.A_b, J_b)
         return M
 
 

@@ -88,6 +88,10 @@ class CoupledQP:
         self._wrapped: dict[tuple[int, int], Any] = {}  # (id(object), column block) -> wrapper
         self._records: dict[int, StepRecord] = {}
         self._q: dict[int, Array] = {}
+        self._set_up()
+
+    def _set_up(self) -> None:
+        """The engine's own set-up (none here: the reference parts of each controller)."""
 
     @property
     def solver_name(self) -> str:

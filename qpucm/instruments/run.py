@@ -24,7 +24,10 @@ from qpucm.constraints.base import Margin
 from qpucm.constraints.clearance import ObstacleClearance, ToolClearance
 from qpucm.controllers.base import Controller
 from qpucm.controllers.hold import HoldStill
+from qpucm.controllers.qp import QPController
 from qpucm.exceptions import ConfigError
+from qpucm.instruments.compiled_coupled import CompiledCoupledQP
+from qpucm.instruments.compiled_coupled import unsupported as coupled_unsupported
 from qpucm.instruments.coupled import CoupledQP, Held, Member
 from qpucm.instruments.record import MODES, MultiRunRecord, PairTrace
 from qpucm.robots import Drive
@@ -113,7 +116,8 @@ class MultiRun:
         loop_ctrls: list[Any] = list(self.controllers)
         if mode == "coupled":
             qps: Any = self.controllers
-            self.coupled = CoupledQP(qps, self.names, self.tool_pairs, self.tolerance)
+            kind = CompiledCoupledQP if self._compiled(ms, qps) else CoupledQP
+            self.coupled = kind(qps, self.names, self.tool_pairs, self.tolerance)
             loop_ctrls = [
                 c if hold else Member(c, self.coupled, i)
                 for i, (c, hold) in enumerate(zip(qps, self.holds, strict=True))
@@ -139,11 +143,24 @@ class MultiRun:
         return measured
 
     @staticmethod
+    def _compiled(ms: MultiScenario, controllers: list[Any]) -> bool:
+        """Whether the coupled QP runs on the compiled step: an instrument's ``qp.engine:
+        compiled`` (which refuses what it does not run), or every instrument's ``auto`` where
+        it runs. Otherwise the instruments'
+        compiled steps are dropped: the reference coupled QP steps their reference parts."""
+        asked = {inst.scenario.qp.get("engine", "auto") for inst in ms.instruments}
+        auto = asked == {"auto"}
+        use = "compiled" in asked or (auto and not coupled_unsupported(controllers))
+        if not use:
+            for c in controllers:
+                if isinstance(c, QPController):
+                    c.compiled = None
+        return use
+
+    @staticmethod
     def _prepare(sc: Any, mode: str, solver: str | None, extra: list[Any]) -> Any:
-        """An instrument's controller and drive; a coupled one's own step never runs (the
-        coupled QP solves for all), so it is built on the reference step, uncompiled."""
-        if mode == "coupled":
-            sc = dataclasses.replace(sc, qp={**sc.qp, "engine": "reference"})
+        """An instrument's controller and drive (a coupled one's own step never runs: the
+        coupled QP steps it, on its compiled step's kernels or on its reference parts)."""
         return prepare(sc, "paper" if mode == "paper" else "qp", solver, constraints=extra)
 
     def _pairs(self, obstacles: list[list[ObstacleClearance]]) -> list[_Pair]:

@@ -55,8 +55,8 @@ Arr = np.ndarray  # the kernels' arrays (float64, C order), for short signatures
 # python_rows.PythonRows`): the kinematics and the monitor, then the problem and its solves;
 # then FULL without its solves, for another solver (one call before the backend's solves)
 FULL, MONITOR, BUILD, SOLVE, SENSE, BUILD_SOLVE, SENSE_BUILD = 0, 1, 2, 3, 4, 5, 6
-ACCEPT, ACCEPT_REFINE, SETTLE, FORGET, RECORD = range(5)  # post's operations
-MOTION, ROUND, ROUND_RECORD = 0, 1, 2  # correct's operations
+ACCEPT, ACCEPT_REFINE, SETTLE, FORGET, RECORD, CHECK = range(6)  # post's operations
+MOTION, ROUND, ROUND_RECORD, ROUND_ALL = 0, 1, 2, 3  # correct's operations
 UNSETTLED_ROUND, SETTLED_ROUND, BAD_CORRECTION = 0, 1, 2  # its results (or -a motion's status)
 
 # begin's codes (bits)
@@ -241,10 +241,12 @@ def post(
     term ``f = c - low @ x``. :data:`SETTLE`: 1.0 when the rows need correcting for ``best``
     (always with a correcting plug-in, ``P[PLUG_CORR]``, as
     :func:`qpucm.qp.corrections.correctable` says), else 0.0 and the step settles: the
-    history forgotten, its twist taken (:func:`step_twist`). :data:`FORGET`/:data:`RECORD`:
-    the mismatch history (:class:`qpucm.qp.corrections.MismatchHistory`)."""
+    history forgotten, its twist taken (:func:`step_twist`). :data:`CHECK`: SETTLE's answer
+    alone (a coupled step settles when no instrument needs a correction:
+    :mod:`qpucm.instruments.compiled_coupled`). :data:`FORGET`/:data:`RECORD`: the mismatch
+    history (:class:`qpucm.qp.corrections.MismatchHistory`)."""
     nv = int(P[NV])
-    if op == SETTLE:
+    if op == SETTLE or op == CHECK:
         needs = P[PLUG_CORR] != 0.0
         if not needs:
             snap = _v(W, off, O_SEEN if P[MEASURED] != 0.0 else O_TRUTH, kg.SNAP_SIZE)
@@ -252,7 +254,7 @@ def post(
             needs = kq.needs_correction(
                 snap, _m(W, off, O_L, 3, 6), _m(W, off, O_J, 6, nv), best, P[DT], P[BOUND]
             )
-        if not needs:
+        if not needs and op == SETTLE:
             record_history(W, off, False)
             step_twist(P, W, off)
         return 1.0 if needs else 0.0
@@ -315,7 +317,10 @@ def correct(
     then a round: the mismatch of ``best`` and the plug-ins' corrections, settled when none
     moved by 1e-5 mm (:data:`SETTLED_ROUND`), else every row corrected; with
     :data:`ROUND_RECORD`, settled also leaves the history, the twist, ``out``'s
-    :func:`summary` and the progress watch as a FULL step does. :data:`BAD_CORRECTION`: a
+    :func:`summary` and the progress watch as a FULL step does; with :data:`ROUND_ALL`, the
+    rows are corrected even when they settled (a coupled step's next solve takes every
+    instrument's corrected rows when one has not settled, as :class:`qpucm.qp.corrections.
+    Corrector` gives them). :data:`BAD_CORRECTION`: a
     plug-in's correction is not finite (its index in ``W[off[O_DIAG] + 1]``). A failed
     hexapod motion returns ``-status``."""
     status = motion(P, W, off, q, legs, st)
@@ -352,7 +357,7 @@ def correct(
     seen[0] = 1.0
     for i in range(3):
         seen[1 + i] = mm[i]
-    if not settled:
+    if not settled or op == ROUND_ALL:
         set_rhs(P, W, off, upper, lower, True)
         if P[PLUG_CORR] != 0.0:
             kplug.apply_corrections(plug, pio, upper, lower, n_box)

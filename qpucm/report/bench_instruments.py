@@ -4,10 +4,10 @@ Two groups, each run in turns in one process (:func:`qpucm.report.timing.run_in_
 that the ratios within a group are of one run:
 
 * **two instruments against one** (:data:`TWO_SCENARIO`): the coupled QP over both ideal
-  robots' joints, against its first instrument alone on the reference step, on ``auto`` (the
+  robots' joints, on the compiled step (:mod:`qpucm.instruments.compiled_coupled`) and on the
+  reference step, against its first instrument alone on the reference step, on ``auto`` (the
   compiled step, its cone canal a plug-in: :mod:`qpucm.kernels.ports`) and, without its cone
-  canal, on the compiled step. The coupled QP runs on the reference step (there is no
-  compiled coupled step).
+  canal, on the compiled step.
 * **what a mesh adds** (:data:`MESH_SCENARIO`): its one instrument with its vessel mesh
   (20,000 triangles) and with the obstacle removed, both on ``auto``: the compiled step, the
   mesh's rows plain Python (:mod:`qpucm.controllers.python_rows`). The obstacle constraint
@@ -36,6 +36,7 @@ from qpucm.anatomy import MeshObstacle, tool_obstacle_distance
 from qpucm.constraints.clearance import ObstacleClearance
 from qpucm.exceptions import QpucmError
 from qpucm.geometry.se3 import Array, Pose
+from qpucm.instruments.compiled_coupled import CompiledCoupledQP
 from qpucm.instruments.run import MultiRun
 from qpucm.report.bench_rows import Budget, turn_medians_us
 from qpucm.report.timing import percentiles_us, run_in_turns
@@ -55,7 +56,7 @@ QUERY_CALLS = 1000
 @dataclass(frozen=True)
 class InstrumentRowSpec:
     """One row: ``scenario`` (a scenario of :mod:`qpucm.scenarios.instruments`) run
-    ``coupled`` (every instrument, one QP) or as its first instrument alone on ``engine``;
+    ``coupled`` (every instrument, one QP) or as its first instrument alone, on ``engine``;
     ``canals`` False leaves out that instrument's own constraints (its canal), ``obstacles``
     False the scenario's obstacles."""
 
@@ -68,7 +69,10 @@ class InstrumentRowSpec:
 
 
 TWO_ROWS = (
-    InstrumentRowSpec("two instruments, coupled QP", TWO_SCENARIO, coupled=True),
+    InstrumentRowSpec("two instruments, coupled QP", TWO_SCENARIO, coupled=True, engine="compiled"),
+    InstrumentRowSpec(
+        "two instruments, coupled QP", TWO_SCENARIO, coupled=True, engine="reference"
+    ),
     InstrumentRowSpec("left alone", TWO_SCENARIO, engine="reference"),
     InstrumentRowSpec("left alone", TWO_SCENARIO, engine="auto"),
     InstrumentRowSpec(
@@ -162,7 +166,7 @@ class _InstrumentRow:
     def _head(self) -> dict[str, Any]:
         s = self.spec
         return {"label": s.label, "scenario": s.scenario, "coupled": s.coupled,
-                "engine": "reference" if s.coupled else s.engine, "canals": s.canals,
+                "engine": s.engine, "canals": s.canals,
                 "obstacles": s.obstacles}  # fmt: skip
 
     def _run_text(self, completed: bool, reason: str) -> tuple[str, str]:
@@ -200,7 +204,7 @@ class CoupledRow(_InstrumentRow):
     poses reached, one coupled step, each instrument's loop one period)."""
 
     def _start(self) -> None:
-        ms = load_multi_scenario(self.spec.scenario)
+        ms = load_multi_scenario(self.spec.scenario, [f"qp.engine={self.spec.engine}"])
         if self.budget.warmup:  # first-call costs, on a separate instance
             warm = _Periods(MultiRun(ms, "coupled"))
             warm.advance(self.budget.warmup, math.inf)
@@ -229,7 +233,7 @@ class CoupledRow(_InstrumentRow):
             **head,
             "instruments": len(records),
             "engine_used": self.engine_used,
-            "engine_note": "the coupled QP runs on the reference step (no compiled coupled step)",
+            "engine_note": "",
             **self._figures(step_s, solve_s),
             "periods": self.k,
             "pair_grading_us": _median_us(np.asarray(self.periods.grade_s)),
@@ -248,7 +252,10 @@ class _Periods:
         self.grade_s: list[float] = []
 
     def engine(self) -> str:
-        return "reference" if self.run.coupled is not None else ""
+        coupled = self.run.coupled
+        if coupled is None:
+            return ""
+        return "compiled" if isinstance(coupled, CompiledCoupledQP) else "reference"
 
     def ended(self) -> bool:
         return self.run.ended
@@ -416,20 +423,23 @@ def _med(row: dict[str, Any] | None) -> float:
 def instrument_figures(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """The ratios and differences issue 27's speed targets are stated in, from ``rows``
     (:func:`instrument_rows`) of one run; NaN where a row did not run."""
-    coupled = _find(rows, group="two_instruments", coupled=True)
+    coupled = _find(rows, group="two_instruments", coupled=True, engine="compiled")
+    coupled_ref = _find(rows, group="two_instruments", coupled=True, engine="reference")
     alone = {e: _find(rows, group="two_instruments", coupled=False, engine=e, canals=True)
              for e in ("reference", "auto")}  # fmt: skip
     fast = _find(rows, group="two_instruments", coupled=False, canals=False)
     two = {
         "coupled_us": _med(coupled),
         "coupled_engine": (coupled or {}).get("engine_used", ""),
+        "coupled_reference_us": _med(coupled_ref),
         "one_reference_us": _med(alone["reference"]),
         "one_auto_us": _med(alone["auto"]),
         "one_auto_engine": (alone["auto"] or {}).get("engine_used", ""),
         "one_compiled_no_canal_us": _med(fast),
         "one_compiled_engine": (fast or {}).get("engine_used", ""),
     }
-    two["coupled_over_one_reference"] = two["coupled_us"] / two["one_reference_us"]
+    two["coupled_over_one_reference"] = two["coupled_reference_us"] / two["one_reference_us"]
+    two["coupled_compiled_over_reference"] = two["coupled_us"] / two["coupled_reference_us"]
     # the fast engine's one instrument: with its canal where auto compiled it, else without
     with_canal = two["one_auto_engine"] == "compiled"
     two["one_fast_us"] = two["one_auto_us"] if with_canal else two["one_compiled_no_canal_us"]
@@ -516,9 +526,11 @@ def instrument_lines(out: dict[str, Any]) -> list[str]:
 def _two_lines(two: dict[str, Any]) -> list[str]:
     return [
         f"- Two instruments against one ({TWO_SCENARIO}): the coupled step "
-        f"{_f(two['coupled_us'])} us, on the {two['coupled_engine'] or '-'} step (there is no "
-        f"compiled coupled step); its left instrument alone {_f(two['one_reference_us'])} us on "
-        f"the reference step (ratio {_f(two['coupled_over_one_reference'], '.2f')}), "
+        f"{_f(two['coupled_us'])} us on the {two['coupled_engine'] or '-'} step, "
+        f"{_f(two.get('coupled_reference_us'))} us on the reference step (compiled/reference "
+        f"{_f(two.get('coupled_compiled_over_reference'), '.2f')}); its left instrument alone "
+        f"{_f(two['one_reference_us'])} us on the reference step (coupled/alone there "
+        f"{_f(two['coupled_over_one_reference'], '.2f')}), "
         f"{_f(two['one_auto_us'])} us on auto (which ran the {two['one_auto_engine'] or '-'} "
         f"step), {_f(two['one_compiled_no_canal_us'])} us on the compiled step without its "
         f"cone canal; the target's figure, over the fast engine's step "

@@ -279,9 +279,8 @@ def instrument_targets(res: dict[str, Any]) -> list[dict[str, Any]]:
     two, mesh = figs.get("two_instruments", {}), figs.get("mesh", {})
     canal = "with" if two.get("one_fast_with_canal") else "without"
     where_two = (
-        f"endonasal-2: the coupled QP on the {two.get('coupled_engine') or '?'} step (there is "
-        f"no compiled coupled step) over one instrument on the compiled step, {canal} its cone "
-        "canal"
+        f"endonasal-2: the coupled QP on the {two.get('coupled_engine') or '?'} step over one "
+        f"instrument on the compiled step, {canal} its cone canal"
     )
     like = two.get("coupled_over_one_reference", math.nan)
     note = f"; both on the reference step: {like:.3g}" if math.isfinite(like) else ""

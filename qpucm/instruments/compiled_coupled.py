@@ -1,0 +1,579 @@
+"""The coupled QP of several instruments on the compiled step (``qp.engine: compiled``).
+
+Each moving instrument's own compiled step (:class:`~qpucm.controllers.compiled.CompiledStep`)
+grades the pose it reached and builds its problem in its kernels, in one call: its objective,
+its lateral and plug-in rows and its strokes' bounds. :class:`JointProblem` puts those blocks
+on the diagonal of one problem over every moving instrument's joints, adds one row per pair
+of tools (:class:`~qpucm.constraints.clearance.ToolClearance`) and solves it in one DAQP
+workspace. Each solve goes back to every instrument's kernels (``post``), which check the
+residual on their rows, keep the solve, refine their linear term and, in the correction rounds,
+correct their rows for the pose the solve reaches (``correct``).
+
+These are the solves of :class:`~qpucm.instruments.coupled.CoupledQP` (the reference engine's
+:class:`~qpucm.qp.stepper.StepSolver`), made for all instruments at once:
+
+* a solve is kept when every block's residual and every pair's is within the tolerance;
+* the corrections run when any instrument's rows need one, and every instrument's rows are
+  corrected in each round, until all of them settle;
+* a step that did not settle is refused when any instrument's constraints, or any pair, would
+  be breached at the poses it leads to.
+
+``tests/test_compiled_coupled.py`` runs both engines over whole scenarios and compares their
+commands (1e-8 relative).
+
+What it runs: the inside phase of the weighted QP with DAQP, and instruments whose compiled
+step needs no plain-Python constraints. Anything else is refused at construction, with the
+reason (:func:`unsupported`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from time import perf_counter
+
+import numpy as np
+
+from qpucm.constraints.base import Constraint, Margin, Rows
+from qpucm.constraints.clearance import ToolClearance
+from qpucm.controllers.base import Controller
+from qpucm.controllers.compiled import CompiledStep
+from qpucm.controllers.compiled_solver import DAQPModel, flag_status
+from qpucm.controllers.qp import QPController
+from qpucm.exceptions import ConfigError, GeometryError
+from qpucm.geometry.se3 import Array, Pose
+from qpucm.geometry.tools import StraightTool
+from qpucm.instruments.coupled import CoupledQP, Held
+from qpucm.kernels import control_step as kstep
+from qpucm.kernels import daqp_c
+from qpucm.kernels import geometry as kg
+from qpucm.kernels import tool_pairs as _kpairs
+from qpucm.kernels.linalg import kernel_array
+from qpucm.robots import spacefab
+from qpucm.tasks.state import InstrumentState, State
+
+_EQUALITY = 5  # DAQP's sense of an equality row (ACTIVE | IMMUTABLE), as DAQPModel sets it
+_NO_COLUMNS = np.zeros((6, 0))
+#: a compiled step's pose to read (R (3, 3), p (3,), world <- R_e), e.g. the one it sees
+_PoseOf = Callable[[CompiledStep], tuple[Array, Array]]
+#: begin's codes that grade a margin below its tolerance without stopping by themselves
+_FLAGGED = (
+    kstep.NOT_THROUGH | kstep.JUMPED | kstep.LATERAL_LOW | kstep.STROKE_LOW
+    | kstep.JACOBIAN_BAD | kstep.PLUG_LOW
+)  # fmt: skip
+
+
+def unsupported(controllers: Sequence[Controller]) -> str:
+    """Why the compiled coupled step cannot run these instruments (``""`` when it can)."""
+    moving = [c for c in controllers if isinstance(c, QPController)]
+    if not moving:
+        return "a run without a moving instrument"
+    o = moving[0].options
+    if o.solver != "daqp":
+        return f"the solver {o.solver} (DAQP only)"
+    if o.hierarchy != "weighted":
+        return f"the {o.hierarchy} hierarchy"
+    for c in moving:
+        if c.compiled is None:
+            return f"an instrument on the reference step ({c.handover or 'its options'})"
+        if c.start_phase != "inside":
+            return "an instrument that starts outside (its approach runs the reference step)"
+        if c.compiled.python is not None:
+            names = ", ".join(k.name for k in c.compiled.python.constraints)
+            return f"plain-Python constraints ({names})"
+    return ""
+
+
+@dataclass
+class _Start:
+    """An instrument's first kernel call of a step: its step number, configuration (nq,),
+    begin's code, its lateral margin (m) and breaches at the reached pose, and the reason to
+    stop (``""``: none) with the record's solver status."""
+
+    k: int
+    q: Array
+    code: int
+    margin: float
+    breaches: list[Margin]
+    why: str = ""
+    status: str = ""
+
+
+@dataclass
+class _Block:
+    """One instrument's share of the joint problem: its columns of ``x``, its rows (after the
+    joint box) and its model's box size."""
+
+    step: CompiledStep
+    columns: slice
+    rows: slice
+    n_box: int
+
+
+@dataclass
+class JointProblem:
+    """The problem of the moving instruments ``steps`` and ``n_pairs`` pair rows:
+    ``lower <= [I; A] x <= upper`` with x (nx,) every moving instrument's joint velocities in
+    order, H (nx, nx) and A block-diagonal (each instrument's own), then the pair rows (full
+    width, inequalities), on one DAQP workspace (:class:`DAQPModel`)."""
+
+    steps: list[CompiledStep]
+    n_pairs: int
+    tolerance: float
+    blocks: list[_Block] = field(init=False)
+    model: DAQPModel = field(init=False)
+    pair_rows: slice = field(init=False)
+    outcome: tuple[str, int, float] = ("", 0, 0.0)
+    bad_block: int = 0  # the block whose correction was not finite (BAD_ROUND)
+
+    def __post_init__(self) -> None:
+        self.blocks, senses, col, row = [], [], 0, 0
+        for s in self.steps:
+            sv = s.solver
+            nv, m = sv.x.shape[0], sv.A.shape[0]
+            self.blocks.append(_Block(s, slice(col, col + nv), slice(row, row + m), sv.n_box))
+            senses += (sv.sense[sv.n_box :] == _EQUALITY).tolist()
+            col, row = col + nv, row + m
+        self.pair_rows = slice(row, row + self.n_pairs)
+        box = any(b.n_box for b in self.blocks)
+        self.model = DAQPModel(col, 0, False, box, [*senses, *([False] * self.n_pairs)])
+
+    @property
+    def nx(self) -> int:
+        return int(self.model.x.shape[0])
+
+    def load(self, pair_M: Array, pair_v: Array) -> None:
+        """Every block's data as its kernels built it, and the pair rows ``pair_M @ x <=
+        pair_v`` (n_pairs, nx), (n_pairs,), mm."""
+        sv, nb = self.model, self.model.n_box
+        for b in self.blocks:
+            own, c, r = b.step.solver, b.columns, b.rows
+            sv.H[c, c] = own.H
+            sv.f[c] = own.f
+            sv.A[r, c] = own.A
+            if b.n_box:
+                sv.upper[c], sv.lower[c] = own.upper[: b.n_box], own.lower[: b.n_box]
+        self._load_bounds()
+        pr = self.pair_rows
+        sv.A[pr] = pair_M
+        sv.upper[nb + pr.start : nb + pr.stop] = pair_v
+
+    def _load_bounds(self) -> None:
+        sv, nb = self.model, self.model.n_box
+        for b in self.blocks:
+            own, r = b.step.solver, b.rows
+            sv.upper[nb + r.start : nb + r.stop] = own.upper[b.n_box :]
+            sv.lower[nb + r.start : nb + r.stop] = own.lower[b.n_box :]
+
+    # -- the solves --------------------------------------------------------------------
+
+    def solve_step(self, qs: list[Array], refinements: int, corrections: int) -> int:
+        """The step's solves and correction rounds, as
+        :func:`qpucm.kernels.control_step.solve_step` makes them for one instrument: returns
+        NOT_FOUND, SETTLED, UNSETTLED or BAD_ROUND (``outcome``: the last accepted solve, or
+        the failed one); each instrument's ``best`` and twist are set."""
+        acc = self.model.ws.acc
+        acc[daqp_c.ACC_SECONDS] = acc[daqp_c.ACC_SOLVES] = acc[daqp_c.ACC_ITERS] = 0.0
+        if not self._group(daqp_c.ALL, refinements):
+            self._each(kstep.FORGET)
+            return kstep.NOT_FOUND
+        if corrections <= 0 or not any(self._posts(kstep.CHECK)):
+            self._each(kstep.FORGET, twist=True)
+            return kstep.SETTLED
+        settled = False
+        for _ in range(corrections):
+            got = [
+                b.step._correct(q, kstep.ROUND_ALL) for b, q in zip(self.blocks, qs, strict=True)
+            ]
+            if kstep.BAD_CORRECTION in got:
+                self.bad_block = got.index(kstep.BAD_CORRECTION)
+                return kstep.BAD_ROUND
+            settled = all(g == kstep.SETTLED_ROUND for g in got)
+            if settled:
+                break
+            for b in self.blocks:
+                b.step.solver.f[:] = b.step.c
+                self.model.f[b.columns] = b.step.c
+            self._load_bounds()
+            if not self._group(daqp_c.BOUNDS, refinements):
+                break
+        self._each(kstep.RECORD, twist=True)
+        return kstep.SETTLED if settled else kstep.UNSETTLED
+
+    def _group(self, changed: int, refinements: int) -> bool:
+        """A solve and its refinements (:func:`qpucm.kernels.control_step.group`): True when
+        the first was accepted."""
+        if not self._accepted(changed, refinements > 0):
+            return False
+        for i in range(refinements):
+            if not self._accepted(daqp_c.F_ONLY, i < refinements - 1):
+                break
+        return True
+
+    def _accepted(self, changed: int, refine: bool) -> bool:
+        """One solve, kept when every block's residual and the pairs' are within the
+        tolerance (each instrument's ``post`` keeps its share; a solve not kept by all is
+        taken back from those that kept it)."""
+        sv = self.model
+        flag = sv.ws.solve(changed)
+        iterations = int(sv.ws.mem[daqp_c.M_ITER])
+        if flag <= 0:
+            self.outcome = (flag_status(flag), iterations, math.inf)
+            return False
+        kept = [b.step.best.copy() for b in self.blocks]
+        op = kstep.ACCEPT_REFINE if refine else kstep.ACCEPT
+        res = 0.0
+        for b in self.blocks:
+            b.step.solver.x[:] = sv.x[b.columns]
+            res = max(res, b.step._post(op))
+        res = max(res, self._pair_residual())
+        if res <= self.tolerance:
+            if refine:
+                for b in self.blocks:
+                    sv.f[b.columns] = b.step.solver.f
+            self.outcome = (flag_status(flag), iterations, res)
+            return True
+        for b, best in zip(self.blocks, kept, strict=True):
+            b.step.best[:] = best
+        if math.isinf(res):
+            sv.ws.drop()
+        status = f"{flag_status(flag)} but residual {res:.3g} mm"
+        self.outcome = (status, iterations, res)
+        return False
+
+    def _pair_residual(self) -> float:
+        """The pair rows' largest violation by ``x`` (mm; inf when not finite)."""
+        pr, sv = self.pair_rows, self.model
+        if not self.n_pairs:
+            return 0.0
+        nb = sv.n_box
+        over = sv.A[pr] @ sv.x - sv.upper[nb + pr.start : nb + pr.stop]
+        worst = float(np.max(over))
+        return math.inf if not math.isfinite(worst) else max(worst, 0.0)
+
+    def _posts(self, op: int) -> list[float]:
+        return [b.step._post(op) for b in self.blocks]
+
+    def _each(self, op: int, twist: bool = False) -> None:
+        for b in self.blocks:
+            b.step._post(op)
+            if twist:
+                kstep.step_twist(b.step.P, b.step.W, b.step.off)
+
+    def counts(self) -> tuple[float, int, int]:
+        """This step's solve seconds, solves and their iterations."""
+        acc = self.model.ws.acc
+        return (float(acc[daqp_c.ACC_SECONDS]), int(acc[daqp_c.ACC_SOLVES]),
+                int(acc[daqp_c.ACC_ITERS]))  # fmt: skip
+
+
+def _seen_pose(s: CompiledStep) -> tuple[Array, Array]:
+    """The pose ``s`` sees (R (3, 3), p (3,), world <- R_e): the measured one, or the pose at q."""
+    return (s.Rm, s.pm) if s.P[kstep.MEASURED] else (s.R, s.p)
+
+
+class CompiledCoupledQP(CoupledQP):
+    """:class:`~qpucm.instruments.coupled.CoupledQP` on the compiled step (see the module):
+    the same arguments; every moving controller runs ``qp.engine: compiled``.
+
+    Raises:
+        ConfigError: ``qp.engine``, naming what the compiled coupled step does not run.
+    """
+
+    def _set_up(self) -> None:
+        why = unsupported(self.controllers)
+        if why:
+            raise ConfigError(
+                "qp.engine", f"a coupled run on the compiled step does not support {why}; "
+                "use engine: reference"
+            )  # fmt: skip
+        self.steps: list[CompiledStep | None] = [
+            c.compiled if isinstance(c, QPController) else None for c in self.controllers
+        ]
+        self._joints: dict[tuple[int, ...], JointProblem] = {}
+
+    def reset(self) -> None:
+        super().reset()
+        for j in self._joints.values():
+            j.model.reset()
+        for s in self.steps:
+            if s is not None:
+                s.reset()
+
+    def _step(self, i: int) -> CompiledStep:
+        s = self.steps[i]
+        assert s is not None  # a moving instrument's
+        return s
+
+    # -- one step for all --------------------------------------------------------------
+
+    def step_all(self, held: Sequence[Held], pair_breach: Margin | None, k: int) -> None:
+        t0 = perf_counter()
+        moving = [i for i, h in enumerate(held) if h.moving]
+        starts = {i: self._begin(i, held[i]) for i in moving}
+        why, status = self._first_stop(starts, pair_breach, k)
+        if why:
+            self._stop_all(starts, why, status, t0, 0.0)
+            return
+        t_geo = perf_counter()
+        joint = self._joint(moving)
+        try:
+            joint.load(*self._pair_rows(held, moving, joint.nx))
+            got = joint.solve_step(
+                [starts[i].q for i in moving], self.options.refinements, self.options.corrections
+            )
+            if got == kstep.UNSETTLED:
+                joint.outcome = self._refused(held, moving, starts, joint) or joint.outcome
+        except GeometryError as err:
+            self._stop_all(starts, str(err), "geometry", t0, t_geo)
+            return
+        why, status = self._solve_stop(got, moving, starts, joint)
+        if why:
+            self._stop_all(starts, why, status, t0, t_geo, joint.outcome)
+            return
+        for i in moving:
+            self._commanded(i, starts[i], joint, got == kstep.SETTLED, t0, t_geo)
+            self._q[i] = held[i].q
+
+    def _solve_stop(
+        self, got: int, moving: list[int], starts: dict[int, _Start], joint: JointProblem
+    ) -> tuple[str, str]:
+        """The reason to stop after the solves (a failed or refused solve, a correction
+        that is not finite) and its status; ``("", "")`` for a command."""
+        if got == kstep.BAD_ROUND:
+            i = moving[joint.bad_block]
+            bad = self._step(i)._bad_correction()
+            return f"{self.names[i]}: {bad} at step {starts[i].k}; robot stopped", "bad rows"
+        status = joint.outcome[0]
+        if got == kstep.NOT_FOUND or status.startswith("step refused"):
+            return f"QP {status} (solver {self.options.solver}); robot stopped", status
+        return "", ""
+
+    # -- pieces ------------------------------------------------------------------------
+
+    def _begin(self, i: int, h: Held) -> _Start:
+        """Instrument ``i``'s first kernel call (:meth:`CompiledStep.step`'s): the kinematics,
+        the monitor and, when nothing is flagged, its problem; a flagged step that does not
+        stop is built in a second call."""
+        s = self._step(i)
+        ctl = s.ctl
+        k = ctl.steps
+        ctl.steps, ctl.clock_s = k + 1, k * ctl.dt
+        q = np.ascontiguousarray(h.q, dtype=np.float64)
+        if h.measured is not None:
+            s.Rm[:, :], s.pm[:] = h.measured.R, h.measured.p
+        task = ctl.path_task
+        assert task is not None  # the inside phase has a path
+        measured = 0.0 if h.measured is None else 1.0
+        s._inputs = (ctl.dt, spacefab.COND_MAX, k * ctl.dt, measured, task.s)
+        why = s._external_kinematics(q) if s._external else ""
+        s._python_why = s._stop_status = ""
+        code = s._step_kernel(q, kstep.MONITOR if why else kstep.SENSE_BUILD)
+        if code & kstep.KIN_FAILED:
+            why = s._kinematics_failure(q)
+            code = s._step_kernel(q, kstep.MONITOR)
+        margin, breaches = s._margins(code, q)
+        why = why or s._must_stop(code, breaches, k)
+        start = _Start(k, q, code, margin, breaches, why)
+        if not why and code & _FLAGGED:
+            start.code = code = s._step_kernel(q, kstep.BUILD)
+        if not why:
+            self._built_stop(s, start)
+        return start
+
+    def _built_stop(self, s: CompiledStep, start: _Start) -> None:
+        """The stops a built problem may still hold (``start.why`` set): a path projection
+        that failed, a plug-in's rows not finite, a tool's centre of curvature at the
+        incision point (:meth:`CompiledStep._inside`'s)."""
+        code = start.code
+        if code & kstep.PATH_FAILED:
+            task = s.ctl.path_task
+            assert task is not None
+            try:
+                task.path.project(s.truth[kg.TIP_W : kg.TIP_W + 3], task.s, task.window)
+            except GeometryError as err:
+                start.why, start.status = str(err), "geometry"
+            else:  # pragma: no cover - the kernels' projection failed where Python's did not
+                start.why, start.status = "the path projection failed", "geometry"
+        elif code & kstep.BAD_PLUG:
+            rec = s._bad_plug_rows(start.k)
+            start.why, start.status = rec.reason, "bad rows"
+        elif code & kstep.THALES:
+            rec = s._geometry_stop()
+            start.why, start.status = rec.reason, "geometry"
+
+    def _first_stop(
+        self, starts: dict[int, _Start], pair: Margin | None, k: int
+    ) -> tuple[str, str]:
+        """The step's reason to stop every instrument before any solve, and its status."""
+        for i, pre in starts.items():
+            if pre.why:
+                return f"{self.names[i]}: {pre.why}", pre.status
+        if pair is not None:
+            return pair.describe(k, self.tolerance), ""
+        return "", ""
+
+    def _joint(self, moving: list[int]) -> JointProblem:
+        key = tuple(moving)
+        got = self._joints.get(key)
+        if got is None:
+            steps = [self._step(i) for i in moving]
+            got = JointProblem(steps, len(self.pairs), self.options.residual_tolerance)
+            self._joints[key] = got
+        return got
+
+    def _pair_rows(self, held: Sequence[Held], moving: list[int], nx: int) -> tuple[Array, Array]:
+        """The tool pairs' rows at the poses the instruments see: M (n_pairs, nx), v
+        (n_pairs,), mm; a pair of straight tools in one kernel call
+        (:func:`qpucm.kernels.tool_pairs.straight_pair_row`), any other pair by its
+        constraint's ``rows`` (which take the same kernels' floats)."""
+        M, v = np.zeros((len(self.pairs), nx)), np.zeros(len(self.pairs))
+        seen = self._seen_poses(held, moving)
+        state: State | None = None
+        for j, pair in enumerate(self.pairs):
+            got = self._straight_row(pair, seen, M[j])
+            if got is None:
+                if state is None:
+                    state = self._seen_state(held, moving, nx, _seen_pose)
+                rows = pair.rows(state)
+                assert isinstance(rows, Rows)  # a pair's row: one inequality
+                M[j], got = rows.M[0], float(rows.v[0])
+            v[j] = got
+        return M, v
+
+    def _seen_poses(
+        self, held: Sequence[Held], moving: list[int]
+    ) -> list[tuple[Array, Array, Array, slice]]:
+        """Each instrument's (R (3, 3), p (3,), J (6, nv), columns of x) as the controllers see
+        it; a still one where it stands, with no column."""
+        out, col = [], 0
+        for i, h in enumerate(held):
+            if i in moving:
+                s = self._step(i)
+                R, p = _seen_pose(s)
+                nv = s.J.shape[1]
+                out.append((R, p, s.J, slice(col, col + nv)))
+                col += nv
+            else:
+                R, p = kernel_array(h.pose.R), kernel_array(h.pose.p)
+                out.append((R, p, _NO_COLUMNS, slice(col, col)))
+        return out
+
+    def _straight_row(
+        self, pair: Constraint, seen: list[tuple[Array, Array, Array, slice]], row: Array
+    ) -> float | None:
+        """A pair of straight tools' row into ``row`` (nx,) and its bound (mm), or None for
+        any other pair, a gain that the period refuses, or centre lines that touch."""
+        if not isinstance(pair, ToolClearance):
+            return None
+        a, b = pair.a, pair.b
+        tool_a, tool_b = self.controllers[a].tool, self.controllers[b].tool
+        dt = self.controllers[0].dt
+        if not (type(tool_a) is StraightTool and type(tool_b) is StraightTool):
+            return None
+        if pair.eta * dt > 1.0:  # the constraint's own rows say why
+            return None
+        (Ra, pa, Ja, ca), (Rb, pb, Jb, cb) = seen[a], seen[b]
+        row_a, row_b = np.zeros(Ja.shape[1]), np.zeros(Jb.shape[1])
+        v, _ = _kpairs.straight_pair_row(
+            Ra, pa, tool_a.length, tool_a.diameter, Ja, Rb, pb, tool_b.length, tool_b.diameter,
+            Jb, pair.eta, pair.clearance_m, dt, row_a, row_b,
+        )  # fmt: skip
+        if not math.isfinite(v):
+            return None
+        row[ca] += row_a
+        row[cb] += row_b
+        return float(v)
+
+    def _seen_state(
+        self, held: Sequence[Held], moving: list[int], nx: int, pose_of: _PoseOf
+    ) -> State:
+        """Every instrument's state: the moving ones at the pose ``pose_of(step)`` gives
+        (R (3, 3), p (3,), world <- R_e) with their Jacobian, the others where they stand."""
+        out, col = [], 0
+        for i, h in enumerate(held):
+            ctrl = self.controllers[i]
+            if i in moving:
+                s = self._step(i)
+                R, p = pose_of(s)
+                nv = s.J.shape[1]
+                cols, J, pose = slice(col, col + nv), s.J.copy(), Pose(R.copy(), p.copy())
+                col += nv
+            else:
+                cols, J, pose = slice(col, col), _NO_COLUMNS, h.pose
+            out.append(
+                InstrumentState(ctrl.tool, h.q, pose, ctrl.robot.jacobian, cols, self.names[i], J)
+            )
+        ctl = self.controllers[moving[0]]
+        return State(tuple(out), ctl.dt, nx, ctl.clock_s)
+
+    def _refused(
+        self, held: Sequence[Held], moving: list[int], starts: dict[int, _Start], j: JointProblem
+    ) -> tuple[str, int, float] | None:
+        """A step that did not settle: the refusal's outcome when an instrument's constraint
+        or a pair would be breached at the poses it leads to (each instrument's kernels
+        moved its tool by its share), else None."""
+        _, iterations, residual = j.outcome
+        for i in moving:
+            s = self._step(i)
+            if not s._refuse_predicted_breach(starts[i].q):
+                what = s.outcome[0].removeprefix("step refused, ")
+                return (f"step refused, {self.names[i]}: {what}", iterations, residual)
+        after = self._seen_state(held, moving, j.nx, lambda s: (s.view("Rn").reshape(3, 3),
+                                                                s.view("pn")))  # fmt: skip
+        for pair in self.pairs:
+            m = pair.margin(after)
+            if m.margin < -self.tolerance:
+                what = m.describe(None, self.tolerance).replace("breached", "would be breached")
+                return (f"step refused, {what}", iterations, residual)
+        return None
+
+    def _commanded(
+        self, i: int, pre: _Start, j: JointProblem, settled: bool, t0: float, t_geo: float
+    ) -> None:
+        """Instrument ``i``'s record of a kept solve (its ``best``), as its own compiled step
+        makes it, with the joint solves' seconds, count and iterations."""
+        s, ctl = self._step(i), self.controllers[i]
+        solve_s, solves, iterations = j.counts()
+        acc = s.solver.ws.acc
+        acc[daqp_c.ACC_SECONDS], acc[daqp_c.ACC_SOLVES], acc[daqp_c.ACC_ITERS] = (
+            solve_s, solves, iterations
+        )  # fmt: skip
+        s.outcome = j.outcome
+        task = ctl.path_task
+        assert task is not None
+        if settled:
+            kstep.summary(s.P, s.W, s.off, pre.q, acc, s.out, ctl.progress.state, True)
+            rec = s._settled(pre.q, t0, pre.k, task, j.outcome)
+        else:
+            s._sync_path()
+            lateral = float((s.seen if s.P[kstep.MEASURED] else s.truth)[kg.LAT])
+            rec = s._command(lateral, bool(s.pp[10]), t0, t_geo, solve_s, perf_counter())
+            rec.margin = pre.margin
+            rec.margins = s._margin_map(rec.margin)
+            rec.breaches = pre.breaches
+            rec = s._closed(pre.q, rec, pre.k, t0)
+        self._records[i] = rec
+
+    def _stop_all(  # type: ignore[override]
+        self,
+        starts: dict[int, _Start],
+        reason: str,
+        status: str,
+        t0: float,
+        t_geo: float,
+        outcome: tuple[str, int, float] | None = None,
+    ) -> None:
+        """Every moving instrument's stop, with ``reason`` and the solver's ``status``."""
+        for i, pre in starts.items():
+            s = self._step(i)
+            s._sync_path()
+            if outcome is not None:  # a solve ran, as the reference engine's stops say
+                rec = self._stopped(i, reason, status, outcome[1])
+            else:
+                rec = s.ctl.halt_record(reason, status)
+            rec.margin, rec.breaches = pre.margin, pre.breaches
+            rec.margins = s._margin_map(pre.margin)
+            self._records[i] = s._closed(pre.q, rec, pre.k, t0)
+            self._q[i] = pre.q

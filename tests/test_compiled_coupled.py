@@ -1,0 +1,130 @@
+"""Several instruments on the compiled step (issue 27, "Speed"): the compiled coupled QP
+(:mod:`qpucm.instruments.compiled_coupled`) gives the reference coupled QP's commands.
+
+Both engines are built from the same scenario and stepped in lock step on the same
+configurations (the reference run's) over the whole scenario: their commands must agree to
+1e-8 relative (the figure of the single instrument's lock step, ``test_compiled_step.py``),
+and their stops, reasons, solves and iterations exactly."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from qpucm.exceptions import ConfigError
+from qpucm.instruments.compiled_coupled import CompiledCoupledQP
+from qpucm.instruments.coupled import CoupledQP
+from qpucm.instruments.run import MultiRun
+from qpucm.scenarios.instruments import load_multi_scenario, parse_multi_scenario
+
+RELATIVE = 1e-8
+COMPILED = "qp.engine=compiled"
+
+
+def _runs(ms_of) -> tuple[MultiRun, MultiRun]:
+    ref, cmp = (
+        MultiRun(ms_of("qp.engine=reference"), "coupled"),
+        MultiRun(ms_of(COMPILED), "coupled"),
+    )
+    assert type(ref.coupled) is CoupledQP and isinstance(cmp.coupled, CompiledCoupledQP)
+    return ref, cmp
+
+
+def lockstep(ms_of, max_steps: int = 10**6) -> tuple[float, int, str]:
+    """(worst relative difference of any instrument's command, steps, the last reason) of the
+    two engines on the reference run's configurations; ``ms_of(override)``: the scenario."""
+    ref, cmp = _runs(ms_of)
+    worst, steps, reason = 0.0, 0, ""
+    for k in range(min(max_steps, max(loop.n_max for loop in ref.loops))):
+        if ref.ended:
+            break
+        breach = ref.grade()
+        held = [ref._measured(ref._held(i), i) for i in range(len(ref.loops))]
+        assert ref.coupled is not None and cmp.coupled is not None
+        ref.coupled.step_all(held, breach, k)
+        cmp.coupled.step_all(held, breach, k)
+        for i, h in enumerate(held):
+            if not h.moving:
+                continue
+            a, b = ref.coupled._records[i], cmp.coupled.record_of(i, h.q)
+            assert (a.stop, a.reason, a.done, a.phase) == (b.stop, b.reason, b.done, b.phase), k
+            assert [m.constraint for m in a.breaches] == [m.constraint for m in b.breaches], k
+            assert (a.solves, a.iterations_total) == (b.solves, b.iterations_total), k
+            scale = max(float(np.abs(a.qdot).max()), 1e-12)
+            worst = max(worst, float(np.abs(a.qdot - b.qdot).max()) / scale)
+            reason = a.reason or reason
+        for loop in ref.loops:
+            if not loop.ended:
+                loop.advance(1)
+        steps += 1
+    for a, b in zip(ref.controllers, cmp.controllers, strict=True):
+        assert a.progress_summary() == b.progress_summary()
+    return worst, steps, reason
+
+
+@pytest.mark.parametrize("name", ["endonasal-2", "bimanual-curved"])
+def test_the_compiled_coupled_step_equals_the_reference(name):
+    worst, steps, _ = lockstep(lambda over: load_multi_scenario(name, [over]))
+    assert steps > 300
+    assert worst <= RELATIVE, f"{name}: a command differs by {worst:.3g} relative"
+
+
+def _spec_with_engine(spec: dict, over: str) -> dict:
+    spec = json.loads(json.dumps(spec))
+    spec["qp"] = {**spec.get("qp", {}), "engine": over.split("=", 1)[1]}
+    return spec
+
+
+def test_two_robots_of_different_joint_counts_one_of_them_external():
+    """The Panda (its kinematics Python's, each round's motion from Python) beside the ideal
+    robot, 7 + 6 columns."""
+    from test_instruments import TWO_ROBOTS
+
+    worst, steps, _ = lockstep(
+        lambda over: parse_multi_scenario(_spec_with_engine(TWO_ROBOTS, over))
+    )
+    assert steps > 300 and worst <= RELATIVE
+
+
+def test_a_held_instrument_is_an_obstacle_of_the_compiled_step():
+    from test_instruments import _with_a_held_endoscope
+
+    spec = _with_a_held_endoscope()
+    worst, steps, _ = lockstep(lambda over: parse_multi_scenario(_spec_with_engine(spec, over)))
+    assert steps > 300 and worst <= RELATIVE
+
+
+def test_the_cameras_poses_are_what_both_engines_see():
+    """Each instrument's camera: the rows on the pose it measured, the monitor on the truth,
+    which the camera's latency breaches at the same step on both engines (their reasons
+    are compared at every step)."""
+    camera = "sensing={rate_hz: 50, latency_ms: 20, noise_position_mm: 0.005}"
+    worst, steps, reason = lockstep(lambda o: load_multi_scenario("endonasal-2", [camera, o]))
+    assert steps > 50 and worst <= RELATIVE
+    assert "RCM breached" in reason
+
+
+def test_a_settled_instrument_takes_its_corrected_rows_when_another_has_not_settled(monkeypatch):
+    """The fault the lock step caught while the compiled coupled step was built: an instrument
+    whose rows settled kept its last round's rows while another's were corrected again (the
+    single step's ``correct`` ROUND), 1e-5 relative on bimanual-curved."""
+    from qpucm.kernels import control_step as kstep
+
+    monkeypatch.setattr(kstep, "ROUND_ALL", kstep.ROUND)
+    worst, _, _ = lockstep(lambda over: load_multi_scenario("bimanual-curved", [over]), 200)
+    assert worst > 100 * RELATIVE
+
+
+@pytest.mark.parametrize(
+    ("name", "over", "said"),
+    [
+        ("endonasal-2", "qp.solver=osqp", "the solver osqp"),
+        ("endonasal-2", "qp.hierarchy=lexicographic", "the lexicographic hierarchy"),
+        ("anatomy-vessel", "max_time_s=1", "plain-Python constraints"),
+    ],
+)
+def test_what_the_compiled_coupled_step_does_not_run_is_refused_by_name(name, over, said):
+    with pytest.raises(ConfigError, match=f"qp.engine.*{said}"):
+        MultiRun(load_multi_scenario(name, [COMPILED, over]), "coupled")
