@@ -72,7 +72,6 @@ if TYPE_CHECKING:
 # count the entries of the tuples that are unpacked into them.
 _STEP_KERNEL: Callable[..., int] = kstep.step
 _GROUP_KERNEL: Callable[..., bool] = kstep.group
-_CORRECT_KERNEL: Callable[..., int] = kstep.correct
 
 _NO_STATE = np.zeros(1)
 _STATUS = {1.0: flag_status(1)}  # the usual outcome's status, without the lookups
@@ -535,7 +534,7 @@ class CompiledStep(StepSetup, ExtraSteps):
         ctl = self.ctl
         if self.kind == kstep.EXTERNAL:
             ctl.robot.step_motion_into(q, self.best, ctl.dt, self.dR, self.dp, self._now)
-        out = _CORRECT_KERNEL(*self._head, q, *self._correct_tail, op)
+        out = self._correct_kernel(*self._head, q, *self._correct_tail, op)
         if out < 0:
             self._motion_error(q)
         return out

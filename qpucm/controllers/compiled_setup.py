@@ -15,6 +15,7 @@ from qpucm.geometry.se3 import Array
 from qpucm.kernels import control_step as kstep
 from qpucm.kernels import daqp_c
 from qpucm.kernels import plugins as kplug
+from qpucm.kernels.jit import Bound
 from qpucm.kernels.step_layout import KEEP_AT, Layout
 from qpucm.kernels.step_levels import KEEP_ROWS
 from qpucm.robots import Robot, spacefab
@@ -99,6 +100,7 @@ class StepSetup:
     _step_tail: tuple[Any, ...]
     _correct_tail: tuple[Any, ...]
     _group_args: tuple[Any, ...]
+    _correct_kernel: Bound
 
     def _bind_kernel_arguments(self) -> None:
         """The kernels' arguments around q and the mode, once: their arrays live as long as
@@ -120,6 +122,8 @@ class StepSetup:
             self.ctl.progress.state,
         )  # fmt: skip
         self._group_args: tuple[Any, ...] = (*self._head, *solver, self.out)
+        # correct's entry point, bound at its first call (this step's types: its robot's)
+        self._correct_kernel = Bound(kstep.correct)
 
     def view(self, name: str) -> Array:
         """The numpy view of ``name`` in P or W (see :class:`qpucm.kernels.step_layout.Layout`)."""

@@ -48,7 +48,9 @@ from qpucm.instruments.coupled import CoupledQP, Held
 from qpucm.kernels import control_step as kstep
 from qpucm.kernels import daqp_c
 from qpucm.kernels import geometry as kg
+from qpucm.kernels import joint_qp as kjoint
 from qpucm.kernels import tool_pairs as _kpairs
+from qpucm.kernels.jit import Bound, typed_list
 from qpucm.kernels.linalg import kernel_array
 from qpucm.robots import spacefab
 from qpucm.tasks.state import InstrumentState, State
@@ -100,15 +102,11 @@ class _Start:
     status: str = ""
 
 
-@dataclass
-class _Block:
-    """One instrument's share of the joint problem: its columns of ``x``, its rows (after the
-    joint box) and its model's box size."""
-
-    step: CompiledStep
-    columns: slice
-    rows: slice
-    n_box: int
+# the kernels whose argument types are the same for every instrument: one binding each
+_FIRST = Bound(kjoint.first)
+_AGAIN = Bound(kjoint.again)
+_EACH = Bound(kjoint.each)
+_SUMMARY = Bound(kstep.summary)
 
 
 @dataclass
@@ -116,150 +114,85 @@ class JointProblem:
     """The problem of the moving instruments ``steps`` and ``n_pairs`` pair rows:
     ``lower <= [I; A] x <= upper`` with x (nx,) every moving instrument's joint velocities in
     order, H (nx, nx) and A block-diagonal (each instrument's own), then the pair rows (full
-    width, inequalities), on one DAQP workspace (:class:`DAQPModel`)."""
+    width, inequalities), on one DAQP workspace (:class:`DAQPModel`), solved by the kernels
+    of :mod:`qpucm.kernels.joint_qp` with each instrument's data in their lists."""
 
     steps: list[CompiledStep]
     n_pairs: int
     tolerance: float
-    blocks: list[_Block] = field(init=False)
     model: DAQPModel = field(init=False)
     pair_rows: slice = field(init=False)
     outcome: tuple[str, int, float] = ("", 0, 0.0)
     bad_block: int = 0  # the block whose correction was not finite (BAD_ROUND)
 
     def __post_init__(self) -> None:
-        self.blocks, senses, col, row = [], [], 0, 0
+        senses: list[bool] = []
+        cols, rows, boxes, col, row = [], [], [], 0, 0
         for s in self.steps:
             sv = s.solver
-            nv, m = sv.x.shape[0], sv.A.shape[0]
-            self.blocks.append(_Block(s, slice(col, col + nv), slice(row, row + m), sv.n_box))
+            cols.append(col)
+            rows.append(row)
+            boxes.append(sv.n_box)
             senses += (sv.sense[sv.n_box :] == _EQUALITY).tolist()
-            col, row = col + nv, row + m
+            col, row = col + sv.x.shape[0], row + sv.A.shape[0]
         self.pair_rows = slice(row, row + self.n_pairs)
-        box = any(b.n_box for b in self.blocks)
-        self.model = DAQPModel(col, 0, False, box, [*senses, *([False] * self.n_pairs)])
+        box = any(boxes)
+        self.model = sv = DAQPModel(col, 0, False, box, [*senses, *([False] * self.n_pairs)])
+        self.out = np.zeros(6)  # the last accepted solve's outcome, then the failed one's
+        ints = [np.array(v, dtype=np.int64) for v in (cols, rows, boxes)]
+        blocks = typed_list(
+            (s.P, s.W, s.off, s.solver.x, s.solver.f, s.solver.H, s.solver.A, s.solver.upper,
+             s.solver.lower, s.c)
+            for s in self.steps
+        )  # fmt: skip
+        ws, tol = sv.ws, self.tolerance
+        joint = (sv.f, sv.A, sv.upper, sv.lower, sv.x, sv.n_box, ws.fn, ws.mem, ws.settings,
+                 ws.acc, tol)  # fmt: skip
+        self._first = (blocks, *ints, sv.H, *joint)
+        self._again = (blocks, *ints, *joint)
+        self._each = (blocks,)
 
     @property
     def nx(self) -> int:
         return int(self.model.x.shape[0])
 
-    def load(self, pair_M: Array, pair_v: Array) -> None:
-        """Every block's data as its kernels built it, and the pair rows ``pair_M @ x <=
-        pair_v`` (n_pairs, nx), (n_pairs,), mm."""
-        sv, nb = self.model, self.model.n_box
-        for b in self.blocks:
-            own, c, r = b.step.solver, b.columns, b.rows
-            sv.H[c, c] = own.H
-            sv.f[c] = own.f
-            sv.A[r, c] = own.A
-            if b.n_box:
-                sv.upper[c], sv.lower[c] = own.upper[: b.n_box], own.lower[: b.n_box]
-        self._load_bounds()
-        pr = self.pair_rows
+    def set_pairs(self, pair_M: Array, pair_v: Array) -> None:
+        """The pair rows ``pair_M @ x <= pair_v`` (n_pairs, nx), (n_pairs,), mm."""
+        sv, pr = self.model, self.pair_rows
         sv.A[pr] = pair_M
-        sv.upper[nb + pr.start : nb + pr.stop] = pair_v
-
-    def _load_bounds(self) -> None:
-        sv, nb = self.model, self.model.n_box
-        for b in self.blocks:
-            own, r = b.step.solver, b.rows
-            sv.upper[nb + r.start : nb + r.stop] = own.upper[b.n_box :]
-            sv.lower[nb + r.start : nb + r.stop] = own.lower[b.n_box :]
-
-    # -- the solves --------------------------------------------------------------------
+        sv.upper[sv.n_box + pr.start : sv.n_box + pr.stop] = pair_v
 
     def solve_step(self, qs: list[Array], refinements: int, corrections: int) -> int:
         """The step's solves and correction rounds, as
-        :func:`qpucm.kernels.control_step.solve_step` makes them for one instrument: returns
-        NOT_FOUND, SETTLED, UNSETTLED or BAD_ROUND (``outcome``: the last accepted solve, or
-        the failed one); each instrument's ``best`` and twist are set."""
-        acc = self.model.ws.acc
-        acc[daqp_c.ACC_SECONDS] = acc[daqp_c.ACC_SOLVES] = acc[daqp_c.ACC_ITERS] = 0.0
-        if not self._group(daqp_c.ALL, refinements):
-            self._each(kstep.FORGET)
-            return kstep.NOT_FOUND
-        if corrections <= 0 or not any(self._posts(kstep.CHECK)):
-            self._each(kstep.FORGET, twist=True)
-            return kstep.SETTLED
+        :func:`qpucm.kernels.control_step.solve_step` makes them for one instrument (every
+        block loaded first): returns NOT_FOUND, SETTLED, UNSETTLED or BAD_ROUND
+        (``outcome``: the last accepted solve, or the failed one); each instrument's
+        ``best`` and twist are set."""
+        got = int(_FIRST(*self._first, refinements, corrections, self.out))
+        if got != kjoint.NEEDS_ROUNDS:
+            self._outcome(got != kstep.NOT_FOUND)
+            return got
         settled = False
         for _ in range(corrections):
-            got = [
-                b.step._correct(q, kstep.ROUND_ALL) for b, q in zip(self.blocks, qs, strict=True)
-            ]
-            if kstep.BAD_CORRECTION in got:
-                self.bad_block = got.index(kstep.BAD_CORRECTION)
+            done = [s._correct(q, kstep.ROUND_ALL) for s, q in zip(self.steps, qs, strict=True)]
+            if kstep.BAD_CORRECTION in done:
+                self.bad_block = done.index(kstep.BAD_CORRECTION)
+                self._outcome(True)
                 return kstep.BAD_ROUND
-            settled = all(g == kstep.SETTLED_ROUND for g in got)
-            if settled:
+            settled = all(g == kstep.SETTLED_ROUND for g in done)
+            if settled or not _AGAIN(*self._again, refinements, self.out):
                 break
-            for b in self.blocks:
-                b.step.solver.f[:] = b.step.c
-                self.model.f[b.columns] = b.step.c
-            self._load_bounds()
-            if not self._group(daqp_c.BOUNDS, refinements):
-                break
-        self._each(kstep.RECORD, twist=True)
+        _EACH(*self._each, kstep.RECORD, True)
+        self._outcome(True)
         return kstep.SETTLED if settled else kstep.UNSETTLED
 
-    def _group(self, changed: int, refinements: int) -> bool:
-        """A solve and its refinements (:func:`qpucm.kernels.control_step.group`): True when
-        the first was accepted."""
-        if not self._accepted(changed, refinements > 0):
-            return False
-        for i in range(refinements):
-            if not self._accepted(daqp_c.F_ONLY, i < refinements - 1):
-                break
-        return True
-
-    def _accepted(self, changed: int, refine: bool) -> bool:
-        """One solve, kept when every block's residual and the pairs' are within the
-        tolerance (each instrument's ``post`` keeps its share; a solve not kept by all is
-        taken back from those that kept it)."""
-        sv = self.model
-        flag = sv.ws.solve(changed)
-        iterations = int(sv.ws.mem[daqp_c.M_ITER])
-        if flag <= 0:
-            self.outcome = (flag_status(flag), iterations, math.inf)
-            return False
-        kept = [b.step.best.copy() for b in self.blocks]
-        op = kstep.ACCEPT_REFINE if refine else kstep.ACCEPT
-        res = 0.0
-        for b in self.blocks:
-            b.step.solver.x[:] = sv.x[b.columns]
-            res = max(res, b.step._post(op))
-        res = max(res, self._pair_residual())
-        if res <= self.tolerance:
-            if refine:
-                for b in self.blocks:
-                    sv.f[b.columns] = b.step.solver.f
-            self.outcome = (flag_status(flag), iterations, res)
-            return True
-        for b, best in zip(self.blocks, kept, strict=True):
-            b.step.best[:] = best
-        if math.isinf(res):
-            sv.ws.drop()
-        status = f"{flag_status(flag)} but residual {res:.3g} mm"
-        self.outcome = (status, iterations, res)
-        return False
-
-    def _pair_residual(self) -> float:
-        """The pair rows' largest violation by ``x`` (mm; inf when not finite)."""
-        pr, sv = self.pair_rows, self.model
-        if not self.n_pairs:
-            return 0.0
-        nb = sv.n_box
-        over = sv.A[pr] @ sv.x - sv.upper[nb + pr.start : nb + pr.stop]
-        worst = float(np.max(over))
-        return math.inf if not math.isfinite(worst) else max(worst, 0.0)
-
-    def _posts(self, op: int) -> list[float]:
-        return [b.step._post(op) for b in self.blocks]
-
-    def _each(self, op: int, twist: bool = False) -> None:
-        for b in self.blocks:
-            b.step._post(op)
-            if twist:
-                kstep.step_twist(b.step.P, b.step.W, b.step.off)
+    def _outcome(self, found: bool) -> None:
+        """``outcome`` from the kernels' ``out``: the last accepted solve, or the failed one."""
+        flag, iterations, res = self.out[:3] if found else self.out[3:]
+        status = flag_status(int(flag))
+        if not found and flag > 0:
+            status = f"{status} but residual {res:.3g} mm"
+        self.outcome = (status, int(iterations), float(res))
 
     def counts(self) -> tuple[float, int, int]:
         """This step's solve seconds, solves and their iterations."""
@@ -319,7 +252,7 @@ class CompiledCoupledQP(CoupledQP):
         t_geo = perf_counter()
         joint = self._joint(moving)
         try:
-            joint.load(*self._pair_rows(held, moving, joint.nx))
+            joint.set_pairs(*self._pair_rows(held, moving, joint.nx))
             got = joint.solve_step(
                 [starts[i].q for i in moving], self.options.refinements, self.options.corrections
             )
@@ -370,6 +303,8 @@ class CompiledCoupledQP(CoupledQP):
         why = s._external_kinematics(q) if s._external else ""
         s._python_why = s._stop_status = ""
         code = s._step_kernel(q, kstep.MONITOR if why else kstep.SENSE_BUILD)
+        if code == 0 and not why:  # the usual step: nothing flagged, the problem built
+            return _Start(k, q, 0, float(s.P[kstep.BOUND_MON]) - s._entered(), [])
         if code & kstep.KIN_FAILED:
             why = s._kinematics_failure(q)
             code = s._step_kernel(q, kstep.MONITOR)
@@ -544,7 +479,7 @@ class CompiledCoupledQP(CoupledQP):
         task = ctl.path_task
         assert task is not None
         if settled:
-            kstep.summary(s.P, s.W, s.off, pre.q, acc, s.out, ctl.progress.state, True)
+            _SUMMARY(s.P, s.W, s.off, pre.q, acc, s.out, ctl.progress.state, True)
             rec = s._settled(pre.q, t0, pre.k, task, j.outcome)
         else:
             s._sync_path()

@@ -32,6 +32,7 @@ from typing import Any, TypeVar, cast
 
 import numba
 import numba.core.caching
+import numba.typed
 from numba.core import types
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -155,6 +156,38 @@ def entry_point(kernel: Callable[..., Any], args: tuple[Any, ...]) -> Callable[.
         return kernel
     compiled = overloads.get(tuple(numba.typeof(a) for a in args))
     return kernel if compiled is None else cast(Callable[..., Any], compiled.entry_point)
+
+
+class Bound:
+    """``kernel`` called through numba's dispatcher the first time (which compiles or loads
+    it), then through its compiled entry point for the types of that first call
+    (:func:`entry_point`). The caller promises the same argument types ever after: bind one
+    per set of types (one per compiled step where a robot's arrays enter the types)."""
+
+    __slots__ = ("kernel", "fn")
+
+    def __init__(self, kernel: Callable[..., Any]) -> None:
+        self.kernel = kernel
+        self.fn: Callable[..., Any] | None = None
+
+    def __call__(self, *args: Any) -> Any:
+        if self.fn is not None:
+            return self.fn(*args)
+        out = self.kernel(*args)
+        self.fn = entry_point(self.kernel, args)
+        return out
+
+
+def typed_list(items: Any) -> Any:
+    """``items`` as a numba typed list (one type for every item, e.g. float64 C arrays of one
+    dimension: the kernels index it; the arrays are the items themselves, not copies), or a
+    plain list when numba's JIT is disabled."""
+    if getattr(numba.config, "DISABLE_JIT", False):
+        return list(items)
+    out = numba.typed.List()
+    for item in items:
+        out.append(item)
+    return out
 
 
 def inline(func: F) -> F:

@@ -5,8 +5,9 @@ vector-field row of two straight tools.
 :mod:`qpucm.geometry.distance` calls the first two for every pair of tools (its
 segment-segment pieces and its Jacobians), and the compiled coupled QP
 (:mod:`qpucm.instruments.compiled_coupled`) the third for a pair of straight tools, so that
-both engines take the same floats. Vectors are in the world frame unless a name ends in
-``_e`` (R_e, a tool's end-effector frame); lengths in m.
+both engines take the same floats (exactly (==), ``tests/test_tool_pair_kernel.py``).
+Vectors are in the world frame unless a name ends in ``_e`` (R_e, a tool's end-effector
+frame); lengths in m.
 """
 
 from __future__ import annotations

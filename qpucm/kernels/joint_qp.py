@@ -1,0 +1,167 @@
+"""Kernels of the coupled QP of several instruments (:mod:`qpucm.instruments.compiled_coupled`):
+the joint problem loaded from every instrument's block, its solves and refinements, and the
+instruments' ``post`` around them (:func:`qpucm.kernels.control_step.post`), in one call where
+the single step's :func:`qpucm.kernels.control_step.solve_step` makes them in its own.
+
+The instruments' data come as ``blocks``, a numba typed list of one tuple an instrument, in
+the order of their blocks: ``(P, W, off, x, f, H, A, upper, lower, c)``: its step's vectors
+and offsets, its model's solution, linear term, Hessian, rows and bounds (the box first when
+it has one), and its unrefined linear term (one list: each list argument costs its
+unboxing at every call); with ``cols``,
+``rows`` and ``n_box`` (int64, one an instrument: its first column of the joint ``x``, its
+first row of the joint rows after the joint box, its own box's size). The joint problem is
+``lower <= [I; A] x <= upper`` (the joint box first, ``n_box`` rows), solved by DAQP's C
+functions on the workspace ``fn``, ``mem``, ``settings``, ``acc`` (:mod:`qpucm.kernels.daqp_c`).
+``out`` (6,): the last accepted solve's exit flag, iterations and residual, then the last
+failed one's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from qpucm.kernels import control_step as kstep
+from qpucm.kernels import daqp_c
+from qpucm.kernels import inside_qp as kq
+from qpucm.kernels.jit import njit
+
+# the results of first (solve_step's, and NEEDS_ROUNDS for the rounds Python runs)
+NOT_FOUND, SETTLED, NEEDS_ROUNDS = kstep.NOT_FOUND, kstep.SETTLED, kstep.NEEDS_ROUNDS
+OUT_FLAG, OUT_ITER, OUT_RES, FAIL_FLAG, FAIL_ITER, FAIL_RES = range(6)
+
+
+@njit
+def load(H, f, A, upper, lower, blocks, cols, rows, n_box, box) -> None:
+    """Every block's H, f, rows and bounds into the joint problem (``box``: its box size)."""
+    for b in range(len(blocks)):
+        _, _, _, _, fb, Hb, Ab, ub, lb, _ = blocks[b]
+        c0, r0, nv, m = cols[b], rows[b], Hb.shape[0], Ab.shape[0]
+        for i in range(nv):
+            f[c0 + i] = fb[i]
+            for j in range(nv):
+                H[c0 + i, c0 + j] = Hb[i, j]
+        for i in range(m):
+            for j in range(nv):
+                A[r0 + i, c0 + j] = Ab[i, j]
+        if n_box[b]:
+            for i in range(nv):
+                upper[c0 + i], lower[c0 + i] = ub[i], lb[i]
+    load_bounds(upper, lower, blocks, rows, n_box, box)
+
+
+@njit
+def load_bounds(upper, lower, blocks, rows, n_box, box) -> None:
+    """Every block's row bounds into the joint problem (after the joint box, ``box`` rows)."""
+    for b in range(len(blocks)):
+        ub, lb = blocks[b][7], blocks[b][8]
+        nb, r0 = n_box[b], box + rows[b]
+        for i in range(ub.shape[0] - nb):
+            upper[r0 + i], lower[r0 + i] = ub[nb + i], lb[nb + i]
+
+
+@njit
+def _post(block, op: int) -> float:
+    P, W, off, xb, fb, _, Ab, ub, lb, _ = block
+    return kstep.post(P, W, off, xb, fb, Ab, ub, lb, op)
+
+
+@njit
+def accepted(
+    blocks, cols, f, A, upper, lower, x, box, fn, mem, settings, acc, tol, changed, refine, out
+) -> bool:
+    """One joint solve after ``changed`` data (daqp_c.ALL, F_ONLY, BOUNDS), kept when its
+    residual on the joint rows is within ``tol`` (row units). That residual is every block's
+    and every pair row's worst (a block's rows hold zeros in the other columns, which add
+    nothing to their products), so a kept solve is kept by every instrument's ``post`` (which
+    sets its ``best`` and, to ``refine``, its next linear term, copied into the joint ``f``)."""
+    flag = daqp_c.solve(fn, mem, settings, acc, changed)
+    iterations = float(mem[daqp_c.M_ITER])
+    if flag <= 0:
+        out[FAIL_FLAG], out[FAIL_ITER], out[FAIL_RES] = flag, iterations, np.inf
+        return False
+    res = kq.residual(A, upper, lower, box, x)
+    if res > tol:
+        if np.isinf(res):
+            daqp_c.drop(fn, mem)
+        out[FAIL_FLAG], out[FAIL_ITER], out[FAIL_RES] = flag, iterations, res
+        return False
+    op = kstep.ACCEPT_REFINE if refine else kstep.ACCEPT
+    for b in range(len(blocks)):
+        block = blocks[b]
+        xb, fb, c0 = block[3], block[4], cols[b]
+        for i in range(xb.shape[0]):
+            xb[i] = x[c0 + i]
+        _post(block, op)
+        if refine:
+            for i in range(fb.shape[0]):
+                f[c0 + i] = fb[i]
+    out[OUT_FLAG], out[OUT_ITER], out[OUT_RES] = flag, iterations, res
+    return True
+
+
+@njit
+def group(
+    blocks, cols, f, A, upper, lower, x, box, fn, mem, settings, acc, tol, changed,
+    refinements, out,
+) -> bool:  # fmt: skip
+    """A joint solve and its ``refinements`` (:func:`qpucm.kernels.control_step.group`):
+    True when the first was accepted."""
+    if not accepted(blocks, cols, f, A, upper, lower, x, box, fn, mem, settings, acc, tol,
+                    changed, refinements > 0, out):  # fmt: skip
+        return False
+    for i in range(refinements):
+        if not accepted(blocks, cols, f, A, upper, lower, x, box, fn, mem, settings, acc, tol,
+                        daqp_c.F_ONLY, i < refinements - 1, out):  # fmt: skip
+            break
+    return True
+
+
+@njit
+def each(blocks, op, twist) -> None:
+    """Every instrument's ``post`` with ``op`` (FORGET, RECORD) and, with ``twist``, its
+    step's twist (:func:`qpucm.kernels.control_step.step_twist`)."""
+    for b in range(len(blocks)):
+        _post(blocks[b], op)
+        if twist:
+            kstep.step_twist(blocks[b][0], blocks[b][1], blocks[b][2])
+
+
+@njit
+def first(
+    blocks, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem, settings, acc, tol,
+    refinements, corrections, out,
+) -> int:  # fmt: skip
+    """The step's first solves: the blocks loaded, the solve and its refinements, then
+    SETTLED (no instrument's rows need a correction: every history forgotten, every twist
+    taken), NEEDS_ROUNDS (the caller runs the correction rounds) or NOT_FOUND."""
+    acc[daqp_c.ACC_SECONDS] = acc[daqp_c.ACC_SOLVES] = acc[daqp_c.ACC_ITERS] = 0.0
+    load(H, f, A, upper, lower, blocks, cols, rows, n_box, box)
+    if not group(blocks, cols, f, A, upper, lower, x, box, fn, mem, settings, acc, tol,
+                 daqp_c.ALL, refinements, out):  # fmt: skip
+        each(blocks, kstep.FORGET, False)
+        return NOT_FOUND
+    needs = False
+    if corrections > 0:
+        for b in range(len(blocks)):
+            needs = _post(blocks[b], kstep.CHECK) != 0.0 or needs
+    if not needs:
+        each(blocks, kstep.FORGET, True)
+        return SETTLED
+    return NEEDS_ROUNDS
+
+
+@njit
+def again(
+    blocks, cols, rows, n_box, f, A, upper, lower, x, box, fn, mem, settings, acc, tol,
+    refinements, out,
+) -> bool:  # fmt: skip
+    """After a round that did not settle: every block's linear term back to its unrefined
+    one, its corrected bounds loaded, and the joint solves again (True: the first kept)."""
+    for b in range(len(blocks)):
+        fb, cb, c0 = blocks[b][4], blocks[b][9], cols[b]
+        for i in range(fb.shape[0]):
+            fb[i] = cb[i]
+            f[c0 + i] = cb[i]
+    load_bounds(upper, lower, blocks, rows, n_box, box)
+    return group(blocks, cols, f, A, upper, lower, x, box, fn, mem, settings, acc, tol,
+                 daqp_c.BOUNDS, refinements, out)  # fmt: skip
