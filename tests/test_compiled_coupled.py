@@ -128,3 +128,13 @@ def test_a_settled_instrument_takes_its_corrected_rows_when_another_has_not_sett
 def test_what_the_compiled_coupled_step_does_not_run_is_refused_by_name(name, over, said):
     with pytest.raises(ConfigError, match=f"qp.engine.*{said}"):
         MultiRun(load_multi_scenario(name, [COMPILED, over]), "coupled")
+
+
+def test_instruments_whose_data_differ_in_type_begin_one_call_each(monkeypatch):
+    """A hexapod beside another robot (their kernels' data of other types) makes each
+    instrument's first call on its own: the same commands."""
+    import qpucm.instruments.compiled_coupled as cc
+
+    monkeypatch.setattr(cc, "_begins", lambda steps, qs: None)
+    worst, steps, _ = lockstep(lambda over: load_multi_scenario("endonasal-2", [over]), 150)
+    assert steps == 150 and worst <= RELATIVE

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from qpucm.report import readme_figures as rf
-from qpucm.report.figures_data import BENCH_JSON, COMPARE_DIR, repo_root
+from qpucm.report.figures_data import BENCH_INSTRUMENTS_JSON, BENCH_JSON, COMPARE_DIR, repo_root
 from qpucm.report.paper_vs import PAPER_VS
 
 ROOT = repo_root()
@@ -18,6 +18,7 @@ FILES = (
     rf.README,
     PAPER_VS,
     BENCH_JSON,
+    BENCH_INSTRUMENTS_JSON,
     COMPARE_DIR / "metrics.json",
     COMPARE_DIR / "report.md",
 )
@@ -115,3 +116,19 @@ def test_formatting_rules():
     assert trend([1, 3, 2]) == "changes"
     assert upto(0, "step", " past d_max") == "0 steps past d_max"
     assert upto(1, "step", " past d_max") == "up to 1 step past d_max"
+
+
+def test_issue_27s_targets_come_from_their_own_bench_when_it_holds_them():
+    from qpucm.report.readme_figures import _targets
+
+    bench = [
+        {"target": "a step with two instruments / one, endonasal-2: x", "met": False, "text": "9"},
+        {"target": "cold start, compiled engine, wall (s)", "met": False, "text": "46"},
+    ]
+    own = [{"target": "a step with two instruments / one, endonasal-2: y", "met": False,
+            "text": "3.8"}]  # fmt: skip
+    got = _targets(bench, own)
+    assert [t["text"] for t in got] == ["3.8", "46"]
+    assert got[0]["source"] == "benchmarks/results/bench_instruments.json"
+    assert "source" not in got[1]
+    assert _targets(bench, []) == bench

@@ -32,6 +32,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from time import perf_counter
+from typing import Any
 
 import numpy as np
 
@@ -107,6 +108,7 @@ _FIRST = Bound(kjoint.first)
 _AGAIN = Bound(kjoint.again)
 _EACH = Bound(kjoint.each)
 _SUMMARY = Bound(kstep.summary)
+_BEGIN_ALL = Bound(kjoint.begin_all)
 
 
 @dataclass
@@ -149,6 +151,11 @@ class JointProblem:
         joint = (sv.f, sv.A, sv.upper, sv.lower, sv.x, sv.n_box, ws.fn, ws.mem, ws.settings,
                  ws.acc, tol)  # fmt: skip
         self._first = (blocks, *ints, sv.H, *joint)
+        #: each instrument's configuration, as its kernels read it (a buffer of their own)
+        self.q = [np.zeros(s.q_shape) for s in self.steps]
+        self.modes = np.zeros(len(self.steps), dtype=np.int64)
+        self.codes = np.zeros(len(self.steps), dtype=np.int64)
+        self.begins = _begins(self.steps, self.q)
         self._again = (blocks, *ints, *joint)
         self._each = (blocks,)
 
@@ -201,6 +208,21 @@ class JointProblem:
                 int(acc[daqp_c.ACC_ITERS]))  # fmt: skip
 
 
+def _begins(steps: list[CompiledStep], qs: list[Array]) -> Any:
+    """The instruments' data for :func:`qpucm.kernels.joint_qp.begin_all` (a typed list of
+    one tuple each), or None when their types differ (a hexapod beside another robot: one
+    call each then)."""
+    items = []
+    for s, q in zip(steps, qs, strict=True):
+        sv, ws = s.solver, s.solver.ws
+        items.append((s.P, s.W, s.off, q, s.legs, s.st, *s.path_args, s.plug, s.pio, sv.H,
+                      sv.f, sv.A, sv.upper, sv.lower, ws.fn, ws.mem, ws.acc))  # fmt: skip
+    try:
+        return typed_list(items)
+    except Exception:  # noqa: BLE001 - numba's typing error: the tuples' types differ
+        return None
+
+
 def _seen_pose(s: CompiledStep) -> tuple[Array, Array]:
     """The pose ``s`` sees (R (3, 3), p (3,), world <- R_e): the measured one, or the pose at q."""
     return (s.Rm, s.pm) if s.P[kstep.MEASURED] else (s.R, s.p)
@@ -244,7 +266,7 @@ class CompiledCoupledQP(CoupledQP):
     def step_all(self, held: Sequence[Held], pair_breach: Margin | None, k: int) -> None:
         t0 = perf_counter()
         moving = [i for i, h in enumerate(held) if h.moving]
-        starts = {i: self._begin(i, held[i]) for i in moving}
+        starts = self._begin_all(held, moving)
         why, status = self._first_stop(starts, pair_breach, k)
         if why:
             self._stop_all(starts, why, status, t0, 0.0)
@@ -285,26 +307,61 @@ class CompiledCoupledQP(CoupledQP):
 
     # -- pieces ------------------------------------------------------------------------
 
-    def _begin(self, i: int, h: Held) -> _Start:
-        """Instrument ``i``'s first kernel call (:meth:`CompiledStep.step`'s): the kinematics,
-        the monitor and, when nothing is flagged, its problem; a flagged step that does not
-        stop is built in a second call."""
+    def _begin_all(self, held: Sequence[Held], moving: list[int]) -> dict[int, _Start]:
+        """Every moving instrument's first kernel calls (:meth:`CompiledStep.step`'s): the
+        kinematics, the monitor and, when nothing is flagged, its problem, in one kernel
+        call for all when their data fit one typed list (:func:`qpucm.kernels.joint_qp.
+        begin_all`), else one call each."""
+        joint = self._joint(moving)
+        pre = [self._inputs(i, held[i], joint.q[n]) for n, i in enumerate(moving)]
+        if joint.begins is None:  # one call each
+            return {i: self._begun(i, k, q, self._call(i, q, why), why)
+                    for i, (k, q, why) in zip(moving, pre, strict=True)}  # fmt: skip
+        modes, codes = joint.modes, joint.codes
+        for n, (_, _, why) in enumerate(pre):
+            modes[n] = kstep.MONITOR if why else kstep.SENSE_BUILD
+        if _BEGIN_ALL(joint.begins, modes, codes) == 0 and not any(w for _, _, w in pre):
+            return {i: self._usual(i, k, q) for i, (k, q, _) in zip(moving, pre, strict=True)}
+        return {i: self._begun(i, k, q, int(codes[n]), why)
+                for n, (i, (k, q, why)) in enumerate(zip(moving, pre, strict=True))}  # fmt: skip
+
+    def _inputs(self, i: int, h: Held, q: Array) -> tuple[int, Array, str]:
+        """Instrument ``i``'s step counted, its configuration copied into ``q`` (its kernels'
+        buffer), its measured pose and its step's inputs written to its kernels' data;
+        (its step number, ``q``, why its kinematics failed (an EXTERNAL robot's) or "")."""
         s = self._step(i)
         ctl = s.ctl
         k = ctl.steps
         ctl.steps, ctl.clock_s = k + 1, k * ctl.dt
-        q = np.ascontiguousarray(h.q, dtype=np.float64)
+        q[:] = h.q
         if h.measured is not None:
             s.Rm[:, :], s.pm[:] = h.measured.R, h.measured.p
         task = ctl.path_task
         assert task is not None  # the inside phase has a path
         measured = 0.0 if h.measured is None else 1.0
-        s._inputs = (ctl.dt, spacefab.COND_MAX, k * ctl.dt, measured, task.s)
-        why = s._external_kinematics(q) if s._external else ""
+        s._inputs = inputs = (ctl.dt, spacefab.COND_MAX, k * ctl.dt, measured, task.s)
+        P = s.P  # as the step kernel writes them before its begin
+        P[kstep.DT], P[kstep.COND_MAX], P[kstep.T_NOW], P[kstep.MEASURED] = inputs[:4]
+        P[s.off[kstep.O_LAW]] = task.s
         s._python_why = s._stop_status = ""
-        code = s._step_kernel(q, kstep.MONITOR if why else kstep.SENSE_BUILD)
-        if code == 0 and not why:  # the usual step: nothing flagged, the problem built
-            return _Start(k, q, 0, float(s.P[kstep.BOUND_MON]) - s._entered(), [])
+        return k, q, s._external_kinematics(q) if s._external else ""
+
+    def _call(self, i: int, q: Array, why: str) -> int:
+        """Instrument ``i``'s own first kernel call (MONITOR after failed kinematics)."""
+        return self._step(i)._step_kernel(q, kstep.MONITOR if why else kstep.SENSE_BUILD)
+
+    def _usual(self, i: int, k: int, q: Array) -> _Start:
+        """The usual start: nothing flagged, the problem built; the lateral margin (m)."""
+        s = self._step(i)
+        return _Start(k, q, 0, float(s.P[kstep.BOUND_MON]) - s._entered(), [])
+
+    def _begun(self, i: int, k: int, q: Array, code: int, why: str) -> _Start:
+        """Instrument ``i``'s start after its first kernel call (``code``; ``why`` its
+        kinematics failed): the monitor's margins and breaches, the reason to stop, and a
+        flagged step that does not stop built in a second call."""
+        if code == 0 and not why:
+            return self._usual(i, k, q)
+        s = self._step(i)
         if code & kstep.KIN_FAILED:
             why = s._kinematics_failure(q)
             code = s._step_kernel(q, kstep.MONITOR)

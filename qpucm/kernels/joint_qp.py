@@ -165,3 +165,24 @@ def again(
     load_bounds(upper, lower, blocks, rows, n_box, box)
     return group(blocks, cols, f, A, upper, lower, x, box, fn, mem, settings, acc, tol,
                  daqp_c.BOUNDS, refinements, out)  # fmt: skip
+
+
+@njit
+def begin_all(begins, modes, codes) -> int:
+    """Every instrument's :func:`qpucm.kernels.control_step.begin` in its mode (``modes``,
+    int64: SENSE_BUILD, or MONITOR after a failed kinematics), as its own step's call makes
+    it (its solves' counts zeroed, ``acc[ACC_BEGUN]`` its end): ``begins`` holds one tuple an
+    instrument, ``(P, W, off, q, legs, st, table, data, state, composite, plug, pio, H, f, A,
+    upper, lower, fn, mem, acc)``, the inputs already in its P. Each code goes to ``codes``;
+    returns their OR (0: nothing flagged, every problem built)."""
+    flagged = 0
+    for b in range(len(begins)):
+        (P, W, off, q, legs, st, table, data, state, composite, plug, pio, H, f, A, upper,
+         lower, fn, mem, acc) = begins[b]  # fmt: skip
+        acc[daqp_c.ACC_SOLVES] = acc[daqp_c.ACC_ITERS] = 0.0
+        code = kstep.begin(P, W, off, q, legs, st, table, data, state, composite, plug, pio,
+                           H, f, A, upper, lower, modes[b])  # fmt: skip
+        acc[kstep.ACC_BEGUN] = daqp_c.now_s(fn, mem)
+        codes[b] = code
+        flagged |= code
+    return flagged

@@ -25,6 +25,7 @@ from qpucm.report.compare_instruments import VARIANT as INSTRUMENTS_VARIANT
 
 COMPARE_DIR = Path("benchmarks") / "results" / "compare"
 BENCH_JSON = Path("benchmarks") / "results" / "bench.json"
+BENCH_INSTRUMENTS_JSON = Path("benchmarks") / "results" / "bench_instruments.json"
 HEADLINE_LAM = 1.0  # the lambda of the README's single-lambda figures
 _HEADER = re.compile(r"^Machine: (?P<machine>.*)\. (?P<runs>\d+) runs in (?P<wall>[\d.]+) s\.$")
 
@@ -181,6 +182,17 @@ class Run:
         return f"{self.scenario}, {self.label}" + (f", {self.variant}" if self.variant else "")
 
 
+def _instrument_targets(root: Path) -> list[dict[str, Any]]:
+    path = root / BENCH_INSTRUMENTS_JSON
+    if not path.exists():
+        return []
+    try:
+        got = json.loads(path.read_text("utf-8"))
+    except (OSError, ValueError) as e:
+        raise FiguresError(f"cannot read {path}: {e}") from e
+    return list((got.get("ratios") or {}).get("targets") or [])
+
+
 class Results:
     """The committed results: compare runs, the compare header and the bench output."""
 
@@ -193,6 +205,9 @@ class Results:
             header = (compare / "report.md").read_text("utf-8").splitlines()
         except (OSError, ValueError) as e:
             raise FiguresError(f"cannot read the results under {root}: {e}") from e
+        #: issue 27's speed targets from their own bench (``qpucm bench --instruments``),
+        #: which is re-run without the whole bench; [] when the file is absent
+        self.instrument_targets: list[dict[str, Any]] = _instrument_targets(root)
         # the figures are the single-instrument runs' (several instruments have their own
         # section: qpucm.report.compare_instruments); the header counts every run
         self.runs = [

@@ -280,7 +280,7 @@ def speed_block(res: Results) -> str:
     osqp = [s["qpsolvers_over_native"]["osqp (reference)"] for s in ratios["per_scene"].values()]
     st = b["startup"]
     extra = st["warm_minus_baseline_s"]
-    missed = [t for t in ratios["targets"] if not t["met"]]
+    missed = [t for t in _targets(ratios["targets"], res.instrument_targets) if not t["met"]]
     outside = [r["wall_s"] / r["steps"] * 1e6 - r["step_us"]["median"] for r in rows]
     parts = "; ".join(
         f"{ROBOT_NAMES.get(r['robot'], r['robot'])} ({r['scenario']}) "
@@ -322,11 +322,25 @@ def speed_block(res: Results) -> str:
     return "\n".join(lines)
 
 
+def _targets(bench: list[dict], instruments: list[dict]) -> list[dict]:
+    """bench.json's targets, each of issue 27's (several instruments, a mesh) replaced by
+    its figure in bench_instruments.json when that file holds it (its own bench, re-run
+    without the whole one), marked with its source."""
+    own = {_kind(t): {**t, "source": "benchmarks/results/bench_instruments.json"}
+           for t in instruments}  # fmt: skip
+    return [own.get(_kind(t), t) for t in bench]
+
+
+def _kind(t: dict) -> str:
+    return str(t["target"]).split(":")[0]
+
+
 def _target(t: dict) -> str:
     text = str(t["text"]).removeprefix("NOT met: ")
     text = text.replace("<=", "≤").replace(">=", "≥").replace(" us", " µs")
     name = str(t["target"]).replace("(us)", "(µs)")
-    return f"{name}: {text}"
+    source = f" (`{t['source']}`)" if t.get("source") else ""
+    return f"{name}: {text}{source}"
 
 
 # --- robustness -----------------------------------------------------------------------
