@@ -133,8 +133,18 @@ def test_what_the_compiled_coupled_step_does_not_run_is_refused_by_name(name, ov
 def test_instruments_whose_data_differ_in_type_begin_one_call_each(monkeypatch):
     """A hexapod beside another robot (their kernels' data of other types) makes each
     instrument's first call on its own: the same commands."""
-    import qpucm.instruments.compiled_coupled as cc
+    import qpucm.instruments.joint_problem as jp
 
-    monkeypatch.setattr(cc, "_begins", lambda steps, qs: None)
+    monkeypatch.setattr(jp, "_begins", lambda steps, qs: None)
     worst, steps, _ = lockstep(lambda over: load_multi_scenario("endonasal-2", [over]), 150)
     assert steps == 150 and worst <= RELATIVE
+
+
+@pytest.mark.parametrize(
+    ("name", "fused"),
+    [("endonasal-2", True), ("bimanual-curved", False)],  # arcs: the pairs' rows are Python's
+)
+def test_a_step_of_straight_tools_on_the_kernels_kinematics_is_one_kernel_call(name, fused):
+    run = MultiRun(load_multi_scenario(name, [COMPILED]), "coupled")
+    assert isinstance(run.coupled, CompiledCoupledQP)
+    assert (run.coupled._joint([0, 1]).fused is not None) is fused

@@ -21,6 +21,12 @@ These are the solves of :class:`~qpucm.instruments.coupled.CoupledQP` (the refer
 ``tests/test_compiled_coupled.py`` runs both engines over whole scenarios and compares their
 commands (1e-8 relative).
 
+The kernels are :mod:`qpucm.kernels.joint_qp`'s. When every instrument moves, the robots'
+kinematics are the kernels' (no EXTERNAL robot) and every pair is of straight tools, the
+whole step is one kernel call (:func:`qpucm.kernels.joint_qp.step`); otherwise the
+instruments' first calls are one (``begin_all``), the pairs of other tools take their
+constraint's rows, and each correction round's ``correct`` is called from here.
+
 What it runs: the inside phase of the weighted QP with DAQP, and instruments whose compiled
 step needs no plain-Python constraints. Anything else is refused at construction, with the
 reason (:func:`unsupported`).
@@ -30,7 +36,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from time import perf_counter
 from typing import Any
 
@@ -40,12 +46,12 @@ from qpucm.constraints.base import Constraint, Margin, Rows
 from qpucm.constraints.clearance import ToolClearance
 from qpucm.controllers.base import Controller
 from qpucm.controllers.compiled import CompiledStep
-from qpucm.controllers.compiled_solver import DAQPModel, flag_status
 from qpucm.controllers.qp import QPController
 from qpucm.exceptions import ConfigError, GeometryError
 from qpucm.geometry.se3 import Array, Pose
 from qpucm.geometry.tools import StraightTool
 from qpucm.instruments.coupled import CoupledQP, Held
+from qpucm.instruments.joint_problem import JointProblem
 from qpucm.kernels import control_step as kstep
 from qpucm.kernels import daqp_c
 from qpucm.kernels import geometry as kg
@@ -56,7 +62,6 @@ from qpucm.kernels.linalg import kernel_array
 from qpucm.robots import spacefab
 from qpucm.tasks.state import InstrumentState, State
 
-_EQUALITY = 5  # DAQP's sense of an equality row (ACTIVE | IMMUTABLE), as DAQPModel sets it
 _NO_COLUMNS = np.zeros((6, 0))
 #: a compiled step's pose to read (R (3, 3), p (3,), world <- R_e), e.g. the one it sees
 _PoseOf = Callable[[CompiledStep], tuple[Array, Array]]
@@ -104,123 +109,9 @@ class _Start:
 
 
 # the kernels whose argument types are the same for every instrument: one binding each
-_FIRST = Bound(kjoint.first)
-_AGAIN = Bound(kjoint.again)
-_EACH = Bound(kjoint.each)
 _SUMMARY = Bound(kstep.summary)
 _BEGIN_ALL = Bound(kjoint.begin_all)
-
-
-@dataclass
-class JointProblem:
-    """The problem of the moving instruments ``steps`` and ``n_pairs`` pair rows:
-    ``lower <= [I; A] x <= upper`` with x (nx,) every moving instrument's joint velocities in
-    order, H (nx, nx) and A block-diagonal (each instrument's own), then the pair rows (full
-    width, inequalities), on one DAQP workspace (:class:`DAQPModel`), solved by the kernels
-    of :mod:`qpucm.kernels.joint_qp` with each instrument's data in their lists."""
-
-    steps: list[CompiledStep]
-    n_pairs: int
-    tolerance: float
-    model: DAQPModel = field(init=False)
-    pair_rows: slice = field(init=False)
-    outcome: tuple[str, int, float] = ("", 0, 0.0)
-    bad_block: int = 0  # the block whose correction was not finite (BAD_ROUND)
-
-    def __post_init__(self) -> None:
-        senses: list[bool] = []
-        cols, rows, boxes, col, row = [], [], [], 0, 0
-        for s in self.steps:
-            sv = s.solver
-            cols.append(col)
-            rows.append(row)
-            boxes.append(sv.n_box)
-            senses += (sv.sense[sv.n_box :] == _EQUALITY).tolist()
-            col, row = col + sv.x.shape[0], row + sv.A.shape[0]
-        self.pair_rows = slice(row, row + self.n_pairs)
-        box = any(boxes)
-        self.model = sv = DAQPModel(col, 0, False, box, [*senses, *([False] * self.n_pairs)])
-        self.out = np.zeros(6)  # the last accepted solve's outcome, then the failed one's
-        ints = [np.array(v, dtype=np.int64) for v in (cols, rows, boxes)]
-        blocks = typed_list(
-            (s.P, s.W, s.off, s.solver.x, s.solver.f, s.solver.H, s.solver.A, s.solver.upper,
-             s.solver.lower, s.c)
-            for s in self.steps
-        )  # fmt: skip
-        ws, tol = sv.ws, self.tolerance
-        joint = (sv.f, sv.A, sv.upper, sv.lower, sv.x, sv.n_box, ws.fn, ws.mem, ws.settings,
-                 ws.acc, tol)  # fmt: skip
-        self._first = (blocks, *ints, sv.H, *joint)
-        #: each instrument's configuration, as its kernels read it (a buffer of their own)
-        self.q = [np.zeros(s.q_shape) for s in self.steps]
-        self.modes = np.zeros(len(self.steps), dtype=np.int64)
-        self.codes = np.zeros(len(self.steps), dtype=np.int64)
-        self.begins = _begins(self.steps, self.q)
-        self._again = (blocks, *ints, *joint)
-        self._each = (blocks,)
-
-    @property
-    def nx(self) -> int:
-        return int(self.model.x.shape[0])
-
-    def set_pairs(self, pair_M: Array, pair_v: Array) -> None:
-        """The pair rows ``pair_M @ x <= pair_v`` (n_pairs, nx), (n_pairs,), mm."""
-        sv, pr = self.model, self.pair_rows
-        sv.A[pr] = pair_M
-        sv.upper[sv.n_box + pr.start : sv.n_box + pr.stop] = pair_v
-
-    def solve_step(self, qs: list[Array], refinements: int, corrections: int) -> int:
-        """The step's solves and correction rounds, as
-        :func:`qpucm.kernels.control_step.solve_step` makes them for one instrument (every
-        block loaded first): returns NOT_FOUND, SETTLED, UNSETTLED or BAD_ROUND
-        (``outcome``: the last accepted solve, or the failed one); each instrument's
-        ``best`` and twist are set."""
-        got = int(_FIRST(*self._first, refinements, corrections, self.out))
-        if got != kjoint.NEEDS_ROUNDS:
-            self._outcome(got != kstep.NOT_FOUND)
-            return got
-        settled = False
-        for _ in range(corrections):
-            done = [s._correct(q, kstep.ROUND_ALL) for s, q in zip(self.steps, qs, strict=True)]
-            if kstep.BAD_CORRECTION in done:
-                self.bad_block = done.index(kstep.BAD_CORRECTION)
-                self._outcome(True)
-                return kstep.BAD_ROUND
-            settled = all(g == kstep.SETTLED_ROUND for g in done)
-            if settled or not _AGAIN(*self._again, refinements, self.out):
-                break
-        _EACH(*self._each, kstep.RECORD, True)
-        self._outcome(True)
-        return kstep.SETTLED if settled else kstep.UNSETTLED
-
-    def _outcome(self, found: bool) -> None:
-        """``outcome`` from the kernels' ``out``: the last accepted solve, or the failed one."""
-        flag, iterations, res = self.out[:3] if found else self.out[3:]
-        status = flag_status(int(flag))
-        if not found and flag > 0:
-            status = f"{status} but residual {res:.3g} mm"
-        self.outcome = (status, int(iterations), float(res))
-
-    def counts(self) -> tuple[float, int, int]:
-        """This step's solve seconds, solves and their iterations."""
-        acc = self.model.ws.acc
-        return (float(acc[daqp_c.ACC_SECONDS]), int(acc[daqp_c.ACC_SOLVES]),
-                int(acc[daqp_c.ACC_ITERS]))  # fmt: skip
-
-
-def _begins(steps: list[CompiledStep], qs: list[Array]) -> Any:
-    """The instruments' data for :func:`qpucm.kernels.joint_qp.begin_all` (a typed list of
-    one tuple each), or None when their types differ (a hexapod beside another robot: one
-    call each then)."""
-    items = []
-    for s, q in zip(steps, qs, strict=True):
-        sv, ws = s.solver, s.solver.ws
-        items.append((s.P, s.W, s.off, q, s.legs, s.st, *s.path_args, s.plug, s.pio, sv.H,
-                      sv.f, sv.A, sv.upper, sv.lower, ws.fn, ws.mem, ws.acc))  # fmt: skip
-    try:
-        return typed_list(items)
-    except Exception:  # noqa: BLE001 - numba's typing error: the tuples' types differ
-        return None
+_STEP = Bound(kjoint.step)
 
 
 def _seen_pose(s: CompiledStep) -> tuple[Array, Array]:
@@ -266,18 +157,25 @@ class CompiledCoupledQP(CoupledQP):
     def step_all(self, held: Sequence[Held], pair_breach: Margin | None, k: int) -> None:
         t0 = perf_counter()
         moving = [i for i, h in enumerate(held) if h.moving]
-        starts = self._begin_all(held, moving)
+        joint = self._joint(moving)
+        got: int | None = None
+        if joint.fused is not None and pair_breach is None and len(moving) == len(held):
+            starts, got = self._fused(held, moving, joint)  # None: the kernel handed over
+        else:
+            starts = self._begin_all(held, moving)
         why, status = self._first_stop(starts, pair_breach, k)
         if why:
             self._stop_all(starts, why, status, t0, 0.0)
             return
         t_geo = perf_counter()
-        joint = self._joint(moving)
         try:
-            joint.set_pairs(*self._pair_rows(held, moving, joint.nx))
-            got = joint.solve_step(
-                [starts[i].q for i in moving], self.options.refinements, self.options.corrections
-            )
+            if got is None:
+                joint.set_pairs(*self._pair_rows(held, moving, joint.nx))
+                got = joint.solve_step([starts[i].q for i in moving], self.options.refinements,
+                                       self.options.corrections)  # fmt: skip
+            elif got == kstep.MOTION_FAILED:  # the robot's own error, raised
+                i = moving[joint.bad_block]
+                self._step(i)._motion_error(starts[i].q)
             if got == kstep.UNSETTLED:
                 joint.outcome = self._refused(held, moving, starts, joint) or joint.outcome
         except GeometryError as err:
@@ -324,6 +222,30 @@ class CompiledCoupledQP(CoupledQP):
             return {i: self._usual(i, k, q) for i, (k, q, _) in zip(moving, pre, strict=True)}
         return {i: self._begun(i, k, q, int(codes[n]), why)
                 for n, (i, (k, q, why)) in enumerate(zip(moving, pre, strict=True))}  # fmt: skip
+
+    def _fused(
+        self, held: Sequence[Held], moving: list[int], joint: JointProblem
+    ) -> tuple[dict[int, _Start], int | None]:
+        """The step in one kernel call (:func:`qpucm.kernels.joint_qp.step`): the starts and
+        solve_step's result, or None for the result when the kernel handed the step back
+        after the begins (a flag, graded here; touching centre lines)."""
+        pre = [self._inputs(i, held[i], joint.q[n]) for n, i in enumerate(moving)]
+        joint.modes[:] = kstep.SENSE_BUILD
+        o, dt = self.options, self.controllers[moving[0]].dt
+        assert joint.fused is not None
+        got = int(_STEP(*joint.fused, dt, o.refinements, o.corrections, joint.out, joint.bad))
+        if got == kjoint.FLAGGED:
+            codes = [int(c) for c in joint.codes]
+            return {
+                i: self._begun(i, k, q, codes[n], why)
+                for n, (i, (k, q, why)) in enumerate(zip(moving, pre, strict=True))
+            }, None
+        starts = {i: self._usual(i, k, q) for i, (k, q, _) in zip(moving, pre, strict=True)}
+        if got == kjoint.TOUCH:
+            return starts, None
+        joint.bad_block = int(joint.bad[0])
+        joint._outcome(got != kstep.NOT_FOUND)
+        return starts, got
 
     def _inputs(self, i: int, h: Held, q: Array) -> tuple[int, Array, str]:
         """Instrument ``i``'s step counted, its configuration copied into ``q`` (its kernels'
@@ -412,8 +334,43 @@ class CompiledCoupledQP(CoupledQP):
         if got is None:
             steps = [self._step(i) for i in moving]
             got = JointProblem(steps, len(self.pairs), self.options.residual_tolerance)
+            got.fused = self._fusable(got, moving)
             self._joints[key] = got
         return got
+
+    def _fusable(self, joint: JointProblem, moving: list[int]) -> tuple[Any, ...] | None:
+        """:func:`qpucm.kernels.joint_qp.step`'s arguments (but dt and the last four) when
+        the whole step runs in that one call: every instrument moves, their data fit typed
+        lists, their kinematics are the kernels' (no EXTERNAL robot: its rounds' motion is
+        Python's), and every pair is of straight tools with a gain the period allows."""
+        steps, dt = joint.steps, self.controllers[moving[0]].dt
+        if len(moving) != len(self.controllers) or joint.begins is None:
+            return None
+        if any(s.kind == kstep.EXTERNAL for s in steps):
+            return None
+        pairs = []
+        for p in self.pairs:
+            tools = (self.controllers[p.a].tool, self.controllers[p.b].tool) if isinstance(
+                p, ToolClearance) else ()  # fmt: skip
+            if len(tools) != 2 or any(type(t) is not StraightTool for t in tools):
+                return None
+            if p.eta * dt > 1.0:  # type: ignore[attr-defined]
+                return None
+            ta, tb = tools
+            pairs.append([p.a, p.b, ta.length, ta.diameter, tb.length, tb.diameter,  # type: ignore[attr-defined]
+                          p.eta, p.clearance_m])  # type: ignore[attr-defined]  # fmt: skip
+        try:
+            poses = typed_list((s.R, s.p, s.Rm, s.pm, s.J, s.P) for s in steps)
+            corrects = typed_list(
+                (s.P, s.W, s.off, q, s.legs, s.st, s.plug, s.pio, s.solver.upper,
+                 s.solver.lower, s.solver.ws.acc, s.out, s.ctl.progress.state)
+                for s, q in zip(steps, joint.q, strict=True)
+            )  # fmt: skip
+        except Exception:  # noqa: BLE001 - numba's typing error: the tuples' types differ
+            return None
+        table = np.array(pairs, dtype=np.float64).reshape(len(pairs), 8)
+        return (joint.begins, joint.modes, joint.codes, poses, table, corrects, *joint._first,
+                joint.pair_rows.start)  # fmt: skip
 
     def _pair_rows(self, held: Sequence[Held], moving: list[int], nx: int) -> tuple[Array, Array]:
         """The tool pairs' rows at the poses the instruments see: M (n_pairs, nx), v

@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from qpucm.kernels import control_step as kstep
-from qpucm.kernels import daqp_c
+from qpucm.kernels import daqp_c, tool_pairs
 from qpucm.kernels import inside_qp as kq
 from qpucm.kernels.jit import njit
 
@@ -186,3 +186,87 @@ def begin_all(begins, modes, codes) -> int:
         codes[b] = code
         flagged |= code
     return flagged
+
+
+#: :func:`step`'s results beyond solve_step's: a begin flagged something (the caller grades
+#: and builds on its path), a pair's centre lines touch (the caller writes the pair rows)
+FLAGGED, TOUCH = 100, 101
+
+
+@njit
+def rounds(blocks, corrects, cols, rows, n_box, f, A, upper, lower, x, box, fn, mem, settings,
+           acc, tol, refinements, corrections, out, bad) -> int:  # fmt: skip
+    """The correction rounds after :func:`first` said NEEDS_ROUNDS, for robots whose motion
+    the kernels compute (:func:`qpucm.kernels.control_step.correct` on each instrument's
+    ``corrects`` tuple, ``(P, W, off, q, legs, st, plug, pio, upper, lower, acc, out,
+    watch)``): every instrument's rows corrected (ROUND_ALL) until all settle, then every
+    history recorded and every twist taken. SETTLED, UNSETTLED, or MOTION_FAILED and
+    BAD_ROUND with the instrument's block in ``bad[0]``."""
+    settled = False
+    for _ in range(corrections):
+        settled = True
+        for b in range(len(corrects)):
+            (P, W, off, q, legs, st, plug, pio, up, lo, acc_b, out_b, watch) = corrects[b]
+            got = kstep.correct(P, W, off, q, legs, st, plug, pio, up, lo, acc_b, out_b, watch,
+                                kstep.ROUND_ALL)  # fmt: skip
+            if got < 0 or got == kstep.BAD_CORRECTION:
+                bad[0] = b
+                return kstep.MOTION_FAILED if got < 0 else kstep.BAD_ROUND
+            settled = settled and got == kstep.SETTLED_ROUND
+        if settled or not again(blocks, cols, rows, n_box, f, A, upper, lower, x, box, fn, mem,
+                                settings, acc, tol, refinements, out):  # fmt: skip
+            break
+    each(blocks, kstep.RECORD, True)
+    return SETTLED if settled else kstep.UNSETTLED
+
+
+@njit
+def pair_rows(poses, pairs, cols, A, upper, at, box, dt) -> bool:
+    """The pair rows of straight tools from row ``at`` of ``A`` (after the joint box, ``box``
+    rows): ``pairs`` (n, 8) holds each pair's instruments a, b (their blocks), lengths and
+    diameters (m), gain eta (1/s) and clearance (m); ``poses`` one tuple an instrument,
+    ``(R, p, Rm, pm, J, P)`` (its pose at q, the measured one, read when ``P[MEASURED]``,
+    and its body Jacobian). False when a pair's centre lines touch (its normal is Python's)."""
+    for j in range(pairs.shape[0]):
+        a, b = int(pairs[j, 0]), int(pairs[j, 1])
+        Ra, pa, Rma, pma, Ja, Pa = poses[a]
+        Rb, pb, Rmb, pmb, Jb, Pb = poses[b]
+        if Pa[kstep.MEASURED] != 0.0:
+            Ra, pa = Rma, pma
+        if Pb[kstep.MEASURED] != 0.0:
+            Rb, pb = Rmb, pmb
+        row_a, row_b = np.zeros(Ja.shape[1]), np.zeros(Jb.shape[1])
+        v, _ = tool_pairs.straight_pair_row(
+            Ra, pa, pairs[j, 2], pairs[j, 3], Ja, Rb, pb, pairs[j, 4], pairs[j, 5], Jb,
+            pairs[j, 6], pairs[j, 7], dt, row_a, row_b,
+        )  # fmt: skip
+        if not np.isfinite(v):
+            return False
+        r = at + j
+        A[r, :] = 0.0
+        for i in range(row_a.shape[0]):
+            A[r, cols[a] + i] += row_a[i]
+        for i in range(row_b.shape[0]):
+            A[r, cols[b] + i] += row_b[i]
+        upper[box + r] = v
+    return True
+
+
+@njit
+def step(begins, modes, codes, poses, pairs, corrects, blocks, cols, rows, n_box, H, f, A,
+         upper, lower, x, box, fn, mem, settings, acc, tol, at, dt, refinements, corrections,
+         out, bad) -> int:  # fmt: skip
+    """A coupled step of instruments whose kinematics are the kernels', every pair of straight
+    tools, in one call: every instrument's begin (:func:`begin_all`), the pair rows
+    (:func:`pair_rows`, from row ``at``), the first solves and the correction rounds. Returns
+    FLAGGED or TOUCH (the caller goes on from there), or solve_step's result."""
+    if begin_all(begins, modes, codes) != 0:
+        return FLAGGED
+    if not pair_rows(poses, pairs, cols, A, upper, at, box, dt):
+        return TOUCH
+    got = first(blocks, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem, settings,
+                acc, tol, refinements, corrections, out)  # fmt: skip
+    if got != NEEDS_ROUNDS:
+        return got
+    return rounds(blocks, corrects, cols, rows, n_box, f, A, upper, lower, x, box, fn, mem,
+                  settings, acc, tol, refinements, corrections, out, bad)  # fmt: skip

@@ -1,0 +1,141 @@
+"""The joint problem of the compiled coupled QP (:mod:`qpucm.instruments.compiled_coupled`):
+every moving instrument's block of its compiled step's model on the diagonal, the pair rows
+after them, one DAQP workspace, and the arguments of the kernels of
+:mod:`qpucm.kernels.joint_qp` that solve it (the instruments' data in numba typed lists)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from qpucm.controllers.compiled import CompiledStep
+from qpucm.controllers.compiled_solver import DAQPModel, flag_status
+from qpucm.geometry.se3 import Array
+from qpucm.kernels import control_step as kstep
+from qpucm.kernels import daqp_c
+from qpucm.kernels import joint_qp as kjoint
+from qpucm.kernels.jit import Bound, typed_list
+
+_EQUALITY = 5  # DAQP's sense of an equality row (ACTIVE | IMMUTABLE), as DAQPModel sets it
+
+# the kernels whose argument types are the same for every instrument: one binding each
+_FIRST = Bound(kjoint.first)
+_AGAIN = Bound(kjoint.again)
+_EACH = Bound(kjoint.each)
+
+
+@dataclass
+class JointProblem:
+    """The problem of the moving instruments ``steps`` and ``n_pairs`` pair rows:
+    ``lower <= [I; A] x <= upper`` with x (nx,) every moving instrument's joint velocities in
+    order, H (nx, nx) and A block-diagonal (each instrument's own), then the pair rows (full
+    width, inequalities), on one DAQP workspace (:class:`DAQPModel`), solved by the kernels
+    of :mod:`qpucm.kernels.joint_qp` with each instrument's data in their lists."""
+
+    steps: list[CompiledStep]
+    n_pairs: int
+    tolerance: float
+    model: DAQPModel = field(init=False)
+    pair_rows: slice = field(init=False)
+    outcome: tuple[str, int, float] = ("", 0, 0.0)
+    bad_block: int = 0  # the block whose correction was not finite (BAD_ROUND)
+
+    def __post_init__(self) -> None:
+        senses: list[bool] = []
+        cols, rows, boxes, col, row = [], [], [], 0, 0
+        for s in self.steps:
+            sv = s.solver
+            cols.append(col)
+            rows.append(row)
+            boxes.append(sv.n_box)
+            senses += (sv.sense[sv.n_box :] == _EQUALITY).tolist()
+            col, row = col + sv.x.shape[0], row + sv.A.shape[0]
+        self.pair_rows = slice(row, row + self.n_pairs)
+        box = any(boxes)
+        self.model = sv = DAQPModel(col, 0, False, box, [*senses, *([False] * self.n_pairs)])
+        self.out = np.zeros(6)  # the last accepted solve's outcome, then the failed one's
+        ints = [np.array(v, dtype=np.int64) for v in (cols, rows, boxes)]
+        blocks = typed_list(
+            (s.P, s.W, s.off, s.solver.x, s.solver.f, s.solver.H, s.solver.A, s.solver.upper,
+             s.solver.lower, s.c)
+            for s in self.steps
+        )  # fmt: skip
+        ws, tol = sv.ws, self.tolerance
+        joint = (sv.f, sv.A, sv.upper, sv.lower, sv.x, sv.n_box, ws.fn, ws.mem, ws.settings,
+                 ws.acc, tol)  # fmt: skip
+        self._first = (blocks, *ints, sv.H, *joint)
+        #: each instrument's configuration, as its kernels read it (a buffer of their own)
+        self.q = [np.zeros(s.q_shape) for s in self.steps]
+        self.modes = np.zeros(len(self.steps), dtype=np.int64)
+        self.codes = np.zeros(len(self.steps), dtype=np.int64)
+        self.begins = _begins(self.steps, self.q)
+        self.bad = np.zeros(1, dtype=np.int64)  # the block a fused step's fault was in
+        #: the whole step's kernel arguments when it runs in one call (set by the engine)
+        self.fused: tuple[Any, ...] | None = None
+        self._again = (blocks, *ints, *joint)
+        self._each = (blocks,)
+
+    @property
+    def nx(self) -> int:
+        return int(self.model.x.shape[0])
+
+    def set_pairs(self, pair_M: Array, pair_v: Array) -> None:
+        """The pair rows ``pair_M @ x <= pair_v`` (n_pairs, nx), (n_pairs,), mm."""
+        sv, pr = self.model, self.pair_rows
+        sv.A[pr] = pair_M
+        sv.upper[sv.n_box + pr.start : sv.n_box + pr.stop] = pair_v
+
+    def solve_step(self, qs: list[Array], refinements: int, corrections: int) -> int:
+        """The step's solves and correction rounds, as
+        :func:`qpucm.kernels.control_step.solve_step` makes them for one instrument (every
+        block loaded first): returns NOT_FOUND, SETTLED, UNSETTLED or BAD_ROUND
+        (``outcome``: the last accepted solve, or the failed one); each instrument's
+        ``best`` and twist are set."""
+        got = int(_FIRST(*self._first, refinements, corrections, self.out))
+        if got != kjoint.NEEDS_ROUNDS:
+            self._outcome(got != kstep.NOT_FOUND)
+            return got
+        settled = False
+        for _ in range(corrections):
+            done = [s._correct(q, kstep.ROUND_ALL) for s, q in zip(self.steps, qs, strict=True)]
+            if kstep.BAD_CORRECTION in done:
+                self.bad_block = done.index(kstep.BAD_CORRECTION)
+                self._outcome(True)
+                return kstep.BAD_ROUND
+            settled = all(g == kstep.SETTLED_ROUND for g in done)
+            if settled or not _AGAIN(*self._again, refinements, self.out):
+                break
+        _EACH(*self._each, kstep.RECORD, True)
+        self._outcome(True)
+        return kstep.SETTLED if settled else kstep.UNSETTLED
+
+    def _outcome(self, found: bool) -> None:
+        """``outcome`` from the kernels' ``out``: the last accepted solve, or the failed one."""
+        flag, iterations, res = self.out[:3] if found else self.out[3:]
+        status = flag_status(int(flag))
+        if not found and flag > 0:
+            status = f"{status} but residual {res:.3g} mm"
+        self.outcome = (status, int(iterations), float(res))
+
+    def counts(self) -> tuple[float, int, int]:
+        """This step's solve seconds, solves and their iterations."""
+        acc = self.model.ws.acc
+        return (float(acc[daqp_c.ACC_SECONDS]), int(acc[daqp_c.ACC_SOLVES]),
+                int(acc[daqp_c.ACC_ITERS]))  # fmt: skip
+
+
+def _begins(steps: list[CompiledStep], qs: list[Array]) -> Any:
+    """The instruments' data for :func:`qpucm.kernels.joint_qp.begin_all` (a typed list of
+    one tuple each), or None when their types differ (a hexapod beside another robot: one
+    call each then)."""
+    items = []
+    for s, q in zip(steps, qs, strict=True):
+        sv, ws = s.solver, s.solver.ws
+        items.append((s.P, s.W, s.off, q, s.legs, s.st, *s.path_args, s.plug, s.pio, sv.H,
+                      sv.f, sv.A, sv.upper, sv.lower, ws.fn, ws.mem, ws.acc))  # fmt: skip
+    try:
+        return typed_list(items)
+    except Exception:  # noqa: BLE001 - numba's typing error: the tuples' types differ
+        return None
