@@ -159,8 +159,10 @@ class CompiledCoupledQP(CoupledQP):
         moving = [i for i, h in enumerate(held) if h.moving]
         joint = self._joint(moving)
         got: int | None = None
-        if joint.fused is not None and pair_breach is None and len(moving) == len(held):
+        fused = joint.fused is not None and pair_breach is None and len(moving) == len(held)
+        if fused:
             starts, got = self._fused(held, moving, joint)  # None: the kernel handed over
+            fused = got is not None
         else:
             starts = self._begin_all(held, moving)
         why, status = self._first_stop(starts, pair_breach, k)
@@ -185,8 +187,10 @@ class CompiledCoupledQP(CoupledQP):
         if why:
             self._stop_all(starts, why, status, t0, t_geo, joint.outcome)
             return
+        settled = got == kstep.SETTLED
+        summarised = settled and fused  # joint_qp.step wrote every instrument's summary
         for i in moving:
-            self._commanded(i, starts[i], joint, got == kstep.SETTLED, t0, t_geo)
+            self._commanded(i, starts[i], joint, settled, t0, t_geo, summarised)
             self._q[i] = held[i].q
 
     def _solve_stop(
@@ -479,19 +483,30 @@ class CompiledCoupledQP(CoupledQP):
         return None
 
     def _commanded(
-        self, i: int, pre: _Start, j: JointProblem, settled: bool, t0: float, t_geo: float
+        self,
+        i: int,
+        pre: _Start,
+        j: JointProblem,
+        settled: bool,
+        t0: float,
+        t_geo: float,
+        summarised: bool = False,
     ) -> None:
         """Instrument ``i``'s record of a kept solve (its ``best``), as its own compiled step
-        makes it, with the joint solves' seconds, count and iterations."""
+        makes it, with the joint solves' seconds, count and iterations (``summarised``: a
+        settled step whose summary the kernels wrote, those counts included)."""
         s, ctl = self._step(i), self.controllers[i]
+        s.outcome = j.outcome
+        task = ctl.path_task
+        assert task is not None
+        if summarised:
+            self._records[i] = s._settled(pre.q, t0, pre.k, task, j.outcome)
+            return
         solve_s, solves, iterations = j.counts()
         acc = s.solver.ws.acc
         acc[daqp_c.ACC_SECONDS], acc[daqp_c.ACC_SOLVES], acc[daqp_c.ACC_ITERS] = (
             solve_s, solves, iterations
         )  # fmt: skip
-        s.outcome = j.outcome
-        task = ctl.path_task
-        assert task is not None
         if settled:
             _SUMMARY(s.P, s.W, s.off, pre.q, acc, s.out, ctl.progress.state, True)
             rec = s._settled(pre.q, t0, pre.k, task, j.outcome)

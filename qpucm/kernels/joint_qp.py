@@ -258,15 +258,31 @@ def step(begins, modes, codes, poses, pairs, corrects, blocks, cols, rows, n_box
          out, bad) -> int:  # fmt: skip
     """A coupled step of instruments whose kinematics are the kernels', every pair of straight
     tools, in one call: every instrument's begin (:func:`begin_all`), the pair rows
-    (:func:`pair_rows`, from row ``at``), the first solves and the correction rounds. Returns
-    FLAGGED or TOUCH (the caller goes on from there), or solve_step's result."""
+    (:func:`pair_rows`, from row ``at``), the first solves, the correction rounds and, when
+    the step settled, every instrument's summary (:func:`summaries`). Returns FLAGGED or
+    TOUCH (the caller goes on from there), or solve_step's result."""
     if begin_all(begins, modes, codes) != 0:
         return FLAGGED
     if not pair_rows(poses, pairs, cols, A, upper, at, box, dt):
         return TOUCH
     got = first(blocks, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem, settings,
                 acc, tol, refinements, corrections, out)  # fmt: skip
-    if got != NEEDS_ROUNDS:
-        return got
-    return rounds(blocks, corrects, cols, rows, n_box, f, A, upper, lower, x, box, fn, mem,
-                  settings, acc, tol, refinements, corrections, out, bad)  # fmt: skip
+    if got == NEEDS_ROUNDS:
+        got = rounds(blocks, corrects, cols, rows, n_box, f, A, upper, lower, x, box, fn, mem,
+                     settings, acc, tol, refinements, corrections, out, bad)  # fmt: skip
+    if got == SETTLED:
+        summaries(corrects, acc)
+    return got
+
+
+@njit
+def summaries(corrects, acc) -> None:
+    """Every instrument's record figures and progress count of a settled step
+    (:func:`qpucm.kernels.control_step.summary`), with the joint solves' seconds, count and
+    iterations in its ``acc``."""
+    for b in range(len(corrects)):
+        P, W, off, q, _, _, _, _, _, _, acc_b, out_b, watch = corrects[b]
+        acc_b[daqp_c.ACC_SECONDS] = acc[daqp_c.ACC_SECONDS]
+        acc_b[daqp_c.ACC_SOLVES] = acc[daqp_c.ACC_SOLVES]
+        acc_b[daqp_c.ACC_ITERS] = acc[daqp_c.ACC_ITERS]
+        kstep.summary(P, W, off, q, acc_b, out_b, watch, True)
