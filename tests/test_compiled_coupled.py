@@ -148,3 +148,19 @@ def test_a_step_of_straight_tools_on_the_kernels_kinematics_is_one_kernel_call(n
     run = MultiRun(load_multi_scenario(name, [COMPILED]), "coupled")
     assert isinstance(run.coupled, CompiledCoupledQP)
     assert (run.coupled._joint([0, 1]).fused is not None) is fused
+
+
+def test_a_step_whose_pair_touches_goes_on_with_the_pairs_rows_from_python(monkeypatch):
+    """joint_qp.step hands a step back after the begins when a pair's centre lines touch
+    (its normal is Python's): the engine writes the pairs' rows and solves, with the same
+    commands. The hand-back is forced at every step here."""
+    import qpucm.instruments.compiled_coupled as cc
+    from qpucm.kernels import joint_qp as kjoint
+
+    def begins_then_touch(begins, modes, codes, *rest):
+        flagged = kjoint.begin_all(begins, modes, codes)
+        return kjoint.FLAGGED if flagged else kjoint.TOUCH
+
+    monkeypatch.setattr(cc, "_STEP", begins_then_touch)
+    worst, steps, _ = lockstep(lambda over: load_multi_scenario("endonasal-2", [over]))
+    assert steps > 300 and worst <= RELATIVE  # the pair's row binds in the tools' crossing
