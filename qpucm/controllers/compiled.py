@@ -48,7 +48,7 @@ from qpucm.constraints.monitor import jacobian_problem, jump_message
 from qpucm.controllers.base import Controller, StepRecord
 from qpucm.controllers.compiled_extras import ExtraSteps, Outcome
 from qpucm.controllers.compiled_setup import StepSetup, plugin_of, robot_kind, unsupported
-from qpucm.controllers.compiled_solver import SolverBackend, flag_status
+from qpucm.controllers.compiled_solver import SolverBackend, flag_status, solve_outcome
 from qpucm.controllers.compiled_warmup import dry_run
 from qpucm.controllers.python_rows import PythonRows
 from qpucm.exceptions import ConfigError, GeometryError, RowsError
@@ -512,17 +512,7 @@ class CompiledStep(StepSetup, ExtraSteps):
 
     def _outcome(self, found: bool) -> Outcome:
         """(status, iterations, residual) of the accepted solve, or of the failed one."""
-        out = self.out
-        if found:
-            flag, iterations, res = out[: kstep.FAIL_FLAG].tolist()
-            return _status(flag), int(iterations), res
-        flag, res = int(out[kstep.FAIL_FLAG]), float(out[kstep.FAIL_RES])
-        status = flag_status(flag)
-        if flag > 0 and math.isinf(res):
-            status = f"{status} (x not finite)"
-        elif flag > 0:
-            status = f"{status} but residual {res:.3g} mm"
-        return status, int(out[kstep.FAIL_ITER]), res
+        return solve_outcome(self.out, found)
 
     def _post(self, op: int) -> float:
         sv = self.solver

@@ -26,7 +26,7 @@ from qpucm.exceptions import QpucmError, RowsError
 from qpucm.geometry.se3 import Array, Pose
 from qpucm.kernels import control_step as kstep
 from qpucm.kernels import daqp_c
-from qpucm.kernels.jit import entry_point
+from qpucm.kernels.jit import Bound, entry_point
 from qpucm.kernels.step_levels import fill_second_level
 from qpucm.tasks.state import InstrumentState, State
 
@@ -77,7 +77,7 @@ class ExtraSteps:
     c: Array
     outcome: Outcome
     out: Array
-    _summary: Callable[..., None] | None = None  # summary's entry point, bound at first use
+    _summary: Bound  # summary's entry point, bound at its first call
     _solve_s: float  # the backend's solves in this step: seconds (theirs), count, iterations
     _solves: int
     _iters: int
@@ -149,13 +149,8 @@ class ExtraSteps:
         None with DAQP (its kernel call wrote them)."""
         if self.backend is None:
             return None
-        args = (self.P, self.W, self.off, q, self.solver.ws.acc, self.out,
-                self.ctl.progress.state, True)  # fmt: skip
-        if self._summary is None:  # numba's dispatcher once (it loads the kernel), then bound
-            kstep.summary(*args)
-            self._summary = entry_point(kstep.summary, args)
-        else:
-            self._summary(*args)
+        self._summary(self.P, self.W, self.off, q, self.solver.ws.acc, self.out,
+                      self.ctl.progress.state, True)  # fmt: skip
         return self.outcome
 
     def _backend_rounds(self, q: Array) -> int:

@@ -101,6 +101,7 @@ class StepSetup:
     _correct_tail: tuple[Any, ...]
     _group_args: tuple[Any, ...]
     _correct_kernel: Bound
+    _summary: Bound
 
     def _bind_kernel_arguments(self) -> None:
         """The kernels' arguments around q and the mode, once: their arrays live as long as
@@ -122,8 +123,9 @@ class StepSetup:
             self.ctl.progress.state,
         )  # fmt: skip
         self._group_args: tuple[Any, ...] = (*self._head, *solver, self.out)
-        # correct's entry point, bound at its first call (this step's types: its robot's)
+        # correct's and summary's entry points, bound at their first call (this step's types)
         self._correct_kernel = Bound(kstep.correct)
+        self._summary = Bound(kstep.summary)
 
     def view(self, name: str) -> Array:
         """The numpy view of ``name`` in P or W (see :class:`qpucm.kernels.step_layout.Layout`)."""

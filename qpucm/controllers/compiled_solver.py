@@ -9,6 +9,7 @@ drops the workspace (the next solve starts cold).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -16,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from qpucm.geometry.se3 import Array
+from qpucm.kernels import control_step as kstep
 from qpucm.kernels.daqp_c import N_MEM, SETUP_FAILED, Workspace
 from qpucm.kernels.step_levels import KEEP_ROWS, two_offsets
 from qpucm.solvers import QPProblem, QPSolution, QPSolver, make_solver
@@ -134,6 +136,22 @@ class LevelTwo:
 def flag_status(flag: int) -> str:
     """The status of :func:`qpucm.kernels.daqp_c.solve`'s return value."""
     return "SETUP_FAILED" if flag == SETUP_FAILED else exit_status(flag)
+
+
+def solve_outcome(out: Array, found: bool) -> tuple[str, int, float]:
+    """(status, iterations, residual) of the kernels' last accepted solve in ``out``
+    (:data:`qpucm.kernels.control_step.OUT_FLAG` on), or of their last failed one
+    (``FAIL_FLAG`` on): DAQP's status, with why a solve DAQP found was not kept."""
+    if found:
+        flag, iterations, res = out[kstep.OUT_FLAG : kstep.FAIL_FLAG].tolist()
+        return flag_status(int(flag)), int(iterations), res
+    flag, res = int(out[kstep.FAIL_FLAG]), float(out[kstep.FAIL_RES])
+    status = flag_status(flag)
+    if flag > 0 and math.isinf(res):
+        status = f"{status} (x not finite)"
+    elif flag > 0:
+        status = f"{status} but residual {res:.3g} mm"
+    return status, int(out[kstep.FAIL_ITER]), res
 
 
 class SolverBackend:

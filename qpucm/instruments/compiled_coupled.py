@@ -119,6 +119,11 @@ def _seen_pose(s: CompiledStep) -> tuple[Array, Array]:
     return (s.Rm, s.pm) if s.P[kstep.MEASURED] else (s.R, s.p)
 
 
+def _after_pose(s: CompiledStep) -> tuple[Array, Array]:
+    """The pose ``s``'s step leads to (R (3, 3), p (3,), world <- R_e), as its MOTION left it."""
+    return s.view("Rn").reshape(3, 3), s.view("pn")
+
+
 class CompiledCoupledQP(CoupledQP):
     """:class:`~qpucm.instruments.coupled.CoupledQP` on the compiled step (see the module):
     the same arguments; every moving controller runs ``qp.engine: compiled``.
@@ -352,17 +357,9 @@ class CompiledCoupledQP(CoupledQP):
             return None
         if any(s.kind == kstep.EXTERNAL for s in steps):
             return None
-        pairs = []
-        for p in self.pairs:
-            tools = (self.controllers[p.a].tool, self.controllers[p.b].tool) if isinstance(
-                p, ToolClearance) else ()  # fmt: skip
-            if len(tools) != 2 or any(type(t) is not StraightTool for t in tools):
-                return None
-            if p.eta * dt > 1.0:  # type: ignore[attr-defined]
-                return None
-            ta, tb = tools
-            pairs.append([p.a, p.b, ta.length, ta.diameter, tb.length, tb.diameter,  # type: ignore[attr-defined]
-                          p.eta, p.clearance_m])  # type: ignore[attr-defined]  # fmt: skip
+        pairs = [self._straight_pair(p, dt) for p in self.pairs]
+        if any(p is None for p in pairs):
+            return None
         try:
             poses = typed_list((s.R, s.p, s.Rm, s.pm, s.J, s.P) for s in steps)
             corrects = typed_list(
@@ -376,19 +373,31 @@ class CompiledCoupledQP(CoupledQP):
         return (joint.begins, joint.modes, joint.codes, poses, table, corrects, *joint._first,
                 joint.pair_rows.start)  # fmt: skip
 
+    def _straight_pair(self, pair: Constraint, dt: float) -> list[float] | None:
+        """A pair of straight tools as the kernels take it, ``[a, b, length_a, diameter_a,
+        length_b, diameter_b, eta, clearance]`` (m, 1/s), or None for any other pair or a
+        gain the period ``dt`` (s) refuses (the constraint's own rows say why)."""
+        if not isinstance(pair, ToolClearance) or pair.eta * dt > 1.0:
+            return None
+        ta, tb = self.controllers[pair.a].tool, self.controllers[pair.b].tool
+        if type(ta) is not StraightTool or type(tb) is not StraightTool:
+            return None
+        return [pair.a, pair.b, ta.length, ta.diameter, tb.length, tb.diameter, pair.eta,
+                pair.clearance_m]  # fmt: skip
+
     def _pair_rows(self, held: Sequence[Held], moving: list[int], nx: int) -> tuple[Array, Array]:
         """The tool pairs' rows at the poses the instruments see: M (n_pairs, nx), v
         (n_pairs,), mm; a pair of straight tools in one kernel call
         (:func:`qpucm.kernels.tool_pairs.straight_pair_row`), any other pair by its
         constraint's ``rows`` (which take the same kernels' floats)."""
         M, v = np.zeros((len(self.pairs), nx)), np.zeros(len(self.pairs))
-        seen = self._seen_poses(held, moving)
+        seen = self._seen_poses(held, moving, _seen_pose)
         state: State | None = None
         for j, pair in enumerate(self.pairs):
             got = self._straight_row(pair, seen, M[j])
             if got is None:
                 if state is None:
-                    state = self._seen_state(held, moving, nx, _seen_pose)
+                    state = self._seen_state(held, moving, nx, seen)
                 rows = pair.rows(state)
                 assert isinstance(rows, Rows)  # a pair's row: one inequality
                 M[j], got = rows.M[0], float(rows.v[0])
@@ -396,15 +405,16 @@ class CompiledCoupledQP(CoupledQP):
         return M, v
 
     def _seen_poses(
-        self, held: Sequence[Held], moving: list[int]
+        self, held: Sequence[Held], moving: list[int], pose_of: _PoseOf
     ) -> list[tuple[Array, Array, Array, slice]]:
-        """Each instrument's (R (3, 3), p (3,), J (6, nv), columns of x) as the controllers see
-        it; a still one where it stands, with no column."""
+        """Each instrument's (R (3, 3), p (3,), J (6, nv), columns of x): a moving one at the
+        pose ``pose_of(step)`` gives (world <- R_e), a still one where it stands, with no
+        column."""
         out, col = [], 0
         for i, h in enumerate(held):
             if i in moving:
                 s = self._step(i)
-                R, p = _seen_pose(s)
+                R, p = pose_of(s)
                 nv = s.J.shape[1]
                 out.append((R, p, s.J, slice(col, col + nv)))
                 col += nv
@@ -417,22 +427,17 @@ class CompiledCoupledQP(CoupledQP):
         self, pair: Constraint, seen: list[tuple[Array, Array, Array, slice]], row: Array
     ) -> float | None:
         """A pair of straight tools' row into ``row`` (nx,) and its bound (mm), or None for
-        any other pair, a gain that the period refuses, or centre lines that touch."""
-        if not isinstance(pair, ToolClearance):
-            return None
-        a, b = pair.a, pair.b
-        tool_a, tool_b = self.controllers[a].tool, self.controllers[b].tool
+        any other pair (:meth:`_straight_pair`) or centre lines that touch."""
         dt = self.controllers[0].dt
-        if not (type(tool_a) is StraightTool and type(tool_b) is StraightTool):
+        spec = self._straight_pair(pair, dt)
+        if spec is None:
             return None
-        if pair.eta * dt > 1.0:  # the constraint's own rows say why
-            return None
-        (Ra, pa, Ja, ca), (Rb, pb, Jb, cb) = seen[a], seen[b]
+        a, b, la, da, lb, db, eta, clearance = spec
+        (Ra, pa, Ja, ca), (Rb, pb, Jb, cb) = seen[int(a)], seen[int(b)]
         row_a, row_b = np.zeros(Ja.shape[1]), np.zeros(Jb.shape[1])
         v, _ = _kpairs.straight_pair_row(
-            Ra, pa, tool_a.length, tool_a.diameter, Ja, Rb, pb, tool_b.length, tool_b.diameter,
-            Jb, pair.eta, pair.clearance_m, dt, row_a, row_b,
-        )  # fmt: skip
+            Ra, pa, la, da, Ja, Rb, pb, lb, db, Jb, eta, clearance, dt, row_a, row_b
+        )
         if not math.isfinite(v):
             return None
         row[ca] += row_a
@@ -440,21 +445,16 @@ class CompiledCoupledQP(CoupledQP):
         return float(v)
 
     def _seen_state(
-        self, held: Sequence[Held], moving: list[int], nx: int, pose_of: _PoseOf
-    ) -> State:
-        """Every instrument's state: the moving ones at the pose ``pose_of(step)`` gives
-        (R (3, 3), p (3,), world <- R_e) with their Jacobian, the others where they stand."""
-        out, col = [], 0
-        for i, h in enumerate(held):
+        self, held: Sequence[Held], moving: list[int], nx: int,
+        seen: list[tuple[Array, Array, Array, slice]],
+    ) -> State:  # fmt: skip
+        """Every instrument's state at the poses of ``seen`` (:meth:`_seen_poses`), copied (a
+        constraint may keep what it is given)."""
+        out = []
+        for i, (h, (R, p, J, cols)) in enumerate(zip(held, seen, strict=True)):
             ctrl = self.controllers[i]
-            if i in moving:
-                s = self._step(i)
-                R, p = pose_of(s)
-                nv = s.J.shape[1]
-                cols, J, pose = slice(col, col + nv), s.J.copy(), Pose(R.copy(), p.copy())
-                col += nv
-            else:
-                cols, J, pose = slice(col, col), _NO_COLUMNS, h.pose
+            pose = Pose(R.copy(), p.copy()) if i in moving else h.pose
+            J = J.copy() if i in moving else J
             out.append(
                 InstrumentState(ctrl.tool, h.q, pose, ctrl.robot.jacobian, cols, self.names[i], J)
             )
@@ -473,8 +473,8 @@ class CompiledCoupledQP(CoupledQP):
             if not s._refuse_predicted_breach(starts[i].q):
                 what = s.outcome[0].removeprefix("step refused, ")
                 return (f"step refused, {self.names[i]}: {what}", iterations, residual)
-        after = self._seen_state(held, moving, j.nx, lambda s: (s.view("Rn").reshape(3, 3),
-                                                                s.view("pn")))  # fmt: skip
+        reached = self._seen_poses(held, moving, _after_pose)
+        after = self._seen_state(held, moving, j.nx, reached)
         for pair in self.pairs:
             m = pair.margin(after)
             if m.margin < -self.tolerance:

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from qpucm.controllers.compiled import CompiledStep
-from qpucm.controllers.compiled_solver import DAQPModel, flag_status
+from qpucm.controllers.compiled_solver import DAQPModel, solve_outcome
 from qpucm.geometry.se3 import Array
 from qpucm.kernels import control_step as kstep
 from qpucm.kernels import daqp_c
@@ -113,11 +113,7 @@ class JointProblem:
 
     def _outcome(self, found: bool) -> None:
         """``outcome`` from the kernels' ``out``: the last accepted solve, or the failed one."""
-        flag, iterations, res = self.out[:3] if found else self.out[3:]
-        status = flag_status(int(flag))
-        if not found and flag > 0:
-            status = f"{status} but residual {res:.3g} mm"
-        self.outcome = (status, int(iterations), float(res))
+        self.outcome = solve_outcome(self.out, found)
 
     def counts(self) -> tuple[float, int, int]:
         """This step's solve seconds, solves and their iterations."""

@@ -146,8 +146,8 @@ class MultiRun:
     def _compiled(ms: MultiScenario, controllers: list[Any]) -> bool:
         """Whether the coupled QP runs on the compiled step: an instrument's ``qp.engine:
         compiled`` (which refuses what it does not run), or every instrument's ``auto`` where
-        it runs. Otherwise the instruments'
-        compiled steps are dropped: the reference coupled QP steps their reference parts."""
+        it runs. Otherwise the instruments' compiled steps are dropped: the reference
+        coupled QP steps their reference parts."""
         asked = {inst.scenario.qp.get("engine", "auto") for inst in ms.instruments}
         auto = asked == {"auto"}
         use = "compiled" in asked or (auto and not coupled_unsupported(controllers))

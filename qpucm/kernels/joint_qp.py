@@ -27,7 +27,9 @@ from qpucm.kernels.jit import njit
 
 # the results of first (solve_step's, and NEEDS_ROUNDS for the rounds Python runs)
 NOT_FOUND, SETTLED, NEEDS_ROUNDS = kstep.NOT_FOUND, kstep.SETTLED, kstep.NEEDS_ROUNDS
-OUT_FLAG, OUT_ITER, OUT_RES, FAIL_FLAG, FAIL_ITER, FAIL_RES = range(6)
+# out's fields: the single step's (the accepted solve's, then the failed one's)
+OUT_FLAG, OUT_ITER, OUT_RES = kstep.OUT_FLAG, kstep.OUT_ITER, kstep.OUT_RES
+FAIL_FLAG, FAIL_ITER, FAIL_RES = kstep.FAIL_FLAG, kstep.FAIL_ITER, kstep.FAIL_RES
 
 
 @njit
