@@ -25,7 +25,6 @@ from collections.abc import Callable
 from time import perf_counter
 
 from qpucm.instruments import compiled_coupled as cc
-from qpucm.instruments import joint_problem as jp
 from qpucm.instruments.run import MultiRun
 from qpucm.kernels import control_step as kstep
 from qpucm.report.markdown import machine_line
@@ -50,7 +49,7 @@ def main() -> None:
     moving = list(range(len(held)))
     joint = coupled._joint(moving)
     assert joint.fused is not None, "endonasal-2's step is one kernel call"
-    o, dt = coupled.options, coupled.controllers[0].dt
+    o = coupled.options
 
     def again() -> None:  # the same step number every time
         for s in coupled.steps:
@@ -62,7 +61,7 @@ def main() -> None:
         coupled.step_all(held, None, a.at)
 
     def kernel() -> None:
-        cc._STEP(*joint.fused, dt, o.refinements, o.corrections, joint.out, joint.bad)
+        joint.kernels.step(*joint.fused)
 
     step()
     solve_s, solves, _ = joint.counts()
@@ -74,9 +73,9 @@ def main() -> None:
     print(f"  the coupled step (step_all)            {_us(step, a.calls):7.1f}")
     print(f"  its one kernel call (joint_qp.step)    {_us(kernel, a.calls):7.1f}")
     begins = (joint.begins, joint.modes, joint.codes)
-    begin_us = _us(lambda: cc._BEGIN_ALL(*begins), a.calls)
+    begin_us = _us(lambda: joint.kernels.begin_all(*begins), a.calls)
     first = (*joint._first, o.refinements, o.corrections, joint.out)
-    first_us = _us(lambda: jp._FIRST(*first), a.calls)
+    first_us = _us(lambda: joint.kernels.first(*first), a.calls)
     print(f"  every begin in one call (begin_all)    {begin_us:7.1f}")
     print(f"  the joint solves and posts (first)     {first_us:7.1f}")
     print(f"  DAQP in one step: {solves} solves, {1e6 * solve_s:.1f} us")

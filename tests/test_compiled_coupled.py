@@ -154,13 +154,14 @@ def test_a_step_whose_pair_touches_goes_on_with_the_pairs_rows_from_python(monke
     """joint_qp.step hands a step back after the begins when a pair's centre lines touch
     (its normal is Python's): the engine writes the pairs' rows and solves, with the same
     commands. The hand-back is forced at every step here."""
-    import qpucm.instruments.compiled_coupled as cc
     from qpucm.kernels import joint_qp as kjoint
 
+    begin_all = kjoint.begin_all
+
     def begins_then_touch(begins, modes, codes, *rest):
-        flagged = kjoint.begin_all(begins, modes, codes)
+        flagged = begin_all(begins, modes, codes)
         return kjoint.FLAGGED if flagged else kjoint.TOUCH
 
-    monkeypatch.setattr(cc, "_STEP", begins_then_touch)
+    monkeypatch.setattr(kjoint, "step", begins_then_touch)  # bound by each joint problem
     worst, steps, _ = lockstep(lambda over: load_multi_scenario("endonasal-2", [over]))
     assert steps > 300 and worst <= RELATIVE  # the pair's row binds in the tools' crossing

@@ -57,7 +57,7 @@ from qpucm.kernels import daqp_c
 from qpucm.kernels import geometry as kg
 from qpucm.kernels import joint_qp as kjoint
 from qpucm.kernels import tool_pairs as _kpairs
-from qpucm.kernels.jit import Bound, typed_list
+from qpucm.kernels.jit import Bound
 from qpucm.kernels.linalg import kernel_array
 from qpucm.robots import spacefab
 from qpucm.tasks.state import InstrumentState, State
@@ -110,8 +110,6 @@ class _Start:
 
 # the kernels whose argument types are the same for every instrument: one binding each
 _SUMMARY = Bound(kstep.summary)
-_BEGIN_ALL = Bound(kjoint.begin_all)
-_STEP = Bound(kjoint.step)
 
 
 def _seen_pose(s: CompiledStep) -> tuple[Array, Array]:
@@ -143,6 +141,7 @@ class CompiledCoupledQP(CoupledQP):
             c.compiled if isinstance(c, QPController) else None for c in self.controllers
         ]
         self._joints: dict[tuple[int, ...], JointProblem] = {}
+        self._pending: dict[int, _Start] = {}  # a fused step's starts, when it did not settle
 
     def reset(self) -> None:
         super().reset()
@@ -166,7 +165,10 @@ class CompiledCoupledQP(CoupledQP):
         got: int | None = None
         fused = joint.fused is not None and pair_breach is None and len(moving) == len(held)
         if fused:
-            starts, got = self._fused(held, moving, joint)  # None: the kernel handed over
+            got = self._fused(held, moving, joint, t0)
+            if got == kstep.SETTLED:  # every record made from the kernels' summaries
+                return
+            starts = self._pending  # not settled, or handed back by the kernel (got None)
             fused = got is not None
         else:
             starts = self._begin_all(held, moving)
@@ -193,9 +195,8 @@ class CompiledCoupledQP(CoupledQP):
             self._stop_all(starts, why, status, t0, t_geo, joint.outcome)
             return
         settled = got == kstep.SETTLED
-        summarised = settled and fused  # joint_qp.step wrote every instrument's summary
         for i in moving:
-            self._commanded(i, starts[i], joint, settled, t0, t_geo, summarised)
+            self._commanded(i, starts[i], joint, settled, t0, t_geo)
             self._q[i] = held[i].q
 
     def _solve_stop(
@@ -227,34 +228,54 @@ class CompiledCoupledQP(CoupledQP):
         modes, codes = joint.modes, joint.codes
         for n, (_, _, why) in enumerate(pre):
             modes[n] = kstep.MONITOR if why else kstep.SENSE_BUILD
-        if _BEGIN_ALL(joint.begins, modes, codes) == 0 and not any(w for _, _, w in pre):
+        if joint.kernels.begin_all(joint.begins, modes, codes) == 0 and not any(
+            w for _, _, w in pre
+        ):
             return {i: self._usual(i, k, q) for i, (k, q, _) in zip(moving, pre, strict=True)}
         return {i: self._begun(i, k, q, int(codes[n]), why)
                 for n, (i, (k, q, why)) in enumerate(zip(moving, pre, strict=True))}  # fmt: skip
 
     def _fused(
-        self, held: Sequence[Held], moving: list[int], joint: JointProblem
-    ) -> tuple[dict[int, _Start], int | None]:
-        """The step in one kernel call (:func:`qpucm.kernels.joint_qp.step`): the starts and
-        solve_step's result, or None for the result when the kernel handed the step back
-        after the begins (a flag, graded here; touching centre lines)."""
+        self, held: Sequence[Held], moving: list[int], joint: JointProblem, t0: float
+    ) -> int | None:
+        """The step in one kernel call (:func:`qpucm.kernels.joint_qp.step`): solve_step's
+        result, or None when the kernel handed the step back after the begins (a flag,
+        graded here; touching centre lines). A settled step's records are made here (the
+        kernels wrote every summary: :meth:`_settled`); any other result leaves the starts
+        in ``_pending``."""
         pre = [self._inputs(i, held[i], joint.q[n]) for n, i in enumerate(moving)]
-        joint.modes[:] = kstep.SENSE_BUILD
-        o, dt = self.options, self.controllers[moving[0]].dt
         assert joint.fused is not None
-        got = int(_STEP(*joint.fused, dt, o.refinements, o.corrections, joint.out, joint.bad))
+        got = int(joint.kernels.step(*joint.fused))
+        if got == kstep.SETTLED:
+            joint._outcome(True)
+            for i, (k, q, _) in zip(moving, pre, strict=True):
+                self._settled(i, q, k, t0, joint.outcome)
+                self._q[i] = held[i].q
+            return got
         if got == kjoint.FLAGGED:
             codes = [int(c) for c in joint.codes]
-            return {
+            self._pending = {
                 i: self._begun(i, k, q, codes[n], why)
                 for n, (i, (k, q, why)) in enumerate(zip(moving, pre, strict=True))
-            }, None
-        starts = {i: self._usual(i, k, q) for i, (k, q, _) in zip(moving, pre, strict=True)}
+            }
+            return None
+        self._pending = {i: self._usual(i, k, q) for i, (k, q, _) in zip(moving, pre, strict=True)}
         if got == kjoint.TOUCH:
-            return starts, None
+            return None
         joint.bad_block = int(joint.bad[0])
         joint._outcome(got != kstep.NOT_FOUND)
-        return starts, got
+        return got
+
+    def _settled(
+        self, i: int, q: Array, k: int, t0: float, outcome: tuple[str, int, float]
+    ) -> None:
+        """Instrument ``i``'s record of a settled step whose summary the kernels wrote (the
+        joint solves' seconds, count and iterations included), with the joint ``outcome``."""
+        s = self._step(i)
+        s.outcome = outcome
+        task = s.ctl.path_task
+        assert task is not None
+        self._records[i] = s._settled(q, t0, k, task, outcome)
 
     def _inputs(self, i: int, h: Held, q: Array) -> tuple[int, Array, str]:
         """Instrument ``i``'s step counted, its configuration copied into ``q`` (its kernels'
@@ -348,10 +369,10 @@ class CompiledCoupledQP(CoupledQP):
         return got
 
     def _fusable(self, joint: JointProblem, moving: list[int]) -> tuple[Any, ...] | None:
-        """:func:`qpucm.kernels.joint_qp.step`'s arguments (but dt and the last four) when
-        the whole step runs in that one call: every instrument moves, their data fit typed
-        lists, their kinematics are the kernels' (no EXTERNAL robot: its rounds' motion is
-        Python's), and every pair is of straight tools with a gain the period allows."""
+        """:func:`qpucm.kernels.joint_qp.step`'s arguments when the whole step runs in that
+        one call: every instrument moves, their data fit one typed list (``joint.begins``),
+        their kinematics are the kernels' (no EXTERNAL robot: its rounds' motion is Python's),
+        and every pair is of straight tools with a gain the period allows."""
         steps, dt = joint.steps, self.controllers[moving[0]].dt
         if len(moving) != len(self.controllers) or joint.begins is None:
             return None
@@ -360,18 +381,11 @@ class CompiledCoupledQP(CoupledQP):
         pairs = [self._straight_pair(p, dt) for p in self.pairs]
         if any(p is None for p in pairs):
             return None
-        try:
-            poses = typed_list((s.R, s.p, s.Rm, s.pm, s.J, s.P) for s in steps)
-            corrects = typed_list(
-                (s.P, s.W, s.off, q, s.legs, s.st, s.plug, s.pio, s.solver.upper,
-                 s.solver.lower, s.solver.ws.acc, s.out, s.ctl.progress.state)
-                for s, q in zip(steps, joint.q, strict=True)
-            )  # fmt: skip
-        except Exception:  # noqa: BLE001 - numba's typing error: the tuples' types differ
-            return None
         table = np.array(pairs, dtype=np.float64).reshape(len(pairs), 8)
-        return (joint.begins, joint.modes, joint.codes, poses, table, corrects, *joint._first,
-                joint.pair_rows.start)  # fmt: skip
+        sense = np.full(len(steps), kstep.SENSE_BUILD, dtype=np.int64)  # every begin's mode
+        o = self.options
+        return (joint.begins, sense, joint.codes, table, *joint._first, dt, o.refinements,
+                o.corrections, joint.out, joint.bad)  # fmt: skip
 
     def _straight_pair(self, pair: Constraint, dt: float) -> list[float] | None:
         """A pair of straight tools as the kernels take it, ``[a, b, length_a, diameter_a,
@@ -483,25 +497,11 @@ class CompiledCoupledQP(CoupledQP):
         return None
 
     def _commanded(
-        self,
-        i: int,
-        pre: _Start,
-        j: JointProblem,
-        settled: bool,
-        t0: float,
-        t_geo: float,
-        summarised: bool = False,
+        self, i: int, pre: _Start, j: JointProblem, settled: bool, t0: float, t_geo: float
     ) -> None:
         """Instrument ``i``'s record of a kept solve (its ``best``), as its own compiled step
-        makes it, with the joint solves' seconds, count and iterations (``summarised``: a
-        settled step whose summary the kernels wrote, those counts included)."""
+        makes it, with the joint solves' seconds, count and iterations."""
         s, ctl = self._step(i), self.controllers[i]
-        s.outcome = j.outcome
-        task = ctl.path_task
-        assert task is not None
-        if summarised:
-            self._records[i] = s._settled(pre.q, t0, pre.k, task, j.outcome)
-            return
         solve_s, solves, iterations = j.counts()
         acc = s.solver.ws.acc
         acc[daqp_c.ACC_SECONDS], acc[daqp_c.ACC_SOLVES], acc[daqp_c.ACC_ITERS] = (
@@ -509,16 +509,16 @@ class CompiledCoupledQP(CoupledQP):
         )  # fmt: skip
         if settled:
             _SUMMARY(s.P, s.W, s.off, pre.q, acc, s.out, ctl.progress.state, True)
-            rec = s._settled(pre.q, t0, pre.k, task, j.outcome)
-        else:
-            s._sync_path()
-            lateral = float((s.seen if s.P[kstep.MEASURED] else s.truth)[kg.LAT])
-            rec = s._command(lateral, bool(s.pp[10]), t0, t_geo, solve_s, perf_counter())
-            rec.margin = pre.margin
-            rec.margins = s._margin_map(rec.margin)
-            rec.breaches = pre.breaches
-            rec = s._closed(pre.q, rec, pre.k, t0)
-        self._records[i] = rec
+            self._settled(i, pre.q, pre.k, t0, j.outcome)
+            return
+        s.outcome = j.outcome
+        s._sync_path()
+        lateral = float((s.seen if s.P[kstep.MEASURED] else s.truth)[kg.LAT])
+        rec = s._command(lateral, bool(s.pp[10]), t0, t_geo, solve_s, perf_counter())
+        rec.margin = pre.margin
+        rec.margins = s._margin_map(rec.margin)
+        rec.breaches = pre.breaches
+        self._records[i] = s._closed(pre.q, rec, pre.k, t0)
 
     def _stop_all(  # type: ignore[override]
         self,

@@ -20,10 +20,19 @@ from qpucm.kernels.jit import Bound, typed_list
 
 _EQUALITY = 5  # DAQP's sense of an equality row (ACTIVE | IMMUTABLE), as DAQPModel sets it
 
-# the kernels whose argument types are the same for every instrument: one binding each
-_FIRST = Bound(kjoint.first)
-_AGAIN = Bound(kjoint.again)
-_EACH = Bound(kjoint.each)
+
+class JointKernels:
+    """The kernels of :mod:`qpucm.kernels.joint_qp` bound to one joint problem's argument
+    types (:class:`~qpucm.kernels.jit.Bound`): the instruments' robots enter them (a typed
+    list's type is its tuples'), so a process that runs coupled scenarios of other robots
+    binds each on its own."""
+
+    __slots__ = ("first", "again", "each", "begin_all", "step")
+
+    def __init__(self) -> None:
+        self.first, self.again = Bound(kjoint.first), Bound(kjoint.again)
+        self.each = Bound(kjoint.each)
+        self.begin_all, self.step = Bound(kjoint.begin_all), Bound(kjoint.step)
 
 
 @dataclass
@@ -43,6 +52,7 @@ class JointProblem:
     bad_block: int = 0  # the block whose correction was not finite (BAD_ROUND)
 
     def __post_init__(self) -> None:
+        self.kernels = JointKernels()
         senses: list[bool] = []
         cols, rows, boxes, col, row = [], [], [], 0, 0
         for s in self.steps:
@@ -64,7 +74,7 @@ class JointProblem:
         )  # fmt: skip
         ws, tol = sv.ws, self.tolerance
         joint = (sv.f, sv.A, sv.upper, sv.lower, sv.x, sv.n_box, ws.fn, ws.mem, ws.settings,
-                 ws.acc, tol)  # fmt: skip
+                 ws.acc, tol, self.pair_rows.start)  # fmt: skip
         self._first = (blocks, *ints, sv.H, *joint)
         #: each instrument's configuration, as its kernels read it (a buffer of their own)
         self.q = [np.zeros(s.q_shape) for s in self.steps]
@@ -93,7 +103,7 @@ class JointProblem:
         block loaded first): returns NOT_FOUND, SETTLED, UNSETTLED or BAD_ROUND
         (``outcome``: the last accepted solve, or the failed one); each instrument's
         ``best`` and twist are set."""
-        got = int(_FIRST(*self._first, refinements, corrections, self.out))
+        got = int(self.kernels.first(*self._first, refinements, corrections, self.out))
         if got != kjoint.NEEDS_ROUNDS:
             self._outcome(got != kstep.NOT_FOUND)
             return got
@@ -105,9 +115,9 @@ class JointProblem:
                 self._outcome(True)
                 return kstep.BAD_ROUND
             settled = all(g == kstep.SETTLED_ROUND for g in done)
-            if settled or not _AGAIN(*self._again, refinements, self.out):
+            if settled or not self.kernels.again(*self._again, refinements, self.out):
                 break
-        _EACH(*self._each, kstep.RECORD, True)
+        self.kernels.each(*self._each, kstep.RECORD, True)
         self._outcome(True)
         return kstep.SETTLED if settled else kstep.UNSETTLED
 
@@ -130,7 +140,8 @@ def _begins(steps: list[CompiledStep], qs: list[Array]) -> Any:
     for s, q in zip(steps, qs, strict=True):
         sv, ws = s.solver, s.solver.ws
         items.append((s.P, s.W, s.off, q, s.legs, s.st, *s.path_args, s.plug, s.pio, sv.H,
-                      sv.f, sv.A, sv.upper, sv.lower, ws.fn, ws.mem, ws.acc))  # fmt: skip
+                      sv.f, sv.A, sv.upper, sv.lower, ws.fn, ws.mem, ws.acc, s.out,
+                      s.ctl.progress.state))  # fmt: skip
     try:
         return typed_list(items)
     except Exception:  # noqa: BLE001 - numba's typing error: the tuples' types differ

@@ -55,7 +55,7 @@ Arr = np.ndarray  # the kernels' arrays (float64, C order), for short signatures
 # python_rows.PythonRows`): the kinematics and the monitor, then the problem and its solves;
 # then FULL without its solves, for another solver (one call before the backend's solves)
 FULL, MONITOR, BUILD, SOLVE, SENSE, BUILD_SOLVE, SENSE_BUILD = 0, 1, 2, 3, 4, 5, 6
-ACCEPT, ACCEPT_REFINE, SETTLE, FORGET, RECORD, CHECK = range(6)  # post's operations
+ACCEPT, ACCEPT_REFINE, SETTLE, FORGET, RECORD, CHECK, KEEP, KEEP_REFINE = range(8)  # post's ops
 MOTION, ROUND, ROUND_RECORD, ROUND_ALL = 0, 1, 2, 3  # correct's operations
 UNSETTLED_ROUND, SETTLED_ROUND, BAD_CORRECTION = 0, 1, 2  # its results (or -a motion's status)
 
@@ -238,13 +238,14 @@ def post(
 ) -> float:  # fmt: skip
     """After a solve. :data:`ACCEPT`/:data:`ACCEPT_REFINE`: the residual of ``x`` (row units;
     +inf when not finite); within tolerance, ``best = x`` and, to refine, the next linear
-    term ``f = c - low @ x``. :data:`SETTLE`: 1.0 when the rows need correcting for ``best``
-    (always with a correcting plug-in, ``P[PLUG_CORR]``, as
-    :func:`qpucm.qp.corrections.correctable` says), else 0.0 and the step settles: the
-    history forgotten, its twist taken (:func:`step_twist`). :data:`CHECK`: SETTLE's answer
-    alone (a coupled step settles when no instrument needs a correction:
-    :mod:`qpucm.instruments.compiled_coupled`). :data:`FORGET`/:data:`RECORD`: the mismatch
-    history (:class:`qpucm.qp.corrections.MismatchHistory`)."""
+    term ``f = c - low @ x``. :data:`KEEP`/:data:`KEEP_REFINE`: the same, returning 0.0, for
+    an ``x`` whose residual (a joint one) the caller found within tolerance. :data:`SETTLE`:
+    1.0 when the rows need correcting for ``best`` (always with a correcting plug-in,
+    ``P[PLUG_CORR]``, as :func:`qpucm.qp.corrections.correctable` says), else 0.0 and the
+    step settles: the history forgotten, its twist taken (:func:`step_twist`). :data:`CHECK`:
+    SETTLE's answer alone (a coupled step settles when no instrument needs a correction).
+    :data:`FORGET`/:data:`RECORD`: the mismatch history
+    (:class:`qpucm.qp.corrections.MismatchHistory`)."""
     nv = int(P[NV])
     if op == SETTLE or op == CHECK:
         needs = P[PLUG_CORR] != 0.0
@@ -261,16 +262,17 @@ def post(
     if op == FORGET or op == RECORD:
         record_history(W, off, op == RECORD)
         return 0.0
-    n_box = nv if P[BOX] != 0.0 else 0
-    res = kq.residual(A, upper, lower, n_box, x)
-    if res <= P[RES_TOL]:
-        _v(W, off, O_BEST, nv)[:] = x
-        if op == ACCEPT_REFINE:  # c - low x, low x summed in order (linalg.mat_vec)
-            c, low = _v(W, off, O_C, nv), _m(W, off, O_LOW, nv, nv)
-            pulled = scratch(CAPACITY)[:nv] if nv <= CAPACITY else np.empty(nv)
-            mat_vec(low, x, pulled)
-            for i in range(nv):
-                f[i] = c[i] - pulled[i]
+    keep = op == KEEP or op == KEEP_REFINE
+    res = 0.0 if keep else kq.residual(A, upper, lower, nv if P[BOX] != 0.0 else 0, x)
+    if not res <= P[RES_TOL]:  # NaN too
+        return res
+    _v(W, off, O_BEST, nv)[:] = x
+    if op == ACCEPT_REFINE or op == KEEP_REFINE:  # c - low x, low x summed in order
+        c, low = _v(W, off, O_C, nv), _m(W, off, O_LOW, nv, nv)
+        pulled = scratch(CAPACITY)[:nv] if nv <= CAPACITY else np.empty(nv)
+        mat_vec(low, x, pulled)
+        for i in range(nv):
+            f[i] = c[i] - pulled[i]
     return res
 
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from qpucm.kernels import geometry as kg
 from qpucm.kernels.geometry import CP, D_, LAT, R_, THALES, lateral_jacobian, plane_basis
-from qpucm.kernels.jit import njit
+from qpucm.kernels.jit import inline, njit
 from qpucm.kernels.linalg import gram_into, mat_mul, mat_vec, singular_range
 from qpucm.kernels.stack_arrays import CAPACITY, scratch, scratch2
 
@@ -307,33 +307,53 @@ def residual(
     """Worst violation (row units) of ``lower <= [I; A] x <= upper`` (the first ``n_box``
     rows are the box), floored at 0, +inf for a non-finite x
     (:meth:`qpucm.solvers.QPProblem.residual`)."""
-    n = x.shape[0]
+    worst = box_violation(upper, lower, n_box, x)
+    if worst == math.inf:
+        return worst
+    worst = row_violation(A, x, lower[n_box:], upper[n_box:], worst)
+    return worst if worst > 0.0 else 0.0
+
+
+@inline
+def box_violation(upper: Arr, lower: Arr, n_box: int, x: Arr) -> float:
+    """The worst violation of the box ``lower[:n_box] <= x <= upper[:n_box]``, floored at 0;
+    +inf for a non-finite x (:func:`residual`'s first rows)."""
     total = 0.0
-    for j in range(n):
+    for j in range(x.shape[0]):
         total += x[j]
     if not math.isfinite(total):
         return math.inf
     worst = 0.0
     for j in range(n_box):
         worst = max(worst, lower[j] - x[j], x[j] - upper[j])
-    worst = row_violation(A, x, lower[n_box:], upper[n_box:], worst)
-    return worst if worst > 0.0 else 0.0
+    return worst
 
 
 @njit
 def row_violation(A: Arr, x: Arr, lower: Arr, upper: Arr, worst: float) -> float:
     """``max(worst, A x - upper, lower - A x)`` over the rows of ``A`` (k, n) at ``x`` (n,),
     a lower bound of -inf skipped: :func:`residual`'s rows and
-    :meth:`qpucm.solvers.QPProblem.residual`'s (``A x`` by :func:`qpucm.kernels.linalg.
-    mat_vec`, the loops of ``linalg.dot``)."""
-    k = A.shape[0]
-    Ax = scratch(CAPACITY)[:k] if k <= CAPACITY else np.empty(k)
-    mat_vec(A, x, Ax)
-    for i in range(k):
-        worst = max(worst, Ax[i] - upper[i])
+    :meth:`qpucm.solvers.QPProblem.residual`'s (:func:`block_violation` over all of A)."""
+    return block_violation(A, x, lower, upper, worst, 0, A.shape[0], 0, A.shape[1])
+
+
+@inline
+def block_violation(
+    A: Arr, x: Arr, lower: Arr, upper: Arr, worst: float, r0: int, r1: int, c0: int, c1: int
+) -> float:
+    """:func:`row_violation` over rows ``r0:r1`` of ``A``, each product over its columns
+    ``c0:c1`` alone (each row's ``A x`` summed over them in order, the loops of
+    :func:`qpucm.kernels.linalg.mat_vec`): the other columns of those rows must hold zeros,
+    whose products would add nothing (a joint problem's block:
+    :func:`qpucm.kernels.joint_qp.residual`)."""
+    for i in range(r0, r1):
+        ax = 0.0
+        for j in range(c0, c1):
+            ax += A[i, j] * x[j]
+        worst = max(worst, ax - upper[i])
         lo = lower[i]
         if lo > -np.inf:
-            worst = max(worst, lo - Ax[i])
+            worst = max(worst, lo - ax)
     return worst
 
 

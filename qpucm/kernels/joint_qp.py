@@ -12,8 +12,8 @@ unboxing at every call); with ``cols``,
 first row of the joint rows after the joint box, its own box's size). The joint problem is
 ``lower <= [I; A] x <= upper`` (the joint box first, ``n_box`` rows), solved by DAQP's C
 functions on the workspace ``fn``, ``mem``, ``settings``, ``acc`` (:mod:`qpucm.kernels.daqp_c`).
-``out`` (6,): the last accepted solve's exit flag, iterations and residual, then the last
-failed one's.
+``at``: the first pair row of ``A``, after every block's rows. ``out`` (6,): the last accepted
+solve's exit flag, iterations and residual, then the last failed one's.
 """
 
 from __future__ import annotations
@@ -23,7 +23,8 @@ import numpy as np
 from qpucm.kernels import control_step as kstep
 from qpucm.kernels import daqp_c, tool_pairs
 from qpucm.kernels import inside_qp as kq
-from qpucm.kernels.jit import njit
+from qpucm.kernels.jit import inline, njit
+from qpucm.kernels.step_layout import O_J, O_P, O_PM, O_R, O_RM, _m, _v
 
 # the results of first (solve_step's, and NEEDS_ROUNDS for the rounds Python runs)
 NOT_FOUND, SETTLED, NEEDS_ROUNDS = kstep.NOT_FOUND, kstep.SETTLED, kstep.NEEDS_ROUNDS
@@ -55,7 +56,7 @@ def load(H, f, A, upper, lower, blocks, cols, rows, n_box, box) -> None:
 def load_bounds(upper, lower, blocks, rows, n_box, box) -> None:
     """Every block's row bounds into the joint problem (after the joint box, ``box`` rows)."""
     for b in range(len(blocks)):
-        ub, lb = blocks[b][7], blocks[b][8]
+        _, _, _, _, _, _, _, ub, lb, _ = blocks[b]
         nb, r0 = n_box[b], box + rows[b]
         for i in range(ub.shape[0] - nb):
             upper[r0 + i], lower[r0 + i] = ub[nb + i], lb[nb + i]
@@ -68,26 +69,45 @@ def _post(block, op: int) -> float:
 
 
 @njit
+def residual(A, upper, lower, box, x, cols, rows, at) -> float:
+    """:func:`qpucm.kernels.inside_qp.residual` of the joint problem with fewer products: each
+    block's rows over its own columns (from ``cols[b]``; the others hold zeros), the pair rows
+    (from row ``at``) over all; the dense one exactly (==, tests/test_joint_residual.py)."""
+    worst = kq.box_violation(upper, lower, box, x)
+    if worst == np.inf:
+        return worst
+    n, nb = x.shape[0], cols.shape[0]
+    lo, up = lower[box:], upper[box:]
+    for b in range(nb):
+        c1, r1 = (cols[b + 1], rows[b + 1]) if b + 1 < nb else (n, at)
+        worst = kq.block_violation(A, x, lo, up, worst, rows[b], r1, cols[b], c1)
+    worst = kq.block_violation(A, x, lo, up, worst, at, A.shape[0], 0, n)
+    return worst if worst > 0.0 else 0.0
+
+
+@njit
 def accepted(
-    blocks, cols, f, A, upper, lower, x, box, fn, mem, settings, acc, tol, changed, refine, out
-) -> bool:
+    blocks, cols, rows, f, A, upper, lower, x, box, fn, mem, settings, acc, tol, at, changed,
+    refine, out,
+) -> bool:  # fmt: skip
     """One joint solve after ``changed`` data (daqp_c.ALL, F_ONLY, BOUNDS), kept when its
     residual on the joint rows is within ``tol`` (row units). That residual is every block's
     and every pair row's worst (a block's rows hold zeros in the other columns, which add
-    nothing to their products), so a kept solve is kept by every instrument's ``post`` (which
-    sets its ``best`` and, to ``refine``, its next linear term, copied into the joint ``f``)."""
+    nothing to their products), so every instrument keeps it (``post``'s KEEP, which does not
+    compute its block's residual again: it sets its ``best`` and, to ``refine``, its next
+    linear term, copied into the joint ``f``)."""
     flag = daqp_c.solve(fn, mem, settings, acc, changed)
     iterations = float(mem[daqp_c.M_ITER])
     if flag <= 0:
         out[FAIL_FLAG], out[FAIL_ITER], out[FAIL_RES] = flag, iterations, np.inf
         return False
-    res = kq.residual(A, upper, lower, box, x)
+    res = residual(A, upper, lower, box, x, cols, rows, at)
     if res > tol:
         if np.isinf(res):
             daqp_c.drop(fn, mem)
         out[FAIL_FLAG], out[FAIL_ITER], out[FAIL_RES] = flag, iterations, res
         return False
-    op = kstep.ACCEPT_REFINE if refine else kstep.ACCEPT
+    op = kstep.KEEP_REFINE if refine else kstep.KEEP
     for b in range(len(blocks)):
         block = blocks[b]
         xb, fb, c0 = block[3], block[4], cols[b]
@@ -103,17 +123,17 @@ def accepted(
 
 @njit
 def group(
-    blocks, cols, f, A, upper, lower, x, box, fn, mem, settings, acc, tol, changed,
+    blocks, cols, rows, f, A, upper, lower, x, box, fn, mem, settings, acc, tol, at, changed,
     refinements, out,
 ) -> bool:  # fmt: skip
     """A joint solve and its ``refinements`` (:func:`qpucm.kernels.control_step.group`):
     True when the first was accepted."""
-    if not accepted(blocks, cols, f, A, upper, lower, x, box, fn, mem, settings, acc, tol,
-                    changed, refinements > 0, out):  # fmt: skip
+    if not accepted(blocks, cols, rows, f, A, upper, lower, x, box, fn, mem, settings, acc,
+                    tol, at, changed, refinements > 0, out):  # fmt: skip
         return False
     for i in range(refinements):
-        if not accepted(blocks, cols, f, A, upper, lower, x, box, fn, mem, settings, acc, tol,
-                        daqp_c.F_ONLY, i < refinements - 1, out):  # fmt: skip
+        if not accepted(blocks, cols, rows, f, A, upper, lower, x, box, fn, mem, settings,
+                        acc, tol, at, daqp_c.F_ONLY, i < refinements - 1, out):  # fmt: skip
             break
     return True
 
@@ -123,14 +143,15 @@ def each(blocks, op, twist) -> None:
     """Every instrument's ``post`` with ``op`` (FORGET, RECORD) and, with ``twist``, its
     step's twist (:func:`qpucm.kernels.control_step.step_twist`)."""
     for b in range(len(blocks)):
-        _post(blocks[b], op)
+        block = blocks[b]
+        _post(block, op)
         if twist:
-            kstep.step_twist(blocks[b][0], blocks[b][1], blocks[b][2])
+            kstep.step_twist(block[0], block[1], block[2])
 
 
 @njit
 def first(
-    blocks, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem, settings, acc, tol,
+    blocks, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem, settings, acc, tol, at,
     refinements, corrections, out,
 ) -> int:  # fmt: skip
     """The step's first solves: the blocks loaded, the solve and its refinements, then
@@ -138,8 +159,8 @@ def first(
     taken), NEEDS_ROUNDS (the caller runs the correction rounds) or NOT_FOUND."""
     acc[daqp_c.ACC_SECONDS] = acc[daqp_c.ACC_SOLVES] = acc[daqp_c.ACC_ITERS] = 0.0
     load(H, f, A, upper, lower, blocks, cols, rows, n_box, box)
-    if not group(blocks, cols, f, A, upper, lower, x, box, fn, mem, settings, acc, tol,
-                 daqp_c.ALL, refinements, out):  # fmt: skip
+    if not group(blocks, cols, rows, f, A, upper, lower, x, box, fn, mem, settings, acc, tol,
+                 at, daqp_c.ALL, refinements, out):  # fmt: skip
         each(blocks, kstep.FORGET, False)
         return NOT_FOUND
     needs = False
@@ -154,7 +175,7 @@ def first(
 
 @njit
 def again(
-    blocks, cols, rows, n_box, f, A, upper, lower, x, box, fn, mem, settings, acc, tol,
+    blocks, cols, rows, n_box, f, A, upper, lower, x, box, fn, mem, settings, acc, tol, at,
     refinements, out,
 ) -> bool:  # fmt: skip
     """After a round that did not settle: every block's linear term back to its unrefined
@@ -165,8 +186,8 @@ def again(
             fb[i] = cb[i]
             f[c0 + i] = cb[i]
     load_bounds(upper, lower, blocks, rows, n_box, box)
-    return group(blocks, cols, f, A, upper, lower, x, box, fn, mem, settings, acc, tol,
-                 daqp_c.BOUNDS, refinements, out)  # fmt: skip
+    return group(blocks, cols, rows, f, A, upper, lower, x, box, fn, mem, settings, acc, tol,
+                 at, daqp_c.BOUNDS, refinements, out)  # fmt: skip
 
 
 @njit
@@ -175,12 +196,15 @@ def begin_all(begins, modes, codes) -> int:
     int64: SENSE_BUILD, or MONITOR after a failed kinematics), as its own step's call makes
     it (its solves' counts zeroed, ``acc[ACC_BEGUN]`` its end): ``begins`` holds one tuple an
     instrument, ``(P, W, off, q, legs, st, table, data, state, composite, plug, pio, H, f, A,
-    upper, lower, fn, mem, acc)``, the inputs already in its P. Each code goes to ``codes``;
-    returns their OR (0: nothing flagged, every problem built)."""
+    upper, lower, fn, mem, acc, out, watch)``, the inputs already in its P (``out`` and
+    ``watch``, its step's outcome and progress watch, are read by :func:`rounds` and
+    :func:`summaries`: one list an instrument, as each list argument costs its unboxing at
+    every call). Each code goes to ``codes``; returns their OR (0: nothing flagged, every
+    problem built)."""
     flagged = 0
     for b in range(len(begins)):
         (P, W, off, q, legs, st, table, data, state, composite, plug, pio, H, f, A, upper,
-         lower, fn, mem, acc) = begins[b]  # fmt: skip
+         lower, fn, mem, acc, _, _) = begins[b]  # fmt: skip
         acc[daqp_c.ACC_SOLVES] = acc[daqp_c.ACC_ITERS] = 0.0
         code = kstep.begin(P, W, off, q, legs, st, table, data, state, composite, plug, pio,
                            H, f, A, upper, lower, modes[b])  # fmt: skip
@@ -196,19 +220,19 @@ FLAGGED, TOUCH = 100, 101
 
 
 @njit
-def rounds(blocks, corrects, cols, rows, n_box, f, A, upper, lower, x, box, fn, mem, settings,
-           acc, tol, refinements, corrections, out, bad) -> int:  # fmt: skip
+def rounds(blocks, begins, cols, rows, n_box, f, A, upper, lower, x, box, fn, mem, settings,
+           acc, tol, at, refinements, corrections, out, bad) -> int:  # fmt: skip
     """The correction rounds after :func:`first` said NEEDS_ROUNDS, for robots whose motion
     the kernels compute (:func:`qpucm.kernels.control_step.correct` on each instrument's
-    ``corrects`` tuple, ``(P, W, off, q, legs, st, plug, pio, upper, lower, acc, out,
-    watch)``): every instrument's rows corrected (ROUND_ALL) until all settle, then every
-    history recorded and every twist taken. SETTLED, UNSETTLED, or MOTION_FAILED and
-    BAD_ROUND with the instrument's block in ``bad[0]``."""
+    ``begins`` tuple, :func:`begin_all`'s): every instrument's rows corrected (ROUND_ALL)
+    until all settle, then every history recorded and every twist taken. SETTLED,
+    UNSETTLED, or MOTION_FAILED and BAD_ROUND with the instrument's block in ``bad[0]``."""
     settled = False
     for _ in range(corrections):
         settled = True
-        for b in range(len(corrects)):
-            (P, W, off, q, legs, st, plug, pio, up, lo, acc_b, out_b, watch) = corrects[b]
+        for b in range(len(begins)):
+            (P, W, off, q, legs, st, _, _, _, _, plug, pio, _, _, _, up, lo, _, _, acc_b, out_b,
+             watch) = begins[b]  # fmt: skip
             got = kstep.correct(P, W, off, q, legs, st, plug, pio, up, lo, acc_b, out_b, watch,
                                 kstep.ROUND_ALL)  # fmt: skip
             if got < 0 or got == kstep.BAD_CORRECTION:
@@ -216,27 +240,35 @@ def rounds(blocks, corrects, cols, rows, n_box, f, A, upper, lower, x, box, fn, 
                 return kstep.MOTION_FAILED if got < 0 else kstep.BAD_ROUND
             settled = settled and got == kstep.SETTLED_ROUND
         if settled or not again(blocks, cols, rows, n_box, f, A, upper, lower, x, box, fn, mem,
-                                settings, acc, tol, refinements, out):  # fmt: skip
+                                settings, acc, tol, at, refinements, out):  # fmt: skip
             break
     each(blocks, kstep.RECORD, True)
     return SETTLED if settled else kstep.UNSETTLED
 
 
+@inline
+def _seen(block):  # type: ignore[no-untyped-def]
+    """A block's instrument as its step sees it: R (3, 3), p (3,) (world <- R_e: the measured
+    pose when ``P[MEASURED]``, else the pose at q) and its body Jacobian J (6, nv), views of
+    its step's W."""
+    P, W, off = block[0], block[1], block[2]
+    measured = P[kstep.MEASURED] != 0.0
+    R = _m(W, off, O_RM if measured else O_R, 3, 3)
+    p = _v(W, off, O_PM if measured else O_P, 3)
+    return R, p, _m(W, off, O_J, 6, int(P[kstep.NV]))
+
+
 @njit
-def pair_rows(poses, pairs, cols, A, upper, at, box, dt) -> bool:
+def pair_rows(blocks, pairs, cols, A, upper, at, box, dt) -> bool:
     """The pair rows of straight tools from row ``at`` of ``A`` (after the joint box, ``box``
     rows): ``pairs`` (n, 8) holds each pair's instruments a, b (their blocks), lengths and
-    diameters (m), gain eta (1/s) and clearance (m); ``poses`` one tuple an instrument,
-    ``(R, p, Rm, pm, J, P)`` (its pose at q, the measured one, read when ``P[MEASURED]``,
-    and its body Jacobian). False when a pair's centre lines touch (its normal is Python's)."""
+    diameters (m), gain eta (1/s) and clearance (m); each instrument's pose and Jacobian are
+    its step's (:func:`_seen`). False when a pair's centre lines touch (its normal is
+    Python's)."""
     for j in range(pairs.shape[0]):
         a, b = int(pairs[j, 0]), int(pairs[j, 1])
-        Ra, pa, Rma, pma, Ja, Pa = poses[a]
-        Rb, pb, Rmb, pmb, Jb, Pb = poses[b]
-        if Pa[kstep.MEASURED] != 0.0:
-            Ra, pa = Rma, pma
-        if Pb[kstep.MEASURED] != 0.0:
-            Rb, pb = Rmb, pmb
+        Ra, pa, Ja = _seen(blocks[a])
+        Rb, pb, Jb = _seen(blocks[b])
         row_a, row_b = np.zeros(Ja.shape[1]), np.zeros(Jb.shape[1])
         v, _ = tool_pairs.straight_pair_row(
             Ra, pa, pairs[j, 2], pairs[j, 3], Ja, Rb, pb, pairs[j, 4], pairs[j, 5], Jb,
@@ -255,9 +287,9 @@ def pair_rows(poses, pairs, cols, A, upper, at, box, dt) -> bool:
 
 
 @njit
-def step(begins, modes, codes, poses, pairs, corrects, blocks, cols, rows, n_box, H, f, A,
-         upper, lower, x, box, fn, mem, settings, acc, tol, at, dt, refinements, corrections,
-         out, bad) -> int:  # fmt: skip
+def step(begins, modes, codes, pairs, blocks, cols, rows, n_box, H, f, A, upper, lower, x, box,
+         fn, mem, settings, acc, tol, at, dt, refinements, corrections, out,
+         bad) -> int:  # fmt: skip
     """A coupled step of instruments whose kinematics are the kernels', every pair of straight
     tools, in one call: every instrument's begin (:func:`begin_all`), the pair rows
     (:func:`pair_rows`, from row ``at``), the first solves, the correction rounds and, when
@@ -265,25 +297,25 @@ def step(begins, modes, codes, poses, pairs, corrects, blocks, cols, rows, n_box
     TOUCH (the caller goes on from there), or solve_step's result."""
     if begin_all(begins, modes, codes) != 0:
         return FLAGGED
-    if not pair_rows(poses, pairs, cols, A, upper, at, box, dt):
+    if not pair_rows(blocks, pairs, cols, A, upper, at, box, dt):
         return TOUCH
     got = first(blocks, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem, settings,
-                acc, tol, refinements, corrections, out)  # fmt: skip
+                acc, tol, at, refinements, corrections, out)  # fmt: skip
     if got == NEEDS_ROUNDS:
-        got = rounds(blocks, corrects, cols, rows, n_box, f, A, upper, lower, x, box, fn, mem,
-                     settings, acc, tol, refinements, corrections, out, bad)  # fmt: skip
+        got = rounds(blocks, begins, cols, rows, n_box, f, A, upper, lower, x, box, fn, mem,
+                     settings, acc, tol, at, refinements, corrections, out, bad)  # fmt: skip
     if got == SETTLED:
-        summaries(corrects, acc)
+        summaries(begins, acc)
     return got
 
 
 @njit
-def summaries(corrects, acc) -> None:
+def summaries(begins, acc) -> None:
     """Every instrument's record figures and progress count of a settled step
     (:func:`qpucm.kernels.control_step.summary`), with the joint solves' seconds, count and
-    iterations in its ``acc``."""
-    for b in range(len(corrects)):
-        P, W, off, q, _, _, _, _, _, _, acc_b, out_b, watch = corrects[b]
+    iterations in its ``acc`` (``begins``: :func:`begin_all`'s)."""
+    for b in range(len(begins)):
+        P, W, off, q, _, _, _, _, _, _, _, _, _, _, _, _, _, _, _, acc_b, out_b, watch = begins[b]
         acc_b[daqp_c.ACC_SECONDS] = acc[daqp_c.ACC_SECONDS]
         acc_b[daqp_c.ACC_SOLVES] = acc[daqp_c.ACC_SOLVES]
         acc_b[daqp_c.ACC_ITERS] = acc[daqp_c.ACC_ITERS]
