@@ -142,6 +142,7 @@ class CompiledCoupledQP(CoupledQP):
         ]
         self._joints: dict[tuple[int, ...], JointProblem] = {}
         self._pending: dict[int, _Start] = {}  # a fused step's starts, when it did not settle
+        self._last_joint: tuple[list[int], JointProblem | None] = ([], None)
 
     def reset(self) -> None:
         super().reset()
@@ -240,16 +241,19 @@ class CompiledCoupledQP(CoupledQP):
     ) -> int | None:
         """The step in one kernel call (:func:`qpucm.kernels.joint_qp.step`): solve_step's
         result, or None when the kernel handed the step back after the begins (a flag,
-        graded here; touching centre lines). A settled step's records are made here (the
-        kernels wrote every summary: :meth:`_settled`); any other result leaves the starts
-        in ``_pending``."""
+        graded here; touching centre lines). A settled step's records are made here, from
+        the summaries the kernels wrote (:meth:`CompiledStep._settled`); any other result
+        leaves the starts in ``_pending``."""
         pre = [self._inputs(i, held[i], joint.q[n]) for n, i in enumerate(moving)]
         assert joint.fused is not None
         got = int(joint.kernels.step(*joint.fused))
-        if got == kstep.SETTLED:
-            joint._outcome(True)
+        if got == kstep.SETTLED:  # the joint solve's outcome is in every summary
             for i, (k, q, _) in zip(moving, pre, strict=True):
-                self._settled(i, q, k, t0, joint.outcome)
+                s = self.steps[i]
+                assert s is not None
+                task = s.ctl.path_task
+                assert task is not None
+                self._records[i] = s._settled(q, t0, k, task, None)
                 self._q[i] = held[i].q
             return got
         if got == kjoint.FLAGGED:
@@ -281,19 +285,22 @@ class CompiledCoupledQP(CoupledQP):
         """Instrument ``i``'s step counted, its configuration copied into ``q`` (its kernels'
         buffer), its measured pose and its step's inputs written to its kernels' data;
         (its step number, ``q``, why its kinematics failed (an EXTERNAL robot's) or "")."""
-        s = self._step(i)
+        s = self.steps[i]
+        assert s is not None  # a moving instrument's
         ctl = s.ctl
-        k = ctl.steps
-        ctl.steps, ctl.clock_s = k + 1, k * ctl.dt
+        k, dt = ctl.steps, ctl.dt
+        t = k * dt
+        ctl.steps, ctl.clock_s = k + 1, t
         q[:] = h.q
+        measured = 0.0
         if h.measured is not None:
             s.Rm[:, :], s.pm[:] = h.measured.R, h.measured.p
+            measured = 1.0
         task = ctl.path_task
         assert task is not None  # the inside phase has a path
-        measured = 0.0 if h.measured is None else 1.0
-        s._inputs = inputs = (ctl.dt, spacefab.COND_MAX, k * ctl.dt, measured, task.s)
+        s._inputs = (dt, spacefab.COND_MAX, t, measured, task.s)
         P = s.P  # as the step kernel writes them before its begin
-        P[kstep.DT], P[kstep.COND_MAX], P[kstep.T_NOW], P[kstep.MEASURED] = inputs[:4]
+        P[kstep.DT], P[kstep.COND_MAX], P[kstep.T_NOW], P[kstep.MEASURED] = s._inputs[:4]
         P[s.off[kstep.O_LAW]] = task.s
         s._python_why = s._stop_status = ""
         return k, q, s._external_kinematics(q) if s._external else ""
@@ -359,6 +366,9 @@ class CompiledCoupledQP(CoupledQP):
         return "", ""
 
     def _joint(self, moving: list[int]) -> JointProblem:
+        last_moving, last = self._last_joint
+        if moving == last_moving and last is not None:  # the usual step: as the last one
+            return last
         key = tuple(moving)
         got = self._joints.get(key)
         if got is None:
@@ -366,6 +376,7 @@ class CompiledCoupledQP(CoupledQP):
             got = JointProblem(steps, len(self.pairs), self.options.residual_tolerance)
             got.fused = self._fusable(got, moving)
             self._joints[key] = got
+        self._last_joint = (moving, got)
         return got
 
     def _fusable(self, joint: JointProblem, moving: list[int]) -> tuple[Any, ...] | None:

@@ -305,17 +305,23 @@ def step(begins, modes, codes, pairs, blocks, cols, rows, n_box, H, f, A, upper,
         got = rounds(blocks, begins, cols, rows, n_box, f, A, upper, lower, x, box, fn, mem,
                      settings, acc, tol, at, refinements, corrections, out, bad)  # fmt: skip
     if got == SETTLED:
-        summaries(begins, acc)
+        summaries(begins, acc, out)
     return got
 
 
 @njit
-def summaries(begins, acc) -> None:
+def summaries(begins, acc, out) -> None:
     """Every instrument's record figures and progress count of a settled step
     (:func:`qpucm.kernels.control_step.summary`), with the joint solves' seconds, count and
-    iterations in its ``acc`` (``begins``: :func:`begin_all`'s)."""
+    iterations in its ``acc`` and the last accepted joint solve's flag, iterations and
+    residual in its ``out`` (``begins``: :func:`begin_all`'s)."""
     for b in range(len(begins)):
         P, W, off, q, _, _, _, _, _, _, _, _, _, _, _, _, _, _, _, acc_b, out_b, watch = begins[b]
+        out_b[OUT_FLAG], out_b[OUT_ITER], out_b[OUT_RES] = (
+            out[OUT_FLAG],
+            out[OUT_ITER],
+            out[OUT_RES],
+        )
         acc_b[daqp_c.ACC_SECONDS] = acc[daqp_c.ACC_SECONDS]
         acc_b[daqp_c.ACC_SOLVES] = acc[daqp_c.ACC_SOLVES]
         acc_b[daqp_c.ACC_ITERS] = acc[daqp_c.ACC_ITERS]
