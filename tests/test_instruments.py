@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from qpucm.cli import main
-from qpucm.constraints.base import Margin
+from qpucm.constraints.base import Margin, Rows
 from qpucm.instruments.compiled_coupled import CompiledCoupledQP
 from qpucm.instruments.coupled import Held
 from qpucm.instruments.record import MultiRunRecord, multi_exit_status
@@ -319,3 +319,45 @@ def test_compare_runs_a_scenario_against_its_baselines(tmp_path, capsys):
     assert by_label["qp coupled"]["collision_steps"] == 0
     assert by_label["qp blind"]["collision_steps"] > 0
     assert "| endonasal-2 | qp coupled |" in capsys.readouterr().out
+
+
+class CorrectionTurnsBad:
+    """A user's inequality that never binds, whose own correction (``corrected``) returns a
+    bound that is not a number from its ``bad_from``-th call on."""
+
+    name = "organ"
+
+    def __init__(self, bad_from: int) -> None:
+        self.bad_from, self.calls = bad_from, 0
+
+    def rows(self, state):
+        return Rows("ineq", np.zeros((1, state.nx)), np.array([1e3]))
+
+    def margin(self, state):
+        return Margin(self.name, "height", 0.0, 1.0, 1.0, "m", "bound")
+
+    def corrected(self, rows, state, x, after):
+        self.calls += 1
+        if self.calls < self.bad_from:
+            return rows
+        return Rows("ineq", rows.M, np.array([math.nan]))
+
+
+def test_a_bad_correction_in_the_coupled_rounds_stops_every_instrument(monkeypatch):
+    """A correction round's rows are checked as the first build's are: a bound that is not a
+    number stops every instrument with the constraint's name, never an exception out of
+    the run (the reference coupled QP: the compiled one refuses plain-Python constraints)."""
+    bad = CorrectionTurnsBad(bad_from=30)
+    prepare = MultiRun._prepare
+
+    def with_organ(sc, mode, solver, extra):
+        first = not getattr(with_organ, "done", False)
+        with_organ.done = True
+        return prepare(sc, mode, solver, [*extra, bad] if first else extra)
+
+    monkeypatch.setattr(MultiRun, "_prepare", staticmethod(with_organ))
+    rec = MultiRun(load_multi_scenario("endonasal-2", ["qp.engine=reference"]), "coupled").run()
+    assert bad.calls >= 30  # its correction ran in the rounds, and turned bad
+    for name, run in rec.runs.items():
+        assert not run.completed, name
+        assert "left.organ" in run.reason and "holds nan" in run.reason, (name, run.reason)

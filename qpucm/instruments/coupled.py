@@ -119,18 +119,18 @@ class CoupledQP:
         done = {i: self.controllers[i]._advance_phase(starts[i].snap) for i in moving}
         t_geo = perf_counter()
         state = self._state(held, starts)
-        try:
+        before = self.stepper.counts()
+        try:  # the rows, and the solves with their correction rounds (which check theirs)
             tasks, constraints = self._problem(state, moving, done)
             rows = ConstraintRows.of(state, constraints)
+            t_rows = perf_counter() - t_geo
+            got = self._solve(state, held, tasks, rows)
         except GeometryError as err:
             self._stop_all(held, starts, str(err), "geometry", t0)
             return
-        except RowsError as err:
+        except RowsError as err:  # never dropped, never solved: every instrument stops
             self._stop_all(held, starts, f"{err} at step {k}; robot stopped", "bad rows", t0)
             return
-        t_rows = perf_counter() - t_geo
-        before = self.stepper.counts()
-        got = self._solve(state, held, tasks, rows)
         records = self._records_of(state, starts, done, got, t0, t_geo, t_rows)
         self._count(records, before)
         self._finish(held, starts, records, t0)
