@@ -165,3 +165,41 @@ def test_a_step_whose_pair_touches_goes_on_with_the_pairs_rows_from_python(monke
     monkeypatch.setattr(kjoint, "step", begins_then_touch)  # bound by each joint problem
     worst, steps, _ = lockstep(lambda over: load_multi_scenario("endonasal-2", [over]))
     assert steps > 300 and worst <= RELATIVE  # the pair's row binds in the tools' crossing
+
+
+def test_the_coupled_kernels_compile_while_the_run_is_built(monkeypatch):
+    """A compiled coupled run compiles (or loads) the joint kernels while it is built, in a
+    few coupled steps of a copy of it, not in its first step: the fused kernel is there for
+    its joint problem's argument types before any step. The dry run touches nothing of the
+    real run (the same commands as a run built without it); the reference coupled QP has
+    none."""
+    from qpucm.instruments import run as run_mod
+    from qpucm.kernels import joint_qp as kjoint
+    from qpucm.kernels.precompile import signature
+
+    kinds, steps = [], []
+
+    def spy(dry, kind):
+        kinds.append(kind)
+        dry()
+        return 0.0
+
+    real_step = MultiRun.step
+
+    def counted(self, k):
+        steps.append(k)
+        real_step(self, k)
+
+    monkeypatch.setattr(run_mod, "warm_up", spy)
+    monkeypatch.setattr(MultiRun, "step", counted)
+    MultiRun(load_multi_scenario("endonasal-2", ["qp.engine=reference"]), "coupled")
+    assert kinds == [] and steps == []
+    run = MultiRun(load_multi_scenario("endonasal-2"), "coupled")
+    assert [k[0] for k in kinds] == ["coupled"] and steps == [0, 1, 2]
+    joint = run.coupled._joint([0, 1])
+    assert signature(kjoint.step, joint.fused) in kjoint.step.overloads
+    warmed = run.run()
+    monkeypatch.setattr(run_mod, "warm_up", lambda dry, kind: 0.0)
+    cold = MultiRun(load_multi_scenario("endonasal-2"), "coupled").run()
+    for name in warmed.runs:
+        assert np.array_equal(warmed.runs[name].qdot_cmd, cold.runs[name].qdot_cmd), name

@@ -30,7 +30,9 @@ from qpucm.instruments.compiled_coupled import CompiledCoupledQP
 from qpucm.instruments.compiled_coupled import unsupported as coupled_unsupported
 from qpucm.instruments.coupled import CoupledQP, Held, Member
 from qpucm.instruments.record import MODES, MultiRunRecord, PairTrace
+from qpucm.kernels.warmup import warm_up
 from qpucm.robots import Drive
+from qpucm.scenarios.dry_run import DRY_STEPS, faithful_copy
 from qpucm.scenarios.runner import prepare, run_metadata
 from qpucm.sensing import make_sensor
 from qpucm.simulation.simulator import Loop, Progress, Sensor
@@ -78,7 +80,9 @@ def resolved_mode(ms: MultiScenario, mode: str | None = None) -> str:
 class MultiRun:
     """The pieces of one run: each instrument's controller, drive and loop, the pairs."""
 
-    def __init__(self, ms: MultiScenario, mode: str, solver: str | None = None) -> None:
+    def __init__(
+        self, ms: MultiScenario, mode: str, solver: str | None = None, *, dry: bool = False
+    ) -> None:
         self.ms, self.mode = ms, mode
         self.names = [inst.name for inst in ms.instruments]
         #: each instrument's camera (None: it sees its true pose), seeded from the scenario's
@@ -127,6 +131,8 @@ class MultiRun:
             for i, (c, d, n) in enumerate(zip(loop_ctrls, self.drives, self.names, strict=True))
         ]
         self._check_start()
+        if not dry:
+            self._warm_up_coupled(solver)
 
     def _loop_sensor(self, i: int) -> Sensor | None:
         """What instrument ``i``'s loop measures with: its camera, or, in the coupled mode
@@ -182,6 +188,42 @@ class MultiRun:
             m = self._margin(pair, state)
             if m.margin < -self.tolerance:
                 raise ConfigError("instruments.start", m.describe(None, self.tolerance))
+
+    def _warm_up_coupled(self, solver: str | None) -> None:
+        """The compiled coupled step's kernels compiled (or loaded from numba's cache) now,
+        not in the first step: :data:`~qpucm.scenarios.dry_run.DRY_STEPS` coupled steps of
+        a run built from a copy of the scenario, once per process and kind
+        (:func:`qpucm.kernels.warmup.warm_up`), as :func:`qpucm.scenarios.runner.prepare`
+        does for each instrument's own step. Nothing of this run is touched; a scenario that
+        cannot be copied is not warmed up (its kernels then compile in its first step)."""
+        if not isinstance(self.coupled, CompiledCoupledQP):
+            return
+
+        def dry() -> None:
+            try:
+                ms = faithful_copy(self.ms)
+            except Exception:  # noqa: BLE001 - a caller's object that cannot be copied
+                return
+            twin = MultiRun(ms, self.mode, solver, dry=True)
+            for k in range(DRY_STEPS):
+                if twin.ended:
+                    break
+                twin.step(k)
+
+        warm_up(dry, self._coupled_kind())
+
+    def _coupled_kind(self) -> tuple[Any, ...]:
+        """What the coupled kernels' argument types depend on (an over-fine key costs a
+        second dry run only): each instrument's robot, tool, path and extra constraints,
+        which instruments hold, and the pairs' kinds."""
+        per = tuple(
+            (type(c).__qualname__, type(c.robot).__qualname__, c.robot.name,
+             type(c.tool).__qualname__, type(inst.scenario.path).__qualname__,
+             tuple(type(x).__qualname__ for x in getattr(c, "extra_constraints", ())))
+            for c, inst in zip(self.controllers, self.ms.instruments, strict=True)
+        )  # fmt: skip
+        pairs = tuple(type(p.constraint).__qualname__ for p in self.pairs)
+        return ("coupled", per, tuple(self.holds), pairs)
 
     # -- the loop -------------------------------------------------------------------------
 
