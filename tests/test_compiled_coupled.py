@@ -203,3 +203,30 @@ def test_the_coupled_kernels_compile_while_the_run_is_built(monkeypatch):
     cold = MultiRun(load_multi_scenario("endonasal-2"), "coupled").run()
     for name in warmed.runs:
         assert np.array_equal(warmed.runs[name].qdot_cmd, cold.runs[name].qdot_cmd), name
+
+
+def test_the_joint_helpers_kernels_take_the_one_call_steps_own_argument_types():
+    """rounds and summaries, which the compile helper compiles while this process compiles
+    the one-call step's first part, are sent with the types the step passes them: each
+    argument has the type of the step's argument of its name (else the helper would compile
+    a specialisation no run calls, and this process would compile the real one itself)."""
+    import inspect
+
+    from qpucm.instruments.joint_problem import helper_jobs
+    from qpucm.kernels import joint_qp as kjoint
+    from qpucm.kernels.precompile import signature
+
+    run = MultiRun(load_multi_scenario("endonasal-2"), "coupled")
+    fused = run.coupled._joint([0, 1]).fused
+    assert fused is not None
+    of_step = dict(
+        zip(inspect.signature(kjoint.step.py_func).parameters, signature(kjoint.step, fused),
+            strict=True)
+    )  # fmt: skip
+    jobs = helper_jobs(fused)
+    assert [k for k, _ in jobs] == [kjoint.rounds, kjoint.summaries]
+    for kernel, args in jobs:
+        names = inspect.signature(kernel.py_func).parameters
+        types = dict(zip(names, signature(kernel, args), strict=True))
+        wrong = {n: (t, of_step.get(n)) for n, t in types.items() if t != of_step.get(n)}
+        assert not wrong, (kernel.__name__, wrong)

@@ -14,7 +14,7 @@ from qpucm.controllers.compiled import CompiledStep
 from qpucm.controllers.compiled_solver import DAQPModel, solve_outcome
 from qpucm.geometry.se3 import Array
 from qpucm.kernels import control_step as kstep
-from qpucm.kernels import daqp_c
+from qpucm.kernels import daqp_c, precompile
 from qpucm.kernels import joint_qp as kjoint
 from qpucm.kernels.jit import Bound, typed_list
 
@@ -146,3 +146,15 @@ def _begins(steps: list[CompiledStep], qs: list[Array]) -> Any:
         return typed_list(items)
     except Exception:  # noqa: BLE001 - numba's typing error: the tuples' types differ
         return None
+
+
+def helper_jobs(fused: tuple[Any, ...]) -> list[precompile.Call]:
+    """The kernels the one-call step's compile (:func:`qpucm.kernels.joint_qp.step`, on its
+    arguments ``fused``) reaches last, with the arguments it passes them, for the compile
+    helper (:mod:`qpucm.kernels.precompile`): ``rounds`` (and with it ``again``, ``group``
+    and ``each``) and ``summaries``."""
+    (begins, _, _, _, blocks, cols, rows, n_box, _, f, A, upper, lower, x, box, fn, mem,
+     settings, acc, tol, at, _, refinements, corrections, out, bad) = fused  # fmt: skip
+    rounds = (blocks, begins, cols, rows, n_box, f, A, upper, lower, x, box, fn, mem, settings,
+              acc, tol, at, refinements, corrections, out, bad)  # fmt: skip
+    return [(kjoint.rounds, rounds), (kjoint.summaries, (begins, acc, out))]

@@ -29,7 +29,10 @@ from qpucm.exceptions import ConfigError
 from qpucm.instruments.compiled_coupled import CompiledCoupledQP
 from qpucm.instruments.compiled_coupled import unsupported as coupled_unsupported
 from qpucm.instruments.coupled import CoupledQP, Held, Member
+from qpucm.instruments.joint_problem import helper_jobs
 from qpucm.instruments.record import MODES, MultiRunRecord, PairTrace
+from qpucm.kernels import joint_qp as kjoint
+from qpucm.kernels import precompile
 from qpucm.kernels.warmup import warm_up
 from qpucm.robots import Drive
 from qpucm.scenarios.dry_run import DRY_STEPS, faithful_copy
@@ -205,12 +208,31 @@ class MultiRun:
             except Exception:  # noqa: BLE001 - a caller's object that cannot be copied
                 return
             twin = MultiRun(ms, self.mode, solver, dry=True)
-            for k in range(DRY_STEPS):
-                if twin.ended:
-                    break
-                twin.step(k)
+            helper = self._joint_helper(twin)
+            try:
+                for k in range(DRY_STEPS):
+                    if twin.ended:
+                        break
+                    twin.step(k)
+            finally:
+                if helper is not None:
+                    helper.finish()
 
         warm_up(dry, self._coupled_kind())
+
+    @staticmethod
+    def _joint_helper(twin: MultiRun) -> precompile.Helper | None:
+        """On a cold start, a second process that compiles the kernels the one-call coupled
+        step's compile reaches last (:func:`qpucm.instruments.joint_problem.helper_jobs`)
+        while this one compiles the rest, as a single step's dry run does
+        (:mod:`qpucm.controllers.compiled_warmup`); None when the step is not one call."""
+        coupled = twin.coupled
+        assert isinstance(coupled, CompiledCoupledQP)
+        moving = [i for i, hold in enumerate(twin.holds) if not hold]
+        fused = coupled._joint(moving).fused
+        if fused is None:
+            return None
+        return precompile.start(helper_jobs(fused), unless=(kjoint.step, fused))
 
     def _coupled_kind(self) -> tuple[Any, ...]:
         """What the coupled kernels' argument types depend on (an over-fine key costs a
