@@ -249,11 +249,7 @@ class CompiledCoupledQP(CoupledQP):
         got = int(joint.kernels.step(*joint.fused))
         if got == kstep.SETTLED:  # the joint solve's outcome is in every summary
             for i, (k, q, _) in zip(moving, pre, strict=True):
-                s = self.steps[i]
-                assert s is not None
-                task = s.ctl.path_task
-                assert task is not None
-                self._records[i] = s._settled(q, t0, k, task, None)
+                self._settled(i, q, k, t0, None)
                 self._q[i] = held[i].q
             return got
         if got == kjoint.FLAGGED:
@@ -271,12 +267,14 @@ class CompiledCoupledQP(CoupledQP):
         return got
 
     def _settled(
-        self, i: int, q: Array, k: int, t0: float, outcome: tuple[str, int, float]
+        self, i: int, q: Array, k: int, t0: float, outcome: tuple[str, int, float] | None
     ) -> None:
         """Instrument ``i``'s record of a settled step whose summary the kernels wrote (the
-        joint solves' seconds, count and iterations included), with the joint ``outcome``."""
+        joint solves' seconds, count and iterations included), with the joint ``outcome``
+        (None: the kernels wrote it into the summary too)."""
         s = self._step(i)
-        s.outcome = outcome
+        if outcome is not None:
+            s.outcome = outcome
         task = s.ctl.path_task
         assert task is not None
         self._records[i] = s._settled(q, t0, k, task, outcome)

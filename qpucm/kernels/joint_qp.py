@@ -317,11 +317,7 @@ def summaries(begins, acc, out) -> None:
     residual in its ``out`` (``begins``: :func:`begin_all`'s)."""
     for b in range(len(begins)):
         P, W, off, q, _, _, _, _, _, _, _, _, _, _, _, _, _, _, _, acc_b, out_b, watch = begins[b]
-        out_b[OUT_FLAG], out_b[OUT_ITER], out_b[OUT_RES] = (
-            out[OUT_FLAG],
-            out[OUT_ITER],
-            out[OUT_RES],
-        )
+        out_b[OUT_FLAG : OUT_RES + 1] = out[OUT_FLAG : OUT_RES + 1]
         acc_b[daqp_c.ACC_SECONDS] = acc[daqp_c.ACC_SECONDS]
         acc_b[daqp_c.ACC_SOLVES] = acc[daqp_c.ACC_SOLVES]
         acc_b[daqp_c.ACC_ITERS] = acc[daqp_c.ACC_ITERS]
