@@ -4,7 +4,8 @@
 Both engines are built from the same scenario and stepped in lock step on the same
 configurations (the reference run's) over the whole scenario: their commands must agree to
 1e-8 relative (the figure of the single instrument's lock step, ``test_compiled_step.py``),
-and their stops, reasons, solves and iterations exactly."""
+and their stops, reasons and solves exactly; their iterations too when the compiled joint
+problem solves every step jointly (a split step's are its blocks', summed)."""
 
 from __future__ import annotations
 
@@ -20,6 +21,11 @@ from qpucm.instruments.run import MultiRun
 from qpucm.scenarios.instruments import load_multi_scenario, parse_multi_scenario
 
 RELATIVE = 1e-8
+#: the figure when the compiled joint problems split their solves (production): DAQP then
+#: solves each block on its own factorisation, whose rounding is not the joint one's, and
+#: the compiled run's own history (its mismatch history, its last solutions) carries that on
+#: to the joint steps; measured worst, 2.4e-8 (the Panda beside the ideal robot)
+SPLIT_RELATIVE = 1e-7
 COMPILED = "qp.engine=compiled"
 
 
@@ -32,10 +38,17 @@ def _runs(ms_of) -> tuple[MultiRun, MultiRun]:
     return ref, cmp
 
 
-def lockstep(ms_of, max_steps: int = 10**6) -> tuple[float, int, str]:
+def lockstep(
+    ms_of, max_steps: int = 10**6, split: bool = True, counts: list | None = None
+) -> tuple[float, int, str]:
     """(worst relative difference of any instrument's command, steps, the last reason) of the
-    two engines on the reference run's configurations; ``ms_of(override)``: the scenario."""
+    two engines on the reference run's configurations; ``ms_of(override)``: the scenario.
+    ``split``: the compiled joint problems may solve block by block, as in production (then
+    their iterations, the blocks' summed, are not the joint solve's); ``counts`` gets the
+    compiled joint problems' split solves and fallbacks, summed."""
     ref, cmp = _runs(ms_of)
+    assert isinstance(cmp.coupled, CompiledCoupledQP)
+    cmp.coupled.split = split
     worst, steps, reason = 0.0, 0, ""
     for k in range(min(max_steps, max(loop.n_max for loop in ref.loops))):
         if ref.ended:
@@ -51,7 +64,8 @@ def lockstep(ms_of, max_steps: int = 10**6) -> tuple[float, int, str]:
             a, b = ref.coupled._records[i], cmp.coupled.record_of(i, h.q)
             assert (a.stop, a.reason, a.done, a.phase) == (b.stop, b.reason, b.done, b.phase), k
             assert [m.constraint for m in a.breaches] == [m.constraint for m in b.breaches], k
-            assert (a.solves, a.iterations_total) == (b.solves, b.iterations_total), k
+            assert a.solves == b.solves, k
+            assert split or a.iterations_total == b.iterations_total, k
             scale = max(float(np.abs(a.qdot).max()), 1e-12)
             worst = max(worst, float(np.abs(a.qdot - b.qdot).max()) / scale)
             reason = a.reason or reason
@@ -61,14 +75,33 @@ def lockstep(ms_of, max_steps: int = 10**6) -> tuple[float, int, str]:
         steps += 1
     for a, b in zip(ref.controllers, cmp.controllers, strict=True):
         assert a.progress_summary() == b.progress_summary()
+    if counts is not None:
+        got = [j.split_counts() for j in cmp.coupled._joints.values()]
+        counts += [sum(g[0] for g in got), sum(g[1] for g in got)]
     return worst, steps, reason
 
 
 @pytest.mark.parametrize("name", ["endonasal-2", "bimanual-curved"])
 def test_the_compiled_coupled_step_equals_the_reference(name):
-    worst, steps, _ = lockstep(lambda over: load_multi_scenario(name, [over]))
+    """Every solve on the joint problem, as the reference solves it: its iterations too."""
+    worst, steps, _ = lockstep(lambda over: load_multi_scenario(name, [over]), split=False)
     assert steps > 300
     assert worst <= RELATIVE, f"{name}: a command differs by {worst:.3g} relative"
+
+
+@pytest.mark.parametrize("name", ["endonasal-2", "bimanual-curved"])
+def test_a_step_split_block_by_block_commands_what_the_joint_solve_does(name):
+    """The compiled joint problem solves each instrument's block on its own while no pair
+    row is near its bound (the union then the joint optimum), the joint problem otherwise:
+    the reference's commands (to SPLIT_RELATIVE), the same solves, and both kinds of step
+    met (splits, and a split whose union broke a pair row: a fallback)."""
+    counts: list[int] = []
+    worst, steps, _ = lockstep(lambda over: load_multi_scenario(name, [over]), split=True,
+                               counts=counts)  # fmt: skip
+    assert steps > 300
+    assert worst <= SPLIT_RELATIVE, f"{name}: a command differs by {worst:.3g} relative"
+    split_solves, fallbacks = counts
+    assert split_solves > 100 and fallbacks >= 1, counts
 
 
 def _spec_with_engine(spec: dict, over: str) -> dict:
@@ -85,7 +118,7 @@ def test_two_robots_of_different_joint_counts_one_of_them_external():
     worst, steps, _ = lockstep(
         lambda over: parse_multi_scenario(_spec_with_engine(TWO_ROBOTS, over))
     )
-    assert steps > 300 and worst <= RELATIVE
+    assert steps > 300 and worst <= SPLIT_RELATIVE
 
 
 def test_a_held_instrument_is_an_obstacle_of_the_compiled_step():
@@ -93,7 +126,7 @@ def test_a_held_instrument_is_an_obstacle_of_the_compiled_step():
 
     spec = _with_a_held_endoscope()
     worst, steps, _ = lockstep(lambda over: parse_multi_scenario(_spec_with_engine(spec, over)))
-    assert steps > 300 and worst <= RELATIVE
+    assert steps > 300 and worst <= SPLIT_RELATIVE
 
 
 def test_the_cameras_poses_are_what_both_engines_see():
@@ -102,7 +135,7 @@ def test_the_cameras_poses_are_what_both_engines_see():
     are compared at every step)."""
     camera = "sensing={rate_hz: 50, latency_ms: 20, noise_position_mm: 0.005}"
     worst, steps, reason = lockstep(lambda o: load_multi_scenario("endonasal-2", [camera, o]))
-    assert steps > 50 and worst <= RELATIVE
+    assert steps > 50 and worst <= SPLIT_RELATIVE
     assert "RCM breached" in reason
 
 
@@ -114,7 +147,7 @@ def test_a_settled_instrument_takes_its_corrected_rows_when_another_has_not_sett
 
     monkeypatch.setattr(kstep, "ROUND_ALL", kstep.ROUND)
     worst, _, _ = lockstep(lambda over: load_multi_scenario("bimanual-curved", [over]), 200)
-    assert worst > 100 * RELATIVE
+    assert worst > 10 * SPLIT_RELATIVE
 
 
 @pytest.mark.parametrize(
@@ -137,7 +170,7 @@ def test_instruments_whose_data_differ_in_type_begin_one_call_each(monkeypatch):
 
     monkeypatch.setattr(jp, "_begins", lambda steps, qs: None)
     worst, steps, _ = lockstep(lambda over: load_multi_scenario("endonasal-2", [over]), 150)
-    assert steps == 150 and worst <= RELATIVE
+    assert steps == 150 and worst <= SPLIT_RELATIVE
 
 
 @pytest.mark.parametrize(
@@ -164,7 +197,7 @@ def test_a_step_whose_pair_touches_goes_on_with_the_pairs_rows_from_python(monke
 
     monkeypatch.setattr(kjoint, "step", begins_then_touch)  # bound by each joint problem
     worst, steps, _ = lockstep(lambda over: load_multi_scenario("endonasal-2", [over]))
-    assert steps > 300 and worst <= RELATIVE  # the pair's row binds in the tools' crossing
+    assert steps > 300 and worst <= SPLIT_RELATIVE  # the pair's row binds in the tools' crossing
 
 
 def test_the_coupled_kernels_compile_while_the_run_is_built(monkeypatch):

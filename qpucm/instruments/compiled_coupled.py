@@ -5,8 +5,14 @@ grades the pose it reached and builds its problem in its kernels, in one call: i
 its lateral and plug-in rows and its strokes' bounds. :class:`JointProblem` puts those blocks
 on the diagonal of one problem over every moving instrument's joints, adds one row per pair
 of tools (:class:`~qpucm.constraints.clearance.ToolClearance`) and solves it in one DAQP
-workspace. Each solve goes back to every instrument's kernels (``post``), which check the
-residual on their rows, keep the solve, refine their linear term and, in the correction rounds,
+workspace, or block by block: while no pair row was near its bound at the last step's
+solution, each solve is first made on every instrument's own workspace, its block alone,
+and kept when the pair rows hold at the union (H is block-diagonal and the pair rows are
+the only rows across blocks, so that union is the joint optimum: it solves a relaxation
+and is feasible); when they do not, the joint problem is loaded and solved, and the step
+goes on jointly (:attr:`JointProblem.split`; the solves' count is the same, their
+iterations the blocks' summed). Each solve goes back to every instrument's kernels
+(``post``), which keep the solve, refine their linear term and, in the correction rounds,
 correct their rows for the pose the solve reaches (``correct``).
 
 These are the solves of :class:`~qpucm.instruments.coupled.CoupledQP` (the reference engine's
@@ -19,7 +25,8 @@ These are the solves of :class:`~qpucm.instruments.coupled.CoupledQP` (the refer
   be breached at the poses it leads to.
 
 ``tests/test_compiled_coupled.py`` runs both engines over whole scenarios and compares their
-commands (1e-8 relative).
+commands: 1e-8 relative, and their iterations exactly, with every solve joint; 1e-7 with the
+split solves (the blocks' rounding is not the joint factorisation's).
 
 The kernels are :mod:`qpucm.kernels.joint_qp`'s. When every instrument moves, the robots'
 kinematics are the kernels' (no EXTERNAL robot) and every pair is of straight tools, the
@@ -143,11 +150,14 @@ class CompiledCoupledQP(CoupledQP):
         self._joints: dict[tuple[int, ...], JointProblem] = {}
         self._pending: dict[int, _Start] = {}  # a fused step's starts, when it did not settle
         self._last_joint: tuple[list[int], JointProblem | None] = ([], None)
+        #: whether the joint problems may split their solves block by block
+        #: (:attr:`JointProblem.split`); set before the first step
+        self.split = True
 
     def reset(self) -> None:
         super().reset()
         for j in self._joints.values():
-            j.model.reset()
+            j.reset()
         for s in self.steps:
             if s is not None:
                 s.reset()
@@ -372,6 +382,7 @@ class CompiledCoupledQP(CoupledQP):
         if got is None:
             steps = [self._step(i) for i in moving]
             got = JointProblem(steps, len(self.pairs), self.options.residual_tolerance)
+            got.split = self.split
             got.fused = self._fusable(got, moving)
             self._joints[key] = got
         self._last_joint = (moving, got)

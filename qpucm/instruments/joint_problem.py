@@ -65,11 +65,13 @@ class JointProblem:
         self.pair_rows = slice(row, row + self.n_pairs)
         box = any(boxes)
         self.model = sv = DAQPModel(col, 0, False, box, [*senses, *([False] * self.n_pairs)])
-        self.out = np.zeros(6)  # the last accepted solve's outcome, then the failed one's
+        #: the last accepted solve's outcome, the failed one's, then the split's fields
+        self.out = np.zeros(kjoint.OUT_SIZE)
+        self.out[kjoint.SPLIT] = 1.0
         ints = [np.array(v, dtype=np.int64) for v in (cols, rows, boxes)]
         blocks = typed_list(
             (s.P, s.W, s.off, s.solver.x, s.solver.f, s.solver.H, s.solver.A, s.solver.upper,
-             s.solver.lower, s.c)
+             s.solver.lower, s.c, s.solver.ws.mem, s.solver.ws.settings)
             for s in self.steps
         )  # fmt: skip
         ws, tol = sv.ws, self.tolerance
@@ -84,8 +86,29 @@ class JointProblem:
         self.bad = np.zeros(1, dtype=np.int64)  # the block a fused step's fault was in
         #: the whole step's kernel arguments when it runs in one call (set by the engine)
         self.fused: tuple[Any, ...] | None = None
-        self._again = (blocks, *ints, *joint)
+        self._again = (blocks, *ints, sv.H, *joint)
         self._each = (blocks,)
+
+    @property
+    def split(self) -> bool:
+        """Whether a step may solve block by block (:func:`qpucm.kernels.joint_qp.accepted`;
+        True by default): each instrument's own problem alone, kept when the pair rows hold at
+        their union, which is then the joint optimum; the joint problem otherwise."""
+        return bool(self.out[kjoint.SPLIT] != 0.0)
+
+    @split.setter
+    def split(self, on: bool) -> None:
+        self.out[kjoint.SPLIT] = 1.0 if on else 0.0
+
+    def split_counts(self) -> tuple[int, int]:
+        """(solves kept block by block, steps whose split fell back to the joint problem)
+        since the problem was made or reset."""
+        return int(self.out[kjoint.SPLIT_SOLVES]), int(self.out[kjoint.FALLBACKS])
+
+    def reset(self) -> None:
+        """A new run: the workspace's memory and the split's history dropped."""
+        self.model.reset()
+        self.out[kjoint.SPLITTING :] = 0.0
 
     @property
     def nx(self) -> int:
@@ -153,8 +176,8 @@ def helper_jobs(fused: tuple[Any, ...]) -> list[precompile.Call]:
     arguments ``fused``) reaches last, with the arguments it passes them, for the compile
     helper (:mod:`qpucm.kernels.precompile`): ``rounds`` (and with it ``again``, ``group``
     and ``each``) and ``summaries``."""
-    (begins, _, _, _, blocks, cols, rows, n_box, _, f, A, upper, lower, x, box, fn, mem,
+    (begins, _, _, _, blocks, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem,
      settings, acc, tol, at, _, refinements, corrections, out, bad) = fused  # fmt: skip
-    rounds = (blocks, begins, cols, rows, n_box, f, A, upper, lower, x, box, fn, mem, settings,
-              acc, tol, at, refinements, corrections, out, bad)  # fmt: skip
+    rounds = (blocks, begins, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem,
+              settings, acc, tol, at, refinements, corrections, out, bad)  # fmt: skip
     return [(kjoint.rounds, rounds), (kjoint.summaries, (begins, acc, out))]

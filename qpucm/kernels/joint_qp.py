@@ -4,16 +4,18 @@ instruments' ``post`` around them (:func:`qpucm.kernels.control_step.post`), in 
 the single step's :func:`qpucm.kernels.control_step.solve_step` makes them in its own.
 
 The instruments' data come as ``blocks``, a numba typed list of one tuple an instrument, in
-the order of their blocks: ``(P, W, off, x, f, H, A, upper, lower, c)``: its step's vectors
-and offsets, its model's solution, linear term, Hessian, rows and bounds (the box first when
-it has one), and its unrefined linear term (one list: each list argument costs its
-unboxing at every call); with ``cols``,
+the order of their blocks: ``(P, W, off, x, f, H, A, upper, lower, c, mem, settings)``: its
+step's vectors and offsets, its model's solution, linear term, Hessian, rows and bounds (the
+box first when it has one), its unrefined linear term, and its own DAQP workspace's memory
+and settings, on which its block is solved alone when a step splits (one list: each list
+argument costs its unboxing at every call); with ``cols``,
 ``rows`` and ``n_box`` (int64, one an instrument: its first column of the joint ``x``, its
 first row of the joint rows after the joint box, its own box's size). The joint problem is
 ``lower <= [I; A] x <= upper`` (the joint box first, ``n_box`` rows), solved by DAQP's C
 functions on the workspace ``fn``, ``mem``, ``settings``, ``acc`` (:mod:`qpucm.kernels.daqp_c`).
-``at``: the first pair row of ``A``, after every block's rows. ``out`` (6,): the last accepted
-solve's exit flag, iterations and residual, then the last failed one's.
+``at``: the first pair row of ``A``, after every block's rows. ``out`` (OUT_SIZE,): the last
+accepted solve's exit flag, iterations and residual, then the last failed one's, then the
+split's fields (SPLIT on).
 """
 
 from __future__ import annotations
@@ -31,13 +33,20 @@ NOT_FOUND, SETTLED, NEEDS_ROUNDS = kstep.NOT_FOUND, kstep.SETTLED, kstep.NEEDS_R
 # out's fields: the single step's (the accepted solve's, then the failed one's)
 OUT_FLAG, OUT_ITER, OUT_RES = kstep.OUT_FLAG, kstep.OUT_ITER, kstep.OUT_RES
 FAIL_FLAG, FAIL_ITER, FAIL_RES = kstep.FAIL_FLAG, kstep.FAIL_ITER, kstep.FAIL_RES
+#: out's fields beyond them: the joint problem's own. SPLIT: its solves may be split block
+#: by block (1.0, the default) or not (0.0); SPLITTING: this step's are (:func:`first`);
+#: NEAR: the last kept solve had a pair row within the tolerance of its bound (the next step
+#: solves jointly); SPLIT_SOLVES, FALLBACKS: the solves kept block by block and the steps
+#: whose split failed (a block's solve or residual, or a pair row), counted over the run.
+SPLIT, SPLITTING, NEAR, SPLIT_SOLVES, FALLBACKS = 6, 7, 8, 9, 10
+OUT_SIZE = 11
 
 
 @njit
 def load(H, f, A, upper, lower, blocks, cols, rows, n_box, box) -> None:
     """Every block's H, f, rows and bounds into the joint problem (``box``: its box size)."""
     for b in range(len(blocks)):
-        _, _, _, _, fb, Hb, Ab, ub, lb, _ = blocks[b]
+        _, _, _, _, fb, Hb, Ab, ub, lb, _, _, _ = blocks[b]
         c0, r0, nv, m = cols[b], rows[b], Hb.shape[0], Ab.shape[0]
         for i in range(nv):
             f[c0 + i] = fb[i]
@@ -56,7 +65,7 @@ def load(H, f, A, upper, lower, blocks, cols, rows, n_box, box) -> None:
 def load_bounds(upper, lower, blocks, rows, n_box, box) -> None:
     """Every block's row bounds into the joint problem (after the joint box, ``box`` rows)."""
     for b in range(len(blocks)):
-        _, _, _, _, _, _, _, ub, lb, _ = blocks[b]
+        _, _, _, _, _, _, _, ub, lb, _, _, _ = blocks[b]
         nb, r0 = n_box[b], box + rows[b]
         for i in range(ub.shape[0] - nb):
             upper[r0 + i], lower[r0 + i] = ub[nb + i], lb[nb + i]
@@ -64,7 +73,7 @@ def load_bounds(upper, lower, blocks, rows, n_box, box) -> None:
 
 @njit
 def _post(block, op: int) -> float:
-    P, W, off, xb, fb, _, Ab, ub, lb, _ = block
+    P, W, off, xb, fb, _, Ab, ub, lb, _, _, _ = block
     return kstep.post(P, W, off, xb, fb, Ab, ub, lb, op)
 
 
@@ -86,26 +95,104 @@ def residual(A, upper, lower, box, x, cols, rows, at) -> float:
 
 
 @njit
-def accepted(
-    blocks, cols, rows, f, A, upper, lower, x, box, fn, mem, settings, acc, tol, at, changed,
-    refine, out,
+def _split(blocks, cols, A, upper, lower, x, box, fn, acc, tol, at, changed, out) -> bool:
+    """The joint solve made block by block: every instrument's own problem on its own
+    workspace (the block's ``mem`` and ``settings``: its rows alone, which its own solves
+    this step left as ``changed`` says), kept when every block's residual is within ``tol``
+    and the pair rows (from row ``at``) hold at their union. H is block-diagonal and the
+    pair rows are the only rows across blocks, so that union is the joint problem's optimum
+    (it solves a relaxation of it and is feasible for it). It is written to ``x``; ``out``
+    gets the blocks' least exit flag, their iterations summed and the worst residual, and
+    ``acc`` counts it as one solve (its seconds and iterations all the blocks'). False, with
+    no block's ``best`` or linear term touched, when a block's solve fails or a residual or
+    pair row is out: the caller solves the joint problem."""
+    flag, iterations, worst, tried = 1 << 30, 0.0, 0.0, 0
+    for b in range(len(blocks)):
+        P, _, _, xb, _, _, Ab, ub, lb, _, mem_b, settings_b = blocks[b]
+        got = daqp_c.solve(fn, mem_b, settings_b, acc, changed)
+        tried += 1
+        iterations += mem_b[daqp_c.M_ITER]
+        nv = xb.shape[0]
+        res = kq.residual(Ab, ub, lb, nv if P[kstep.BOX] != 0.0 else 0, xb) if got > 0 else 0.0
+        if got <= 0 or not res <= tol:  # NaN too
+            if np.isinf(res):
+                daqp_c.drop(fn, mem_b)
+            acc[daqp_c.ACC_SOLVES] -= tried  # no solve of the joint problem
+            return False
+        flag, worst = min(flag, got), max(worst, res)
+        c0 = cols[b]
+        for i in range(nv):
+            x[c0 + i] = xb[i]
+    pair = kq.block_violation(A, x, lower[box:], upper[box:], 0.0, at, A.shape[0], 0, x.shape[0])
+    if not pair <= tol:
+        acc[daqp_c.ACC_SOLVES] -= tried
+        return False
+    acc[daqp_c.ACC_SOLVES] -= tried - 1
+    out[OUT_FLAG], out[OUT_ITER], out[OUT_RES] = flag, iterations, max(worst, pair)
+    return True
+
+
+@njit
+def _near(A, x, upper, box, at, tol) -> bool:
+    """Whether a pair row (rows ``at`` on of ``A``) is within ``tol`` of its bound at ``x``."""
+    for r in range(at, A.shape[0]):
+        v = 0.0
+        for j in range(x.shape[0]):
+            v += A[r, j] * x[j]
+        if v >= upper[box + r] - tol:
+            return True
+    return False
+
+
+@njit
+def _joint_solve(
+    blocks, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem, settings, acc, tol, at,
+    changed, out,
 ) -> bool:  # fmt: skip
-    """One joint solve after ``changed`` data (daqp_c.ALL, F_ONLY, BOUNDS), kept when its
-    residual on the joint rows is within ``tol`` (row units). That residual is every block's
-    and every pair row's worst (a block's rows hold zeros in the other columns, which add
-    nothing to their products), so every instrument keeps it (``post``'s KEEP, which does not
-    compute its block's residual again: it sets its ``best`` and, to ``refine``, its next
-    linear term, copied into the joint ``f``)."""
-    flag = daqp_c.solve(fn, mem, settings, acc, changed)
+    """The joint problem solved on the joint workspace, kept when its residual on the joint
+    rows is within ``tol``: that residual is every block's and every pair row's worst (a
+    block's rows hold zeros in the other columns, which add nothing to their products).
+    A step that split its solves until now loads the joint problem first (its f and bounds
+    the blocks' current ones) and solves it anew. ``out[NEAR]`` says whether a pair row
+    is within ``tol`` of its bound at the solution kept."""
+    if out[SPLITTING] != 0.0:  # the joint workspace holds an older step's problem
+        out[SPLITTING] = 0.0
+        out[FALLBACKS] += 1.0
+        load(H, f, A, upper, lower, blocks, cols, rows, n_box, box)
+        changed = daqp_c.ALL
+    got = daqp_c.solve(fn, mem, settings, acc, changed)
     iterations = float(mem[daqp_c.M_ITER])
-    if flag <= 0:
-        out[FAIL_FLAG], out[FAIL_ITER], out[FAIL_RES] = flag, iterations, np.inf
+    if got <= 0:
+        out[FAIL_FLAG], out[FAIL_ITER], out[FAIL_RES] = got, iterations, np.inf
         return False
     res = residual(A, upper, lower, box, x, cols, rows, at)
     if res > tol:
         if np.isinf(res):
             daqp_c.drop(fn, mem)
-        out[FAIL_FLAG], out[FAIL_ITER], out[FAIL_RES] = flag, iterations, res
+        out[FAIL_FLAG], out[FAIL_ITER], out[FAIL_RES] = got, iterations, res
+        return False
+    out[OUT_FLAG], out[OUT_ITER], out[OUT_RES] = got, iterations, res
+    out[NEAR] = 1.0 if _near(A, x, upper, box, at, tol) else 0.0
+    return True
+
+
+@njit
+def accepted(
+    blocks, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem, settings, acc, tol, at,
+    changed, refine, out,
+) -> bool:  # fmt: skip
+    """One solve of the joint problem after ``changed`` data (daqp_c.ALL, F_ONLY, BOUNDS):
+    block by block (:func:`_split`) while the step splits (``out[SPLITTING]``), else, or
+    when that fails, on the joint workspace (:func:`_joint_solve`), which ends the step's
+    split. Kept, every instrument keeps its share of ``x`` (``post``'s KEEP, which does not
+    compute its block's residual again: it sets its ``best`` and, to ``refine``, its next
+    linear term, copied into the joint ``f``)."""
+    if out[SPLITTING] != 0.0 and _split(blocks, cols, A, upper, lower, x, box, fn, acc, tol,
+                                        at, changed, out):  # fmt: skip
+        out[SPLIT_SOLVES] += 1.0
+        out[NEAR] = 0.0
+    elif not _joint_solve(blocks, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem,
+                          settings, acc, tol, at, changed, out):  # fmt: skip
         return False
     op = kstep.KEEP_REFINE if refine else kstep.KEEP
     for b in range(len(blocks)):
@@ -117,23 +204,23 @@ def accepted(
         if refine:
             for i in range(fb.shape[0]):
                 f[c0 + i] = fb[i]
-    out[OUT_FLAG], out[OUT_ITER], out[OUT_RES] = flag, iterations, res
     return True
 
 
 @njit
 def group(
-    blocks, cols, rows, f, A, upper, lower, x, box, fn, mem, settings, acc, tol, at, changed,
-    refinements, out,
+    blocks, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem, settings, acc, tol, at,
+    changed, refinements, out,
 ) -> bool:  # fmt: skip
     """A joint solve and its ``refinements`` (:func:`qpucm.kernels.control_step.group`):
     True when the first was accepted."""
-    if not accepted(blocks, cols, rows, f, A, upper, lower, x, box, fn, mem, settings, acc,
-                    tol, at, changed, refinements > 0, out):  # fmt: skip
+    if not accepted(blocks, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem,
+                    settings, acc, tol, at, changed, refinements > 0, out):  # fmt: skip
         return False
     for i in range(refinements):
-        if not accepted(blocks, cols, rows, f, A, upper, lower, x, box, fn, mem, settings,
-                        acc, tol, at, daqp_c.F_ONLY, i < refinements - 1, out):  # fmt: skip
+        if not accepted(blocks, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem,
+                        settings, acc, tol, at, daqp_c.F_ONLY, i < refinements - 1,
+                        out):  # fmt: skip
             break
     return True
 
@@ -154,13 +241,18 @@ def first(
     blocks, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem, settings, acc, tol, at,
     refinements, corrections, out,
 ) -> int:  # fmt: skip
-    """The step's first solves: the blocks loaded, the solve and its refinements, then
-    SETTLED (no instrument's rows need a correction: every history forgotten, every twist
-    taken), NEEDS_ROUNDS (the caller runs the correction rounds) or NOT_FOUND."""
+    """The step's first solves: the solve and its refinements, then SETTLED (no
+    instrument's rows need a correction: every history forgotten, every twist taken),
+    NEEDS_ROUNDS (the caller runs the correction rounds) or NOT_FOUND. The step splits its
+    solves block by block (:func:`accepted`) when ``out[SPLIT]`` allows it and the last
+    step's kept solve had no pair row near its bound; else the blocks are loaded into the
+    joint problem first."""
     acc[daqp_c.ACC_SECONDS] = acc[daqp_c.ACC_SOLVES] = acc[daqp_c.ACC_ITERS] = 0.0
-    load(H, f, A, upper, lower, blocks, cols, rows, n_box, box)
-    if not group(blocks, cols, rows, f, A, upper, lower, x, box, fn, mem, settings, acc, tol,
-                 at, daqp_c.ALL, refinements, out):  # fmt: skip
+    out[SPLITTING] = 1.0 if out[SPLIT] != 0.0 and out[NEAR] == 0.0 else 0.0
+    if out[SPLITTING] == 0.0:
+        load(H, f, A, upper, lower, blocks, cols, rows, n_box, box)
+    if not group(blocks, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem, settings,
+                 acc, tol, at, daqp_c.ALL, refinements, out):  # fmt: skip
         each(blocks, kstep.FORGET, False)
         return NOT_FOUND
     needs = False
@@ -175,19 +267,21 @@ def first(
 
 @njit
 def again(
-    blocks, cols, rows, n_box, f, A, upper, lower, x, box, fn, mem, settings, acc, tol, at,
+    blocks, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem, settings, acc, tol, at,
     refinements, out,
 ) -> bool:  # fmt: skip
     """After a round that did not settle: every block's linear term back to its unrefined
-    one, its corrected bounds loaded, and the joint solves again (True: the first kept)."""
+    one, its corrected bounds loaded (into the joint problem unless the step splits), and
+    the joint solves again (True: the first kept)."""
     for b in range(len(blocks)):
         fb, cb, c0 = blocks[b][4], blocks[b][9], cols[b]
         for i in range(fb.shape[0]):
             fb[i] = cb[i]
             f[c0 + i] = cb[i]
-    load_bounds(upper, lower, blocks, rows, n_box, box)
-    return group(blocks, cols, rows, f, A, upper, lower, x, box, fn, mem, settings, acc, tol,
-                 at, daqp_c.BOUNDS, refinements, out)  # fmt: skip
+    if out[SPLITTING] == 0.0:
+        load_bounds(upper, lower, blocks, rows, n_box, box)
+    return group(blocks, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem, settings,
+                 acc, tol, at, daqp_c.BOUNDS, refinements, out)  # fmt: skip
 
 
 @njit
@@ -220,8 +314,8 @@ FLAGGED, TOUCH = 100, 101
 
 
 @njit
-def rounds(blocks, begins, cols, rows, n_box, f, A, upper, lower, x, box, fn, mem, settings,
-           acc, tol, at, refinements, corrections, out, bad) -> int:  # fmt: skip
+def rounds(blocks, begins, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem,
+           settings, acc, tol, at, refinements, corrections, out, bad) -> int:  # fmt: skip
     """The correction rounds after :func:`first` said NEEDS_ROUNDS, for robots whose motion
     the kernels compute (:func:`qpucm.kernels.control_step.correct` on each instrument's
     ``begins`` tuple, :func:`begin_all`'s): every instrument's rows corrected (ROUND_ALL)
@@ -239,8 +333,8 @@ def rounds(blocks, begins, cols, rows, n_box, f, A, upper, lower, x, box, fn, me
                 bad[0] = b
                 return kstep.MOTION_FAILED if got < 0 else kstep.BAD_ROUND
             settled = settled and got == kstep.SETTLED_ROUND
-        if settled or not again(blocks, cols, rows, n_box, f, A, upper, lower, x, box, fn, mem,
-                                settings, acc, tol, at, refinements, out):  # fmt: skip
+        if settled or not again(blocks, cols, rows, n_box, H, f, A, upper, lower, x, box, fn,
+                                mem, settings, acc, tol, at, refinements, out):  # fmt: skip
             break
     each(blocks, kstep.RECORD, True)
     return SETTLED if settled else kstep.UNSETTLED
@@ -302,8 +396,8 @@ def step(begins, modes, codes, pairs, blocks, cols, rows, n_box, H, f, A, upper,
     got = first(blocks, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem, settings,
                 acc, tol, at, refinements, corrections, out)  # fmt: skip
     if got == NEEDS_ROUNDS:
-        got = rounds(blocks, begins, cols, rows, n_box, f, A, upper, lower, x, box, fn, mem,
-                     settings, acc, tol, at, refinements, corrections, out, bad)  # fmt: skip
+        got = rounds(blocks, begins, cols, rows, n_box, H, f, A, upper, lower, x, box, fn,
+                     mem, settings, acc, tol, at, refinements, corrections, out, bad)  # fmt: skip
     if got == SETTLED:
         summaries(begins, acc, out)
     return got
