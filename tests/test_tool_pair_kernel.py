@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_tool_distance import H, brute_force, generic_cases
+from test_tool_distance import H, brute_force, generic_cases, make_case
 
 from qpucm.constraints.clearance import ToolClearance
 from qpucm.geometry.distance import closest_pair
@@ -87,3 +87,45 @@ def test_centre_lines_that_touch_are_left_to_python():
     v, d, _, _ = _row(tool, pa, np.eye(6), tool, pb, np.eye(6))
     assert np.isnan(v) and np.isnan(d)
     assert closest_pair(tool, pa, tool, pb).centre_distance_m == pytest.approx(0.0, abs=1e-15)
+
+
+def _state(ta, pa, tb, pb):
+    insts = (
+        InstrumentState(ta, np.zeros(6), pa, _unused, slice(0, 6), "a", np.eye(6)),
+        InstrumentState(tb, np.zeros(6), pb, _unused, slice(6, 12), "b", np.eye(6)),
+    )
+    return State(insts, DT, 12, 0.0)
+
+
+@pytest.mark.parametrize("kinds", [("straight", "straight"), ("straight", "arc")])
+def test_the_graded_figures_are_the_margin_and_witness_at_a_state(kinds):
+    """ToolClearance.graded (the run's grading, from the poses alone: the kernel's
+    straight_grade for two straight tools, closest_pair otherwise) gives the floats that
+    margin and witness give at a state of the same tools and poses, near and far, and its
+    distance is the brute-force one less the radii."""
+    rng = np.random.default_rng(13)
+    for proximity in ("near", "far"):
+        for _ in range(20):
+            ta, pa, tb, pb = make_case(kinds, proximity, rng)
+            c = ToolClearance(0, 1, CLEAR, ETA)
+            d, wa, wb = c.graded(ta, pa, tb, pb)
+            state = _state(ta, pa, tb, pb)
+            assert d == c.margin(state).value
+            a, b = c.witness(state)
+            assert np.array_equal(wa, a) and np.array_equal(wb, b)
+            centre = d + 0.5 * (ta.diameter + tb.diameter)
+            assert abs(centre - brute_force(ta, pa, tb, pb)) <= 1e-6
+
+
+def test_touching_straight_tools_are_graded_by_python():
+    tool = StraightTool(0.1, 1e-3)
+    down = np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])
+    across = np.array([[0.0, 1, 0], [1, 0, 0], [0, 0, -1]])
+    pa, pb = Pose(down, np.array([0.0, 0.0, 0.0])), Pose(across, np.array([-0.05, 0.0, -0.05]))
+    out = np.full(7, 7.0)
+    assert not kpairs.straight_grade(down, pa.p, 0.1, 1e-3, across, pb.p, 0.1, 1e-3, out)
+    assert np.all(out == 7.0)
+    c = ToolClearance(0, 1, CLEAR, ETA)
+    d, wa, wb = c.graded(tool, pa, tool, pb)
+    state = _state(tool, pa, tool, pb)
+    assert d == c.margin(state).value and np.array_equal(wa, c.witness(state)[0])

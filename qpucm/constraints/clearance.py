@@ -42,8 +42,9 @@ from qpucm.anatomy.obstacles import CLEARANCE_M, Obstacle
 from qpucm.constraints.base import Margin, Rows
 from qpucm.exceptions import ConfigError, quote
 from qpucm.geometry.distance import ClosestPair, closest_pair, distance_rows
-from qpucm.geometry.se3 import Array
-from qpucm.geometry.tools import si_number
+from qpucm.geometry.se3 import Array, Pose
+from qpucm.geometry.tools import StraightTool, Tool, si_number
+from qpucm.kernels import tool_pairs as _kpairs
 from qpucm.tasks.state import InstrumentState, State
 from qpucm.units import MM_PER_M
 
@@ -210,9 +211,31 @@ class ToolClearance:
         (3,), world, m: the centre curves' witnesses moved by each tool's radius along the
         normal, so that ``point_b_w - point_a_w`` is ``d`` times the unit normal from a to b
         (reversed when the bodies overlap)."""
-        pair = self.pair(state)
-        n = pair.normal_w
-        return pair.point_a_w + pair.radius_a_m * n, pair.point_b_w - pair.radius_b_m * n
+        return _surface_points(self.pair(state))
+
+    def graded(
+        self, tool_a: Tool, pose_a: Pose, tool_b: Tool, pose_b: Pose
+    ) -> tuple[float, Array, Array]:
+        """The monitor's figures of instruments a's and b's tools at poses (world <- R_e):
+        the bodies' distance (m) and the two witnesses (3,) each, world, m, as :meth:`margin`
+        (its ``value``) and :meth:`witness` give them at a state of those tools and poses
+        (exactly (==), ``tests/test_tool_pair_kernel.py``), without the state: two straight
+        tools take one kernel call (:func:`qpucm.kernels.tool_pairs.straight_grade`)."""
+        if type(tool_a) is StraightTool and type(tool_b) is StraightTool:
+            out = np.empty(7)
+            if _kpairs.straight_grade(pose_a.R, pose_a.p, tool_a.length, tool_a.diameter,
+                                      pose_b.R, pose_b.p, tool_b.length, tool_b.diameter,
+                                      out):  # fmt: skip
+                return float(out[0]), out[1:4], out[4:7]
+        pair = closest_pair(tool_a, pose_a, tool_b, pose_b)
+        return float(pair.distance_m), *_surface_points(pair)
+
+
+def _surface_points(pair: ClosestPair) -> tuple[Array, Array]:
+    """The witnesses on the bodies' surfaces (3,) each, world, m: the centre curves' moved
+    by each radius along the normal (:func:`qpucm.kernels.tool_pairs.straight_grade`'s)."""
+    n = pair.normal_w
+    return pair.point_a_w + pair.radius_a_m * n, pair.point_b_w - pair.radius_b_m * n
 
 
 class ObstacleClearance:

@@ -109,6 +109,7 @@ class MultiRun:
             HoldStill.like(c) if hold else c for (c, _), hold in zip(built, self.holds, strict=True)
         ]
         self.drives: list[Drive] = [d for _, d in built]
+        self._tools = [c.tool for c in self.controllers]  # as the graded state holds them
         self.tool_pairs = [
             ToolClearance(a, b, ms.tool_clearance_m, ms.eta_per_s, f"{na}~{nb}")
             for a, na in enumerate(self.names)
@@ -274,8 +275,23 @@ class MultiRun:
 
     def grade(self) -> Margin | None:
         """Each pair's distance and witnesses at the poses reached, appended to
-        :attr:`series`; the first tool pair breached (None: all hold)."""
-        return self._grade(self._reached(), self.series)
+        :attr:`series`; the first tool pair breached (None: all hold). A pair of tools takes
+        the reached poses alone (:meth:`ToolClearance.graded`); the state of every instrument
+        is built only for the other pairs, or a breach's margin."""
+        poses = [d.robot.forward(d.q) for d in self.drives]
+        state: State | None = None
+        breach = None
+        for pair, out in zip(self.pairs, self.series, strict=True):
+            c = pair.constraint
+            if pair.instrument >= 0 or not isinstance(c, ToolClearance):
+                state = state or self._reached()
+                breach = self._grade_one(pair, state, out, breach)
+                continue
+            got = c.graded(self._tools[c.a], poses[c.a], self._tools[c.b], poses[c.b])
+            out.append(got)
+            if breach is None and got[0] - c.clearance_m < -self.tolerance:
+                breach = c.margin(state or self._reached())
+        return breach
 
     def command(self, k: int, breach: Margin | None) -> None:
         """Step ``k``'s commands: (coupled) one QP for all, stopping every instrument at a
@@ -333,16 +349,17 @@ class MultiRun:
             return pair.constraint.margin(state)
         return pair.constraint.margin(state.alone(pair.instrument))
 
-    def _grade(self, state: State, series: list[list[tuple[float, Any, Any]]]) -> Margin | None:
-        """Each pair's distance and witnesses at ``state``; the first tool pair breached."""
-        breach = None
-        for pair, out in zip(self.pairs, series, strict=True):
-            own = state if pair.instrument < 0 else state.alone(pair.instrument)
-            m = pair.constraint.margin(own)
-            a, b = pair.constraint.witness(own)
-            out.append((m.value, a, b))
-            if breach is None and pair.instrument < 0 and m.margin < -self.tolerance:
-                breach = m
+    def _grade_one(
+        self, pair: _Pair, state: State, out: list[tuple[float, Any, Any]], breach: Margin | None
+    ) -> Margin | None:
+        """``pair``'s distance and witnesses at ``state``, appended to ``out``; ``breach``, or
+        this pair's margin when it is the first tool pair breached."""
+        own = state if pair.instrument < 0 else state.alone(pair.instrument)
+        m = pair.constraint.margin(own)
+        a, b = pair.constraint.witness(own)
+        out.append((m.value, a, b))
+        if breach is None and pair.instrument < 0 and m.margin < -self.tolerance:
+            return m
         return breach
 
     def _fraction(self) -> float:

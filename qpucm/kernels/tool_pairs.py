@@ -111,6 +111,43 @@ def witness_row(R: np.ndarray, p: np.ndarray, point: np.ndarray, normal: np.ndar
 
 
 @njit
+def _straight_points(Ra, pa, la, Rb, pb, lb):  # type: ignore[no-untyped-def]
+    """The closest points (3,) of two straight tools' centre lines along their R_e's +y from
+    ``p`` (poses ``(R, p)``: world <- R_e, lengths ``l``, m), the gap (3,) from a's to b's
+    and its length, m."""
+    ua, ub = Ra[:, 1].copy(), Rb[:, 1].copy()  # R_e's +y in the world: the tools' axes
+    _, ta, tb = segment_pair(pa, ua, la, pb, ub, lb)
+    point_a = np.array([pa[0] + ta * ua[0], pa[1] + ta * ua[1], pa[2] + ta * ua[2]])
+    point_b = np.array([pb[0] + tb * ub[0], pb[1] + tb * ub[1], pb[2] + tb * ub[2]])
+    gap = point_b - point_a
+    centre = math.sqrt(gap[0] * gap[0] + gap[1] * gap[1] + gap[2] * gap[2])
+    return point_a, point_b, gap, centre
+
+
+@njit
+def straight_grade(
+    Ra: np.ndarray, pa: np.ndarray, la: float, diameter_a: float,
+    Rb: np.ndarray, pb: np.ndarray, lb: float, diameter_b: float, out: np.ndarray,
+) -> bool:  # fmt: skip
+    """The grading of two straight tools (see :func:`straight_pair_row`): ``out`` (7,) gets
+    their bodies' distance (m) and the witness points on each body's surface (3,) each,
+    world, m: the centre lines' closest points moved by each radius along the normal
+    (:meth:`qpucm.constraints.clearance.ToolClearance.witness`, exactly (==),
+    ``tests/test_tool_pair_kernel.py``). False, ``out`` untouched, where the centre lines
+    touch (the normal is then Python's)."""
+    point_a, point_b, gap, centre = _straight_points(Ra, pa, la, Rb, pb, lb)
+    if not centre > TOUCH_M:
+        return False
+    normal = gap / centre
+    ra, rb = 0.5 * diameter_a, 0.5 * diameter_b
+    out[0] = centre - ra - rb
+    for i in range(3):
+        out[1 + i] = point_a[i] + ra * normal[i]
+        out[4 + i] = point_b[i] - rb * normal[i]
+    return True
+
+
+@njit
 def straight_pair_row(
     Ra: np.ndarray, pa: np.ndarray, la: float, diameter_a: float, Ja: np.ndarray,
     Rb: np.ndarray, pb: np.ndarray, lb: float, diameter_b: float, Jb: np.ndarray,
@@ -122,12 +159,7 @@ def straight_pair_row(
     a's witness, ``Gb = (n_e, x_e x n_e)`` on b's, ``v = 1e3 dt eta (d - d_safe)``
     (:func:`qpucm.geometry.distance.distance_rows`). Returns ``(v, d)``, d the body distance
     (m); NaN for both where the centre lines touch (the normal is then Python's)."""
-    ua, ub = Ra[:, 1].copy(), Rb[:, 1].copy()  # R_e's +y in the world: the tools' axes
-    _, ta, tb = segment_pair(pa, ua, la, pb, ub, lb)
-    point_a = np.array([pa[0] + ta * ua[0], pa[1] + ta * ua[1], pa[2] + ta * ua[2]])
-    point_b = np.array([pb[0] + tb * ub[0], pb[1] + tb * ub[1], pb[2] + tb * ub[2]])
-    gap = point_b - point_a
-    centre = math.sqrt(gap[0] * gap[0] + gap[1] * gap[1] + gap[2] * gap[2])
+    point_a, point_b, gap, centre = _straight_points(Ra, pa, la, Rb, pb, lb)
     if not centre > TOUCH_M:
         return math.nan, math.nan
     normal = gap / centre
