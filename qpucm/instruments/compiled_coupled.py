@@ -6,11 +6,12 @@ its lateral and plug-in rows and its strokes' bounds. :class:`JointProblem` puts
 on the diagonal of one problem over every moving instrument's joints, adds one row per pair
 of tools (:class:`~qpucm.constraints.clearance.ToolClearance`) and solves it in one DAQP
 workspace, or block by block: while no pair row was near its bound at the last step's
-solution, each solve is first made on every instrument's own workspace, its block alone,
-and kept when the pair rows hold at the union (H is block-diagonal and the pair rows are
-the only rows across blocks, so that union is the joint optimum: it solves a relaxation
-and is feasible); when they do not, the joint problem is loaded and solved, and the step
-goes on jointly (:attr:`JointProblem.split`; the solves' count is the same, their
+solution, each group of solves (a solve and its refinements) is first made on every
+instrument's own workspace, its block alone, as its own step's group, and kept when the
+pair rows hold at the union (H is block-diagonal and the pair rows are the only rows
+across blocks, so that union is the joint optimum: it solves a relaxation and is
+feasible); when they do not, the joint problem is loaded and solved, and the step goes on
+jointly (:attr:`JointProblem.split`; the solves' count is the longest block's, their
 iterations the blocks' summed). Each solve goes back to every instrument's kernels
 (``post``), which keep the solve, refine their linear term and, in the correction rounds,
 correct their rows for the pose the solve reaches (``correct``).

@@ -91,9 +91,10 @@ class JointProblem:
 
     @property
     def split(self) -> bool:
-        """Whether a step may solve block by block (:func:`qpucm.kernels.joint_qp.accepted`;
-        True by default): each instrument's own problem alone, kept when the pair rows hold at
-        their union, which is then the joint optimum; the joint problem otherwise."""
+        """Whether a step may solve block by block (:func:`qpucm.kernels.joint_qp.group`;
+        True by default): each instrument's own problem and its refinements alone, kept when
+        the pair rows hold at their union, which is then the joint optimum; the joint problem
+        otherwise."""
         return bool(self.out[kjoint.SPLIT] != 0.0)
 
     @split.setter
@@ -101,7 +102,7 @@ class JointProblem:
         self.out[kjoint.SPLIT] = 1.0 if on else 0.0
 
     def split_counts(self) -> tuple[int, int]:
-        """(solves kept block by block, steps whose split fell back to the joint problem)
+        """(groups of solves kept block by block, steps whose split fell back to the joint problem)
         since the problem was made or reset."""
         return int(self.out[kjoint.SPLIT_SOLVES]), int(self.out[kjoint.FALLBACKS])
 

@@ -29,7 +29,7 @@ from qpucm.kernels.jit import inline, njit
 from qpucm.kernels.linalg import mat_mul, mat_vec
 from qpucm.kernels.paths import PROJECTION_SIZE
 from qpucm.kernels.se3 import se3_exp_scaled
-from qpucm.kernels.stack_arrays import CAPACITY, scratch, scratch_int
+from qpucm.kernels.stack_arrays import CAPACITY, scratch_int
 from qpucm.kernels.step_levels import second_level
 
 # the step's data by name (:mod:`qpucm.kernels.step_layout`), packed: one name a line is 70
@@ -267,12 +267,8 @@ def post(
     if not res <= P[RES_TOL]:  # NaN too
         return res
     _v(W, off, O_BEST, nv)[:] = x
-    if op == ACCEPT_REFINE or op == KEEP_REFINE:  # c - low x, low x summed in order
-        c, low = _v(W, off, O_C, nv), _m(W, off, O_LOW, nv, nv)
-        pulled = scratch(CAPACITY)[:nv] if nv <= CAPACITY else np.empty(nv)
-        mat_vec(low, x, pulled)
-        for i in range(nv):
-            f[i] = c[i] - pulled[i]
+    if op == ACCEPT_REFINE or op == KEEP_REFINE:
+        kq.refine(_v(W, off, O_C, nv), _m(W, off, O_LOW, nv, nv), x, f)
     return res
 
 

@@ -557,3 +557,15 @@ def reached(
     if jumped:
         return 2
     return 0
+
+
+@njit
+def refine(c: np.ndarray, low: np.ndarray, x: np.ndarray, f: np.ndarray) -> None:
+    """The weighted QP's next linear term after a kept solve ``x`` (nv,), its regulariser
+    recentred on it (:func:`qpucm.qp.weighted.solve_weighted`): ``f = c - low @ x``, with
+    ``c`` (nv,) the unrefined term and ``low`` (nv, nv) (low x summed in order)."""
+    nv = c.shape[0]
+    pulled = scratch(CAPACITY)[:nv] if nv <= CAPACITY else np.empty(nv)
+    mat_vec(low, x, pulled)
+    for i in range(nv):
+        f[i] = c[i] - pulled[i]

@@ -26,7 +26,7 @@ from qpucm.kernels import control_step as kstep
 from qpucm.kernels import daqp_c, tool_pairs
 from qpucm.kernels import inside_qp as kq
 from qpucm.kernels.jit import inline, njit
-from qpucm.kernels.step_layout import O_J, O_P, O_PM, O_R, O_RM, _m, _v
+from qpucm.kernels.step_layout import O_J, O_LOW, O_P, O_PM, O_R, O_RM, _m, _v
 
 # the results of first (solve_step's, and NEEDS_ROUNDS for the rounds Python runs)
 NOT_FOUND, SETTLED, NEEDS_ROUNDS = kstep.NOT_FOUND, kstep.SETTLED, kstep.NEEDS_ROUNDS
@@ -36,7 +36,7 @@ FAIL_FLAG, FAIL_ITER, FAIL_RES = kstep.FAIL_FLAG, kstep.FAIL_ITER, kstep.FAIL_RE
 #: out's fields beyond them: the joint problem's own. SPLIT: its solves may be split block
 #: by block (1.0, the default) or not (0.0); SPLITTING: this step's are (:func:`first`);
 #: NEAR: the last kept solve had a pair row within the tolerance of its bound (the next step
-#: solves jointly); SPLIT_SOLVES, FALLBACKS: the solves kept block by block and the steps
+#: solves jointly); SPLIT_SOLVES, FALLBACKS: the groups kept block by block and the steps
 #: whose split failed (a block's solve or residual, or a pair row), counted over the run.
 SPLIT, SPLITTING, NEAR, SPLIT_SOLVES, FALLBACKS = 6, 7, 8, 9, 10
 OUT_SIZE = 11
@@ -95,40 +95,59 @@ def residual(A, upper, lower, box, x, cols, rows, at) -> float:
 
 
 @njit
-def _split(blocks, cols, A, upper, lower, x, box, fn, acc, tol, at, changed, out) -> bool:
-    """The joint solve made block by block: every instrument's own problem on its own
-    workspace (the block's ``mem`` and ``settings``: its rows alone, which its own solves
-    this step left as ``changed`` says), kept when every block's residual is within ``tol``
-    and the pair rows (from row ``at``) hold at their union. H is block-diagonal and the
-    pair rows are the only rows across blocks, so that union is the joint problem's optimum
-    (it solves a relaxation of it and is feasible for it). It is written to ``x``; ``out``
-    gets the blocks' least exit flag, their iterations summed and the worst residual, and
-    ``acc`` counts it as one solve (its seconds and iterations all the blocks'). False, with
-    no block's ``best`` or linear term touched, when a block's solve fails or a residual or
-    pair row is out: the caller solves the joint problem."""
-    flag, iterations, worst, tried = 1 << 30, 0.0, 0.0, 0
+def _split(blocks, cols, A, upper, lower, x, box, fn, acc, tol, at, changed, refinements,
+           out) -> bool:  # fmt: skip
+    """A group of joint solves (a solve and its ``refinements``) made block by block: every
+    instrument's own problem on its own workspace (the block's ``mem`` and ``settings``: its
+    rows alone, which its own solves this step left as ``changed`` says), its refinements
+    after it as its own step's group makes them (one that fails ends that block's, which keeps
+    its last solve), each block's last kept solve written to ``x``. Kept when every block's
+    first solve was kept and the pair rows (from row ``at``) hold at the union: H is
+    block-diagonal and the pair rows are the only rows across blocks, so that union is the
+    joint optimum of the last linear terms (it solves a relaxation and is feasible). ``out``
+    gets the blocks' least exit flag of their last kept solves, those solves' iterations
+    summed and the worst residual; ``acc`` counts the longest block's solves (the seconds
+    and iterations all the blocks'). False, every block's linear term back to its unrefined
+    one and no ``best`` touched, when a block's first solve fails or a pair row is out: the
+    caller solves the joint problem."""
+    flag, last_iterations, worst, tried, longest = 1 << 30, 0.0, 0.0, 0.0, 0.0
+    fails = False
     for b in range(len(blocks)):
-        P, _, _, xb, _, _, Ab, ub, lb, _, mem_b, settings_b = blocks[b]
-        got = daqp_c.solve(fn, mem_b, settings_b, acc, changed)
-        tried += 1
-        iterations += mem_b[daqp_c.M_ITER]
-        nv = xb.shape[0]
-        res = kq.residual(Ab, ub, lb, nv if P[kstep.BOX] != 0.0 else 0, xb) if got > 0 else 0.0
-        if got <= 0 or not res <= tol:  # NaN too
-            if np.isinf(res):
-                daqp_c.drop(fn, mem_b)
-            acc[daqp_c.ACC_SOLVES] -= tried  # no solve of the joint problem
-            return False
-        flag, worst = min(flag, got), max(worst, res)
-        c0 = cols[b]
-        for i in range(nv):
-            x[c0 + i] = xb[i]
-    pair = kq.block_violation(A, x, lower[box:], upper[box:], 0.0, at, A.shape[0], 0, x.shape[0])
-    if not pair <= tol:
-        acc[daqp_c.ACC_SOLVES] -= tried
+        P, W, off, xb, fb, _, Ab, ub, lb, cb, mem_b, settings_b = blocks[b]
+        nv, c0 = xb.shape[0], cols[b]
+        n_box = nv if P[kstep.BOX] != 0.0 else 0
+        low = _m(W, off, O_LOW, nv, nv)
+        kept, got_b, it_b, res_b, step = 0.0, 0, 0.0, 0.0, changed
+        for r in range(refinements + 1):
+            got = daqp_c.solve(fn, mem_b, settings_b, acc, step)
+            tried += 1.0
+            res = kq.residual(Ab, ub, lb, n_box, xb) if got > 0 else np.inf
+            if got <= 0 or not res <= tol:  # NaN too
+                if got > 0 and np.isinf(res):
+                    daqp_c.drop(fn, mem_b)
+                break
+            kept, got_b, it_b, res_b = kept + 1.0, got, float(mem_b[daqp_c.M_ITER]), res
+            for i in range(nv):
+                x[c0 + i] = xb[i]
+            if r < refinements:
+                kq.refine(cb, low, xb, fb)
+            step = daqp_c.F_ONLY
+        if kept == 0.0:
+            fails = True
+            break
+        flag, worst, longest = min(flag, got_b), max(worst, res_b), max(longest, kept)
+        last_iterations += it_b
+    pair = 0.0 if fails else kq.block_violation(A, x, lower[box:], upper[box:], 0.0, at,
+                                                 A.shape[0], 0, x.shape[0])  # fmt: skip
+    if fails or not pair <= tol:
+        for b in range(len(blocks)):
+            fb, cb = blocks[b][4], blocks[b][9]
+            for i in range(fb.shape[0]):
+                fb[i] = cb[i]
+        acc[daqp_c.ACC_SOLVES] -= tried  # no solve of the joint problem
         return False
-    acc[daqp_c.ACC_SOLVES] -= tried - 1
-    out[OUT_FLAG], out[OUT_ITER], out[OUT_RES] = flag, iterations, max(worst, pair)
+    acc[daqp_c.ACC_SOLVES] -= tried - longest
+    out[OUT_FLAG], out[OUT_ITER], out[OUT_RES] = flag, last_iterations, max(worst, pair)
     return True
 
 
@@ -181,19 +200,21 @@ def accepted(
     blocks, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem, settings, acc, tol, at,
     changed, refine, out,
 ) -> bool:  # fmt: skip
-    """One solve of the joint problem after ``changed`` data (daqp_c.ALL, F_ONLY, BOUNDS):
-    block by block (:func:`_split`) while the step splits (``out[SPLITTING]``), else, or
-    when that fails, on the joint workspace (:func:`_joint_solve`), which ends the step's
-    split. Kept, every instrument keeps its share of ``x`` (``post``'s KEEP, which does not
-    compute its block's residual again: it sets its ``best`` and, to ``refine``, its next
-    linear term, copied into the joint ``f``)."""
-    if out[SPLITTING] != 0.0 and _split(blocks, cols, A, upper, lower, x, box, fn, acc, tol,
-                                        at, changed, out):  # fmt: skip
-        out[SPLIT_SOLVES] += 1.0
-        out[NEAR] = 0.0
-    elif not _joint_solve(blocks, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem,
-                          settings, acc, tol, at, changed, out):  # fmt: skip
+    """One solve of the joint problem on the joint workspace after ``changed`` data
+    (daqp_c.ALL, F_ONLY, BOUNDS; :func:`_joint_solve`). Kept, every instrument keeps its
+    share of ``x`` (``post``'s KEEP, which does not compute its block's residual again: it
+    sets its ``best`` and, to ``refine``, its next linear term, copied into the joint ``f``)."""
+    if not _joint_solve(blocks, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem,
+                        settings, acc, tol, at, changed, out):  # fmt: skip
         return False
+    _keep(blocks, cols, f, x, refine)
+    return True
+
+
+@njit
+def _keep(blocks, cols, f, x, refine) -> None:
+    """Every instrument keeps its share of ``x`` (``post``'s KEEP or KEEP_REFINE), its next
+    linear term, to ``refine``, copied into the joint ``f``."""
     op = kstep.KEEP_REFINE if refine else kstep.KEEP
     for b in range(len(blocks)):
         block = blocks[b]
@@ -204,7 +225,6 @@ def accepted(
         if refine:
             for i in range(fb.shape[0]):
                 f[c0 + i] = fb[i]
-    return True
 
 
 @njit
@@ -213,7 +233,16 @@ def group(
     changed, refinements, out,
 ) -> bool:  # fmt: skip
     """A joint solve and its ``refinements`` (:func:`qpucm.kernels.control_step.group`):
-    True when the first was accepted."""
+    block by block (:func:`_split`) while the step splits (``out[SPLITTING]``); else, or when
+    that fails, on the joint workspace, which ends the step's split. True when the first
+    solve was kept."""
+    if out[SPLITTING] != 0.0:
+        if _split(blocks, cols, A, upper, lower, x, box, fn, acc, tol, at, changed,
+                  refinements, out):  # fmt: skip
+            out[SPLIT_SOLVES] += 1.0
+            out[NEAR] = 0.0
+            _keep(blocks, cols, f, x, False)
+            return True
     if not accepted(blocks, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem,
                     settings, acc, tol, at, changed, refinements > 0, out):  # fmt: skip
         return False
@@ -244,7 +273,7 @@ def first(
     """The step's first solves: the solve and its refinements, then SETTLED (no
     instrument's rows need a correction: every history forgotten, every twist taken),
     NEEDS_ROUNDS (the caller runs the correction rounds) or NOT_FOUND. The step splits its
-    solves block by block (:func:`accepted`) when ``out[SPLIT]`` allows it and the last
+    solves block by block (:func:`group`) when ``out[SPLIT]`` allows it and the last
     step's kept solve had no pair row near its bound; else the blocks are loaded into the
     joint problem first."""
     acc[daqp_c.ACC_SECONDS] = acc[daqp_c.ACC_SOLVES] = acc[daqp_c.ACC_ITERS] = 0.0
