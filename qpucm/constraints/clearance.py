@@ -233,9 +233,12 @@ class ToolClearance:
 
 def _surface_points(pair: ClosestPair) -> tuple[Array, Array]:
     """The witnesses on the bodies' surfaces (3,) each, world, m: the centre curves' moved
-    by each radius along the normal (:func:`qpucm.kernels.tool_pairs.straight_grade`'s)."""
-    n = pair.normal_w
-    return pair.point_a_w + pair.radius_a_m * n, pair.point_b_w - pair.radius_b_m * n
+    by each radius along the normal (:func:`qpucm.kernels.tool_pairs.surface_points`, which
+    :func:`~qpucm.kernels.tool_pairs.straight_grade` takes too)."""
+    out = np.empty(6)
+    _kpairs.surface_points(pair.point_a_w, pair.point_b_w, pair.normal_w, pair.radius_a_m,
+                           pair.radius_b_m, out)  # fmt: skip
+    return out[:3], out[3:]
 
 
 class ObstacleClearance:

@@ -90,12 +90,12 @@ def residual(A, upper, lower, box, x, cols, rows, at) -> float:
     for b in range(nb):
         c1, r1 = (cols[b + 1], rows[b + 1]) if b + 1 < nb else (n, at)
         worst = kq.block_violation(A, x, lo, up, worst, rows[b], r1, cols[b], c1)
-    worst = kq.block_violation(A, x, lo, up, worst, at, A.shape[0], 0, n)
+    worst = _pair_violation(A, x, lower, upper, box, at, worst)
     return worst if worst > 0.0 else 0.0
 
 
 @njit
-def _split(blocks, cols, A, upper, lower, x, box, fn, acc, tol, at, changed, refinements,
+def _split(blocks, cols, f, A, upper, lower, x, box, fn, acc, tol, at, changed, refinements,
            out) -> bool:  # fmt: skip
     """A group of joint solves (a solve and its ``refinements``) made block by block: every
     instrument's own problem on its own workspace (the block's ``mem`` and ``settings``: its
@@ -110,8 +110,7 @@ def _split(blocks, cols, A, upper, lower, x, box, fn, acc, tol, at, changed, ref
     and iterations all the blocks'). False, every block's linear term back to its unrefined
     one and no ``best`` touched, when a block's first solve fails or a pair row is out: the
     caller solves the joint problem."""
-    flag, last_iterations, worst, tried, longest = 1 << 30, 0.0, 0.0, 0.0, 0.0
-    fails = False
+    flag, last_iterations, worst, tried, longest, kept = 1 << 30, 0.0, 0.0, 0.0, 0.0, 0.0
     for b in range(len(blocks)):
         P, W, off, xb, fb, _, Ab, ub, lb, cb, mem_b, settings_b = blocks[b]
         nv, c0 = xb.shape[0], cols[b]
@@ -132,18 +131,13 @@ def _split(blocks, cols, A, upper, lower, x, box, fn, acc, tol, at, changed, ref
             if r < refinements:
                 kq.refine(cb, low, xb, fb)
             step = daqp_c.F_ONLY
-        if kept == 0.0:
-            fails = True
+        if kept == 0.0:  # this block's first solve failed
             break
         flag, worst, longest = min(flag, got_b), max(worst, res_b), max(longest, kept)
         last_iterations += it_b
-    pair = 0.0 if fails else kq.block_violation(A, x, lower[box:], upper[box:], 0.0, at,
-                                                 A.shape[0], 0, x.shape[0])  # fmt: skip
-    if fails or not pair <= tol:
-        for b in range(len(blocks)):
-            fb, cb = blocks[b][4], blocks[b][9]
-            for i in range(fb.shape[0]):
-                fb[i] = cb[i]
+    pair = _pair_violation(A, x, lower, upper, box, at, 0.0) if kept > 0.0 else np.inf
+    if not pair <= tol:
+        _unrefined(blocks, cols, f)
         acc[daqp_c.ACC_SOLVES] -= tried  # no solve of the joint problem
         return False
     acc[daqp_c.ACC_SOLVES] -= tried - longest
@@ -152,15 +146,21 @@ def _split(blocks, cols, A, upper, lower, x, box, fn, acc, tol, at, changed, ref
 
 
 @njit
-def _near(A, x, upper, box, at, tol) -> bool:
-    """Whether a pair row (rows ``at`` on of ``A``) is within ``tol`` of its bound at ``x``."""
-    for r in range(at, A.shape[0]):
-        v = 0.0
-        for j in range(x.shape[0]):
-            v += A[r, j] * x[j]
-        if v >= upper[box + r] - tol:
-            return True
-    return False
+def _pair_violation(A, x, lower, upper, box, at, worst) -> float:
+    """The pair rows' (rows ``at`` on of ``A``, full width) worst violation at ``x``, from
+    ``worst`` (:func:`qpucm.kernels.inside_qp.block_violation`: below 0, the least slack)."""
+    return kq.block_violation(A, x, lower[box:], upper[box:], worst, at, A.shape[0], 0,
+                              x.shape[0])  # fmt: skip
+
+
+@njit
+def _unrefined(blocks, cols, f) -> None:
+    """Every block's linear term back to its unrefined one, in the joint ``f`` too."""
+    for b in range(len(blocks)):
+        fb, cb, c0 = blocks[b][4], blocks[b][9], cols[b]
+        for i in range(fb.shape[0]):
+            fb[i] = cb[i]
+            f[c0 + i] = cb[i]
 
 
 @njit
@@ -191,7 +191,8 @@ def _joint_solve(
         out[FAIL_FLAG], out[FAIL_ITER], out[FAIL_RES] = got, iterations, res
         return False
     out[OUT_FLAG], out[OUT_ITER], out[OUT_RES] = got, iterations, res
-    out[NEAR] = 1.0 if _near(A, x, upper, box, at, tol) else 0.0
+    near = _pair_violation(A, x, lower, upper, box, at, -np.inf) >= -tol
+    out[NEAR] = 1.0 if near else 0.0
     return True
 
 
@@ -237,7 +238,7 @@ def group(
     that fails, on the joint workspace, which ends the step's split. True when the first
     solve was kept."""
     if out[SPLITTING] != 0.0:
-        if _split(blocks, cols, A, upper, lower, x, box, fn, acc, tol, at, changed,
+        if _split(blocks, cols, f, A, upper, lower, x, box, fn, acc, tol, at, changed,
                   refinements, out):  # fmt: skip
             out[SPLIT_SOLVES] += 1.0
             out[NEAR] = 0.0
@@ -302,11 +303,7 @@ def again(
     """After a round that did not settle: every block's linear term back to its unrefined
     one, its corrected bounds loaded (into the joint problem unless the step splits), and
     the joint solves again (True: the first kept)."""
-    for b in range(len(blocks)):
-        fb, cb, c0 = blocks[b][4], blocks[b][9], cols[b]
-        for i in range(fb.shape[0]):
-            fb[i] = cb[i]
-            f[c0 + i] = cb[i]
+    _unrefined(blocks, cols, f)
     if out[SPLITTING] == 0.0:
         load_bounds(upper, lower, blocks, rows, n_box, box)
     return group(blocks, cols, rows, n_box, H, f, A, upper, lower, x, box, fn, mem, settings,

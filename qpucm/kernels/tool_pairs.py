@@ -125,14 +125,27 @@ def _straight_points(Ra, pa, la, Rb, pb, lb):  # type: ignore[no-untyped-def]
 
 
 @njit
+def surface_points(
+    point_a: np.ndarray, point_b: np.ndarray, normal: np.ndarray, radius_a: float,
+    radius_b: float, out: np.ndarray,
+) -> None:  # fmt: skip
+    """``out`` (6,): the witnesses on two bodies' surfaces, world, m: the centre curves'
+    closest points (3,) each moved by its radius (m) along the unit ``normal`` (3,) from a's
+    to b's (:meth:`qpucm.constraints.clearance.ToolClearance.witness`)."""
+    for i in range(3):
+        out[i] = point_a[i] + radius_a * normal[i]
+        out[3 + i] = point_b[i] - radius_b * normal[i]
+
+
+@njit
 def straight_grade(
     Ra: np.ndarray, pa: np.ndarray, la: float, diameter_a: float,
     Rb: np.ndarray, pb: np.ndarray, lb: float, diameter_b: float, out: np.ndarray,
 ) -> bool:  # fmt: skip
     """The grading of two straight tools (see :func:`straight_pair_row`): ``out`` (7,) gets
     their bodies' distance (m) and the witness points on each body's surface (3,) each,
-    world, m: the centre lines' closest points moved by each radius along the normal
-    (:meth:`qpucm.constraints.clearance.ToolClearance.witness`, exactly (==),
+    world, m (:func:`surface_points`; the distance that of
+    :meth:`qpucm.constraints.clearance.ToolClearance.margin`, exactly (==),
     ``tests/test_tool_pair_kernel.py``). False, ``out`` untouched, where the centre lines
     touch (the normal is then Python's)."""
     point_a, point_b, gap, centre = _straight_points(Ra, pa, la, Rb, pb, lb)
@@ -141,9 +154,7 @@ def straight_grade(
     normal = gap / centre
     ra, rb = 0.5 * diameter_a, 0.5 * diameter_b
     out[0] = centre - ra - rb
-    for i in range(3):
-        out[1 + i] = point_a[i] + ra * normal[i]
-        out[4 + i] = point_b[i] - rb * normal[i]
+    surface_points(point_a, point_b, normal, ra, rb, out[1:])
     return True
 
 
