@@ -18,13 +18,15 @@ import pytest
 from test_tasks import fd, twists
 
 from qpucm.constraints.canal import Canal, centreline_tangents
-from qpucm.constraints.cone import MRAD, DirectionCone, axis_rate_matrix, tool_axis
+from qpucm.constraints.cone import MRAD, DirectionCone
 from qpucm.constraints.lateral import predicted_mismatch
 from qpucm.constraints.port import UCMPort
 from qpucm.constraints.ucm import UCMPolyhedral
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
-from qpucm.geometry.se3 import Pose, look_rotation, skew, so3_exp
+from qpucm.geometry.se3 import Pose, look_rotation, so3_exp
+from qpucm.kernels import direction_cone as kcone
+from qpucm.kernels import geometry as kg
 from qpucm.scenarios import load_scenario, run_scenario
 from qpucm.scenarios.extra_constraints import make_extra_constraint
 from qpucm.scenarios.paths_spec import path_from_spec as build_path
@@ -333,6 +335,20 @@ def test_cone_violation(tools, incision):
     assert cone.precondition(backwards) == "tool axis points out of the wall at port-cone"
 
 
+def tool_axis(snap) -> np.ndarray:
+    """The oracle of the axis: ``u = R t`` (world), the tangent at the closest point."""
+    return snap.pose.R @ snap.closest.tangent
+
+
+def axis_rate(cone: DirectionCone, tool, snap) -> np.ndarray:
+    """(2, 6) the kernels' rate of ``B_n u`` per unit body twist at ``snap`` (what the rows
+    and the corrections of every tool run)."""
+    params = cone.params(np.zeros(kg.TOOL_SIZE), np.asarray(tool.tip, dtype=float))
+    rate = np.empty((2, 6))
+    assert kcone.axis_rate(np.ascontiguousarray(snap.pose.R), params, snap.array, rate)
+    return rate
+
+
 @pytest.mark.parametrize("name,s", CASES)
 def test_cone_rows_match_finite_difference(tools, incision, name, s):
     tool = tools[name]
@@ -340,27 +356,25 @@ def test_cone_rows_match_finite_difference(tools, incision, name, s):
     cone = DirectionCone(incision, math.radians(20.0))
     st = state(tool, pose)
     rows = cone.rows(st)
-    A = axis_rate_matrix(st.snapshot(incision))
+    rate = axis_rate(cone, tool, st.snapshot(incision))
     for xi in twists(15):
         num = fd(lambda p: cone.plane @ tool_axis(state(tool, p).snapshot(incision)), pose, xi)
-        np.testing.assert_allclose(cone.rate_matrix(st.snapshot(incision)) @ xi, num, atol=1e-8)
+        np.testing.assert_allclose(rate @ xi, num, atol=1e-8)
         np.testing.assert_allclose(rows.M @ xi, MRAD * DT * (cone.normals @ num), atol=1e-7)
-        t_rate = fd(lambda p: state(tool, p).snapshot(incision).closest.tangent, pose, xi)
-        rot = pose.R.T @ fd(lambda p: p.R, pose, xi) @ st.snapshot(incision).closest.tangent
-        np.testing.assert_allclose(A @ xi, t_rate + rot, atol=1e-8)
 
 
 def test_cone_curvature_term_matters_on_a_curved_tool(tools, incision):
     """Inserting the arc along its tangent turns the axis at the incision (the closest point
-    slides along the arc): a rigid-rotation rate alone would see nothing."""
+    slides along the arc): a rigid-rotation rate alone would see nothing, as the twist has
+    no rotation."""
     tool = tools["arc"]
     pose = offset_pose(tool, 0.050, 0.5e-3, incision)
+    cone = DirectionCone(incision, math.radians(20.0))
     snap = state(tool, pose).snapshot(incision)
     insert = np.concatenate([2e-3 * tool.tangent(0.050), np.zeros(3)])
-    num = fd(lambda p: tool_axis(state(tool, p).snapshot(incision)), pose, insert)
-    assert np.linalg.norm(num) > 0.1  # rad/s
-    np.testing.assert_allclose(pose.R @ (axis_rate_matrix(snap) @ insert), num, atol=1e-8)
-    assert np.linalg.norm(pose.R @ (-skew(snap.closest.tangent) @ insert[3:])) == 0.0
+    num = fd(lambda p: cone.plane @ tool_axis(state(tool, p).snapshot(incision)), pose, insert)
+    assert np.linalg.norm(num) > 0.05  # rad/s, in the wall's plane
+    np.testing.assert_allclose(axis_rate(cone, tool, snap) @ insert, num, atol=1e-8)
 
 
 def test_cone_correction_gives_the_truth_after_the_step(tools, incision):

@@ -1,8 +1,9 @@
 """A canal (an ear canal, a nostril): the tool's body stays within radius r_k of a curved
 centreline at N stations, each a :class:`~qpucm.constraints.port.UCMPort` on the tool's exact
-closest point to that station's centre. For a straight or an arc tool its rows, margin and
-correction are the kernels' (:mod:`qpucm.kernels.ports`: one plug-in for every station,
-:meth:`Canal.kernel_form`), which the compiled step runs too."""
+closest point to that station's centre. Its rows, margin and correction are the kernels'
+(:mod:`qpucm.kernels.ports`) for every tool (:mod:`qpucm.constraints.stations`); for a
+straight or an arc tool they are one plug-in for every station (:meth:`Canal.kernel_form`),
+which the compiled step runs too."""
 
 from __future__ import annotations
 
@@ -11,7 +12,14 @@ import numpy as np
 from qpucm.constraints.base import Margin, Rows
 from qpucm.constraints.kernel import Forms
 from qpucm.constraints.port import UCMPort
-from qpucm.constraints.stations import StationsForm, station_form
+from qpucm.constraints.stations import (
+    SnapshotStations,
+    Station,
+    StationsForm,
+    WallForm,
+    station_form,
+    wall_form,
+)
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.paths import Path
 from qpucm.geometry.se3 import Array
@@ -70,6 +78,7 @@ class Canal:
             for k in range(len(c))
         ]
         self._forms: Forms = {}
+        self._snapshot_forms: dict[int, tuple[Tool, SnapshotStations]] = {}
 
     @classmethod
     def along(
@@ -82,51 +91,33 @@ class Canal:
         normals = np.array([path.tangent(float(v)) for v in s])
         return cls(centres, radii, normals, name, facets)
 
+    def _stations(self) -> list[Station]:
+        return [(port.incision.centre, port.d_max, port.rho) for port in self.ports]
+
     def kernel_form(self, tool: Tool) -> StationsForm | None:
         """Every station as one plug-in for ``tool`` (None: no kernel parameters)."""
-        stations = [(port.incision.centre, port.d_max, port.rho) for port in self.ports]
-        return station_form(self, tool, stations, self.ports[0].normals, 0, self._forms)
+        return station_form(self, tool, self._stations(), self.ports[0].normals, 0, self._forms)
+
+    def _form(self, state: State) -> WallForm:
+        incisions = [port.incision for port in self.ports]
+        return wall_form(
+            self, state.main.tool, incisions, self._stations(), self.ports[0].normals, 0,
+            self._forms, self._snapshot_forms,
+        )  # fmt: skip
 
     def rows(self, state: State) -> Rows:
         """Every station's rows, station 0 first (N * facets ineq rows on x, mm)."""
-        form = self.kernel_form(state.main.tool)
-        if form is not None:
-            r = form.rows(state)
-            return Rows("ineq", r.M, r.v, name=self.name)
-        parts = [port.rows(state) for port in self.ports]
-        return Rows(
-            "ineq",
-            np.vstack([p.M for p in parts]),
-            np.concatenate([p.v for p in parts]),
-            name=self.name,
-        )
+        r = self._form(state).rows(state)
+        return Rows("ineq", r.M, r.v, name=self.name)
 
     def margin(self, state: State) -> Margin:
         """The worst station's ``r_k - ||d_k||``, m (quantity ``"lateral@station k"``)."""
-        form = self.kernel_form(state.main.tool)
-        if form is not None:
-            lat = form.laterals(state.main.pose)[:, 0]
-            bounds = np.array([port.d_max for port in self.ports])
-            k = int(np.argmin(bounds - lat))
-            b, d = float(bounds[k]), float(lat[k])
-            return Margin(self.name, f"lateral@station {k}", d, b, b - d, "m", "r")
-        margins = [port.margin(state) for port in self.ports]
-        k = int(np.argmin([m.margin for m in margins]))
-        w = margins[k]
-        return Margin(self.name, f"lateral@station {k}", w.value, w.bound, w.margin, "m", "r")
+        k, d, b = self._form(state).worst(state)
+        return Margin(self.name, f"lateral@station {k}", d, b, b - d, "m", "r")
 
     def corrected(self, rows: Rows, state: State, x: Array, after: State) -> Rows:
         """``rows`` with each station's linearisation error at the step ``x`` removed."""
-        form = self.kernel_form(state.main.tool)
-        if form is not None:
-            return Rows("ineq", rows.M, form.correct_rows(rows, state, x, after).v, name=self.name)
-        v = rows.v.copy()
-        start = 0
-        for port in self.ports:
-            part = slice(start, start + port.size)
-            own = Rows("ineq", rows.M[part], rows.v[part], name=port.name, shift=port.normals)
-            v[part] = port.corrected(own, state, x, after).v
-            start = part.stop
+        v = self._form(state).correct_rows(rows, state, x, after).v
         return Rows("ineq", rows.M, v, name=self.name)
 
     def precondition(self, state: State) -> str:

@@ -21,9 +21,10 @@ rim leaves it by ``beta^2 / (2 tan(alpha))`` (2e-4 rad for beta = 6 mrad at alph
 where the in-plane form errs by at most ``beta^2 / 2`` and, along the rim, inwards. Rows are
 in milliradians (``1e3 p``: p is the sine of the tilt, in rad near the axis).
 
-For a straight or an arc tool the rows, the margin and the correction are the kernels'
-(:mod:`qpucm.kernels.direction_cone`, through :meth:`DirectionCone.kernel_form`), which the
-compiled step runs too; a spline tool takes the formulas here.
+The rows, the margin and the correction are the kernels' (:mod:`qpucm.kernels.direction_cone`)
+for every tool: for a straight or an arc tool as the plug-in the compiled step runs too
+(:meth:`DirectionCone.kernel_form`), for a spline tool on the snapshot its own closest point
+gives (:class:`SnapshotCone`).
 """
 
 from __future__ import annotations
@@ -33,34 +34,19 @@ import math
 import numpy as np
 
 from qpucm.constraints.base import Margin, Rows
-from qpucm.constraints.kernel import BuiltInForm, Forms, form_for
+from qpucm.constraints.kernel import BuiltInForm, Forms, form_for, per_tool
 from qpucm.constraints.lateral import THROUGH_TOLERANCE, polygon_normals, through_precondition
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
-from qpucm.geometry.se3 import Array, Pose, orthogonal_basis, skew
+from qpucm.geometry.se3 import Array, Pose, orthogonal_basis
 from qpucm.geometry.tools import Tool
 from qpucm.kernels import direction_cone as kcone
-from qpucm.tasks.geometry import Snapshot, closest_point_rate_matrix
+from qpucm.kernels import geometry as kg
+from qpucm.kernels.linalg import kernel_array
+from qpucm.tasks.geometry import Snapshot
 from qpucm.tasks.state import State
 
 MRAD = 1e3  # rows in milliradians
-
-
-def axis_rate_matrix(snap: Snapshot) -> Array:
-    """(3, 6) matrix A with ``dt/dt = A xi`` in R_e: the rate of the tool's tangent at its
-    point closest to O_r, seen in the R_e frame of this instant (so ``d(R t)/dt = R A xi``),
-    under the body twist ``xi`` (6,). No sliding term when the point is clamped."""
-    t = snap.closest.tangent
-    A = np.zeros((3, 6))
-    A[:, 3:] = -skew(t)  # omega x t
-    if not snap.closest.clamped:
-        A += np.outer(snap.closest.curvature, t @ closest_point_rate_matrix(snap))
-    return A
-
-
-def tool_axis(snap: Snapshot) -> Array:
-    """``u = R t`` (3,), world: the tool's unit tangent at its point closest to O_r."""
-    return np.asarray(snap.pose.R @ snap.closest.tangent)
 
 
 class DirectionCone:
@@ -96,6 +82,7 @@ class DirectionCone:
         self.plane = orthogonal_basis(incision.normal)  # B_n (2, 3), world
         self.instrument = instrument
         self._forms: Forms = {}
+        self._snapshot_forms: dict[int, tuple[Tool, SnapshotCone]] = {}
 
     def snapshot(self, state: State) -> Snapshot:
         return state.snapshot(self.incision, self.instrument)
@@ -106,34 +93,31 @@ class DirectionCone:
         assert form is None or isinstance(form, ConeForm)
         return form
 
-    def _form(self, state: State) -> ConeForm | None:
-        return self.kernel_form(state.instruments[self.instrument].tool)
+    def _form(self, state: State) -> ConeForm | SnapshotCone:
+        tool = state.instruments[self.instrument].tool
+        form = self.kernel_form(tool)
+        if form is not None:
+            return form
+        return per_tool(tool, self._snapshot_forms, lambda: SnapshotCone(self, tool))
 
-    def rate_matrix(self, snap: Snapshot) -> Array:
-        """(2, 6) ``d(B_n u)/dt`` per unit body twist."""
-        return self.plane @ (snap.pose.R @ axis_rate_matrix(snap))
+    def params(self, tool_slots: Array, tip: Array) -> Array:
+        """The kernels' parameter vector of this cone for a tool of kernel parameters
+        ``tool_slots`` and tip ``tip`` (R_e, m)
+        (:func:`qpucm.kernels.direction_cone.cone_params`)."""
+        inc = self.incision
+        return kcone.cone_params(
+            tool_slots, tip, inc.centre, inc.normal, self.plane, self.alpha, self.rho,
+            self.normals, THROUGH_TOLERANCE,
+        )  # fmt: skip
 
     def rows(self, state: State) -> Rows:
         """(m) ineq rows on ``x`` (nx,), mrad, with ``shift`` = the facet normals (m, 2)."""
-        form = self._form(state)
-        if form is not None:
-            r = form.rows(state)
-            return Rows("ineq", r.M, r.v, name=self.name, shift=self.normals)
-        snap = self.snapshot(state)
-        J = state.instruments[self.instrument].J
-        N = self.normals
-        M = MRAD * state.dt * (N @ (self.rate_matrix(snap) @ J))
-        v = MRAD * (self.rho - N @ (self.plane @ tool_axis(snap)))
-        return Rows("ineq", state.widen(M, self.instrument), v, name=self.name, shift=N)
+        r = self._form(state).rows(state)
+        return Rows("ineq", r.M, r.v, name=self.name, shift=self.normals)
 
     def margin(self, state: State) -> Margin:
         """``alpha - angle(u, n)``, rad, at ``state``'s pose (the cone, not the polygon)."""
-        form = self._form(state)
-        if form is not None:
-            angle = form.angle(state.instruments[self.instrument].pose)[0]
-        else:
-            c = float(self.incision.normal @ tool_axis(self.snapshot(state)))
-            angle = math.acos(max(-1.0, min(1.0, c)))
+        angle = float(self._form(state).angle_of(state)[0])
         return Margin(
             self.name, "axis angle", angle, self.alpha, self.alpha - angle, "rad", "alpha"
         )
@@ -141,23 +125,14 @@ class DirectionCone:
     def corrected(self, rows: Rows, state: State, x: Array, after: State) -> Rows:
         """``rows`` with the prediction's error at the step ``x`` (nx,) removed: the true
         ``B_n u`` at ``after`` minus ``B_n (u + Te R A J x)``, mrad."""
-        form = self._form(state)
-        if form is not None:
-            v = form.correct_rows(rows, state, x, after).v
-            return Rows("ineq", rows.M, v, name=self.name, shift=rows.shift)
-        snap = self.snapshot(state)
-        inst = state.instruments[self.instrument]
-        xi = inst.J @ np.asarray(x)[inst.columns]
-        predicted = self.plane @ tool_axis(snap) + state.dt * (self.rate_matrix(snap) @ xi)
-        m = self.plane @ tool_axis(self.snapshot(after)) - predicted
-        return rows.corrected(MRAD * m, 0.0)
+        v = self._form(state).correct_rows(rows, state, x, after).v
+        return Rows("ineq", rows.M, v, name=self.name, shift=rows.shift)
 
     def precondition(self, state: State) -> str:
         """``""``, or why the rows are not valid: the tool is not through the incision, or
         its axis there points out of the wall (``n . u <= 0``, where ``B_n u`` is blind)."""
-        snap = self.snapshot(state)
-        why = through_precondition(snap, self.name)
-        if not why and float(self.incision.normal @ tool_axis(snap)) <= 0.0:
+        why = through_precondition(self.snapshot(state), self.name)
+        if not why and float(self._form(state).angle_of(state)[1]) <= 0.0:
             why = f"tool axis points out of the wall at {self.name}"
         return why
 
@@ -166,16 +141,11 @@ class ConeForm(BuiltInForm):
     """The kernel form of a :class:`DirectionCone` for one tool (see the module)."""
 
     def __init__(self, cone: DirectionCone, tool: Tool) -> None:
-        inc = cone.incision
         kernel = np.asarray(getattr(tool, "kernel_params"))  # noqa: B009 - not every Tool has it
-        params = kcone.cone_params(
-            kernel, tool.tip, inc.centre, inc.normal, cone.plane, cone.alpha, cone.rho,
-            cone.normals, THROUGH_TOLERANCE,
-        )  # fmt: skip
         super().__init__(
-            cone, tool, "ineq", len(cone.normals), kcone.rows, kcone.margin, params,
-            "axis angle", "rad", correct=kcone.correct, entry=kcone.entry,
-            instrument=cone.instrument,
+            cone, tool, "ineq", len(cone.normals), kcone.rows, kcone.margin,
+            cone.params(kernel, np.asarray(tool.tip, dtype=np.float64)), "axis angle", "rad",
+            correct=kcone.correct, entry=kcone.entry, instrument=cone.instrument,
         )  # fmt: skip
 
     def angle(self, pose: Pose) -> Array:
@@ -183,3 +153,55 @@ class ConeForm(BuiltInForm):
         out = np.empty(3)
         kcone.angle(*self.pose_arrays(pose), self._values, out)
         return out
+
+    def angle_of(self, state: State) -> Array:
+        """:meth:`angle` at the pose of ``state``'s instrument."""
+        return self.angle(state.instruments[self.instrument].pose)
+
+
+class SnapshotCone:
+    """A :class:`DirectionCone` for a tool without kernel parameters (a spline tool): the
+    rows, angle and correction of :mod:`qpucm.kernels.direction_cone` on the snapshot the
+    State computes with the tool's own closest point (the methods of :class:`ConeForm`). Its
+    rows at the curvature-centre singularity raise the snapshot's GeometryError. The
+    compiled step does not run it."""
+
+    def __init__(self, cone: DirectionCone, tool: Tool) -> None:
+        # the tool's slots stay zeros: kg.snapshot, their only reader, is not called here
+        tip = np.asarray(tool.tip, dtype=np.float64)
+        self._values = cone.params(np.zeros(kg.TOOL_SIZE), tip)
+        self.cone, self.name, self.instrument = cone, cone.name, cone.instrument
+
+    def _at(self, state: State) -> tuple[Array, Snapshot]:
+        """The rotation (world <- R_e) and the snapshot at ``state``."""
+        inst = state.instruments[self.instrument]
+        return kernel_array(inst.pose.R), inst.snapshot(self.cone.incision)
+
+    def rows(self, state: State) -> Rows:
+        """The m rows on ``x`` (nx,), mrad."""
+        R, snap = self._at(state)
+        J = kernel_array(state.instruments[self.instrument].J)
+        k = len(self.cone.normals)
+        M, v = np.empty((k, J.shape[1])), np.empty(k)
+        if not kcone.rows_at(R, snap.array, J, float(state.dt), self._values, M, v):
+            snap.require_unique()
+        return Rows("ineq", state.widen(M, self.instrument), v, name=self.name)
+
+    def angle_of(self, state: State) -> Array:
+        """(3,) as :meth:`ConeForm.angle`, at ``state``."""
+        R, snap = self._at(state)
+        out = np.empty(3)
+        kcone.angle_at(R, snap.array, self._values, out)
+        return out
+
+    def correct_rows(self, rows: Rows, state: State, x: Array, after: State) -> Rows:
+        """``rows`` (its own at ``state``) corrected for the step ``x`` (nx,) to ``after``."""
+        (R, snap), (Rn, nxt) = self._at(state), self._at(after)
+        inst = state.instruments[self.instrument]
+        own = kernel_array(np.asarray(x, dtype=np.float64)[inst.columns])
+        out = np.empty(len(rows.v))
+        kcone.correct_at(
+            R, snap.array, Rn, nxt.array, kernel_array(inst.J), own, float(state.dt),
+            self._values, kernel_array(rows.v), out,
+        )  # fmt: skip
+        return Rows("ineq", rows.M, out, name=self.name)

@@ -44,7 +44,7 @@ caches on disk with the kernels.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar
 
 import numba
 import numpy as np
@@ -245,17 +245,26 @@ class BuiltInForm(KernelConstraint):
 
 #: A built-in's kernel forms, one per tool it was asked for (None: no kernel parameters).
 Forms = dict[int, tuple[Tool, "BuiltInForm | None"]]
+T = TypeVar("T")
+
+
+def per_tool(tool: Tool, cache: dict[int, tuple[Tool, T]], make: Callable[[], T]) -> T:
+    """What ``make`` gives for ``tool``, made the first time and kept in ``cache`` (keyed by
+    the tool's identity, the tool kept with it so that a new tool at a reused id misses)."""
+    hit = cache.get(id(tool))
+    if hit is not None and hit[0] is tool:
+        return hit[1]
+    value = make()
+    cache[id(tool)] = (tool, value)
+    return value
 
 
 def form_for(tool: Tool, forms: Forms, make: Callable[[], BuiltInForm]) -> BuiltInForm | None:
     """The kernel form for ``tool`` from the cache ``forms``, made by ``make`` the first time
-    (None when the tool has no kernel parameters: a spline tool keeps the object's formulas)."""
-    hit = forms.get(id(tool))
-    if hit is not None and hit[0] is tool:
-        return hit[1]
-    form = make() if getattr(tool, "kernel_params", None) is not None else None
-    forms[id(tool)] = (tool, form)
-    return form
+    (None when the tool has no kernel parameters: a spline tool, whose closest point is its
+    own Python code, takes the built-in's snapshot form instead)."""
+    has_params = getattr(tool, "kernel_params", None) is not None
+    return per_tool(tool, forms, lambda: make() if has_params else None)
 
 
 def _jitted(fn: Callable[..., Any]) -> Any:

@@ -17,6 +17,7 @@ from qpucm.constraints.base import Margin, Rows
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
+from qpucm.kernels import geometry as kg
 from qpucm.kernels import inside_qp as kq
 from qpucm.kernels.linalg import kernel_array
 from qpucm.tasks.geometry import Snapshot
@@ -95,12 +96,11 @@ def through_precondition(
     snap: Snapshot, name: str, centre: str = "its centre", tolerance: float = THROUGH_TOLERANCE
 ) -> str:
     """``""``, or ``"tool not through <name>: ..."`` when the tool's point closest to the
-    hole's centre is clamped at an end of the tool farther than ``tolerance`` (m): then the
-    hole lies beyond the tool, even where its in-plane lateral error is zero."""
-    cp = snap.closest
-    if not cp.clamped or snap.lateral <= tolerance:
+    hole's centre is clamped at an end of the tool farther than ``tolerance`` (m)
+    (:func:`qpucm.kernels.geometry.through`, the kernels' own test)."""
+    if kg.through(snap.array, tolerance):
         return ""
-    return not_through_message(cp.s, snap.lateral, name, centre)
+    return not_through_message(snap.closest.s, snap.lateral, name, centre)
 
 
 def not_through_message(s: float, lateral: float, name: str, centre: str) -> str:

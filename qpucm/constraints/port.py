@@ -3,32 +3,31 @@
 :class:`UCMPort` is the polyhedral UCM of :class:`~qpucm.constraints.lateral.UCMPolyhedral`
 on the State protocol, owning its :class:`~qpucm.geometry.incision.Incision`: a second wall
 is a second instance, with nothing of it in the controller. Rows are in mm of motion over
-one step, on ``x`` (nx,). For a straight or an arc tool, the rows, the margin and the
-correction are the kernels' (:mod:`qpucm.kernels.ports`, through :meth:`UCMPort.kernel_form`),
-the functions the compiled step runs; a spline tool takes the objects' formulas.
+one step, on ``x`` (nx,). The rows, the margin and the correction are the kernels'
+(:mod:`qpucm.kernels.ports`), for every tool (:mod:`qpucm.constraints.stations`); for a
+straight or an arc tool they are the plug-in the compiled step runs
+(:meth:`UCMPort.kernel_form`).
 """
 
 from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from qpucm.constraints.base import Margin, Rows
 from qpucm.constraints.kernel import Forms
-from qpucm.constraints.lateral import (
-    lateral_margin,
-    lateral_rows,
-    mismatch_of,
-    polygon_normals,
-    through_precondition,
+from qpucm.constraints.lateral import polygon_normals, through_precondition
+from qpucm.constraints.stations import (
+    SnapshotStations,
+    Station,
+    StationsForm,
+    WallForm,
+    station_form,
+    wall_form,
 )
-from qpucm.constraints.stations import StationsForm, station_form
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
 from qpucm.geometry.se3 import Array
 from qpucm.geometry.tools import Tool
-from qpucm.kernels.linalg import kernel_array
 from qpucm.tasks.geometry import Snapshot
 from qpucm.tasks.state import State
 
@@ -65,6 +64,7 @@ class UCMPort:
         self.rho = (incision.d_max - margin) * math.cos(math.pi / facets)
         self.instrument = instrument
         self._forms: Forms = {}
+        self._snapshot_forms: dict[int, tuple[Tool, SnapshotStations]] = {}
 
     @classmethod
     def at(
@@ -82,44 +82,36 @@ class UCMPort:
     def snapshot(self, state: State) -> Snapshot:
         return state.snapshot(self.incision, self.instrument)
 
+    def _station(self) -> list[Station]:
+        return [(self.incision.centre, self.d_max, self.rho)]
+
     def kernel_form(self, tool: Tool) -> StationsForm | None:
         """This wall as a plug-in for ``tool`` (None for a tool without kernel parameters)."""
-        station = (self.incision.centre, self.d_max, self.rho)
-        return station_form(self, tool, [station], self.normals, self.instrument, self._forms)
+        return station_form(self, tool, self._station(), self.normals, self.instrument, self._forms)
 
-    def _form(self, state: State) -> StationsForm | None:
-        return self.kernel_form(state.instruments[self.instrument].tool)
+    def _form(self, state: State) -> WallForm:
+        tool = state.instruments[self.instrument].tool
+        return wall_form(
+            self, tool, [self.incision], self._station(), self.normals, self.instrument,
+            self._forms, self._snapshot_forms,
+        )  # fmt: skip
 
     def rows(self, state: State) -> Rows:
         """(m) ineq rows on ``x`` (nx,), mm, with ``shift`` = the facet normals (m, 2)."""
-        form = self._form(state)
-        if form is not None:
-            r = form.rows(state)
-            return Rows("ineq", r.M, r.v, name=self.name, shift=self.normals)
-        J = kernel_array(state.instruments[self.instrument].J)
-        M, v = lateral_rows(self.snapshot(state), J, state.dt, 0.0, self.normals, self.rho)
-        return Rows("ineq", state.widen(M, self.instrument), v, name=self.name, shift=self.normals)
+        r = self._form(state).rows(state)
+        return Rows("ineq", r.M, r.v, name=self.name, shift=self.normals)
 
     def margin(self, state: State) -> Margin:
         """``d_max - ||d||``, m, at ``state``'s pose (the wall, not the inscribed polygon)."""
-        form = self._form(state)
-        if form is None:
-            return lateral_margin(self.name, self.snapshot(state), self.d_max, "d_max")
-        lat = float(form.laterals(state.instruments[self.instrument].pose)[0, 0])
-        return Margin(self.name, "lateral", lat, self.d_max, self.d_max - lat, "m", "d_max")
+        _, lat, bound = self._form(state).worst(state)
+        return Margin(self.name, "lateral", lat, bound, bound - lat, "m", "d_max")
 
     def corrected(self, rows: Rows, state: State, x: Array, after: State) -> Rows:
-        """``rows`` with the linearisation error of the step ``x`` (nx,) removed (see
-        :func:`~qpucm.constraints.lateral.predicted_mismatch`); ``after`` is the state at
-        the pose ``x`` leads to."""
-        form = self._form(state)
-        if form is not None:
-            v = form.correct_rows(rows, state, x, after).v
-            return Rows("ineq", rows.M, v, name=self.name, shift=rows.shift)
-        inst = state.instruments[self.instrument]
-        J, own = kernel_array(inst.J), kernel_array(np.asarray(x)[inst.columns])
-        mm = mismatch_of(self.snapshot(state), self.snapshot(after), J, own, state.dt)
-        return rows.corrected(mm[:2], float(mm[2]))
+        """``rows`` with the linearisation error of the step ``x`` removed
+        (:func:`qpucm.kernels.inside_qp.mismatch`); ``after`` is the state at the pose ``x``
+        leads to."""
+        v = self._form(state).correct_rows(rows, state, x, after).v
+        return Rows("ineq", rows.M, v, name=self.name, shift=rows.shift)
 
     def precondition(self, state: State) -> str:
         """``""``, or why the rows are not valid (the tool is not through this port)."""

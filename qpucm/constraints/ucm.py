@@ -15,6 +15,7 @@ import numpy as np
 from qpucm.constraints.base import Rows
 from qpucm.constraints.lateral import (
     _EYE2,
+    _NO_FACETS,
     MM,
     LateralConstraint,
     lateral_rows,
@@ -23,7 +24,6 @@ from qpucm.constraints.lateral import (
 from qpucm.exceptions import ConfigError
 from qpucm.geometry.incision import Incision
 from qpucm.kernels import inside_qp as kq
-from qpucm.kernels.linalg import dot
 from qpucm.tasks.state import State
 
 UCM_FORMS = ("polyhedral", "damper", "soc")
@@ -105,9 +105,13 @@ class UCMCone(LateralConstraint):
         self.radius = self.bound = incision.d_max - margin
 
     def rows(self, state: State) -> Rows:
-        snap = state.snapshot(self.incision)  # the kernels' plane geometry (Snapshot)
-        M = state.widen(MM * state.dt * dot(snap.plane_rate, state.main.J))
-        return Rows("cone", M, MM * snap.plane_d, MM * self.radius, self.name, shift=_EYE2)
+        """The cone ``||M x + c|| <= 1e3 radius`` (mm): ``M = 1e3 Te B L J`` (2, nx), RCM's
+        two rows (:func:`qpucm.kernels.inside_qp.lateral_rows`), and ``c = 1e3 B d``."""
+        snap = state.snapshot(self.incision)
+        M, _ = lateral_rows(snap, self._J(state), state.dt, 0.0, _NO_FACETS, 0.0)
+        return Rows(
+            "cone", state.widen(M), MM * snap.plane_d, MM * self.radius, self.name, shift=_EYE2
+        )
 
 
 def make_ucm_constraint(

@@ -1,7 +1,10 @@
 """Kernels of the cone of directions at an incision (:class:`qpucm.constraints.cone.DirectionCone`):
 the tool's axis where it crosses the wall stays within alpha of the wall's normal, as one
 plug-in of the compiled step (:mod:`qpucm.kernels.plugins`) whose functions the reference
-step calls too.
+step calls too. Each pose function (``rows``, ``angle``, ``correct``) computes the snapshot
+and calls its snapshot function (``rows_at``, ``angle_at``, ``correct_at``), which a tool
+without kernel parameters (a spline) calls on the snapshot its own closest point gives
+(:class:`qpucm.constraints.cone.SnapshotCone`).
 
 ``u = R t`` (world) is the unit tangent of the tool at its point closest to the incision
 centre O_r; its rate under the body twist ``xi`` of R_e is ``R A xi``, with ``A`` (3, 6, R_e)
@@ -48,11 +51,16 @@ def cone_params(
 
 
 @njit
-def _axis(
-    R: np.ndarray, p: np.ndarray, params: np.ndarray, snap: np.ndarray, u: np.ndarray
-) -> None:
-    """The snapshot relative to O_r at the pose (R, p), and the axis ``u = R t`` (3,), world."""
+def _snapshot(R: np.ndarray, p: np.ndarray, params: np.ndarray) -> np.ndarray:
+    """The snapshot relative to O_r at the pose (R, p) (world <- R_e)."""
+    snap = np.empty(kg.SNAP_SIZE)
     kg.snapshot(R, p, params[TOOL:TIP], params[TIP:CENTRE], params[CENTRE:NORMAL], snap)
+    return snap
+
+
+@njit
+def axis(R: np.ndarray, snap: np.ndarray, u: np.ndarray) -> None:
+    """The axis ``u = R t`` (3,), world: the tangent at the snapshot's closest point."""
     t0, t1, t2 = snap[kg.CP + 4], snap[kg.CP + 5], snap[kg.CP + 6]
     for i in range(3):
         u[i] = R[i, 0] * t0 + R[i, 1] * t1 + R[i, 2] * t2
@@ -67,8 +75,10 @@ def _in_plane(params: np.ndarray, u: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit
-def _rate(R: np.ndarray, params: np.ndarray, snap: np.ndarray, rate: np.ndarray) -> bool:
-    """``rate`` (2, 6) = ``B_n R A``; False at the curvature-centre singularity."""
+def axis_rate(R: np.ndarray, params: np.ndarray, snap: np.ndarray, rate: np.ndarray) -> bool:
+    """``rate`` (2, 6) = ``B_n R A``, the rate of ``B_n u`` per unit body twist of R_e at the
+    snapshot ``snap`` (the module's ``A``, checked against finite differences of ``B_n u``
+    in ``tests/test_extra_constraints.py``); False at the curvature-centre singularity."""
     t = snap[kg.CP + 4 : kg.CP + 7]
     A = np.zeros((3, 6))
     A[0, 4], A[0, 5] = t[2], -t[1]  # -[t]_x: omega x t
@@ -104,18 +114,19 @@ def _facets(params: np.ndarray) -> np.ndarray:
 
 
 @njit
-def rows(
-    R: np.ndarray, p: np.ndarray, J: np.ndarray, q: np.ndarray, dt: float, params: np.ndarray,
+def rows_at(
+    R: np.ndarray, snap: np.ndarray, J: np.ndarray, dt: float, params: np.ndarray,
     M: np.ndarray, v: np.ndarray,
-) -> None:  # fmt: skip
-    """The m rows into ``M`` (m, nv) and ``v`` (m,), mrad; NaN at the curvature-centre
-    singularity (the run stops: not finite)."""
-    snap, u, bu, rate = np.empty(kg.SNAP_SIZE), np.empty(3), np.empty(2), np.empty((2, 6))
-    _axis(R, p, params, snap, u)
-    if not _rate(R, params, snap, rate):
+) -> bool:  # fmt: skip
+    """The m rows at the snapshot ``snap`` of the tool at rotation ``R`` (world <- R_e) into
+    ``M`` (m, nv) and ``v`` (m,), mrad; False (and NaN rows) at the curvature-centre
+    singularity."""
+    u, bu, rate = np.empty(3), np.empty(2), np.empty((2, 6))
+    axis(R, snap, u)
+    if not axis_rate(R, params, snap, rate):
         M[:, :] = math.nan
         v[:] = math.nan
-        return
+        return False
     _in_plane(params, u, bu)
     N = _facets(params)
     RJ = np.empty((2, J.shape[1]))
@@ -124,19 +135,35 @@ def rows(
         for j in range(J.shape[1]):
             M[i, j] = MRAD * dt * (N[i, 0] * RJ[0, j] + N[i, 1] * RJ[1, j])
         v[i] = MRAD * (params[RHO] - (N[i, 0] * bu[0] + N[i, 1] * bu[1]))
+    return True
+
+
+@njit
+def rows(
+    R: np.ndarray, p: np.ndarray, J: np.ndarray, q: np.ndarray, dt: float, params: np.ndarray,
+    M: np.ndarray, v: np.ndarray,
+) -> None:  # fmt: skip
+    """:func:`rows_at` at the pose (R, p) (the run stops on NaN rows: not finite)."""
+    rows_at(R, _snapshot(R, p, params), J, dt, params, M, v)
+
+
+@njit
+def angle_at(R: np.ndarray, snap: np.ndarray, params: np.ndarray, out: np.ndarray) -> None:
+    """``out`` (3,): the angle between u and n (rad), ``n . u``, and whether the tool is
+    through the incision (1.0, else 0.0: :func:`qpucm.kernels.geometry.through`), at the
+    snapshot ``snap`` of the tool at rotation ``R``."""
+    u = np.empty(3)
+    axis(R, snap, u)
+    c = params[NORMAL] * u[0] + params[NORMAL + 1] * u[1] + params[NORMAL + 2] * u[2]
+    out[0] = math.acos(max(-1.0, min(1.0, c)))
+    out[1] = c
+    out[2] = 1.0 if kg.through(snap, params[TOL_AT]) else 0.0
 
 
 @njit
 def angle(R: np.ndarray, p: np.ndarray, params: np.ndarray, out: np.ndarray) -> None:
-    """``out`` (3,): the angle between u and n (rad), ``n . u``, and whether the tool is
-    through the incision (1.0, else 0.0), at the pose (R, p)."""
-    snap, u = np.empty(kg.SNAP_SIZE), np.empty(3)
-    _axis(R, p, params, snap, u)
-    c = params[NORMAL] * u[0] + params[NORMAL + 1] * u[1] + params[NORMAL + 2] * u[2]
-    out[0] = math.acos(max(-1.0, min(1.0, c)))
-    out[1] = c
-    clamped = snap[kg.CP + 10] != 0.0
-    out[2] = 0.0 if clamped and snap[kg.LAT] > params[TOL_AT] else 1.0
+    """:func:`angle_at` at the pose (R, p)."""
+    angle_at(R, _snapshot(R, p, params), params, out)
 
 
 @njit
@@ -151,27 +178,38 @@ def margin(R: np.ndarray, p: np.ndarray, q: np.ndarray, params: np.ndarray) -> f
 
 
 @njit
-def correct(
-    R: np.ndarray, p: np.ndarray, J: np.ndarray, q: np.ndarray, dt: float, params: np.ndarray,
-    M: np.ndarray, v: np.ndarray, Rn: np.ndarray, pn: np.ndarray, x: np.ndarray, out: np.ndarray,
+def correct_at(
+    R: np.ndarray, snap: np.ndarray, Rn: np.ndarray, nxt: np.ndarray, J: np.ndarray,
+    x: np.ndarray, dt: float, params: np.ndarray, v: np.ndarray, out: np.ndarray,
 ) -> None:  # fmt: skip
-    """``out`` (m,): ``v`` less ``N m``, m = 1e3 (the true ``B_n u`` after the step ``x`` to
-    (Rn, pn) minus its prediction ``B_n (u + Te R A J x)``), mrad."""
-    snap, u, bu, rate = np.empty(kg.SNAP_SIZE), np.empty(3), np.empty(2), np.empty((2, 6))
-    _axis(R, p, params, snap, u)
-    _rate(R, params, snap, rate)
+    """``out`` (m,): ``v`` less ``N m``, m = 1e3 (the true ``B_n u`` after the step ``x``,
+    at the snapshot ``nxt`` of the tool at rotation ``Rn``, minus its prediction
+    ``B_n (u + Te R A J x)`` from ``snap`` at ``R``), mrad."""
+    u, bu, rate = np.empty(3), np.empty(2), np.empty((2, 6))
+    axis(R, snap, u)
+    axis_rate(R, params, snap, rate)
     _in_plane(params, u, bu)
     xi, rx = np.empty(6), np.empty(2)
     mat_vec(J, x, xi)
     mat_vec(rate, xi, rx)
-    nxt, un, bn = np.empty(kg.SNAP_SIZE), np.empty(3), np.empty(2)
-    _axis(Rn, pn, params, nxt, un)
+    un, bn = np.empty(3), np.empty(2)
+    axis(Rn, nxt, un)
     _in_plane(params, un, bn)
     m0 = MRAD * (bn[0] - (bu[0] + dt * rx[0]))
     m1 = MRAD * (bn[1] - (bu[1] + dt * rx[1]))
     N = _facets(params)
     for i in range(N.shape[0]):
         out[i] = v[i] - (N[i, 0] * m0 + N[i, 1] * m1)
+
+
+@njit
+def correct(
+    R: np.ndarray, p: np.ndarray, J: np.ndarray, q: np.ndarray, dt: float, params: np.ndarray,
+    M: np.ndarray, v: np.ndarray, Rn: np.ndarray, pn: np.ndarray, x: np.ndarray, out: np.ndarray,
+) -> None:  # fmt: skip
+    """:func:`correct_at` of the step ``x`` (nv,) from the pose (R, p) to (Rn, pn)."""
+    snap, nxt = _snapshot(R, p, params), _snapshot(Rn, pn, params)
+    correct_at(R, snap, Rn, nxt, J, x, dt, params, v, out)
 
 
 def _entry(io, params, dims, op):  # type: ignore[no-untyped-def]

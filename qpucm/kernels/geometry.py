@@ -183,6 +183,15 @@ def singular(snap: np.ndarray) -> bool:
 
 
 @njit
+def through(snap: np.ndarray, tolerance: float) -> bool:
+    """The tool passes through the hole: its point closest to the hole's centre is not
+    clamped at an end of the tool, or lies within ``tolerance`` (m) of the centre (the tip
+    entering the hole). Otherwise the hole lies beyond the tool, even where the in-plane
+    lateral error is zero."""
+    return snap[CP + 10] == 0.0 or snap[LAT] <= tolerance
+
+
+@njit
 def plane_basis(t0: float, t1: float, t2: float, B: np.ndarray) -> None:
     """(2, 3) orthonormal rows spanning the plane orthogonal to the unit ``t``
     (:func:`qpucm.geometry.se3.orthogonal_basis`)."""

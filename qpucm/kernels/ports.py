@@ -5,7 +5,11 @@ One function set serves every engine: :class:`qpucm.constraints.port.UCMPort` an
 :class:`qpucm.constraints.canal.Canal` call these functions for their rows, their margins and
 their second-order corrections (through :class:`qpucm.constraints.kernel.KernelConstraint`),
 and the compiled step calls the same functions through :data:`entry`, which numba caches on
-disk with the other kernels.
+disk with the other kernels. Each pose function (``rows``, ``laterals``, ``correct``)
+computes the stations' snapshots and calls its snapshot function (``station_rows``,
+``station_laterals``, ``station_correct``), which a tool without kernel parameters (a
+spline) calls on the snapshots its own closest point gives
+(:class:`qpucm.constraints.stations.SnapshotStations`).
 
 Each station i is the polygon of m facets inscribed in the circle of radius ``d_max_i``
 (less a margin) in the plane orthogonal to the tool at its point closest to the station's
@@ -63,53 +67,111 @@ def _snapshot(R: np.ndarray, p: np.ndarray, params: np.ndarray, i: int, snap: np
 
 
 @njit
-def rows(
-    R: np.ndarray, p: np.ndarray, J: np.ndarray, q: np.ndarray, dt: float, params: np.ndarray,
-    M: np.ndarray, v: np.ndarray,
+def _snapshots(R: np.ndarray, p: np.ndarray, params: np.ndarray) -> np.ndarray:
+    """(N, SNAP_SIZE) every station's snapshot at the pose (R, p) (world <- R_e)."""
+    snaps = np.empty((int(params[N_AT]), kg.SNAP_SIZE))
+    for i in range(snaps.shape[0]):
+        _snapshot(R, p, params, i, snaps[i])
+    return snaps
+
+
+@njit
+def station_rows(
+    snaps: np.ndarray, J: np.ndarray, dt: float, params: np.ndarray, M: np.ndarray,
+    v: np.ndarray,
 ) -> None:  # fmt: skip
-    """Every station's m rows, station 0 first, into ``M`` (N m, nv) and ``v`` (N m,), mm;
-    a station at the curvature-centre singularity writes NaN (the run stops: not finite)."""
-    n, normals = int(params[N_AT]), _normals(params)
+    """Every station's m rows at its snapshot ``snaps[i]`` (N, SNAP_SIZE), station 0 first,
+    into ``M`` (N m, nv) and ``v`` (N m,), mm; a station at the curvature-centre singularity
+    writes NaN (the run stops: not finite)."""
+    normals = _normals(params)
     m = normals.shape[0]
-    snap = np.empty(kg.SNAP_SIZE)
     L, BL, g, pd = np.empty((3, 6)), np.empty((2, 6)), np.empty(6), np.empty(2)
-    for i in range(n):
-        _snapshot(R, p, params, i, snap)
+    for i in range(snaps.shape[0]):
         rho = params[FIRST + STATION * i + 4]
         A, b = M[i * m : (i + 1) * m], v[i * m : (i + 1) * m]
-        if kq.lateral_rows(snap, J, dt, 0.0, normals, rho, L, BL, g, pd, A, b):
+        if kq.lateral_rows(snaps[i], J, dt, 0.0, normals, rho, L, BL, g, pd, A, b):
             A[:, :] = math.nan
             b[:] = math.nan
 
 
 @njit
+def rows(
+    R: np.ndarray, p: np.ndarray, J: np.ndarray, q: np.ndarray, dt: float, params: np.ndarray,
+    M: np.ndarray, v: np.ndarray,
+) -> None:  # fmt: skip
+    """:func:`station_rows` at the pose (R, p) (world <- R_e)."""
+    station_rows(_snapshots(R, p, params), J, dt, params, M, v)
+
+
+@njit
+def station_laterals(snaps: np.ndarray, params: np.ndarray, out: np.ndarray) -> None:
+    """Per station (N, 3), from its snapshot ``snaps[i]``: ``||d_i||`` (m), whether the tool
+    is through it (1.0, else 0.0: :func:`qpucm.kernels.geometry.through`) and the closest
+    point's arc length (m)."""
+    for i in range(snaps.shape[0]):
+        out[i, 0] = snaps[i, kg.LAT]
+        out[i, 1] = 1.0 if kg.through(snaps[i], params[TOL_AT]) else 0.0
+        out[i, 2] = snaps[i, kg.CP]
+
+
+@njit
 def laterals(R: np.ndarray, p: np.ndarray, params: np.ndarray, out: np.ndarray) -> None:
-    """Per station (N, 3): ``||d_i||`` (m), whether the tool is through it (1.0, else 0.0:
-    its closest point clamped at an end farther than the tolerance) and the closest point's
-    arc length (m)."""
-    snap = np.empty(kg.SNAP_SIZE)
-    for i in range(int(params[N_AT])):
-        _snapshot(R, p, params, i, snap)
-        lat = snap[kg.LAT]
-        out[i, 0] = lat
-        out[i, 1] = 0.0 if snap[kg.CP + 10] != 0.0 and lat > params[TOL_AT] else 1.0
-        out[i, 2] = snap[kg.CP]
+    """:func:`station_laterals` at the pose (R, p) (world <- R_e)."""
+    station_laterals(_snapshots(R, p, params), params, out)
+
+
+@njit
+def d_max(params: np.ndarray, i: int) -> float:
+    """Station ``i``'s wall ``d_max_i`` (m)."""
+    return params[FIRST + STATION * i + 3]
+
+
+@njit
+def gap(lat: np.ndarray, params: np.ndarray, i: int) -> float:
+    """Station ``i``'s ``d_max_i - ||d_i||`` (m) in the laterals ``lat`` (N, 3)."""
+    return d_max(params, i) - lat[i, 0]
+
+
+@njit
+def worst_station(lat: np.ndarray, params: np.ndarray) -> int:
+    """The station of least :func:`gap` in the laterals ``lat`` (N, 3), the first of equals."""
+    worst, at = math.inf, 0
+    for i in range(lat.shape[0]):
+        g = gap(lat, params, i)
+        if g < worst:
+            worst, at = g, i
+    return at
 
 
 @njit
 def margin(R: np.ndarray, p: np.ndarray, q: np.ndarray, params: np.ndarray) -> float:
-    """The worst station's ``d_max_i - ||d_i||`` (m); NaN when the tool is not through a
-    station (its rows do not hold there: the caller names why)."""
-    n = int(params[N_AT])
-    lat = np.empty((n, 3))
+    """The worst station's :func:`gap` (m); NaN when the tool is not through a station (its
+    rows do not hold there: the caller names why)."""
+    lat = np.empty((int(params[N_AT]), 3))
     laterals(R, p, params, lat)
-    worst = math.inf
-    for i in range(n):
+    for i in range(lat.shape[0]):
         if lat[i, 1] == 0.0:
             return math.nan
-        gap = params[FIRST + STATION * i + 3] - lat[i, 0]
-        worst = gap if gap < worst else worst
-    return worst
+    return gap(lat, params, worst_station(lat, params))
+
+
+@njit
+def station_correct(
+    snaps: np.ndarray, nxts: np.ndarray, J: np.ndarray, x: np.ndarray, dt: float,
+    params: np.ndarray, v: np.ndarray, out: np.ndarray,
+) -> None:  # fmt: skip
+    """``out`` (N m,): the bounds ``v`` with each station's linearisation error of the step
+    ``x`` (nv,), from the snapshots ``snaps`` to ``nxts`` (N, SNAP_SIZE), removed
+    (:func:`qpucm.kernels.inside_qp.mismatch`, :func:`qpucm.kernels.inside_qp.corrected_rhs`)."""
+    normals = _normals(params)
+    m = normals.shape[0]
+    L, BL, g, pd = np.empty((3, 6)), np.empty((2, 6)), np.empty(6), np.empty(2)
+    A, b, mm = np.empty((m, J.shape[1])), np.empty(m), np.empty(3)
+    for i in range(snaps.shape[0]):
+        rho = params[FIRST + STATION * i + 4]
+        kq.lateral_rows(snaps[i], J, dt, 0.0, normals, rho, L, BL, g, pd, A, b)
+        kq.mismatch(snaps[i], nxts[i], BL, pd, g, J, x, dt, mm)
+        kq.corrected_rhs(v[i * m : (i + 1) * m], normals, mm, out[i * m : (i + 1) * m])
 
 
 @njit
@@ -117,21 +179,9 @@ def correct(
     R: np.ndarray, p: np.ndarray, J: np.ndarray, q: np.ndarray, dt: float, params: np.ndarray,
     M: np.ndarray, v: np.ndarray, Rn: np.ndarray, pn: np.ndarray, x: np.ndarray, out: np.ndarray,
 ) -> None:  # fmt: skip
-    """``out`` (N m,): the bounds ``v`` with each station's linearisation error of the step
-    ``x`` (nv,), from (R, p) to (Rn, pn), removed (:func:`qpucm.kernels.inside_qp.mismatch`,
-    :func:`qpucm.kernels.inside_qp.corrected_rhs`)."""
-    n, normals = int(params[N_AT]), _normals(params)
-    m = normals.shape[0]
-    snap, nxt = np.empty(kg.SNAP_SIZE), np.empty(kg.SNAP_SIZE)
-    L, BL, g, pd = np.empty((3, 6)), np.empty((2, 6)), np.empty(6), np.empty(2)
-    A, b, mm = np.empty((m, J.shape[1])), np.empty(m), np.empty(3)
-    for i in range(n):
-        _snapshot(R, p, params, i, snap)
-        _snapshot(Rn, pn, params, i, nxt)
-        rho = params[FIRST + STATION * i + 4]
-        kq.lateral_rows(snap, J, dt, 0.0, normals, rho, L, BL, g, pd, A, b)
-        kq.mismatch(snap, nxt, BL, pd, g, J, x, dt, mm)
-        kq.corrected_rhs(v[i * m : (i + 1) * m], normals, mm, out[i * m : (i + 1) * m])
+    """:func:`station_correct` of the step ``x`` (nv,) from the pose (R, p) to (Rn, pn)."""
+    snaps, nxts = _snapshots(R, p, params), _snapshots(Rn, pn, params)
+    station_correct(snaps, nxts, J, x, dt, params, v, out)
 
 
 def _entry(io, params, dims, op):  # type: ignore[no-untyped-def]
