@@ -123,6 +123,24 @@ class SolverNotFound(UnknownNameError):
             self.args = (f"{self.args[0]} ({hint})",)
 
 
+class SolverUnavailable(SolverNotFound):
+    """A QP solver is installed but cannot run here (e.g. a DAQP series whose C structs
+    qpucm does not know); the message says why, and what to install.
+
+    Attributes:
+        why: the reason, e.g. ``"daqp 0.12.0: its C structs are known for daqp 0.11.x only"``.
+    """
+
+    def __init__(
+        self, name: str, why: str, valid: list[str] | tuple[str, ...], hint: str = ""
+    ) -> None:
+        super().__init__(name, valid, hint)
+        self.why = why
+        fix = f" ({hint})" if hint else ""
+        shown = ", ".join(self.valid) or "(none)"
+        self.args = (f"solver {quote(name)} cannot run here: {why}{fix}; available: {shown}",)
+
+
 class SolverError(QpucmError, RuntimeError):
     """A QP solver failed or reported the problem infeasible.
 

@@ -194,9 +194,6 @@ NOT_CLAIMS: dict[str, str] = {
     "Whether the key at ``off`` holds ``q``": (
         "qpucm/kernels/hexapod_state.py: the same definition, for one function"
     ),
-    "every solution is the same bit for bit": (
-        "qpucm/kernels/daqp_c.py: what a runtime self-check compares (np.array_equal)"
-    ),
 }
 
 

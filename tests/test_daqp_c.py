@@ -7,9 +7,10 @@ import daqp
 import numpy as np
 import pytest
 
-from qpucm.exceptions import ConfigError
+from qpucm.exceptions import ConfigError, SolverUnavailable
 from qpucm.kernels import daqp_c
 from qpucm.scenarios import load_scenario, prepare
+from qpucm.solvers import available_solvers
 
 
 def problem(rng, n=6, k=3, equality=False, box=True):
@@ -111,8 +112,13 @@ def test_another_daqp_series_falls_back_to_the_reference_step(monkeypatch):
     monkeypatch.setattr(daqp_c.importlib.metadata, "version", lambda name: "0.12.0")
     why = daqp_c.availability()
     assert "daqp 0.12.0" in why and "0.11." in why
-    ctrl, _ = prepare(load_scenario("ucm-word-6.3", ["qp.engine=auto"]), "qp")
+    # the compiled step's model is the bridge's whatever its backend: another one falls back
+    ctrl, _ = prepare(load_scenario("ucm-word-6.3", ["qp.engine=auto"]), "qp", "osqp")
     assert ctrl.engine == "reference"
     with pytest.raises(ConfigError, match="qp.engine.*daqp 0.12.0"):
-        prepare(load_scenario("ucm-word-6.3", ["qp.engine=compiled"]), "qp")
+        prepare(load_scenario("ucm-word-6.3", ["qp.engine=compiled"]), "qp", "osqp")
+    # DAQP itself, which the bridge drives on both engines, says why it cannot run
+    assert "daqp" not in available_solvers()
+    with pytest.raises(SolverUnavailable, match="daqp 0.12.0.*0.11.*daqp>=0.11,<0.12"):
+        prepare(load_scenario("ucm-word-6.3", ["qp.engine=auto"]), "qp")
     monkeypatch.setattr(daqp_c, "_WHY", None)

@@ -1,10 +1,11 @@
 """The compiled step's persistent solver model: DAQP's workspace, set up once and updated in
 place (a refinement updates the linear term only, a correction the bounds only).
 
-It keeps the semantics of :class:`qpucm.solvers.daqp_.DAQPSolver` behind
-:class:`qpucm.solvers.QPSolver`: settings from :data:`qpucm.solvers.tolerances.TOLERANCES`,
-a failed solve that reused the workspace is retried once from a fresh one, and a failure
-drops the workspace (the next solve starts cold).
+It keeps the semantics of :class:`qpucm.solvers.daqp_.DAQPSolver`, which calls the same
+functions of :mod:`qpucm.kernels.daqp_c` from Python behind :class:`qpucm.solvers.QPSolver`:
+settings from :data:`qpucm.solvers.tolerances.TOLERANCES`, a failed solve that reused the
+workspace is retried once from a fresh one, and a failure drops the workspace (the next
+solve starts cold).
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ _NO_MEM = np.zeros(N_MEM, dtype=np.int64)
 
 class DAQPModel:
     """DAQP on the stacked data ``lower <= [I; A] x <= upper`` (box rows first), through
-    the C bridge of :mod:`qpucm.kernels.daqp_c` (the calls ``daqp.Model`` makes).
+    the C bridge of :mod:`qpucm.kernels.daqp_c`, which the kernels call.
 
     Args:
         nv: size of x.

@@ -1,12 +1,15 @@
-"""DAQP's C solver, called from the kernels: the update and the solve of a persistent
-workspace without a return to Python.
+"""DAQP's C solver, driven once for all of qpucm: the update and the solve of a persistent
+workspace, from the kernels without a return to Python, and from Python
+(:class:`qpucm.solvers.daqp_.DAQPSolver`, the reference step's backend) through the same
+functions.
 
-``daqp.Model`` (the reference step's solver) wraps the same C functions, which the daqp
-extension module exports: ``allocate_daqp_settings``, ``setup_daqp_main``,
-``daqp_update_ldp``, ``daqp_solve``, ``free_daqp_workspace`` and ``free_daqp_ldp``. This
-module makes the calls ``daqp.Model`` makes, in its order, on the same data, so the two
-give the same solutions bit for bit: exactly (==), with the same flags and iterations
-(``tests/test_daqp_c.py``).
+The daqp extension module exports the C functions that ``daqp.Model`` and ``daqp.solve``
+wrap: ``allocate_daqp_settings``, ``setup_daqp_main``, ``daqp_update_ldp``, ``daqp_solve``,
+``free_daqp_workspace`` and ``free_daqp_ldp``. This module makes the calls ``daqp.Model``
+makes, in its order, on the same data (:func:`setup` with :data:`INIT_MODEL`,
+:func:`update`, :func:`solve_once`), and the setup ``daqp.solve`` makes
+(:data:`INIT_STATELESS`); the solutions, flags and iterations are theirs exactly (==)
+(``tests/test_daqp_c.py``, ``tests/test_solvers_daqp.py``).
 
 The kernels reach C through numba intrinsics that call a function address held in an
 int64 array (``fn``): an address in the compiled code itself would be a "dynamic global",
@@ -15,8 +18,9 @@ ctypes.
 
 The struct layouts are DAQP 0.11's on a 64-bit platform (``csrc/include/types.h`` and
 ``api.h``); :func:`availability` says why the bridge cannot be used (another DAQP series,
-another pointer size, or a self-check that disagrees with ``daqp.Model``), and the compiled
-engine then falls back to the reference step.
+another pointer size, or a self-check on small QPs whose solutions are known in closed form
+that it fails); the compiled engine then falls back to the reference step, and
+:class:`~qpucm.solvers.daqp_.DAQPSolver` refuses to be made.
 """
 
 from __future__ import annotations
@@ -62,6 +66,11 @@ UNSUPPORTED_SETTINGS = ("rho_soft", "w_soft")
 
 # DAQP_UPDATE_* masks
 UPDATE_RINV, UPDATE_M, UPDATE_V, UPDATE_D, UPDATE_SENSE = 1, 2, 4, 8, 16
+UPDATE_UNCONSTRAINED, UPDATE_ELIMINATE = 64, 128
+#: :func:`setup`'s extra mask: ``setup_daqp``'s (``daqp.Model.setup``: a workspace to update
+#: later), or ``daqp_quadprog``'s (``daqp.solve``: the unconstrained optimum tried first and
+#: the equalities eliminated, for a workspace solved once and freed).
+INIT_MODEL, INIT_STATELESS = 0, UPDATE_UNCONSTRAINED | UPDATE_ELIMINATE
 #: What changed before a solve: everything, the linear term, or the bounds and the linear
 #: term (the masks ``daqp.Model.update`` forms for those arguments).
 ALL, F_ONLY, BOUNDS = 0, 1, 2
@@ -278,15 +287,16 @@ def drop(fn: np.ndarray, mem: np.ndarray) -> None:
 
 
 @njit
-def _setup(fn: np.ndarray, mem: np.ndarray, settings: np.ndarray) -> int:
+def setup(fn: np.ndarray, mem: np.ndarray, settings: np.ndarray, init: int) -> int:
     """A fresh workspace with ``settings`` (NaN: DAQP's default), as ``daqp.Model()`` and
-    its ``settings`` and ``setup``; DAQP's setup flag (< 0: failed)."""
+    its ``settings`` and ``setup`` (``init`` :data:`INIT_MODEL`), or as ``daqp.solve``
+    (:data:`INIT_STATELESS`); DAQP's setup flag (< 0: failed, the workspace dropped)."""
     drop(fn, mem)
     work, qp = mem[M_WORK], mem[M_QP]
     call_v_p(fn[F_ALLOC_SETTINGS], work)
     _write_settings(load_i64(work + W_SETTINGS), settings)
     store_i64(qp + Q_SENSE, mem[M_SENSE])  # the caller's sense, not a freed workspace's
-    flag = call_i_pppi(fn[F_SETUP], qp, work, mem[M_SETUP_T], 0)
+    flag = call_i_pppi(fn[F_SETUP], qp, work, mem[M_SETUP_T], init)
     if flag < 0:
         drop(fn, mem)
         return flag
@@ -311,7 +321,9 @@ _IS_INT = np.array([is_int for _, _, is_int in SETTINGS], dtype=np.bool_)
 
 
 @njit
-def _solve_once(fn: np.ndarray, mem: np.ndarray) -> int:
+def solve_once(fn: np.ndarray, mem: np.ndarray) -> int:
+    """``daqp_solve`` on the workspace as it is (``daqp.Model.solve``): DAQP's exit flag
+    (1: optimal), the iterations in ``mem[M_ITER]``, x in the caller's array."""
     res = mem[M_RES]
     store_i64(res + 16, 0)  # fval, soft_slack, exitflag/iter, nodes, times: as daqp.Model
     store_i64(res + 24, 0)
@@ -323,7 +335,10 @@ def _solve_once(fn: np.ndarray, mem: np.ndarray) -> int:
 
 
 @njit
-def _update(fn: np.ndarray, mem: np.ndarray, changed: int) -> int:
+def update(fn: np.ndarray, mem: np.ndarray, changed: int) -> int:
+    """Refresh a set-up workspace from the caller's arrays after ``changed`` data
+    (:data:`ALL`, :data:`F_ONLY`, :data:`BOUNDS`), as ``daqp.Model.update`` with those
+    arguments; DAQP's flag (< 0: failed)."""
     if changed == F_ONLY:
         mask = UPDATE_V
     elif changed == BOUNDS:
@@ -339,12 +354,13 @@ def solve(
     fn: np.ndarray, mem: np.ndarray, settings: np.ndarray, acc: np.ndarray, changed: int
 ) -> int:
     """Solve after ``changed`` data (:data:`ALL`, :data:`F_ONLY`, :data:`BOUNDS`), as
-    :class:`qpucm.solvers.daqp_.DAQPSolver` does with ``daqp.Model``: an
-    update and a solve of the workspace; a failure that reused it is retried once from a
-    fresh one; a failure drops it. Returns DAQP's exit flag (1: optimal) or
-    :data:`SETUP_FAILED`; the iterations in ``mem[M_ITER]``. Adds the seconds to
-    ``acc[ACC_SECONDS]``, 1 to ``acc[ACC_SOLVES]`` and the iterations to ``acc[ACC_ITERS]``
-    (a retry's included, as :class:`qpucm.solvers.problem.QPSolver` counts them).
+    :class:`qpucm.solvers.daqp_.DAQPSolver` does with the same functions (its retry made by
+    :class:`~qpucm.solvers.problem.QPSolver`): an update and a solve of the workspace; a
+    failure that reused it is retried once from a fresh one; a failure drops it. Returns
+    DAQP's exit flag (1: optimal) or :data:`SETUP_FAILED`; the iterations in ``mem[M_ITER]``.
+    Adds the seconds to ``acc[ACC_SECONDS]``, 1 to ``acc[ACC_SOLVES]`` and the iterations to
+    ``acc[ACC_ITERS]`` (a retry's included, as :class:`qpucm.solvers.problem.QPSolver`
+    counts them).
     """
     t = now_s(fn, mem)
     flag = _update_or_setup_and_solve(fn, mem, settings, changed)
@@ -361,18 +377,18 @@ def _update_or_setup_and_solve(
     """:func:`solve`'s update and solve, or its fresh setup and solve (see there)."""
     first = 0
     if mem[M_HAS_MODEL] != 0:
-        flag = _update(fn, mem, changed)
+        flag = update(fn, mem, changed)
         if flag >= 0:
-            flag = _solve_once(fn, mem)
+            flag = solve_once(fn, mem)
             if flag > 0:
                 return flag
             first = mem[M_ITER]
         drop(fn, mem)
-    flag = _setup(fn, mem, settings)
+    flag = setup(fn, mem, settings, INIT_MODEL)
     if flag < 0:
         mem[M_ITER] = first
         return SETUP_FAILED
-    flag = _solve_once(fn, mem)
+    flag = solve_once(fn, mem)
     mem[M_ITER] += first
     if flag <= 0:
         drop(fn, mem)
@@ -422,7 +438,7 @@ def _check() -> str:
     if ctypes.sizeof(ctypes.c_void_p) != 8:
         return "a 32-bit platform"
     try:
-        return _agrees_with_model()
+        return _solves_known_qps()
     except (OSError, AttributeError) as err:  # the library or a symbol is missing
         return f"daqp's C functions are not reachable: {err}"
 
@@ -443,7 +459,8 @@ class Workspace:
     """The C-side state of one DAQP problem ``lower <= [I; A] x <= upper`` (box rows first),
     on arrays the caller fills: H (nv, nv), f (nv,), A (n_rows, nv), upper, lower (m,),
     sense (m,) int32, x (nv,) the solution. ``fn``, ``mem``, ``settings`` and ``acc`` are
-    what the kernels take (:func:`solve`)."""
+    what the kernels take (:func:`solve`); the methods call the kernels' functions from
+    Python. An empty array is passed to DAQP as NULL, as ``daqp.Model`` passes it."""
 
     def __init__(
         self,
@@ -467,13 +484,13 @@ class Workspace:
         q32 = self.qp.view(np.int32)
         q32[Q_N // 4], q32[Q_M // 4], q32[Q_MS // 4] = x.shape[0], upper.shape[0], n_box
         for at, arr in ((Q_H, H), (Q_F, f), (Q_A, A), (Q_BU, upper), (Q_BL, lower)):
-            self.qp[at // 8] = arr.ctypes.data
-        self.qp[Q_SENSE // 8] = sense.ctypes.data
-        self.res[R_X // 8], self.res[R_LAM // 8] = x.ctypes.data, self.lam.ctypes.data
+            self.qp[at // 8] = _address(arr)
+        self.qp[Q_SENSE // 8] = _address(sense)
+        self.res[R_X // 8], self.res[R_LAM // 8] = _address(x), _address(self.lam)
         self.fn = functions()
         self.mem = np.zeros(N_MEM, dtype=np.int64)
         self.mem[M_WORK], self.mem[M_QP] = self.work.ctypes.data, self.qp.ctypes.data
-        self.mem[M_RES], self.mem[M_SENSE] = self.res.ctypes.data, sense.ctypes.data
+        self.mem[M_RES], self.mem[M_SENSE] = self.res.ctypes.data, _address(sense)
         self.mem[M_TIMESPEC] = self.timespec.ctypes.data
         self.mem[M_SETUP_T] = self.setup_t.ctypes.data
         self.settings = settings_vector(options)
@@ -483,8 +500,36 @@ class Workspace:
         """:func:`solve` on this workspace."""
         return int(solve(self.fn, self.mem, self.settings, self.acc, changed))
 
+    def setup(self, init: int = INIT_MODEL) -> int:
+        """:func:`setup` on this workspace."""
+        return int(setup(self.fn, self.mem, self.settings, init))
+
+    def update(self, changed: int) -> int:
+        """:func:`update` of this (set-up) workspace."""
+        return int(update(self.fn, self.mem, changed))
+
+    def solve_once(self) -> int:
+        """:func:`solve_once` on this (set-up) workspace; the iterations in
+        :attr:`iterations`."""
+        return int(solve_once(self.fn, self.mem))
+
+    @property
+    def iterations(self) -> int:
+        """The iterations of the last solve (:func:`solve`'s: both attempts')."""
+        return int(self.mem[M_ITER])
+
+    @property
+    def set_up(self) -> bool:
+        """Whether the workspace holds a set-up problem (an update can reuse it)."""
+        return bool(self.mem[M_HAS_MODEL])
+
     def drop(self) -> None:
+        """:func:`drop`: free the C memory (a later solve sets it up again)."""
         drop(self.fn, self.mem)
+
+    def __reduce__(self) -> Any:
+        # a copy would hold the addresses of this one's C memory and arrays (and free them)
+        raise TypeError("a DAQP workspace holds C memory: it cannot be copied or pickled")
 
     def __del__(self) -> None:
         try:
@@ -494,45 +539,51 @@ class Workspace:
             pass
 
 
-def _agrees_with_model(trials: int = 20) -> str:
-    """Solve random QPs (box and inequality rows, then equality rows) through the bridge
-    and through ``daqp.Model``, updating all, f, then the bounds: "" when every solution is
-    the same bit for bit, else what differed."""
-    import daqp
+def _address(arr: np.ndarray) -> int:
+    """The address of ``arr``'s data, 0 (NULL) when it is empty."""
+    return int(arr.ctypes.data) if arr.size else 0
 
-    rng = np.random.default_rng(20261217)
-    n, k = 6, 3
-    for equality in (False, True):
-        M = rng.standard_normal((n, n))
-        H, f, A = M @ M.T + np.eye(n), rng.standard_normal(n), rng.standard_normal((k, n))
-        upper = np.r_[np.full(n, 0.3), 0.01 * rng.random(k)]
-        lower = np.r_[np.full(n, -0.3), upper[n:] if equality else np.full(k, -np.inf)]
-        sense = np.zeros(n + k, dtype=np.intc)
-        sense[n:] = 5 if equality else 0
-        x = np.zeros(n)
-        ws = Workspace(H, f, A, upper, lower, sense, x, n, {"primal_tol": 1e-9})
-        model = daqp.Model()
-        model.settings = {"primal_tol": 1e-9}
-        model.setup(H.copy(), f.copy(), A.copy(), upper.copy(), lower.copy(), sense.copy())
-        x_ref, _, flag_ref, _ = model.solve()
-        flag = ws.solve(ALL)
-        for trial in range(trials):
-            if flag != flag_ref or flag != 1 or not np.array_equal(x, x_ref):
-                return f"daqp's C bridge disagrees with daqp.Model (trial {trial})"
-            changed = (ALL, F_ONLY, BOUNDS)[trial % 3]
-            f[:] = rng.standard_normal(n)
-            if changed == BOUNDS:
-                upper[:n] = 0.05 + 0.3 * rng.random(n)
-                model.update(f=f.copy(), bupper=upper.copy(), blower=lower.copy())
-            elif changed == ALL:
-                H[:] = H + 0.01 * np.eye(n)
-                A[:] = A + 0.01 * rng.standard_normal((k, n))
-                model.update(
-                    H=H.copy(), f=f.copy(), A=A.copy(), bupper=upper.copy(), blower=lower.copy()
-                )
-            else:
-                model.update(f=f.copy())
-            x_ref, _, flag_ref, _ = model.solve()
-            flag = ws.solve(changed)
-        ws.drop()
-    return ""
+
+def _solves_known_qps() -> str:
+    """Solve small QPs whose solutions are known in closed form through every call the
+    callers make (both setups, the updates of f, of the bounds and of everything, a setting,
+    an infeasible problem): "" when every flag is the known one and every x within 1e-12 of
+    the known one, else the first step that went wrong (a wrong struct offset gives garbage).
+    """
+    h, f0 = np.array([2.0, 4.0, 8.0]), np.array([-1.0, 2.0, -4.0])
+    H, f, A = np.diag(h), np.array([-4.0, 8.0, -4.0]), np.ones((1, 3))  # A: x0 + x1 + x2
+    upper, lower = np.array([1.0, 1.0, 1.0, 10.0]), np.array([-1.0, -1.0, -1.0, -np.inf])
+    sense, x = np.zeros(4, dtype=np.intc), np.zeros(3)
+    ws = Workspace(H, f, A, upper, lower, sense, x, 3, {"primal_tol": 1e-9})
+
+    def on_row(h: np.ndarray) -> np.ndarray:  # min sum(h x^2 / 2 + f0 x) with sum(x) = 0
+        return np.asarray(-(f0 - np.sum(f0 / h) / np.sum(1.0 / h)) / h)
+
+    def bad(what: str, w: Workspace, flag: int, flag_known: int, known: Any) -> str:
+        flag = w.solve_once() if flag >= 0 else SETUP_FAILED
+        if flag == flag_known and (flag != 1 or np.max(np.abs(x - known)) <= 1e-12):
+            return ""
+        return f"daqp's C bridge solves a known QP wrongly ({what}: flag {flag})"
+
+    # each step runs only after the ones before it held (a broken workspace is not updated)
+    why = bad("a setup", ws, ws.setup(), 1, [1.0, -1.0, 0.5])  # the box clips -f / h
+    f[:] = f0  # -f / h is inside the box
+    why = why or bad("an update of f", ws, ws.update(F_ONLY), 1, -f0 / h)
+    upper[3] = 0.0  # sum(x) <= 0 now holds
+    why = why or bad("an update of the bounds", ws, ws.update(BOUNDS), 1, on_row(h))
+    h2 = np.array([4.0, 8.0, 8.0])
+    H[:], A[:] = np.diag(h2), 2.0
+    why = why or bad("an update of all", ws, ws.update(ALL), 1, on_row(h2))
+    ws.drop()
+    H[:], A[:], sense[3] = np.diag(h), 1.0, 5  # sum(x) = lower = upper: an equality
+    cases: tuple[tuple[str, int, dict[str, Any], float, int], ...] = (
+        ("daqp.solve's setup", INIT_STATELESS, {}, 0.0, 1),
+        ("iter_limit 1", INIT_MODEL, {"iter_limit": 1}, 0.0, -4),
+        ("an infeasible QP", INIT_MODEL, {}, -10.0, -1),
+    )
+    for what, init, options, bound, flag_known in cases:
+        upper[3] = lower[3] = bound
+        one = Workspace(H, f, A, upper, lower, sense, x, 3, {"primal_tol": 1e-9, **options})
+        why = why or bad(what, one, one.setup(init), flag_known, on_row(h))
+        one.drop()
+    return why

@@ -10,7 +10,10 @@ Names :func:`make_solver` knows:
 
 Each adapter module imports its backend at the top; a backend that fails to import is
 simply absent from :func:`available_solvers`, and :func:`make_solver` then raises
-:class:`~qpucm.exceptions.SolverNotFound` with the install command.
+:class:`~qpucm.exceptions.SolverNotFound` with the install command. A backend that imports
+but cannot run here (:meth:`~qpucm.solvers.problem.QPSolver.unavailable`: DAQP of a series
+whose C structs :mod:`qpucm.kernels.daqp_c` does not know) is absent too, and making it
+raises :class:`~qpucm.exceptions.SolverUnavailable`, which says why.
 
 Example::
 
@@ -46,7 +49,7 @@ QPSOLVERS_PREFIX = "qpsolvers:"
 NATIVE: dict[str, tuple[str, str, str]] = {
     "proxqp": ("qpucm.solvers.proxqp_", "ProxQPSolver", "pip install proxsuite"),
     "osqp": ("qpucm.solvers.osqp_", "OSQPSolver", "pip install 'osqp>=1.0'"),
-    "daqp": ("qpucm.solvers.daqp_", "DAQPSolver", "pip install daqp"),
+    "daqp": ("qpucm.solvers.daqp_", "DAQPSolver", "pip install 'daqp>=0.11,<0.12'"),
     "clarabel": ("qpucm.solvers.clarabel_", "ClarabelSolver", "pip install clarabel"),
 }
 
@@ -77,8 +80,10 @@ def _qpsolvers_backends() -> list[str]:
 
 
 def available_solvers() -> list[str]:
-    """Names :func:`make_solver` accepts here: installed native backends, then qpsolvers'."""
-    native = [name for name in NATIVE if _native_class(name) is not None]
+    """Names :func:`make_solver` accepts here: the native backends installed that can run here,
+    then qpsolvers'."""
+    classes = [(name, _native_class(name)) for name in NATIVE]
+    native = [name for name, cls in classes if cls is not None and not cls.unavailable()]
     return native + [QPSOLVERS_PREFIX + b for b in _qpsolvers_backends()]
 
 
@@ -118,6 +123,8 @@ def make_solver(name: str, **options: object) -> QPSolver:
     Raises:
         SolverNotFound: if the name is unknown or its backend is not installed; the message
             lists the available names and says what to install.
+        SolverUnavailable: if its backend is installed but cannot run here; the message
+            says why.
         ConfigError: if a native adapter does not know an option.
     """
     if name in NATIVE and _native_class(name) is not None:

@@ -377,6 +377,13 @@ class QPSolver(ABC):
     def reset(self) -> None:
         """Forget the backend state: the next solve rebuilds and starts cold."""
 
+    @staticmethod
+    def unavailable() -> str:
+        """Why this backend cannot run here although it imports ("" when it can):
+        :func:`qpucm.solvers.available_solvers` leaves it out, and making it raises
+        :class:`~qpucm.exceptions.SolverUnavailable`."""
+        return ""
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, warm_start={self.warm_start})"
 
