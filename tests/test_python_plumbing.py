@@ -181,3 +181,148 @@ def test_a_kept_state_is_the_constraints_own_on_the_compiled_step():
     moved = [not np.array_equal(keeper.seen[i][1], keeper.seen[j][1])
              for i, j in zip(inside, inside[1:], strict=False)]  # fmt: skip
     assert any(moved)  # the test can tell one step's pose from the next
+
+
+class Returns:
+    """A constraint whose rows are whatever ``rows_now`` holds (set by the test)."""
+
+    def __init__(self, name: str, rows: object) -> None:
+        self.name = name
+        self.rows_now = rows
+
+    def rows(self, state: State) -> object:
+        return self.rows_now
+
+
+def test_put_writes_what_write_writes_and_refuses_what_the_full_check_refuses():
+    rng = np.random.default_rng(RNG_SEED)
+    state = State.single(None, np.zeros(NX), None, np.eye(NX), 0.01)  # type: ignore[arg-type]
+    for _ in range(40):
+        # kinds as literals (the block's own objects) and as strings made at run time
+        kinds = [("eq", "ineq", "".join("eq"), "".join("ineq"))[int(rng.integers(4))]
+                 for _ in range(int(rng.integers(1, 4)))]  # fmt: skip
+        counts = [int(rng.integers(0, 4)) for _ in kinds]
+        cs = [Returns(f"c{i}", _rows(rng, n, kind))
+              for i, (n, kind) in enumerate(zip(counts, kinds, strict=True))]  # fmt: skip
+        py = PythonRows(cs, equality_first=bool(rng.random() < 0.5))
+        n_eq, n_in = py.arrange(py.layout_of(py.rows(state)))
+        put_block, write_block = _block(n_eq + n_in), _block(n_eq + n_in)
+        assert py.put(state, *put_block) is None  # the usual form: written in one pass
+        assert py.write(py.rows(state), *write_block)
+        for a, b in zip(put_block, write_block, strict=True):
+            np.testing.assert_array_equal(a, b)  # the same floats, exactly (==)
+        # a value that is not finite: refused as the full check refuses it, never written
+        i = int(rng.integers(len(cs)))
+        if counts[i] == 0:
+            continue
+        label = str(rng.choice(["M", "v"]))
+        value = float(rng.choice([np.nan, np.inf, -np.inf]))
+        good = cs[i].rows_now
+        cs[i].rows_now = _planted(rng, good, label, value)  # type: ignore[arg-type]
+        before = [a.copy() for a in put_block]
+        with pytest.raises(RowsError, match=f"'{cs[i].name}'.*{label} holds {value}"):
+            py.put(state, *put_block)
+        view = py._views[i]  # the constraint's own rows of the block
+        np.testing.assert_array_equal(view[2], good.M)  # its rows: the last good ones
+        np.testing.assert_array_equal(view[3], good.v)
+        np.testing.assert_array_equal(put_block[2][np.isfinite(before[2])],
+                                      before[2][np.isfinite(before[2])])  # fmt: skip
+        cs[i].rows_now = good
+
+
+def test_put_leaves_every_unusual_form_to_the_full_check_and_write():
+    r = _rows(np.random.default_rng(RNG_SEED), 3)
+    state = State.single(None, np.zeros(NX), None, np.eye(NX), 0.01)  # type: ignore[arg-type]
+    c = Returns("organ", r)
+    py = PythonRows([Keeps(), c], equality_first=False)
+    py.arrange(py.layout_of(py.rows(state)))
+    for what, bad in {**_faults(r), "shift": _with(r, shift=np.zeros((3, 2))),
+                      "M Fortran": _with(r, M=np.asfortranarray(r.M)),
+                      "v strided": _with(r, v=np.repeat(r.v, 2)[::2])}.items():  # fmt: skip
+        c.rows_now = bad
+        fault = bad.fault(NX)
+        if fault or bad.kind == "cone":
+            with pytest.raises(RowsError, match="organ"):
+                py.put(state, *_block(4))
+            continue
+        block, again = _block(4), _block(4)
+        got = py.put(state, *block)
+        if what in ("M Fortran", "v strided"):  # the usual form in another memory layout
+            assert got is None, what
+        else:
+            assert got is not None and got[1] is bad, what  # the checked rows, to write
+            assert py.write(got, *block), what
+        assert py.write(py.rows(state), *again), what
+        for a, b in zip(block, again, strict=True):
+            np.testing.assert_array_equal(a, b)  # the same floats, exactly (==)
+
+
+def _zero_cost_controller(extra: list | None = None):
+    sc = qpucm.load_scenario("ucm-spiral-curved-7.3", ["controller=qp", "qp.engine=compiled"])
+    ctrl, drive = qpucm.prepare(sc, constraints=extra or [Keeps()])
+    for _ in range(40):
+        rec = ctrl.step(drive.q)
+        assert not rec.stop, rec.reason
+        drive.command(rec.qdot, sc.dt)
+    assert ctrl.phase == "inside"  # type: ignore[attr-defined]
+    return ctrl.compiled, drive  # type: ignore[attr-defined]
+
+
+def test_a_split_steps_first_half_is_step_in_sense_mode():
+    """ExtraSteps._sense (begin's entry point) then _sensed write what step(SENSE) writes:
+    P, W, the hexapod's state, the plug-ins' buffer and acc but begin's end stamp, and the
+    codes, exactly (==), from the same arrays, for a pose that flags nothing and one that
+    does (its inputs first set to values the step does not use: each write is seen)."""
+    from qpucm.kernels import control_step as kstep
+
+    cs, drive = _zero_cost_controller()
+    acc = cs.solver.ws.acc
+    mutable = (cs.P, cs.W, cs.st, cs.pio, acc)
+    q_far = drive.q.copy()
+    q_far[2] += 0.02  # 20 mm along z: the tool leaves the incision's bound
+    flagged = []
+    for q in (np.ascontiguousarray(drive.q), q_far):
+        cs._inputs = (cs.ctl.dt, 1e9, 0.5, 0.0, 1e-3)
+        cs.P[[kstep.DT, kstep.COND_MAX, kstep.T_NOW, kstep.MEASURED]] = -7.0
+        cs.P[cs.off[kstep.O_LAW]] = -7.0
+        acc[:] = -7.0
+        start = [a.copy() for a in mutable]
+        code = cs._sense(q)
+        cs._sensed()
+        split = [a.copy() for a in mutable]
+        for a, a0 in zip(mutable, start, strict=True):
+            a[...] = a0
+        whole = cs._step_kernel(q, kstep.SENSE)
+        assert code == whole
+        flagged.append(code != 0)
+        for i, (a, b) in enumerate(zip(split, mutable, strict=True)):
+            if a is split[-1]:  # acc: all but begin's end, a clock reading
+                a, b = np.delete(a, kstep.ACC_BEGUN), np.delete(b, kstep.ACC_BEGUN)
+            np.testing.assert_array_equal(a, b, err_msg=f"array {i}")
+    assert flagged == [False, True]  # both paths were seen
+
+
+class RefusesAt(Keeps):
+    """Valid rows and margin; its precondition refuses the state from the ``at``-th call."""
+
+    def __init__(self, at: int) -> None:
+        super().__init__()
+        self.at, self.calls = at, 0
+
+    def precondition(self, state: State) -> str:
+        self.calls += 1
+        return "refused" if self.calls >= self.at else ""
+
+
+@pytest.mark.parametrize("engine", ["reference", "compiled"])
+def test_a_step_the_python_constraints_stop_records_no_solve(engine):
+    sc = qpucm.load_scenario("ucm-spiral-curved-7.3", ["controller=qp", f"qp.engine={engine}"])
+    ctrl, drive = qpucm.prepare(sc, constraints=[RefusesAt(30)])
+    for _ in range(60):
+        rec = ctrl.step(drive.q)
+        if rec.stop:
+            break
+        assert rec.solves > 0
+        drive.command(rec.qdot, sc.dt)
+    assert rec.stop and "refused" in rec.reason, rec.reason
+    assert (rec.solves, rec.iterations_total) == (0, 0)  # not the step before's counts

@@ -49,7 +49,7 @@ from qpucm.controllers.base import Controller, StepRecord
 from qpucm.controllers.compiled_extras import ExtraSteps, Outcome
 from qpucm.controllers.compiled_setup import StepSetup, plugin_of, robot_kind, unsupported
 from qpucm.controllers.compiled_solver import SolverBackend, flag_status, solve_outcome
-from qpucm.controllers.compiled_warmup import dry_run
+from qpucm.controllers.compiled_warmup import dry_run, sense_entry
 from qpucm.controllers.python_rows import PythonRows
 from qpucm.exceptions import ConfigError, GeometryError, RowsError
 from qpucm.geometry.se3 import Array, Pose
@@ -148,6 +148,8 @@ class CompiledStep(StepSetup, ExtraSteps):
         )
         self._external = self.kind == kstep.EXTERNAL
         self._whole = self.python is None and self.backend is None  # one kernel call a step
+        # a step split around plain-Python constraints: begin's entry point, its first half
+        self._begin = sense_entry(self) if self.python is not None else kstep.begin
         self._graded_at = -1  # the step whose plain-Python margins were graded
         self._cols = slice(0, robot.nv)  # the instrument's columns of x
         self._state: State | None = None  # the state they were graded at
@@ -254,8 +256,10 @@ class CompiledStep(StepSetup, ExtraSteps):
         (:meth:`qpucm.controllers.margins.MarginKeys.of`)."""
         lateral_key, stroke_key = self._margin_keys
         out = {lateral_key: lateral}
-        if self._extra_keys:
-            out.update(zip(self._extra_keys, self._extra_values(), strict=True))
+        if self._extra_keys:  # the plain-Python ones alone: their list, already in order
+            py = self.python
+            values = py.values if py is not None and not self.plugs else self._extra_values()
+            out.update(zip(self._extra_keys, values, strict=True))
         if stroke_key is not None:
             out[stroke_key] = float(self.fig[1])
         return out
@@ -528,17 +532,6 @@ class CompiledStep(StepSetup, ExtraSteps):
         if out < 0:
             self._motion_error(q)
         return out
-
-    def _bad_correction(self) -> RowsError:
-        """The error of the plug-in whose corrected bounds were not finite (the kernels'
-        BAD_CORRECTION: its index in ``W[off[O_DIAG] + 1]``)."""
-        i = int(self.W[self.off[kstep.O_DIAG] + 1])
-        c = self.plugs[i]
-        nv, nq = self.ctl.robot.nv, self.ctl.robot.nq
-        vc = int(self.plug[i, kplug.PL_AT]) + kplug.io_offsets(nv, nq, c.n_rows)[6]
-        bounds = self.pio[vc : vc + c.n_rows]
-        row = int(np.argmax(~np.isfinite(bounds)))
-        return RowsError(c.name, c.kind, f"its correction holds {bounds[row]} at row {row}")
 
     def _motion_error(self, q: Array) -> None:
         """Raise the robot's own error for a failed motion of the step ``best``."""

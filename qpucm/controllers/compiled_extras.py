@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from time import perf_counter
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -26,6 +27,7 @@ from qpucm.exceptions import QpucmError, RowsError
 from qpucm.geometry.se3 import Array, Pose
 from qpucm.kernels import control_step as kstep
 from qpucm.kernels import daqp_c
+from qpucm.kernels import plugins as kplug
 from qpucm.kernels.jit import Bound, entry_point
 from qpucm.kernels.step_levels import fill_second_level
 from qpucm.tasks.state import InstrumentState, State
@@ -90,6 +92,12 @@ class ExtraSteps:
     _stop_status: str
     _first: int
     _py_rows: tuple[Array, Array, Array]
+    _kernel: Callable[..., int]  # step's entry point and its arguments (_step_kernel's)
+    _head: tuple[Any, ...]
+    _step_tail: tuple[Any, ...]
+    _inputs: tuple[float, ...]
+    _begin: Callable[..., int]  # begin's entry point and its arguments (_sense's)
+    _sense_tail: tuple[Any, ...]
     _extra_is_plug: list[bool]
     _plug_margin_at: Array
 
@@ -113,18 +121,45 @@ class ExtraSteps:
         if self.python is None:  # a backend alone (else the step is one FULL call)
             code = self._step_kernel(q, kstep.SENSE_BUILD)
             return code or kstep.SOLVED | self._backend_solve(q)
-        code = self._step_kernel(q, kstep.SENSE)
+        code = self._sense(q)
         if code:  # flagged: graded on the caller's path, which may still build and solve
+            self._sensed()
             return code
         stop = self._python_grade(q, k)
         if stop:
+            self._sensed()
             return stop
         if self._python_rows(q, k):
+            self._sensed()
             return PYTHON_STOP
         if self.backend is None:
-            return self._step_kernel(q, kstep.BUILD_SOLVE)
+            return self._kernel(*self._head, q, *self._step_tail, kstep.BUILD_SOLVE, *self._inputs)
         code = self._step_kernel(q, kstep.BUILD)
         return code or kstep.SOLVED | self._backend_solve(q)
+
+    def _sense(self, q: Array) -> int:
+        """The first half of a split step, as ``step`` makes it in SENSE mode (kinematics
+        and the monitor at the reached pose: its codes), in one call of ``begin``, whose
+        entry point converts half of ``step``'s arguments. The inputs the monitor reads are
+        written first (the period, COND_MAX, whether a pose was measured); the others by the
+        BUILD_SOLVE call that follows, or by :meth:`_sensed` when the step ends before it
+        (``tests/test_python_plumbing.py`` holds the two calls to step's SENSE call: the
+        same codes, ``P``, ``W`` and ``acc`` but its clock reading, exactly (==))."""
+        P, inputs = self.P, self._inputs
+        P[kstep.DT], P[kstep.COND_MAX], P[kstep.MEASURED] = inputs[0], inputs[1], inputs[3]
+        code: int = self._begin(*self._head, q, *self._sense_tail, kstep.SENSE)
+        return code
+
+    def _sensed(self) -> None:
+        """What ``step`` in SENSE mode writes beyond :meth:`_sense`, for a split step that
+        ends without its BUILD_SOLVE call (a monitor code, or the plain-Python constraints
+        stop it): the clock and the path's s in ``P``, the solve counts zeroed (the record
+        reads them) and begin's end (``perf_counter``'s clock, the kernels' own)."""
+        P, inputs = self.P, self._inputs
+        P[kstep.T_NOW], P[self.off[kstep.O_LAW]] = inputs[2], inputs[4]
+        acc = self.solver.ws.acc
+        acc[daqp_c.ACC_SOLVES] = acc[daqp_c.ACC_ITERS] = 0.0
+        acc[kstep.ACC_BEGUN] = perf_counter()
 
     def _backend_solve(self, q: Array) -> int:
         """The step's solves with the backend (as :func:`qpucm.kernels.control_step.solve_step`
@@ -263,9 +298,10 @@ class ExtraSteps:
         margin that cannot be graded, or a breach that stops the robot; else 0."""
         ctl, py = self.ctl, self.python
         assert py is not None
-        self._graded_at = k
         self._state = state = self._python_state(q, self.R, self.p)
-        ctl.check_margins_once(py.constraints, state)
+        if self._graded_at < 0:  # the first grading (the controller checks the types once)
+            ctl.check_margins_once(py.constraints, state)
+        self._graded_at = k
         fault = py.grade(state, ctl.monitor.tolerance)
         if fault:
             self._python_why = f"{fault} at step {k}"
@@ -281,20 +317,20 @@ class ExtraSteps:
         # the pose the controller sees: the graded one unless a sensor measured another (a
         # loop without a sensor passes the reached pose itself: one state, so a constraint
         # that keeps its geometry per state, such as an obstacle's distance, computes it once)
-        measured = self.P[kstep.MEASURED] != 0.0 and not (
+        measured = self._inputs[3] != 0.0 and not (  # P[MEASURED], as the kernels were told
             np.array_equal(self.Rm, self.R) and np.array_equal(self.pm, self.p)
         )
         state = self._python_state(q, self.Rm, self.pm) if measured else self._state
         assert state is not None  # graded first, every step
-        try:
-            rows = py.rows(state)
+        try:  # checked and written in one pass, when they are in the usual form
+            rows = py.put(state, *self._py_rows)
         except RowsError as err:  # never dropped, never solved: the robot stops
             self._hand_over(err, k)
             self._python_why = f"{err} at step {k}; robot stopped"
             self._stop_status = "bad rows"  # as the reference step says
             return True
-        if not py.write(rows, *self._py_rows):  # a new layout (the first, or rows that changed)
-            self._resize(py.layout_of(rows))
+        if rows is not None and not py.write(rows, *self._py_rows):  # a new layout
+            self._resize(py.layout_of(rows))  # (the first, or rows that changed)
             py.write(rows, *self._py_rows)
         return False
 
@@ -319,8 +355,9 @@ class ExtraSteps:
         self._bind_backend(self._first)
 
     def _python_breaches(self) -> list[Margin]:
-        """This step's breaches of the plain-Python constraints (they did not stop it)."""
-        return list(self.python.breaches) if self.python is not None else []
+        """This step's breaches of the plain-Python constraints (they did not stop it): the
+        list their grading made, a new one at each step (the record keeps it)."""
+        return self.python.breaches if self.python is not None else []
 
     def _extra_values(self) -> list[float]:
         """The extra constraints' margins of this step, in the controller's order: the
@@ -354,6 +391,17 @@ class ExtraSteps:
             elif m < -tol:
                 out.append(c.graded_at(self.R, self.p, q, m))
         return out
+
+    def _bad_correction(self) -> RowsError:
+        """The error of the plug-in whose corrected bounds were not finite (the kernels'
+        BAD_CORRECTION: its index in ``W[off[O_DIAG] + 1]``)."""
+        i = int(self.W[self.off[kstep.O_DIAG] + 1])
+        c = self.plugs[i]
+        nv, nq = self.ctl.robot.nv, self.ctl.robot.nq
+        vc = int(self.plug[i, kplug.PL_AT]) + kplug.io_offsets(nv, nq, c.n_rows)[6]
+        bounds = self.pio[vc : vc + c.n_rows]
+        row = int(np.argmax(~np.isfinite(bounds)))
+        return RowsError(c.name, c.kind, f"its correction holds {bounds[row]} at row {row}")
 
     def _bad_plug_rows(self, k: int) -> StepRecord:
         """The stop for a plug-in whose rows were not finite (the kernels' BAD_PLUG)."""

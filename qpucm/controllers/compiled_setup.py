@@ -100,6 +100,7 @@ class StepSetup:
     _step_tail: tuple[Any, ...]
     _correct_tail: tuple[Any, ...]
     _group_args: tuple[Any, ...]
+    _sense_tail: tuple[Any, ...]
     _correct_kernel: Bound
     _summary: Bound
 
@@ -123,6 +124,11 @@ class StepSetup:
             self.ctl.progress.state,
         )  # fmt: skip
         self._group_args: tuple[Any, ...] = (*self._head, *solver, self.out)
+        # begin's arguments after q (but its mode): a step's first half, when it is split
+        # around plain-Python constraints (ExtraSteps._sense)
+        self._sense_tail: tuple[Any, ...] = (
+            self.legs, self.st, *self.path_args, self.plug, self.pio, sv.H, sv.f, A, upper, lower
+        )  # fmt: skip
         # correct's and summary's entry points, bound at their first call (this step's types)
         self._correct_kernel = Bound(kstep.correct)
         self._summary = Bound(kstep.summary)

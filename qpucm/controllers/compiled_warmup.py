@@ -4,6 +4,7 @@ that they are compiled (or loaded from the cache) before the first step, not dur
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, Protocol
 
 import numpy as np
@@ -12,6 +13,7 @@ from qpucm.controllers.compiled_solver import DAQPModel
 from qpucm.controllers.qp_base import QPHost
 from qpucm.kernels import control_step as kstep
 from qpucm.kernels import daqp_c, precompile, step_levels
+from qpucm.kernels.jit import entry_point
 
 
 class Warmable(Protocol):
@@ -85,3 +87,21 @@ def dry_run(cs: Warmable) -> None:
         R, p, J = np.empty((3, 3)), np.empty(3), np.empty((6, x.size))
         robot.fk_jacobian_into(q, R, p, J)
         robot.step_motion_into(q, x, cs.ctl.dt, R, p)
+
+
+def sense_entry(cs: Warmable) -> Callable[..., int]:
+    """``control_step.begin``'s compiled entry point for the types of ``cs``'s arguments
+    (``ExtraSteps._sense``, the first half of a step split around plain-Python constraints,
+    calls it without numba's dispatcher), after one call on copies of ``cs``'s data (in
+    MONITOR mode, on an empty plug-in table: nothing is built, no user's code runs) that
+    loads it from the cache, or finds it compiled (``step``'s compile compiles it, its
+    callee, for the same types)."""
+    sv, robot = cs.solver, cs.ctl.robot
+    plug = np.zeros((0, cs.plug.shape[1]), dtype=np.int64)
+    q = np.ascontiguousarray(robot.neutral(), dtype=np.float64)
+    problem = (a.copy() for a in (sv.H, sv.f, sv.A, sv.upper, sv.lower))
+    args = (cs.P.copy(), cs.W.copy(), cs.off, q, cs.legs, cs.st.copy(), *cs.path_args, plug,
+            cs.pio.copy(), *problem, kstep.MONITOR)  # fmt: skip
+    begin: Callable[..., int] = kstep.begin  # mypy cannot count the tuple's entries
+    begin(*args)
+    return entry_point(begin, args)

@@ -422,6 +422,28 @@ def all_finite(x: np.ndarray) -> bool:
 
 
 @njit
+def finite_into(M: np.ndarray, v: np.ndarray, A: np.ndarray, upper: np.ndarray,
+                lower: np.ndarray) -> bool:  # fmt: skip
+    """Rows into a block when every entry is finite: ``M`` (k nx,) into ``A`` (k nx,), ``v``
+    (k,) into ``upper`` and ``lower`` (k,) (an inequality's caller passes ``upper`` again as
+    ``lower``, whose -inf stays); False, nothing written, when an entry of ``M`` or ``v`` is
+    not finite. The sizes are the caller's to match (a plain-Python constraint's rows into
+    the compiled step's block: :meth:`qpucm.controllers.python_rows.PythonRows.put`)."""
+    for a in M:
+        if not math.isfinite(a):
+            return False
+    for a in v:
+        if not math.isfinite(a):
+            return False
+    for i in range(M.shape[0]):
+        A[i] = M[i]
+    for i in range(v.shape[0]):
+        upper[i] = v[i]
+        lower[i] = v[i]
+    return True
+
+
+@njit
 def advance(q: np.ndarray, qdot: np.ndarray, dt: float, out: np.ndarray) -> bool:
     """``out = q + dt * qdot`` (1-D, numpy's floats, element by element) when every entry of
     ``q`` and ``qdot`` is finite; False (``out`` untouched) when one is not."""
