@@ -5,7 +5,8 @@ than DAQP: the kernels build the problem, Python hands it to the backend).
 For each backend, two runs of the scenario (default the ideal robot's ucm-word-6.3, QP
 controller, compiled step) in turns of a few steps, with DAQP's compiled step as a third:
 
-* **paired**: at every backend solve of the step, a "floor" solver of the same backend,
+* **paired**: at every backend solve of the step (``SolverBackend.run``, the solver's lean
+  solve on the bound arrays), a "floor" solver of the same backend,
   with the same settings, solves the same problem, on the same arrays (the views the
   kernels fill), in the fewest Python calls we know: ProxQP ``update`` + ``solve`` + its
   status and ``results.x``; OSQP the copy of G into its CSC value buffer, the bounds
@@ -14,9 +15,11 @@ controller, compiled step) in turns of a few steps, with DAQP's compiled step as
   ``update(P=, q=, A=, b=)`` + ``solve`` + x (its finite-row masks assumed unchanged);
   ``qpsolvers:<name>`` one ``qpsolvers.solve_problem`` on a ``qpsolvers.Problem`` of the
   views. The order of the two alternates from one solve to the next. Per solve: the wall
-  time of our path (``SolverBackend.solve``) and of the floor, the solver's own time as
-  each reports it (ours: ``setup_time_s + solve_time_s``; the floor's: its backend calls),
-  and whether both returned the same x, bit for bit (they see the same sequence of
+  time of our path (``SolverBackend.run``: the adapter's attempt, no object built; the
+  step's copy of x and the kernels' check of its rows come after, in the step) and of the
+  floor, the solver's own time as each reports it (ours: its setup and solve seconds, what
+  ``QPSolution`` reports as ``setup_time_s + solve_time_s``; the floor's: its backend
+  calls), and whether both returned the same x, bit for bit (they see the same sequence of
   problems, so a warm-started backend should);
 * **plain**: the step alone, whose median "step - solve" (the step less the solver's own
   time, as ``qpucm bench`` reports it) is set beside DAQP's.
@@ -257,18 +260,18 @@ class Run:
 
     def _pair(self, step: Any) -> None:
         backend = step.backend
-        real_solve, real_reset = backend.solve, backend.solver.reset
+        real_run, real_reset = backend.run, backend.solver.reset
         flip = [False]
         floor: Any = None  # made at the first solve, on the data the kernels wrote
 
-        def solve() -> Any:
+        def run() -> Any:
             nonlocal floor
             if floor is None:
                 floor = make_floor(self.solver, backend)
             flip[0] = not flip[0]
             if flip[0]:
                 t0 = perf_counter()
-                sol = real_solve()
+                got = real_run()
                 t1 = perf_counter()
                 fx, own = floor.solve()
                 t2 = perf_counter()
@@ -277,15 +280,16 @@ class Run:
                 t0 = perf_counter()
                 fx, own = floor.solve()
                 t1 = perf_counter()
-                sol = real_solve()
+                got = real_run()
                 t2 = perf_counter()
                 ours, theirs = t2 - t1, t1 - t0
-            self.ours.append((ours, sol.setup_time_s + sol.solve_time_s))
+            found, _, _, setup_s, solve_s, x = got
+            self.ours.append((ours, setup_s + solve_s))
             self.floor.append((theirs, own))
-            equal = sol.x is not None and fx is not None and np.array_equal(sol.x, fx)
+            equal = found and fx is not None and np.array_equal(np.asarray(x), fx)
             self.same += equal
             self.differ += not equal
-            return sol
+            return got
 
         def reset() -> None:
             real_reset()
@@ -294,7 +298,7 @@ class Run:
 
         # the solver's own reset: a failed solve that reused its state retries from a fresh
         # one; the floor starts afresh too, so that both keep seeing the same sequence
-        backend.solve, backend.solver.reset = solve, reset
+        backend.run, backend.solver.reset = run, reset
 
     def turn(self, steps: int) -> bool:
         """Up to ``steps`` steps; False when the run ended."""

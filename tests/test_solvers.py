@@ -392,6 +392,58 @@ def test_a_solver_counts_its_solves_and_their_iterations(name):
     assert solver.unreported == len(got) - len(reported)
 
 
+BOUND = [_param(n) for n in dict.fromkeys(list(NATIVE) + AVAILABLE) if n != "daqp"]
+_FIELDS = ("P", "q", "G", "h", "A", "b", "lb", "ub")
+
+
+def _in_place_sequence() -> list[QPProblem]:
+    """Problems of one shape (the hexapod step's): feasible ones, one whose rows contradict
+    (g'x <= -1, -g'x <= -1), one with a NaN in q, then feasible again."""
+    good = [factories.qp_n6_e2_i16(seed)[0] for seed in range(3)]
+    G, h = good[0].G.copy(), good[0].h.copy()
+    G[1], h[:2] = -G[0], -1.0
+    contradict = QPProblem(good[0].P, good[0].q, G, h, good[0].A, good[0].b, good[0].lb,
+                           good[0].ub)  # fmt: skip
+    q = good[1].q.copy()
+    q[0] = np.nan
+    nan = QPProblem(good[1].P, q, good[1].G, good[1].h, good[1].A, good[1].b, good[1].lb,
+                    good[1].ub)  # fmt: skip
+    return [good[0], good[1], contradict, good[2], nan, good[0], good[1]]
+
+
+@pytest.mark.parametrize("name", BOUND)
+def test_a_bound_solve_is_solve_without_objects(name):
+    """``bind``'s solve on arrays refilled in place (the compiled step's use; x kept when
+    found and finite, else ``recover``) gives what ``solve`` gives on the same sequence, bit
+    for bit: x, status, iterations, and the solver's counts; the contradicting problem
+    (a failure after a reused state: retried from a fresh one) and the NaN one are not
+    found, and the solver recovers."""
+    options = {"max_iter": 50} if "proxqp" in name else {}
+    ref, lean = make_solver(name, **options), make_solver(name, **options)
+    seq = _in_place_sequence()
+    buf = QPProblem(*(getattr(seq[0], f).copy() for f in _FIELDS))
+    run = lean.bind(buf)
+    for i, p in enumerate(seq):
+        for f in _FIELDS:
+            getattr(buf, f)[...] = getattr(p, f)
+        want = ref.solve(p)
+        got = run()
+        found, status, iterations, _, _, x = got
+        if found and np.isfinite(x).all():
+            lean.count(1, max(iterations, 0), int(iterations < 0))
+            x = np.array(x)
+        else:
+            sol = lean.recover(got)
+            x, status, iterations = sol.x, sol.status, sol.iterations
+        assert want.found == (i not in (2, 4)), (i, want.status)
+        assert (x is None) == (want.x is None)
+        assert x is None or np.array_equal(x, want.x)
+        assert (status, iterations) == (want.status, want.iterations)
+    assert (lean.solves, lean.iterations_total, lean.unreported) == (
+        ref.solves, ref.iterations_total, ref.unreported,
+    )  # fmt: skip
+
+
 def _conic_stacking(p: QPProblem) -> tuple[np.ndarray, np.ndarray]:
     """Clarabel's ``b - M x in K`` written from its definition (clarabel_'s docstring), row
     by row, for the test: A x == b; G x <= h (finite h); x <= ub, -x <= -lb (finite);

@@ -525,8 +525,8 @@ class CompiledStep(StepSetup, ExtraSteps):
     def _correct(self, q: Array, op: int) -> int:
         """The snapshot after the step ``best`` and, for ROUND, a correction round (1:
         settled); raises the robot's GeometryError when its motion fails."""
-        ctl = self.ctl
-        if self.kind == kstep.EXTERNAL:
+        if self._external:
+            ctl = self.ctl
             ctl.robot.step_motion_into(q, self.best, ctl.dt, self.dR, self.dp, self._now)
         out = self._correct_kernel(*self._head, q, *self._correct_tail, op)
         if out < 0:

@@ -35,6 +35,7 @@ from qpucm.tasks.state import InstrumentState, State
 if TYPE_CHECKING:
     from qpucm.controllers.compiled_solver import DAQPModel, SolverBackend
     from qpucm.controllers.qp_base import QPHost
+    from qpucm.solvers.problem import Attempt
 
 #: A step's code (beyond the kernels' bits) when the plain-Python constraints stop it.
 PYTHON_STOP = 1 << 20
@@ -80,9 +81,15 @@ class ExtraSteps:
     outcome: Outcome
     out: Array
     _summary: Bound  # summary's entry point, bound at its first call
+    _kernel: Callable[..., int]  # step's entry point, its arguments around q and the mode
+    _head: tuple[Any, ...]
+    _step_tail: tuple[Any, ...]
+    _inputs: tuple[float, ...]
     _solve_s: float  # the backend's solves in this step: seconds (theirs), count, iterations
     _solves: int
     _iters: int
+    _summarised: bool = False  # the step's summary made by the round that settled it
+    _external: bool
     rcm: bool
     _lex: bool
     _cols: slice
@@ -119,8 +126,8 @@ class ExtraSteps:
         the problem in one call). Returns what a FULL call returns, or the monitor's codes,
         with :data:`PYTHON_STOP` when these constraints stop the robot."""
         if self.python is None:  # a backend alone (else the step is one FULL call)
-            code = self._step_kernel(q, kstep.SENSE_BUILD)
-            return code or kstep.SOLVED | self._backend_solve(q)
+            code = self._kernel(*self._head, q, *self._step_tail, kstep.SENSE_BUILD, *self._inputs)
+            return code or kstep.SOLVED | self._backend_solve(q, True)
         code = self._sense(q)
         if code:  # flagged: graded on the caller's path, which may still build and solve
             self._sensed()
@@ -135,7 +142,7 @@ class ExtraSteps:
         if self.backend is None:
             return self._kernel(*self._head, q, *self._step_tail, kstep.BUILD_SOLVE, *self._inputs)
         code = self._step_kernel(q, kstep.BUILD)
-        return code or kstep.SOLVED | self._backend_solve(q)
+        return code or kstep.SOLVED | self._backend_solve(q, True)
 
     def _sense(self, q: Array) -> int:
         """The first half of a split step, as ``step`` makes it in SENSE mode (kinematics
@@ -161,93 +168,153 @@ class ExtraSteps:
         acc[daqp_c.ACC_SOLVES] = acc[daqp_c.ACC_ITERS] = 0.0
         acc[kstep.ACC_BEGUN] = perf_counter()
 
-    def _backend_solve(self, q: Array) -> int:
+    def _backend_solve(self, q: Array, count: bool = False) -> int:
         """The step's solves with the backend (as :func:`qpucm.kernels.control_step.solve_step`
         makes them with DAQP: the refinements, the seeded corrections, each round's motion
-        and mismatch in the kernels); ``outcome`` set. Returns NOT_FOUND, SETTLED or
-        UNSETTLED. The solves' seconds, count and iterations are summed in Python numbers
-        and written to the kernels' ``acc`` once, at the end (even when a motion raises):
-        three numpy item updates a solve cost more than the rest of its bookkeeping."""
+        and mismatch in the kernels); ``outcome`` set. Returns NOT_FOUND, SETTLED, UNSETTLED
+        or BAD_ROUND. ``count``: the usual step (:meth:`_split_step`, whose record
+        ``_settled`` makes from ``out``), where the first round checks whether a correction
+        is needed in its own kernel call (``correct``'s SETTLE_RECORD; an EXTERNAL robot's
+        motion is made only for a correction: post's SETTLE first) and the round that settles
+        writes ``out``'s summary and counts the step in the progress watch, as DAQP's one
+        call does. The solves' seconds, count and iterations are summed in Python numbers
+        and written to the kernels' ``acc`` before a round and at the end (even when a
+        motion raises): three numpy item updates a solve cost more than the rest of its
+        bookkeeping. One function, its calls few: a step's Python is its cost."""
         self._solve_s, self._solves, self._iters = 0.0, 0, 0
+        self._summarised = False
+        o, backend = self.ctl.options, self.backend
+        assert backend is not None
         try:
-            return self._backend_rounds(q)
+            if not (
+                self._backend_levels() if self._lex else self._backend_run(backend, o.refinements)
+            ):
+                self._backend_op(kstep.FORGET)
+                return kstep.NOT_FOUND
+            if o.corrections <= 0:
+                self._backend_op(kstep.FORGET)
+                kstep.step_twist(self.P, self.W, self.off)
+                return kstep.SETTLED
+            fused = count and not self._external
+            if not fused and self._backend_op(kstep.SETTLE) == 0.0:  # forgotten, twist taken
+                return kstep.SETTLED
+            op = kstep.ROUND_RECORD if count else kstep.ROUND
+            first, got = kstep.SETTLE_RECORD if fused else op, kstep.UNSETTLED_ROUND
+            for i in range(o.corrections):
+                if count:  # the round that settles writes out's summary from acc
+                    self._backend_acc()
+                got = self._correct(q, op if i else first)
+                if got != kstep.UNSETTLED_ROUND:
+                    break
+                self.solver.f[:] = self.c
+                if not self._backend_group(o.refinements):
+                    break
+            if got == kstep.BAD_CORRECTION:  # a plug-in's: the caller stops the robot
+                return kstep.BAD_ROUND
+            if got == kstep.SETTLED_ROUND and count:  # history, twist and summary made
+                self._summarised = True
+                return kstep.SETTLED
+            self._backend_op(kstep.RECORD)
+            kstep.step_twist(self.P, self.W, self.off)
+            return kstep.SETTLED if got == kstep.SETTLED_ROUND else kstep.UNSETTLED
         finally:
-            acc = self.solver.ws.acc
-            acc[daqp_c.ACC_SECONDS] = self._solve_s
-            acc[daqp_c.ACC_SOLVES] = self._solves
-            acc[daqp_c.ACC_ITERS] = self._iters
+            if not self._summarised:  # else written before the round that settled
+                self._backend_acc()
+
+    def _backend_acc(self) -> None:
+        """The step's solve seconds, solves and iterations so far into the kernels' ``acc``."""
+        acc = self.solver.ws.acc
+        acc[daqp_c.ACC_SECONDS] = self._solve_s
+        acc[daqp_c.ACC_SOLVES] = self._solves
+        acc[daqp_c.ACC_ITERS] = self._iters
 
     def _backend_summary(self, q: Array) -> Outcome | None:
         """With a backend, after a step that settled: the record's figures in ``out``, the
-        step counted in the progress watch (:func:`qpucm.kernels.control_step.summary`, which
-        DAQP's step calls in its own kernel call), and the last accepted solve's outcome;
-        None with DAQP (its kernel call wrote them)."""
+        step counted in the progress watch (:func:`qpucm.kernels.control_step.summary`, unless
+        the round that settled made it), and the last accepted solve's outcome; None with
+        DAQP (its kernel call wrote them)."""
         if self.backend is None:
             return None
-        self._summary(self.P, self.W, self.off, q, self.solver.ws.acc, self.out,
-                      self.ctl.progress.state, True)  # fmt: skip
+        if not self._summarised:
+            self._summary(self.P, self.W, self.off, q, self.solver.ws.acc, self.out,
+                          self.ctl.progress.state, True)  # fmt: skip
         return self.outcome
-
-    def _backend_rounds(self, q: Array) -> int:
-        """:meth:`_backend_solve`'s solves and correction rounds."""
-        o = self.ctl.options
-        if not self._backend_group(o.refinements):
-            self._backend_op(kstep.FORGET)
-            return kstep.NOT_FOUND
-        if o.corrections <= 0:
-            self._backend_op(kstep.FORGET)
-            kstep.step_twist(self.P, self.W, self.off)
-            return kstep.SETTLED
-        if self._backend_op(kstep.SETTLE) == 0.0:  # no correction: forgotten, twist taken
-            return kstep.SETTLED
-        settled = False
-        for _ in range(o.corrections):
-            got = self._correct(q, kstep.ROUND)
-            if got == kstep.BAD_CORRECTION:  # a plug-in's: the caller stops the robot
-                return kstep.BAD_ROUND
-            settled = got == kstep.SETTLED_ROUND
-            if settled:
-                break
-            self.solver.f[:] = self.c
-            if not self._backend_group(o.refinements):
-                break
-        self._backend_op(kstep.RECORD)
-        kstep.step_twist(self.P, self.W, self.off)
-        return kstep.SETTLED if settled else kstep.UNSETTLED
 
     def _backend_group(self, refinements: int) -> bool:
         """A solve and its ``refinements``, or the lexicographic levels
         (:func:`qpucm.kernels.control_step.group`): True when the first was accepted
-        (``outcome`` the last accepted; else the failed one)."""
+        (``outcome`` the last solve's)."""
         if self._lex:
             return self._backend_levels()
-        for i in range(refinements + 1):
-            if not self._backend_accepted(i < refinements):
-                return i > 0
-        return True
+        assert self.backend is not None
+        return self._backend_run(self.backend, refinements)
 
     def _backend_levels(self) -> bool:
         """The lexicographic levels with the backend: the second (its data filled by
         :func:`qpucm.kernels.step_levels.fill_second_level`) on the first's accepted
         solution; a failed second keeps the first's, as the reference does."""
-        if not self._backend_accepted(False):
+        assert self.backend is not None and self.backend2 is not None
+        if not self._backend_run(self.backend, 0):
             return False
         sv = self.solver
         assert sv.two is not None
         fill_second_level(self.P, self.W, self.off, sv.A, sv.upper, sv.lower, sv.two)
         first = self.outcome
-        if not self._backend_accepted(False, True):
+        if not self._backend_run(self.backend2, 0):
             self.outcome = first
         return True
 
-    def _backend_accepted(self, refine: bool, second: bool = False) -> bool:
-        """One backend solve (of the ``second`` lexicographic level), kept when found within
+    def _backend_run(self, backend: SolverBackend, refinements: int) -> bool:
+        """A solve of ``backend``'s data and its ``refinements``, each kept when found within
         the residual tolerance of the rows the kernels built
-        (:func:`qpucm.kernels.control_step.post`); the solver's own time (its
-        ``setup_time_s + solve_time_s``) and iterations go to the step's counts."""
-        backend = self.backend2 if second else self.backend
-        assert backend is not None
-        sol = backend.solve()
+        (:func:`qpucm.kernels.control_step.post`, which refuses an x that is not finite);
+        True when the first was kept. The solver's own time (``backend.run``'s setup and
+        solve seconds: its ``setup_time_s + solve_time_s``) and iterations go to the step's
+        counts. One loop on names bound once, its counts in local numbers written once: a
+        refused or failed solve goes on in :meth:`_backend_refused`."""
+        run, post, args, d = backend.run, backend.post, backend.post_args, backend.data
+        if post is None or args is None:
+            post, args = self._backend_post(backend)
+        assert run is not None and d is not None
+        xd, tol = d.x, self.ctl.options.residual_tolerance
+        n, i, seconds, iters, unreported = refinements + 1, 0, 0.0, 0, 0
+        got: Attempt = (True, "", 0, 0.0, 0.0, None)
+        res = 0.0
+        while i < n:
+            got = run()
+            found, _, iterations, setup_s, solve_s, x = got
+            if not found:
+                break
+            xd[...] = x  # [...]: half the cost of [:] at these sizes
+            res = post(*args, kstep.ACCEPT_REFINE if i < refinements else kstep.ACCEPT)
+            if res > tol:
+                break
+            seconds += setup_s + solve_s
+            if iterations > 0:
+                iters += iterations
+            elif iterations < 0:
+                unreported += 1
+            i += 1
+        self._solve_s += seconds
+        self._solves += i
+        self._iters += iters
+        backend.solver.count(i, iters, unreported)
+        if i == n:
+            self.outcome = (got[1], got[2], res)
+            return True
+        if not self._backend_refused(backend, got, i < refinements):
+            return i > 0
+        if i < refinements:  # kept after all: the refinements left
+            self._backend_run(backend, refinements - i - 1)
+        return True
+
+    def _backend_refused(self, backend: SolverBackend, got: Attempt, refine: bool) -> bool:
+        """After ``backend.run`` returned ``got`` and it was not kept: the solve as
+        :meth:`qpucm.solvers.QPSolver.solve` would have ended it (a failure, or an x that is
+        not finite, retried from a fresh state: :meth:`~qpucm.solvers.QPSolver.recover`),
+        counted, then kept when within the residual tolerance (True), else ``outcome`` the
+        failed one's."""
+        sol = backend.solver.recover(got)
         self._solve_s += sol.setup_time_s + sol.solve_time_s
         self._solves += 1
         self._iters += max(sol.iterations, 0)
@@ -255,7 +322,8 @@ class ExtraSteps:
             self.outcome = (sol.status, sol.iterations, math.inf)
             return False
         post, args = self._backend_post(backend)
-        args[3][:] = sol.x  # the data's x
+        assert backend.data is not None
+        backend.data.x[...] = sol.x  # a retry's
         res = post(*args, kstep.ACCEPT_REFINE if refine else kstep.ACCEPT)
         if res > self.ctl.options.residual_tolerance:
             self.outcome = (f"{sol.status} but residual {res:.3g} mm", sol.iterations, res)

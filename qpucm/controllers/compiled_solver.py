@@ -21,8 +21,9 @@ from qpucm.geometry.se3 import Array
 from qpucm.kernels import control_step as kstep
 from qpucm.kernels.daqp_c import N_MEM, SETUP_FAILED, Workspace
 from qpucm.kernels.step_levels import KEEP_ROWS, two_offsets
-from qpucm.solvers import QPProblem, QPSolution, QPSolver, make_solver
+from qpucm.solvers import QPProblem, QPSolver, make_solver
 from qpucm.solvers.daqp_ import exit_status
+from qpucm.solvers.problem import Attempt
 
 _EQUALITY = 5  # DAQP sense flags: ACTIVE (1) | IMMUTABLE (4)
 # the weighted QP's stand-in for the second level's workspace (never read)
@@ -168,6 +169,11 @@ class SolverBackend:
         solver: the :class:`~qpucm.solvers.QPSolver`.
         problem: the views, as a :class:`~qpucm.solvers.QPProblem`.
         data: the model (or level) bound.
+        run: the solver's lean solve of ``problem`` (:meth:`~qpucm.solvers.QPSolver.bind`):
+            one solve of the data as the kernels left them, its
+            :data:`~qpucm.solvers.problem.Attempt` (found, status, iterations, setup and
+            solve seconds: the solver's own time, x: the backend's); None until
+            :meth:`bind`. The step calls it through this attribute.
         post, post_args: :func:`qpucm.kernels.control_step.post` on ``data`` (its compiled
             entry point) and its arguments but the last (the op), set by the step at its first
             solve of ``data`` (None until then, and again after a :meth:`bind`).
@@ -178,6 +184,7 @@ class SolverBackend:
         self.name = solver.name
         self.problem: QPProblem | None = None
         self.data: DAQPModel | LevelTwo | None = None
+        self.run: Callable[[], Attempt] | None = None
         self.post: Callable[..., float] | None = None
         self.post_args: tuple[Any, ...] | None = None
 
@@ -193,11 +200,7 @@ class SolverBackend:
         lb, ub = (model.lower[:nb], upper[:nb]) if nb else (None, None)
         self.problem = QPProblem.unchecked(model.H, model.f, G, h, Aeq, b, lb, ub, [])
         self.problem.checks_residual = False  # the kernels check every row they built
-
-    def solve(self) -> QPSolution:
-        """One solve of the bound problem (its data as the kernels left them)."""
-        assert self.problem is not None
-        return self.solver.solve(self.problem)
+        self.run = self.solver.bind(self.problem)
 
     def reset(self) -> None:
         """The next solve starts cold."""

@@ -56,7 +56,7 @@ Arr = np.ndarray  # the kernels' arrays (float64, C order), for short signatures
 # then FULL without its solves, for another solver (one call before the backend's solves)
 FULL, MONITOR, BUILD, SOLVE, SENSE, BUILD_SOLVE, SENSE_BUILD = 0, 1, 2, 3, 4, 5, 6
 ACCEPT, ACCEPT_REFINE, SETTLE, FORGET, RECORD, CHECK, KEEP, KEEP_REFINE = range(8)  # post's ops
-MOTION, ROUND, ROUND_RECORD, ROUND_ALL = 0, 1, 2, 3  # correct's operations
+MOTION, ROUND, ROUND_RECORD, ROUND_ALL, SETTLE_ROUND, SETTLE_RECORD = range(6)  # correct's ops
 UNSETTLED_ROUND, SETTLED_ROUND, BAD_CORRECTION = 0, 1, 2  # its results (or -a motion's status)
 
 # begin's codes (bits)
@@ -94,16 +94,9 @@ def begin(
 
 @inline
 def monitor(
-    P: np.ndarray,
-    W: np.ndarray,
-    off: np.ndarray,
-    q: np.ndarray,
-    legs: np.ndarray | None,
-    st: np.ndarray,
-    kinematics: bool,
-    plug: np.ndarray,
-    pio: np.ndarray,
-) -> int:
+    P: Arr, W: Arr, off: Arr, q: Arr, legs: Arr | None, st: Arr, kinematics: bool, plug: Arr,
+    pio: Arr,
+) -> int:  # fmt: skip
     """Kinematics (unless given) and the monitor's codes at the reached pose (the
     plug-ins' margins too)."""
     nv = int(P[NV])
@@ -172,12 +165,8 @@ def build(
     m = 0 if P[RCM] != 0.0 or P[DAMPER] != 0.0 else k
     normals = _m(P, off, O_NORMALS, m, 2)
     v_base = _v(W, off, O_VBASE, k)
-    L, BL, g, pd = (
-        _m(W, off, O_L, 3, 6),
-        _m(W, off, O_BL, 2, 6),
-        _v(W, off, O_G, 6),
-        _v(W, off, O_PD, 2),
-    )
+    L, BL = _m(W, off, O_L, 3, 6), _m(W, off, O_BL, 2, 6)
+    g, pd = _v(W, off, O_G, 6), _v(W, off, O_PD, 2)
     if P[DAMPER] != 0.0:
         got = kq.damper_row(
             snap, J, P[DT], P[XI], P[BOUND], P[INFLUENCE], L, BL, g, pd, A[:k], v_base
@@ -213,9 +202,7 @@ def build(
 
 
 @inline
-def set_rhs(
-    P: np.ndarray, W: np.ndarray, off: np.ndarray, upper: np.ndarray, lower: np.ndarray, fix: bool
-) -> None:
+def set_rhs(P: Arr, W: Arr, off: Arr, upper: Arr, lower: Arr, fix: bool) -> None:
     """The lateral rows' right-hand side, corrected by the seen mismatch when ``fix``."""
     nv, k = int(P[NV]), int(P[K])
     n_box = nv if P[BOX] != 0.0 else 0
@@ -248,13 +235,7 @@ def post(
     (:class:`qpucm.qp.corrections.MismatchHistory`)."""
     nv = int(P[NV])
     if op == SETTLE or op == CHECK:
-        needs = P[PLUG_CORR] != 0.0
-        if not needs:
-            snap = _v(W, off, O_SEEN if P[MEASURED] != 0.0 else O_TRUTH, kg.SNAP_SIZE)
-            best = _v(W, off, O_BEST, nv)
-            needs = kq.needs_correction(
-                snap, _m(W, off, O_L, 3, 6), _m(W, off, O_J, 6, nv), best, P[DT], P[BOUND]
-            )
+        needs = needs_correcting(P, W, off)
         if not needs and op == SETTLE:
             record_history(W, off, False)
             step_twist(P, W, off)
@@ -270,6 +251,18 @@ def post(
     if op == ACCEPT_REFINE or op == KEEP_REFINE:
         kq.refine(_v(W, off, O_C, nv), _m(W, off, O_LOW, nv, nv), x, f)
     return res
+
+
+@inline
+def needs_correcting(P: Arr, W: Arr, off: Arr) -> bool:
+    """Whether the rows need correcting for ``best`` (always with a correcting plug-in,
+    ``P[PLUG_CORR]``): :func:`post`'s SETTLE and CHECK."""
+    nv = int(P[NV])
+    snap = _v(W, off, O_SEEN if P[MEASURED] != 0.0 else O_TRUTH, kg.SNAP_SIZE)
+    J, best = _m(W, off, O_J, 6, nv), _v(W, off, O_BEST, nv)
+    return P[PLUG_CORR] != 0.0 or kq.needs_correction(
+        snap, _m(W, off, O_L, 3, 6), J, best, P[DT], P[BOUND]
+    )
 
 
 @inline
@@ -318,9 +311,20 @@ def correct(
     :func:`summary` and the progress watch as a FULL step does; with :data:`ROUND_ALL`, the
     rows are corrected even when they settled (a coupled step's next solve takes every
     instrument's corrected rows when one has not settled, as :class:`qpucm.qp.corrections.
-    Corrector` gives them). :data:`BAD_CORRECTION`: a
+    Corrector` gives them). :data:`SETTLE_ROUND`, :data:`SETTLE_RECORD`: post's SETTLE first
+    (a backend's first round, one call): when no correction is needed, SETTLED_ROUND with the
+    history forgotten and the twist taken (and, SETTLE_RECORD, ``out``'s summary and the
+    progress watch), no motion made; else ROUND or ROUND_RECORD. :data:`BAD_CORRECTION`: a
     plug-in's correction is not finite (its index in ``W[off[O_DIAG] + 1]``). A failed
     hexapod motion returns ``-status``."""
+    if op == SETTLE_ROUND or op == SETTLE_RECORD:
+        if not needs_correcting(P, W, off):
+            record_history(W, off, False)
+            step_twist(P, W, off)
+            if op == SETTLE_RECORD:
+                summary(P, W, off, q, acc, out, watch, True)
+            return SETTLED_ROUND
+        op = ROUND if op == SETTLE_ROUND else ROUND_RECORD
     status = motion(P, W, off, q, legs, st)
     if status:
         return -status

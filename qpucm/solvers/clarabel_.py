@@ -33,8 +33,8 @@ import numpy as np
 
 from qpucm.solvers.problem import (
     Array,
+    Attempt,
     QPProblem,
-    QPSolution,
     QPSolver,
     dense_csc,
     dense_triu_csc,
@@ -52,6 +52,7 @@ _SETTINGS = clarabel.DefaultSettings()
 _VALID = {
     k for k in dir(_SETTINGS) if not k.startswith("_") and not callable(getattr(_SETTINGS, k))
 }
+_FOUND = (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved)
 
 
 def _masks(problem: QPProblem) -> tuple[Array | None, Array | None, Array | None]:
@@ -190,7 +191,8 @@ class ClarabelSolver(QPSolver):
             self._solver.update(P=self._Px, q=problem.q, A=self._M.ravel(order="F"), b=self._b)
         return self._solver
 
-    def _solve(self, problem: QPProblem) -> QPSolution:
+    def _attempt(self, problem: QPProblem) -> Attempt:
+        """The data update (setup time) and the solve (solve time); x a list."""
         t0 = time.perf_counter()
         solver = self._load(problem)
         t1 = time.perf_counter()
@@ -198,8 +200,6 @@ class ClarabelSolver(QPSolver):
         t2 = time.perf_counter()
         # AlmostSolved (met the reduced tolerances) counts as found: the status says so, and
         # QPSolution.residual lets the caller refuse it (the QP controller does above 1e-6 mm).
-        ok = result.status in (clarabel.SolverStatus.Solved, clarabel.SolverStatus.AlmostSolved)
-        x = np.array(result.x) if ok else None
-        return QPSolution.from_backend(
-            problem, x, ok, str(result.status), int(result.iterations), (t1 - t0, t2 - t1)
-        )
+        ok = result.status in _FOUND
+        x = result.x if ok else None
+        return ok, str(result.status), int(result.iterations), t1 - t0, t2 - t1, x

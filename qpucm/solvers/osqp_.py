@@ -36,8 +36,8 @@ import osqp
 
 from qpucm.solvers.problem import (
     Array,
+    Attempt,
     QPProblem,
-    QPSolution,
     QPSolver,
     dense_csc,
     dense_triu_csc,
@@ -51,6 +51,9 @@ _VALID = {
     k for k in osqp.OSQP().ext.OSQPSettings.__dict__ if not k.startswith("_") and k != "device"
 } | {"solver_type"}
 _SOLVED = osqp.SolverStatus.OSQP_SOLVED
+#: The status texts by status value, as OSQP gave them (a getter's string costs a visible
+#: share of a solve's Python; the text of a value never changes).
+_TEXTS: dict[int, str] = {}
 _INFTY = 1e30  # OSQP_INFTY: OSQP treats bounds beyond it as infinite
 _EXT_API = ("update_data_vec", "update_data_mat", "solve", "info", "solution")
 
@@ -192,18 +195,17 @@ class OSQPSolver(QPSolver):
         solver.update_settings(eps_abs=eps[0], eps_rel=eps[1])
         return info, x, first
 
-    def _solve(self, problem: QPProblem) -> QPSolution:
+    def _attempt(self, problem: QPProblem) -> Attempt:
+        """The data loaded, the solve and its refinement: their window is the time (setup:
+        the load; solve: the rest, the solution read included)."""
         t0 = time.perf_counter()
         self._load(problem)
         t1 = time.perf_counter()
         info, x, extra = self._refine()
         t2 = time.perf_counter()
-        ok = info.status_val == _SOLVED
-        return QPSolution.from_backend(
-            problem,
-            np.array(x) if ok else None,
-            ok,
-            str(info.status),
-            int(info.iter) + extra,
-            (t1 - t0, t2 - t1),
-        )
+        val = info.status_val
+        ok = val == _SOLVED
+        text = _TEXTS.get(val)
+        if text is None:
+            text = _TEXTS[val] = str(info.status)
+        return ok, text, int(info.iter) + extra, t1 - t0, t2 - t1, x if ok else None

@@ -24,6 +24,7 @@ import math
 import os
 import sys
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -301,6 +302,13 @@ class QPSolution:
         return cls(x if found else None, found, status, iterations, times[0], times[1], residual)
 
 
+#: One attempt of a backend (:meth:`QPSolver._attempt`): found (the backend says solved;
+#: x not checked for finiteness), its status, its iterations (-1: not reported), the setup
+#: and solve seconds, and its x (the backend's own array or list, maybe a view; None when
+#: not found).
+Attempt = tuple[bool, str, int, float, float, Any]
+
+
 class QPSolver(ABC):
     """A QP backend that keeps its state between calls.
 
@@ -311,13 +319,19 @@ class QPSolver(ABC):
     (a warm start from a far-away point can make ProxQP declare a feasible problem
     infeasible); the returned times and iterations then add up both attempts.
 
+    A caller that refills one problem's arrays in place between solves (the compiled step)
+    binds it once (:meth:`bind`) and solves it through the function bind returns, which
+    builds no object; the caller checks x (finiteness, rows) itself, and :meth:`recover`
+    goes on after a failure as :meth:`solve` would.
+
     Attributes:
         name: the name :func:`qpucm.solvers.make_solver` knows it by.
         supports_cones: True if problems may hold second-order cones.
         warm_start: True if successive solves start from the previous solution.
         options: the backend settings in force (defaults merged with the caller's).
-        solves, iterations_total, unreported: since construction, the ``solve`` calls,
-            the iterations they reported (summed) and how many reported none.
+        solves, iterations_total, unreported: since construction, the solve calls (of
+            ``solve`` and of :meth:`bind`'s solve), the iterations they reported (summed) and
+            how many reported none.
     """
 
     name: str = ""
@@ -328,6 +342,15 @@ class QPSolver(ABC):
         self.options: dict[str, object] = {}
         self._reused = False  # set by _solve: did this attempt reuse the backend's state?
         self.solves = self.iterations_total = self.unreported = 0
+        self._bound: QPProblem | None = None  # bind's problem
+
+    def _check_cones(self, problem: QPProblem) -> None:
+        if problem.cones and not self.supports_cones:
+            raise ConfigError(
+                "solver",
+                f"{self.name!r} does not support second-order cones "
+                f"({len(problem.cones)} given); use make_solver('clarabel')",
+            )
 
     def solve(self, problem: QPProblem) -> QPSolution:
         """Solve ``problem``; returns found=False with the backend's status on failure.
@@ -335,23 +358,63 @@ class QPSolver(ABC):
         Raises:
             ConfigError: if the problem holds cones and this solver does not support them.
         """
-        if problem.cones and not self.supports_cones:
-            raise ConfigError(
-                "solver",
-                f"{self.name!r} does not support second-order cones "
-                f"({len(problem.cones)} given); use make_solver('clarabel')",
-            )
+        self._check_cones(problem)
         # the usual solve in this one call (a control loop makes a few a step); a failure
         # goes on in _retry
         self._reused = False
         sol = self._solve(problem)
         if not sol.found:
             sol = self._retry(problem, sol)
+        self._count(sol.iterations)
+        return sol
+
+    def _count(self, iterations: int) -> None:
+        """Count one solve call and its ``iterations`` (-1: not reported)."""
         self.solves += 1
-        if sol.iterations >= 0:
-            self.iterations_total += sol.iterations
+        if iterations >= 0:
+            self.iterations_total += iterations
         else:
             self.unreported += 1
+
+    def count(self, calls: int, iterations: int, unreported: int) -> None:
+        """Count ``calls`` solve calls of :meth:`bind`'s solve, the ``iterations`` they
+        reported (summed) and how many (``unreported``) reported none."""
+        self.solves += calls
+        self.iterations_total += iterations
+        self.unreported += unreported
+
+    def bind(self, problem: QPProblem) -> Callable[[], Attempt]:
+        """The lean solve of ``problem``, whose arrays the caller refills in place between
+        calls: one backend attempt on them as they are (:data:`Attempt`: found, status,
+        iterations, setup and solve seconds, x), as :meth:`solve` makes it, through a
+        ``functools.partial`` (no Python frame of its own). It builds no object and counts
+        nothing: the caller copies x before the next solve (it may be the backend's memory),
+        checks it (finiteness, rows: the compiled step's kernels), counts the calls
+        (:meth:`count`) and, after a failure or an x that is not finite, goes on with
+        :meth:`recover`. The seconds are what :meth:`solve` reports as ``setup_time_s`` and
+        ``solve_time_s``: the adapter's window around the backend's own calls (data update
+        and solve; for ``qpsolvers:`` names, around ``solve_problem``).
+
+        Raises:
+            ConfigError: if the problem holds cones and this solver does not support them.
+        """
+        self._check_cones(problem)
+        self._bound = problem
+        return functools.partial(self._attempt, problem)
+
+    def recover(self, got: Attempt) -> QPSolution:
+        """After :meth:`bind`'s solve returned ``got``, not kept: the solution :meth:`solve`
+        would have returned (a failure, or an x that is not finite, retried from a fresh
+        state when the attempt reused one; times and iterations adding up both attempts),
+        counted as one solve call. A finite x is returned found: its rows are the caller's
+        to judge."""
+        problem = self._bound
+        assert problem is not None
+        found, status, iterations, setup_s, solve_s, x = got
+        x = np.array(x) if found else None
+        first = QPSolution.from_backend(problem, x, found, status, iterations, (setup_s, solve_s))
+        sol = first if first.found else self._retry(problem, first)
+        self._count(sol.iterations)
         return sol
 
     def _retry(self, problem: QPProblem, first: QPSolution) -> QPSolution:
@@ -369,9 +432,17 @@ class QPSolver(ABC):
         retry.iterations += max(first.iterations, 0)
         return retry
 
-    @abstractmethod
     def _solve(self, problem: QPProblem) -> QPSolution:
-        """Backend-specific solve of a problem the base class accepted; sets ``_reused``."""
+        """Backend-specific solve of a problem the base class accepted; sets ``_reused``.
+        By default one :meth:`_attempt`, its x copied (it may be the backend's memory)."""
+        found, status, iterations, setup_s, solve_s, x = self._attempt(problem)
+        x = np.array(x) if found else None
+        return QPSolution.from_backend(problem, x, found, status, iterations, (setup_s, solve_s))
+
+    def _attempt(self, problem: QPProblem) -> Attempt:
+        """One backend solve of ``problem``, without objects (:data:`Attempt`); sets
+        ``_reused``. An adapter that overrides :meth:`_solve` alone has no bound solves."""
+        raise NotImplementedError(f"{type(self).__name__} has no bound solves")
 
     @abstractmethod
     def reset(self) -> None:

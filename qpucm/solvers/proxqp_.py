@@ -29,7 +29,7 @@ import time
 import numpy as np
 from proxsuite import proxqp
 
-from qpucm.solvers.problem import Array, QPProblem, QPSolution, QPSolver, merge_options
+from qpucm.solvers.problem import Array, Attempt, QPProblem, QPSolver, merge_options
 from qpucm.solvers.tolerances import TOLERANCES
 
 DEFAULTS: dict[str, object] = {
@@ -42,6 +42,7 @@ _VALID = {k for k in dir(proxqp.Settings()) if not k.startswith("_")}
 _SOLVED = proxqp.QPSolverOutput.PROXQP_SOLVED
 #: The statuses' names (an enum's ``name`` is a slow property of pybind11's).
 _NAMES: dict[object, str] = {v: k for k, v in proxqp.QPSolverOutput.__members__.items()}
+_SOLVED_NAME = _NAMES[_SOLVED]
 
 
 class ProxQPSolver(QPSolver):
@@ -112,7 +113,8 @@ class ProxQPSolver(QPSolver):
             qp.update(p.P, p.q, p.A, p.b, p.G, l_in, p.h, l_box, u_box, self.update_preconditioner)
         return qp
 
-    def _solve(self, problem: QPProblem) -> QPSolution:
+    def _attempt(self, problem: QPProblem) -> Attempt:
+        """The update (setup time) and the solve (solve time); x a view on ProxQP's memory."""
         t0 = time.perf_counter()
         qp = self._load(problem)
         t1 = time.perf_counter()
@@ -122,6 +124,5 @@ class ProxQPSolver(QPSolver):
         info = results.info
         status = info.status
         ok = status == _SOLVED
-        x = results.x.copy() if ok else None  # results.x is a view on ProxQP's memory
-        name = _NAMES.get(status) or status.name
-        return QPSolution.from_backend(problem, x, ok, name, info.iter, (t1 - t0, t2 - t1))
+        name = _SOLVED_NAME if ok else (_NAMES.get(status) or status.name)
+        return ok, name, info.iter, t1 - t0, t2 - t1, results.x if ok else None

@@ -23,35 +23,44 @@ and the backend setup), so their sum is the wall time of the call.
 
 from __future__ import annotations
 
+import contextlib
 import time
 import warnings
 from typing import Any
 
 import qpsolvers
 
-from qpucm.solvers.problem import QPProblem, QPSolution, QPSolver, quiet_stdout
+from qpucm.solvers.problem import Attempt, QPProblem, QPSolver, quiet_stdout
 from qpucm.solvers.tolerances import TOLERANCES
 
 BACKEND_DEFAULTS = TOLERANCES  # the native adapters' values: a like-for-like comparison
 _BACKEND_ERRORS = (qpsolvers.QPError, ValueError, TypeError, ArithmeticError, RuntimeError)
 
 
-def _iterations(extras: dict[str, Any]) -> int:
-    """Iteration count from a qpsolvers Solution's extras, -1 if the backend hides it."""
+def _report(found: bool, extras: dict[str, Any], texts: dict[Any, str]) -> tuple[str, int]:
+    """(status, iterations) from a qpsolvers Solution's extras: the backend's status string
+    when qpsolvers passes it on, else found/not found, and its iteration count, -1 if the
+    backend hides it. ``texts`` keeps the strings of the statuses seen (one backend's: an
+    enum's ``name`` is a slow property of pybind11's)."""
+    if not extras:  # a backend that passes nothing on (daqp): no lookups
+        return ("found" if found else "not found"), -1
     info = extras.get("info")
+    status = extras.get("status", getattr(info, "status", None))
+    iterations = -1
     for attr in ("iter", "iterations", "iter_count"):
         value = getattr(info, attr, None)
         if isinstance(value, int):
-            return value
-    return -1
-
-
-def _status(found: bool, extras: dict[str, Any]) -> str:
-    """The backend's status string when qpsolvers passes it on, else found/not found."""
-    status = extras.get("status", getattr(extras.get("info"), "status", None))
-    if status is not None:
-        return str(getattr(status, "name", status))
-    return "found" if found else "not found"
+            iterations = value
+            break
+    if status is None:
+        return ("found" if found else "not found"), iterations
+    try:
+        return texts[status], iterations
+    except (KeyError, TypeError):  # not seen yet, or not a key
+        text = str(getattr(status, "name", status))
+    with contextlib.suppress(TypeError):
+        texts[status] = text
+    return text, iterations
 
 
 class QpsolversSolver(QPSolver):
@@ -71,11 +80,14 @@ class QpsolversSolver(QPSolver):
         self.backend = backend
         self.name = f"qpsolvers:{backend}"
         self.options = {**BACKEND_DEFAULTS.get(backend, {}), **settings}
+        self._texts: dict[Any, str] = {}  # the statuses' strings (_report)
 
     def reset(self) -> None:
         """Nothing to forget: every call sets the backend up from scratch."""
 
-    def _solve(self, problem: QPProblem) -> QPSolution:
+    def _attempt(self, problem: QPProblem) -> Attempt:
+        """One ``solve_problem`` (see the module for its times); a backend's error is a
+        failure with the error as status."""
         p = problem
         t0 = time.perf_counter()
         qp = qpsolvers.Problem(p.P, p.q, p.G, p.h, p.A, p.b, p.lb, p.ub)
@@ -87,18 +99,11 @@ class QpsolversSolver(QPSolver):
                     result = qpsolvers.solve_problem(qp, solver=self.backend, **options)
         except _BACKEND_ERRORS as exc:
             wall = time.perf_counter() - t0
-            return QPSolution.from_backend(
-                problem, None, False, f"{type(exc).__name__}: {exc}", -1, (wall, 0.0)
-            )
+            return False, f"{type(exc).__name__}: {exc}", -1, wall, 0.0, None
         wall = time.perf_counter() - t0
         solve_time = float(result.solve_time or 0.0)
-        found = bool(result.found) and result.x is not None
-        x = result.x.copy() if found and result.x is not None else None
-        return QPSolution.from_backend(
-            problem,
-            x,
-            found,
-            _status(found, result.extras),
-            _iterations(result.extras),
-            (max(wall - solve_time, 0.0), solve_time),
-        )
+        x = result.x
+        found = bool(result.found) and x is not None
+        status, iterations = _report(found, result.extras, self._texts)
+        setup = wall - solve_time if wall > solve_time else 0.0
+        return found, status, iterations, setup, solve_time, x if found else None
