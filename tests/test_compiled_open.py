@@ -102,3 +102,56 @@ def test_every_solver_runs_on_the_compiled_step(solver, hierarchy, scenario):
     inside = [s for s in steps if s.phase == "inside"]
     assert all(s.solves >= 1 and s.solve_s > 0.0 for s in inside)
     assert [s.solves for s in inside] == [s.solves for s in ref_steps if s.phase == "inside"]
+
+
+def _planted(monkeypatch: pytest.MonkeyPatch, fault: str, start: int) -> dict[str, int]:
+    """OSQP's attempts (the one code both engines' solves run) from the ``start``-th on: x
+    not finite (``nan``; ``nan_once``: that attempt alone, its retry from a fresh state
+    finds it) or the backend's failure (``fails``). Returns the attempts' count."""
+    from qpucm.solvers.osqp_ import OSQPSolver
+
+    real, calls = OSQPSolver._attempt, {"n": 0}
+
+    def attempt(self: OSQPSolver, problem: object) -> tuple:
+        got = real(self, problem)  # type: ignore[arg-type]
+        calls["n"] += 1
+        if calls["n"] < start or (fault == "nan_once" and calls["n"] > start):
+            return got
+        if fault == "fails":
+            return (False, "planted failure", *got[2:5], None)
+        return (True, *got[1:5], np.full(len(got[5]), np.nan))
+
+    monkeypatch.setattr(OSQPSolver, "_attempt", attempt)
+    return calls
+
+
+@pytest.mark.parametrize("fault", ["nan_once", "nan", "fails"])
+def test_a_backend_failure_on_the_compiled_step_is_the_reference_steps(monkeypatch, fault):
+    """A backend's solve that fails on the compiled step (the bound solve, its refusal in
+    the kernels' residual check, its retry) ends as on the reference step: an x that is not
+    finite once is retried from a fresh state and the run goes on (commands to 1e-9
+    relative, as above); from then on, the robot stops at the same step with the same
+    reason, status and residual, every step with the same solves and iterations. (A step
+    that goes on after a failed refinement records, on the compiled step with a backend,
+    the failed solve's status and residual, the reference the last kept one's: those steps'
+    status is not compared here.)"""
+    over = ["max_time_s=1.5"]
+    runs = {}
+    for engine in ("compiled", "reference"):
+        calls = _planted(monkeypatch, fault, 200)
+        ctrl, steps, _ = _run("rcm-helix-6.2", [*over, f"qp.engine={engine}"], "osqp")
+        assert calls["n"] > 200
+        runs[engine] = steps
+        monkeypatch.undo()  # the next engine's attempts counted from the first
+    got, ref = runs["compiled"], runs["reference"]
+    assert len(got) == len(ref)
+    assert [(s.stop, s.reason, s.solves, s.iterations_total) for s in got] == [
+        (s.stop, s.reason, s.solves, s.iterations_total) for s in ref
+    ]
+    assert (got[-1].solver_status, got[-1].residual) == (ref[-1].solver_status, ref[-1].residual)
+    assert got[-1].stop == (fault != "nan_once")
+    if fault != "nan_once":
+        assert ("x not finite" if fault == "nan" else "planted failure") in got[-1].reason
+    np.testing.assert_allclose(
+        _commands(got), _commands(ref), rtol=0, atol=1e-9 * np.abs(_commands(ref)).max()
+    )
