@@ -528,7 +528,8 @@ class CompiledStep(StepSetup, ExtraSteps):
         if self._external:
             ctl = self.ctl
             ctl.robot.step_motion_into(q, self.best, ctl.dt, self.dR, self.dp, self._now)
-        out = self._correct_kernel(*self._head, q, *self._correct_tail, op)
+        kernel = self._correct_kernel  # its entry point once bound: Bound's call is a frame more
+        out = (kernel.fn or kernel)(*self._head, q, *self._correct_tail, op)
         if out < 0:
             self._motion_error(q)
         return out

@@ -200,6 +200,7 @@ class ClarabelSolver(QPSolver):
         t2 = time.perf_counter()
         # AlmostSolved (met the reduced tolerances) counts as found: the status says so, and
         # QPSolution.residual lets the caller refuse it (the QP controller does above 1e-6 mm).
-        ok = result.status in _FOUND
+        status = result.status  # each read makes a new object
+        ok = status in _FOUND
         x = result.x if ok else None
-        return ok, str(result.status), int(result.iterations), t1 - t0, t2 - t1, x
+        return ok, str(status), int(result.iterations), t1 - t0, t2 - t1, x
