@@ -99,10 +99,6 @@ class ExtraSteps:
     _stop_status: str
     _first: int
     _py_rows: tuple[Array, Array, Array]
-    _kernel: Callable[..., int]  # step's entry point and its arguments (_step_kernel's)
-    _head: tuple[Any, ...]
-    _step_tail: tuple[Any, ...]
-    _inputs: tuple[float, ...]
     _begin: Callable[..., int]  # begin's entry point and its arguments (_sense's)
     _sense_tail: tuple[Any, ...]
     _extra_is_plug: list[bool]
